@@ -1,0 +1,71 @@
+//! Text over the scene: target labels and the rig's status.
+
+use bevy::prelude::*;
+use hardware::board::{TaskSet, TargetId};
+
+use crate::rig_link::RigPose;
+use crate::scene::TargetMarker;
+
+#[derive(Component)]
+struct TargetLabel(TargetId);
+
+#[derive(Component)]
+struct StatusLine;
+
+pub(super) fn plugin(app: &mut App) {
+    app.add_systems(Startup, spawn_hud).add_systems(Update, (place_target_labels, show_status));
+}
+
+fn spawn_hud(mut commands: Commands) {
+    for target in TargetId::all() {
+        commands.spawn((
+            TargetLabel(target),
+            Text::new(target.to_string()),
+            TextFont::from_font_size(15.0),
+            TextColor(Color::WHITE),
+            Node { position_type: PositionType::Absolute, ..default() },
+        ));
+    }
+    commands.spawn((
+        Text::new("Learn set T0-T7 (blue, 10 cm)    Play set T8-T11 (orange, 15 cm)\nArrow keys tilt the tool, W/S insert and withdraw, Q/E roll"),
+        TextFont::from_font_size(16.0),
+        TextColor(Color::srgb(0.85, 0.88, 0.92)),
+        BackgroundColor(Color::srgba(0.0, 0.0, 0.0, 0.65)),
+        Node { position_type: PositionType::Absolute, left: Val::Px(12.0), bottom: Val::Px(10.0), padding: UiRect::all(Val::Px(6.0)), ..default() },
+    ));
+    commands.spawn((
+        StatusLine,
+        Text::new(""),
+        TextFont::from_font_size(18.0),
+        TextColor(Color::srgb(0.6, 0.95, 0.6)),
+        Node { position_type: PositionType::Absolute, left: Val::Px(16.0), top: Val::Px(12.0), ..default() },
+    ));
+}
+
+fn place_target_labels(
+    camera: Query<(&Camera, &GlobalTransform)>,
+    mut labels: Query<(&TargetLabel, &mut Node)>,
+    markers: Query<(&TargetMarker, &GlobalTransform)>,
+) {
+    let Ok((camera, camera_transform)) = camera.single() else { return };
+    for (label, mut node) in &mut labels {
+        let Some((_, marker)) = markers.iter().find(|(m, _)| m.0 == label.0) else { continue };
+        // Just outside the disc, radially, so the label never hides the target.
+        let centre = marker.translation();
+        let p = centre + Vec3::new(centre.x, 0.0, centre.z).normalize_or_zero() * 0.024;
+        if let Ok(screen) = camera.world_to_viewport(camera_transform, p) {
+            node.left = Val::Px(screen.x - 9.0);
+            node.top = Val::Px(screen.y - 9.0);
+        }
+    }
+}
+
+fn show_status(pose: Res<RigPose>, mut status: Query<&mut Text, With<StatusLine>>) {
+    if !pose.is_changed() {
+        return;
+    }
+    let targets = TaskSet::Learn.targets().len() + TaskSet::Play.targets().len();
+    for mut text in &mut status {
+        text.0 = format!("{}   |   {targets} targets on the board", pose.status);
+    }
+}

@@ -1,0 +1,108 @@
+//! The 3-D scene: the training board with its twelve targets, the trocar, and the tool.
+//!
+//! The rig's world frame is z-up (rig-model.md §1); Bevy's is y-up. [`to_bevy`] is the only
+//! place that converts.
+
+use bevy::prelude::*;
+use hardware::board::{TARGET_PLANE_Z, TaskSet, TargetId};
+use hardware::kinematics::{forward, shaft_direction};
+use nalgebra::Vector3;
+
+use crate::rig_link::RigPose;
+
+/// Rig frame (x, y, z-up) to Bevy (x, y-up, z): a proper rotation, so handedness is kept.
+pub fn to_bevy(v: &Vector3<f64>) -> Vec3 {
+    Vec3::new(v.x as f32, v.z as f32, -v.y as f32)
+}
+
+/// Marks the tool's shaft; its transform follows the rig's measured joints.
+#[derive(Component)]
+pub struct ToolShaft;
+
+#[derive(Component)]
+pub struct ToolTip;
+
+/// A target disc on the board.
+#[derive(Component)]
+pub struct TargetMarker(pub TargetId);
+
+pub const SHAFT_LENGTH: f32 = 0.45;
+
+pub(super) fn plugin(app: &mut App) {
+    app.insert_resource(ClearColor(Color::srgb(0.09, 0.10, 0.12)))
+        .insert_resource(GlobalAmbientLight { color: Color::WHITE, brightness: 300.0, ..default() })
+        .add_systems(Startup, spawn_scene)
+        .add_systems(Update, follow_rig_pose);
+}
+
+fn spawn_scene(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
+    commands.spawn((
+        Camera3d::default(),
+        Transform::from_translation(to_bevy(&Vector3::new(0.0, -0.50, 0.16))).looking_at(to_bevy(&Vector3::new(0.0, 0.0, -0.20)), Vec3::Y),
+    ));
+    commands.spawn((
+        DirectionalLight { illuminance: 9000.0, shadow_maps_enabled: true, ..default() },
+        Transform::from_xyz(0.3, 1.0, 0.5).looking_at(Vec3::ZERO, Vec3::Y),
+    ));
+
+    // The board, just under the target plane.
+    let board_top = TARGET_PLANE_Z as f32 - 0.001;
+    commands.spawn((
+        Mesh3d(meshes.add(Cuboid::new(0.42, 0.01, 0.42))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.80, 0.78, 0.72), perceptual_roughness: 0.9, ..default() })),
+        Transform::from_xyz(0.0, board_top - 0.005, 0.0),
+    ));
+
+    let learn = materials.add(StandardMaterial { base_color: Color::srgb(0.15, 0.45, 0.85), ..default() });
+    let play = materials.add(StandardMaterial { base_color: Color::srgb(0.90, 0.50, 0.10), ..default() });
+    let disc = meshes.add(Cylinder::new(0.012, 0.002));
+    for target in TargetId::all() {
+        let material = if target.set() == TaskSet::Learn { learn.clone() } else { play.clone() };
+        commands.spawn((
+            TargetMarker(target),
+            Mesh3d(disc.clone()),
+            MeshMaterial3d(material),
+            Transform::from_translation(to_bevy(&target.position())),
+        ));
+    }
+
+    // The trocar at the fulcrum (the origin), a ring the shaft passes through.
+    commands.spawn((
+        Mesh3d(meshes.add(Torus::new(0.008, 0.014))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.55, 0.55, 0.58), metallic: 0.6, ..default() })),
+        Transform::IDENTITY,
+    ));
+
+    // The tool: a shaft whose lower end is the tip, and a bright tip marker.
+    commands.spawn((
+        ToolShaft,
+        Mesh3d(meshes.add(Cylinder::new(0.0025, SHAFT_LENGTH))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.25, 0.25, 0.27), metallic: 0.8, perceptual_roughness: 0.35, ..default() })),
+        Transform::IDENTITY,
+    ));
+    commands.spawn((
+        ToolTip,
+        Mesh3d(meshes.add(Sphere::new(0.004))),
+        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.95, 0.15, 0.15), emissive: LinearRgba::rgb(0.6, 0.05, 0.05), ..default() })),
+        Transform::IDENTITY,
+    ));
+}
+
+/// Places the tool where the rig's joints put it.
+fn follow_rig_pose(
+    pose: Res<RigPose>,
+    mut shaft: Query<&mut Transform, (With<ToolShaft>, Without<ToolTip>)>,
+    mut tip: Query<&mut Transform, (With<ToolTip>, Without<ToolShaft>)>,
+) {
+    let q = pose.q;
+    let tip_pos = to_bevy(&forward(&q));
+    let dir = to_bevy(&shaft_direction(q[0], q[1])).normalize();
+    for mut t in &mut shaft {
+        // The cylinder's axis is +y; its centre sits half a length back from the tip.
+        t.translation = tip_pos - dir * (SHAFT_LENGTH / 2.0);
+        t.rotation = Quat::from_rotation_arc(Vec3::Y, -dir) * Quat::from_rotation_y(q[3] as f32);
+    }
+    for mut t in &mut tip {
+        t.translation = tip_pos;
+    }
+}

@@ -1,0 +1,836 @@
+//! The actuator model of §3: one velocity servo per joint, as seen from the host.
+//!
+//! A command `u` (desired joint velocity, constant over each sample period) goes in, a
+//! measured joint position comes out. The base model is a first-order velocity loop with gain
+//! `k` and time constant `tau`; on top of it sits a catalogue of named effects, each with
+//! named parameters ([`EffectKind`]). To add an effect: add a variant to [`Effect`] and
+//! [`EffectKind`], give it its parameter names, and add its term in [`ServoParams`] and
+//! [`JointServo::step_1ms`]; files, calibration and the CLI pick it up from the catalogue.
+
+use crate::joints::{Joint, JointVector, N_JOINTS};
+use crate::noise::NoiseSource;
+
+/// Integration step, seconds (§3: h = 1 ms).
+pub const STEP: f64 = 0.001;
+/// Smoothing width of the friction sign, joint units per second (fixed by §3).
+pub const FRICTION_EPS: f64 = 0.01;
+
+/// The kinds of effect in the catalogue, in the order the spec lists them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum EffectKind {
+    Delay,
+    Coulomb,
+    Stribeck,
+    Gravity,
+    Backlash,
+    AccelLimit,
+    Quantization,
+}
+
+impl EffectKind {
+    pub const ALL: [EffectKind; 7] = [
+        EffectKind::Delay,
+        EffectKind::Coulomb,
+        EffectKind::Stribeck,
+        EffectKind::Gravity,
+        EffectKind::Backlash,
+        EffectKind::AccelLimit,
+        EffectKind::Quantization,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            EffectKind::Delay => "delay",
+            EffectKind::Coulomb => "coulomb",
+            EffectKind::Stribeck => "stribeck",
+            EffectKind::Gravity => "gravity",
+            EffectKind::Backlash => "backlash",
+            EffectKind::AccelLimit => "accel_limit",
+            EffectKind::Quantization => "quantization",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<EffectKind> {
+        EffectKind::ALL.into_iter().find(|e| e.name() == name)
+    }
+
+    /// Parameter names, in the order of [`Effect::parameters`].
+    pub fn parameter_names(self) -> &'static [&'static str] {
+        match self {
+            EffectKind::Delay => &["d"],
+            EffectKind::Coulomb => &["c"],
+            EffectKind::Stribeck => &["s", "vs"],
+            EffectKind::Gravity => &["g"],
+            EffectKind::Backlash => &["b"],
+            EffectKind::AccelLimit => &["a"],
+            EffectKind::Quantization => &["r"],
+        }
+    }
+
+    /// What the effect stands for, in words, for reports and the UI.
+    pub fn meaning(self) -> &'static str {
+        match self {
+            EffectKind::Delay => "transport delay of the command link",
+            EffectKind::Coulomb => "dry friction",
+            EffectKind::Stribeck => "breakaway friction decaying with speed",
+            EffectKind::Gravity => "load torque proportional to sin(angle)",
+            EffectKind::Backlash => "transmission dead band between motor and output",
+            EffectKind::AccelLimit => "saturation of the servo's acceleration",
+            EffectKind::Quantization => "encoder resolution of the measurement",
+        }
+    }
+
+    pub fn applies_to(self, joint: Joint) -> bool {
+        self != EffectKind::Gravity || joint.has_gravity()
+    }
+
+    /// Builds the effect from parameters in [`EffectKind::parameter_names`] order.
+    pub fn with_parameters(self, p: &[f64]) -> Effect {
+        assert_eq!(p.len(), self.parameter_names().len(), "{} takes {:?}", self.name(), self.parameter_names());
+        match self {
+            EffectKind::Delay => Effect::Delay { d: p[0] },
+            EffectKind::Coulomb => Effect::Coulomb { c: p[0] },
+            EffectKind::Stribeck => Effect::Stribeck { s: p[0], vs: p[1] },
+            EffectKind::Gravity => Effect::Gravity { g: p[0] },
+            EffectKind::Backlash => Effect::Backlash { b: p[0] },
+            EffectKind::AccelLimit => Effect::AccelLimit { a: p[0] },
+            EffectKind::Quantization => Effect::Quantization { r: p[0] },
+        }
+    }
+}
+
+impl std::fmt::Display for EffectKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// One effect of the catalogue with its parameters (units: joint units, seconds).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Effect {
+    /// `u_d = u(t - d)`; `d` a multiple of 1 ms.
+    Delay { d: f64 },
+    /// `- c·tanh(w/eps)`.
+    Coulomb { c: f64 },
+    /// `- s·exp(-(w/vs)²)·tanh(w/eps)`.
+    Stribeck { s: f64, vs: f64 },
+    /// `- g·sin(th)`, pitch and yaw only.
+    Gravity { g: f64 },
+    /// Output follows the motor with a dead band of width `b`.
+    Backlash { b: f64 },
+    /// `a = clamp(a, -A, A)`.
+    AccelLimit { a: f64 },
+    /// `measured = r·round(q/r)`.
+    Quantization { r: f64 },
+}
+
+impl Effect {
+    pub fn kind(&self) -> EffectKind {
+        match self {
+            Effect::Delay { .. } => EffectKind::Delay,
+            Effect::Coulomb { .. } => EffectKind::Coulomb,
+            Effect::Stribeck { .. } => EffectKind::Stribeck,
+            Effect::Gravity { .. } => EffectKind::Gravity,
+            Effect::Backlash { .. } => EffectKind::Backlash,
+            Effect::AccelLimit { .. } => EffectKind::AccelLimit,
+            Effect::Quantization { .. } => EffectKind::Quantization,
+        }
+    }
+
+    /// Parameters in [`EffectKind::parameter_names`] order.
+    pub fn parameters(&self) -> Vec<f64> {
+        match *self {
+            Effect::Delay { d } => vec![d],
+            Effect::Coulomb { c } => vec![c],
+            Effect::Stribeck { s, vs } => vec![s, vs],
+            Effect::Gravity { g } => vec![g],
+            Effect::Backlash { b } => vec![b],
+            Effect::AccelLimit { a } => vec![a],
+            Effect::Quantization { r } => vec![r],
+        }
+    }
+
+    /// Checks the parameter values; the message names the parameter.
+    pub fn validate(&self, joint: Joint) -> Result<(), String> {
+        let kind = self.kind();
+        if !kind.applies_to(joint) {
+            return Err(format!("{kind} does not apply to {joint} (gravity acts on pitch and yaw only)"));
+        }
+        for (name, v) in kind.parameter_names().iter().zip(self.parameters()) {
+            if !v.is_finite() || v < 0.0 {
+                return Err(format!("{name} must be a finite number ≥ 0, got {v}"));
+            }
+        }
+        match *self {
+            Effect::Delay { d } if !is_whole_ms(d) => {
+                Err(format!("d must be a multiple of 1 ms, got {d} s"))
+            }
+            Effect::Stribeck { vs, .. } if vs <= 0.0 => Err("vs must be > 0".to_string()),
+            Effect::AccelLimit { a } if a <= 0.0 => Err("a must be > 0 (an absent limit is no limit)".into()),
+            _ => Ok(()),
+        }
+    }
+}
+
+fn is_whole_ms(seconds: f64) -> bool {
+    let ms = seconds / STEP;
+    (ms - ms.round()).abs() < 1e-6
+}
+
+/// The model of one joint: the base `k`, `tau` and its active effects (at most one per kind).
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointModel {
+    pub k: f64,
+    pub tau: f64,
+    effects: Vec<Effect>,
+}
+
+impl JointModel {
+    pub fn new(k: f64, tau: f64) -> Self {
+        JointModel { k, tau, effects: Vec::new() }
+    }
+
+    /// The nominal model of §3: k = 1, tau per joint, no effects.
+    pub fn nominal(joint: Joint) -> Self {
+        let tau = match joint {
+            Joint::Pitch | Joint::Yaw => 0.040,
+            Joint::Insertion => 0.030,
+            Joint::Roll => 0.020,
+        };
+        JointModel::new(1.0, tau)
+    }
+
+    /// Active effects, in catalogue order.
+    pub fn effects(&self) -> &[Effect] {
+        &self.effects
+    }
+
+    pub fn effect(&self, kind: EffectKind) -> Option<&Effect> {
+        self.effects.iter().find(|e| e.kind() == kind)
+    }
+
+    /// Adds the effect, or replaces the one of the same kind.
+    pub fn set_effect(&mut self, effect: Effect) {
+        self.effects.retain(|e| e.kind() != effect.kind());
+        self.effects.push(effect);
+        self.effects.sort_by_key(|e| e.kind());
+    }
+
+    pub fn remove_effect(&mut self, kind: EffectKind) -> Option<Effect> {
+        let i = self.effects.iter().position(|e| e.kind() == kind)?;
+        Some(self.effects.remove(i))
+    }
+
+    pub fn with_effect(mut self, effect: Effect) -> Self {
+        self.set_effect(effect);
+        self
+    }
+
+    pub fn validate(&self, joint: Joint) -> Result<(), String> {
+        if !(self.k.is_finite() && self.k > 0.0) {
+            return Err(format!("k must be a finite number > 0, got {}", self.k));
+        }
+        if !(self.tau.is_finite() && self.tau >= STEP) {
+            return Err(format!("tau must be ≥ 0.001 s (the integration step), got {}", self.tau));
+        }
+        for e in &self.effects {
+            e.validate(joint).map_err(|m| format!("effect {}: {m}", e.kind()))?;
+        }
+        Ok(())
+    }
+}
+
+/// The model of the whole rig: one [`JointModel`] per joint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ActuatorModel {
+    pub joints: [JointModel; N_JOINTS],
+}
+
+impl Default for ActuatorModel {
+    fn default() -> Self {
+        ActuatorModel::nominal()
+    }
+}
+
+impl ActuatorModel {
+    pub fn nominal() -> Self {
+        ActuatorModel { joints: Joint::ALL.map(JointModel::nominal) }
+    }
+
+    pub fn joint(&self, joint: Joint) -> &JointModel {
+        &self.joints[joint.index()]
+    }
+
+    pub fn joint_mut(&mut self, joint: Joint) -> &mut JointModel {
+        &mut self.joints[joint.index()]
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        for j in Joint::ALL {
+            self.joint(j).validate(j).map_err(|m| format!("joints.{j}: {m}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// A joint model flattened for the inner loop: absent effects become neutral values.
+#[derive(Clone, Copy, Debug)]
+struct ServoParams {
+    k: f64,
+    inv_tau: f64,
+    delay_steps: usize,
+    coulomb: f64,
+    stribeck: f64,
+    inv_vs: f64,
+    gravity: f64,
+    half_backlash: f64,
+    accel_limit: f64,
+    resolution: f64,
+}
+
+impl ServoParams {
+    fn from_model(m: &JointModel) -> Self {
+        let mut p = ServoParams {
+            k: m.k,
+            inv_tau: 1.0 / m.tau,
+            delay_steps: 0,
+            coulomb: 0.0,
+            stribeck: 0.0,
+            inv_vs: 0.0,
+            gravity: 0.0,
+            half_backlash: 0.0,
+            accel_limit: f64::INFINITY,
+            resolution: 0.0,
+        };
+        for e in m.effects() {
+            match *e {
+                Effect::Delay { d } => p.delay_steps = (d / STEP).round() as usize,
+                Effect::Coulomb { c } => p.coulomb = c,
+                Effect::Stribeck { s, vs } => {
+                    p.stribeck = s;
+                    p.inv_vs = 1.0 / vs;
+                }
+                Effect::Gravity { g } => p.gravity = g,
+                Effect::Backlash { b } => p.half_backlash = b / 2.0,
+                Effect::AccelLimit { a } => p.accel_limit = a,
+                Effect::Quantization { r } => p.resolution = r,
+            }
+        }
+        p
+    }
+}
+
+/// The state of one joint's servo: motor velocity `w`, motor position `th`, output `q`, and
+/// the commands still in flight on the delayed link.
+#[derive(Clone, Debug)]
+pub struct JointServo {
+    params: ServoParams,
+    pub w: f64,
+    pub th: f64,
+    pub q: f64,
+    /// Ring buffer of the last `delay_steps` commands; `u(t - d)` is read at `delay_head`.
+    delay_line: Vec<f64>,
+    delay_head: usize,
+}
+
+impl JointServo {
+    /// At rest at position `q0` (`w = 0`, `th = q = q0`, no command in flight).
+    pub fn new(model: &JointModel, q0: f64) -> Self {
+        let params = ServoParams::from_model(model);
+        JointServo { params, w: 0.0, th: q0, q: q0, delay_line: vec![0.0; params.delay_steps], delay_head: 0 }
+    }
+
+    /// Stops the motor where it is and forgets commands in flight (a brake).
+    pub fn brake(&mut self) {
+        self.w = 0.0;
+        self.delay_line.fill(0.0);
+    }
+
+    /// One 1 ms step of semi-implicit Euler, in the order of §3.
+    #[inline]
+    pub fn step_1ms(&mut self, u: f64) {
+        let p = &self.params;
+        // delay: u_d = u(t - d); 0 before the first sample (the line starts full of zeros).
+        let u_d = if self.delay_line.is_empty() {
+            u
+        } else {
+            let out = self.delay_line[self.delay_head];
+            self.delay_line[self.delay_head] = u;
+            self.delay_head += 1;
+            if self.delay_head == self.delay_line.len() {
+                self.delay_head = 0;
+            }
+            out
+        };
+        let w = self.w;
+        // base: first-order velocity loop.
+        let mut a = (p.k * u_d - w) * p.inv_tau;
+        if p.coulomb != 0.0 || p.stribeck != 0.0 {
+            let sign = smooth_sign(w);
+            // coulomb: dry friction.
+            a -= p.coulomb * sign;
+            // stribeck: extra breakaway friction at low speed.
+            if p.stribeck != 0.0 {
+                let x2 = (w * p.inv_vs) * (w * p.inv_vs);
+                // Skipping the term is bit-identical when it is below half an ulp of `a`:
+                // x² > 51.3 gives exp(-x²) < 2^-74, and |a| ≥ s·2^-20 makes s·2^-74 < |a|·2^-54.
+                if !(x2 > 51.3 && a.abs() >= p.stribeck * (1.0 / 1_048_576.0)) {
+                    a -= p.stribeck * fastmath::exp(-x2) * sign;
+                }
+            }
+        }
+        // gravity: load torque on pitch and yaw.
+        if p.gravity != 0.0 {
+            a -= p.gravity * fastmath::sin(self.th);
+        }
+        // accel_limit: torque saturation.
+        let a = a.clamp(-p.accel_limit, p.accel_limit);
+        self.w = w + STEP * a;
+        self.th += STEP * self.w;
+        // backlash: the output follows the motor with a dead band of width b.
+        let gap = self.th - self.q;
+        if gap > p.half_backlash {
+            self.q = self.th - p.half_backlash;
+        } else if gap < -p.half_backlash {
+            self.q = self.th + p.half_backlash;
+        }
+    }
+
+    /// The measured position: quantised to the encoder resolution, without noise.
+    #[inline]
+    pub fn measure(&self) -> f64 {
+        let r = self.params.resolution;
+        if r > 0.0 { r * (self.q / r).round() } else { self.q }
+    }
+}
+
+/// `tanh(w/eps)`. Beyond |x| = 20 tanh is ±1 to the last bit.
+#[inline]
+fn smooth_sign(w: f64) -> f64 {
+    fastmath::tanh(w * (1.0 / FRICTION_EPS))
+}
+
+/// The transcendental functions of the inner loop, inlined. The libm calls cost more than the
+/// rest of a servo step together; these agree with them to a few units in the last place
+/// (tested below), which is far inside any physical parameter's uncertainty, and they are as
+/// deterministic.
+pub mod fastmath {
+    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+
+    /// `2^(j/32)`, j = 0..31, correctly rounded.
+    const EXP2_TABLE: [u64; 32] = [
+        0x3ff0000000000000,
+        0x3ff059b0d3158574,
+        0x3ff0b5586cf9890f,
+        0x3ff11301d0125b51,
+        0x3ff172b83c7d517b,
+        0x3ff1d4873168b9aa,
+        0x3ff2387a6e756238,
+        0x3ff29e9df51fdee1,
+        0x3ff306fe0a31b715,
+        0x3ff371a7373aa9cb,
+        0x3ff3dea64c123422,
+        0x3ff44e086061892d,
+        0x3ff4bfdad5362a27,
+        0x3ff5342b569d4f82,
+        0x3ff5ab07dd485429,
+        0x3ff6247eb03a5585,
+        0x3ff6a09e667f3bcd,
+        0x3ff71f75e8ec5f74,
+        0x3ff7a11473eb0187,
+        0x3ff82589994cce13,
+        0x3ff8ace5422aa0db,
+        0x3ff93737b0cdc5e5,
+        0x3ff9c49182a3f090,
+        0x3ffa5503b23e255d,
+        0x3ffae89f995ad3ad,
+        0x3ffb7f76f2fb5e47,
+        0x3ffc199bdd85529c,
+        0x3ffcb720dcef9069,
+        0x3ffd5818dcfba487,
+        0x3ffdfc97337b9b5f,
+        0x3ffea4afa2a490da,
+        0x3fff50765b6e4540,
+    ];
+
+    /// `e^x`; flushes results below 1e-307 to 0.
+    ///
+    /// `x = (32·n + j)·ln2/32 + r` with |r| ≤ ln2/64, so `e^x = 2^n · 2^(j/32) · e^r`, and
+    /// `e^r` is a degree-6 series (error below 1e-17) evaluated in Estrin's form: the servo
+    /// step is latency-bound, and this keeps the dependency chain short.
+    #[inline]
+    pub fn exp(x: f64) -> f64 {
+        if x < -707.0 {
+            return 0.0;
+        }
+        if x > 709.0 {
+            return f64::INFINITY;
+        }
+        let k = (x * (32.0 * std::f64::consts::LOG2_E)).round();
+        let r = (x - k * (LN2_HI / 32.0)) - k * (LN2_LO / 32.0);
+        let k = k as i64;
+        let (n, j) = (k >> 5, (k & 31) as usize);
+        let r2 = r * r;
+        let p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * ((1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0)));
+        p * f64::from_bits(EXP2_TABLE[j]) * f64::from_bits(((n + 1023) as u64) << 52)
+    }
+
+    /// `tanh(x)`.
+    #[inline]
+    pub fn tanh(x: f64) -> f64 {
+        let a = x.abs();
+        let t = if a > 20.0 {
+            1.0
+        } else if a < 0.05 {
+            // Odd Taylor series; the first omitted term is below 1e-17 relative here.
+            let a2 = a * a;
+            let mut p = -1382.0 / 155_925.0;
+            p = p * a2 + 62.0 / 2835.0;
+            p = p * a2 - 17.0 / 315.0;
+            p = p * a2 + 2.0 / 15.0;
+            p = p * a2 - 1.0 / 3.0;
+            a + a * a2 * p
+        } else {
+            let e = exp(-2.0 * a);
+            (1.0 - e) / (1.0 + e)
+        };
+        t.copysign(x)
+    }
+
+    /// `sin(x)`; a series on |x| ≤ π/4 (pitch and yaw never leave it), libm beyond.
+    #[inline]
+    pub fn sin(x: f64) -> f64 {
+        if x.abs() > std::f64::consts::FRAC_PI_4 {
+            return x.sin();
+        }
+        let x2 = x * x;
+        let mut p = -1.0 / 1_307_674_368_000.0;
+        p = p * x2 + 1.0 / 6_227_020_800.0;
+        p = p * x2 - 1.0 / 39_916_800.0;
+        p = p * x2 + 1.0 / 362_880.0;
+        p = p * x2 - 1.0 / 5_040.0;
+        p = p * x2 + 1.0 / 120.0;
+        p = p * x2 - 1.0 / 6.0;
+        x + x * x2 * p
+    }
+
+    #[cfg(test)]
+    mod tests {
+        fn ulps(a: f64, b: f64) -> f64 {
+            if a == b { 0.0 } else { ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON }
+        }
+
+        #[test]
+        fn agree_with_libm() {
+            let (mut worst_exp, mut worst_tanh, mut worst_sin) = (0.0f64, 0.0f64, 0.0f64);
+            for i in 0..=200_000 {
+                let x = -700.0 + 1400.0 * i as f64 / 200_000.0;
+                worst_exp = worst_exp.max(ulps(super::exp(x), x.exp()));
+                let y = -25.0 + 50.0 * i as f64 / 200_000.0;
+                worst_tanh = worst_tanh.max(ulps(super::tanh(y), y.tanh()));
+                let s = -0.0999 * (i as f64 / 20_000.0 - 5.0) * 1.6;
+                worst_sin = worst_sin.max(ulps(super::sin(s), s.sin()));
+            }
+            for x in [1e-300, 1e-10, 1e-3, 0.049999, 0.05, 0.050001] {
+                worst_tanh = worst_tanh.max(ulps(super::tanh(x), x.tanh()));
+                worst_sin = worst_sin.max(ulps(super::sin(x), x.sin()));
+            }
+            assert!(worst_exp <= 4.0, "exp off by {worst_exp} ulp");
+            // (1 - e)/(1 + e) loses a few bits where e is near 1 (|x| just above 0.05): 8e-16
+            // relative there, 4e-17 absolute, invisible next to any friction coefficient.
+            assert!(worst_tanh <= 12.0, "tanh off by {worst_tanh} ulp");
+            assert!(worst_sin <= 4.0, "sin off by {worst_sin} ulp");
+            assert_eq!(super::exp(-800.0), 0.0);
+            assert_eq!(super::tanh(0.0), 0.0);
+            assert_eq!(super::tanh(-30.0), -1.0);
+        }
+    }
+}
+
+/// Gaussian measurement noise per joint (standard deviations in joint units) with its seed.
+/// Noise is a property of the sensor, not of the servo model, so it is not in the catalogue.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MeasurementNoise {
+    pub std: JointVector,
+    pub seed: u64,
+}
+
+/// The four joints of the rig, stepped together. This is the twin the environment, the
+/// simulated device and the calibration all run.
+#[derive(Clone, Debug)]
+pub struct Twin {
+    pub servos: [JointServo; N_JOINTS],
+    noise: Option<(JointVector, NoiseSource)>,
+}
+
+impl Twin {
+    pub fn new(model: &ActuatorModel, q0: JointVector) -> Self {
+        let servos = std::array::from_fn(|i| JointServo::new(&model.joints[i], q0[i]));
+        Twin { servos, noise: None }
+    }
+
+    pub fn with_noise(mut self, noise: &MeasurementNoise) -> Self {
+        self.noise = Some((noise.std, NoiseSource::new(noise.seed)));
+        self
+    }
+
+    /// Applies the command `u` for `ms` integration steps.
+    #[inline]
+    pub fn advance(&mut self, u: &JointVector, ms: usize) {
+        // Joints are independent; stepping them side by side (time outer, joint inner) gives
+        // the CPU four independent dependency chains to overlap, about twice as fast as
+        // finishing one joint before the next.
+        for _ in 0..ms {
+            for (servo, &u) in self.servos.iter_mut().zip(u) {
+                servo.step_1ms(u);
+            }
+        }
+    }
+
+    /// True output positions (no quantisation, no noise).
+    pub fn output(&self) -> JointVector {
+        std::array::from_fn(|i| self.servos[i].q)
+    }
+
+    /// Motor velocities.
+    pub fn velocity(&self) -> JointVector {
+        std::array::from_fn(|i| self.servos[i].w)
+    }
+
+    /// What the encoders report now: quantised, plus noise if the twin has any.
+    pub fn measure(&mut self) -> JointVector {
+        let mut m: JointVector = std::array::from_fn(|i| self.servos[i].measure());
+        if let Some((std, rng)) = &mut self.noise {
+            for (x, s) in m.iter_mut().zip(std.iter()) {
+                if *s > 0.0 {
+                    *x += s * rng.gaussian();
+                }
+            }
+        }
+        m
+    }
+
+    pub fn brake(&mut self) {
+        self.servos.iter_mut().for_each(JointServo::brake);
+    }
+}
+
+/// Period of a command sequence in whole integration steps.
+pub fn period_steps(period: f64) -> Result<usize, String> {
+    if !(period.is_finite() && period > 0.0) || !is_whole_ms(period) || period < STEP * 0.5 {
+        return Err(format!("the sample period must be a positive multiple of 1 ms, got {period} s"));
+    }
+    Ok((period / STEP).round() as usize)
+}
+
+/// Free-run simulation of one joint: `commands[i]` acts over `[t_i, t_i+1)`, and the result
+/// holds the measured position at each `t_i`, *before* `commands[i]` is applied (§3).
+pub fn simulate_joint(model: &JointModel, q0: f64, commands: &[f64], period: f64) -> Vec<f64> {
+    let steps = period_steps(period).expect("valid period");
+    let mut servo = JointServo::new(model, q0);
+    commands
+        .iter()
+        .map(|&u| {
+            let measured = servo.measure();
+            for _ in 0..steps {
+                servo.step_1ms(u);
+            }
+            measured
+        })
+        .collect()
+}
+
+/// Free-run simulation of all joints; see [`simulate_joint`]. Noise is added when given.
+pub fn simulate(
+    model: &ActuatorModel,
+    q0: JointVector,
+    commands: &[JointVector],
+    period: f64,
+    noise: Option<&MeasurementNoise>,
+) -> Vec<JointVector> {
+    let steps = period_steps(period).expect("valid period");
+    let mut twin = Twin::new(model, q0);
+    if let Some(n) = noise {
+        twin = twin.with_noise(n);
+    }
+    commands
+        .iter()
+        .map(|u| {
+            let measured = twin.measure();
+            twin.advance(u, steps);
+            measured
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn steady_velocity(model: &JointModel, u: f64) -> f64 {
+        let mut s = JointServo::new(model, 0.0);
+        for _ in 0..3000 {
+            s.step_1ms(u);
+        }
+        s.w
+    }
+
+    #[test]
+    fn base_model_is_a_first_order_lag() {
+        // w(t) = k·u·(1 - (1 - h/tau)^n) for the discrete loop; after n = 40 steps with
+        // tau = 40 ms that is k·u·(1 - 0.975^40).
+        let m = JointModel::new(2.0, 0.040);
+        let mut s = JointServo::new(&m, 0.0);
+        for _ in 0..40 {
+            s.step_1ms(0.5);
+        }
+        let expected = 2.0 * 0.5 * (1.0 - 0.975f64.powi(40));
+        assert!((s.w - expected).abs() < 1e-12, "{} vs {}", s.w, expected);
+        assert!((steady_velocity(&m, 0.5) - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn coulomb_dead_band() {
+        // Outside the band the steady velocity is k·u - c·tau (tanh saturated); inside,
+        // |k·u| < c·tau, the motor only creeps at k·u/(1 + c·tau/eps) (tanh linear), below eps.
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Coulomb { c: 2.0 });
+        let c_tau = 2.0 * 0.040;
+        assert!((steady_velocity(&m, 0.5) - (0.5 - c_tau)).abs() < 1e-9);
+        let u = 0.02; // < c·tau = 0.08
+        let creep = u / (1.0 + c_tau / FRICTION_EPS);
+        let w = steady_velocity(&m, u);
+        assert!(w.abs() < FRICTION_EPS && w.abs() < 0.12 * u, "w = {w}");
+        assert!((w - creep).abs() < 0.03 * creep, "w = {w}, linearised {creep}");
+        // Exactly, the steady state balances the loop against friction: k·u - w = c·tau·tanh(w/eps).
+        assert!((u - w - c_tau * (w / FRICTION_EPS).tanh()).abs() < 1e-9);
+        // Negative commands mirror.
+        assert!((steady_velocity(&m, -u) + w).abs() < 1e-15);
+    }
+
+    #[test]
+    fn stribeck_adds_breakaway_friction_that_fades_with_speed() {
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Stribeck { s: 1.0, vs: 0.05 });
+        // Fast: exp(-(0.5/0.05)²) = e^-100, no effect; the steady velocity equals the command.
+        assert!((steady_velocity(&m, 0.5) - 0.5).abs() < 1e-12);
+        // At w = vs the extra friction is s·e^-1·tanh(5): steady state k·u - w = tau·that.
+        let w = steady_velocity(&m, 0.2);
+        let residual = 0.2 - w - 0.040 * 1.0 * (-(w / 0.05f64).powi(2)).exp() * (w / FRICTION_EPS).tanh();
+        assert!(residual.abs() < 1e-9 && w < 0.2);
+    }
+
+    #[test]
+    fn gravity_pulls_towards_zero_angle() {
+        // No command, starting at 0.3 rad: the initial acceleration is -g·sin(0.3).
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Gravity { g: 2.0 });
+        let mut s = JointServo::new(&m, 0.3);
+        s.step_1ms(0.0);
+        assert!((s.w - STEP * (-2.0 * 0.3f64.sin())).abs() < 1e-15);
+        assert!(s.th < 0.3);
+    }
+
+    #[test]
+    fn accel_limit_saturates_the_response() {
+        // A = 5: from rest, w grows by exactly h·A per step until the loop's demand falls below.
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::AccelLimit { a: 5.0 });
+        let mut s = JointServo::new(&m, 0.0);
+        for n in 1..=10 {
+            s.step_1ms(0.8); // demand (0.8 - w)/0.04 ≈ 20 > 5
+            assert!((s.w - n as f64 * 0.005).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn backlash_output_waits_for_the_motor_to_cross_the_band() {
+        let b = 0.01;
+        let m = JointModel::new(1.0, 0.020).with_effect(Effect::Backlash { b });
+        let mut s = JointServo::new(&m, 0.0);
+        // Forward: the output stays put for the first b/2 of motor travel, then trails by b/2.
+        while s.th < b / 2.0 - 1e-9 {
+            s.step_1ms(0.2);
+            if s.th < b / 2.0 {
+                assert_eq!(s.q, 0.0);
+            }
+        }
+        for _ in 0..200 {
+            s.step_1ms(0.2);
+        }
+        assert!((s.th - s.q - b / 2.0).abs() < 1e-15);
+        // Reverse: the motor decelerates past its peak, then the output holds until the motor
+        // has come back from that peak by the full band b.
+        while s.w > 0.0 {
+            s.step_1ms(-0.2);
+        }
+        // At the peak the motor led the output by exactly b/2.
+        let q_hold = s.q;
+        let th_peak = q_hold + b / 2.0;
+        assert!(s.th <= th_peak);
+        loop {
+            s.step_1ms(-0.2);
+            if th_peak - s.th < b - 1e-9 {
+                assert_eq!(s.q, q_hold, "moved after {} of motor travel", th_peak - s.th);
+            } else {
+                break;
+            }
+        }
+        for _ in 0..50 {
+            s.step_1ms(-0.2);
+        }
+        assert!(s.q < q_hold);
+        assert!((s.q - s.th - b / 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn delay_shifts_the_response_by_exactly_d() {
+        let base = JointModel::new(1.0, 0.030);
+        let delayed = base.clone().with_effect(Effect::Delay { d: 0.020 });
+        let commands: Vec<f64> = (0..300).map(|i| ((i as f64) * 0.05).sin() * 0.5).collect();
+        let a = simulate_joint(&base, 0.1, &commands, STEP);
+        let b = simulate_joint(&delayed, 0.1, &commands, STEP);
+        for i in 0..=20 {
+            assert_eq!(b[i], 0.1);
+        }
+        for i in 0..280 {
+            assert_eq!(b[i + 20], a[i], "sample {i}");
+        }
+    }
+
+    #[test]
+    fn quantization_rounds_to_the_resolution() {
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Quantization { r: 0.001 });
+        let s = JointServo::new(&m, 0.01234);
+        assert!((s.measure() - 0.012).abs() < 1e-15);
+        let s = JointServo::new(&m, -0.0125);
+        assert!((s.measure() + 0.013).abs() < 1e-15); // round half away from zero
+    }
+
+    #[test]
+    fn a_sample_is_taken_before_its_command_acts() {
+        let m = ActuatorModel::nominal();
+        let out = simulate(&m, [0.0, 0.0, 0.28, 0.0], &[[0.5, 0.0, 0.0, 0.0]; 3], 0.05, None);
+        assert_eq!(out[0], [0.0, 0.0, 0.28, 0.0]);
+        assert!(out[1][0] > 0.0 && out[2][0] > out[1][0]);
+    }
+
+    #[test]
+    fn simulation_is_deterministic_with_noise() {
+        let mut m = ActuatorModel::nominal();
+        m.joint_mut(Joint::Yaw).set_effect(Effect::Coulomb { c: 0.3 });
+        let noise = MeasurementNoise { std: [1e-4; 4], seed: 11 };
+        let cmds: Vec<JointVector> = (0..100).map(|i| [0.1 * (i as f64 * 0.3).sin(); 4]).collect();
+        let a = simulate(&m, [0.0, 0.0, 0.28, 0.0], &cmds, 0.01, Some(&noise));
+        let b = simulate(&m, [0.0, 0.0, 0.28, 0.0], &cmds, 0.01, Some(&noise));
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn validation_names_the_parameter() {
+        let mut m = JointModel::nominal(Joint::Insertion);
+        m.set_effect(Effect::Gravity { g: 1.0 });
+        assert!(m.validate(Joint::Insertion).unwrap_err().contains("gravity"));
+        let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Delay { d: 0.0105 });
+        assert!(m.validate(Joint::Yaw).unwrap_err().contains("multiple of 1 ms"));
+        let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Coulomb { c: -1.0 });
+        assert!(m.validate(Joint::Yaw).unwrap_err().contains("c must be"));
+    }
+}

@@ -1,0 +1,286 @@
+//! `rig`: the rig's command line. Thin: every piece of work is in the `hardware` library.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use hardware::actuator::{ActuatorModel, Effect, EffectKind, Twin};
+use hardware::device::{DeviceConfig, DeviceCore, default_noise, default_true_model};
+use hardware::joints::{Joint, JointVector};
+use hardware::measurement::u_column;
+use hardware::protocol::{Mode, ReplayAction, ReplayEventKind};
+use hardware::rig::{Rig, RigEvent, SerialRig};
+use hardware::session::SessionRecording;
+use hardware::trajectory::Trajectory;
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Parser)]
+#[command(name = "rig", version, about = "The laparoscopy rig: simulated device, recording, replay, export, benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Serve the simulated rig on a pseudo-terminal. Prints its path (/dev/pts/N) first.
+    SimDevice {
+        /// The simulated rig's true dynamics (default: the built-in model with hidden effects,
+        /// the same as assets/models/sim-rig-true.toml).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Scale of the encoder noise (0 turns it off).
+        #[arg(long, default_value_t = 1.0)]
+        noise_scale: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Stream the u_* columns of a measurement-format file and write what the rig measured.
+    Record {
+        #[arg(long)]
+        port: String,
+        #[arg(long)]
+        commands: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Upload a trajectory (t, q_* columns) and replay it; Ctrl-C stops the rig.
+    Replay {
+        #[arg(long)]
+        port: String,
+        trajectory: PathBuf,
+        /// Joints left to the hand during the replay, e.g. `--free roll`.
+        #[arg(long, value_delimiter = ',')]
+        free: Vec<Joint>,
+    },
+    /// Convert a session recording to a measurement CSV.
+    Export {
+        session: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// List the serial ports present.
+    Ports,
+    /// Benchmarks (not tests): the twin's speed and the decoder's robustness.
+    #[command(subcommand)]
+    Bench(Bench),
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Simulated 50 ms environment steps per second, four joints, every effect on, one core.
+    Twin {
+        #[arg(long, default_value_t = 2_000_000)]
+        steps: usize,
+    },
+    /// Random and mutated frames through the decoder.
+    Decoder {
+        #[arg(long, default_value_t = 1_000_000)]
+        frames: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("rig: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn interrupt_flag() -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
+    flag
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::SimDevice { model, noise_scale, seed } => sim_device(model.as_deref(), noise_scale, seed),
+        Command::Record { port, commands, out } => record(&port, &commands, &out),
+        Command::Replay { port, trajectory, free } => replay(&port, &trajectory, &free),
+        Command::Export { session, out } => {
+            let rec = SessionRecording::load(&session)?;
+            if rec.truncated {
+                eprintln!("rig: note: the last line of {} was cut off and is left out", session.display());
+            }
+            let m = rec.to_measurement(&session)?;
+            m.save(&out)?;
+            eprintln!("rig: wrote {} samples to {}", m.len(), out.display());
+            Ok(())
+        }
+        Command::Ports => {
+            let ports = serialport::available_ports().context("listing serial ports")?;
+            if ports.is_empty() {
+                eprintln!("rig: no serial ports found");
+            }
+            for p in ports {
+                println!("{}", p.port_name);
+            }
+            Ok(())
+        }
+        Command::Bench(Bench::Twin { steps }) => bench_twin(steps),
+        Command::Bench(Bench::Decoder { frames, seed }) => bench_decoder(frames, seed),
+    }
+}
+
+fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
+    let model = match model {
+        Some(p) => hardware::model_file::load_model(p)?,
+        None => default_true_model(),
+    };
+    if !(noise_scale.is_finite() && noise_scale >= 0.0) {
+        bail!("--noise-scale must be ≥ 0");
+    }
+    let mut noise = default_noise(seed);
+    noise.std.iter_mut().for_each(|s| *s *= noise_scale);
+    let config = DeviceConfig { model, noise: (noise_scale > 0.0).then_some(noise), ..DeviceConfig::default() };
+    let pty = hardware::pty::Pty::open().context("opening a pseudo-terminal")?;
+    println!("{}", pty.path().display());
+    use std::io::Write;
+    std::io::stdout().flush()?;
+    eprintln!("rig: simulated rig serving on {} (Ctrl-C to stop)", pty.path().display());
+    let stop = interrupt_flag();
+    let stats = hardware::pty::serve(&pty, DeviceCore::new(config), &stop)?;
+    eprintln!("rig: stopped; {stats:?}");
+    Ok(())
+}
+
+fn record(port: &str, commands: &Path, out: &Path) -> Result<()> {
+    let required: Vec<String> = Joint::ALL.iter().map(|&j| u_column(j)).collect();
+    let required: Vec<&str> = required.iter().map(String::as_str).collect();
+    let table = hardware::csv::read_table(commands, &required)?;
+    let cols: Vec<usize> = required.iter().map(|c| table.column_index(c).expect("required")).collect();
+    let u: Vec<JointVector> = table.rows.iter().map(|r| std::array::from_fn(|j| r[cols[j]])).collect();
+    let mut rig = SerialRig::open(port)?;
+    eprintln!("rig: connected to {} ({})", rig.info().firmware, port);
+    let cancel = interrupt_flag();
+    let bar = ProgressBar::new(u.len() as u64).with_style(
+        ProgressStyle::with_template("recording {bar:40} {pos}/{len} samples, {elapsed} of ~{duration}").expect("template"),
+    );
+    let result = rig.record(&u, table.period, &cancel, &mut |n| bar.set_position(n as u64));
+    bar.finish_and_clear();
+    let measurement = match result {
+        Ok(m) => m,
+        Err(hardware::rig::RigError::Interrupted) => bail!("interrupted: nothing written, the rig is idle"),
+        Err(e) => return Err(e.into()),
+    };
+    measurement.save(out)?;
+    eprintln!("rig: wrote {} samples at {} s to {}", measurement.len(), measurement.period, out.display());
+    Ok(())
+}
+
+fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
+    let trajectory = Trajectory::load(path)?;
+    let mut rig = SerialRig::open(port)?;
+    rig.clear_faults()?;
+    rig.upload_trajectory(&trajectory)?;
+    let free_mask = free.iter().fold(0u8, |m, j| m | (1 << j.index()));
+    rig.replay(ReplayAction::Start, free_mask)?;
+    let cancel = interrupt_flag();
+    let bar = ProgressBar::new(trajectory.len() as u64)
+        .with_style(ProgressStyle::with_template("{msg:12} {bar:40} {pos}/{len} samples").expect("template"));
+    bar.set_message("approaching");
+    let started = Instant::now();
+    loop {
+        if cancel.load(Ordering::SeqCst) {
+            rig.replay(ReplayAction::Stop, 0)?;
+            bar.abandon_with_message("stopped");
+            bail!("interrupted: replay stopped");
+        }
+        rig.heartbeat()?;
+        let state = rig.wait(Duration::from_millis(20))?;
+        bar.set_position(state.replay_index as u64);
+        for event in rig.take_events() {
+            match event {
+                RigEvent::Replay { event: ReplayEventKind::Playing, .. } => bar.set_message("playing"),
+                RigEvent::Replay { event: ReplayEventKind::Finished, .. } => {
+                    bar.finish_with_message("finished");
+                    eprintln!("rig: replay of {} samples done in {:.1} s", trajectory.len(), started.elapsed().as_secs_f64());
+                    return Ok(());
+                }
+                RigEvent::Replay { event: ReplayEventKind::Stopped, .. } => bail!("the rig stopped the replay"),
+                RigEvent::Fault { code, .. } => bail!("rig fault: {}", code.describe()),
+                _ => {}
+            }
+        }
+        if state.mode == Mode::Idle && started.elapsed() > Duration::from_secs(1) {
+            bail!("the rig went idle during the replay");
+        }
+    }
+}
+
+/// Every effect of the catalogue on every joint it applies to.
+fn all_effects_model() -> ActuatorModel {
+    let mut m = ActuatorModel::nominal();
+    for j in Joint::ALL {
+        for kind in EffectKind::ALL {
+            if !kind.applies_to(j) {
+                continue;
+            }
+            let effect = match kind {
+                EffectKind::Delay => Effect::Delay { d: 0.010 },
+                EffectKind::Coulomb => Effect::Coulomb { c: 0.3 },
+                EffectKind::Stribeck => Effect::Stribeck { s: 0.2, vs: 0.05 },
+                EffectKind::Gravity => Effect::Gravity { g: 0.8 },
+                EffectKind::Backlash => Effect::Backlash { b: 0.001 },
+                EffectKind::AccelLimit => Effect::AccelLimit { a: 20.0 },
+                EffectKind::Quantization => Effect::Quantization { r: 0.0005 },
+            };
+            m.joint_mut(j).set_effect(effect);
+        }
+    }
+    m
+}
+
+fn bench_twin(steps: usize) -> Result<()> {
+    let model = all_effects_model();
+    let mut twin = Twin::new(&model, hardware::board::HOME);
+    let mut checksum = 0.0;
+    let start = Instant::now();
+    for i in 0..steps {
+        // A command that changes every step and reverses, so friction and backlash are busy.
+        let phase = (i % 40) as f64 * 0.157;
+        let u = [0.4 * phase.sin(), -0.4 * phase.cos(), 0.02 * phase.sin(), 1.0 * phase.cos()];
+        twin.advance(&u, 50);
+        checksum += twin.measure()[0];
+        if i % 40 == 39 {
+            twin = Twin::new(&model, hardware::board::HOME);
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "twin: {steps} env steps of 50 ms (4 joints, all effects) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
+        steps as f64 / secs
+    );
+    Ok(())
+}
+
+fn bench_decoder(frames: u64, seed: u64) -> Result<()> {
+    let start = Instant::now();
+    let (outcome, stats) = hardware::protocol::fuzz::run(frames, seed);
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "decoder: {} frames ({} bytes) in {secs:.2} s = {:.0} frames/s, {:.1} MB/s",
+        outcome.frames_sent,
+        outcome.bytes,
+        outcome.frames_sent as f64 / secs,
+        outcome.bytes as f64 / secs / 1e6
+    );
+    println!(
+        "decoder: intact frames decoded {}/{}, corrupt frames accepted {}, rejected blocks {} ({stats:?})",
+        outcome.valid_decoded_intact,
+        outcome.valid_sent,
+        outcome.corrupt_accepted,
+        stats.rejected()
+    );
+    if outcome.corrupt_accepted > 0 || outcome.valid_decoded_intact != outcome.valid_sent {
+        bail!("the decoder lost intact frames or accepted corrupt ones");
+    }
+    Ok(())
+}
