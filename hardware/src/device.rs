@@ -490,3 +490,18 @@ impl DeviceCore {
         self.clamps = ClampReport::default();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model_file::parse_model;
+
+    #[test]
+    fn the_shipped_true_model_is_the_built_in_one() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/models/sim-rig-true.toml");
+        let text = std::fs::read_to_string(path).expect("assets/models/sim-rig-true.toml");
+        assert_eq!(parse_model(&text, std::path::Path::new(path)).unwrap(), default_true_model());
+        // It must hide something from the nominal model, or the workbench has nothing to find.
+        assert_ne!(default_true_model(), ActuatorModel::nominal());
+    }
+}

@@ -440,11 +440,14 @@ impl<T: Transport> RigClient<T> {
         }
     }
 
-    fn pump(&mut self, timeout: Duration) -> Result<(), RigError> {
-        for msg in self.transport.receive(timeout)? {
+    /// Dispatches what arrives within `timeout`; returns how many messages came.
+    fn pump(&mut self, timeout: Duration) -> Result<usize, RigError> {
+        let messages = self.transport.receive(timeout)?;
+        let n = messages.len();
+        for msg in messages {
             self.dispatch(msg);
         }
-        Ok(())
+        Ok(n)
     }
 
     fn wait_for(&mut self, mut done: impl FnMut(&Self) -> bool, what: &str) -> Result<(), RigError> {
@@ -497,7 +500,7 @@ impl<T: Transport> Rig for RigClient<T> {
 
     fn heartbeat(&mut self) -> Result<(), RigError> {
         self.send(HostMessage::Heartbeat)?;
-        self.pump(Duration::ZERO)
+        self.pump(Duration::ZERO).map(|_| ())
     }
 
     fn set_mode(&mut self, mode: Mode) -> Result<(), RigError> {
@@ -594,21 +597,27 @@ impl<T: Transport> Rig for RigClient<T> {
         let mut positions: Vec<JointVector> = Vec::with_capacity(commands.len());
         let mut last_send = Instant::now();
         let mut last_sample = Instant::now();
+        let mut heard_since_send = false;
         while positions.len() < commands.len() {
             if cancel.load(Ordering::Relaxed) {
                 let _ = self.set_mode(Mode::Idle);
                 return Err(RigError::Interrupted);
             }
+            let mut sent_now = false;
             while next_to_send < commands.len() && next_to_send < positions.len() + lead {
                 self.send(HostMessage::RecordCommand { index: next_to_send as u32, u: sent[next_to_send] })?;
                 next_to_send += 1;
-                last_send = Instant::now();
+                sent_now = true;
             }
-            if last_send.elapsed() > Duration::from_millis(40) {
+            // Once every command is out, keep the watchdog fed: on the link's clock (each
+            // message that arrives) and on the wall clock, whichever comes first.
+            if sent_now {
+                last_send = Instant::now();
+            } else if heard_since_send || last_send.elapsed() > Duration::from_millis(40) {
                 self.send(HostMessage::Heartbeat)?;
                 last_send = Instant::now();
             }
-            self.pump(Duration::from_millis(5))?;
+            heard_since_send = self.pump(Duration::from_millis(5))? > 0;
             let faults: Vec<FaultCode> = self
                 .events
                 .iter()
@@ -639,5 +648,67 @@ impl<T: Transport> Rig for RigClient<T> {
             positions,
             extra: Vec::new(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actuator::simulate;
+    use crate::board::HOME;
+    use crate::device::default_true_model;
+
+    fn noiseless() -> DeviceConfig {
+        DeviceConfig { noise: None, ..DeviceConfig::default() }
+    }
+
+    #[test]
+    fn the_in_process_rig_records_exactly_what_the_twin_predicts() {
+        let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
+        let commands: Vec<JointVector> = (0..400).map(|i| [0.2 * (i as f64 * 0.05).sin(), 0.1, -0.01, 0.8]).collect();
+        let m = rig.record(&commands, 0.005, &AtomicBool::new(false), &mut |_| {}).unwrap();
+        let expected = simulate(&default_true_model(), HOME, &m.commands, 0.005, None);
+        for (a, b) in m.positions.iter().zip(&expected) {
+            for j in 0..N_JOINTS {
+                assert!((a[j] - b[j]).abs() < 1e-6, "{a:?} vs {b:?}");
+            }
+        }
+        assert_eq!(rig.wait(Duration::from_millis(20)).unwrap().mode, Mode::Idle, "the device goes idle after the last sample");
+    }
+
+    #[test]
+    fn a_record_that_starves_the_device_is_a_fault() {
+        let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
+        rig.request(HostMessage::RecordStart { period_ms: 10, samples: 5 }, "record").unwrap();
+        rig.send(HostMessage::RecordCommand { index: 0, u: [0.1; 4] }).unwrap();
+        let state = rig.wait(Duration::from_millis(30)).unwrap();
+        assert!(state.faults().contains(&FaultCode::RecordUnderrun), "{state:?}");
+        assert_eq!(state.mode, Mode::Idle);
+    }
+
+    #[test]
+    fn interrupting_a_record_leaves_the_rig_idle() {
+        let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
+        let cancel = AtomicBool::new(false);
+        let commands = vec![[0.1, 0.0, 0.0, 0.0]; 200];
+        let err = rig
+            .record(&commands, 0.01, &cancel, &mut |n| {
+                if n == 20 {
+                    cancel.store(true, Ordering::SeqCst);
+                }
+            })
+            .unwrap_err();
+        assert_eq!(err, RigError::Interrupted);
+        assert_eq!(rig.wait(Duration::from_millis(20)).unwrap().mode, Mode::Idle);
+    }
+
+    #[test]
+    fn uploads_are_checked_before_anything_is_sent() {
+        let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
+        let outside = Trajectory::new(0.02, vec![[0.5, 0.5, 0.28, 0.0]]);
+        assert!(matches!(rig.upload_trajectory(&outside), Err(RigError::InvalidArgument(_))));
+        let odd_period = Trajectory::new(0.0125, vec![HOME; 3]);
+        assert!(matches!(rig.upload_trajectory(&odd_period), Err(RigError::InvalidArgument(_))));
+        assert!(matches!(rig.replay(ReplayAction::Start, 0), Err(RigError::Rejected { status: AckStatus::NoTrajectory, .. })));
     }
 }
