@@ -1,7 +1,7 @@
 //! Text over the scene: target labels and the rig's status.
 
 use bevy::prelude::*;
-use hardware::board::{TaskSet, TargetId};
+use hardware::board::{TargetId, TaskSet};
 
 use crate::rig_link::RigPose;
 use crate::scene::TargetMarker;
@@ -13,7 +13,8 @@ struct TargetLabel(TargetId);
 struct StatusLine;
 
 pub(super) fn plugin(app: &mut App) {
-    app.add_systems(Startup, spawn_hud).add_systems(Update, (place_target_labels, show_status));
+    app.add_systems(Startup, spawn_hud)
+        .add_systems(Update, (place_target_labels, show_status));
 }
 
 fn spawn_hud(mut commands: Commands) {
@@ -23,7 +24,10 @@ fn spawn_hud(mut commands: Commands) {
             Text::new(target.to_string()),
             TextFont::from_font_size(15.0),
             TextColor(Color::WHITE),
-            Node { position_type: PositionType::Absolute, ..default() },
+            Node {
+                position_type: PositionType::Absolute,
+                ..default()
+            },
         ));
     }
     commands.spawn((
@@ -38,7 +42,12 @@ fn spawn_hud(mut commands: Commands) {
         Text::new(""),
         TextFont::from_font_size(18.0),
         TextColor(Color::srgb(0.6, 0.95, 0.6)),
-        Node { position_type: PositionType::Absolute, left: Val::Px(16.0), top: Val::Px(12.0), ..default() },
+        Node {
+            position_type: PositionType::Absolute,
+            left: Val::Px(16.0),
+            top: Val::Px(12.0),
+            ..default()
+        },
     ));
 }
 
@@ -47,9 +56,13 @@ fn place_target_labels(
     mut labels: Query<(&TargetLabel, &mut Node)>,
     markers: Query<(&TargetMarker, &GlobalTransform)>,
 ) {
-    let Ok((camera, camera_transform)) = camera.single() else { return };
+    let Ok((camera, camera_transform)) = camera.single() else {
+        return;
+    };
     for (label, mut node) in &mut labels {
-        let Some((_, marker)) = markers.iter().find(|(m, _)| m.0 == label.0) else { continue };
+        let Some((_, marker)) = markers.iter().find(|(m, _)| m.0 == label.0) else {
+            continue;
+        };
         // Just outside the disc, radially, so the label never hides the target.
         let centre = marker.translation();
         let p = centre + Vec3::new(centre.x, 0.0, centre.z).normalize_or_zero() * 0.024;

@@ -10,7 +10,11 @@ use bevy::prelude::*;
 use clap::Parser;
 
 #[derive(Parser, Debug, Clone, Resource)]
-#[command(name = "station", version, about = "Laparoscopy training station (simulated rig by default)")]
+#[command(
+    name = "station",
+    version,
+    about = "Laparoscopy training station (simulated rig by default)"
+)]
 pub struct StationArgs {
     /// Serial port of a real rig (or of `rig sim-device`); the in-process simulated rig when absent.
     #[arg(long)]

@@ -75,7 +75,10 @@ impl RigLink {
                 let _ = rig.set_mode(Mode::Idle);
             })
             .expect("spawning the rig control thread");
-        RigLink { shared, description }
+        RigLink {
+            shared,
+            description,
+        }
     }
 
     pub fn command(&self, u: JointVector) {
@@ -105,19 +108,24 @@ pub struct RigPose {
 
 impl Default for RigPose {
     fn default() -> Self {
-        RigPose { q: HOME, status: "not connected".into() }
+        RigPose {
+            q: HOME,
+            status: "not connected".into(),
+        }
     }
 }
 
 pub(super) fn plugin(app: &mut App) {
-    app.init_resource::<RigPose>().add_systems(Startup, connect).add_systems(Update, (send_hand_command, read_state).chain());
+    app.init_resource::<RigPose>()
+        .add_systems(Startup, connect)
+        .add_systems(Update, (send_hand_command, read_state).chain());
 }
 
 fn connect(mut commands: Commands, args: Res<StationArgs>, mut pose: ResMut<RigPose>) {
     let opened: Result<(Box<dyn Rig>, String), String> = match &args.port {
-        Some(port) => {
-            SerialRig::open(port).map(|r| (Box::new(r) as Box<dyn Rig>, format!("rig on {port}"))).map_err(|e| e.to_string())
-        }
+        Some(port) => SerialRig::open(port)
+            .map(|r| (Box::new(r) as Box<dyn Rig>, format!("rig on {port}")))
+            .map_err(|e| e.to_string()),
         None => RigClient::simulated(DeviceConfig::default(), SimClock::RealTime)
             .map(|r| (Box::new(r) as Box<dyn Rig>, "simulated rig".to_string()))
             .map_err(|e| e.to_string()),
@@ -133,7 +141,8 @@ fn connect(mut commands: Commands, args: Res<StationArgs>, mut pose: ResMut<RigP
 
 /// Arrow keys tilt the tool, W/S insert and withdraw, Q/E roll: the hand on the simulated rig.
 fn keyboard_command(keys: &ButtonInput<KeyCode>) -> JointVector {
-    let axis = |pos: KeyCode, neg: KeyCode| (keys.pressed(pos) as i32 - keys.pressed(neg) as i32) as f64;
+    let axis =
+        |pos: KeyCode, neg: KeyCode| (keys.pressed(pos) as i32 - keys.pressed(neg) as i32) as f64;
     [
         0.25 * axis(KeyCode::ArrowUp, KeyCode::ArrowDown),
         0.25 * axis(KeyCode::ArrowLeft, KeyCode::ArrowRight),

@@ -4,7 +4,7 @@
 //! place that converts.
 
 use bevy::prelude::*;
-use hardware::board::{TARGET_PLANE_Z, TaskSet, TargetId};
+use hardware::board::{TARGET_PLANE_Z, TargetId, TaskSet};
 use hardware::kinematics::{forward, shaft_direction};
 use nalgebra::Vector3;
 
@@ -30,18 +30,31 @@ pub const SHAFT_LENGTH: f32 = 0.45;
 
 pub(super) fn plugin(app: &mut App) {
     app.insert_resource(ClearColor(Color::srgb(0.09, 0.10, 0.12)))
-        .insert_resource(GlobalAmbientLight { color: Color::WHITE, brightness: 300.0, ..default() })
+        .insert_resource(GlobalAmbientLight {
+            color: Color::WHITE,
+            brightness: 300.0,
+            ..default()
+        })
         .add_systems(Startup, spawn_scene)
         .add_systems(Update, follow_rig_pose);
 }
 
-fn spawn_scene(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
+fn spawn_scene(
+    mut commands: Commands,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut materials: ResMut<Assets<StandardMaterial>>,
+) {
     commands.spawn((
         Camera3d::default(),
-        Transform::from_translation(to_bevy(&Vector3::new(0.0, -0.50, 0.16))).looking_at(to_bevy(&Vector3::new(0.0, 0.0, -0.20)), Vec3::Y),
+        Transform::from_translation(to_bevy(&Vector3::new(0.0, -0.50, 0.16)))
+            .looking_at(to_bevy(&Vector3::new(0.0, 0.0, -0.20)), Vec3::Y),
     ));
     commands.spawn((
-        DirectionalLight { illuminance: 9000.0, shadow_maps_enabled: true, ..default() },
+        DirectionalLight {
+            illuminance: 9000.0,
+            shadow_maps_enabled: true,
+            ..default()
+        },
         Transform::from_xyz(0.3, 1.0, 0.5).looking_at(Vec3::ZERO, Vec3::Y),
     ));
 
@@ -49,15 +62,29 @@ fn spawn_scene(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut mat
     let board_top = TARGET_PLANE_Z as f32 - 0.001;
     commands.spawn((
         Mesh3d(meshes.add(Cuboid::new(0.42, 0.01, 0.42))),
-        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.80, 0.78, 0.72), perceptual_roughness: 0.9, ..default() })),
+        MeshMaterial3d(materials.add(StandardMaterial {
+            base_color: Color::srgb(0.80, 0.78, 0.72),
+            perceptual_roughness: 0.9,
+            ..default()
+        })),
         Transform::from_xyz(0.0, board_top - 0.005, 0.0),
     ));
 
-    let learn = materials.add(StandardMaterial { base_color: Color::srgb(0.15, 0.45, 0.85), ..default() });
-    let play = materials.add(StandardMaterial { base_color: Color::srgb(0.90, 0.50, 0.10), ..default() });
+    let learn = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.15, 0.45, 0.85),
+        ..default()
+    });
+    let play = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.90, 0.50, 0.10),
+        ..default()
+    });
     let disc = meshes.add(Cylinder::new(0.012, 0.002));
     for target in TargetId::all() {
-        let material = if target.set() == TaskSet::Learn { learn.clone() } else { play.clone() };
+        let material = if target.set() == TaskSet::Learn {
+            learn.clone()
+        } else {
+            play.clone()
+        };
         commands.spawn((
             TargetMarker(target),
             Mesh3d(disc.clone()),
@@ -69,7 +96,11 @@ fn spawn_scene(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut mat
     // The trocar at the fulcrum (the origin), a ring the shaft passes through.
     commands.spawn((
         Mesh3d(meshes.add(Torus::new(0.008, 0.014))),
-        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.55, 0.55, 0.58), metallic: 0.6, ..default() })),
+        MeshMaterial3d(materials.add(StandardMaterial {
+            base_color: Color::srgb(0.55, 0.55, 0.58),
+            metallic: 0.6,
+            ..default()
+        })),
         Transform::IDENTITY,
     ));
 
@@ -77,13 +108,22 @@ fn spawn_scene(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut mat
     commands.spawn((
         ToolShaft,
         Mesh3d(meshes.add(Cylinder::new(0.0025, SHAFT_LENGTH))),
-        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.25, 0.25, 0.27), metallic: 0.8, perceptual_roughness: 0.35, ..default() })),
+        MeshMaterial3d(materials.add(StandardMaterial {
+            base_color: Color::srgb(0.25, 0.25, 0.27),
+            metallic: 0.8,
+            perceptual_roughness: 0.35,
+            ..default()
+        })),
         Transform::IDENTITY,
     ));
     commands.spawn((
         ToolTip,
         Mesh3d(meshes.add(Sphere::new(0.004))),
-        MeshMaterial3d(materials.add(StandardMaterial { base_color: Color::srgb(0.95, 0.15, 0.15), emissive: LinearRgba::rgb(0.6, 0.05, 0.05), ..default() })),
+        MeshMaterial3d(materials.add(StandardMaterial {
+            base_color: Color::srgb(0.95, 0.15, 0.15),
+            emissive: LinearRgba::rgb(0.6, 0.05, 0.05),
+            ..default()
+        })),
         Transform::IDENTITY,
     ));
 }

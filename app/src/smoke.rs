@@ -10,10 +10,16 @@ use crate::StationArgs;
 struct FramesRendered(u32);
 
 pub(super) fn plugin(app: &mut App) {
-    app.init_resource::<FramesRendered>().add_systems(Last, count_frames);
+    app.init_resource::<FramesRendered>()
+        .add_systems(Last, count_frames);
 }
 
-fn count_frames(mut commands: Commands, args: Res<StationArgs>, mut frames: ResMut<FramesRendered>, mut exit: MessageWriter<AppExit>) {
+fn count_frames(
+    mut commands: Commands,
+    args: Res<StationArgs>,
+    mut frames: ResMut<FramesRendered>,
+    mut exit: MessageWriter<AppExit>,
+) {
     let Some(limit) = args.frames else { return };
     frames.0 += 1;
     if frames.0 != limit {
@@ -24,9 +30,11 @@ fn count_frames(mut commands: Commands, args: Res<StationArgs>, mut frames: ResM
             commands
                 .spawn(Screenshot::primary_window())
                 .observe(save_to_disk(path.clone()))
-                .observe(|_: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| {
-                    exit.write(AppExit::Success);
-                });
+                .observe(
+                    |_: On<ScreenshotCaptured>, mut exit: MessageWriter<AppExit>| {
+                        exit.write(AppExit::Success);
+                    },
+                );
         }
         None => {
             exit.write(AppExit::Success);

@@ -6,7 +6,9 @@ use std::process::Command;
 #[test]
 fn the_station_renders_the_board_in_a_real_window() {
     if Command::new("xvfb-run").arg("--help").output().is_err() {
-        eprintln!("skipped: xvfb-run is not installed, so no display server can be started (packaging/setup.sh installs it)");
+        eprintln!(
+            "skipped: xvfb-run is not installed, so no display server can be started (packaging/setup.sh installs it)"
+        );
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -23,6 +25,10 @@ fn the_station_renders_the_board_in_a_real_window() {
     let png = std::fs::read(&shot).unwrap_or_else(|e| panic!("no screenshot ({e}): {log}"));
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     // A blank or uniform frame compresses to a few kB; the board, targets and labels do not.
-    assert!(png.len() > 50_000, "screenshot suspiciously small ({} bytes)", png.len());
+    assert!(
+        png.len() > 50_000,
+        "screenshot suspiciously small ({} bytes)",
+        png.len()
+    );
     assert!(!log.contains("panicked"), "{log}");
 }

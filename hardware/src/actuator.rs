@@ -86,7 +86,13 @@ impl EffectKind {
 
     /// Builds the effect from parameters in [`EffectKind::parameter_names`] order.
     pub fn with_parameters(self, p: &[f64]) -> Effect {
-        assert_eq!(p.len(), self.parameter_names().len(), "{} takes {:?}", self.name(), self.parameter_names());
+        assert_eq!(
+            p.len(),
+            self.parameter_names().len(),
+            "{} takes {:?}",
+            self.name(),
+            self.parameter_names()
+        );
         match self {
             EffectKind::Delay => Effect::Delay { d: p[0] },
             EffectKind::Coulomb => Effect::Coulomb { c: p[0] },
@@ -154,7 +160,9 @@ impl Effect {
     pub fn validate(&self, joint: Joint) -> Result<(), String> {
         let kind = self.kind();
         if !kind.applies_to(joint) {
-            return Err(format!("{kind} does not apply to {joint} (gravity acts on pitch and yaw only)"));
+            return Err(format!(
+                "{kind} does not apply to {joint} (gravity acts on pitch and yaw only)"
+            ));
         }
         for (name, v) in kind.parameter_names().iter().zip(self.parameters()) {
             if !v.is_finite() || v < 0.0 {
@@ -166,7 +174,9 @@ impl Effect {
                 Err(format!("d must be a multiple of 1 ms, got {d} s"))
             }
             Effect::Stribeck { vs, .. } if vs <= 0.0 => Err("vs must be > 0".to_string()),
-            Effect::AccelLimit { a } if a <= 0.0 => Err("a must be > 0 (an absent limit is no limit)".into()),
+            Effect::AccelLimit { a } if a <= 0.0 => {
+                Err("a must be > 0 (an absent limit is no limit)".into())
+            }
             _ => Ok(()),
         }
     }
@@ -187,7 +197,11 @@ pub struct JointModel {
 
 impl JointModel {
     pub fn new(k: f64, tau: f64) -> Self {
-        JointModel { k, tau, effects: Vec::new() }
+        JointModel {
+            k,
+            tau,
+            effects: Vec::new(),
+        }
     }
 
     /// The nominal model of §3: k = 1, tau per joint, no effects.
@@ -231,10 +245,14 @@ impl JointModel {
             return Err(format!("k must be a finite number > 0, got {}", self.k));
         }
         if !(self.tau.is_finite() && self.tau >= STEP) {
-            return Err(format!("tau must be ≥ 0.001 s (the integration step), got {}", self.tau));
+            return Err(format!(
+                "tau must be ≥ 0.001 s (the integration step), got {}",
+                self.tau
+            ));
         }
         for e in &self.effects {
-            e.validate(joint).map_err(|m| format!("effect {}: {m}", e.kind()))?;
+            e.validate(joint)
+                .map_err(|m| format!("effect {}: {m}", e.kind()))?;
         }
         Ok(())
     }
@@ -254,7 +272,9 @@ impl Default for ActuatorModel {
 
 impl ActuatorModel {
     pub fn nominal() -> Self {
-        ActuatorModel { joints: Joint::ALL.map(JointModel::nominal) }
+        ActuatorModel {
+            joints: Joint::ALL.map(JointModel::nominal),
+        }
     }
 
     pub fn joint(&self, joint: Joint) -> &JointModel {
@@ -267,7 +287,9 @@ impl ActuatorModel {
 
     pub fn validate(&self) -> Result<(), String> {
         for j in Joint::ALL {
-            self.joint(j).validate(j).map_err(|m| format!("joints.{j}: {m}"))?;
+            self.joint(j)
+                .validate(j)
+                .map_err(|m| format!("joints.{j}: {m}"))?;
         }
         Ok(())
     }
@@ -337,7 +359,14 @@ impl JointServo {
     /// At rest at position `q0` (`w = 0`, `th = q = q0`, no command in flight).
     pub fn new(model: &JointModel, q0: f64) -> Self {
         let params = ServoParams::from_model(model);
-        JointServo { params, w: 0.0, th: q0, q: q0, delay_line: vec![0.0; params.delay_steps], delay_head: 0 }
+        JointServo {
+            params,
+            w: 0.0,
+            th: q0,
+            q: q0,
+            delay_line: vec![0.0; params.delay_steps],
+            delay_head: 0,
+        }
     }
 
     /// Stops the motor where it is and forgets commands in flight (a brake).
@@ -400,7 +429,11 @@ impl JointServo {
     #[inline]
     pub fn measure(&self) -> f64 {
         let r = self.params.resolution;
-        if r > 0.0 { r * (self.q / r).round() } else { self.q }
+        if r > 0.0 {
+            r * (self.q / r).round()
+        } else {
+            self.q
+        }
     }
 }
 
@@ -472,7 +505,9 @@ pub mod fastmath {
         let k = k as i64;
         let (n, j) = (k >> 5, (k & 31) as usize);
         let r2 = r * r;
-        let p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * ((1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0)));
+        let p = (1.0 + r)
+            + r2 * ((0.5 + r * (1.0 / 6.0))
+                + r2 * ((1.0 / 24.0 + r * (1.0 / 120.0)) + r2 * (1.0 / 720.0)));
         p * f64::from_bits(EXP2_TABLE[j]) * f64::from_bits(((n + 1023) as u64) << 52)
     }
 
@@ -518,7 +553,11 @@ pub mod fastmath {
     #[cfg(test)]
     mod tests {
         fn ulps(a: f64, b: f64) -> f64 {
-            if a == b { 0.0 } else { ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON }
+            if a == b {
+                0.0
+            } else {
+                ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON
+            }
         }
 
         #[test]
@@ -567,7 +606,10 @@ pub struct Twin {
 impl Twin {
     pub fn new(model: &ActuatorModel, q0: JointVector) -> Self {
         let servos = std::array::from_fn(|i| JointServo::new(&model.joints[i], q0[i]));
-        Twin { servos, noise: None }
+        Twin {
+            servos,
+            noise: None,
+        }
     }
 
     pub fn with_noise(mut self, noise: &MeasurementNoise) -> Self {
@@ -619,7 +661,9 @@ impl Twin {
 /// Period of a command sequence in whole integration steps.
 pub fn period_steps(period: f64) -> Result<usize, String> {
     if !(period.is_finite() && period > 0.0) || !is_whole_ms(period) || period < STEP * 0.5 {
-        return Err(format!("the sample period must be a positive multiple of 1 ms, got {period} s"));
+        return Err(format!(
+            "the sample period must be a positive multiple of 1 ms, got {period} s"
+        ));
     }
     Ok((period / STEP).round() as usize)
 }
@@ -701,7 +745,10 @@ mod tests {
         let creep = u / (1.0 + c_tau / FRICTION_EPS);
         let w = steady_velocity(&m, u);
         assert!(w.abs() < FRICTION_EPS && w.abs() < 0.12 * u, "w = {w}");
-        assert!((w - creep).abs() < 0.03 * creep, "w = {w}, linearised {creep}");
+        assert!(
+            (w - creep).abs() < 0.03 * creep,
+            "w = {w}, linearised {creep}"
+        );
         // Exactly, the steady state balances the loop against friction: k·u - w = c·tau·tanh(w/eps).
         assert!((u - w - c_tau * (w / FRICTION_EPS).tanh()).abs() < 1e-9);
         // Negative commands mirror.
@@ -715,7 +762,8 @@ mod tests {
         assert!((steady_velocity(&m, 0.5) - 0.5).abs() < 1e-12);
         // At w = vs the extra friction is s·e^-1·tanh(5): steady state k·u - w = tau·that.
         let w = steady_velocity(&m, 0.2);
-        let residual = 0.2 - w - 0.040 * 1.0 * (-(w / 0.05f64).powi(2)).exp() * (w / FRICTION_EPS).tanh();
+        let residual =
+            0.2 - w - 0.040 * 1.0 * (-(w / 0.05f64).powi(2)).exp() * (w / FRICTION_EPS).tanh();
         assert!(residual.abs() < 1e-9 && w < 0.2);
     }
 
@@ -768,7 +816,12 @@ mod tests {
         loop {
             s.step_1ms(-0.2);
             if th_peak - s.th < b - 1e-9 {
-                assert_eq!(s.q, q_hold, "moved after {} of motor travel", th_peak - s.th);
+                assert_eq!(
+                    s.q,
+                    q_hold,
+                    "moved after {} of motor travel",
+                    th_peak - s.th
+                );
             } else {
                 break;
             }
@@ -807,7 +860,13 @@ mod tests {
     #[test]
     fn a_sample_is_taken_before_its_command_acts() {
         let m = ActuatorModel::nominal();
-        let out = simulate(&m, [0.0, 0.0, 0.28, 0.0], &[[0.5, 0.0, 0.0, 0.0]; 3], 0.05, None);
+        let out = simulate(
+            &m,
+            [0.0, 0.0, 0.28, 0.0],
+            &[[0.5, 0.0, 0.0, 0.0]; 3],
+            0.05,
+            None,
+        );
         assert_eq!(out[0], [0.0, 0.0, 0.28, 0.0]);
         assert!(out[1][0] > 0.0 && out[2][0] > out[1][0]);
     }
@@ -815,9 +874,15 @@ mod tests {
     #[test]
     fn simulation_is_deterministic_with_noise() {
         let mut m = ActuatorModel::nominal();
-        m.joint_mut(Joint::Yaw).set_effect(Effect::Coulomb { c: 0.3 });
-        let noise = MeasurementNoise { std: [1e-4; 4], seed: 11 };
-        let cmds: Vec<JointVector> = (0..100).map(|i| [0.1 * (i as f64 * 0.3).sin(); 4]).collect();
+        m.joint_mut(Joint::Yaw)
+            .set_effect(Effect::Coulomb { c: 0.3 });
+        let noise = MeasurementNoise {
+            std: [1e-4; 4],
+            seed: 11,
+        };
+        let cmds: Vec<JointVector> = (0..100)
+            .map(|i| [0.1 * (i as f64 * 0.3).sin(); 4])
+            .collect();
         let a = simulate(&m, [0.0, 0.0, 0.28, 0.0], &cmds, 0.01, Some(&noise));
         let b = simulate(&m, [0.0, 0.0, 0.28, 0.0], &cmds, 0.01, Some(&noise));
         assert_eq!(a, b);
@@ -827,9 +892,17 @@ mod tests {
     fn validation_names_the_parameter() {
         let mut m = JointModel::nominal(Joint::Insertion);
         m.set_effect(Effect::Gravity { g: 1.0 });
-        assert!(m.validate(Joint::Insertion).unwrap_err().contains("gravity"));
+        assert!(
+            m.validate(Joint::Insertion)
+                .unwrap_err()
+                .contains("gravity")
+        );
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Delay { d: 0.0105 });
-        assert!(m.validate(Joint::Yaw).unwrap_err().contains("multiple of 1 ms"));
+        assert!(
+            m.validate(Joint::Yaw)
+                .unwrap_err()
+                .contains("multiple of 1 ms")
+        );
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Coulomb { c: -1.0 });
         assert!(m.validate(Joint::Yaw).unwrap_err().contains("c must be"));
     }

@@ -50,7 +50,11 @@ impl TargetId {
     }
 
     pub fn set(self) -> TaskSet {
-        if self.index() < 8 { TaskSet::Learn } else { TaskSet::Play }
+        if self.index() < 8 {
+            TaskSet::Learn
+        } else {
+            TaskSet::Play
+        }
     }
 }
 
@@ -105,9 +109,14 @@ mod tests {
         let a = 22.5f64.to_radians();
         assert!((t8 - Vector3::new(0.15 * a.cos(), 0.15 * a.sin(), -0.29)).norm() < 1e-15);
         assert_eq!(TaskSet::Learn.targets().len(), 8);
-        assert_eq!(TaskSet::Play.targets().iter().map(|t| t.to_string()).collect::<Vec<_>>(), [
-            "T8", "T9", "T10", "T11"
-        ]);
+        assert_eq!(
+            TaskSet::Play
+                .targets()
+                .iter()
+                .map(|t| t.to_string())
+                .collect::<Vec<_>>(),
+            ["T8", "T9", "T10", "T11"]
+        );
         assert_eq!("T11".parse::<TargetId>().unwrap().index(), 11);
         assert!("T12".parse::<TargetId>().is_err());
     }

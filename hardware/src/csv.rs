@@ -33,25 +33,41 @@ impl Table {
 
 /// Parses CSV text; `path` only labels errors. `required` columns must all be present.
 pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, FileError> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (header_idx, header) = lines.next().ok_or_else(|| FileError::new(path, "empty file: no header line"))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (header_idx, header) = lines
+        .next()
+        .ok_or_else(|| FileError::new(path, "empty file: no header line"))?;
     let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
     for (i, c) in columns.iter().enumerate() {
         if c.is_empty() {
-            return Err(FileError::new(path, format!("empty column name (column {})", i + 1)).at_line(header_idx + 1));
+            return Err(
+                FileError::new(path, format!("empty column name (column {})", i + 1))
+                    .at_line(header_idx + 1),
+            );
         }
         if columns[..i].contains(c) {
-            return Err(FileError::new(path, "column appears twice").at_line(header_idx + 1).field(c.clone()));
+            return Err(FileError::new(path, "column appears twice")
+                .at_line(header_idx + 1)
+                .field(c.clone()));
         }
     }
     for r in std::iter::once("t").chain(required.iter().copied()) {
         if !columns.iter().any(|c| c == r) {
-            return Err(FileError::new(path, format!("missing column (the header has: {})", columns.join(",")))
-                .at_line(header_idx + 1)
-                .field(r));
+            return Err(FileError::new(
+                path,
+                format!("missing column (the header has: {})", columns.join(",")),
+            )
+            .at_line(header_idx + 1)
+            .field(r));
         }
     }
-    let t_col = columns.iter().position(|c| c == "t").expect("checked above");
+    let t_col = columns
+        .iter()
+        .position(|c| c == "t")
+        .expect("checked above");
 
     let mut rows: Vec<Vec<f64>> = Vec::new();
     let mut period = None;
@@ -59,18 +75,26 @@ pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, 
         let line_no = idx + 1;
         let cells: Vec<&str> = line.split(',').collect();
         if cells.len() != columns.len() {
-            return Err(FileError::new(path, format!("{} cells, the header has {}", cells.len(), columns.len()))
-                .at_line(line_no));
+            return Err(FileError::new(
+                path,
+                format!("{} cells, the header has {}", cells.len(), columns.len()),
+            )
+            .at_line(line_no));
         }
         let mut row = Vec::with_capacity(cells.len());
         for (cell, name) in cells.iter().zip(&columns) {
             let v: f64 = cell.trim().parse().map_err(|_| {
-                FileError::new(path, format!("not a number: `{}`", cell.trim())).at_line(line_no).field(name.clone())
+                FileError::new(path, format!("not a number: `{}`", cell.trim()))
+                    .at_line(line_no)
+                    .field(name.clone())
             })?;
             if !v.is_finite() {
-                return Err(FileError::new(path, format!("not a finite number: `{}`", cell.trim()))
-                    .at_line(line_no)
-                    .field(name.clone()));
+                return Err(FileError::new(
+                    path,
+                    format!("not a finite number: `{}`", cell.trim()),
+                )
+                .at_line(line_no)
+                .field(name.clone()));
             }
             row.push(v);
         }
@@ -78,22 +102,31 @@ pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, 
         let i = rows.len();
         let time_error = |msg: String| FileError::new(path, msg).at_line(line_no).field("t");
         match (i, period) {
-            (0, _) if t.abs() > TIME_TOLERANCE => return Err(time_error(format!("time must start at 0, got {t}"))),
+            (0, _) if t.abs() > TIME_TOLERANCE => {
+                return Err(time_error(format!("time must start at 0, got {t}")));
+            }
             (1, _) => {
                 let p = t - rows[0][t_col];
                 if p <= 0.0 {
-                    return Err(time_error(format!("time does not increase ({} then {t})", rows[0][t_col])));
+                    return Err(time_error(format!(
+                        "time does not increase ({} then {t})",
+                        rows[0][t_col]
+                    )));
                 }
                 let ms = p / STEP;
                 if (ms - ms.round()).abs() * STEP > TIME_TOLERANCE || ms.round() < 1.0 {
-                    return Err(time_error(format!("the sample period {p} s is not a multiple of 1 ms")));
+                    return Err(time_error(format!(
+                        "the sample period {p} s is not a multiple of 1 ms"
+                    )));
                 }
                 period = Some(ms.round() * STEP);
             }
             (_, Some(p)) => {
                 let prev = rows[i - 1][t_col];
                 if t <= prev {
-                    return Err(time_error(format!("time does not increase ({prev} then {t})")));
+                    return Err(time_error(format!(
+                        "time does not increase ({prev} then {t})"
+                    )));
                 }
                 if (t - i as f64 * p).abs() > TIME_TOLERANCE {
                     return Err(time_error(format!(
@@ -106,12 +139,17 @@ pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, 
         }
         rows.push(row);
     }
-    let period = period.ok_or_else(|| FileError::new(path, "need at least two samples to know the period"))?;
-    Ok(Table { columns, rows, period })
+    let period = period
+        .ok_or_else(|| FileError::new(path, "need at least two samples to know the period"))?;
+    Ok(Table {
+        columns,
+        rows,
+        period,
+    })
 }
 
 pub fn read_table(path: &Path, required: &[&str]) -> Result<Table, FileError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+    let text = crate::error::read_text(path)?;
     parse_table(&text, path, required)
 }
 
@@ -148,10 +186,30 @@ mod tests {
         let cases = [
             ("t,b\n0,1\n0.01,2\n", Some(1), Some("a"), "missing column"),
             ("t,a\n0,1\n0.01,x\n", Some(3), Some("a"), "not a number"),
-            ("t,a\n0,1\n0.01,NaN\n", Some(3), Some("a"), "not a finite number"),
-            ("t,a\n0,1\n0.01,2\n0.025,3\n", Some(4), Some("t"), "non-uniform"),
-            ("t,a\n0,1\n0.01,2\n0.005,3\n", Some(4), Some("t"), "does not increase"),
-            ("t,a\n0,1\n0.0105,2\n", Some(3), Some("t"), "multiple of 1 ms"),
+            (
+                "t,a\n0,1\n0.01,NaN\n",
+                Some(3),
+                Some("a"),
+                "not a finite number",
+            ),
+            (
+                "t,a\n0,1\n0.01,2\n0.025,3\n",
+                Some(4),
+                Some("t"),
+                "non-uniform",
+            ),
+            (
+                "t,a\n0,1\n0.01,2\n0.005,3\n",
+                Some(4),
+                Some("t"),
+                "does not increase",
+            ),
+            (
+                "t,a\n0,1\n0.0105,2\n",
+                Some(3),
+                Some("t"),
+                "multiple of 1 ms",
+            ),
             ("t,a\n0.5,1\n0.51,2\n", Some(2), Some("t"), "start at 0"),
             ("t,a\n0,1\n0.01\n", Some(3), None, "1 cells"),
             ("t,a,a\n0,1,1\n", Some(1), Some("a"), "twice"),
@@ -168,7 +226,11 @@ mod tests {
 
     #[test]
     fn written_values_read_back_bit_for_bit() {
-        let rows = vec![vec![0.0, 0.1 + 0.2], vec![0.001, -1.0 / 3.0], vec![0.002, 1e-300]];
+        let rows = vec![
+            vec![0.0, 0.1 + 0.2],
+            vec![0.001, -1.0 / 3.0],
+            vec![0.002, 1e-300],
+        ];
         let text = table_to_csv(&["t".into(), "a".into()], rows.clone().into_iter());
         assert_eq!(parse(&text).unwrap().rows, rows);
     }

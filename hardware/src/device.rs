@@ -58,8 +58,10 @@ pub fn default_true_model() -> ActuatorModel {
     let pitch = m.joint_mut(Joint::Pitch);
     pitch.set_effect(Effect::Gravity { g: 0.8 });
     pitch.set_effect(Effect::Delay { d: 0.012 });
-    m.joint_mut(Joint::Yaw).set_effect(Effect::Coulomb { c: 0.35 });
-    m.joint_mut(Joint::Insertion).set_effect(Effect::Backlash { b: 0.0006 });
+    m.joint_mut(Joint::Yaw)
+        .set_effect(Effect::Coulomb { c: 0.35 });
+    m.joint_mut(Joint::Insertion)
+        .set_effect(Effect::Backlash { b: 0.0006 });
     let roll = m.joint_mut(Joint::Roll);
     roll.tau = 0.026;
     roll.set_effect(Effect::Quantization { r: 0.0015 });
@@ -68,7 +70,10 @@ pub fn default_true_model() -> ActuatorModel {
 
 /// Encoder noise of the simulated rig: 0.1 mrad on the angles, 20 µm on insertion.
 pub fn default_noise(seed: u64) -> MeasurementNoise {
-    MeasurementNoise { std: [1e-4, 1e-4, 2e-5, 1e-4], seed }
+    MeasurementNoise {
+        std: [1e-4, 1e-4, 2e-5, 1e-4],
+        seed,
+    }
 }
 
 struct RecordRun {
@@ -186,7 +191,10 @@ impl DeviceCore {
 
     fn enter_idle(&mut self) {
         if self.replay.take().is_some() {
-            self.outbox.push(DeviceMessage::ReplayEvent { event: ReplayEventKind::Stopped, index: self.replay_index() });
+            self.outbox.push(DeviceMessage::ReplayEvent {
+                event: ReplayEventKind::Stopped,
+                index: self.replay_index(),
+            });
         }
         self.mode = Mode::Idle;
         self.record = None;
@@ -203,7 +211,10 @@ impl DeviceCore {
             self.enter_idle();
         }
         if new {
-            self.outbox.push(DeviceMessage::Fault { code, time_ms: self.now_ms });
+            self.outbox.push(DeviceMessage::Fault {
+                code,
+                time_ms: self.now_ms,
+            });
         }
     }
 
@@ -262,24 +273,41 @@ impl DeviceCore {
                 if let Some(run) = &mut self.record {
                     if index == run.next_index && index < run.samples {
                         run.next_index += 1;
-                        run.queue.push_back((index, std::array::from_fn(|j| u[j] as f64)));
+                        run.queue
+                            .push_back((index, std::array::from_fn(|j| u[j] as f64)));
                         if index == 0 && run.started_at.is_none() {
                             run.started_at = Some(now);
                         }
                     }
                 }
             }
-            HostMessage::TrajectoryBegin { id, samples, period_ms, checksum } => {
+            HostMessage::TrajectoryBegin {
+                id,
+                samples,
+                period_ms,
+                checksum,
+            } => {
                 if samples == 0 || samples > MAX_TRAJECTORY_SAMPLES || period_ms == 0 {
                     self.ack(seq, AckStatus::BadArgument);
                 } else {
-                    self.upload = Some(Upload { id, period_ms, checksum, data: vec![None; samples as usize] });
+                    self.upload = Some(Upload {
+                        id,
+                        period_ms,
+                        checksum,
+                        data: vec![None; samples as usize],
+                    });
                     self.ack(seq, AckStatus::Ok);
                 }
             }
-            HostMessage::TrajectoryChunk { id, first, positions } => {
+            HostMessage::TrajectoryChunk {
+                id,
+                first,
+                positions,
+            } => {
                 let status = match &mut self.upload {
-                    Some(up) if up.id == id && (first as usize + positions.len()) <= up.data.len() => {
+                    Some(up)
+                        if up.id == id && (first as usize + positions.len()) <= up.data.len() =>
+                    {
                         for (k, p) in positions.into_iter().enumerate() {
                             up.data[first as usize + k] = Some(p);
                         }
@@ -291,28 +319,47 @@ impl DeviceCore {
             }
             HostMessage::TrajectoryCommit { id } => {
                 let status = match self.upload.take() {
-                    Some(up) if up.id == id => match up.data.iter().copied().collect::<Option<Vec<_>>>() {
-                        Some(samples) if trajectory_checksum(&samples) == up.checksum => {
-                            let positions = samples.iter().map(|s| std::array::from_fn(|j| s[j] as f64)).collect();
-                            self.stored = Some(Stored { trajectory: Trajectory::new(up.period_ms as f64 / 1000.0, positions) });
-                            AckStatus::Ok
+                    Some(up) if up.id == id => {
+                        match up.data.iter().copied().collect::<Option<Vec<_>>>() {
+                            Some(samples) if trajectory_checksum(&samples) == up.checksum => {
+                                let positions = samples
+                                    .iter()
+                                    .map(|s| std::array::from_fn(|j| s[j] as f64))
+                                    .collect();
+                                self.stored = Some(Stored {
+                                    trajectory: Trajectory::new(
+                                        up.period_ms as f64 / 1000.0,
+                                        positions,
+                                    ),
+                                });
+                                AckStatus::Ok
+                            }
+                            Some(_) => AckStatus::ChecksumMismatch,
+                            None => AckStatus::BadArgument,
                         }
-                        Some(_) => AckStatus::ChecksumMismatch,
-                        None => AckStatus::BadArgument,
-                    },
+                    }
                     _ => AckStatus::BadArgument,
                 };
                 self.ack(seq, status);
             }
-            HostMessage::Replay { action, free_joints } => {
+            HostMessage::Replay {
+                action,
+                free_joints,
+            } => {
                 let status = match action {
                     ReplayAction::Start if faulted => AckStatus::Faulted,
                     ReplayAction::Start if self.stored.is_none() => AckStatus::NoTrajectory,
                     ReplayAction::Start => {
                         self.enter_idle();
                         self.mode = Mode::Replay;
-                        self.replay = Some(ReplayRun { phase: ReplayPhase::Approach, free_joints });
-                        self.outbox.push(DeviceMessage::ReplayEvent { event: ReplayEventKind::Approaching, index: 0 });
+                        self.replay = Some(ReplayRun {
+                            phase: ReplayPhase::Approach,
+                            free_joints,
+                        });
+                        self.outbox.push(DeviceMessage::ReplayEvent {
+                            event: ReplayEventKind::Approaching,
+                            index: 0,
+                        });
                         AckStatus::Ok
                     }
                     _ if self.replay.is_none() => AckStatus::WrongMode,
@@ -320,20 +367,30 @@ impl DeviceCore {
                         let now = self.now_ms;
                         let run = self.replay.as_mut().expect("checked");
                         if let ReplayPhase::Play { started_at } = run.phase {
-                            run.phase = ReplayPhase::Paused { elapsed_ms: now - started_at };
+                            run.phase = ReplayPhase::Paused {
+                                elapsed_ms: now - started_at,
+                            };
                         }
                         let index = self.replay_index();
-                        self.outbox.push(DeviceMessage::ReplayEvent { event: ReplayEventKind::Paused, index });
+                        self.outbox.push(DeviceMessage::ReplayEvent {
+                            event: ReplayEventKind::Paused,
+                            index,
+                        });
                         AckStatus::Ok
                     }
                     ReplayAction::Resume => {
                         let now = self.now_ms;
                         let run = self.replay.as_mut().expect("checked");
                         if let ReplayPhase::Paused { elapsed_ms } = run.phase {
-                            run.phase = ReplayPhase::Play { started_at: now - elapsed_ms };
+                            run.phase = ReplayPhase::Play {
+                                started_at: now - elapsed_ms,
+                            };
                         }
                         let index = self.replay_index();
-                        self.outbox.push(DeviceMessage::ReplayEvent { event: ReplayEventKind::Playing, index });
+                        self.outbox.push(DeviceMessage::ReplayEvent {
+                            event: ReplayEventKind::Playing,
+                            index,
+                        });
                         AckStatus::Ok
                     }
                     ReplayAction::Stop => {
@@ -355,7 +412,9 @@ impl DeviceCore {
     }
 
     fn replay_index(&self) -> u32 {
-        let (Some(run), Some(stored)) = (&self.replay, &self.stored) else { return 0 };
+        let (Some(run), Some(stored)) = (&self.replay, &self.stored) else {
+            return 0;
+        };
         let elapsed = match run.phase {
             ReplayPhase::Approach => 0,
             ReplayPhase::Play { started_at } => self.now_ms - started_at,
@@ -375,15 +434,23 @@ impl DeviceCore {
         match run.phase {
             ReplayPhase::Approach => {
                 let start = traj.positions[0];
-                let reached = (0..N_JOINTS).all(|j| free(j) || (start[j] - q[j]).abs() <= APPROACH_TOLERANCE[j]);
+                let reached = (0..N_JOINTS)
+                    .all(|j| free(j) || (start[j] - q[j]).abs() <= APPROACH_TOLERANCE[j]);
                 if reached {
                     run.phase = ReplayPhase::Play { started_at: now };
-                    self.outbox.push(DeviceMessage::ReplayEvent { event: ReplayEventKind::Playing, index: 0 });
+                    self.outbox.push(DeviceMessage::ReplayEvent {
+                        event: ReplayEventKind::Playing,
+                        index: 0,
+                    });
                     return Some([0.0; N_JOINTS]);
                 }
                 Some(std::array::from_fn(|j| {
                     let cap = APPROACH_SPEED_FRACTION * limits[j];
-                    if free(j) { 0.0 } else { (APPROACH_GAIN * (start[j] - q[j])).clamp(-cap, cap) }
+                    if free(j) {
+                        0.0
+                    } else {
+                        (APPROACH_GAIN * (start[j] - q[j])).clamp(-cap, cap)
+                    }
                 }))
             }
             ReplayPhase::Paused { .. } => Some([0.0; N_JOINTS]),
@@ -393,7 +460,13 @@ impl DeviceCore {
                     return None;
                 }
                 let (q_ref, qd_ref) = (traj.sample(t), traj.velocity(t));
-                Some(std::array::from_fn(|j| if free(j) { 0.0 } else { qd_ref[j] + REPLAY_GAIN * (q_ref[j] - q[j]) }))
+                Some(std::array::from_fn(|j| {
+                    if free(j) {
+                        0.0
+                    } else {
+                        qd_ref[j] + REPLAY_GAIN * (q_ref[j] - q[j])
+                    }
+                }))
             }
         }
     }
@@ -416,7 +489,10 @@ impl DeviceCore {
                 None => {
                     let index = self.replay_index();
                     self.replay = None;
-                    self.outbox.push(DeviceMessage::ReplayEvent { event: ReplayEventKind::Finished, index });
+                    self.outbox.push(DeviceMessage::ReplayEvent {
+                        event: ReplayEventKind::Finished,
+                        index,
+                    });
                     self.enter_idle();
                     None
                 }
@@ -441,7 +517,8 @@ impl DeviceCore {
         let range_margin = [0.02, 0.02, 0.005, 0.05];
         let out_of_range = Joint::ALL.into_iter().any(|j| {
             let (lo, hi) = j.range();
-            q[j.index()] < lo - range_margin[j.index()] || q[j.index()] > hi + range_margin[j.index()]
+            q[j.index()] < lo - range_margin[j.index()]
+                || q[j.index()] > hi + range_margin[j.index()]
         });
         out_of_range || cone_angle(q[0], q[1]) > CONE_HALF_ANGLE + 0.02
     }
@@ -458,7 +535,10 @@ impl DeviceCore {
                 return None;
             }
             let q = self.measured;
-            self.outbox.push(DeviceMessage::RecordSample { index, q: std::array::from_fn(|j| q[j] as f32) });
+            self.outbox.push(DeviceMessage::RecordSample {
+                index,
+                q: std::array::from_fn(|j| q[j] as f32),
+            });
             match run.queue.pop_front() {
                 Some((i, u)) if i == index => run.current = u,
                 _ => {
@@ -476,7 +556,13 @@ impl DeviceCore {
         let qd: JointVector = std::array::from_fn(|j| (q[j] - self.last_telemetry_q[j]) / period);
         self.last_telemetry_q = q;
         let wire = |v: &JointVector, grip: f64| -> [f32; WIRE_JOINTS] {
-            std::array::from_fn(|j| if j < N_JOINTS { v[j] as f32 } else { grip as f32 })
+            std::array::from_fn(|j| {
+                if j < N_JOINTS {
+                    v[j] as f32
+                } else {
+                    grip as f32
+                }
+            })
         };
         self.outbox.push(DeviceMessage::Telemetry(Telemetry {
             time_ms: self.now_ms,
@@ -498,9 +584,15 @@ mod tests {
 
     #[test]
     fn the_shipped_true_model_is_the_built_in_one() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/models/sim-rig-true.toml");
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../assets/models/sim-rig-true.toml"
+        );
         let text = std::fs::read_to_string(path).expect("assets/models/sim-rig-true.toml");
-        assert_eq!(parse_model(&text, std::path::Path::new(path)).unwrap(), default_true_model());
+        assert_eq!(
+            parse_model(&text, std::path::Path::new(path)).unwrap(),
+            default_true_model()
+        );
         // It must hide something from the nominal model, or the workbench has nothing to find.
         assert_ne!(default_true_model(), ActuatorModel::nominal());
     }

@@ -18,7 +18,13 @@ pub struct FileError {
 
 impl FileError {
     pub fn new(path: &Path, message: impl Into<String>) -> Self {
-        FileError { path: path.to_path_buf(), line: None, column: None, field: None, message: message.into() }
+        FileError {
+            path: path.to_path_buf(),
+            line: None,
+            column: None,
+            field: None,
+            message: message.into(),
+        }
     }
 
     pub fn at_line(mut self, line: usize) -> Self {
@@ -65,12 +71,29 @@ impl fmt::Display for FileError {
 
 impl std::error::Error for FileError {}
 
+/// Reads a whole text file; the error names the file.
+pub fn read_text(path: &Path) -> Result<String, FileError> {
+    std::fs::read_to_string(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))
+}
+
+/// [`write_atomically`] with the error naming the file.
+pub fn write_text(path: &Path, text: &str) -> Result<(), FileError> {
+    write_atomically(path, text.as_bytes())
+        .map_err(|e| FileError::new(path, format!("cannot write: {e}")))
+}
+
 /// Writes `contents` to `path` atomically: a temporary file beside it, then a rename, so a
 /// reader never sees a half-written file and an interrupted write leaves the old one.
 pub fn write_atomically(path: &Path, contents: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.partial-{}", std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
@@ -90,7 +113,9 @@ mod tests {
 
     #[test]
     fn offsets_become_line_and_column() {
-        let e = FileError::new(Path::new("m.toml"), "bad").at_offset("ab\ncdé\nxyz", 9).field("joints.yaw");
+        let e = FileError::new(Path::new("m.toml"), "bad")
+            .at_offset("ab\ncdé\nxyz", 9)
+            .field("joints.yaw");
         assert_eq!((e.line, e.column), (Some(3), Some(2)));
         assert_eq!(e.to_string(), "m.toml:3:2: joints.yaw: bad");
     }

@@ -91,7 +91,12 @@ mod tests {
     fn inverse_round_trips_over_the_workspace() {
         for i in 0..21 {
             for k in 0..21 {
-                let q = [-0.5 + 0.05 * i as f64, -0.5 + 0.05 * k as f64, 0.2 + 0.01 * k as f64, 0.3];
+                let q = [
+                    -0.5 + 0.05 * i as f64,
+                    -0.5 + 0.05 * k as f64,
+                    0.2 + 0.01 * k as f64,
+                    0.3,
+                ];
                 let back = inverse(&forward(&q), 0.3).unwrap();
                 for j in 0..4 {
                     assert!((back[j] - q[j]).abs() < 1e-12, "{q:?} -> {back:?}");
@@ -99,7 +104,10 @@ mod tests {
             }
         }
         assert_eq!(inverse(&Vector3::zeros(), 0.0), Err(IkError::AtFulcrum));
-        assert!(matches!(inverse(&Vector3::new(0.0, 0.0, 0.1), 0.0), Err(IkError::AboveFulcrum(_))));
+        assert!(matches!(
+            inverse(&Vector3::new(0.0, 0.0, 0.1), 0.0),
+            Err(IkError::AboveFulcrum(_))
+        ));
     }
 
     #[test]

@@ -16,8 +16,8 @@
 pub mod actuator;
 pub mod board;
 pub mod csv;
-pub mod error;
 pub mod device;
+pub mod error;
 pub mod joints;
 pub mod kinematics;
 pub mod measurement;

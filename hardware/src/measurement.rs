@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use crate::csv::{Table, parse_table, table_to_csv};
-use crate::error::{FileError, write_atomically};
+use crate::error::FileError;
 use crate::joints::{Joint, JointVector};
 
 pub fn u_column(j: Joint) -> String {
@@ -38,14 +38,20 @@ impl Measurement {
     }
 
     fn required_columns() -> Vec<String> {
-        Joint::ALL.iter().map(|&j| u_column(j)).chain(Joint::ALL.iter().map(|&j| q_column(j))).collect()
+        Joint::ALL
+            .iter()
+            .map(|&j| u_column(j))
+            .chain(Joint::ALL.iter().map(|&j| q_column(j)))
+            .collect()
     }
 
     pub fn from_table(table: &Table) -> Self {
         let idx = |name: String| table.column_index(&name).expect("required column");
         let u: Vec<usize> = Joint::ALL.iter().map(|&j| idx(u_column(j))).collect();
         let q: Vec<usize> = Joint::ALL.iter().map(|&j| idx(q_column(j))).collect();
-        let known: Vec<String> = std::iter::once("t".to_string()).chain(Self::required_columns()).collect();
+        let known: Vec<String> = std::iter::once("t".to_string())
+            .chain(Self::required_columns())
+            .collect();
         let extra = table
             .columns
             .iter()
@@ -54,8 +60,16 @@ impl Measurement {
             .collect();
         Measurement {
             period: table.period,
-            commands: table.rows.iter().map(|r| std::array::from_fn(|k| r[u[k]])).collect(),
-            positions: table.rows.iter().map(|r| std::array::from_fn(|k| r[q[k]])).collect(),
+            commands: table
+                .rows
+                .iter()
+                .map(|r| std::array::from_fn(|k| r[u[k]]))
+                .collect(),
+            positions: table
+                .rows
+                .iter()
+                .map(|r| std::array::from_fn(|k| r[q[k]]))
+                .collect(),
             extra,
         }
     }
@@ -67,7 +81,7 @@ impl Measurement {
     }
 
     pub fn load(path: &Path) -> Result<Self, FileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+        let text = crate::error::read_text(path)?;
         Self::parse(&text, path)
     }
 
@@ -87,7 +101,7 @@ impl Measurement {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), FileError> {
-        write_atomically(path, self.to_csv().as_bytes()).map_err(|e| FileError::new(path, format!("cannot write: {e}")))
+        crate::error::write_text(path, &self.to_csv())
     }
 
     /// The samples `range` as a measurement of their own, time starting again at 0.
@@ -96,7 +110,11 @@ impl Measurement {
             period: self.period,
             commands: self.commands[range.clone()].to_vec(),
             positions: self.positions[range.clone()].to_vec(),
-            extra: self.extra.iter().map(|(n, v)| (n.clone(), v[range.clone()].to_vec())).collect(),
+            extra: self
+                .extra
+                .iter()
+                .map(|(n, v)| (n.clone(), v[range.clone()].to_vec()))
+                .collect(),
         }
     }
 }
@@ -111,8 +129,16 @@ mod tests {
     fn round_trip_keeps_extra_columns_and_every_bit() {
         let m = Measurement {
             period: 0.01,
-            commands: vec![[0.1, -0.2, 0.01, 1.0 / 3.0], [0.0; 4], [1e-9, 2.0, 0.0, -0.5]],
-            positions: vec![[0.0, 0.0, 0.28, 0.0], [0.001, -0.002, 0.2801, 0.0033], [0.1 + 0.2, 0.0, 0.3, 0.0]],
+            commands: vec![
+                [0.1, -0.2, 0.01, 1.0 / 3.0],
+                [0.0; 4],
+                [1e-9, 2.0, 0.0, -0.5],
+            ],
+            positions: vec![
+                [0.0, 0.0, 0.28, 0.0],
+                [0.001, -0.002, 0.2801, 0.0033],
+                [0.1 + 0.2, 0.0, 0.3, 0.0],
+            ],
             extra: vec![("tip_x".into(), vec![0.01, 0.02, 0.03])],
         };
         let text = m.to_csv();
@@ -122,7 +148,8 @@ mod tests {
 
     #[test]
     fn a_file_missing_a_joint_column_is_refused() {
-        let text = "t,u_pitch,u_yaw,u_insertion,q_pitch,q_yaw,q_insertion,q_roll\n0,0,0,0,0,0,0.28,0\n";
+        let text =
+            "t,u_pitch,u_yaw,u_insertion,q_pitch,q_yaw,q_insertion,q_roll\n0,0,0,0,0,0,0.28,0\n";
         let e = Measurement::parse(text, Path::new("m.csv")).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("u_roll"));
         assert_eq!(e.line, Some(1));

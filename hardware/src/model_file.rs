@@ -20,7 +20,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use crate::actuator::{ActuatorModel, EffectKind, JointModel};
-use crate::error::{FileError, write_atomically};
+use crate::error::FileError;
 use crate::joints::Joint;
 
 #[derive(Deserialize)]
@@ -49,7 +49,9 @@ pub fn parse_model(text: &str, path: &Path) -> Result<ActuatorModel, FileError> 
         }
     })?;
     let at = |offset: usize, field: String, message: String| {
-        FileError::new(path, message).at_offset(text, offset).field(field)
+        FileError::new(path, message)
+            .at_offset(text, offset)
+            .field(field)
     };
     let mut model = ActuatorModel::nominal();
     for (name, joint_table) in &raw.joints {
@@ -76,13 +78,21 @@ pub fn parse_model(text: &str, path: &Path) -> Result<ActuatorModel, FileError> 
             } else {
                 ("tau", raw_joint.tau.as_ref().map(|s| s.span().start))
             };
-            return Err(at(span.unwrap_or(joint_table.span().start), format!("joints.{joint}.{field}"), m));
+            return Err(at(
+                span.unwrap_or(joint_table.span().start),
+                format!("joints.{joint}.{field}"),
+                m,
+            ));
         }
         for (effect_name, params) in &raw_joint.effects {
             let field = format!("joints.{joint}.effects.{}", effect_name.get_ref());
             let kind = EffectKind::from_name(effect_name.get_ref()).ok_or_else(|| {
                 let known: Vec<&str> = EffectKind::ALL.iter().map(|k| k.name()).collect();
-                at(effect_name.span().start, field.clone(), format!("unknown effect (known: {})", known.join(", ")))
+                at(
+                    effect_name.span().start,
+                    field.clone(),
+                    format!("unknown effect (known: {})", known.join(", ")),
+                )
             })?;
             let names = kind.parameter_names();
             for (pname, pval) in params.get_ref() {
@@ -97,11 +107,19 @@ pub fn parse_model(text: &str, path: &Path) -> Result<ActuatorModel, FileError> 
             }
             let mut values = Vec::with_capacity(names.len());
             for &n in names {
-                let v = params.get_ref().iter().find(|(k, _)| k.get_ref() == n).map(|(_, v)| v);
+                let v = params
+                    .get_ref()
+                    .iter()
+                    .find(|(k, _)| k.get_ref() == n)
+                    .map(|(_, v)| v);
                 match v {
                     Some(v) => values.push(*v.get_ref()),
                     None => {
-                        return Err(at(effect_name.span().start, field.clone(), format!("missing parameter `{n}`")));
+                        return Err(at(
+                            effect_name.span().start,
+                            field.clone(),
+                            format!("missing parameter `{n}`"),
+                        ));
                     }
                 }
             }
@@ -125,7 +143,7 @@ pub fn parse_model(text: &str, path: &Path) -> Result<ActuatorModel, FileError> 
 
 /// Reads and validates a model file; nothing is returned unless all of it is valid.
 pub fn load_model(path: &Path) -> Result<ActuatorModel, FileError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+    let text = crate::error::read_text(path)?;
     parse_model(&text, path)
 }
 
@@ -158,8 +176,7 @@ pub fn model_to_toml(model: &ActuatorModel) -> String {
 
 /// Writes the model atomically.
 pub fn save_model(model: &ActuatorModel, path: &Path) -> Result<(), FileError> {
-    write_atomically(path, model_to_toml(model).as_bytes())
-        .map_err(|e| FileError::new(path, format!("cannot write: {e}")))
+    crate::error::write_text(path, &model_to_toml(model))
 }
 
 #[cfg(test)]
@@ -173,8 +190,13 @@ mod tests {
 
     #[test]
     fn spec_example_parses() {
-        let m = parse("[joints.yaw]\nk = 1.0\ntau = 0.040\n[joints.yaw.effects.coulomb]\nc = 0.35\n").unwrap();
-        assert_eq!(m.joint(Joint::Yaw).effect(EffectKind::Coulomb), Some(&Effect::Coulomb { c: 0.35 }));
+        let m =
+            parse("[joints.yaw]\nk = 1.0\ntau = 0.040\n[joints.yaw.effects.coulomb]\nc = 0.35\n")
+                .unwrap();
+        assert_eq!(
+            m.joint(Joint::Yaw).effect(EffectKind::Coulomb),
+            Some(&Effect::Coulomb { c: 0.35 })
+        );
         assert_eq!(m.joint(Joint::Pitch), &JointModel::nominal(Joint::Pitch));
         assert_eq!(parse("").unwrap(), ActuatorModel::nominal());
     }
@@ -189,22 +211,70 @@ mod tests {
         yaw.set_effect(Effect::Delay { d: 0.012 });
         yaw.set_effect(Effect::Gravity { g: 1.5 });
         let text = model_to_toml(&m);
-        assert!(!text.contains("pitch") && !text.contains("insertion"), "{text}");
+        assert!(
+            !text.contains("pitch") && !text.contains("insertion"),
+            "{text}"
+        );
         assert_eq!(parse(&text).unwrap(), m);
     }
 
     #[test]
     fn each_kind_of_bad_file_is_refused_with_its_place() {
         let cases = [
-            ("[joints.elbow]\nk = 1.0\n", 1, "joints.elbow", "unknown joint"),
-            ("[joints.yaw]\nk = 1.0\n[joints.yaw.effects.magic]\nx = 1.0\n", 3, "joints.yaw.effects.magic", "unknown effect"),
-            ("[joints.yaw.effects.coulomb]\nq = 1.0\n", 2, "joints.yaw.effects.coulomb.q", "unknown parameter"),
-            ("[joints.yaw.effects.stribeck]\ns = 1.0\n", 1, "joints.yaw.effects.stribeck", "missing parameter `vs`"),
-            ("[joints.yaw.effects.coulomb]\nc = -0.5\n", 2, "joints.yaw.effects.coulomb", "c must be"),
-            ("[joints.insertion.effects.gravity]\ng = 1.0\n", 1, "joints.insertion.effects.gravity", "does not apply"),
-            ("[joints.pitch.effects.delay]\nd = 0.0015\n", 2, "joints.pitch.effects.delay", "multiple of 1 ms"),
-            ("[joints.pitch]\ntau = 0.0\n", 2, "joints.pitch.tau", "tau must be"),
-            ("[joints.pitch]\nk = nan\n", 2, "joints.pitch.k", "k must be"),
+            (
+                "[joints.elbow]\nk = 1.0\n",
+                1,
+                "joints.elbow",
+                "unknown joint",
+            ),
+            (
+                "[joints.yaw]\nk = 1.0\n[joints.yaw.effects.magic]\nx = 1.0\n",
+                3,
+                "joints.yaw.effects.magic",
+                "unknown effect",
+            ),
+            (
+                "[joints.yaw.effects.coulomb]\nq = 1.0\n",
+                2,
+                "joints.yaw.effects.coulomb.q",
+                "unknown parameter",
+            ),
+            (
+                "[joints.yaw.effects.stribeck]\ns = 1.0\n",
+                1,
+                "joints.yaw.effects.stribeck",
+                "missing parameter `vs`",
+            ),
+            (
+                "[joints.yaw.effects.coulomb]\nc = -0.5\n",
+                2,
+                "joints.yaw.effects.coulomb",
+                "c must be",
+            ),
+            (
+                "[joints.insertion.effects.gravity]\ng = 1.0\n",
+                1,
+                "joints.insertion.effects.gravity",
+                "does not apply",
+            ),
+            (
+                "[joints.pitch.effects.delay]\nd = 0.0015\n",
+                2,
+                "joints.pitch.effects.delay",
+                "multiple of 1 ms",
+            ),
+            (
+                "[joints.pitch]\ntau = 0.0\n",
+                2,
+                "joints.pitch.tau",
+                "tau must be",
+            ),
+            (
+                "[joints.pitch]\nk = nan\n",
+                2,
+                "joints.pitch.k",
+                "k must be",
+            ),
         ];
         for (text, line, field, message) in cases {
             let e = parse(text).unwrap_err();
@@ -213,7 +283,12 @@ mod tests {
             assert!(e.message.contains(message), "{text}: {e}");
         }
         // Syntax errors and unknown top-level keys come from the TOML reader, with a place.
-        for text in ["[joints.yaw\nk = 1", "[joints.yaw]\nk = \"one\"\n", "[joint.yaw]\nk = 1.0\n", "[joints.yaw]\nspeed = 2.0\n"] {
+        for text in [
+            "[joints.yaw\nk = 1",
+            "[joints.yaw]\nk = \"one\"\n",
+            "[joint.yaw]\nk = 1.0\n",
+            "[joints.yaw]\nspeed = 2.0\n",
+        ] {
             let e = parse(text).unwrap_err();
             assert!(e.line.is_some(), "{text}: {e}");
         }

@@ -9,7 +9,9 @@ pub struct NoiseSource {
 
 impl NoiseSource {
     pub fn new(seed: u64) -> Self {
-        NoiseSource { state: seed ^ 0x9E37_79B9_7F4A_7C15 }
+        NoiseSource {
+            state: seed ^ 0x9E37_79B9_7F4A_7C15,
+        }
     }
 
     pub fn next_u64(&mut self) -> u64 {

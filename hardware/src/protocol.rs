@@ -26,7 +26,11 @@ pub fn crc32(data: &[u8]) -> u32 {
             let mut c = i as u32;
             let mut k = 0;
             while k < 8 {
-                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
                 k += 1;
             }
             t[i] = c;
@@ -102,7 +106,9 @@ pub enum Mode {
 
 impl Mode {
     fn from_u8(v: u8) -> Option<Mode> {
-        [Mode::Idle, Mode::Follow, Mode::Replay, Mode::Record].into_iter().find(|m| *m as u8 == v)
+        [Mode::Idle, Mode::Follow, Mode::Replay, Mode::Record]
+            .into_iter()
+            .find(|m| *m as u8 == v)
     }
 
     pub fn name(self) -> &'static str {
@@ -130,8 +136,13 @@ pub enum FaultCode {
 }
 
 impl FaultCode {
-    pub const ALL: [FaultCode; 5] =
-        [FaultCode::Watchdog, FaultCode::EmergencyStop, FaultCode::RecordUnderrun, FaultCode::LimitViolation, FaultCode::Drive];
+    pub const ALL: [FaultCode; 5] = [
+        FaultCode::Watchdog,
+        FaultCode::EmergencyStop,
+        FaultCode::RecordUnderrun,
+        FaultCode::LimitViolation,
+        FaultCode::Drive,
+    ];
 
     fn from_u8(v: u8) -> Option<FaultCode> {
         FaultCode::ALL.into_iter().find(|f| *f as u8 == v)
@@ -153,7 +164,10 @@ impl FaultCode {
 
     /// The faults set in a telemetry bit set.
     pub fn from_bits(bits: u16) -> Vec<FaultCode> {
-        FaultCode::ALL.into_iter().filter(|f| bits & f.bit() != 0).collect()
+        FaultCode::ALL
+            .into_iter()
+            .filter(|f| bits & f.bit() != 0)
+            .collect()
     }
 }
 
@@ -173,7 +187,17 @@ pub enum AckStatus {
 impl AckStatus {
     fn from_u8(v: u8) -> Option<AckStatus> {
         use AckStatus::*;
-        [Ok, Faulted, WrongMode, BadArgument, ChecksumMismatch, VersionMismatch, NoTrajectory].into_iter().find(|s| *s as u8 == v)
+        [
+            Ok,
+            Faulted,
+            WrongMode,
+            BadArgument,
+            ChecksumMismatch,
+            VersionMismatch,
+            NoTrajectory,
+        ]
+        .into_iter()
+        .find(|s| *s as u8 == v)
     }
 }
 
@@ -188,7 +212,9 @@ pub enum ReplayAction {
 impl ReplayAction {
     fn from_u8(v: u8) -> Option<Self> {
         use ReplayAction::*;
-        [Start, Pause, Resume, Stop].into_iter().find(|s| *s as u8 == v)
+        [Start, Pause, Resume, Stop]
+            .into_iter()
+            .find(|s| *s as u8 == v)
     }
 }
 
@@ -205,25 +231,53 @@ pub enum ReplayEventKind {
 impl ReplayEventKind {
     fn from_u8(v: u8) -> Option<Self> {
         use ReplayEventKind::*;
-        [Approaching, Playing, Paused, Finished, Stopped].into_iter().find(|s| *s as u8 == v)
+        [Approaching, Playing, Paused, Finished, Stopped]
+            .into_iter()
+            .find(|s| *s as u8 == v)
     }
 }
 
 /// Frames the host sends.
 #[derive(Clone, Debug, PartialEq)]
 pub enum HostMessage {
-    Hello { version: u16 },
+    Hello {
+        version: u16,
+    },
     Heartbeat,
     /// Only `Idle` and `Follow`; replay and record have their own messages.
-    SetMode { mode: Mode },
-    Velocity { u: [f32; WIRE_JOINTS] },
-    RecordStart { period_ms: u16, samples: u32 },
-    RecordCommand { index: u32, u: [f32; N_JOINTS] },
-    TrajectoryBegin { id: u32, samples: u32, period_ms: u16, checksum: u32 },
-    TrajectoryChunk { id: u32, first: u32, positions: Vec<[f32; WIRE_JOINTS]> },
-    TrajectoryCommit { id: u32 },
+    SetMode {
+        mode: Mode,
+    },
+    Velocity {
+        u: [f32; WIRE_JOINTS],
+    },
+    RecordStart {
+        period_ms: u16,
+        samples: u32,
+    },
+    RecordCommand {
+        index: u32,
+        u: [f32; N_JOINTS],
+    },
+    TrajectoryBegin {
+        id: u32,
+        samples: u32,
+        period_ms: u16,
+        checksum: u32,
+    },
+    TrajectoryChunk {
+        id: u32,
+        first: u32,
+        positions: Vec<[f32; WIRE_JOINTS]>,
+    },
+    TrajectoryCommit {
+        id: u32,
+    },
     /// `free_joints`: bit j set = joint j is left to the hand during the replay.
-    Replay { action: ReplayAction, free_joints: u8 },
+    Replay {
+        action: ReplayAction,
+        free_joints: u8,
+    },
     EmergencyStop,
     ClearFaults,
 }
@@ -231,12 +285,28 @@ pub enum HostMessage {
 /// Frames the device sends.
 #[derive(Clone, Debug, PartialEq)]
 pub enum DeviceMessage {
-    HelloAck { version: u16, firmware: String, joints: u8 },
-    Ack { seq: u16, status: AckStatus },
+    HelloAck {
+        version: u16,
+        firmware: String,
+        joints: u8,
+    },
+    Ack {
+        seq: u16,
+        status: AckStatus,
+    },
     Telemetry(Telemetry),
-    Fault { code: FaultCode, time_ms: u32 },
-    RecordSample { index: u32, q: [f32; N_JOINTS] },
-    ReplayEvent { event: ReplayEventKind, index: u32 },
+    Fault {
+        code: FaultCode,
+        time_ms: u32,
+    },
+    RecordSample {
+        index: u32,
+        q: [f32; N_JOINTS],
+    },
+    ReplayEvent {
+        event: ReplayEventKind,
+        index: u32,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -289,7 +359,8 @@ impl<'a> Reader<'a> {
         self.take(2).map(|b| u16::from_le_bytes([b[0], b[1]]))
     }
     fn u32(&mut self) -> Option<u32> {
-        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        self.take(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
     fn f32(&mut self) -> Option<f32> {
         self.u32().map(f32::from_bits)
@@ -344,13 +415,22 @@ impl WireMessage for HostMessage {
                 out.extend_from_slice(&index.to_le_bytes());
                 put_f32s(out, u);
             }
-            HostMessage::TrajectoryBegin { id, samples, period_ms, checksum } => {
+            HostMessage::TrajectoryBegin {
+                id,
+                samples,
+                period_ms,
+                checksum,
+            } => {
                 out.extend_from_slice(&id.to_le_bytes());
                 out.extend_from_slice(&samples.to_le_bytes());
                 out.extend_from_slice(&period_ms.to_le_bytes());
                 out.extend_from_slice(&checksum.to_le_bytes());
             }
-            HostMessage::TrajectoryChunk { id, first, positions } => {
+            HostMessage::TrajectoryChunk {
+                id,
+                first,
+                positions,
+            } => {
                 out.extend_from_slice(&id.to_le_bytes());
                 out.extend_from_slice(&first.to_le_bytes());
                 out.push(positions.len() as u8);
@@ -359,7 +439,10 @@ impl WireMessage for HostMessage {
                 }
             }
             HostMessage::TrajectoryCommit { id } => out.extend_from_slice(&id.to_le_bytes()),
-            HostMessage::Replay { action, free_joints } => {
+            HostMessage::Replay {
+                action,
+                free_joints,
+            } => {
                 out.push(*action as u8);
                 out.push(*free_joints);
             }
@@ -370,21 +453,41 @@ impl WireMessage for HostMessage {
         Some(match type_id {
             0x01 => HostMessage::Hello { version: r.u16()? },
             0x02 => HostMessage::Heartbeat,
-            0x03 => HostMessage::SetMode { mode: Mode::from_u8(r.u8()?)? },
+            0x03 => HostMessage::SetMode {
+                mode: Mode::from_u8(r.u8()?)?,
+            },
             0x04 => HostMessage::Velocity { u: r.f32s()? },
-            0x05 => HostMessage::RecordStart { period_ms: r.u16()?, samples: r.u32()? },
-            0x06 => HostMessage::RecordCommand { index: r.u32()?, u: r.f32s()? },
-            0x07 => HostMessage::TrajectoryBegin { id: r.u32()?, samples: r.u32()?, period_ms: r.u16()?, checksum: r.u32()? },
+            0x05 => HostMessage::RecordStart {
+                period_ms: r.u16()?,
+                samples: r.u32()?,
+            },
+            0x06 => HostMessage::RecordCommand {
+                index: r.u32()?,
+                u: r.f32s()?,
+            },
+            0x07 => HostMessage::TrajectoryBegin {
+                id: r.u32()?,
+                samples: r.u32()?,
+                period_ms: r.u16()?,
+                checksum: r.u32()?,
+            },
             0x08 => {
                 let (id, first, n) = (r.u32()?, r.u32()?, r.u8()? as usize);
                 if n > CHUNK_SAMPLES {
                     return None;
                 }
                 let positions = (0..n).map(|_| r.f32s()).collect::<Option<Vec<_>>>()?;
-                HostMessage::TrajectoryChunk { id, first, positions }
+                HostMessage::TrajectoryChunk {
+                    id,
+                    first,
+                    positions,
+                }
             }
             0x09 => HostMessage::TrajectoryCommit { id: r.u32()? },
-            0x0A => HostMessage::Replay { action: ReplayAction::from_u8(r.u8()?)?, free_joints: r.u8()? },
+            0x0A => HostMessage::Replay {
+                action: ReplayAction::from_u8(r.u8()?)?,
+                free_joints: r.u8()?,
+            },
             0x0B => HostMessage::EmergencyStop,
             0x0C => HostMessage::ClearFaults,
             _ => return None,
@@ -406,7 +509,11 @@ impl WireMessage for DeviceMessage {
 
     fn encode_body(&self, out: &mut Vec<u8>) {
         match self {
-            DeviceMessage::HelloAck { version, firmware, joints } => {
+            DeviceMessage::HelloAck {
+                version,
+                firmware,
+                joints,
+            } => {
                 out.extend_from_slice(&version.to_le_bytes());
                 out.push(*joints);
                 let name = &firmware.as_bytes()[..firmware.len().min(64)];
@@ -446,9 +553,16 @@ impl WireMessage for DeviceMessage {
             0x81 => {
                 let (version, joints, n) = (r.u16()?, r.u8()?, r.u8()? as usize);
                 let firmware = String::from_utf8(r.take(n)?.to_vec()).ok()?;
-                DeviceMessage::HelloAck { version, firmware, joints }
+                DeviceMessage::HelloAck {
+                    version,
+                    firmware,
+                    joints,
+                }
             }
-            0x82 => DeviceMessage::Ack { seq: r.u16()?, status: AckStatus::from_u8(r.u8()?)? },
+            0x82 => DeviceMessage::Ack {
+                seq: r.u16()?,
+                status: AckStatus::from_u8(r.u8()?)?,
+            },
             0x83 => DeviceMessage::Telemetry(Telemetry {
                 time_ms: r.u32()?,
                 mode: Mode::from_u8(r.u8()?)?,
@@ -458,9 +572,18 @@ impl WireMessage for DeviceMessage {
                 q: r.f32s()?,
                 qd: r.f32s()?,
             }),
-            0x84 => DeviceMessage::Fault { code: FaultCode::from_u8(r.u8()?)?, time_ms: r.u32()? },
-            0x85 => DeviceMessage::RecordSample { index: r.u32()?, q: r.f32s()? },
-            0x86 => DeviceMessage::ReplayEvent { event: ReplayEventKind::from_u8(r.u8()?)?, index: r.u32()? },
+            0x84 => DeviceMessage::Fault {
+                code: FaultCode::from_u8(r.u8()?)?,
+                time_ms: r.u32()?,
+            },
+            0x85 => DeviceMessage::RecordSample {
+                index: r.u32()?,
+                q: r.f32s()?,
+            },
+            0x86 => DeviceMessage::ReplayEvent {
+                event: ReplayEventKind::from_u8(r.u8()?)?,
+                index: r.u32()?,
+            },
             _ => return None,
         })
     }
@@ -523,7 +646,12 @@ pub struct FrameDecoder<M> {
 
 impl<M: WireMessage> Default for FrameDecoder<M> {
     fn default() -> Self {
-        FrameDecoder { block: Vec::new(), overflowed: false, stats: DecodeStats::default(), _m: std::marker::PhantomData }
+        FrameDecoder {
+            block: Vec::new(),
+            overflowed: false,
+            stats: DecodeStats::default(),
+            _m: std::marker::PhantomData,
+        }
     }
 }
 
@@ -548,7 +676,11 @@ impl<M: WireMessage> FrameDecoder<M> {
             if self.block.is_empty() && !self.overflowed {
                 continue; // back-to-back delimiters
             }
-            let result = if self.overflowed { Err(DecodeError::Oversize) } else { Self::decode_block(&self.block) };
+            let result = if self.overflowed {
+                Err(DecodeError::Oversize)
+            } else {
+                Self::decode_block(&self.block)
+            };
             match &result {
                 Ok(_) => self.stats.frames += 1,
                 Err(DecodeError::Oversize) => self.stats.oversize += 1,
@@ -616,12 +748,28 @@ pub mod fuzz {
     pub fn random_host_message(rng: &mut NoiseSource) -> HostMessage {
         let f = |rng: &mut NoiseSource| (rng.uniform() * 2.0 - 1.0) as f32;
         match rng.next_u64() % 12 {
-            0 => HostMessage::Hello { version: rng.next_u64() as u16 },
+            0 => HostMessage::Hello {
+                version: rng.next_u64() as u16,
+            },
             1 => HostMessage::Heartbeat,
-            2 => HostMessage::SetMode { mode: if rng.next_u64() % 2 == 0 { Mode::Idle } else { Mode::Follow } },
-            3 => HostMessage::Velocity { u: std::array::from_fn(|_| f(rng)) },
-            4 => HostMessage::RecordStart { period_ms: rng.next_u64() as u16, samples: rng.next_u64() as u32 },
-            5 => HostMessage::RecordCommand { index: rng.next_u64() as u32, u: std::array::from_fn(|_| f(rng)) },
+            2 => HostMessage::SetMode {
+                mode: if rng.next_u64() % 2 == 0 {
+                    Mode::Idle
+                } else {
+                    Mode::Follow
+                },
+            },
+            3 => HostMessage::Velocity {
+                u: std::array::from_fn(|_| f(rng)),
+            },
+            4 => HostMessage::RecordStart {
+                period_ms: rng.next_u64() as u16,
+                samples: rng.next_u64() as u32,
+            },
+            5 => HostMessage::RecordCommand {
+                index: rng.next_u64() as u32,
+                u: std::array::from_fn(|_| f(rng)),
+            },
             6 => HostMessage::TrajectoryBegin {
                 id: rng.next_u64() as u32,
                 samples: rng.next_u64() as u32,
@@ -636,8 +784,13 @@ pub mod fuzz {
                     positions: (0..n).map(|_| std::array::from_fn(|_| f(rng))).collect(),
                 }
             }
-            8 => HostMessage::TrajectoryCommit { id: rng.next_u64() as u32 },
-            9 => HostMessage::Replay { action: ReplayAction::from_u8((rng.next_u64() % 4) as u8).unwrap(), free_joints: rng.next_u64() as u8 },
+            8 => HostMessage::TrajectoryCommit {
+                id: rng.next_u64() as u32,
+            },
+            9 => HostMessage::Replay {
+                action: ReplayAction::from_u8((rng.next_u64() % 4) as u8).unwrap(),
+                free_joints: rng.next_u64() as u8,
+            },
             10 => HostMessage::EmergencyStop,
             _ => HostMessage::ClearFaults,
         }
@@ -700,7 +853,9 @@ pub mod fuzz {
             if kind == 1 {
                 mutate(&mut wire, &mut rng);
             } else if kind == 2 {
-                let garbage: Vec<u8> = (0..rng.next_u64() % 40).map(|_| rng.next_u64() as u8).collect();
+                let garbage: Vec<u8> = (0..rng.next_u64() % 40)
+                    .map(|_| rng.next_u64() as u8)
+                    .collect();
                 outcome.bytes += garbage.len() as u64;
                 decoder.feed(&garbage, |_| {});
             }
@@ -709,7 +864,12 @@ pub mod fuzz {
             if kind != 1 {
                 outcome.valid_sent += 1;
             }
-            window.push_back(Sent { seq, msg, intact: kind != 1, decoded: false });
+            window.push_back(Sent {
+                seq,
+                msg,
+                intact: kind != 1,
+                decoded: false,
+            });
             if window.len() > 3 {
                 settle(window.pop_front().expect("non-empty"), &mut outcome);
             }
@@ -742,7 +902,10 @@ mod tests {
     #[test]
     fn cobs_known_vectors_and_round_trips() {
         assert_eq!(cobs_encode(&[0x00]), [0x01, 0x01]);
-        assert_eq!(cobs_encode(&[0x11, 0x22, 0x00, 0x33]), [0x03, 0x11, 0x22, 0x02, 0x33]);
+        assert_eq!(
+            cobs_encode(&[0x11, 0x22, 0x00, 0x33]),
+            [0x03, 0x11, 0x22, 0x02, 0x33]
+        );
         assert_eq!(cobs_encode(&[]), [0x01]);
         let mut rng = NoiseSource::new(1);
         for len in [0usize, 1, 253, 254, 255, 256, 508, 600, 1024] {
@@ -767,8 +930,15 @@ mod tests {
             assert_eq!(frames, vec![Frame { seq: i as u16, msg }]);
         }
         let device_msgs = [
-            DeviceMessage::HelloAck { version: 1, firmware: "sim-rig 0.1".into(), joints: 5 },
-            DeviceMessage::Ack { seq: 65535, status: AckStatus::ChecksumMismatch },
+            DeviceMessage::HelloAck {
+                version: 1,
+                firmware: "sim-rig 0.1".into(),
+                joints: 5,
+            },
+            DeviceMessage::Ack {
+                seq: 65535,
+                status: AckStatus::ChecksumMismatch,
+            },
             DeviceMessage::Telemetry(Telemetry {
                 time_ms: 123456,
                 mode: Mode::Replay,
@@ -778,9 +948,18 @@ mod tests {
                 q: [0.1, -0.2, 0.28, 3.0, 0.5],
                 qd: [0.0, 0.01, -0.02, 1.0, 0.0],
             }),
-            DeviceMessage::Fault { code: FaultCode::EmergencyStop, time_ms: 99 },
-            DeviceMessage::RecordSample { index: 42, q: [1.0, 2.0, 3.0, 4.0] },
-            DeviceMessage::ReplayEvent { event: ReplayEventKind::Finished, index: 40 },
+            DeviceMessage::Fault {
+                code: FaultCode::EmergencyStop,
+                time_ms: 99,
+            },
+            DeviceMessage::RecordSample {
+                index: 42,
+                q: [1.0, 2.0, 3.0, 4.0],
+            },
+            DeviceMessage::ReplayEvent {
+                event: ReplayEventKind::Finished,
+                index: 40,
+            },
         ];
         for (i, msg) in device_msgs.into_iter().enumerate() {
             let frames = FrameDecoder::<DeviceMessage>::new().frames(&encode_frame(i as u16, &msg));
@@ -790,7 +969,9 @@ mod tests {
 
     #[test]
     fn resynchronises_after_garbage_and_rejects_corruption() {
-        let msg = HostMessage::Velocity { u: [0.1, 0.2, 0.3, 0.4, 0.5] };
+        let msg = HostMessage::Velocity {
+            u: [0.1, 0.2, 0.3, 0.4, 0.5],
+        };
         let mut stream = vec![0x13, 0x37, 0xFF, 0x00, 0x42];
         stream.push(0);
         stream.extend(encode_frame(9, &msg));
@@ -813,7 +994,10 @@ mod tests {
         // The bench runs the same with ≥ 1M frames: `rig bench decoder`.
         let (outcome, stats) = fuzz::run(30_000, 7);
         assert_eq!(outcome.corrupt_accepted, 0, "{outcome:?}");
-        assert_eq!(outcome.valid_decoded_intact, outcome.valid_sent, "{outcome:?} {stats:?}");
+        assert_eq!(
+            outcome.valid_decoded_intact, outcome.valid_sent,
+            "{outcome:?} {stats:?}"
+        );
         assert!(stats.rejected() > 5_000, "{stats:?}");
     }
 
@@ -822,7 +1006,9 @@ mod tests {
         let mut rng = NoiseSource::new(99);
         let mut dec = FrameDecoder::<DeviceMessage>::new();
         for _ in 0..2000 {
-            let chunk: Vec<u8> = (0..rng.next_u64() % 300).map(|_| rng.next_u64() as u8).collect();
+            let chunk: Vec<u8> = (0..rng.next_u64() % 300)
+                .map(|_| rng.next_u64() as u8)
+                .collect();
             dec.feed(&chunk, |_| {});
         }
         assert!(dec.stats.rejected() > 0);

@@ -33,7 +33,11 @@ impl Pty {
         let flags = OFlag::from_bits_truncate(fcntl(&pair.master, FcntlArg::F_GETFL)?);
         fcntl(&pair.master, FcntlArg::F_SETFL(flags | OFlag::O_NONBLOCK))?;
         let path = nix::unistd::ttyname(&pair.slave)?;
-        Ok(Pty { master: pair.master, _slave: pair.slave, path })
+        Ok(Pty {
+            master: pair.master,
+            _slave: pair.slave,
+            path,
+        })
     }
 
     pub fn path(&self) -> &Path {

@@ -27,9 +27,13 @@ const HELLO_TRIES: usize = 3;
 pub enum RigError {
     #[error("serial port {port}: {message}")]
     Port { port: String, message: String },
-    #[error("{port} is not a rig: no protocol answer to the handshake ({garbage} bytes of other data received)")]
+    #[error(
+        "{port} is not a rig: no protocol answer to the handshake ({garbage} bytes of other data received)"
+    )]
     NotARig { port: String, garbage: u64 },
-    #[error("the rig speaks protocol version {device}, this program version {host}; update the firmware or the station")]
+    #[error(
+        "the rig speaks protocol version {device}, this program version {host}; update the firmware or the station"
+    )]
     VersionMismatch { device: u16, host: u16 },
     #[error("the rig refused {what}: {status:?}")]
     Rejected { what: String, status: AckStatus },
@@ -88,7 +92,12 @@ pub struct InProcessTransport {
 
 impl InProcessTransport {
     pub fn new(config: DeviceConfig, clock: SimClock) -> Self {
-        InProcessTransport { device: DeviceCore::new(config), clock, start: Instant::now(), inbox: VecDeque::new() }
+        InProcessTransport {
+            device: DeviceCore::new(config),
+            clock,
+            start: Instant::now(),
+            inbox: VecDeque::new(),
+        }
     }
 
     /// The simulated device itself (ground truth for tests and the station).
@@ -189,8 +198,14 @@ pub struct SerialTransport {
 
 impl SerialTransport {
     pub fn open(port: &str) -> Result<Self, RigError> {
-        let err = |e: serialport::Error| RigError::Port { port: port.to_string(), message: e.to_string() };
-        let writer = serialport::new(port, 921_600).timeout(Duration::from_millis(20)).open().map_err(err)?;
+        let err = |e: serialport::Error| RigError::Port {
+            port: port.to_string(),
+            message: e.to_string(),
+        };
+        let writer = serialport::new(port, 921_600)
+            .timeout(Duration::from_millis(20))
+            .open()
+            .map_err(err)?;
         let mut reader_port = writer.try_clone().map_err(err)?;
         let (tx, frames) = mpsc::channel();
         let stats = std::sync::Arc::new(std::sync::Mutex::new(DecodeStats::default()));
@@ -215,14 +230,27 @@ impl SerialTransport {
                         Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
                         Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                         Err(e) => {
-                            let _ = tx.send(Err(RigError::Port { port: name.clone(), message: e.to_string() }));
+                            let _ = tx.send(Err(RigError::Port {
+                                port: name.clone(),
+                                message: e.to_string(),
+                            }));
                             break;
                         }
                     }
                 }
             })
-            .map_err(|e| RigError::Port { port: port.to_string(), message: e.to_string() })?;
-        Ok(SerialTransport { port_name: port.to_string(), writer, frames, stats, stop, reader: Some(reader) })
+            .map_err(|e| RigError::Port {
+                port: port.to_string(),
+                message: e.to_string(),
+            })?;
+        Ok(SerialTransport {
+            port_name: port.to_string(),
+            writer,
+            frames,
+            stats,
+            stop,
+            reader: Some(reader),
+        })
     }
 
     pub fn decode_stats(&self) -> DecodeStats {
@@ -245,7 +273,10 @@ impl Transport for SerialTransport {
         self.writer
             .write_all(&encode_frame(seq, msg))
             .and_then(|_| self.writer.flush())
-            .map_err(|e| RigError::Port { port: self.port_name.clone(), message: e.to_string() })
+            .map_err(|e| RigError::Port {
+                port: self.port_name.clone(),
+                message: e.to_string(),
+            })
     }
 
     fn receive(&mut self, timeout: Duration) -> Result<Vec<DeviceMessage>, RigError> {
@@ -380,7 +411,11 @@ impl<T: Transport> RigClient<T> {
     /// Opens the link with the versioned handshake.
     pub fn connect(transport: T) -> Result<Self, RigError> {
         let mut client = RigClient {
-            info: RigInfo { link: transport.name(), firmware: String::new(), protocol_version: 0 },
+            info: RigInfo {
+                link: transport.name(),
+                firmware: String::new(),
+                protocol_version: 0,
+            },
             transport,
             seq: 0,
             latest: None,
@@ -390,13 +425,21 @@ impl<T: Transport> RigClient<T> {
             next_upload_id: 1,
         };
         for _ in 0..HELLO_TRIES {
-            client.send(HostMessage::Hello { version: PROTOCOL_VERSION })?;
+            client.send(HostMessage::Hello {
+                version: PROTOCOL_VERSION,
+            })?;
             let deadline = Instant::now() + ACK_TIMEOUT;
             while Instant::now() < deadline {
                 for msg in client.transport.receive(Duration::from_millis(20))? {
-                    if let DeviceMessage::HelloAck { version, firmware, .. } = &msg {
+                    if let DeviceMessage::HelloAck {
+                        version, firmware, ..
+                    } = &msg
+                    {
                         if *version != PROTOCOL_VERSION {
-                            return Err(RigError::VersionMismatch { device: *version, host: PROTOCOL_VERSION });
+                            return Err(RigError::VersionMismatch {
+                                device: *version,
+                                host: PROTOCOL_VERSION,
+                            });
                         }
                         client.info.firmware = firmware.clone();
                         client.info.protocol_version = *version;
@@ -410,7 +453,10 @@ impl<T: Transport> RigClient<T> {
                 }
             }
         }
-        Err(RigError::NotARig { port: client.transport.name(), garbage: client.transport.garbage_bytes() })
+        Err(RigError::NotARig {
+            port: client.transport.name(),
+            garbage: client.transport.garbage_bytes(),
+        })
     }
 
     pub fn transport(&self) -> &T {
@@ -434,9 +480,13 @@ impl<T: Transport> RigClient<T> {
                 self.acks.insert(seq, status);
             }
             DeviceMessage::Telemetry(t) => self.latest = Some(RigState::from_telemetry(&t)),
-            DeviceMessage::Fault { code, time_ms } => self.events.push(RigEvent::Fault { code, time_ms }),
+            DeviceMessage::Fault { code, time_ms } => {
+                self.events.push(RigEvent::Fault { code, time_ms })
+            }
             DeviceMessage::RecordSample { index, q } => self.record_samples.push_back((index, q)),
-            DeviceMessage::ReplayEvent { event, index } => self.events.push(RigEvent::Replay { event, index }),
+            DeviceMessage::ReplayEvent { event, index } => {
+                self.events.push(RigEvent::Replay { event, index })
+            }
         }
     }
 
@@ -450,7 +500,11 @@ impl<T: Transport> RigClient<T> {
         Ok(n)
     }
 
-    fn wait_for(&mut self, mut done: impl FnMut(&Self) -> bool, what: &str) -> Result<(), RigError> {
+    fn wait_for(
+        &mut self,
+        mut done: impl FnMut(&Self) -> bool,
+        what: &str,
+    ) -> Result<(), RigError> {
         let deadline = Instant::now() + ACK_TIMEOUT;
         while !done(self) {
             if Instant::now() >= deadline {
@@ -467,8 +521,13 @@ impl<T: Transport> RigClient<T> {
         self.wait_for(|c| c.acks.contains_key(&seq), what)?;
         match self.acks.remove(&seq).expect("waited for it") {
             AckStatus::Ok => Ok(()),
-            AckStatus::Faulted => Err(RigError::Faulted(self.latest.map(|s| s.faults()).unwrap_or_default())),
-            status => Err(RigError::Rejected { what: what.to_string(), status }),
+            AckStatus::Faulted => Err(RigError::Faulted(
+                self.latest.map(|s| s.faults()).unwrap_or_default(),
+            )),
+            status => Err(RigError::Rejected {
+                what: what.to_string(),
+                status,
+            }),
         }
     }
 
@@ -510,7 +569,10 @@ impl<T: Transport> Rig for RigClient<T> {
                 mode.name()
             )));
         }
-        self.request(HostMessage::SetMode { mode }, &format!("mode {}", mode.name()))
+        self.request(
+            HostMessage::SetMode { mode },
+            &format!("mode {}", mode.name()),
+        )
     }
 
     fn command_velocity(&mut self, u: JointVector) -> Result<ClampReport, RigError> {
@@ -528,11 +590,23 @@ impl<T: Transport> Rig for RigClient<T> {
 
     fn upload_trajectory(&mut self, trajectory: &Trajectory) -> Result<(), RigError> {
         let period_ms = period_steps(trajectory.period).map_err(RigError::InvalidArgument)?;
-        if trajectory.is_empty() || trajectory.len() > crate::device::MAX_TRAJECTORY_SAMPLES as usize {
-            return Err(RigError::InvalidArgument(format!("a trajectory needs 1..=60000 samples, got {}", trajectory.len())));
+        if trajectory.is_empty()
+            || trajectory.len() > crate::device::MAX_TRAJECTORY_SAMPLES as usize
+        {
+            return Err(RigError::InvalidArgument(format!(
+                "a trajectory needs 1..=60000 samples, got {}",
+                trajectory.len()
+            )));
         }
-        if let Some((i, q)) = trajectory.positions.iter().enumerate().find(|(_, q)| !crate::kinematics::in_workspace(q)) {
-            return Err(RigError::InvalidArgument(format!("sample {i} ({q:?}) is outside the workspace")));
+        if let Some((i, q)) = trajectory
+            .positions
+            .iter()
+            .enumerate()
+            .find(|(_, q)| !crate::kinematics::in_workspace(q))
+        {
+            return Err(RigError::InvalidArgument(format!(
+                "sample {i} ({q:?}) is outside the workspace"
+            )));
         }
         let samples: Vec<[f32; WIRE_JOINTS]> = trajectory
             .positions
@@ -552,13 +626,26 @@ impl<T: Transport> Rig for RigClient<T> {
         )?;
         for (k, chunk) in samples.chunks(CHUNK_SAMPLES).enumerate() {
             let first = (k * CHUNK_SAMPLES) as u32;
-            self.request(HostMessage::TrajectoryChunk { id, first, positions: chunk.to_vec() }, "trajectory chunk")?;
+            self.request(
+                HostMessage::TrajectoryChunk {
+                    id,
+                    first,
+                    positions: chunk.to_vec(),
+                },
+                "trajectory chunk",
+            )?;
         }
         self.request(HostMessage::TrajectoryCommit { id }, "trajectory commit")
     }
 
     fn replay(&mut self, action: ReplayAction, free_joints: u8) -> Result<(), RigError> {
-        self.request(HostMessage::Replay { action, free_joints }, &format!("replay {action:?}"))
+        self.request(
+            HostMessage::Replay {
+                action,
+                free_joints,
+            },
+            &format!("replay {action:?}"),
+        )
     }
 
     fn emergency_stop(&mut self) -> Result<(), RigError> {
@@ -578,19 +665,33 @@ impl<T: Transport> Rig for RigClient<T> {
     ) -> Result<Measurement, RigError> {
         let period_ms = period_steps(period).map_err(RigError::InvalidArgument)?;
         if commands.is_empty() || period_ms > u16::MAX as usize {
-            return Err(RigError::InvalidArgument("nothing to record, or a period over 65 s".into()));
+            return Err(RigError::InvalidArgument(
+                "nothing to record, or a period over 65 s".into(),
+            ));
         }
         // Host-side velocity clamp; the device adds range and cone on its own measurements.
         let sent: Vec<[f32; N_JOINTS]> = commands
             .iter()
             .map(|u| {
                 let limits = crate::joints::velocity_limits();
-                std::array::from_fn(|j| if u[j].is_finite() { u[j].clamp(-limits[j], limits[j]) as f32 } else { 0.0 })
+                std::array::from_fn(|j| {
+                    if u[j].is_finite() {
+                        u[j].clamp(-limits[j], limits[j]) as f32
+                    } else {
+                        0.0
+                    }
+                })
             })
             .collect();
         self.record_samples.clear();
         self.take_events();
-        self.request(HostMessage::RecordStart { period_ms: period_ms as u16, samples: commands.len() as u32 }, "record")?;
+        self.request(
+            HostMessage::RecordStart {
+                period_ms: period_ms as u16,
+                samples: commands.len() as u32,
+            },
+            "record",
+        )?;
         // Keep ~200 ms of commands queued on the device so that host jitter never starves it.
         let lead = (200 / period_ms).clamp(2, 64).min(commands.len());
         let mut next_to_send = 0;
@@ -605,7 +706,10 @@ impl<T: Transport> Rig for RigClient<T> {
             }
             let mut sent_now = false;
             while next_to_send < commands.len() && next_to_send < positions.len() + lead {
-                self.send(HostMessage::RecordCommand { index: next_to_send as u32, u: sent[next_to_send] })?;
+                self.send(HostMessage::RecordCommand {
+                    index: next_to_send as u32,
+                    u: sent[next_to_send],
+                })?;
                 next_to_send += 1;
                 sent_now = true;
             }
@@ -638,13 +742,21 @@ impl<T: Transport> Rig for RigClient<T> {
             if positions.len() > before {
                 last_sample = Instant::now();
                 progress(positions.len());
-            } else if last_sample.elapsed() > Duration::from_millis(period_ms as u64) + ACK_TIMEOUT * 2 {
-                return Err(RigError::Timeout(format!("record sample {}", positions.len())));
+            } else if last_sample.elapsed()
+                > Duration::from_millis(period_ms as u64) + ACK_TIMEOUT * 2
+            {
+                return Err(RigError::Timeout(format!(
+                    "record sample {}",
+                    positions.len()
+                )));
             }
         }
         Ok(Measurement {
             period: period_ms as f64 / 1000.0,
-            commands: sent.iter().map(|u| std::array::from_fn(|j| u[j] as f64)).collect(),
+            commands: sent
+                .iter()
+                .map(|u| std::array::from_fn(|j| u[j] as f64))
+                .collect(),
             positions,
             extra: Vec::new(),
         })
@@ -659,30 +771,55 @@ mod tests {
     use crate::device::default_true_model;
 
     fn noiseless() -> DeviceConfig {
-        DeviceConfig { noise: None, ..DeviceConfig::default() }
+        DeviceConfig {
+            noise: None,
+            ..DeviceConfig::default()
+        }
     }
 
     #[test]
     fn the_in_process_rig_records_exactly_what_the_twin_predicts() {
         let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
-        let commands: Vec<JointVector> = (0..400).map(|i| [0.2 * (i as f64 * 0.05).sin(), 0.1, -0.01, 0.8]).collect();
-        let m = rig.record(&commands, 0.005, &AtomicBool::new(false), &mut |_| {}).unwrap();
+        let commands: Vec<JointVector> = (0..400)
+            .map(|i| [0.2 * (i as f64 * 0.05).sin(), 0.1, -0.01, 0.8])
+            .collect();
+        let m = rig
+            .record(&commands, 0.005, &AtomicBool::new(false), &mut |_| {})
+            .unwrap();
         let expected = simulate(&default_true_model(), HOME, &m.commands, 0.005, None);
         for (a, b) in m.positions.iter().zip(&expected) {
             for j in 0..N_JOINTS {
                 assert!((a[j] - b[j]).abs() < 1e-6, "{a:?} vs {b:?}");
             }
         }
-        assert_eq!(rig.wait(Duration::from_millis(20)).unwrap().mode, Mode::Idle, "the device goes idle after the last sample");
+        assert_eq!(
+            rig.wait(Duration::from_millis(20)).unwrap().mode,
+            Mode::Idle,
+            "the device goes idle after the last sample"
+        );
     }
 
     #[test]
     fn a_record_that_starves_the_device_is_a_fault() {
         let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
-        rig.request(HostMessage::RecordStart { period_ms: 10, samples: 5 }, "record").unwrap();
-        rig.send(HostMessage::RecordCommand { index: 0, u: [0.1; 4] }).unwrap();
+        rig.request(
+            HostMessage::RecordStart {
+                period_ms: 10,
+                samples: 5,
+            },
+            "record",
+        )
+        .unwrap();
+        rig.send(HostMessage::RecordCommand {
+            index: 0,
+            u: [0.1; 4],
+        })
+        .unwrap();
         let state = rig.wait(Duration::from_millis(30)).unwrap();
-        assert!(state.faults().contains(&FaultCode::RecordUnderrun), "{state:?}");
+        assert!(
+            state.faults().contains(&FaultCode::RecordUnderrun),
+            "{state:?}"
+        );
         assert_eq!(state.mode, Mode::Idle);
     }
 
@@ -699,16 +836,31 @@ mod tests {
             })
             .unwrap_err();
         assert_eq!(err, RigError::Interrupted);
-        assert_eq!(rig.wait(Duration::from_millis(20)).unwrap().mode, Mode::Idle);
+        assert_eq!(
+            rig.wait(Duration::from_millis(20)).unwrap().mode,
+            Mode::Idle
+        );
     }
 
     #[test]
     fn uploads_are_checked_before_anything_is_sent() {
         let mut rig = SimulatedRig::simulated(noiseless(), SimClock::Virtual).unwrap();
         let outside = Trajectory::new(0.02, vec![[0.5, 0.5, 0.28, 0.0]]);
-        assert!(matches!(rig.upload_trajectory(&outside), Err(RigError::InvalidArgument(_))));
+        assert!(matches!(
+            rig.upload_trajectory(&outside),
+            Err(RigError::InvalidArgument(_))
+        ));
         let odd_period = Trajectory::new(0.0125, vec![HOME; 3]);
-        assert!(matches!(rig.upload_trajectory(&odd_period), Err(RigError::InvalidArgument(_))));
-        assert!(matches!(rig.replay(ReplayAction::Start, 0), Err(RigError::Rejected { status: AckStatus::NoTrajectory, .. })));
+        assert!(matches!(
+            rig.upload_trajectory(&odd_period),
+            Err(RigError::InvalidArgument(_))
+        ));
+        assert!(matches!(
+            rig.replay(ReplayAction::Start, 0),
+            Err(RigError::Rejected {
+                status: AckStatus::NoTrajectory,
+                ..
+            })
+        ));
     }
 }

@@ -71,7 +71,11 @@ impl ClampReport {
 /// Clamps the velocity command `u` at pose `q` so that it respects the velocity limits and,
 /// predicted `lookahead` seconds ahead, the joint ranges and the workspace cone. Motion back
 /// towards the allowed region is always let through.
-pub fn clamp_command(q: &JointVector, u: &JointVector, lookahead: f64) -> (JointVector, ClampReport) {
+pub fn clamp_command(
+    q: &JointVector,
+    u: &JointVector,
+    lookahead: f64,
+) -> (JointVector, ClampReport) {
     let mut report = ClampReport::default();
     let limits = velocity_limits();
     let mut out = *u;

@@ -37,7 +37,14 @@ pub struct SessionHeader {
 
 impl SessionHeader {
     pub fn new(period: f64, rig: impl Into<String>) -> Self {
-        SessionHeader { format: SESSION_FORMAT.into(), version: SESSION_VERSION, period, rig: rig.into(), trainee: None, started: None }
+        SessionHeader {
+            format: SESSION_FORMAT.into(),
+            version: SESSION_VERSION,
+            period,
+            rig: rig.into(),
+            trainee: None,
+            started: None,
+        }
     }
 }
 
@@ -73,8 +80,13 @@ pub struct SessionWriter {
 impl SessionWriter {
     /// Creates the file; refuses to overwrite an existing recording.
     pub fn create(path: &Path, header: &SessionHeader) -> std::io::Result<Self> {
-        let file = std::fs::OpenOptions::new().write(true).create_new(true).open(path)?;
-        let mut w = SessionWriter { file: std::io::BufWriter::new(file) };
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)?;
+        let mut w = SessionWriter {
+            file: std::io::BufWriter::new(file),
+        };
         w.line(&serde_json::to_string(header).expect("serialisable"))?;
         Ok(w)
     }
@@ -112,18 +124,34 @@ pub struct SessionRecording {
 
 impl SessionRecording {
     pub fn load(path: &Path) -> Result<Self, FileError> {
-        let file = std::fs::File::open(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+        let file = std::fs::File::open(path)
+            .map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
         let lines: Vec<String> = std::io::BufReader::new(file)
             .lines()
             .collect::<Result<_, _>>()
             .map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
-        let header_line = lines.first().ok_or_else(|| FileError::new(path, "empty file: no header line"))?;
-        let header: SessionHeader = serde_json::from_str(header_line)
-            .map_err(|e| FileError::new(path, format!("bad header: {e}")).at_line(1).at_column(e.column()))?;
+        let header_line = lines
+            .first()
+            .ok_or_else(|| FileError::new(path, "empty file: no header line"))?;
+        let header: SessionHeader = serde_json::from_str(header_line).map_err(|e| {
+            FileError::new(path, format!("bad header: {e}"))
+                .at_line(1)
+                .at_column(e.column())
+        })?;
         if header.format != SESSION_FORMAT || header.version != SESSION_VERSION {
-            return Err(FileError::new(path, format!("not a {SESSION_FORMAT} v{SESSION_VERSION} file")).at_line(1).field("format"));
+            return Err(FileError::new(
+                path,
+                format!("not a {SESSION_FORMAT} v{SESSION_VERSION} file"),
+            )
+            .at_line(1)
+            .field("format"));
         }
-        let mut rec = SessionRecording { header, samples: Vec::new(), events: Vec::new(), truncated: false };
+        let mut rec = SessionRecording {
+            header,
+            samples: Vec::new(),
+            events: Vec::new(),
+            truncated: false,
+        };
         let last = lines.len() - 1;
         for (i, text) in lines.iter().enumerate().skip(1) {
             if text.trim().is_empty() {
@@ -135,7 +163,9 @@ impl SessionRecording {
                 // Only the very last line may be incomplete: that is the crash case.
                 Err(e) if i == last && e.is_eof() => rec.truncated = true,
                 Err(e) => {
-                    return Err(FileError::new(path, format!("not a sample or event: {e}")).at_line(i + 1).at_column(e.column()));
+                    return Err(FileError::new(path, format!("not a sample or event: {e}"))
+                        .at_line(i + 1)
+                        .at_column(e.column()));
                 }
             }
         }
@@ -146,11 +176,18 @@ impl SessionRecording {
     pub fn to_measurement(&self, path: &Path) -> Result<Measurement, FileError> {
         let p = self.header.period;
         if self.samples.len() < 2 {
-            return Err(FileError::new(path, "fewer than two samples: nothing to export"));
+            return Err(FileError::new(
+                path,
+                "fewer than two samples: nothing to export",
+            ));
         }
         for (i, s) in self.samples.iter().enumerate() {
             if (s.t - i as f64 * p).abs() > 1e-6 {
-                return Err(FileError::new(path, format!("sample {i} at t = {} is off the {p} s grid", s.t)).field("t"));
+                return Err(FileError::new(
+                    path,
+                    format!("sample {i} at t = {} is off the {p} s grid", s.t),
+                )
+                .field("t"));
             }
         }
         let m = Measurement {
@@ -175,11 +212,21 @@ mod tests {
         let mut samples = Vec::new();
         for i in 0..50 {
             let x = i as f64;
-            let s = SessionSample { t: i as f64 * 0.02, u: [0.1 * x.sin(), 1.0 / 3.0, -0.01, 0.7], q: [x * 1e-3, 0.1 + 0.2, 0.28, -x / 7.0], grip: 0.5 };
+            let s = SessionSample {
+                t: i as f64 * 0.02,
+                u: [0.1 * x.sin(), 1.0 / 3.0, -0.01, 0.7],
+                q: [x * 1e-3, 0.1 + 0.2, 0.28, -x / 7.0],
+                grip: 0.5,
+            };
             w.sample(&s).unwrap();
             samples.push(s);
             if i == 10 {
-                w.event(&SessionEvent { event: "trial_start".into(), t: 0.2, detail: "T3".into() }).unwrap();
+                w.event(&SessionEvent {
+                    event: "trial_start".into(),
+                    t: 0.2,
+                    detail: "T3".into(),
+                })
+                .unwrap();
             }
         }
         drop(w);
@@ -192,7 +239,10 @@ mod tests {
         assert_eq!(rec.events.len(), 1);
         let csv = rec.to_measurement(&path).unwrap().to_csv();
         let back = Measurement::parse(&csv, Path::new("x.csv")).unwrap();
-        for (s, (u, q)) in samples.iter().zip(back.commands.iter().zip(&back.positions)) {
+        for (s, (u, q)) in samples
+            .iter()
+            .zip(back.commands.iter().zip(&back.positions))
+        {
             assert_eq!((&s.u, &s.q), (u, q));
         }
         assert_eq!(back.extra[0].1, vec![0.5; 50]);

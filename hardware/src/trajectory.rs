@@ -10,7 +10,7 @@ use std::path::Path;
 use nalgebra::Vector3;
 
 use crate::csv::{Table, parse_table, table_to_csv};
-use crate::error::{FileError, write_atomically};
+use crate::error::FileError;
 use crate::joints::{Joint, JointVector};
 use crate::kinematics::forward;
 use crate::measurement::{Measurement, q_column, u_column};
@@ -27,7 +27,11 @@ pub struct Trajectory {
 
 impl Trajectory {
     pub fn new(period: f64, positions: Vec<JointVector>) -> Self {
-        Trajectory { period, positions, commands: Vec::new() }
+        Trajectory {
+            period,
+            positions,
+            commands: Vec::new(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -74,21 +78,44 @@ impl Trajectory {
 
     /// Path length of the tip, metres.
     pub fn tip_path_length(&self) -> f64 {
-        self.tip_path().windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+        self.tip_path()
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm())
+            .sum()
     }
 
     pub fn from_measurement(m: &Measurement) -> Self {
-        Trajectory { period: m.period, positions: m.positions.clone(), commands: m.commands.clone() }
+        Trajectory {
+            period: m.period,
+            positions: m.positions.clone(),
+            commands: m.commands.clone(),
+        }
     }
 
     fn from_table(table: &Table) -> Self {
-        let q: Vec<usize> = Joint::ALL.iter().map(|&j| table.column_index(&q_column(j)).expect("required")).collect();
-        let u: Option<Vec<usize>> = Joint::ALL.iter().map(|&j| table.column_index(&u_column(j))).collect();
+        let q: Vec<usize> = Joint::ALL
+            .iter()
+            .map(|&j| table.column_index(&q_column(j)).expect("required"))
+            .collect();
+        let u: Option<Vec<usize>> = Joint::ALL
+            .iter()
+            .map(|&j| table.column_index(&u_column(j)))
+            .collect();
         Trajectory {
             period: table.period,
-            positions: table.rows.iter().map(|r| std::array::from_fn(|k| r[q[k]])).collect(),
+            positions: table
+                .rows
+                .iter()
+                .map(|r| std::array::from_fn(|k| r[q[k]]))
+                .collect(),
             commands: u
-                .map(|u| table.rows.iter().map(|r| std::array::from_fn(|k| r[u[k]])).collect())
+                .map(|u| {
+                    table
+                        .rows
+                        .iter()
+                        .map(|r| std::array::from_fn(|k| r[u[k]]))
+                        .collect()
+                })
                 .unwrap_or_default(),
         }
     }
@@ -100,7 +127,7 @@ impl Trajectory {
     }
 
     pub fn load(path: &Path) -> Result<Self, FileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| FileError::new(path, format!("cannot read: {e}")))?;
+        let text = crate::error::read_text(path)?;
         Self::parse(&text, path)
     }
 
@@ -123,7 +150,7 @@ impl Trajectory {
     }
 
     pub fn save(&self, path: &Path) -> Result<(), FileError> {
-        write_atomically(path, self.to_csv().as_bytes()).map_err(|e| FileError::new(path, format!("cannot write: {e}")))
+        crate::error::write_text(path, &self.to_csv())
     }
 }
 
@@ -144,10 +171,23 @@ mod tests {
 
     #[test]
     fn file_round_trip_with_and_without_commands() {
-        let mut t = Trajectory::new(0.05, vec![[0.0, 0.0, 0.28, 0.0], [0.01, 0.02, 0.281, 0.1], [0.02, 0.03, 0.282, 0.3]]);
-        assert_eq!(Trajectory::parse(&t.to_csv(), Path::new("a.csv")).unwrap(), t);
+        let mut t = Trajectory::new(
+            0.05,
+            vec![
+                [0.0, 0.0, 0.28, 0.0],
+                [0.01, 0.02, 0.281, 0.1],
+                [0.02, 0.03, 0.282, 0.3],
+            ],
+        );
+        assert_eq!(
+            Trajectory::parse(&t.to_csv(), Path::new("a.csv")).unwrap(),
+            t
+        );
         t.commands = vec![[0.2, 0.4, 0.02, 2.0]; 3];
-        assert_eq!(Trajectory::parse(&t.to_csv(), Path::new("a.csv")).unwrap(), t);
+        assert_eq!(
+            Trajectory::parse(&t.to_csv(), Path::new("a.csv")).unwrap(),
+            t
+        );
         let e = Trajectory::parse("t,q_pitch\n0,0\n0.05,0\n", Path::new("a.csv")).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("q_yaw"));
     }

@@ -33,9 +33,14 @@ impl SimDevice {
             .spawn()
             .expect("starting rig sim-device");
         let mut line = String::new();
-        BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("reading the pty path");
+        BufReader::new(child.stdout.take().expect("stdout"))
+            .read_line(&mut line)
+            .expect("reading the pty path");
         let port = line.trim().to_string();
-        assert!(port.starts_with("/dev/pts/"), "first line should be the pty path, got {line:?}");
+        assert!(
+            port.starts_with("/dev/pts/"),
+            "first line should be the pty path, got {line:?}"
+        );
         SimDevice { child, port }
     }
 
@@ -56,7 +61,12 @@ fn excitation(samples: usize, period: f64) -> Vec<JointVector> {
     (0..samples)
         .map(|i| {
             let t = i as f64 * period;
-            [0.3 * (2.1 * t).sin(), -0.25 * (1.3 * t).sin(), 0.03 * (1.7 * t).cos(), 1.5 * (2.9 * t).sin()]
+            [
+                0.3 * (2.1 * t).sin(),
+                -0.25 * (1.3 * t).sin(),
+                0.03 * (1.7 * t).cos(),
+                1.5 * (2.9 * t).sin(),
+            ]
         })
         .collect()
 }
@@ -68,7 +78,9 @@ fn replay_events(rig: &mut SerialRig, until: ReplayEventKind, timeout: Duration)
         rig.heartbeat().unwrap();
         rig.wait(Duration::from_millis(20)).unwrap();
         let events = rig.take_events();
-        let done = events.iter().any(|e| matches!(e, RigEvent::Replay { event, .. } if *event == until));
+        let done = events
+            .iter()
+            .any(|e| matches!(e, RigEvent::Replay { event, .. } if *event == until));
         seen.extend(events);
         if done {
             return seen;
@@ -82,7 +94,10 @@ fn handshake_then_recorded_telemetry_matches_the_twin() {
     let dev = SimDevice::noiseless();
     let mut rig = SerialRig::open(&dev.port).unwrap();
     assert!(rig.info().firmware.contains("sim-rig"), "{:?}", rig.info());
-    assert_eq!(rig.info().protocol_version, hardware::protocol::PROTOCOL_VERSION);
+    assert_eq!(
+        rig.info().protocol_version,
+        hardware::protocol::PROTOCOL_VERSION
+    );
     let state = rig.poll().unwrap();
     assert_eq!(state.mode, Mode::Idle);
     for j in 0..4 {
@@ -91,12 +106,20 @@ fn handshake_then_recorded_telemetry_matches_the_twin() {
 
     let period = 0.010;
     let commands = excitation(150, period);
-    let measured = rig.record(&commands, period, &AtomicBool::new(false), &mut |_| {}).unwrap();
+    let measured = rig
+        .record(&commands, period, &AtomicBool::new(false), &mut |_| {})
+        .unwrap();
     assert_eq!(measured.len(), commands.len());
     assert_eq!(measured.period, period);
     // The twin, run here with the device's true model on the commands as the device got them
     // (f32 on the wire), gives the same positions to f32 precision.
-    let expected = simulate(&default_true_model(), HOME, &measured.commands, period, None);
+    let expected = simulate(
+        &default_true_model(),
+        HOME,
+        &measured.commands,
+        period,
+        None,
+    );
     let mut worst = 0.0f64;
     for (m, e) in measured.positions.iter().zip(&expected) {
         for j in 0..4 {
@@ -125,7 +148,10 @@ fn streamed_velocity_commands_move_the_tool() {
     let elapsed = (end.time_ms - start.time_ms) as f64 / 1000.0;
     // First-order lag: about tau = 40 ms of motion is lost; yaw also loses to Coulomb friction.
     let moved_pitch = end.q[0] - start.q[0];
-    assert!((moved_pitch - 0.1 * (elapsed - 0.04)).abs() < 0.015, "pitch moved {moved_pitch} in {elapsed} s");
+    assert!(
+        (moved_pitch - 0.1 * (elapsed - 0.04)).abs() < 0.015,
+        "pitch moved {moved_pitch} in {elapsed} s"
+    );
     assert!(end.q[1] < start.q[1] - 0.01, "yaw should decrease");
     assert!(end.faults().is_empty());
     // Commands beyond the velocity limit are clamped host-side and the clamp is reported.
@@ -155,11 +181,22 @@ fn trajectory_upload_then_replay_with_a_slow_approach() {
     let mut events = Vec::new();
     let mut approach_samples = 0;
     loop {
-        assert!(Instant::now() < deadline, "approach did not finish: {events:?}");
+        assert!(
+            Instant::now() < deadline,
+            "approach did not finish: {events:?}"
+        );
         rig.heartbeat().unwrap();
         let state = rig.wait(Duration::from_millis(20)).unwrap();
         let new = rig.take_events();
-        let playing = new.iter().any(|e| matches!(e, RigEvent::Replay { event: ReplayEventKind::Playing, .. }));
+        let playing = new.iter().any(|e| {
+            matches!(
+                e,
+                RigEvent::Replay {
+                    event: ReplayEventKind::Playing,
+                    ..
+                }
+            )
+        });
         events.extend(new);
         if playing {
             break;
@@ -167,18 +204,42 @@ fn trajectory_upload_then_replay_with_a_slow_approach() {
         approach_samples += 1;
         for j in 0..4 {
             // Telemetry velocity is a 10 ms finite difference: allow for the servo's overshoot.
-            assert!(state.qd[j].abs() <= APPROACH_SPEED_FRACTION * limits[j] * 1.1 + 1e-3, "joint {j} at {} during approach", state.qd[j]);
+            assert!(
+                state.qd[j].abs() <= APPROACH_SPEED_FRACTION * limits[j] * 1.1 + 1e-3,
+                "joint {j} at {} during approach",
+                state.qd[j]
+            );
         }
     }
-    assert!(matches!(events[0], RigEvent::Replay { event: ReplayEventKind::Approaching, .. }), "{events:?}");
-    assert!(approach_samples > 5, "the start pose was away from home, the approach must take a while");
+    assert!(
+        matches!(
+            events[0],
+            RigEvent::Replay {
+                event: ReplayEventKind::Approaching,
+                ..
+            }
+        ),
+        "{events:?}"
+    );
+    assert!(
+        approach_samples > 5,
+        "the start pose was away from home, the approach must take a while"
+    );
     let rest = replay_events(&mut rig, ReplayEventKind::Finished, Duration::from_secs(5));
-    assert!(rest.iter().all(|e| !matches!(e, RigEvent::Fault { .. })), "{rest:?}");
+    assert!(
+        rest.iter().all(|e| !matches!(e, RigEvent::Fault { .. })),
+        "{rest:?}"
+    );
     let end = rig.wait(Duration::from_millis(50)).unwrap();
     assert_eq!(end.mode, Mode::Idle);
     let goal = positions.last().unwrap();
     for j in 0..4 {
-        assert!((end.q[j] - goal[j]).abs() < [0.01, 0.01, 0.002, 0.03][j], "joint {j}: {} vs {}", end.q[j], goal[j]);
+        assert!(
+            (end.q[j] - goal[j]).abs() < [0.01, 0.01, 0.002, 0.03][j],
+            "joint {j}: {} vs {}",
+            end.q[j],
+            goal[j]
+        );
     }
 }
 
@@ -194,20 +255,30 @@ fn a_silent_host_stops_the_rig_within_100_ms_with_a_watchdog_fault() {
     let last = rig.command_velocity([0.2, 0.0, 0.0, 0.0]).unwrap();
     assert!(!last.any());
     let at_last_command = rig.poll().unwrap();
-    assert!(at_last_command.qd[0] > 0.1, "moving before the silence: {:?}", at_last_command.qd);
+    assert!(
+        at_last_command.qd[0] > 0.1,
+        "moving before the silence: {:?}",
+        at_last_command.qd
+    );
     // Silence: the host only listens from here on.
     let after = rig.wait(Duration::from_millis(300)).unwrap();
     let fault_time = rig
         .take_events()
         .into_iter()
         .find_map(|e| match e {
-            RigEvent::Fault { code: FaultCode::Watchdog, time_ms } => Some(time_ms),
+            RigEvent::Fault {
+                code: FaultCode::Watchdog,
+                time_ms,
+            } => Some(time_ms),
             _ => None,
         })
         .expect("a watchdog fault is reported");
     let silence = fault_time - at_last_command.time_ms;
     // Telemetry is every 10 ms, so the last command was sent up to 10 ms after that state.
-    assert!((100..=125).contains(&silence), "stopped {silence} ms after the last telemetry before the silence");
+    assert!(
+        (100..=125).contains(&silence),
+        "stopped {silence} ms after the last telemetry before the silence"
+    );
     assert_eq!(after.mode, Mode::Idle);
     assert!(after.faults().contains(&FaultCode::Watchdog));
     // Stopped means stopped: nothing moves any more.
@@ -215,7 +286,10 @@ fn a_silent_host_stops_the_rig_within_100_ms_with_a_watchdog_fault() {
     assert_eq!(later.q, after.q);
     assert_eq!(later.qd[0], 0.0);
     // A latched fault refuses motion until it is cleared.
-    assert!(matches!(rig.set_mode(Mode::Follow), Err(RigError::Faulted(_))));
+    assert!(matches!(
+        rig.set_mode(Mode::Follow),
+        Err(RigError::Faulted(_))
+    ));
     rig.clear_faults().unwrap();
     rig.set_mode(Mode::Follow).unwrap();
 }
@@ -224,8 +298,11 @@ fn a_silent_host_stops_the_rig_within_100_ms_with_a_watchdog_fault() {
 fn emergency_stop_mid_replay_halts_and_latches() {
     let dev = SimDevice::noiseless();
     let mut rig = SerialRig::open(&dev.port).unwrap();
-    let positions: Vec<JointVector> = (0..100).map(|i| [0.002 * i as f64, 0.0, 0.28, 0.02 * i as f64]).collect();
-    rig.upload_trajectory(&Trajectory::new(0.02, positions)).unwrap();
+    let positions: Vec<JointVector> = (0..100)
+        .map(|i| [0.002 * i as f64, 0.0, 0.28, 0.02 * i as f64])
+        .collect();
+    rig.upload_trajectory(&Trajectory::new(0.02, positions))
+        .unwrap();
     rig.replay(ReplayAction::Start, 0).unwrap();
     replay_events(&mut rig, ReplayEventKind::Playing, Duration::from_secs(3));
     for _ in 0..15 {
@@ -238,13 +315,34 @@ fn emergency_stop_mid_replay_halts_and_latches() {
     rig.emergency_stop().unwrap();
     let stopped = rig.wait(Duration::from_millis(30)).unwrap();
     let events = rig.take_events();
-    assert!(events.iter().any(|e| matches!(e, RigEvent::Fault { code: FaultCode::EmergencyStop, .. })), "{events:?}");
-    assert!(events.iter().any(|e| matches!(e, RigEvent::Replay { event: ReplayEventKind::Stopped, .. })), "{events:?}");
+    assert!(
+        events.iter().any(|e| matches!(
+            e,
+            RigEvent::Fault {
+                code: FaultCode::EmergencyStop,
+                ..
+            }
+        )),
+        "{events:?}"
+    );
+    assert!(
+        events.iter().any(|e| matches!(
+            e,
+            RigEvent::Replay {
+                event: ReplayEventKind::Stopped,
+                ..
+            }
+        )),
+        "{events:?}"
+    );
     assert_eq!(stopped.mode, Mode::Idle);
     rig.heartbeat().unwrap();
     let later = rig.wait(Duration::from_millis(100)).unwrap();
     assert_eq!(later.q, stopped.q, "nothing moves after an emergency stop");
-    assert!(matches!(rig.replay(ReplayAction::Start, 0), Err(RigError::Faulted(_))));
+    assert!(matches!(
+        rig.replay(ReplayAction::Start, 0),
+        Err(RigError::Faulted(_))
+    ));
     rig.clear_faults().unwrap();
     rig.replay(ReplayAction::Start, 0).unwrap();
 }
@@ -279,8 +377,20 @@ fn cli_record_replay_and_bad_input() {
     let cmd_path = dir.path().join("cmd.csv");
     commands.save(&cmd_path).unwrap();
     let out_path = dir.path().join("meas.csv");
-    let out = rig_cli(&["record", "--port", &dev.port, "--commands", cmd_path.to_str().unwrap(), "--out", out_path.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = rig_cli(&[
+        "record",
+        "--port",
+        &dev.port,
+        "--commands",
+        cmd_path.to_str().unwrap(),
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let measured = Measurement::load(&out_path).unwrap();
     assert_eq!(measured.len(), 50);
     assert_eq!(measured.times(), commands.times());
@@ -288,9 +398,15 @@ fn cli_record_replay_and_bad_input() {
 
     // Replay what was measured.
     let traj_path = dir.path().join("traj.csv");
-    Trajectory::from_measurement(&measured).save(&traj_path).unwrap();
+    Trajectory::from_measurement(&measured)
+        .save(&traj_path)
+        .unwrap();
     let out = rig_cli(&["replay", "--port", &dev.port, traj_path.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 
     // A commands file with a bad cell: refused with line and column, nothing written.
     let bad = dir.path().join("bad.csv");
@@ -301,9 +417,20 @@ fn cli_record_replay_and_bad_input() {
     lines[2] = cells.join(",");
     std::fs::write(&bad, lines.join("\n")).unwrap();
     let never = dir.path().join("never.csv");
-    let out = rig_cli(&["record", "--port", &dev.port, "--commands", bad.to_str().unwrap(), "--out", never.to_str().unwrap()]);
+    let out = rig_cli(&[
+        "record",
+        "--port",
+        &dev.port,
+        "--commands",
+        bad.to_str().unwrap(),
+        "--out",
+        never.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("bad.csv:3") && stderr.contains("u_pitch"), "{stderr}");
+    assert!(
+        stderr.contains("bad.csv:3") && stderr.contains("u_pitch"),
+        "{stderr}"
+    );
     assert!(!never.exists());
 }

@@ -9,20 +9,36 @@ use hardware::rig::{Rig, SerialRig, SimClock, SimulatedRig};
 
 #[test]
 fn in_process_and_pty_rigs_measure_the_same() {
-    let config = DeviceConfig { noise: None, ..DeviceConfig::default() };
+    let config = DeviceConfig {
+        noise: None,
+        ..DeviceConfig::default()
+    };
     let pty = hardware::pty::Pty::open().unwrap();
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
     let server = {
         let (stop, config) = (stop.clone(), config.clone());
-        std::thread::spawn(move || hardware::pty::serve(&pty, DeviceCore::new(config), &stop).unwrap())
+        std::thread::spawn(move || {
+            hardware::pty::serve(&pty, DeviceCore::new(config), &stop).unwrap()
+        })
     };
 
     let period = 0.01;
-    let commands: Vec<[f64; 4]> =
-        (0..120).map(|i| [0.2 * (i as f64 * 0.07).sin(), -0.15, 0.02 * (i as f64 * 0.1).cos(), 1.0]).collect();
+    let commands: Vec<[f64; 4]> = (0..120)
+        .map(|i| {
+            [
+                0.2 * (i as f64 * 0.07).sin(),
+                -0.15,
+                0.02 * (i as f64 * 0.1).cos(),
+                1.0,
+            ]
+        })
+        .collect();
     let never = AtomicBool::new(false);
-    let over_pty = SerialRig::open(&port).unwrap().record(&commands, period, &never, &mut |_| {}).unwrap();
+    let over_pty = SerialRig::open(&port)
+        .unwrap()
+        .record(&commands, period, &never, &mut |_| {})
+        .unwrap();
     let in_process = SimulatedRig::simulated(config, SimClock::Virtual)
         .unwrap()
         .record(&commands, period, &never, &mut |_| {})

@@ -18,7 +18,11 @@ use hardware::trajectory::Trajectory;
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Parser)]
-#[command(name = "rig", version, about = "The laparoscopy rig: simulated device, recording, replay, export, benchmarks")]
+#[command(
+    name = "rig",
+    version,
+    about = "The laparoscopy rig: simulated device, recording, replay, export, benchmarks"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -101,13 +105,28 @@ fn interrupt_flag() -> Arc<AtomicBool> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::SimDevice { model, noise_scale, seed } => sim_device(model.as_deref(), noise_scale, seed),
-        Command::Record { port, commands, out } => record(&port, &commands, &out),
-        Command::Replay { port, trajectory, free } => replay(&port, &trajectory, &free),
+        Command::SimDevice {
+            model,
+            noise_scale,
+            seed,
+        } => sim_device(model.as_deref(), noise_scale, seed),
+        Command::Record {
+            port,
+            commands,
+            out,
+        } => record(&port, &commands, &out),
+        Command::Replay {
+            port,
+            trajectory,
+            free,
+        } => replay(&port, &trajectory, &free),
         Command::Export { session, out } => {
             let rec = SessionRecording::load(&session)?;
             if rec.truncated {
-                eprintln!("rig: note: the last line of {} was cut off and is left out", session.display());
+                eprintln!(
+                    "rig: note: the last line of {} was cut off and is left out",
+                    session.display()
+                );
             }
             let m = rec.to_measurement(&session)?;
             m.save(&out)?;
@@ -139,12 +158,19 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
     }
     let mut noise = default_noise(seed);
     noise.std.iter_mut().for_each(|s| *s *= noise_scale);
-    let config = DeviceConfig { model, noise: (noise_scale > 0.0).then_some(noise), ..DeviceConfig::default() };
+    let config = DeviceConfig {
+        model,
+        noise: (noise_scale > 0.0).then_some(noise),
+        ..DeviceConfig::default()
+    };
     let pty = hardware::pty::Pty::open().context("opening a pseudo-terminal")?;
     println!("{}", pty.path().display());
     use std::io::Write;
     std::io::stdout().flush()?;
-    eprintln!("rig: simulated rig serving on {} (Ctrl-C to stop)", pty.path().display());
+    eprintln!(
+        "rig: simulated rig serving on {} (Ctrl-C to stop)",
+        pty.path().display()
+    );
     let stop = interrupt_flag();
     let stats = hardware::pty::serve(&pty, DeviceCore::new(config), &stop)?;
     eprintln!("rig: stopped; {stats:?}");
@@ -155,23 +181,42 @@ fn record(port: &str, commands: &Path, out: &Path) -> Result<()> {
     let required: Vec<String> = Joint::ALL.iter().map(|&j| u_column(j)).collect();
     let required: Vec<&str> = required.iter().map(String::as_str).collect();
     let table = hardware::csv::read_table(commands, &required)?;
-    let cols: Vec<usize> = required.iter().map(|c| table.column_index(c).expect("required")).collect();
-    let u: Vec<JointVector> = table.rows.iter().map(|r| std::array::from_fn(|j| r[cols[j]])).collect();
+    let cols: Vec<usize> = required
+        .iter()
+        .map(|c| table.column_index(c).expect("required"))
+        .collect();
+    let u: Vec<JointVector> = table
+        .rows
+        .iter()
+        .map(|r| std::array::from_fn(|j| r[cols[j]]))
+        .collect();
     let mut rig = SerialRig::open(port)?;
     eprintln!("rig: connected to {} ({})", rig.info().firmware, port);
     let cancel = interrupt_flag();
     let bar = ProgressBar::new(u.len() as u64).with_style(
-        ProgressStyle::with_template("recording {bar:40} {pos}/{len} samples, {elapsed} of ~{duration}").expect("template"),
+        ProgressStyle::with_template(
+            "recording {bar:40} {pos}/{len} samples, {elapsed} of ~{duration}",
+        )
+        .expect("template"),
     );
-    let result = rig.record(&u, table.period, &cancel, &mut |n| bar.set_position(n as u64));
+    let result = rig.record(&u, table.period, &cancel, &mut |n| {
+        bar.set_position(n as u64)
+    });
     bar.finish_and_clear();
     let measurement = match result {
         Ok(m) => m,
-        Err(hardware::rig::RigError::Interrupted) => bail!("interrupted: nothing written, the rig is idle"),
+        Err(hardware::rig::RigError::Interrupted) => {
+            bail!("interrupted: nothing written, the rig is idle")
+        }
         Err(e) => return Err(e.into()),
     };
     measurement.save(out)?;
-    eprintln!("rig: wrote {} samples at {} s to {}", measurement.len(), measurement.period, out.display());
+    eprintln!(
+        "rig: wrote {} samples at {} s to {}",
+        measurement.len(),
+        measurement.period,
+        out.display()
+    );
     Ok(())
 }
 
@@ -183,8 +228,9 @@ fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
     let free_mask = free.iter().fold(0u8, |m, j| m | (1 << j.index()));
     rig.replay(ReplayAction::Start, free_mask)?;
     let cancel = interrupt_flag();
-    let bar = ProgressBar::new(trajectory.len() as u64)
-        .with_style(ProgressStyle::with_template("{msg:12} {bar:40} {pos}/{len} samples").expect("template"));
+    let bar = ProgressBar::new(trajectory.len() as u64).with_style(
+        ProgressStyle::with_template("{msg:12} {bar:40} {pos}/{len} samples").expect("template"),
+    );
     bar.set_message("approaching");
     let started = Instant::now();
     loop {
@@ -198,13 +244,26 @@ fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
         bar.set_position(state.replay_index as u64);
         for event in rig.take_events() {
             match event {
-                RigEvent::Replay { event: ReplayEventKind::Playing, .. } => bar.set_message("playing"),
-                RigEvent::Replay { event: ReplayEventKind::Finished, .. } => {
+                RigEvent::Replay {
+                    event: ReplayEventKind::Playing,
+                    ..
+                } => bar.set_message("playing"),
+                RigEvent::Replay {
+                    event: ReplayEventKind::Finished,
+                    ..
+                } => {
                     bar.finish_with_message("finished");
-                    eprintln!("rig: replay of {} samples done in {:.1} s", trajectory.len(), started.elapsed().as_secs_f64());
+                    eprintln!(
+                        "rig: replay of {} samples done in {:.1} s",
+                        trajectory.len(),
+                        started.elapsed().as_secs_f64()
+                    );
                     return Ok(());
                 }
-                RigEvent::Replay { event: ReplayEventKind::Stopped, .. } => bail!("the rig stopped the replay"),
+                RigEvent::Replay {
+                    event: ReplayEventKind::Stopped,
+                    ..
+                } => bail!("the rig stopped the replay"),
                 RigEvent::Fault { code, .. } => bail!("rig fault: {}", code.describe()),
                 _ => {}
             }
@@ -246,7 +305,12 @@ fn bench_twin(steps: usize) -> Result<()> {
     for i in 0..steps {
         // A command that changes every step and reverses, so friction and backlash are busy.
         let phase = (i % 40) as f64 * 0.157;
-        let u = [0.4 * phase.sin(), -0.4 * phase.cos(), 0.02 * phase.sin(), 1.0 * phase.cos()];
+        let u = [
+            0.4 * phase.sin(),
+            -0.4 * phase.cos(),
+            0.02 * phase.sin(),
+            1.0 * phase.cos(),
+        ];
         twin.advance(&u, 50);
         checksum += twin.measure()[0];
         if i % 40 == 39 {
