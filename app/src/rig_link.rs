@@ -28,8 +28,8 @@ struct Shared {
     stop: bool,
 }
 
-/// The control thread's mailbox.
-#[derive(Resource, Clone)]
+/// The control thread's mailbox. Dropping it stops the thread, which leaves the rig idle.
+#[derive(Resource)]
 pub struct RigLink {
     shared: Arc<Mutex<Shared>>,
     pub description: String,
@@ -93,8 +93,8 @@ impl RigLink {
 
 impl Drop for RigLink {
     fn drop(&mut self) {
-        if Arc::strong_count(&self.shared) == 2 {
-            self.shared.lock().expect("rig link").stop = true;
+        if let Ok(mut s) = self.shared.lock() {
+            s.stop = true;
         }
     }
 }

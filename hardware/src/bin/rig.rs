@@ -300,18 +300,24 @@ fn all_effects_model() -> ActuatorModel {
 fn bench_twin(steps: usize) -> Result<()> {
     let model = all_effects_model();
     let mut twin = Twin::new(&model, hardware::board::HOME);
+    // An episode's commands change every step and reverse, so friction and backlash are busy;
+    // they are computed beforehand so that only the twin is timed. A fresh twin every 40 steps,
+    // as an environment resets each episode.
+    let episode: Vec<JointVector> = (0..40)
+        .map(|i| {
+            let phase = i as f64 * 0.157;
+            [
+                0.4 * phase.sin(),
+                -0.4 * phase.cos(),
+                0.02 * phase.sin(),
+                1.0 * phase.cos(),
+            ]
+        })
+        .collect();
     let mut checksum = 0.0;
     let start = Instant::now();
     for i in 0..steps {
-        // A command that changes every step and reverses, so friction and backlash are busy.
-        let phase = (i % 40) as f64 * 0.157;
-        let u = [
-            0.4 * phase.sin(),
-            -0.4 * phase.cos(),
-            0.02 * phase.sin(),
-            1.0 * phase.cos(),
-        ];
-        twin.advance(&u, 50);
+        twin.advance(&episode[i % 40], 50);
         checksum += twin.measure()[0];
         if i % 40 == 39 {
             twin = Twin::new(&model, hardware::board::HOME);
