@@ -582,6 +582,194 @@ mod tests {
     use super::*;
     use crate::model_file::parse_model;
 
+    fn device() -> DeviceCore {
+        DeviceCore::new(DeviceConfig {
+            noise: None,
+            ..DeviceConfig::default()
+        })
+    }
+
+    fn faults_in(outbox: &[DeviceMessage]) -> Vec<(FaultCode, u32)> {
+        outbox
+            .iter()
+            .filter_map(|m| match m {
+                DeviceMessage::Fault { code, time_ms } => Some((*code, *time_ms)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_watchdog_stops_everything_exactly_100_ms_after_the_last_frame() {
+        let mut d = device();
+        d.handle(1, HostMessage::SetMode { mode: Mode::Follow });
+        d.handle(
+            2,
+            HostMessage::Velocity {
+                u: [0.3, 0.0, 0.0, 0.0, 0.0],
+            },
+        );
+        for ms in 0..250 {
+            if ms % 50 == 0 {
+                d.handle(3, HostMessage::Heartbeat);
+            }
+            d.tick();
+        }
+        d.handle(3, HostMessage::Heartbeat);
+        let last_frame = d.now_ms();
+        let mut outbox = d.drain_outbox();
+        // Ticks cover [t, t+1 ms): 100 of them take the device to the 100 ms mark, still moving.
+        for _ in 0..100 {
+            d.tick();
+        }
+        outbox.extend(d.drain_outbox());
+        assert!(faults_in(&outbox).is_empty(), "less than 100 ms of silence is allowed");
+        assert!(d.true_velocity()[0] > 0.2);
+        d.tick();
+        assert_eq!(
+            faults_in(&d.drain_outbox()),
+            vec![(FaultCode::Watchdog, last_frame + WATCHDOG_MS)]
+        );
+        assert_eq!(d.mode(), Mode::Idle);
+        assert_eq!(d.true_velocity(), [0.0; 4], "braked at once");
+        let held = d.true_pose();
+        for _ in 0..500 {
+            d.tick();
+        }
+        assert_eq!(
+            d.true_pose(),
+            held,
+            "nothing moves while the fault is latched (gravity included)"
+        );
+        d.handle(4, HostMessage::SetMode { mode: Mode::Follow });
+        assert!(d.drain_outbox().contains(&DeviceMessage::Ack {
+            seq: 4,
+            status: AckStatus::Faulted
+        }));
+    }
+
+    #[test]
+    fn the_approach_never_exceeds_a_fifth_of_the_velocity_limits() {
+        let mut d = device();
+        let start: [f32; WIRE_JOINTS] = [0.3, -0.25, 0.35, 2.0, 0.0];
+        d.handle(
+            1,
+            HostMessage::TrajectoryBegin {
+                id: 9,
+                samples: 2,
+                period_ms: 20,
+                checksum: trajectory_checksum(&[start, start]),
+            },
+        );
+        d.handle(
+            2,
+            HostMessage::TrajectoryChunk {
+                id: 9,
+                first: 0,
+                positions: vec![start, start],
+            },
+        );
+        d.handle(3, HostMessage::TrajectoryCommit { id: 9 });
+        d.handle(
+            4,
+            HostMessage::Replay {
+                action: ReplayAction::Start,
+                free_joints: 0,
+            },
+        );
+        assert!(
+            d.drain_outbox()
+                .iter()
+                .filter(|m| matches!(
+                    m,
+                    DeviceMessage::Ack {
+                        status: AckStatus::Ok,
+                        ..
+                    }
+                ))
+                .count()
+                == 4
+        );
+        let limits = velocity_limits();
+        let mut playing_at = None;
+        for ms in 0..20_000 {
+            if ms % 50 == 0 {
+                d.handle(5, HostMessage::Heartbeat);
+            }
+            d.tick();
+            let w = d.true_velocity();
+            for j in 0..N_JOINTS {
+                assert!(
+                    w[j].abs() <= APPROACH_SPEED_FRACTION * limits[j] * 1.0001,
+                    "joint {j} at {} after {ms} ms",
+                    w[j]
+                );
+            }
+            if d.drain_outbox().iter().any(|m| {
+                matches!(
+                    m,
+                    DeviceMessage::ReplayEvent {
+                        event: ReplayEventKind::Playing,
+                        ..
+                    }
+                )
+            }) {
+                playing_at = Some(ms);
+                break;
+            }
+        }
+        // Roll has the farthest to go: 2 rad at 0.5 rad/s is at least 4 s.
+        assert!(playing_at.expect("reached the start pose") >= 4000);
+    }
+
+    #[test]
+    fn a_corrupt_upload_is_refused_and_nothing_is_stored() {
+        let mut d = device();
+        let p: [f32; WIRE_JOINTS] = [0.0, 0.0, 0.28, 0.0, 0.0];
+        d.handle(
+            1,
+            HostMessage::TrajectoryBegin {
+                id: 1,
+                samples: 2,
+                period_ms: 20,
+                checksum: 12345,
+            },
+        );
+        d.handle(
+            2,
+            HostMessage::TrajectoryChunk {
+                id: 1,
+                first: 0,
+                positions: vec![p, p],
+            },
+        );
+        d.handle(3, HostMessage::TrajectoryCommit { id: 1 });
+        d.handle(
+            4,
+            HostMessage::Replay {
+                action: ReplayAction::Start,
+                free_joints: 0,
+            },
+        );
+        let acks: Vec<AckStatus> = d
+            .drain_outbox()
+            .into_iter()
+            .filter_map(|m| match m {
+                DeviceMessage::Ack { status, .. } => Some(status),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            acks,
+            [
+                AckStatus::Ok,
+                AckStatus::Ok,
+                AckStatus::ChecksumMismatch,
+                AckStatus::NoTrajectory
+            ]
+        );
+    }
+
     #[test]
     fn the_shipped_true_model_is_the_built_in_one() {
         let path = concat!(

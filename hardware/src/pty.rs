@@ -52,7 +52,12 @@ pub struct ServeStats {
     pub rejected_in: u64,
     pub frames_out: u64,
     pub frames_dropped: u64,
+    /// Longest the device clock fell behind the wall clock (this process starved of CPU).
+    pub max_lag_ms: u64,
 }
+
+/// Ticks run per read of the line at most (the loop itself waits ≤ 1 ms per turn).
+const MAX_CATCH_UP: u32 = 5;
 
 /// Runs the device in real time on the pseudo-terminal until `stop` is set.
 pub fn serve(pty: &Pty, mut device: DeviceCore, stop: &AtomicBool) -> std::io::Result<ServeStats> {
@@ -83,10 +88,18 @@ pub fn serve(pty: &Pty, mut device: DeviceCore, stop: &AtomicBool) -> std::io::R
         }
         stats.frames_in = decoder.stats.frames;
         stats.rejected_in = decoder.stats.rejected();
+        // Follow the wall clock, but at most MAX_CATCH_UP ticks between two reads of the line:
+        // when this process was not scheduled for a while, the frames that arrived meanwhile
+        // are then interleaved with the ticks instead of all handled before a long burst of
+        // silent ticks (which would trip the watchdog although the host never went quiet).
+        // The device clock then runs behind the wall clock and catches up at up to 5×.
         let target = start.elapsed().as_millis() as u64;
-        while (device.now_ms() as u64) < target {
+        let mut ticks = 0;
+        while (device.now_ms() as u64) < target && ticks < MAX_CATCH_UP {
             device.tick();
+            ticks += 1;
         }
+        stats.max_lag_ms = stats.max_lag_ms.max(target.saturating_sub(device.now_ms() as u64));
         for msg in device.drain_outbox() {
             tx_seq = tx_seq.wrapping_add(1);
             let wire = encode_frame(tx_seq, &msg);

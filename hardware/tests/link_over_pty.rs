@@ -252,14 +252,16 @@ fn a_silent_host_stops_the_rig_within_100_ms_with_a_watchdog_fault() {
         rig.command_velocity([0.2, 0.0, 0.0, 0.0]).unwrap();
         rig.wait(Duration::from_millis(20)).unwrap();
     }
+    // The state read just before the last command is at most one telemetry period (10 ms,
+    // plus scheduling on a loaded machine) older than that command.
+    let before_last_command = rig.poll().unwrap();
+    assert!(
+        before_last_command.qd[0] > 0.1,
+        "moving before the silence: {:?}",
+        before_last_command.qd
+    );
     let last = rig.command_velocity([0.2, 0.0, 0.0, 0.0]).unwrap();
     assert!(!last.any());
-    let at_last_command = rig.poll().unwrap();
-    assert!(
-        at_last_command.qd[0] > 0.1,
-        "moving before the silence: {:?}",
-        at_last_command.qd
-    );
     // Silence: the host only listens from here on.
     let after = rig.wait(Duration::from_millis(300)).unwrap();
     let fault_time = rig
@@ -273,11 +275,12 @@ fn a_silent_host_stops_the_rig_within_100_ms_with_a_watchdog_fault() {
             _ => None,
         })
         .expect("a watchdog fault is reported");
-    let silence = fault_time - at_last_command.time_ms;
-    // Telemetry is every 10 ms, so the last command was sent up to 10 ms after that state.
+    let silence = fault_time - before_last_command.time_ms;
+    // The exact 100 ms is checked on the device logic itself (device.rs); over the pty the
+    // host only knows the last command's device time to within a telemetry period.
     assert!(
-        (100..=125).contains(&silence),
-        "stopped {silence} ms after the last telemetry before the silence"
+        (100..=160).contains(&silence),
+        "stopped {silence} ms after the state before the last command"
     );
     assert_eq!(after.mode, Mode::Idle);
     assert!(after.faults().contains(&FaultCode::Watchdog));
