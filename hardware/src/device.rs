@@ -623,7 +623,10 @@ mod tests {
             d.tick();
         }
         outbox.extend(d.drain_outbox());
-        assert!(faults_in(&outbox).is_empty(), "less than 100 ms of silence is allowed");
+        assert!(
+            faults_in(&outbox).is_empty(),
+            "less than 100 ms of silence is allowed"
+        );
         assert!(d.true_velocity()[0] > 0.2);
         d.tick();
         assert_eq!(

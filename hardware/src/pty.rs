@@ -99,7 +99,9 @@ pub fn serve(pty: &Pty, mut device: DeviceCore, stop: &AtomicBool) -> std::io::R
             device.tick();
             ticks += 1;
         }
-        stats.max_lag_ms = stats.max_lag_ms.max(target.saturating_sub(device.now_ms() as u64));
+        stats.max_lag_ms = stats
+            .max_lag_ms
+            .max(target.saturating_sub(device.now_ms() as u64));
         for msg in device.drain_outbox() {
             tx_seq = tx_seq.wrapping_add(1);
             let wire = encode_frame(tx_seq, &msg);

@@ -186,12 +186,20 @@ impl Transport for InProcessTransport {
     }
 }
 
+/// What the host saw of the line.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    pub decode: DecodeStats,
+    /// Device frames that never arrived, from gaps in their sequence numbers.
+    pub frames_lost: u64,
+}
+
 /// A serial port, with a reader thread decoding frames as they arrive.
 pub struct SerialTransport {
     port_name: String,
     writer: Box<dyn serialport::SerialPort>,
     frames: mpsc::Receiver<Result<DeviceMessage, RigError>>,
-    stats: std::sync::Arc<std::sync::Mutex<DecodeStats>>,
+    stats: std::sync::Arc<std::sync::Mutex<LinkStats>>,
     stop: std::sync::Arc<AtomicBool>,
     reader: Option<std::thread::JoinHandle<()>>,
 }
@@ -208,24 +216,33 @@ impl SerialTransport {
             .map_err(err)?;
         let mut reader_port = writer.try_clone().map_err(err)?;
         let (tx, frames) = mpsc::channel();
-        let stats = std::sync::Arc::new(std::sync::Mutex::new(DecodeStats::default()));
+        let stats = std::sync::Arc::new(std::sync::Mutex::new(LinkStats::default()));
         let stop = std::sync::Arc::new(AtomicBool::new(false));
         let (stats2, stop2, name) = (stats.clone(), stop.clone(), port.to_string());
         let reader = std::thread::Builder::new()
             .name("rig-serial-reader".into())
             .spawn(move || {
                 let mut decoder = FrameDecoder::<DeviceMessage>::new();
+                let mut last_seq: Option<u16> = None;
                 let mut buf = [0u8; 4096];
                 while !stop2.load(Ordering::Relaxed) {
                     match reader_port.read(&mut buf) {
                         Ok(0) => continue,
                         Ok(n) => {
+                            let mut lost = 0;
                             decoder.feed(&buf[..n], |r| {
                                 if let Ok(f) = r {
+                                    // The device numbers its frames: a gap is frames lost on the line.
+                                    if let Some(prev) = last_seq {
+                                        lost += f.seq.wrapping_sub(prev).wrapping_sub(1) as u64;
+                                    }
+                                    last_seq = Some(f.seq);
                                     let _ = tx.send(Ok(f.msg));
                                 }
                             });
-                            *stats2.lock().expect("stats") = decoder.stats;
+                            let mut stats = stats2.lock().expect("stats");
+                            stats.decode = decoder.stats;
+                            stats.frames_lost += lost;
                         }
                         Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
                         Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
@@ -253,7 +270,8 @@ impl SerialTransport {
         })
     }
 
-    pub fn decode_stats(&self) -> DecodeStats {
+    /// Health of the line: frames decoded, rejected, and lost (gaps in the device's numbering).
+    pub fn link_stats(&self) -> LinkStats {
         *self.stats.lock().expect("stats")
     }
 }
@@ -293,8 +311,7 @@ impl Transport for SerialTransport {
     }
 
     fn garbage_bytes(&self) -> u64 {
-        let s = self.decode_stats();
-        s.rejected()
+        self.link_stats().decode.rejected()
     }
 
     fn name(&self) -> String {
