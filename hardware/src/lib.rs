@@ -18,6 +18,7 @@ pub mod board;
 pub mod csv;
 pub mod device;
 pub mod error;
+pub mod identify;
 pub mod joints;
 pub mod kinematics;
 pub mod measurement;

@@ -111,7 +111,10 @@ fn handshake_then_recorded_telemetry_matches_the_twin() {
         .unwrap();
     assert_eq!(measured.len(), commands.len());
     let link = rig.transport().link_stats();
-    assert!(link.decode.frames > 150 && link.frames_lost == 0, "{link:?}");
+    assert!(
+        link.decode.frames > 150 && link.frames_lost == 0,
+        "{link:?}"
+    );
     assert_eq!(measured.period, period);
     // The twin, run here with the device's true model on the commands as the device got them
     // (f32 on the wire), gives the same positions to f32 precision.

@@ -1,0 +1,827 @@
+//! System identification: compare the twin with a measurement, find which effect of the
+//! catalogue is missing, fit it.
+//!
+//! - Errors are always of a **free-run** simulation (the model driven by the measured commands
+//!   from the first measured pose, never corrected by the measurement), and reported on the
+//!   validation part of the file (the last 30 % by default, [`Split`]).
+//! - Joints are independent in the model, so every fit is per joint.
+//! - Continuous parameters are fitted by Levenberg–Marquardt on the estimation part, in a
+//!   transformed space that keeps them in bounds (`ln` of each positive parameter). The delay
+//!   is searched on the 1 ms grid; the encoder resolution is read off the data, because the
+//!   error is a step function of it.
+
+use std::ops::Range;
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
+
+use crate::actuator::{
+    ActuatorModel, Effect, EffectKind, JointModel, STEP, simulate, simulate_joint,
+};
+use crate::joints::{Joint, JointVector, N_JOINTS};
+use crate::kinematics::forward;
+use crate::measurement::Measurement;
+
+/// Fraction of the samples used to estimate parameters; the rest validates.
+pub const ESTIMATE_FRACTION: f64 = 0.7;
+/// Longest delay the grid search tries.
+pub const MAX_FIT_DELAY_MS: usize = 60;
+/// A candidate is significant only if it removes at least this fraction of its joint's
+/// validation RMSE...
+pub const MIN_IMPROVEMENT: f64 = 0.10;
+/// ...and lowers the joint's validation AIC by at least this much.
+pub const MIN_AIC_DROP: f64 = 10.0;
+
+/// Which samples estimate and which validate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Split {
+    pub estimate: Range<usize>,
+    pub validate: Range<usize>,
+}
+
+impl Split {
+    /// The first 70 % estimate, the last 30 % validate.
+    pub fn default_for(samples: usize) -> Split {
+        let cut = ((samples as f64) * ESTIMATE_FRACTION).round() as usize;
+        Split {
+            estimate: 0..cut,
+            validate: cut..samples,
+        }
+    }
+}
+
+/// Errors of a model against a measurement, on the validation part.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    /// Per joint, joint units.
+    pub rmse: JointVector,
+    /// Per joint, 100·(1 − NRMSE).
+    pub fit_percent: JointVector,
+    /// Of the tool tip through the forward kinematics, millimetres.
+    pub tip_rmse_mm: f64,
+}
+
+/// The model's free-run response to the measured commands.
+pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
+    simulate(model, m.positions[0], &m.commands, m.period, None)
+}
+
+/// Compares on `range` (the validation part unless told otherwise).
+pub fn compare_on(model: &ActuatorModel, m: &Measurement, range: Range<usize>) -> Comparison {
+    let sim = free_run(model, m);
+    let n = range.len().max(1) as f64;
+    let mut rmse = [0.0; N_JOINTS];
+    let mut fit_percent = [0.0; N_JOINTS];
+    for j in 0..N_JOINTS {
+        let meas: Vec<f64> = m.positions[range.clone()].iter().map(|q| q[j]).collect();
+        let mean = meas.iter().sum::<f64>() / n;
+        let err2: f64 = range
+            .clone()
+            .map(|i| (sim[i][j] - m.positions[i][j]).powi(2))
+            .sum();
+        let spread2: f64 = meas.iter().map(|y| (y - mean).powi(2)).sum();
+        rmse[j] = (err2 / n).sqrt();
+        fit_percent[j] = if spread2 > 0.0 {
+            100.0 * (1.0 - (err2 / spread2).sqrt())
+        } else {
+            0.0
+        };
+    }
+    let tip2: f64 = range
+        .map(|i| (forward(&sim[i]) - forward(&m.positions[i])).norm_squared())
+        .sum();
+    Comparison {
+        rmse,
+        fit_percent,
+        tip_rmse_mm: 1000.0 * (tip2 / n).sqrt(),
+    }
+}
+
+pub fn compare(model: &ActuatorModel, m: &Measurement, split: &Split) -> Comparison {
+    compare_on(model, m, split.validate.clone())
+}
+
+/// One joint's series, as the fits see it.
+struct JointData<'a> {
+    commands: Vec<f64>,
+    measured: Vec<f64>,
+    period: f64,
+    split: &'a Split,
+}
+
+impl<'a> JointData<'a> {
+    fn new(m: &Measurement, joint: Joint, split: &'a Split) -> Self {
+        let j = joint.index();
+        JointData {
+            commands: m.commands.iter().map(|u| u[j]).collect(),
+            measured: m.positions.iter().map(|q| q[j]).collect(),
+            period: m.period,
+            split,
+        }
+    }
+
+    fn simulate(&self, model: &JointModel, upto: usize) -> Vec<f64> {
+        simulate_joint(model, self.measured[0], &self.commands[..upto], self.period)
+    }
+
+    /// Residuals on the estimation part.
+    fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
+        let r = &self.split.estimate;
+        let sim = self.simulate(model, r.end);
+        r.clone().map(|i| sim[i] - self.measured[i]).collect()
+    }
+
+    /// Sum of squares on the validation part (free run over the whole file).
+    fn validation_rss(&self, model: &JointModel) -> f64 {
+        let sim = self.simulate(model, self.measured.len());
+        self.split
+            .validate
+            .clone()
+            .map(|i| (sim[i] - self.measured[i]).powi(2))
+            .sum()
+    }
+}
+
+/// The parameters LM moves, in transformed space. Delay and quantization are not among them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Slot {
+    K,
+    Tau,
+    Effect(EffectKind, usize),
+}
+
+fn is_searched(kind: EffectKind) -> bool {
+    matches!(kind, EffectKind::Delay | EffectKind::Quantization)
+}
+
+fn slots(model: &JointModel) -> Vec<Slot> {
+    let mut s = vec![Slot::K, Slot::Tau];
+    for e in model.effects() {
+        if !is_searched(e.kind()) {
+            s.extend((0..e.kind().parameter_names().len()).map(|i| Slot::Effect(e.kind(), i)));
+        }
+    }
+    s
+}
+
+/// Natural value → unbounded coordinate. tau > 1 ms, everything else > 0.
+fn to_theta(slot: Slot, v: f64) -> f64 {
+    match slot {
+        Slot::Tau => (v - STEP).max(1e-12).ln(),
+        _ => v.max(1e-12).ln(),
+    }
+}
+
+fn from_theta(slot: Slot, t: f64) -> f64 {
+    match slot {
+        Slot::Tau => STEP + t.exp(),
+        _ => t.exp(),
+    }
+}
+
+fn get(model: &JointModel, slot: Slot) -> f64 {
+    match slot {
+        Slot::K => model.k,
+        Slot::Tau => model.tau,
+        Slot::Effect(kind, i) => model
+            .effect(kind)
+            .expect("slot of a present effect")
+            .parameters()[i],
+    }
+}
+
+fn with_values(template: &JointModel, slots: &[Slot], values: &[f64]) -> JointModel {
+    let mut m = template.clone();
+    for (&slot, &v) in slots.iter().zip(values) {
+        match slot {
+            Slot::K => m.k = v,
+            Slot::Tau => m.tau = v,
+            Slot::Effect(kind, i) => {
+                let mut p = m.effect(kind).expect("present").parameters();
+                p[i] = v;
+                m.set_effect(kind.with_parameters(&p));
+            }
+        }
+    }
+    m
+}
+
+struct Problem<'a, 'b> {
+    data: &'b JointData<'a>,
+    template: JointModel,
+    slots: Vec<Slot>,
+    theta: DVector<f64>,
+}
+
+impl Problem<'_, '_> {
+    fn model_at(&self, theta: &DVector<f64>) -> JointModel {
+        let values: Vec<f64> = self
+            .slots
+            .iter()
+            .zip(theta.iter())
+            .map(|(&s, &t)| from_theta(s, t))
+            .collect();
+        with_values(&self.template, &self.slots, &values)
+    }
+
+    fn residuals_at(&self, theta: &DVector<f64>) -> DVector<f64> {
+        DVector::from_vec(self.data.estimation_residuals(&self.model_at(theta)))
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_, '_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.theta.copy_from(x);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.theta.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let r = self.residuals_at(&self.theta);
+        r.iter().all(|v| v.is_finite()).then_some(r)
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        // Forward differences: the simulator has no derivatives of its own.
+        let r0 = self.residuals_at(&self.theta);
+        let mut jac = DMatrix::zeros(r0.len(), self.theta.len());
+        for c in 0..self.theta.len() {
+            let h = 1e-5 * self.theta[c].abs().max(1.0);
+            let mut t = self.theta.clone();
+            t[c] += h;
+            let r = self.residuals_at(&t);
+            jac.set_column(c, &((r - &r0) / h));
+        }
+        jac.iter().all(|v| v.is_finite()).then_some(jac)
+    }
+}
+
+/// A fitted joint model and what the fit knows about its parameters.
+#[derive(Clone, Debug)]
+pub struct JointFit {
+    pub model: JointModel,
+    /// Standard error of every fitted parameter, by name (`k`, `tau`, `coulomb.c`, ...).
+    pub std_errors: Vec<(String, f64)>,
+    /// Sum of squared residuals on the estimation part.
+    pub estimation_rss: f64,
+}
+
+fn slot_name(slot: Slot) -> String {
+    match slot {
+        Slot::K => "k".into(),
+        Slot::Tau => "tau".into(),
+        Slot::Effect(kind, i) => format!("{}.{}", kind, kind.parameter_names()[i]),
+    }
+}
+
+fn sum_sq(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum()
+}
+
+/// LM from the template's current values; the template's searched effects stay as they are.
+fn least_squares(data: &JointData<'_>, template: &JointModel) -> JointFit {
+    let slots = slots(template);
+    let theta = DVector::from_iterator(
+        slots.len(),
+        slots.iter().map(|&s| to_theta(s, get(template, s))),
+    );
+    let problem = Problem {
+        data,
+        template: template.clone(),
+        slots: slots.clone(),
+        theta,
+    };
+    let (problem, _report) = LevenbergMarquardt::new()
+        .with_patience(30)
+        .minimize(problem);
+    let model = problem.model_at(&problem.theta);
+    let residuals = data.estimation_residuals(&model);
+    let rss = sum_sq(&residuals);
+    // Standard errors: σ²(JᵀJ)⁻¹ in θ, carried to natural units by the transform's slope.
+    let dof = (residuals.len().saturating_sub(slots.len())).max(1) as f64;
+    let std_errors = problem
+        .jacobian()
+        .and_then(|j| (j.transpose() * &j).try_inverse())
+        .map(|cov| {
+            slots
+                .iter()
+                .enumerate()
+                .map(|(i, &s)| {
+                    let slope =
+                        from_theta(s, problem.theta[i]) - if s == Slot::Tau { STEP } else { 0.0 };
+                    (
+                        slot_name(s),
+                        (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope,
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    JointFit {
+        model,
+        std_errors,
+        estimation_rss: rss,
+    }
+}
+
+/// Starting values tried for a newly added effect (several, because friction and backlash
+/// fits have local minima), in joint units.
+fn initial_guesses(kind: EffectKind, joint: Joint, data: &JointData<'_>) -> Vec<Effect> {
+    let scale = if joint == Joint::Insertion { 0.1 } else { 1.0 };
+    match kind {
+        EffectKind::Coulomb => vec![
+            Effect::Coulomb { c: 0.05 * scale },
+            Effect::Coulomb { c: 0.5 * scale },
+        ],
+        EffectKind::Stribeck => [(0.2, 0.02), (1.0, 0.02), (0.2, 0.1), (1.0, 0.1)]
+            .iter()
+            .map(|&(s, vs)| Effect::Stribeck {
+                s: s * scale,
+                vs: vs * scale,
+            })
+            .collect(),
+        EffectKind::Gravity => vec![Effect::Gravity { g: 0.3 }, Effect::Gravity { g: 2.0 }],
+        EffectKind::Backlash => vec![
+            Effect::Backlash { b: 0.0005 * scale },
+            Effect::Backlash { b: 0.003 * scale },
+        ],
+        EffectKind::AccelLimit => {
+            // From the largest acceleration the measurement shows.
+            let p2 = data.period * data.period;
+            let peak = data
+                .measured
+                .windows(3)
+                .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / p2).abs())
+                .fold(0.0, f64::max);
+            let peak = if peak > 0.0 { peak } else { 10.0 * scale };
+            vec![
+                Effect::AccelLimit { a: 0.5 * peak },
+                Effect::AccelLimit { a: 1.0 * peak },
+            ]
+        }
+        EffectKind::Delay => vec![Effect::Delay { d: 0.0 }],
+        EffectKind::Quantization => vec![Effect::Quantization {
+            r: estimate_resolution(&data.measured),
+        }],
+    }
+}
+
+/// The encoder resolution the data shows: the largest step `r` such that the sample-to-sample
+/// changes lie on its multiples (|mean of e^{2πiΔq/r}| high). Changes, not values, because
+/// they are small multiples of `r`, so the test is not thrown off by a slightly wrong `r`.
+/// Searched below a third of the changes' spread (above it every `r` looks coherent).
+/// Returns a tiny step when there is nothing to find.
+pub fn estimate_resolution(values: &[f64]) -> f64 {
+    let diffs: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
+    if diffs.is_empty() {
+        return 1e-6;
+    }
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    let spread =
+        (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
+    let coherence = |r: f64| {
+        let (mut c, mut s) = (0.0, 0.0);
+        for &d in &diffs {
+            let (sin, cos) = (std::f64::consts::TAU * d / r).sin_cos();
+            c += cos;
+            s += sin;
+        }
+        (c * c + s * s).sqrt() / diffs.len() as f64
+    };
+    // Scan in 0.5 % steps from spread/3 down to spread/3000 (finer steps hide in the noise).
+    // Multiples of r are multiples of r/2, r/3, ... as well, so take the largest step that
+    // is nearly as coherent as the best one.
+    let mut scan = Vec::new();
+    let mut r = spread / 3.0;
+    while r > spread / 3000.0 && r > 0.0 {
+        scan.push((r, coherence(r)));
+        r *= 0.995;
+    }
+    let top = scan.iter().map(|&(_, c)| c).fold(0.0, f64::max);
+    let Some(&(coarse, _)) = scan.iter().find(|&&(_, c)| c >= 0.8 * top) else {
+        return 1e-6;
+    };
+    // The model quantizes absolute positions, so r must be right to about r/|q|: refine on
+    // the values themselves, whose coherence peaks sharply at the true step.
+    let value_coherence = |r: f64| {
+        let (mut c, mut s) = (0.0, 0.0);
+        for &v in values {
+            let (sin, cos) = (std::f64::consts::TAU * v / r).sin_cos();
+            c += cos;
+            s += sin;
+        }
+        (c * c + s * s).sqrt()
+    };
+    let best_near = |centre: f64, half_width: i32, step: f64| {
+        (-half_width..=half_width)
+            .map(|k| centre * (1.0 + k as f64 * step))
+            .map(|r| (r, value_coherence(r)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(centre, |(r, _)| r)
+    };
+    // The coarse step can be a few per cent high; the peak is about 1e-4 wide (relative).
+    let near = best_near(coarse, 1000, 4e-5);
+    best_near(near, 40, 2e-6)
+}
+
+/// Fits the template (its base and every effect it has) to one joint of the data.
+fn fit_joint_data(data: &JointData<'_>, template: &JointModel) -> JointFit {
+    let mut template = template.clone();
+    if template.effect(EffectKind::Quantization).is_some() {
+        template.set_effect(Effect::Quantization {
+            r: estimate_resolution(&data.measured[data.split.estimate.clone()]),
+        });
+    }
+    if template.effect(EffectKind::Delay).is_none() {
+        return least_squares(data, &template);
+    }
+    // Delay on the 1 ms grid, each delay with the other parameters refitted (the base
+    // absorbs part of a delay, so they cannot stay as they were): every 5 ms first, then
+    // every 1 ms around the best.
+    let fit_at = |d: usize| {
+        least_squares(
+            data,
+            &template
+                .clone()
+                .with_effect(Effect::Delay { d: d as f64 * STEP }),
+        )
+    };
+    let best_of = |fits: Vec<(usize, JointFit)>| {
+        fits.into_iter()
+            .min_by(|a, b| a.1.estimation_rss.total_cmp(&b.1.estimation_rss))
+            .expect("non-empty")
+    };
+    let (coarse, _) = best_of(
+        (0..=MAX_FIT_DELAY_MS)
+            .step_by(5)
+            .map(|d| (d, fit_at(d)))
+            .collect(),
+    );
+    let lo = coarse.saturating_sub(4);
+    let hi = (coarse + 4).min(MAX_FIT_DELAY_MS);
+    best_of((lo..=hi).map(|d| (d, fit_at(d))).collect()).1
+}
+
+/// Refits `model`'s joint `joint` (base first, then with its effects), best of all starts.
+pub fn fit_joint(model: &JointModel, joint: Joint, m: &Measurement, split: &Split) -> JointFit {
+    let data = JointData::new(m, joint, split);
+    fit_joint_data(&data, model)
+}
+
+/// One candidate of [`diagnose`]: the model with one more effect on one joint.
+#[derive(Clone, Debug)]
+pub struct Candidate {
+    pub effect: EffectKind,
+    pub joint: Joint,
+    /// The whole model with the candidate added and fitted.
+    pub model: ActuatorModel,
+    pub comparison: Comparison,
+    /// Fraction of the joint's baseline validation RMSE removed (may be negative).
+    pub improvement: f64,
+    /// Change of the joint's validation AIC (negative is better).
+    pub aic_change: f64,
+    pub significant: bool,
+    pub params: Vec<(String, f64)>,
+    pub std_errors: Vec<(String, f64)>,
+    pub evidence: String,
+}
+
+#[derive(Clone, Debug)]
+pub struct Diagnosis {
+    /// The input model with every joint's parameters refitted: the best model without
+    /// anything added.
+    pub baseline_model: ActuatorModel,
+    pub baseline: Comparison,
+    /// Best first.
+    pub candidates: Vec<Candidate>,
+}
+
+/// AIC of Gaussian residuals: n·ln(RSS/n) + 2p.
+fn aic(rss: f64, n: usize, params: usize) -> f64 {
+    let n = n.max(1) as f64;
+    n * (rss.max(1e-300) / n).ln() + 2.0 * params as f64
+}
+
+fn free_parameters(model: &JointModel) -> usize {
+    2 + model
+        .effects()
+        .iter()
+        .map(|e| e.kind().parameter_names().len())
+        .sum::<usize>()
+}
+
+/// Refits the model as it is, every joint.
+pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorModel {
+    let mut out = model.clone();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = Joint::ALL
+            .map(|j| {
+                let jm = model.joint(j).clone();
+                scope.spawn(move || fit_joint(&jm, j, m, split).model)
+            })
+            .into_iter()
+            .collect();
+        for (j, h) in Joint::ALL.into_iter().zip(handles) {
+            out.joints[j.index()] = h.join().expect("fit thread");
+        }
+    });
+    out
+}
+
+/// Tries every (effect, joint) of the catalogue the model lacks, refits, and ranks them by
+/// how much of the joint's validation error they remove.
+pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagnosis {
+    let baseline_model = refit(model, m, split);
+    let baseline = compare(&baseline_model, m, split);
+    let n_val = split.validate.len();
+    let mut candidates: Vec<Candidate> = std::thread::scope(|scope| {
+        let handles: Vec<_> = Joint::ALL
+            .into_iter()
+            .map(|joint| {
+                let base = baseline_model.joint(joint).clone();
+                let baseline_model = &baseline_model;
+                let baseline = &baseline;
+                scope.spawn(move || {
+                    let data = JointData::new(m, joint, split);
+                    let base_rss = data.validation_rss(&base);
+                    let base_aic = aic(base_rss, n_val, free_parameters(&base));
+                    let mut out = Vec::new();
+                    for kind in EffectKind::ALL {
+                        if !kind.applies_to(joint) || base.effect(kind).is_some() {
+                            continue;
+                        }
+                        let fit = initial_guesses(kind, joint, &data)
+                            .into_iter()
+                            .map(|e| fit_joint_data(&data, &base.clone().with_effect(e)))
+                            .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
+                            .expect("at least one start");
+                        let mut whole = baseline_model.clone();
+                        whole.joints[joint.index()] = fit.model.clone();
+                        let comparison = compare(&whole, m, split);
+                        let j = joint.index();
+                        let improvement = if baseline.rmse[j] > 0.0 {
+                            1.0 - comparison.rmse[j] / baseline.rmse[j]
+                        } else {
+                            0.0
+                        };
+                        let cand_rss = data.validation_rss(&fit.model);
+                        let aic_change =
+                            aic(cand_rss, n_val, free_parameters(&fit.model)) - base_aic;
+                        let significant =
+                            improvement >= MIN_IMPROVEMENT && aic_change <= -MIN_AIC_DROP;
+                        let effect = fit.model.effect(kind).expect("added");
+                        let params: Vec<(String, f64)> = kind
+                            .parameter_names()
+                            .iter()
+                            .map(|n| n.to_string())
+                            .zip(effect.parameters())
+                            .collect();
+                        let evidence = evidence(
+                            kind,
+                            joint,
+                            baseline.rmse[j],
+                            comparison.rmse[j],
+                            &params,
+                            significant,
+                        );
+                        out.push(Candidate {
+                            effect: kind,
+                            joint,
+                            model: whole,
+                            comparison,
+                            improvement,
+                            aic_change,
+                            significant,
+                            params,
+                            std_errors: fit.std_errors,
+                            evidence,
+                        });
+                    }
+                    out
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("candidate thread"))
+            .collect()
+    });
+    candidates.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
+    Diagnosis {
+        baseline_model,
+        baseline,
+        candidates,
+    }
+}
+
+fn evidence(
+    kind: EffectKind,
+    joint: Joint,
+    before: f64,
+    after: f64,
+    params: &[(String, f64)],
+    significant: bool,
+) -> String {
+    let unit = joint.unit();
+    let values: Vec<String> = params
+        .iter()
+        .map(|(n, v)| format!("{n} = {v:.4}"))
+        .collect();
+    let share = if before > 0.0 {
+        100.0 * (1.0 - after / before)
+    } else {
+        0.0
+    };
+    format!(
+        "adding {kind} ({}) on {joint} with {} takes the {joint} validation RMSE from {before:.2e} to {after:.2e} {unit} ({share:.0} % removed){}",
+        kind.meaning(),
+        values.join(", "),
+        if significant { "" } else { "; not significant" }
+    )
+}
+
+/// Result of [`fit`].
+#[derive(Clone, Debug)]
+pub struct FitResult {
+    pub before: Comparison,
+    pub after: Comparison,
+    pub model: ActuatorModel,
+}
+
+/// Adds the effects (with starting values) and refits every joint; the base is refitted first.
+pub fn fit(
+    model: &ActuatorModel,
+    m: &Measurement,
+    split: &Split,
+    add: &[(EffectKind, Joint)],
+) -> Result<FitResult, String> {
+    let before = compare(model, m, split);
+    let mut fitted = refit(model, m, split);
+    for &(kind, joint) in add {
+        if !kind.applies_to(joint) {
+            return Err(format!("{kind} does not apply to {joint}"));
+        }
+        let data = JointData::new(m, joint, split);
+        let base = fitted.joint(joint).clone();
+        let best = initial_guesses(kind, joint, &data)
+            .into_iter()
+            .map(|e| fit_joint_data(&data, &base.clone().with_effect(e)))
+            .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
+            .expect("at least one start");
+        fitted.joints[joint.index()] = best.model;
+    }
+    let after = compare(&fitted, m, split);
+    Ok(FitResult {
+        before,
+        after,
+        model: fitted,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actuator::MeasurementNoise;
+    use crate::board::HOME;
+
+    /// A realistic excitation: sums of sines with slow stretches and reversals on every joint,
+    /// plus a few steps (they wake the acceleration limit).
+    pub(crate) fn excitation(seconds: f64, period: f64) -> Vec<JointVector> {
+        let n = (seconds / period).round() as usize;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * period;
+                let step = if (t * 0.7).fract() < 0.5 { 1.0 } else { -1.0 };
+                [
+                    0.25 * (1.1 * t).sin() + 0.12 * (3.7 * t).sin() + 0.05 * step,
+                    0.22 * (0.9 * t + 1.0).sin() + 0.10 * (2.9 * t).sin() + 0.05 * step,
+                    0.025 * (1.3 * t).sin() + 0.012 * (4.1 * t).sin() + 0.004 * step,
+                    0.9 * (1.7 * t).sin() + 0.4 * (5.3 * t).sin() + 0.2 * step,
+                ]
+            })
+            .collect()
+    }
+
+    fn measure(truth: &ActuatorModel, seconds: f64) -> Measurement {
+        let period = 0.01;
+        let commands = excitation(seconds, period);
+        let noise = MeasurementNoise {
+            std: [1e-4, 1e-4, 2e-5, 1e-4],
+            seed: 3,
+        };
+        let positions = simulate(truth, HOME, &commands, period, Some(&noise));
+        Measurement {
+            period,
+            commands,
+            positions,
+            extra: Vec::new(),
+        }
+    }
+
+    fn hidden(effect: Effect, joint: Joint) -> ActuatorModel {
+        let mut m = ActuatorModel::nominal();
+        m.joint_mut(joint).set_effect(effect);
+        m
+    }
+
+    fn check_found(effect: Effect, joint: Joint) {
+        let truth = hidden(effect, joint);
+        let m = measure(&truth, 30.0);
+        let split = Split::default_for(m.len());
+        let d = diagnose(&ActuatorModel::nominal(), &m, &split);
+        let top = &d.candidates[0];
+        let listing: Vec<String> = d
+            .candidates
+            .iter()
+            .take(4)
+            .map(|c| {
+                format!(
+                    "{}:{} {:.3} {}",
+                    c.effect, c.joint, c.improvement, c.significant
+                )
+            })
+            .collect();
+        assert_eq!(
+            (top.effect, top.joint),
+            (effect.kind(), joint),
+            "ranking: {listing:?}"
+        );
+        assert!(top.significant, "{}", top.evidence);
+        let true_rmse = compare(&truth, &m, &split).rmse[joint.index()];
+        assert!(
+            top.comparison.rmse[joint.index()] <= 1.5 * true_rmse.max(1e-12),
+            "{} vs true {}",
+            top.comparison.rmse[joint.index()],
+            true_rmse
+        );
+        for ((name, got), want) in top.params.iter().zip(effect.parameters()) {
+            assert!(
+                (got - want).abs() <= 0.15 * want,
+                "{name}: fitted {got}, truth {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn finds_a_hidden_coulomb_friction() {
+        check_found(Effect::Coulomb { c: 0.35 }, Joint::Yaw);
+    }
+
+    #[test]
+    fn finds_a_hidden_delay() {
+        check_found(Effect::Delay { d: 0.018 }, Joint::Pitch);
+    }
+
+    #[test]
+    fn finds_a_hidden_gravity_load() {
+        check_found(Effect::Gravity { g: 1.5 }, Joint::Pitch);
+    }
+
+    #[test]
+    fn finds_a_hidden_backlash() {
+        check_found(Effect::Backlash { b: 0.0008 }, Joint::Insertion);
+    }
+
+    #[test]
+    fn finds_a_hidden_encoder_resolution() {
+        check_found(Effect::Quantization { r: 0.0015 }, Joint::Roll);
+    }
+
+    #[test]
+    fn finds_a_hidden_stribeck_breakaway() {
+        check_found(Effect::Stribeck { s: 1.2, vs: 0.04 }, Joint::Yaw);
+    }
+
+    #[test]
+    fn finds_a_hidden_acceleration_limit() {
+        check_found(Effect::AccelLimit { a: 6.0 }, Joint::Roll);
+    }
+
+    #[test]
+    fn nothing_hidden_means_nothing_significant() {
+        let m = measure(&ActuatorModel::nominal(), 30.0);
+        let d = diagnose(&ActuatorModel::nominal(), &m, &Split::default_for(m.len()));
+        let significant: Vec<String> = d
+            .candidates
+            .iter()
+            .filter(|c| c.significant)
+            .map(|c| c.evidence.clone())
+            .collect();
+        assert!(significant.is_empty(), "{significant:?}");
+    }
+
+    #[test]
+    fn the_resolution_is_read_off_the_data() {
+        let values: Vec<f64> = (0..2000)
+            .map(|i| 0.0015 * ((i as f64 * 0.37).sin() * 200.0).round())
+            .collect();
+        let r = estimate_resolution(&values);
+        assert!((r - 0.0015).abs() < 0.0015 * 0.01, "{r}");
+    }
+}
