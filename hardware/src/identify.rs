@@ -31,6 +31,8 @@ pub const MAX_FIT_DELAY_MS: usize = 60;
 pub const MIN_IMPROVEMENT: f64 = 0.10;
 /// ...and lowers the joint's validation AIC by at least this much.
 pub const MIN_AIC_DROP: f64 = 10.0;
+/// Ranking penalty per parameter beyond the first, in fractions of error removed.
+pub const PARSIMONY: f64 = 0.01;
 
 /// Which samples estimate and which validate.
 #[derive(Clone, Debug, PartialEq)]
@@ -66,9 +68,34 @@ pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
     simulate(model, m.positions[0], &m.commands, m.period, None)
 }
 
-/// Compares on `range` (the validation part unless told otherwise).
-pub fn compare_on(model: &ActuatorModel, m: &Measurement, range: Range<usize>) -> Comparison {
-    let sim = free_run(model, m);
+/// The constant offset that best aligns `sim` with the measurement on `range`, per joint.
+///
+/// The first measured position starts the free run (§3), but it carries the encoder noise of
+/// one sample, and a position offset never decays (the joint integrates velocity). So the
+/// initial position is in effect estimated: the mean residual of the estimation part is
+/// removed everywhere. Without this, any effect that shifts the free run a little would
+/// "explain" the first sample's noise.
+fn initial_offsets(sim: &[JointVector], m: &Measurement, range: Range<usize>) -> JointVector {
+    let n = range.len().max(1) as f64;
+    std::array::from_fn(|j| {
+        range
+            .clone()
+            .map(|i| m.positions[i][j] - sim[i][j])
+            .sum::<f64>()
+            / n
+    })
+}
+
+/// Errors on the validation part, the initial position estimated on the estimation part.
+pub fn compare(model: &ActuatorModel, m: &Measurement, split: &Split) -> Comparison {
+    let mut sim = free_run(model, m);
+    let offsets = initial_offsets(&sim, m, split.estimate.clone());
+    for q in &mut sim {
+        for j in 0..N_JOINTS {
+            q[j] += offsets[j];
+        }
+    }
+    let range = split.validate.clone();
     let n = range.len().max(1) as f64;
     let mut rmse = [0.0; N_JOINTS];
     let mut fit_percent = [0.0; N_JOINTS];
@@ -97,10 +124,6 @@ pub fn compare_on(model: &ActuatorModel, m: &Measurement, range: Range<usize>) -
     }
 }
 
-pub fn compare(model: &ActuatorModel, m: &Measurement, split: &Split) -> Comparison {
-    compare_on(model, m, split.validate.clone())
-}
-
 /// One joint's series, as the fits see it.
 struct JointData<'a> {
     commands: Vec<f64>,
@@ -124,20 +147,30 @@ impl<'a> JointData<'a> {
         simulate_joint(model, self.measured[0], &self.commands[..upto], self.period)
     }
 
+    /// Mean of measured − simulated on the estimation part (see [`initial_offsets`]).
+    fn offset(&self, sim: &[f64]) -> f64 {
+        let r = &self.split.estimate;
+        r.clone().map(|i| self.measured[i] - sim[i]).sum::<f64>() / r.len().max(1) as f64
+    }
+
     /// Residuals on the estimation part.
     fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
         let r = &self.split.estimate;
         let sim = self.simulate(model, r.end);
-        r.clone().map(|i| sim[i] - self.measured[i]).collect()
+        let offset = self.offset(&sim);
+        r.clone()
+            .map(|i| sim[i] + offset - self.measured[i])
+            .collect()
     }
 
     /// Sum of squares on the validation part (free run over the whole file).
     fn validation_rss(&self, model: &JointModel) -> f64 {
         let sim = self.simulate(model, self.measured.len());
+        let offset = self.offset(&sim);
         self.split
             .validate
             .clone()
-            .map(|i| (sim[i] - self.measured[i]).powi(2))
+            .map(|i| (sim[i] + offset - self.measured[i]).powi(2))
             .sum()
     }
 }
@@ -612,7 +645,11 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
             .flat_map(|h| h.join().expect("candidate thread"))
             .collect()
     });
-    candidates.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
+    // Best first; between near-equals the simpler effect wins (a Stribeck term with a large
+    // breakaway speed is Coulomb friction with a spare parameter).
+    let rank =
+        |c: &Candidate| c.improvement - PARSIMONY * (c.effect.parameter_names().len() - 1) as f64;
+    candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
     Diagnosis {
         baseline_model,
         baseline,
@@ -684,33 +721,247 @@ pub fn fit(
     })
 }
 
+/// What the residual of one joint looks like against the quantities each effect depends on:
+/// the data behind the workbench's plots and the evidence sentences.
+#[derive(Clone, Debug)]
+pub struct JointDiagnostics {
+    pub joint: Joint,
+    pub time: Vec<f64>,
+    pub measured: Vec<f64>,
+    pub simulated: Vec<f64>,
+    /// measured − simulated.
+    pub residual: Vec<f64>,
+    /// Measured velocity (central difference).
+    pub velocity: Vec<f64>,
+    /// Measured acceleration (second difference).
+    pub acceleration: Vec<f64>,
+    /// Seconds since the command last changed sign.
+    pub since_reversal: Vec<f64>,
+    /// Correlation of the residual's change with the command `lag` seconds earlier.
+    pub command_correlation: Vec<(f64, f64)>,
+}
+
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    if n < 3 {
+        return 0.0;
+    }
+    let (ma, mb) = (
+        a[..n].iter().sum::<f64>() / n as f64,
+        b[..n].iter().sum::<f64>() / n as f64,
+    );
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (x, y) = (a[i] - ma, b[i] - mb);
+        sab += x * y;
+        saa += x * x;
+        sbb += y * y;
+    }
+    if saa > 0.0 && sbb > 0.0 {
+        sab / (saa * sbb).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// Residual diagnostics of every joint for `model` on the whole measurement.
+pub fn diagnostics(model: &ActuatorModel, m: &Measurement) -> Vec<JointDiagnostics> {
+    let sim = free_run(model, m);
+    let n = m.len();
+    let p = m.period;
+    Joint::ALL
+        .iter()
+        .map(|&joint| {
+            let j = joint.index();
+            let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
+            let simulated: Vec<f64> = sim.iter().map(|q| q[j]).collect();
+            let residual: Vec<f64> = measured
+                .iter()
+                .zip(&simulated)
+                .map(|(a, b)| a - b)
+                .collect();
+            let at = |i: isize| measured[i.clamp(0, n as isize - 1) as usize];
+            let velocity = (0..n as isize)
+                .map(|i| (at(i + 1) - at(i - 1)) / (2.0 * p))
+                .collect();
+            let acceleration = (0..n as isize)
+                .map(|i| (at(i + 1) - 2.0 * at(i) + at(i - 1)) / (p * p))
+                .collect();
+            let mut last_reversal = 0.0;
+            let mut sign = 0.0;
+            let since_reversal = m
+                .commands
+                .iter()
+                .enumerate()
+                .map(|(i, u)| {
+                    let s = u[j].signum();
+                    if u[j] != 0.0 && s != sign {
+                        sign = s;
+                        last_reversal = i as f64 * p;
+                    }
+                    i as f64 * p - last_reversal
+                })
+                .collect();
+            // The residual's rate against the command at each lag: a delay shows as a peak away
+            // from zero.
+            let rate: Vec<f64> = residual.windows(2).map(|w| (w[1] - w[0]) / p).collect();
+            let command: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
+            let max_lag = ((MAX_FIT_DELAY_MS as f64 * STEP) / p).round() as usize;
+            let command_correlation = (0..=max_lag.min(n / 4))
+                .map(|lag| {
+                    (
+                        lag as f64 * p,
+                        correlation(&rate[lag..], &command[..command.len() - lag]),
+                    )
+                })
+                .collect();
+            JointDiagnostics {
+                joint,
+                time: m.times(),
+                measured,
+                simulated,
+                residual,
+                velocity,
+                acceleration,
+                since_reversal,
+                command_correlation,
+            }
+        })
+        .collect()
+}
+
+/// JSON forms of the results, as `rig calibrate --json` prints them.
+pub mod json {
+    use serde_json::{Map, Value, json};
+
+    use super::*;
+
+    fn per_joint(v: &JointVector) -> Value {
+        Value::Object(
+            Joint::ALL
+                .iter()
+                .map(|j| (j.name().to_string(), json!(v[j.index()])))
+                .collect(),
+        )
+    }
+
+    pub fn comparison(c: &Comparison) -> Value {
+        json!({"rmse": per_joint(&c.rmse), "fit_percent": per_joint(&c.fit_percent), "tip_rmse_mm": c.tip_rmse_mm})
+    }
+
+    pub fn model(m: &ActuatorModel) -> Value {
+        let mut joints = Map::new();
+        for j in Joint::ALL {
+            let jm = m.joint(j);
+            let effects: Map<String, Value> = jm
+                .effects()
+                .iter()
+                .map(|e| {
+                    let params: Map<String, Value> = e
+                        .kind()
+                        .parameter_names()
+                        .iter()
+                        .zip(e.parameters())
+                        .map(|(n, v)| (n.to_string(), json!(v)))
+                        .collect();
+                    (e.kind().name().to_string(), Value::Object(params))
+                })
+                .collect();
+            joints.insert(
+                j.name().into(),
+                json!({"k": jm.k, "tau": jm.tau, "effects": effects}),
+            );
+        }
+        Value::Object(joints)
+    }
+
+    pub fn diagnosis(d: &Diagnosis) -> Value {
+        let candidates: Vec<Value> = d
+            .candidates
+            .iter()
+            .map(|c| {
+                let params: Map<String, Value> = c
+                    .params
+                    .iter()
+                    .map(|(n, v)| (n.clone(), json!(v)))
+                    .collect();
+                json!({
+                    "effect": c.effect.name(),
+                    "joint": c.joint.name(),
+                    "rmse": per_joint(&c.comparison.rmse),
+                    "tip_rmse_mm": c.comparison.tip_rmse_mm,
+                    "improvement": c.improvement,
+                    "significant": c.significant,
+                    "params": params,
+                    "evidence": c.evidence,
+                })
+            })
+            .collect();
+        json!({"baseline": comparison(&d.baseline), "candidates": candidates})
+    }
+
+    pub fn fit_result(f: &FitResult) -> Value {
+        json!({"before": comparison(&f.before), "after": comparison(&f.after), "model": model(&f.model)})
+    }
+}
+
+/// The workbench's standard excitation, as velocity commands: two sines per joint whose
+/// positions stay centred on the start pose (so from home the tool stays well inside the
+/// workspace cone), slow stretches and reversals for friction and backlash, and a square
+/// wave whose steps wake the acceleration limit. Record it on the rig with `rig record`.
+pub fn standard_excitation(seconds: f64, period: f64) -> Vec<JointVector> {
+    // Per joint: (position amplitude, angular frequency) twice, and the square wave's height.
+    const WAVES: [[(f64, f64); 2]; N_JOINTS] = [
+        [(0.12, 1.1), (0.03, 3.7)],
+        [(0.10, 0.9), (0.03, 2.9)],
+        [(0.02, 1.3), (0.006, 4.1)],
+        [(0.6, 1.7), (0.08, 5.3)],
+    ];
+    const SQUARE: JointVector = [0.05, 0.05, 0.004, 0.2];
+    let n = (seconds / period).round() as usize;
+    (0..n)
+        .map(|i| {
+            let t = i as f64 * period;
+            let square = if (t * 0.7).fract() < 0.5 { 1.0 } else { -1.0 };
+            std::array::from_fn(|j| {
+                WAVES[j]
+                    .iter()
+                    .map(|&(a, w)| a * w * (w * t).cos())
+                    .sum::<f64>()
+                    + SQUARE[j] * square
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn the_standard_excitation_stays_in_the_workspace() {
+    let commands = standard_excitation(60.0, 0.01);
+    let q = simulate(
+        &ActuatorModel::nominal(),
+        crate::board::HOME,
+        &commands,
+        0.01,
+        None,
+    );
+    assert!(q.iter().all(crate::kinematics::in_workspace));
+    let limits = crate::joints::velocity_limits();
+    assert!(
+        commands
+            .iter()
+            .all(|u| (0..N_JOINTS).all(|j| u[j].abs() <= limits[j]))
+    );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::actuator::MeasurementNoise;
     use crate::board::HOME;
 
-    /// A realistic excitation: sums of sines with slow stretches and reversals on every joint,
-    /// plus a few steps (they wake the acceleration limit).
-    pub(crate) fn excitation(seconds: f64, period: f64) -> Vec<JointVector> {
-        let n = (seconds / period).round() as usize;
-        (0..n)
-            .map(|i| {
-                let t = i as f64 * period;
-                let step = if (t * 0.7).fract() < 0.5 { 1.0 } else { -1.0 };
-                [
-                    0.25 * (1.1 * t).sin() + 0.12 * (3.7 * t).sin() + 0.05 * step,
-                    0.22 * (0.9 * t + 1.0).sin() + 0.10 * (2.9 * t).sin() + 0.05 * step,
-                    0.025 * (1.3 * t).sin() + 0.012 * (4.1 * t).sin() + 0.004 * step,
-                    0.9 * (1.7 * t).sin() + 0.4 * (5.3 * t).sin() + 0.2 * step,
-                ]
-            })
-            .collect()
-    }
-
     fn measure(truth: &ActuatorModel, seconds: f64) -> Measurement {
         let period = 0.01;
-        let commands = excitation(seconds, period);
+        let commands = standard_excitation(seconds, period);
         let noise = MeasurementNoise {
             std: [1e-4, 1e-4, 2e-5, 1e-4],
             seed: 3,
@@ -814,6 +1065,82 @@ mod tests {
             .map(|c| c.evidence.clone())
             .collect();
         assert!(significant.is_empty(), "{significant:?}");
+    }
+
+    #[test]
+    fn two_hidden_effects_are_found_one_after_the_other() {
+        let mut truth = ActuatorModel::nominal();
+        truth
+            .joint_mut(Joint::Yaw)
+            .set_effect(Effect::Coulomb { c: 0.4 });
+        truth
+            .joint_mut(Joint::Pitch)
+            .set_effect(Effect::Delay { d: 0.015 });
+        let m = measure(&truth, 30.0);
+        let split = Split::default_for(m.len());
+        let total = |c: &Comparison| c.tip_rmse_mm;
+        let mut model = ActuatorModel::nominal();
+        let mut errors = vec![total(&compare(&refit(&model, &m, &split), &m, &split))];
+        let mut found = Vec::new();
+        for _ in 0..2 {
+            let d = diagnose(&model, &m, &split);
+            let top = d.candidates[0].clone();
+            assert!(top.significant, "{}", top.evidence);
+            found.push((top.effect, top.joint));
+            model = fit(&model, &m, &split, &[(top.effect, top.joint)])
+                .unwrap()
+                .model;
+            errors.push(total(&compare(&model, &m, &split)));
+        }
+        found.sort();
+        assert_eq!(
+            found,
+            vec![
+                (EffectKind::Delay, Joint::Pitch),
+                (EffectKind::Coulomb, Joint::Yaw)
+            ]
+        );
+        assert!(
+            errors[1] < errors[0] && errors[2] < errors[1],
+            "tip error by revision: {errors:?} mm"
+        );
+        // With both in, nothing more is significant.
+        let d = diagnose(&model, &m, &split);
+        assert!(
+            d.candidates.iter().all(|c| !c.significant),
+            "{:?}",
+            d.candidates[0].evidence
+        );
+    }
+
+    #[test]
+    fn json_has_the_documented_shape() {
+        let truth = hidden(Effect::Coulomb { c: 0.3 }, Joint::Yaw);
+        let m = measure(&truth, 10.0);
+        let split = Split::default_for(m.len());
+        let f = fit(
+            &ActuatorModel::nominal(),
+            &m,
+            &split,
+            &[(EffectKind::Coulomb, Joint::Yaw)],
+        )
+        .unwrap();
+        let v = json::fit_result(&f);
+        assert!(
+            v["before"]["rmse"]["yaw"].as_f64().unwrap()
+                > v["after"]["rmse"]["yaw"].as_f64().unwrap()
+        );
+        assert!(v["after"]["tip_rmse_mm"].is_f64());
+        let c = v["model"]["yaw"]["effects"]["coulomb"]["c"]
+            .as_f64()
+            .unwrap();
+        assert!((c - 0.3).abs() < 0.05, "{c}");
+        assert!(
+            v["model"]["pitch"]["effects"]
+                .as_object()
+                .unwrap()
+                .is_empty()
+        );
     }
 
     #[test]

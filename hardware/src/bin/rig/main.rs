@@ -1,5 +1,8 @@
 //! `rig`: the rig's command line. Thin: every piece of work is in the `hardware` library.
 
+mod calibrate;
+mod report;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -68,6 +71,9 @@ enum Command {
     },
     /// List the serial ports present.
     Ports,
+    /// The calibration workbench: compare the twin with a measurement, find and fit what is missing.
+    #[command(subcommand)]
+    Calibrate(calibrate::Calibrate),
     /// Benchmarks (not tests): the twin's speed and the decoder's robustness.
     #[command(subcommand)]
     Bench(Bench),
@@ -79,6 +85,11 @@ enum Bench {
     Twin {
         #[arg(long, default_value_t = 2_000_000)]
         steps: usize,
+    },
+    /// `calibrate diagnose` on a synthetic measurement with a hidden effect (default 60 s at 100 Hz).
+    Diagnose {
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
     },
     /// Random and mutated frames through the decoder.
     Decoder {
@@ -143,7 +154,9 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Command::Calibrate(c) => calibrate::run(c),
         Command::Bench(Bench::Twin { steps }) => bench_twin(steps),
+        Command::Bench(Bench::Diagnose { seconds }) => bench_diagnose(seconds),
         Command::Bench(Bench::Decoder { frames, seed }) => bench_decoder(frames, seed),
     }
 }
@@ -328,6 +341,47 @@ fn bench_twin(steps: usize) -> Result<()> {
         "twin: {steps} env steps of 50 ms (4 joints, all effects) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
         steps as f64 / secs
     );
+    Ok(())
+}
+
+fn bench_diagnose(seconds: f64) -> Result<()> {
+    use hardware::identify::{Split, diagnose};
+    // The simulated rig's true model hides five effects; measure it through an excitation
+    // like the workbench's standard one.
+    let truth = default_true_model();
+    let period = 0.01;
+    let commands = hardware::identify::standard_excitation(seconds, period);
+    let noise = default_noise(7);
+    let positions = hardware::actuator::simulate(
+        &truth,
+        hardware::board::HOME,
+        &commands,
+        period,
+        Some(&noise),
+    );
+    let m = hardware::measurement::Measurement {
+        period,
+        commands,
+        positions,
+        extra: Vec::new(),
+    };
+    let split = Split::default_for(m.len());
+    let start = Instant::now();
+    let d = diagnose(&ActuatorModel::nominal(), &m, &split);
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "diagnose: {} samples ({seconds} s at 100 Hz), {} candidates of the whole catalogue, in {secs:.2} s",
+        m.len(),
+        d.candidates.len()
+    );
+    for c in d.candidates.iter().filter(|c| c.significant) {
+        println!(
+            "  significant: {} on {} ({:.0} % of its error)",
+            c.effect,
+            c.joint,
+            100.0 * c.improvement
+        );
+    }
     Ok(())
 }
 

@@ -1,0 +1,521 @@
+//! `rig calibrate report`: an HTML page with PNG plots, for a person to see where the model
+//! fails and what is missing without reading numbers.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result, anyhow};
+use hardware::actuator::ActuatorModel;
+use hardware::identify::{self, Diagnosis, JointDiagnostics, Split};
+use hardware::joints::Joint;
+use hardware::measurement::Measurement;
+use plotters::prelude::*;
+
+const FONT_PATHS: [&str; 2] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+/// plotters draws text with a font we hand it; DejaVu comes with `packaging/setup.sh`.
+fn register_font() -> Result<()> {
+    let path = FONT_PATHS
+        .iter()
+        .find(|p| Path::new(p).exists())
+        .ok_or_else(|| {
+            anyhow!(
+                "no DejaVu Sans font found (looked in {}); run packaging/setup.sh",
+                FONT_PATHS.join(", ")
+            )
+        })?;
+    let bytes: &'static [u8] = Box::leak(
+        std::fs::read(path)
+            .with_context(|| format!("reading {path}"))?
+            .into_boxed_slice(),
+    );
+    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+        .map_err(|_| anyhow!("{path} is not a usable font"))?;
+    Ok(())
+}
+
+fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("drawing a plot: {e:?}")
+}
+
+/// Display scale of a joint: degrees for angles, millimetres for insertion.
+fn display(joint: Joint) -> (f64, &'static str) {
+    if joint == Joint::Insertion {
+        (1000.0, "mm")
+    } else {
+        (180.0 / std::f64::consts::PI, "deg")
+    }
+}
+
+struct Panel {
+    title: String,
+    x_label: String,
+    y_label: String,
+    /// Each series: name, colour, points, drawn as a line (true) or dots.
+    series: Vec<(String, RGBColor, Vec<(f64, f64)>, bool)>,
+    /// A vertical marker (the estimation / validation split).
+    marker: Option<f64>,
+}
+
+fn bounds(points: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = points
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
+    let rows = panels.len().div_ceil(columns);
+    let root =
+        BitMapBackend::new(path, (560 * columns as u32, 300 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let areas = root.split_evenly((rows, columns));
+    for (area, panel) in areas.iter().zip(panels) {
+        let (x0, x1) = bounds(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+        let (y0, y1) = bounds(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(64)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(panel.x_label.as_str())
+            .y_desc(panel.y_label.as_str())
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(plot_err)?;
+        if let Some(x) = panel.marker {
+            chart
+                .draw_series(LineSeries::new(
+                    [(x, y0), (x, y1)],
+                    BLACK.mix(0.4).stroke_width(1),
+                ))
+                .map_err(plot_err)?;
+        }
+        for (name, colour, points, line) in &panel.series {
+            let colour = *colour;
+            if *line {
+                chart
+                    .draw_series(LineSeries::new(
+                        points.iter().copied(),
+                        colour.stroke_width(1),
+                    ))
+                    .map_err(plot_err)?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
+            } else {
+                chart
+                    .draw_series(
+                        points
+                            .iter()
+                            .map(|&p| Circle::new(p, 1, colour.mix(0.35).filled())),
+                    )
+                    .map_err(plot_err)?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| Circle::new((x + 8, y), 3, colour.filled()));
+            }
+        }
+        if panel.series.len() > 1 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK.mix(0.3))
+                .label_font(("sans-serif", 13))
+                .draw()
+                .map_err(plot_err)?;
+        }
+    }
+    root.present().map_err(plot_err)?;
+    Ok(())
+}
+
+fn scaled(xs: &[f64], xscale: f64, ys: &[f64], yscale: f64) -> Vec<(f64, f64)> {
+    xs.iter()
+        .zip(ys)
+        .map(|(x, y)| (x * xscale, y * yscale))
+        .collect()
+}
+
+fn residual_panels(
+    diags: &[JointDiagnostics],
+    x_label: &str,
+    x_of: impl Fn(&JointDiagnostics) -> (Vec<f64>, f64),
+    which: &[Joint],
+) -> Vec<Panel> {
+    diags
+        .iter()
+        .filter(|d| which.contains(&d.joint))
+        .map(|d| {
+            let (scale, unit) = display(d.joint);
+            let (xs, xscale) = x_of(d);
+            Panel {
+                title: format!("{}", d.joint),
+                x_label: x_label.to_string(),
+                y_label: format!("residual ({unit})"),
+                series: vec![(
+                    "residual".into(),
+                    RED,
+                    scaled(&xs, xscale, &d.residual, scale),
+                    false,
+                )],
+                marker: None,
+            }
+        })
+        .collect()
+}
+
+pub fn write(
+    dir: &Path,
+    data_path: &Path,
+    m: &Measurement,
+    model: &ActuatorModel,
+    split: &Split,
+) -> Result<()> {
+    register_font()?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let diagnosis: Diagnosis = identify::diagnose(model, m, split);
+    let diags = identify::diagnostics(&diagnosis.baseline_model, m);
+    let split_time = split.validate.start as f64 * m.period;
+
+    // 1. Measured against simulated, with the estimation/validation split marked.
+    let overlay: Vec<Panel> = diags
+        .iter()
+        .map(|d| {
+            let (scale, unit) = display(d.joint);
+            Panel {
+                title: format!("{}: measured and simulated", d.joint),
+                x_label: "time (s)".into(),
+                y_label: format!("position ({unit})"),
+                series: vec![
+                    (
+                        "measured".into(),
+                        BLUE,
+                        scaled(&d.time, 1.0, &d.measured, scale),
+                        true,
+                    ),
+                    (
+                        "model".into(),
+                        RED,
+                        scaled(&d.time, 1.0, &d.simulated, scale),
+                        true,
+                    ),
+                ],
+                marker: Some(split_time),
+            }
+        })
+        .collect();
+    draw_panels(&dir.join("overlay.png"), 2, &overlay)?;
+    let all = Joint::ALL;
+    let mut over_time = residual_panels(&diags, "time (s)", |d| (d.time.clone(), 1.0), &all);
+    for p in &mut over_time {
+        p.marker = Some(split_time);
+    }
+    draw_panels(&dir.join("residual_time.png"), 2, &over_time)?;
+    draw_panels(
+        &dir.join("residual_velocity.png"),
+        2,
+        &residual_panels(
+            &diags,
+            "measured velocity (units/s)",
+            |d| (d.velocity.clone(), 1.0),
+            &all,
+        ),
+    )?;
+    draw_panels(
+        &dir.join("residual_reversal.png"),
+        2,
+        &residual_panels(
+            &diags,
+            "time since the command reversed (ms)",
+            |d| {
+                (
+                    d.since_reversal.iter().map(|t| t.min(0.3)).collect(),
+                    1000.0,
+                )
+            },
+            &all,
+        ),
+    )?;
+    draw_panels(
+        &dir.join("residual_angle.png"),
+        2,
+        &residual_panels(
+            &diags,
+            "measured angle (deg)",
+            |d| (d.measured.clone(), 180.0 / std::f64::consts::PI),
+            &[Joint::Pitch, Joint::Yaw],
+        ),
+    )?;
+    draw_panels(
+        &dir.join("residual_acceleration.png"),
+        2,
+        &residual_panels(
+            &diags,
+            "measured acceleration (units/s²)",
+            |d| (d.acceleration.clone(), 1.0),
+            &all,
+        ),
+    )?;
+    let lags: Vec<Panel> = diags
+        .iter()
+        .map(|d| Panel {
+            title: format!("{}", d.joint),
+            x_label: "lag (ms)".into(),
+            y_label: "correlation".into(),
+            series: vec![(
+                "residual rate vs command".into(),
+                BLUE,
+                d.command_correlation
+                    .iter()
+                    .map(|&(l, r)| (l * 1000.0, r))
+                    .collect(),
+                true,
+            )],
+            marker: None,
+        })
+        .collect();
+    draw_panels(&dir.join("command_correlation.png"), 2, &lags)?;
+    draw_candidates(&dir.join("candidates.png"), &diagnosis)?;
+    let history = read_history(data_path, dir);
+    if history.len() > 1 {
+        draw_history(&dir.join("history.png"), &history)?;
+    }
+    let html = page(data_path, m, &diagnosis, history.len() > 1);
+    hardware::error::write_text(&dir.join("index.html"), &html)?;
+    Ok(())
+}
+
+fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
+    let shown: Vec<_> = d.candidates.iter().take(12).collect();
+    let root =
+        BitMapBackend::new(path, (1120, 40 + 28 * shown.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_err)?;
+    let labels: Vec<String> = shown
+        .iter()
+        .map(|c| format!("{} on {}", c.effect, c.joint))
+        .collect();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "validation error each candidate removes (red: significant)",
+            ("sans-serif", 18),
+        )
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(180)
+        .build_cartesian_2d(0.0..100.0, 0..shown.len().max(1))
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .y_labels(shown.len().max(1))
+        .y_label_formatter(&|i| labels.get(*i).cloned().unwrap_or_default())
+        .x_desc("% of the joint's error removed")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(plot_err)?;
+    chart
+        .draw_series(shown.iter().enumerate().map(|(i, c)| {
+            let colour = if c.significant {
+                RED
+            } else {
+                RGBColor(150, 150, 150)
+            };
+            Rectangle::new(
+                [(0.0, i), ((100.0 * c.improvement).clamp(0.0, 100.0), i + 1)],
+                colour.filled(),
+            )
+        }))
+        .map_err(plot_err)?;
+    root.present().map_err(plot_err)?;
+    Ok(())
+}
+
+/// (revision, tip RMSE mm) from calibration-history.jsonl beside the report or the data.
+fn read_history(data_path: &Path, dir: &Path) -> Vec<(f64, f64)> {
+    let candidates = [
+        crate::calibrate::history_path(&dir.join("x")),
+        crate::calibrate::history_path(data_path),
+    ];
+    let Some(text) = candidates
+        .iter()
+        .find_map(|p| std::fs::read_to_string(p).ok())
+    else {
+        return Vec::new();
+    };
+    text.lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| {
+            Some((
+                v["revision"].as_f64()?,
+                v["validation"]["tip_rmse_mm"].as_f64()?,
+            ))
+        })
+        .collect()
+}
+
+fn draw_history(path: &Path, history: &[(f64, f64)]) -> Result<()> {
+    let panel = Panel {
+        title: "tool-tip validation error by model revision".into(),
+        x_label: "revision".into(),
+        y_label: "tip RMSE (mm)".into(),
+        series: vec![("tip RMSE".into(), BLUE, history.to_vec(), true)],
+        marker: None,
+    };
+    draw_panels(path, 1, &[panel])
+}
+
+fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) -> String {
+    let mut h = String::new();
+    let esc = |s: &str| {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+    };
+    let _ = write!(
+        h,
+        "<!doctype html><html><head><meta charset=\"utf-8\"><title>Calibration report</title>\
+         <style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}}\
+         .verdict{{font-size:1.4em;padding:.6em 1em;border-radius:6px}}.missing{{background:#fde2e2}}.ok{{background:#e2f5e2}}\
+         table{{border-collapse:collapse}}td,th{{padding:.25em .8em;border-bottom:1px solid #ddd;text-align:right}}\
+         td:first-child,th:first-child{{text-align:left}}img{{max-width:100%}}figcaption{{color:#555;margin-bottom:2em}}</style></head><body>"
+    );
+    let _ = write!(
+        h,
+        "<h1>Calibration report</h1><p>Measurement <code>{}</code>: {} samples at {} ms ({:.1} s). Errors are of a free-run simulation on the last 30&nbsp;% of the file; parameters are estimated on the first 70&nbsp;%.</p>",
+        esc(&data_path.display().to_string()),
+        m.len(),
+        m.period * 1000.0,
+        m.len() as f64 * m.period
+    );
+    let significant: Vec<_> = d.candidates.iter().filter(|c| c.significant).collect();
+    match significant.first() {
+        Some(top) => {
+            let _ = write!(
+                h,
+                "<p class=\"verdict missing\">Missing: <b>{}</b> on <b>{}</b>. {}.</p>",
+                top.effect,
+                top.joint,
+                esc(&top.evidence)
+            );
+            if significant.len() > 1 {
+                let others: Vec<String> = significant[1..]
+                    .iter()
+                    .map(|c| format!("{} on {}", c.effect, c.joint))
+                    .collect();
+                let _ = write!(
+                    h,
+                    "<p>Also significant: {}. Add the top one, refit, and look again: effects can mask each other.</p>",
+                    esc(&others.join(", "))
+                );
+            }
+            let _ = write!(
+                h,
+                "<p>Next step: <code>rig calibrate fit --data {} --add {}:{} --out NEW.toml</code></p>",
+                esc(&data_path.display().to_string()),
+                top.effect,
+                top.joint
+            );
+        }
+        None => {
+            let _ = write!(
+                h,
+                "<p class=\"verdict ok\">Nothing significant is missing: the model explains this measurement (tool-tip error {:.2} mm).</p>",
+                d.baseline.tip_rmse_mm
+            );
+        }
+    }
+    let _ = write!(
+        h,
+        "<h2>Where the model stands</h2><table><tr><th>joint</th><th>RMSE</th><th>fit</th></tr>"
+    );
+    for j in Joint::ALL {
+        let (scale, unit) = display(j);
+        let _ = write!(
+            h,
+            "<tr><td>{j}</td><td>{:.4} {unit}</td><td>{:.1} %</td></tr>",
+            d.baseline.rmse[j.index()] * scale,
+            d.baseline.fit_percent[j.index()]
+        );
+    }
+    let _ = write!(
+        h,
+        "<tr><td>tool tip</td><td>{:.3} mm</td><td></td></tr></table>",
+        d.baseline.tip_rmse_mm
+    );
+    let figures = [
+        (
+            "candidates.png",
+            "Each effect the model lacks, added and fitted in turn: how much of its joint's validation error it removes. Red bars pass both tests (at least 10 % less error and an AIC drop of 10).",
+        ),
+        (
+            "overlay.png",
+            "Measured (blue) and simulated (red) positions; the vertical line splits estimation from validation.",
+        ),
+        (
+            "residual_time.png",
+            "Residual over time. Drift means a gain or friction error; spikes at reversals suggest backlash or friction.",
+        ),
+        (
+            "residual_velocity.png",
+            "Residual against velocity. A step at zero speed is dry (Coulomb) friction; a bump near zero that fades with speed is Stribeck friction.",
+        ),
+        (
+            "residual_reversal.png",
+            "Residual against the time since the command reversed. A burst in the first tens of ms is backlash.",
+        ),
+        (
+            "command_correlation.png",
+            "Correlation of the residual's rate with the command at each lag. A peak away from zero lag is a transport delay.",
+        ),
+        (
+            "residual_angle.png",
+            "Residual against angle (pitch, yaw). A sine-shaped trend is a gravity load.",
+        ),
+        (
+            "residual_acceleration.png",
+            "Residual against acceleration. Errors that grow only at large accelerations are saturation (accel_limit).",
+        ),
+    ];
+    let _ = write!(h, "<h2>What the residual shows</h2>");
+    for (file, caption) in figures {
+        let _ = write!(
+            h,
+            "<figure><img src=\"{file}\" alt=\"{file}\"><figcaption>{caption}</figcaption></figure>"
+        );
+    }
+    if with_history {
+        let _ = write!(
+            h,
+            "<h2>Model revisions</h2><figure><img src=\"history.png\" alt=\"history\"><figcaption>Tool-tip validation error of each model revision written by <code>rig calibrate fit --out</code>.</figcaption></figure>"
+        );
+    }
+    let _ = write!(
+        h,
+        "<h2>All candidates</h2><table><tr><th>effect</th><th>joint</th><th>error removed</th><th>AIC change</th><th>evidence</th></tr>"
+    );
+    for c in &d.candidates {
+        let _ = write!(
+            h,
+            "<tr><td>{}{}</td><td>{}</td><td>{:.1} %</td><td>{:.1}</td><td style=\"text-align:left\">{}</td></tr>",
+            if c.significant { "★ " } else { "" },
+            c.effect,
+            c.joint,
+            100.0 * c.improvement,
+            c.aic_change,
+            esc(&c.evidence)
+        );
+    }
+    h.push_str("</table></body></html>\n");
+    h
+}
