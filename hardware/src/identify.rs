@@ -86,15 +86,53 @@ fn initial_offsets(sim: &[JointVector], m: &Measurement, range: Range<usize>) ->
     })
 }
 
-/// Errors on the validation part, the initial position estimated on the estimation part.
-pub fn compare(model: &ActuatorModel, m: &Measurement, split: &Split) -> Comparison {
-    let mut sim = free_run(model, m);
-    let offsets = initial_offsets(&sim, m, split.estimate.clone());
+/// The encoder resolution of a joint model, if it has one.
+fn resolution(model: &JointModel) -> Option<f64> {
+    match model.effect(EffectKind::Quantization) {
+        Some(Effect::Quantization { r }) if *r > 0.0 => Some(*r),
+        _ => None,
+    }
+}
+
+fn without_quantization(model: &JointModel) -> JointModel {
+    let mut m = model.clone();
+    m.remove_effect(EffectKind::Quantization);
+    m
+}
+
+fn quantize(x: f64, r: Option<f64>) -> f64 {
+    match r {
+        Some(r) => r * (x / r).round(),
+        None => x,
+    }
+}
+
+/// The free run with its initial position estimated on `estimate`: simulated without the
+/// encoder's rounding, shifted by the mean residual, then rounded. The shift must come
+/// before the rounding, or it would move the staircase off the encoder's grid.
+fn aligned_free_run(
+    model: &ActuatorModel,
+    m: &Measurement,
+    estimate: Range<usize>,
+) -> Vec<JointVector> {
+    let mut raw_model = model.clone();
+    for jm in &mut raw_model.joints {
+        *jm = without_quantization(jm);
+    }
+    let mut sim = free_run(&raw_model, m);
+    let offsets = initial_offsets(&sim, m, estimate);
+    let r: [Option<f64>; N_JOINTS] = std::array::from_fn(|j| resolution(&model.joints[j]));
     for q in &mut sim {
         for j in 0..N_JOINTS {
-            q[j] += offsets[j];
+            q[j] = quantize(q[j] + offsets[j], r[j]);
         }
     }
+    sim
+}
+
+/// Errors on the validation part, the initial position estimated on the estimation part.
+pub fn compare(model: &ActuatorModel, m: &Measurement, split: &Split) -> Comparison {
+    let sim = aligned_free_run(model, m, split.estimate.clone());
     let range = split.validate.clone();
     let n = range.len().max(1) as f64;
     let mut rmse = [0.0; N_JOINTS];
@@ -156,21 +194,25 @@ impl<'a> JointData<'a> {
     /// Residuals on the estimation part.
     fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
         let r = &self.split.estimate;
-        let sim = self.simulate(model, r.end);
+        let sim = self.aligned(model, r.end);
+        r.clone().map(|i| sim[i] - self.measured[i]).collect()
+    }
+
+    /// The free run up to `upto`, its initial position estimated (see [`aligned_free_run`]).
+    fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
+        let sim = self.simulate(&without_quantization(model), upto);
         let offset = self.offset(&sim);
-        r.clone()
-            .map(|i| sim[i] + offset - self.measured[i])
-            .collect()
+        let r = resolution(model);
+        sim.into_iter().map(|x| quantize(x + offset, r)).collect()
     }
 
     /// Sum of squares on the validation part (free run over the whole file).
     fn validation_rss(&self, model: &JointModel) -> f64 {
-        let sim = self.simulate(model, self.measured.len());
-        let offset = self.offset(&sim);
+        let sim = self.aligned(model, self.measured.len());
         self.split
             .validate
             .clone()
-            .map(|i| (sim[i] + offset - self.measured[i]).powi(2))
+            .map(|i| (sim[i] - self.measured[i]).powi(2))
             .sum()
     }
 }

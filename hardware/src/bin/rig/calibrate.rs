@@ -28,6 +28,16 @@ pub enum Calibrate {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Write the standard excitation as a commands file for `rig record` (its q_* columns are
+    /// the nominal model's prediction from home).
+    Excitation {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 0.01)]
+        period: f64,
+    },
     /// Write an HTML report with plots to DIR.
     Report {
         #[command(flatten)]
@@ -160,6 +170,36 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     println!("wrote {}", out.display());
                 }
             }
+        }
+        Calibrate::Excitation {
+            out,
+            seconds,
+            period,
+        } => {
+            hardware::actuator::period_steps(period).map_err(anyhow::Error::msg)?;
+            if !(seconds > 0.0 && seconds <= 3600.0) {
+                bail!("--seconds must be in (0, 3600]");
+            }
+            let commands = identify::standard_excitation(seconds, period);
+            let positions = hardware::actuator::simulate(
+                &ActuatorModel::nominal(),
+                hardware::board::HOME,
+                &commands,
+                period,
+                None,
+            );
+            let m = Measurement {
+                period,
+                commands,
+                positions,
+                extra: Vec::new(),
+            };
+            m.save(&out)?;
+            eprintln!(
+                "rig: wrote {} samples ({seconds} s) to {}",
+                m.len(),
+                out.display()
+            );
         }
         Calibrate::Report { common, out } => {
             let (m, model, split) = load(&common)?;

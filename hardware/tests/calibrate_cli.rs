@@ -1,0 +1,291 @@
+//! The workbench from the command line: a recording from the simulated rig over a real
+//! pseudo-terminal, then `rig calibrate` finds the effects the rig's true model hides.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+
+use hardware::actuator::EffectKind;
+use hardware::joints::Joint;
+
+const RIG: &str = env!("CARGO_BIN_EXE_rig");
+
+struct SimDevice(Child, String);
+
+impl SimDevice {
+    fn spawn() -> SimDevice {
+        let mut child = Command::new(RIG)
+            .arg("sim-device")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        SimDevice(child, line.trim().to_string())
+    }
+}
+
+impl Drop for SimDevice {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn rig(args: &[&str]) -> std::process::Output {
+    Command::new(RIG).args(args).output().unwrap()
+}
+
+fn ok_json(args: &[&str]) -> serde_json::Value {
+    let out = rig(args);
+    assert!(
+        out.status.success(),
+        "rig {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout of {args:?} is not one JSON object ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+#[test]
+fn recorded_on_the_simulated_rig_the_hidden_effects_are_found_one_by_one() {
+    let dev = SimDevice::spawn();
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let out = rig(&[
+        "calibrate",
+        "excitation",
+        "--seconds",
+        "25",
+        "--out",
+        &p("cmd.csv"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = rig(&[
+        "record",
+        "--port",
+        &dev.1,
+        "--commands",
+        &p("cmd.csv"),
+        "--out",
+        &p("meas.csv"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // The engineer's loop: diagnose, add the top significant effect, refit, again.
+    let meas = p("meas.csv");
+    let mut model: Option<String> = None;
+    let mut found = Vec::new();
+    let mut tip_errors = Vec::new();
+    let mut last = serde_json::Value::Null;
+    for revision in 1..=7 {
+        let mut args = vec!["calibrate", "diagnose", "--data", meas.as_str()];
+        let model_arg = model.clone();
+        if let Some(m) = &model_arg {
+            args.extend(["--model", m.as_str()]);
+        }
+        args.push("--json");
+        let d = ok_json(&args);
+        last = d.clone();
+        tip_errors.push(d["baseline"]["tip_rmse_mm"].as_f64().unwrap());
+        let Some(top) = d["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["significant"].as_bool().unwrap())
+            .cloned()
+        else {
+            break;
+        };
+        let add = format!(
+            "{}:{}",
+            top["effect"].as_str().unwrap(),
+            top["joint"].as_str().unwrap()
+        );
+        found.push(add.clone());
+        let next = p(&format!("rev{revision}.toml"));
+        let mut fit = vec![
+            "calibrate",
+            "fit",
+            "--data",
+            meas.as_str(),
+            "--add",
+            &add,
+            "--out",
+            &next,
+            "--json",
+        ];
+        if let Some(m) = &model_arg {
+            fit.extend(["--model", m.as_str()]);
+        }
+        let f = ok_json(&fit);
+        // The joint the effect was added to gets better (roll cannot move the tip, so the
+        // tip error is checked over the revisions below).
+        let joint = top["joint"].as_str().unwrap();
+        let before = f["before"]["rmse"][joint].as_f64().unwrap();
+        let after = f["after"]["rmse"][joint].as_f64().unwrap();
+        assert!(
+            after < before,
+            "adding {add} after {found:?}: {joint} error {before} -> {after}; {f}"
+        );
+        model = Some(next);
+    }
+    for truth in [
+        (EffectKind::Gravity, Joint::Pitch),
+        (EffectKind::Coulomb, Joint::Yaw),
+        (EffectKind::Backlash, Joint::Insertion),
+        (EffectKind::Quantization, Joint::Roll),
+    ] {
+        let name = format!("{}:{}", truth.0, truth.1);
+        let last_roll: Vec<&serde_json::Value> = last["candidates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["joint"] == "roll")
+            .collect();
+        assert!(
+            found.contains(&name),
+            "{name} not found; found {found:?}; last roll candidates {last_roll:?}"
+        );
+    }
+    assert!(
+        tip_errors.windows(2).all(|w| w[1] <= w[0] * 1.02),
+        "the error must fall revision by revision: {tip_errors:?}"
+    );
+    assert!(
+        tip_errors.last().unwrap() < &(0.3 * tip_errors[0]),
+        "{tip_errors:?}"
+    );
+    // Every revision was recorded beside the models.
+    let history = std::fs::read_to_string(dir.path().join("calibration-history.jsonl")).unwrap();
+    assert_eq!(history.lines().count(), found.len());
+
+    // The report renders, with plots, and names what is (still) missing.
+    let out = rig(&[
+        "calibrate",
+        "report",
+        "--data",
+        &p("meas.csv"),
+        "--out",
+        &p("report"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let html = std::fs::read_to_string(dir.path().join("report/index.html")).unwrap();
+    assert!(
+        html.contains("Missing:"),
+        "the nominal model lacks effects, the verdict must say so"
+    );
+    for png in [
+        "overlay.png",
+        "residual_velocity.png",
+        "candidates.png",
+        "command_correlation.png",
+    ] {
+        let bytes = std::fs::read(dir.path().join("report").join(png)).unwrap();
+        assert_eq!(&bytes[..4], b"\x89PNG", "{png}");
+    }
+}
+
+#[test]
+fn bad_input_is_refused_with_its_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let header = "t,u_pitch,u_yaw,u_insertion,u_roll,q_pitch,q_yaw,q_insertion,q_roll";
+    let rows: Vec<String> = (0..40)
+        .map(|i| format!("{},0.1,0,0,0,0,0,0.28,0", i as f64 * 0.01))
+        .collect();
+    let good = format!("{header}\n{}\n", rows.join("\n"));
+    let cases = [
+        (
+            "missing.csv",
+            good.replace(",q_roll", "").replace(",0.28,0\n", ",0.28\n"),
+            vec!["missing.csv:1", "q_roll", "missing column"],
+        ),
+        (
+            "nan.csv",
+            good.replacen("0.05,0.1,", "0.05,NaN,", 1),
+            vec!["nan.csv:7", "u_pitch", "finite"],
+        ),
+        (
+            "gap.csv",
+            good.replacen("0.05,0.1,", "0.055,0.1,", 1),
+            vec!["gap.csv:7", "t", "non-uniform"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        std::fs::write(p(name), text).unwrap();
+        let out = rig(&[
+            "calibrate",
+            "compare",
+            "--data",
+            p(name).to_str().unwrap(),
+            "--json",
+        ]);
+        assert!(!out.status.success());
+        assert!(out.stdout.is_empty(), "nothing on stdout for an error");
+        let err = String::from_utf8_lossy(&out.stderr);
+        for n in needles {
+            assert!(err.contains(n), "{name}: `{n}` not in {err}");
+        }
+    }
+    std::fs::write(p("good.csv"), &good).unwrap();
+    for (name, toml, needles) in [
+        (
+            "unknown.toml",
+            "[joints.yaw.effects.magic]\nx = 1.0\n",
+            vec![
+                "unknown.toml:1",
+                "joints.yaw.effects.magic",
+                "unknown effect",
+            ],
+        ),
+        (
+            "negative.toml",
+            "[joints.pitch]\ntau = -0.04\n",
+            vec!["negative.toml:2", "joints.pitch.tau"],
+        ),
+    ] {
+        std::fs::write(p(name), toml).unwrap();
+        let out = rig(&[
+            "calibrate",
+            "diagnose",
+            "--data",
+            p("good.csv").to_str().unwrap(),
+            "--model",
+            p(name).to_str().unwrap(),
+        ]);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        for n in needles {
+            assert!(err.contains(n), "{name}: `{n}` not in {err}");
+        }
+    }
+    let out = rig(&[
+        "calibrate",
+        "fit",
+        "--data",
+        p("good.csv").to_str().unwrap(),
+        "--add",
+        "gravity:roll",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("does not apply"));
+}
