@@ -4,7 +4,7 @@
 #
 #   - Debian packages: compiler tools, ALSA/udev/X11/Wayland headers for Bevy and serialport,
 #     the Vulkan loader with Mesa's software driver (lavapipe) so a window renders without a
-#     GPU, and Xvfb for the screenshot tests.
+#     GPU, Xvfb for the screenshot tests, and DejaVu fonts for the calibration report's plots.
 #   - The ONNX Runtime shared library, unpacked from the PyPI `onnxruntime` wheel into
 #     /usr/local/lib, which the dynamic loader searches by default, so `ort` (load-dynamic)
 #     finds it without any environment variable.
@@ -22,6 +22,7 @@ packages=(
   libwayland-dev
   libvulkan1 mesa-vulkan-drivers vulkan-tools
   xvfb xauth
+  fonts-dejavu-core
 )
 
 missing=()

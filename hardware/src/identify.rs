@@ -593,20 +593,35 @@ fn free_parameters(model: &JointModel) -> usize {
 
 /// Refits the model as it is, every joint.
 pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorModel {
-    let mut out = model.clone();
+    let fits = refit_joints(model, m, split);
+    ActuatorModel {
+        joints: fits.map(|f| f.model),
+    }
+}
+
+/// Refits every joint of the model as it is, one thread per joint.
+fn refit_joints(model: &ActuatorModel, m: &Measurement, split: &Split) -> [JointFit; N_JOINTS] {
     std::thread::scope(|scope| {
-        let handles: Vec<_> = Joint::ALL
-            .map(|j| {
-                let jm = model.joint(j).clone();
-                scope.spawn(move || fit_joint(&jm, j, m, split).model)
-            })
-            .into_iter()
-            .collect();
-        for (j, h) in Joint::ALL.into_iter().zip(handles) {
-            out.joints[j.index()] = h.join().expect("fit thread");
-        }
-    });
-    out
+        let handles = Joint::ALL.map(|j| {
+            let jm = model.joint(j).clone();
+            scope.spawn(move || fit_joint(&jm, j, m, split))
+        });
+        handles.map(|h| h.join().expect("fit thread"))
+    })
+}
+
+/// Adds `kind` to `base` and fits it from each starting value; the best fit wins.
+fn add_and_fit(
+    data: &JointData<'_>,
+    base: &JointModel,
+    kind: EffectKind,
+    joint: Joint,
+) -> JointFit {
+    initial_guesses(kind, joint, data)
+        .into_iter()
+        .map(|e| fit_joint_data(data, &base.clone().with_effect(e)))
+        .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
+        .expect("at least one start")
 }
 
 /// Tries every (effect, joint) of the catalogue the model lacks, refits, and ranks them by
@@ -614,6 +629,8 @@ pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorM
 pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagnosis {
     let baseline_model = refit(model, m, split);
     let baseline = compare(&baseline_model, m, split);
+    let diags = diagnostics(&baseline_model, m, split);
+    let diags = &diags;
     let n_val = split.validate.len();
     let mut candidates: Vec<Candidate> = std::thread::scope(|scope| {
         let handles: Vec<_> = Joint::ALL
@@ -631,11 +648,7 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
                         if !kind.applies_to(joint) || base.effect(kind).is_some() {
                             continue;
                         }
-                        let fit = initial_guesses(kind, joint, &data)
-                            .into_iter()
-                            .map(|e| fit_joint_data(&data, &base.clone().with_effect(e)))
-                            .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
-                            .expect("at least one start");
+                        let fit = add_and_fit(&data, &base, kind, joint);
                         let mut whole = baseline_model.clone();
                         whole.joints[joint.index()] = fit.model.clone();
                         let comparison = compare(&whole, m, split);
@@ -659,7 +672,7 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
                             .collect();
                         let evidence = evidence(
                             kind,
-                            joint,
+                            &diags[j],
                             baseline.rmse[j],
                             comparison.rmse[j],
                             &params,
@@ -701,12 +714,13 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
 
 fn evidence(
     kind: EffectKind,
-    joint: Joint,
+    diag: &JointDiagnostics,
     before: f64,
     after: f64,
     params: &[(String, f64)],
     significant: bool,
 ) -> String {
+    let joint = diag.joint;
     let unit = joint.unit();
     let values: Vec<String> = params
         .iter()
@@ -718,11 +732,120 @@ fn evidence(
         0.0
     };
     format!(
-        "adding {kind} ({}) on {joint} with {} takes the {joint} validation RMSE from {before:.2e} to {after:.2e} {unit} ({share:.0} % removed){}",
+        "{}; adding {kind} ({}) on {joint} with {} takes the {joint} validation RMSE from {before:.2e} to {after:.2e} {unit} ({share:.0} % removed){}",
+        symptom(kind, diag, params),
         kind.meaning(),
         values.join(", "),
         if significant { "" } else { "; not significant" }
     )
+}
+
+/// What the baseline's residual shows that this effect would explain, in numbers.
+fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String, f64)]) -> String {
+    let joint = d.joint;
+    let unit = joint.unit();
+    let p = if d.time.len() > 1 {
+        d.time[1] - d.time[0]
+    } else {
+        1.0
+    };
+    // The residual's rate: what the model gets wrong about the joint's velocity, over five
+    // samples so that encoder noise does not swamp it.
+    let rate: Vec<f64> = d
+        .residual
+        .windows(6)
+        .map(|w| (w[5] - w[0]) / (5.0 * p))
+        .collect();
+    let mean = |xs: &mut dyn Iterator<Item = f64>| {
+        let (s, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+        if n > 0 { s / n as f64 } else { 0.0 }
+    };
+    let n = rate.len();
+    match kind {
+        EffectKind::Coulomb | EffectKind::Stribeck => {
+            let vmax = d.velocity.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let band = 0.15 * vmax;
+            let above = mean(
+                &mut (0..n)
+                    .filter(|&i| d.velocity[i] > 0.0 && d.velocity[i] < band)
+                    .map(|i| rate[i]),
+            );
+            let below = mean(
+                &mut (0..n)
+                    .filter(|&i| d.velocity[i] < 0.0 && d.velocity[i] > -band)
+                    .map(|i| rate[i]),
+            );
+            format!(
+                "the residual's rate jumps by {:.3} {unit}/s where the {joint} velocity changes sign",
+                below - above
+            )
+        }
+        EffectKind::Delay => {
+            let (lag, r) = d
+                .command_correlation
+                .iter()
+                .copied()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .unwrap_or((0.0, 0.0));
+            format!(
+                "the residual's rate follows the {joint} command best {:.0} ms later (r = {r:.2})",
+                lag * 1000.0
+            )
+        }
+        EffectKind::Gravity => {
+            // Under a velocity loop a load torque shows in the position as its running integral.
+            let mut integral = 0.0;
+            let load: Vec<f64> = d
+                .measured
+                .iter()
+                .map(|q| {
+                    integral += q.sin() * p;
+                    integral
+                })
+                .collect();
+            format!(
+                "the residual follows the running integral of sin({joint}) with r = {:.2}",
+                correlation(&d.residual, &load).abs()
+            )
+        }
+        EffectKind::Backlash => {
+            let after = mean(
+                &mut (0..n)
+                    .filter(|&i| d.since_reversal[i] < 0.1)
+                    .map(|i| rate[i].abs()),
+            );
+            let elsewhere = mean(
+                &mut (0..n)
+                    .filter(|&i| d.since_reversal[i] >= 0.1)
+                    .map(|i| rate[i].abs()),
+            );
+            format!(
+                "the residual moves at {after:.2e} {unit}/s in the 100 ms after a command reversal against {elsewhere:.2e} elsewhere"
+            )
+        }
+        EffectKind::AccelLimit => {
+            let mut acc: Vec<f64> = d.acceleration[..n].iter().map(|a| a.abs()).collect();
+            acc.sort_by(f64::total_cmp);
+            let threshold = acc.get(n * 9 / 10).copied().unwrap_or(0.0);
+            let high = mean(
+                &mut (0..n)
+                    .filter(|&i| d.acceleration[i].abs() >= threshold)
+                    .map(|i| rate[i].abs()),
+            );
+            let rest = mean(
+                &mut (0..n)
+                    .filter(|&i| d.acceleration[i].abs() < threshold)
+                    .map(|i| rate[i].abs()),
+            );
+            format!(
+                "the residual moves at {high:.2e} {unit}/s in the 10 % of samples with the largest acceleration against {rest:.2e} elsewhere"
+            )
+        }
+        EffectKind::Quantization => {
+            let r = params.first().map_or(0.0, |p| p.1);
+            format!("the measured {joint} positions lie on a grid of {r:.3e} {unit}")
+        }
+    }
 }
 
 /// Result of [`fit`].
@@ -731,6 +854,8 @@ pub struct FitResult {
     pub before: Comparison,
     pub after: Comparison,
     pub model: ActuatorModel,
+    /// Per joint, the standard error of each fitted parameter (`k`, `tau`, `coulomb.c`, ...).
+    pub std_errors: [Vec<(String, f64)>; N_JOINTS],
 }
 
 /// Adds the effects (with starting values) and refits every joint; the base is refitted first.
@@ -740,26 +865,25 @@ pub fn fit(
     split: &Split,
     add: &[(EffectKind, Joint)],
 ) -> Result<FitResult, String> {
-    let before = compare(model, m, split);
-    let mut fitted = refit(model, m, split);
-    for &(kind, joint) in add {
-        if !kind.applies_to(joint) {
-            return Err(format!("{kind} does not apply to {joint}"));
-        }
-        let data = JointData::new(m, joint, split);
-        let base = fitted.joint(joint).clone();
-        let best = initial_guesses(kind, joint, &data)
-            .into_iter()
-            .map(|e| fit_joint_data(&data, &base.clone().with_effect(e)))
-            .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
-            .expect("at least one start");
-        fitted.joints[joint.index()] = best.model;
+    if let Some((kind, joint)) = add.iter().find(|(k, j)| !k.applies_to(*j)) {
+        return Err(format!("{kind} does not apply to {joint}"));
     }
+    let before = compare(model, m, split);
+    let mut fits = refit_joints(model, m, split);
+    for &(kind, joint) in add {
+        let data = JointData::new(m, joint, split);
+        let base = fits[joint.index()].model.clone();
+        fits[joint.index()] = add_and_fit(&data, &base, kind, joint);
+    }
+    let fitted = ActuatorModel {
+        joints: fits.clone().map(|f| f.model),
+    };
     let after = compare(&fitted, m, split);
     Ok(FitResult {
         before,
         after,
         model: fitted,
+        std_errors: fits.map(|f| f.std_errors),
     })
 }
 
@@ -806,9 +930,10 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
     }
 }
 
-/// Residual diagnostics of every joint for `model` on the whole measurement.
-pub fn diagnostics(model: &ActuatorModel, m: &Measurement) -> Vec<JointDiagnostics> {
-    let sim = free_run(model, m);
+/// Residual diagnostics of every joint for `model` on the whole measurement (the initial
+/// position estimated on the estimation part, as in [`compare`]).
+pub fn diagnostics(model: &ActuatorModel, m: &Measurement, split: &Split) -> Vec<JointDiagnostics> {
+    let sim = aligned_free_run(model, m, split.estimate.clone());
     let n = m.len();
     let p = m.period;
     Joint::ALL

@@ -146,6 +146,7 @@ fn recorded_on_the_simulated_rig_the_hidden_effects_are_found_one_by_one() {
     }
     for truth in [
         (EffectKind::Gravity, Joint::Pitch),
+        (EffectKind::Delay, Joint::Pitch),
         (EffectKind::Coulomb, Joint::Yaw),
         (EffectKind::Backlash, Joint::Insertion),
         (EffectKind::Quantization, Joint::Roll),
@@ -174,7 +175,30 @@ fn recorded_on_the_simulated_rig_the_hidden_effects_are_found_one_by_one() {
     let history = std::fs::read_to_string(dir.path().join("calibration-history.jsonl")).unwrap();
     assert_eq!(history.lines().count(), found.len());
 
-    // The report renders, with plots, and names what is (still) missing.
+    // The report renders, with plots, and names what is (still) missing; beside the last
+    // revision it also shows the error falling revision by revision.
+    let last_model = model.clone().unwrap();
+    let out = rig(&[
+        "calibrate",
+        "report",
+        "--data",
+        &p("meas.csv"),
+        "--model",
+        &last_model,
+        "--out",
+        &p("final"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.path().join("final/history.png").exists());
+    assert!(
+        std::fs::read_to_string(dir.path().join("final/index.html"))
+            .unwrap()
+            .contains("Nothing significant is missing")
+    );
     let out = rig(&[
         "calibrate",
         "report",

@@ -166,6 +166,30 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             } else {
                 print_comparison("before:", &result.before);
                 print_comparison("after:", &result.after);
+                println!("fitted parameters (± standard error):");
+                for j in Joint::ALL {
+                    let jm = result.model.joint(j);
+                    let se = &result.std_errors[j.index()];
+                    let value = |name: &str| -> f64 {
+                        match name {
+                            "k" => jm.k,
+                            "tau" => jm.tau,
+                            _ => name
+                                .split_once('.')
+                                .and_then(|(e, p)| {
+                                    let kind = EffectKind::from_name(e)?;
+                                    let i = kind.parameter_names().iter().position(|n| *n == p)?;
+                                    Some(jm.effect(kind)?.parameters()[i])
+                                })
+                                .unwrap_or(f64::NAN),
+                        }
+                    };
+                    let parts: Vec<String> = se
+                        .iter()
+                        .map(|(n, e)| format!("{n} = {:.5} ± {e:.1e}", value(n)))
+                        .collect();
+                    println!("  {:<10} {}", j.name(), parts.join(", "));
+                }
                 if let Some(out) = &out {
                     println!("wrote {}", out.display());
                 }
@@ -203,7 +227,14 @@ pub fn run(cmd: Calibrate) -> Result<()> {
         }
         Calibrate::Report { common, out } => {
             let (m, model, split) = load(&common)?;
-            crate::report::write(&out, &common.data, &m, &model, &split)?;
+            crate::report::write(
+                &out,
+                &common.data,
+                common.model.as_deref(),
+                &m,
+                &model,
+                &split,
+            )?;
             eprintln!(
                 "rig: report written to {}",
                 out.join("index.html").display()

@@ -179,6 +179,7 @@ fn residual_panels(
 pub fn write(
     dir: &Path,
     data_path: &Path,
+    model_path: Option<&Path>,
     m: &Measurement,
     model: &ActuatorModel,
     split: &Split,
@@ -186,7 +187,7 @@ pub fn write(
     register_font()?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let diagnosis: Diagnosis = identify::diagnose(model, m, split);
-    let diags = identify::diagnostics(&diagnosis.baseline_model, m);
+    let diags = identify::diagnostics(&diagnosis.baseline_model, m, split);
     let split_time = split.validate.start as f64 * m.period;
 
     // 1. Measured against simulated, with the estimation/validation split marked.
@@ -288,7 +289,7 @@ pub fn write(
         .collect();
     draw_panels(&dir.join("command_correlation.png"), 2, &lags)?;
     draw_candidates(&dir.join("candidates.png"), &diagnosis)?;
-    let history = read_history(data_path, dir);
+    let history = read_history(model_path, data_path, dir);
     if history.len() > 1 {
         draw_history(&dir.join("history.png"), &history)?;
     }
@@ -298,55 +299,72 @@ pub fn write(
 }
 
 fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
+    // Best on top: bar k from the top is candidate k.
     let shown: Vec<_> = d.candidates.iter().take(12).collect();
-    let root =
-        BitMapBackend::new(path, (1120, 40 + 28 * shown.len().max(1) as u32)).into_drawing_area();
+    let n = shown.len().max(1);
+    let root = BitMapBackend::new(path, (1120, 60 + 30 * n as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
-    let labels: Vec<String> = shown
-        .iter()
-        .map(|c| format!("{} on {}", c.effect, c.joint))
-        .collect();
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "validation error each candidate removes (red: significant)",
             ("sans-serif", 18),
         )
-        .margin(8)
-        .x_label_area_size(30)
-        .y_label_area_size(180)
-        .build_cartesian_2d(0.0..100.0, 0..shown.len().max(1))
+        .margin(10)
+        .x_label_area_size(34)
+        .y_label_area_size(10)
+        .build_cartesian_2d(0.0..100.0, 0.0..n as f64)
         .map_err(plot_err)?;
     chart
         .configure_mesh()
-        .y_labels(shown.len().max(1))
-        .y_label_formatter(&|i| labels.get(*i).cloned().unwrap_or_default())
+        .disable_y_mesh()
+        .y_labels(0)
         .x_desc("% of the joint's error removed")
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(plot_err)?;
-    chart
-        .draw_series(shown.iter().enumerate().map(|(i, c)| {
-            let colour = if c.significant {
-                RED
-            } else {
-                RGBColor(150, 150, 150)
-            };
-            Rectangle::new(
-                [(0.0, i), ((100.0 * c.improvement).clamp(0.0, 100.0), i + 1)],
+    for (k, c) in shown.iter().enumerate() {
+        let top = (n - k) as f64;
+        let width = (100.0 * c.improvement).clamp(0.0, 100.0);
+        let colour = if c.significant {
+            RGBColor(210, 40, 40)
+        } else {
+            RGBColor(160, 160, 160)
+        };
+        chart
+            .draw_series([Rectangle::new(
+                [(0.0, top - 0.85), (width, top - 0.15)],
                 colour.filled(),
-            )
-        }))
-        .map_err(plot_err)?;
+            )])
+            .map_err(plot_err)?;
+        let label = format!(
+            "{} on {}  {:.0} %",
+            c.effect,
+            c.joint,
+            100.0 * c.improvement
+        );
+        let x = if width > 60.0 { 1.0 } else { width + 1.0 };
+        let style = TextStyle::from(("sans-serif", 14).into_font()).color(if width > 60.0 {
+            &WHITE
+        } else {
+            &BLACK
+        });
+        chart
+            .draw_series([Text::new(label, (x, top - 0.3), style)])
+            .map_err(plot_err)?;
+    }
     root.present().map_err(plot_err)?;
     Ok(())
 }
 
-/// (revision, tip RMSE mm) from calibration-history.jsonl beside the report or the data.
-fn read_history(data_path: &Path, dir: &Path) -> Vec<(f64, f64)> {
-    let candidates = [
-        crate::calibrate::history_path(&dir.join("x")),
-        crate::calibrate::history_path(data_path),
-    ];
+/// (revision, tip RMSE mm) from calibration-history.jsonl beside the model, the report or
+/// the data, whichever has one.
+fn read_history(model_path: Option<&Path>, data_path: &Path, dir: &Path) -> Vec<(f64, f64)> {
+    let mut candidates = Vec::new();
+    if let Some(m) = model_path {
+        candidates.push(crate::calibrate::history_path(m));
+    }
+    candidates.push(crate::calibrate::history_path(&dir.join("x")));
+    candidates.push(crate::calibrate::history_path(data_path));
     let Some(text) = candidates
         .iter()
         .find_map(|p| std::fs::read_to_string(p).ok())
