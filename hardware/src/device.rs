@@ -589,6 +589,36 @@ mod tests {
         })
     }
 
+    /// Uploads `samples` (with the given checksum) and asks for a replay.
+    fn upload_and_replay(d: &mut DeviceCore, samples: Vec<[f32; WIRE_JOINTS]>, checksum: u32) {
+        let n = samples.len() as u32;
+        d.handle(
+            1,
+            HostMessage::TrajectoryBegin {
+                id: 9,
+                samples: n,
+                period_ms: 20,
+                checksum,
+            },
+        );
+        d.handle(
+            2,
+            HostMessage::TrajectoryChunk {
+                id: 9,
+                first: 0,
+                positions: samples,
+            },
+        );
+        d.handle(3, HostMessage::TrajectoryCommit { id: 9 });
+        d.handle(
+            4,
+            HostMessage::Replay {
+                action: ReplayAction::Start,
+                free_joints: 0,
+            },
+        );
+    }
+
     fn faults_in(outbox: &[DeviceMessage]) -> Vec<(FaultCode, u32)> {
         outbox
             .iter()
@@ -655,30 +685,10 @@ mod tests {
     fn the_approach_never_exceeds_a_fifth_of_the_velocity_limits() {
         let mut d = device();
         let start: [f32; WIRE_JOINTS] = [0.3, -0.25, 0.35, 2.0, 0.0];
-        d.handle(
-            1,
-            HostMessage::TrajectoryBegin {
-                id: 9,
-                samples: 2,
-                period_ms: 20,
-                checksum: trajectory_checksum(&[start, start]),
-            },
-        );
-        d.handle(
-            2,
-            HostMessage::TrajectoryChunk {
-                id: 9,
-                first: 0,
-                positions: vec![start, start],
-            },
-        );
-        d.handle(3, HostMessage::TrajectoryCommit { id: 9 });
-        d.handle(
-            4,
-            HostMessage::Replay {
-                action: ReplayAction::Start,
-                free_joints: 0,
-            },
+        upload_and_replay(
+            &mut d,
+            vec![start, start],
+            trajectory_checksum(&[start, start]),
         );
         assert!(
             d.drain_outbox()
@@ -729,31 +739,7 @@ mod tests {
     fn a_corrupt_upload_is_refused_and_nothing_is_stored() {
         let mut d = device();
         let p: [f32; WIRE_JOINTS] = [0.0, 0.0, 0.28, 0.0, 0.0];
-        d.handle(
-            1,
-            HostMessage::TrajectoryBegin {
-                id: 1,
-                samples: 2,
-                period_ms: 20,
-                checksum: 12345,
-            },
-        );
-        d.handle(
-            2,
-            HostMessage::TrajectoryChunk {
-                id: 1,
-                first: 0,
-                positions: vec![p, p],
-            },
-        );
-        d.handle(3, HostMessage::TrajectoryCommit { id: 1 });
-        d.handle(
-            4,
-            HostMessage::Replay {
-                action: ReplayAction::Start,
-                free_joints: 0,
-            },
-        );
+        upload_and_replay(&mut d, vec![p, p], 12345);
         let acks: Vec<AckStatus> = d
             .drain_outbox()
             .into_iter()
