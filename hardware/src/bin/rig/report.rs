@@ -421,7 +421,7 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
         Some(top) => {
             let _ = write!(
                 h,
-                "<p class=\"verdict missing\">Missing: <b>{}</b> on <b>{}</b>. {}.</p>",
+                "<p class=\"verdict missing\">Missing: <b>{}</b> on <b>{}</b>.<br><small>Evidence: {}.</small></p>",
                 top.effect,
                 top.joint,
                 esc(&top.evidence)
