@@ -337,12 +337,21 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_, '_> {
     }
 }
 
+/// One parameter as fitted, with its standard error (natural units).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FittedParameter {
+    /// `k`, `tau`, or `effect.parameter` (`coulomb.c`).
+    pub name: String,
+    pub value: f64,
+    pub std_error: f64,
+}
+
 /// A fitted joint model and what the fit knows about its parameters.
 #[derive(Clone, Debug)]
 pub struct JointFit {
     pub model: JointModel,
-    /// Standard error of every fitted parameter, by name (`k`, `tau`, `coulomb.c`, ...).
-    pub std_errors: Vec<(String, f64)>,
+    /// Every parameter LM moved (delay and resolution are searched, so not among them).
+    pub parameters: Vec<FittedParameter>,
     /// Sum of squared residuals on the estimation part.
     pub estimation_rss: f64,
 }
@@ -380,7 +389,7 @@ fn least_squares(data: &JointData<'_>, template: &JointModel) -> JointFit {
     let rss = sum_sq(&residuals);
     // Standard errors: σ²(JᵀJ)⁻¹ in θ, carried to natural units by the transform's slope.
     let dof = (residuals.len().saturating_sub(slots.len())).max(1) as f64;
-    let std_errors = problem
+    let parameters = problem
         .jacobian()
         .and_then(|j| (j.transpose() * &j).try_inverse())
         .map(|cov| {
@@ -390,17 +399,18 @@ fn least_squares(data: &JointData<'_>, template: &JointModel) -> JointFit {
                 .map(|(i, &s)| {
                     let slope =
                         from_theta(s, problem.theta[i]) - if s == Slot::Tau { STEP } else { 0.0 };
-                    (
-                        slot_name(s),
-                        (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope,
-                    )
+                    FittedParameter {
+                        name: slot_name(s),
+                        value: get(&model, s),
+                        std_error: (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope,
+                    }
                 })
                 .collect()
         })
         .unwrap_or_default();
     JointFit {
         model,
-        std_errors,
+        parameters,
         estimation_rss: rss,
     }
 }
@@ -452,6 +462,17 @@ fn initial_guesses(kind: EffectKind, joint: Joint, data: &JointData<'_>) -> Vec<
 /// they are small multiples of `r`, so the test is not thrown off by a slightly wrong `r`.
 /// Searched below a third of the changes' spread (above it every `r` looks coherent).
 /// Returns a tiny step when there is nothing to find.
+/// |mean of e^{2πix/r}|: 1 when every x is a multiple of r, near 0 when they ignore r.
+fn grid_coherence(xs: &[f64], r: f64) -> f64 {
+    let (mut c, mut s) = (0.0, 0.0);
+    for &x in xs {
+        let (sin, cos) = (std::f64::consts::TAU * x / r).sin_cos();
+        c += cos;
+        s += sin;
+    }
+    (c * c + s * s).sqrt() / xs.len().max(1) as f64
+}
+
 pub fn estimate_resolution(values: &[f64]) -> f64 {
     let diffs: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
     if diffs.is_empty() {
@@ -460,15 +481,7 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
     let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
     let spread =
         (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
-    let coherence = |r: f64| {
-        let (mut c, mut s) = (0.0, 0.0);
-        for &d in &diffs {
-            let (sin, cos) = (std::f64::consts::TAU * d / r).sin_cos();
-            c += cos;
-            s += sin;
-        }
-        (c * c + s * s).sqrt() / diffs.len() as f64
-    };
+    let coherence = |r: f64| grid_coherence(&diffs, r);
     // Scan in 0.5 % steps from spread/3 down to spread/3000 (finer steps hide in the noise).
     // Multiples of r are multiples of r/2, r/3, ... as well, so take the largest step that
     // is nearly as coherent as the best one.
@@ -484,19 +497,10 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
     };
     // The model quantizes absolute positions, so r must be right to about r/|q|: refine on
     // the values themselves, whose coherence peaks sharply at the true step.
-    let value_coherence = |r: f64| {
-        let (mut c, mut s) = (0.0, 0.0);
-        for &v in values {
-            let (sin, cos) = (std::f64::consts::TAU * v / r).sin_cos();
-            c += cos;
-            s += sin;
-        }
-        (c * c + s * s).sqrt()
-    };
     let best_near = |centre: f64, half_width: i32, step: f64| {
         (-half_width..=half_width)
             .map(|k| centre * (1.0 + k as f64 * step))
-            .map(|r| (r, value_coherence(r)))
+            .map(|r| (r, grid_coherence(values, r)))
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map_or(centre, |(r, _)| r)
     };
@@ -563,7 +567,8 @@ pub struct Candidate {
     pub aic_change: f64,
     pub significant: bool,
     pub params: Vec<(String, f64)>,
-    pub std_errors: Vec<(String, f64)>,
+    /// The whole joint's fitted parameters, with standard errors.
+    pub parameters: Vec<FittedParameter>,
     pub evidence: String,
 }
 
@@ -687,7 +692,7 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
                             aic_change,
                             significant,
                             params,
-                            std_errors: fit.std_errors,
+                            parameters: fit.parameters,
                             evidence,
                         });
                     }
@@ -854,8 +859,8 @@ pub struct FitResult {
     pub before: Comparison,
     pub after: Comparison,
     pub model: ActuatorModel,
-    /// Per joint, the standard error of each fitted parameter (`k`, `tau`, `coulomb.c`, ...).
-    pub std_errors: [Vec<(String, f64)>; N_JOINTS],
+    /// Per joint, every fitted parameter with its standard error.
+    pub parameters: [Vec<FittedParameter>; N_JOINTS],
 }
 
 /// Adds the effects (with starting values) and refits every joint; the base is refitted first.
@@ -883,7 +888,7 @@ pub fn fit(
         before,
         after,
         model: fitted,
-        std_errors: fits.map(|f| f.std_errors),
+        parameters: fits.map(|f| f.parameters),
     })
 }
 

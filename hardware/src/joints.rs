@@ -45,6 +45,15 @@ impl Joint {
         }
     }
 
+    /// How the UI shows the joint (rig-model.md §1: SI in code, mm and degrees on screen):
+    /// the factor from SI and the unit's name.
+    pub fn display_unit(self) -> (f64, &'static str) {
+        match self {
+            Joint::Insertion => (1000.0, "mm"),
+            _ => (180.0 / std::f64::consts::PI, "deg"),
+        }
+    }
+
     /// Allowed position range `[min, max]`.
     pub fn range(self) -> (f64, f64) {
         match self {

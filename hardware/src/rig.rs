@@ -15,7 +15,7 @@ use crate::device::{DeviceConfig, DeviceCore};
 use crate::joints::{JointVector, N_JOINTS};
 use crate::measurement::Measurement;
 use crate::protocol::*;
-use crate::safety::{ClampReport, clamp_command};
+use crate::safety::{ClampReport, clamp_command, clamp_velocity};
 use crate::trajectory::Trajectory;
 
 /// How long a request waits for its acknowledgement.
@@ -28,9 +28,9 @@ pub enum RigError {
     #[error("serial port {port}: {message}")]
     Port { port: String, message: String },
     #[error(
-        "{port} is not a rig: no protocol answer to the handshake ({garbage} bytes of other data received)"
+        "{port} is not a rig: no protocol answer to the handshake ({rejected} blocks of other data received)"
     )]
-    NotARig { port: String, garbage: u64 },
+    NotARig { port: String, rejected: u64 },
     #[error(
         "the rig speaks protocol version {device}, this program version {host}; update the firmware or the station"
     )]
@@ -67,8 +67,8 @@ pub trait Transport: Send {
             }
         }
     }
-    /// Bytes received that were not part of a valid frame.
-    fn garbage_bytes(&self) -> u64;
+    /// Delimited blocks received that were not valid frames.
+    fn rejected_frames(&self) -> u64;
     /// Human-readable name ("/dev/ttyUSB0", "simulated").
     fn name(&self) -> String;
 }
@@ -177,7 +177,7 @@ impl Transport for InProcessTransport {
         }
     }
 
-    fn garbage_bytes(&self) -> u64 {
+    fn rejected_frames(&self) -> u64 {
         0
     }
 
@@ -310,7 +310,7 @@ impl Transport for SerialTransport {
         Ok(out)
     }
 
-    fn garbage_bytes(&self) -> u64 {
+    fn rejected_frames(&self) -> u64 {
         self.link_stats().decode.rejected()
     }
 
@@ -472,7 +472,7 @@ impl<T: Transport> RigClient<T> {
         }
         Err(RigError::NotARig {
             port: client.transport.name(),
-            garbage: client.transport.garbage_bytes(),
+            rejected: client.transport.rejected_frames(),
         })
     }
 
@@ -689,16 +689,7 @@ impl<T: Transport> Rig for RigClient<T> {
         // Host-side velocity clamp; the device adds range and cone on its own measurements.
         let sent: Vec<[f32; N_JOINTS]> = commands
             .iter()
-            .map(|u| {
-                let limits = crate::joints::velocity_limits();
-                std::array::from_fn(|j| {
-                    if u[j].is_finite() {
-                        u[j].clamp(-limits[j], limits[j]) as f32
-                    } else {
-                        0.0
-                    }
-                })
-            })
+            .map(|u| clamp_velocity(u).0.map(|v| v as f32))
             .collect();
         self.record_samples.clear();
         self.take_events();

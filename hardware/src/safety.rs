@@ -71,11 +71,8 @@ impl ClampReport {
 /// Clamps the velocity command `u` at pose `q` so that it respects the velocity limits and,
 /// predicted `lookahead` seconds ahead, the joint ranges and the workspace cone. Motion back
 /// towards the allowed region is always let through.
-pub fn clamp_command(
-    q: &JointVector,
-    u: &JointVector,
-    lookahead: f64,
-) -> (JointVector, ClampReport) {
+/// Clamps `u` to the velocity limits alone; a value that is not a number becomes 0.
+pub fn clamp_velocity(u: &JointVector) -> (JointVector, ClampReport) {
     let mut report = ClampReport::default();
     let limits = velocity_limits();
     let mut out = *u;
@@ -87,6 +84,17 @@ pub fn clamp_command(
             out[j] = out[j].clamp(-limits[j], limits[j]);
             report.velocity[j] = true;
         }
+    }
+    (out, report)
+}
+
+pub fn clamp_command(
+    q: &JointVector,
+    u: &JointVector,
+    lookahead: f64,
+) -> (JointVector, ClampReport) {
+    let (mut out, mut report) = clamp_velocity(u);
+    for j in 0..N_JOINTS {
         let (lo, hi) = Joint::ALL[j].range();
         let next = q[j] + out[j] * lookahead;
         if out[j] > 0.0 && next > hi {

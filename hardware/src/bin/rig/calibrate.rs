@@ -96,11 +96,7 @@ fn print_comparison(title: &str, c: &Comparison) {
     println!("{title}");
     println!("  {:<10} {:>14} {:>8}", "joint", "RMSE", "fit %");
     for j in Joint::ALL {
-        let (scale, unit) = if j == Joint::Insertion {
-            (1000.0, "mm")
-        } else {
-            (180.0 / std::f64::consts::PI, "deg")
-        };
+        let (scale, unit) = j.display_unit();
         println!(
             "  {:<10} {:>10.4} {:<3} {:>8.1}",
             j.name(),
@@ -168,25 +164,9 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 print_comparison("after:", &result.after);
                 println!("fitted parameters (± standard error):");
                 for j in Joint::ALL {
-                    let jm = result.model.joint(j);
-                    let se = &result.std_errors[j.index()];
-                    let value = |name: &str| -> f64 {
-                        match name {
-                            "k" => jm.k,
-                            "tau" => jm.tau,
-                            _ => name
-                                .split_once('.')
-                                .and_then(|(e, p)| {
-                                    let kind = EffectKind::from_name(e)?;
-                                    let i = kind.parameter_names().iter().position(|n| *n == p)?;
-                                    Some(jm.effect(kind)?.parameters()[i])
-                                })
-                                .unwrap_or(f64::NAN),
-                        }
-                    };
-                    let parts: Vec<String> = se
+                    let parts: Vec<String> = result.parameters[j.index()]
                         .iter()
-                        .map(|(n, e)| format!("{n} = {:.5} ± {e:.1e}", value(n)))
+                        .map(|p| format!("{} = {:.5} ± {:.1e}", p.name, p.value, p.std_error))
                         .collect();
                     println!("  {:<10} {}", j.name(), parts.join(", "));
                 }

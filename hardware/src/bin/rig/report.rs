@@ -41,15 +41,6 @@ fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("drawing a plot: {e:?}")
 }
 
-/// Display scale of a joint: degrees for angles, millimetres for insertion.
-fn display(joint: Joint) -> (f64, &'static str) {
-    if joint == Joint::Insertion {
-        (1000.0, "mm")
-    } else {
-        (180.0 / std::f64::consts::PI, "deg")
-    }
-}
-
 struct Panel {
     title: String,
     x_label: String,
@@ -158,7 +149,7 @@ fn residual_panels(
         .iter()
         .filter(|d| which.contains(&d.joint))
         .map(|d| {
-            let (scale, unit) = display(d.joint);
+            let (scale, unit) = d.joint.display_unit();
             let (xs, xscale) = x_of(d);
             Panel {
                 title: format!("{}", d.joint),
@@ -194,7 +185,7 @@ pub fn write(
     let overlay: Vec<Panel> = diags
         .iter()
         .map(|d| {
-            let (scale, unit) = display(d.joint);
+            let (scale, unit) = d.joint.display_unit();
             Panel {
                 title: format!("{}: measured and simulated", d.joint),
                 x_label: "time (s)".into(),
@@ -458,7 +449,7 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
         "<h2>Where the model stands</h2><table><tr><th>joint</th><th>RMSE</th><th>fit</th></tr>"
     );
     for j in Joint::ALL {
-        let (scale, unit) = display(j);
+        let (scale, unit) = j.display_unit();
         let _ = write!(
             h,
             "<tr><td>{j}</td><td>{:.4} {unit}</td><td>{:.1} %</td></tr>",
