@@ -24,6 +24,7 @@ pub mod kinematics;
 pub mod measurement;
 pub mod model_file;
 pub mod noise;
+pub mod plot_font;
 pub mod protocol;
 pub mod pty;
 pub mod rig;

@@ -1,8 +1,57 @@
-//! Learning on the rig's twin: the reaching environment, PPO, GAIL, behaviour cloning, the
-//! DDPG/RRT/expert baselines and segmentation (`shared/design/learning.md`).
+//! The offline half of the paper: the reaching environment on the hardware twin, PPO and its
+//! baselines (DDPG, RRT, synthetic experts, a trajectory-optimisation upper bound), and the
+//! Fig. 6 protocol. Networks are burn modules; per-sample work (the twin, advantages) stays in
+//! plain Rust arrays. This crate knows nothing of Bevy.
 //!
-//! Nothing is here yet: the environment and PPO come with issue 4. The crate exists so that
-//! the workspace has its final shape and the invariant "learning knows `hardware`, never
-//! Bevy" holds from the start.
+//! - [`env`]: the task, its observation and reward, perturbation, scoring of any controller.
+//! - [`nets`], [`normalizer`]: networks and the observation statistics saved with them.
+//! - [`ppo`], [`ddpg`]: the learners. [`rrt`], [`experts`], [`optimum`]: the baselines.
+//! - [`checkpoint`]: burnpack weights plus JSON metadata, atomically written.
+//! - [`protocol`]: the whole Fig. 6 protocol, its plots and its table.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+pub mod checkpoint;
+pub mod ddpg;
+pub mod env;
+pub mod experts;
+pub mod nets;
+pub mod normalizer;
+pub mod optimum;
+pub mod ppo;
+pub mod protocol;
+pub mod rrt;
 
 pub use hardware;
+
+/// `(episode, return)` points of a learning curve.
+pub type Curve = Vec<(usize, f64)>;
+
+/// A flag a Ctrl-C handler sets; long loops check it between updates and stop cleanly.
+#[derive(Clone, Debug, Default)]
+pub struct Interrupt(Arc<AtomicBool>);
+
+impl Interrupt {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn set(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+    pub fn is_set(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Bad arguments or configuration.
+    #[error("{0}")]
+    Input(String),
+    /// A file that cannot be read, parsed or written, with its place.
+    #[error(transparent)]
+    File(#[from] hardware::error::FileError),
+    #[error("{0}")]
+    Checkpoint(String),
+}

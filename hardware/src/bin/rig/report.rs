@@ -11,30 +11,8 @@ use hardware::joints::Joint;
 use hardware::measurement::Measurement;
 use plotters::prelude::*;
 
-const FONT_PATHS: [&str; 2] = [
-    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-];
-
-/// plotters draws text with a font we hand it; DejaVu comes with `packaging/setup.sh`.
 fn register_font() -> Result<()> {
-    let path = FONT_PATHS
-        .iter()
-        .find(|p| Path::new(p).exists())
-        .ok_or_else(|| {
-            anyhow!(
-                "no DejaVu Sans font found (looked in {}); run packaging/setup.sh",
-                FONT_PATHS.join(", ")
-            )
-        })?;
-    let bytes: &'static [u8] = Box::leak(
-        std::fs::read(path)
-            .with_context(|| format!("reading {path}"))?
-            .into_boxed_slice(),
-    );
-    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-        .map_err(|_| anyhow!("{path} is not a usable font"))?;
-    Ok(())
+    hardware::plot_font::register().map_err(|m| anyhow!(m))
 }
 
 fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {

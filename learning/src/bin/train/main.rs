@@ -1,0 +1,551 @@
+//! `train`: offline training and the paper's experiments on the twin.
+//!
+//! With `--json` a command prints exactly one JSON object on stdout (scripts depend on it);
+//! progress goes to stderr. Ctrl-C stops a run cleanly: the last checkpoint and the logs stay.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use hardware::actuator::ActuatorModel;
+use hardware::board::{EPISODE_STEPS, TargetId};
+use indicatif::{ProgressBar, ProgressStyle};
+use learning::env::{EnvConfig, Perturbation, ReachEnv};
+use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, protocol, rrt};
+use serde_json::json;
+
+#[derive(Parser)]
+#[command(
+    name = "train",
+    version,
+    about = "Train and evaluate the reaching agents on the rig's twin"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args, Clone)]
+struct Common {
+    /// Actuator model file (TOML, rig-model.md §5); default: the simulated rig's true model.
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// PPO on one task.
+    Ppo {
+        #[arg(long)]
+        task: TargetId,
+        #[arg(long, default_value_t = 1500)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint directory, rewritten after every test (default: runs/ppo-TASK-sSEED).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// DDPG on one task, same nets and protocol.
+    Ddpg {
+        #[arg(long)]
+        task: TargetId,
+        #[arg(long, default_value_t = 1500)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// RRT (2 mm step, ≤ 2000 vertices), `--runs` runs from `--seed` on.
+    Rrt {
+        #[arg(long)]
+        task: TargetId,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 10)]
+        runs: u64,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// The two synthetic experts' five demonstrations each; `--out` writes them as trajectories.
+    Experts {
+        #[arg(long)]
+        task: TargetId,
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// The best return trajectory optimisation finds on the twin.
+    Optimum {
+        #[arg(long)]
+        task: TargetId,
+        #[arg(long, default_value_t = 300)]
+        iterations: usize,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Evaluate a saved PPO checkpoint with the mean action.
+    Eval {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Print every step: tip distance, action and joints.
+        #[arg(long)]
+        trace: bool,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// The whole Fig. 6 protocol: plots (PNG), table (CSV, Markdown) and raw results (JSON).
+    Fig6 {
+        #[arg(long, default_value = "runs/fig6")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        #[arg(long, default_value_t = 1500)]
+        episodes: usize,
+        /// Tasks (default all twelve), comma separated.
+        #[arg(long, value_delimiter = ',')]
+        tasks: Vec<TargetId>,
+        /// Worker threads (default: the cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[command(flatten)]
+        common: Common,
+    },
+    /// Benchmarks: environment steps per second.
+    Bench {
+        #[arg(long, default_value_t = 200_000)]
+        steps: usize,
+    },
+}
+
+fn load_model(path: Option<&Path>) -> Result<ActuatorModel> {
+    match path {
+        None => Ok(hardware::device::default_true_model()),
+        Some(p) => {
+            let model = hardware::model_file::load_model(p)?;
+            model
+                .validate()
+                .map_err(|m| anyhow::anyhow!("{}: {m}", p.display()))?;
+            Ok(model)
+        }
+    }
+}
+
+fn env_config(common: &Common, task: TargetId) -> Result<EnvConfig> {
+    Ok(EnvConfig {
+        model: load_model(common.model.as_deref())?,
+        target: task,
+        perturbation: Perturbation::NONE,
+    })
+}
+
+fn interrupt_on_ctrl_c() -> Interrupt {
+    let interrupt = Interrupt::new();
+    let flag = interrupt.clone();
+    // A second handler cannot be installed; fine, this runs once per process.
+    let _ = ctrlc::set_handler(move || {
+        eprintln!("\ninterrupted: finishing the current update, keeping the last checkpoint");
+        flag.set();
+    });
+    interrupt
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{elapsed_precise}] {bar:40} {pos}/{len} {msg} (eta {eta})",
+        )
+        .expect("valid template"),
+    );
+    pb.set_prefix(what.to_string());
+    pb
+}
+
+fn report(
+    task: TargetId,
+    final_return: f64,
+    curve: &Curve,
+    json_out: bool,
+    extra: serde_json::Value,
+) {
+    if json_out {
+        let mut obj = json!({
+            "task": task.to_string(),
+            "final_test_return": final_return,
+            "test_curve": curve.iter().map(|(e, r)| json!([e, r])).collect::<Vec<_>>(),
+        });
+        if let (Some(o), Some(x)) = (obj.as_object_mut(), extra.as_object()) {
+            for (k, v) in x {
+                o.insert(k.clone(), v.clone());
+            }
+        }
+        println!("{obj}");
+    } else {
+        println!("{task}: final test return {final_return:.1}");
+        for (e, r) in curve {
+            println!("  episode {e:>5}: {r:.1}");
+        }
+    }
+}
+
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(2);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Ppo {
+            task,
+            episodes,
+            seed,
+            checkpoint,
+            config,
+            common,
+        } => {
+            if episodes == 0 {
+                bail!("--episodes must be at least 1");
+            }
+            let env = env_config(&common, task)?;
+            let dir =
+                checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
+            let config = match config {
+                None => ppo::PpoConfig::default(),
+                Some(p) => {
+                    let text = hardware::error::read_text(&p)?;
+                    serde_json::from_str(&text).map_err(|e| {
+                        anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column())
+                    })?
+                }
+            };
+            let interrupt = interrupt_on_ctrl_c();
+            let pb = bar(episodes as u64, &format!("ppo {task} seed {seed}"));
+            let mut meta = checkpoint::meta(
+                "ppo",
+                &task.to_string(),
+                seed,
+                0,
+                serde_json::to_value(&config)?,
+            );
+            meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
+            let mut last_saved = None;
+            let mut save_error = None;
+            let run = ppo::train(
+                &config,
+                &env,
+                episodes,
+                seed,
+                &interrupt,
+                |done, agent, test| {
+                    pb.set_position(done as u64);
+                    if let Some((_, r)) = test.last() {
+                        pb.set_message(format!("test {r:.0}"));
+                    }
+                    // Checkpoint after every test, so an interrupted run keeps its last one.
+                    if test.len() != last_saved.unwrap_or(usize::MAX) && !test.is_empty() {
+                        last_saved = Some(test.len());
+                        let m = checkpoint::CheckpointMeta {
+                            episodes: done,
+                            test_curve: test.clone(),
+                            ..meta.clone()
+                        };
+                        if let Err(e) = checkpoint::save_ppo(&dir, agent, m) {
+                            save_error = Some(e);
+                        }
+                    }
+                },
+            )?;
+            pb.finish_and_clear();
+            if let Some(e) = save_error {
+                return Err(e).context("saving the checkpoint");
+            }
+            checkpoint::save_ppo(
+                &dir,
+                &run.agent,
+                checkpoint::CheckpointMeta {
+                    episodes: run.episodes,
+                    train_curve: run.train_curve.clone(),
+                    test_curve: run.test_curve.clone(),
+                    ..meta
+                },
+            )?;
+            let final_return = run.test_curve.last().map(|p| p.1).unwrap_or(f64::NAN);
+            if run.episodes < episodes {
+                eprintln!(
+                    "stopped after {} of {episodes} episodes; checkpoint in {}",
+                    run.episodes,
+                    dir.display()
+                );
+            } else {
+                eprintln!("checkpoint in {}", dir.display());
+            }
+            report(
+                task,
+                final_return,
+                &run.test_curve,
+                common.json,
+                json!({"episodes": run.episodes, "checkpoint": dir}),
+            );
+        }
+        Command::Ddpg {
+            task,
+            episodes,
+            seed,
+            common,
+        } => {
+            if episodes == 0 {
+                bail!("--episodes must be at least 1");
+            }
+            let env = env_config(&common, task)?;
+            let interrupt = interrupt_on_ctrl_c();
+            let pb = bar(episodes as u64, &format!("ddpg {task} seed {seed}"));
+            let run = ddpg::train(
+                &ddpg::DdpgConfig::default(),
+                &env,
+                episodes,
+                seed,
+                &interrupt,
+                |done, test| {
+                    pb.set_position(done as u64);
+                    if let Some((_, r)) = test.last() {
+                        pb.set_message(format!("test {r:.0}"));
+                    }
+                },
+            )?;
+            pb.finish_and_clear();
+            let final_return = run.test_curve.last().map(|p| p.1).unwrap_or(f64::NAN);
+            report(
+                task,
+                final_return,
+                &run.test_curve,
+                common.json,
+                json!({"episodes": run.episodes}),
+            );
+        }
+        Command::Rrt {
+            task,
+            seed,
+            runs,
+            common,
+        } => {
+            if runs == 0 {
+                bail!("--runs must be at least 1");
+            }
+            let env = env_config(&common, task)?;
+            let mut returns = Vec::new();
+            let mut vertices = Vec::new();
+            for s in seed..seed + runs {
+                let (plan, episode) = rrt::run(&env, &rrt::RrtConfig::default(), s)?;
+                returns.push(episode.episode_return());
+                vertices.push(plan.vertices);
+            }
+            let (mean, std) = protocol::mean_std(&returns);
+            if !common.json {
+                eprintln!("{runs} RRT runs: return {mean:.0} ± {std:.0}, vertices {vertices:?}");
+            }
+            report(
+                task,
+                mean,
+                &Vec::new(),
+                common.json,
+                json!({"returns": returns, "vertices": vertices}),
+            );
+        }
+        Command::Experts { task, out, common } => {
+            let env = env_config(&common, task)?;
+            let demos = experts::demonstrations(&env);
+            for d in &demos {
+                experts::check(d)
+                    .map_err(|m| anyhow::anyhow!("{} #{}: {m}", d.style.label(), d.index))?;
+            }
+            if let Some(dir) = &out {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                for d in &demos {
+                    let p = dir.join(format!("{task}-{}-{}.csv", d.style.label(), d.index));
+                    d.episode.to_trajectory().save(&p)?;
+                }
+                eprintln!(
+                    "wrote {} synthetic demonstrations to {}",
+                    demos.len(),
+                    dir.display()
+                );
+            }
+            let returns: Vec<f64> = demos.iter().map(|d| d.episode.episode_return()).collect();
+            let (mean, _) = protocol::mean_std(&returns);
+            let per_style: Vec<serde_json::Value> = demos
+                .iter()
+                .map(|d| json!({"style": d.style.label(), "index": d.index, "return": d.episode.episode_return(), "final_distance_mm": d.episode.final_distance * 1e3}))
+                .collect();
+            report(
+                task,
+                mean,
+                &Vec::new(),
+                common.json,
+                json!({"synthetic": true, "demonstrations": per_style}),
+            );
+        }
+        Command::Optimum {
+            task,
+            iterations,
+            common,
+        } => {
+            let env = env_config(&common, task)?;
+            let interrupt = interrupt_on_ctrl_c();
+            let pb = bar(iterations as u64, &format!("optimum {task}"));
+            let settings = optimum::OptimumConfig {
+                iterations,
+                ..Default::default()
+            };
+            let r = optimum::optimise(&env, &settings, &interrupt, |i, best| {
+                pb.set_position(i as u64);
+                pb.set_message(format!("best {best:.0}"));
+            });
+            pb.finish_and_clear();
+            report(
+                task,
+                r.episode.episode_return(),
+                &Vec::new(),
+                common.json,
+                json!({"warm_start_return": r.warm_start_return, "iterations": r.iterations, "final_distance_mm": r.episode.final_distance * 1e3}),
+            );
+        }
+        Command::Eval {
+            checkpoint: dir,
+            trace,
+            common,
+        } => {
+            let (agent, meta) = checkpoint::load_ppo(&dir)?;
+            let task: TargetId = meta.task.parse().map_err(|m: String| {
+                anyhow::anyhow!("{}: {m}", checkpoint::meta_path(&dir).display())
+            })?;
+            let env = env_config(&common, task)?;
+            let r = ppo::test_return(&agent, &env);
+            if trace {
+                let mut e = ReachEnv::new(env.clone(), 0);
+                let episode = learning::env::run_episode(&mut e, |o, _| agent.mean_action(o));
+                for (t, a) in episode.actions.iter().enumerate() {
+                    let q = episode.positions[t + 1];
+                    let d = (hardware::kinematics::forward(&q) - task.position()).norm();
+                    eprintln!(
+                        "step {t:>2}: distance {:>7.2} mm, reward {:>7.1}, action {:?}, joints {:?}",
+                        d * 1e3,
+                        episode.rewards[t],
+                        a.map(|x| (x * 1000.0).round() / 1000.0),
+                        q.map(|x| (x * 10000.0).round() / 10000.0)
+                    );
+                }
+            }
+            report(
+                task,
+                r,
+                &meta.test_curve,
+                common.json,
+                json!({"episodes": meta.episodes, "seed": meta.seed}),
+            );
+        }
+        Command::Fig6 {
+            out,
+            seeds,
+            episodes,
+            tasks,
+            threads,
+            common,
+        } => {
+            if episodes == 0 || seeds == 0 {
+                bail!("--episodes and --seeds must be at least 1");
+            }
+            let model = load_model(common.model.as_deref())?;
+            let tasks = if tasks.is_empty() {
+                TargetId::all().collect()
+            } else {
+                tasks
+            };
+            let threads = threads.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
+            let config = protocol::ProtocolConfig {
+                model,
+                tasks,
+                seeds,
+                episodes,
+                rrt_runs: 10,
+                threads,
+                ppo: ppo::PpoConfig::default(),
+                ddpg: ddpg::DdpgConfig::default(),
+                optimum: optimum::OptimumConfig::default(),
+            };
+            let interrupt = interrupt_on_ctrl_c();
+            let jobs = config.tasks.len() * (1 + 2 * seeds as usize);
+            let pb = bar(jobs as u64, "fig6");
+            let results = protocol::run(&config, &interrupt, |done, _, what| {
+                pb.set_position(done as u64);
+                pb.set_message(what.to_string());
+            })?;
+            pb.finish_and_clear();
+            let written = protocol::write_outputs(&out, &results)?;
+            let summaries: Vec<protocol::SetSummary> = [
+                hardware::board::TaskSet::Learn,
+                hardware::board::TaskSet::Play,
+            ]
+            .into_iter()
+            .map(|s| protocol::summarise(&results, s))
+            .filter(|s| s.tasks > 0)
+            .collect();
+            if common.json {
+                println!(
+                    "{}",
+                    json!({"wall_seconds": results.wall_seconds, "completed": results.completed, "summaries": summaries, "files": written})
+                );
+            } else {
+                print!("{}", protocol::markdown(&results, &summaries));
+                for p in &written {
+                    eprintln!("wrote {}", p.display());
+                }
+            }
+            if !results.completed {
+                bail!("interrupted: partial results written to {}", out.display());
+            }
+        }
+        Command::Bench { steps } => {
+            let env_cfg = EnvConfig {
+                model: hardware::device::default_true_model(),
+                target: TargetId::new(3).expect("T3"),
+                perturbation: Perturbation::TRAINING,
+            };
+            let mut env = ReachEnv::new(env_cfg, 1);
+            let started = Instant::now();
+            let mut n = 0;
+            while n < steps {
+                env.reset();
+                for t in 0..EPISODE_STEPS {
+                    let a = [0.5, -0.5, 0.2, (t as f64 * 0.3).sin()];
+                    std::hint::black_box(env.step(&a));
+                }
+                n += EPISODE_STEPS;
+            }
+            let s = started.elapsed().as_secs_f64();
+            println!(
+                "{n} environment steps (50 ms each, with observation and reward) in {s:.3} s: {:.0} steps/s",
+                n as f64 / s
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,536 @@
+//! The paper's Fig. 6 protocol on our twin: per task, PPO and DDPG for `seeds` seeds ×
+//! `episodes` episodes, 10 RRT runs, both synthetic experts' demonstrations and the
+//! trajectory-optimisation reference; then learning-curve plots per task set and a table of
+//! final returns next to the paper's.
+//!
+//! Jobs run on a small pool of threads (one per core); each job is deterministic from its task
+//! and seed, so the result does not depend on the number of threads.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use hardware::actuator::ActuatorModel;
+use hardware::board::{TargetId, TaskSet};
+use hardware::error::{FileError, write_atomically};
+use plotters::prelude::*;
+use serde::Serialize;
+
+use crate::env::{EnvConfig, Perturbation};
+use crate::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};
+
+/// The paper's final returns (Fig. 6 / §IV-B): experts and RRT, per task set.
+pub const PAPER_EXPERT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 5197.0), (TaskSet::Play, 3116.0)];
+pub const PAPER_RRT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 8505.0), (TaskSet::Play, 4735.0)];
+
+#[derive(Clone, Debug)]
+pub struct ProtocolConfig {
+    pub model: ActuatorModel,
+    pub tasks: Vec<TargetId>,
+    pub seeds: u64,
+    pub episodes: usize,
+    pub rrt_runs: u64,
+    pub threads: usize,
+    pub ppo: ppo::PpoConfig,
+    pub ddpg: ddpg::DdpgConfig,
+    pub optimum: optimum::OptimumConfig,
+}
+
+/// One unit of work.
+#[derive(Clone, Copy, Debug)]
+enum Job {
+    Ppo(TargetId, u64),
+    Ddpg(TargetId, u64),
+    Baselines(TargetId),
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TaskResults {
+    pub ppo_train: Vec<Curve>,
+    pub ppo_test: Vec<Curve>,
+    pub ddpg_test: Vec<Curve>,
+    pub rrt_returns: Vec<f64>,
+    pub expert_returns: Vec<f64>,
+    pub optimum_return: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ProtocolResults {
+    pub tasks: BTreeMap<String, TaskResults>,
+    pub wall_seconds: f64,
+    pub completed: bool,
+}
+
+fn env_config(model: &ActuatorModel, target: TargetId) -> EnvConfig {
+    EnvConfig {
+        model: model.clone(),
+        target,
+        perturbation: Perturbation::NONE,
+    }
+}
+
+/// Runs the protocol. `progress(done, total, what)` after each job.
+pub fn run(
+    config: &ProtocolConfig,
+    interrupt: &Interrupt,
+    progress: impl Fn(usize, usize, &str) + Sync,
+) -> Result<ProtocolResults, TrainError> {
+    if config.episodes == 0 || config.seeds == 0 {
+        return Err(TrainError::Input(
+            "episodes and seeds must be at least 1".into(),
+        ));
+    }
+    let started = std::time::Instant::now();
+    let mut jobs = Vec::new();
+    for &t in &config.tasks {
+        jobs.push(Job::Baselines(t));
+        for s in 0..config.seeds {
+            jobs.push(Job::Ppo(t, s));
+            jobs.push(Job::Ddpg(t, s));
+        }
+    }
+    let results: Mutex<BTreeMap<TargetId, TaskResults>> = Mutex::new(BTreeMap::new());
+    let next = AtomicUsize::new(0);
+    let finished = AtomicUsize::new(0);
+    let failure: Mutex<Option<TrainError>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        for _ in 0..config.threads.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= jobs.len() || interrupt.is_set() {
+                        break;
+                    }
+                    let job = jobs[i];
+                    match run_job(config, job, interrupt) {
+                        Ok(update) => {
+                            let mut r = results.lock().unwrap();
+                            update(r.entry(job_target(job)).or_default());
+                        }
+                        Err(e) => {
+                            *failure.lock().unwrap() = Some(e);
+                            interrupt.set();
+                        }
+                    }
+                    let n = finished.fetch_add(1, Ordering::SeqCst) + 1;
+                    progress(n, jobs.len(), &describe(job));
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().unwrap() {
+        return Err(e);
+    }
+    let completed = finished.load(Ordering::SeqCst) == jobs.len() && !interrupt.is_set();
+    Ok(ProtocolResults {
+        tasks: results
+            .into_inner()
+            .unwrap()
+            .into_iter()
+            .map(|(t, r)| (t.to_string(), r))
+            .collect(),
+        wall_seconds: started.elapsed().as_secs_f64(),
+        completed,
+    })
+}
+
+fn job_target(job: Job) -> TargetId {
+    match job {
+        Job::Ppo(t, _) | Job::Ddpg(t, _) | Job::Baselines(t) => t,
+    }
+}
+
+fn describe(job: Job) -> String {
+    match job {
+        Job::Ppo(t, s) => format!("ppo {t} seed {s}"),
+        Job::Ddpg(t, s) => format!("ddpg {t} seed {s}"),
+        Job::Baselines(t) => format!("rrt, experts, optimum {t}"),
+    }
+}
+
+type Update = Box<dyn FnOnce(&mut TaskResults) + Send>;
+
+fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<Update, TrainError> {
+    let env = env_config(&config.model, job_target(job));
+    Ok(match job {
+        Job::Ppo(_, seed) => {
+            let run = ppo::train(
+                &config.ppo,
+                &env,
+                config.episodes,
+                seed,
+                interrupt,
+                |_, _, _| {},
+            )?;
+            Box::new(move |r| {
+                r.ppo_train.push(run.train_curve);
+                r.ppo_test.push(run.test_curve);
+            })
+        }
+        Job::Ddpg(_, seed) => {
+            let run = ddpg::train(
+                &config.ddpg,
+                &env,
+                config.episodes,
+                seed,
+                interrupt,
+                |_, _| {},
+            )?;
+            Box::new(move |r| r.ddpg_test.push(run.test_curve))
+        }
+        Job::Baselines(t) => {
+            let mut rrt_returns = Vec::new();
+            for seed in 0..config.rrt_runs {
+                let (_, e) = rrt::run(&env, &rrt::RrtConfig::default(), seed)
+                    .map_err(|e| TrainError::Input(e.to_string()))?;
+                rrt_returns.push(e.episode_return());
+            }
+            let expert_returns: Vec<f64> = experts::demonstrations(&env)
+                .iter()
+                .map(|d| d.episode.episode_return())
+                .collect();
+            let best = optimum::optimise(&env, &config.optimum, interrupt, |_, _| {});
+            let optimum_return = Some(best.episode.episode_return());
+            let _ = t;
+            Box::new(move |r| {
+                r.rrt_returns = rrt_returns;
+                r.expert_returns = expert_returns;
+                r.optimum_return = optimum_return;
+            })
+        }
+    })
+}
+
+// ---- Statistics, table and plots ----
+
+pub fn mean_std(xs: &[f64]) -> (f64, f64) {
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let var = if xs.len() > 1 {
+        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    (mean, var.sqrt())
+}
+
+/// Mean and std across curves that share their episode grid (runs of one configuration do).
+fn curve_band(curves: &[&Curve]) -> Vec<(f64, f64, f64)> {
+    let Some(first) = curves.first() else {
+        return Vec::new();
+    };
+    (0..first.len())
+        .filter_map(|i| {
+            let ys: Vec<f64> = curves
+                .iter()
+                .filter_map(|c| c.get(i).map(|p| p.1))
+                .collect();
+            (ys.len() == curves.len()).then(|| {
+                let (m, s) = mean_std(&ys);
+                (first[i].0 as f64, m, s)
+            })
+        })
+        .collect()
+}
+
+/// Final returns of one task set.
+#[derive(Clone, Debug, Serialize)]
+pub struct SetSummary {
+    pub set: String,
+    pub tasks: usize,
+    pub ppo_final: (f64, f64),
+    pub ddpg_final: (f64, f64),
+    pub rrt: (f64, f64),
+    pub experts: (f64, f64),
+    pub optimum: (f64, f64),
+    /// Mean over tasks of (PPO mean final return / optimum return).
+    pub ppo_over_optimum: f64,
+    pub paper_experts: f64,
+    pub paper_rrt: f64,
+}
+
+fn last(c: &Curve) -> Option<f64> {
+    c.last().map(|p| p.1)
+}
+
+pub fn summarise(results: &ProtocolResults, set: TaskSet) -> SetSummary {
+    let tasks: Vec<&TaskResults> = set
+        .targets()
+        .iter()
+        .filter_map(|t| results.tasks.get(&t.to_string()))
+        .collect();
+    let collect = |f: &dyn Fn(&TaskResults) -> Vec<f64>| -> Vec<f64> {
+        tasks.iter().flat_map(|t| f(t)).collect()
+    };
+    let ratios: Vec<f64> = tasks
+        .iter()
+        .filter_map(|t| {
+            let ppo: Vec<f64> = t.ppo_test.iter().filter_map(last).collect();
+            let (m, _) = mean_std(&ppo);
+            t.optimum_return.map(|o| m / o)
+        })
+        .collect();
+    let pick = |table: &[(TaskSet, f64); 2]| table.iter().find(|(s, _)| *s == set).unwrap().1;
+    SetSummary {
+        set: set_name(set).into(),
+        tasks: tasks.len(),
+        ppo_final: mean_std(&collect(&|t| t.ppo_test.iter().filter_map(last).collect())),
+        ddpg_final: mean_std(&collect(&|t| t.ddpg_test.iter().filter_map(last).collect())),
+        rrt: mean_std(&collect(&|t| t.rrt_returns.clone())),
+        experts: mean_std(&collect(&|t| t.expert_returns.clone())),
+        optimum: mean_std(&collect(&|t| t.optimum_return.into_iter().collect())),
+        ppo_over_optimum: mean_std(&ratios).0,
+        paper_experts: pick(&PAPER_EXPERT),
+        paper_rrt: pick(&PAPER_RRT),
+    }
+}
+
+pub fn set_name(set: TaskSet) -> &'static str {
+    match set {
+        TaskSet::Learn => "A_learn",
+        TaskSet::Play => "A_play",
+    }
+}
+
+fn pm((m, s): (f64, f64)) -> String {
+    if m.is_nan() {
+        "–".into()
+    } else {
+        format!("{m:.0} ± {s:.0}")
+    }
+}
+
+/// The Markdown table (per set, then per task).
+pub fn markdown(results: &ProtocolResults, summaries: &[SetSummary]) -> String {
+    let mut md = String::from(
+        "# Fig. 6 protocol on the twin: final test returns\n\n\
+         Mean ± sample std over tasks × seeds (PPO, DDPG), tasks × 10 runs (RRT), tasks × 10 \
+         synthetic demonstrations (experts), tasks (optimum). Experts are **synthetic**.\n\n\
+         | set | PPO | DDPG | RRT | experts (synthetic) | optimum | PPO / optimum | paper experts | paper RRT |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
+    );
+    for s in summaries {
+        md += &format!(
+            "| {} | {} | {} | {} | {} | {} | {:.2} | {:.0} | {:.0} |\n",
+            s.set,
+            pm(s.ppo_final),
+            pm(s.ddpg_final),
+            pm(s.rrt),
+            pm(s.experts),
+            pm(s.optimum),
+            s.ppo_over_optimum,
+            s.paper_experts,
+            s.paper_rrt
+        );
+    }
+    md += "\n## Per task\n\n| task | PPO | DDPG | RRT | experts | optimum | PPO / optimum |\n|---|---|---|---|---|---|---|\n";
+    for (task, r) in &results.tasks {
+        let ppo: Vec<f64> = r.ppo_test.iter().filter_map(last).collect();
+        let ddpg: Vec<f64> = r.ddpg_test.iter().filter_map(last).collect();
+        let o = r.optimum_return.unwrap_or(f64::NAN);
+        md += &format!(
+            "| {task} | {} | {} | {} | {} | {o:.0} | {:.2} |\n",
+            pm(mean_std(&ppo)),
+            pm(mean_std(&ddpg)),
+            pm(mean_std(&r.rrt_returns)),
+            pm(mean_std(&r.expert_returns)),
+            mean_std(&ppo).0 / o
+        );
+    }
+    md += &format!(
+        "\nWall time {:.0} s{}.\n",
+        results.wall_seconds,
+        if results.completed {
+            ""
+        } else {
+            " (interrupted: partial results)"
+        }
+    );
+    md
+}
+
+pub fn csv(summaries: &[SetSummary]) -> String {
+    let mut out = String::from(
+        "set,ppo_mean,ppo_std,ddpg_mean,ddpg_std,rrt_mean,rrt_std,experts_mean,experts_std,optimum_mean,ppo_over_optimum,paper_experts,paper_rrt\n",
+    );
+    for s in summaries {
+        out += &format!(
+            "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.4},{},{}\n",
+            s.set,
+            s.ppo_final.0,
+            s.ppo_final.1,
+            s.ddpg_final.0,
+            s.ddpg_final.1,
+            s.rrt.0,
+            s.rrt.1,
+            s.experts.0,
+            s.experts.1,
+            s.optimum.0,
+            s.ppo_over_optimum,
+            s.paper_experts,
+            s.paper_rrt
+        );
+    }
+    out
+}
+
+fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> TrainError + '_ {
+    move |e| FileError::new(path, format!("cannot draw the plot: {e:?}")).into()
+}
+
+/// One Fig. 6 panel: PPO train and test mean ± std, DDPG test mean, the expert, RRT and
+/// optimum levels.
+pub fn plot_set(
+    path: &Path,
+    results: &ProtocolResults,
+    set: TaskSet,
+    summary: &SetSummary,
+) -> Result<(), TrainError> {
+    hardware::plot_font::register().map_err(|m| FileError::new(path, m))?;
+    let tasks: Vec<&TaskResults> = set
+        .targets()
+        .iter()
+        .filter_map(|t| results.tasks.get(&t.to_string()))
+        .collect();
+    let gather = |f: &dyn Fn(&TaskResults) -> &Vec<Curve>| -> Vec<(f64, f64, f64)> {
+        let curves: Vec<&Curve> = tasks.iter().flat_map(|t| f(t).iter()).collect();
+        curve_band(&curves)
+    };
+    let train = gather(&|t| &t.ppo_train);
+    let test = gather(&|t| &t.ppo_test);
+    let ddpg = gather(&|t| &t.ddpg_test);
+    let x_max = train.last().map(|p| p.0).unwrap_or(1.0).max(1.0);
+    let levels = [
+        (
+            "experts (synthetic)",
+            summary.experts.0,
+            RGBColor(200, 30, 30),
+        ),
+        ("RRT", summary.rrt.0, RGBColor(130, 50, 170)),
+        ("optimum", summary.optimum.0, RGBColor(60, 60, 60)),
+    ];
+    let ys: Vec<f64> = train
+        .iter()
+        .chain(&test)
+        .flat_map(|(_, m, s)| [m - s, m + s])
+        .chain(levels.iter().map(|l| l.1))
+        .filter(|y| y.is_finite())
+        .collect();
+    let y_min = ys.iter().cloned().fold(0.0, f64::min);
+    let y_max = ys.iter().cloned().fold(1.0, f64::max) * 1.05;
+    let err = plot_err(path);
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(&err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("PPO on {} (twin; {} tasks)", summary.set, summary.tasks),
+            ("sans-serif", 20),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..x_max, y_min..y_max)
+        .map_err(&err)?;
+    chart
+        .configure_mesh()
+        .x_desc("episode")
+        .y_desc("return")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(&err)?;
+    let band = |c: &Vec<(f64, f64, f64)>, colour: RGBColor| {
+        let mut pts: Vec<(f64, f64)> = c.iter().map(|p| (p.0, p.1 + p.2)).collect();
+        pts.extend(c.iter().rev().map(|p| (p.0, p.1 - p.2)));
+        Polygon::new(pts, colour.mix(0.18).filled())
+    };
+    let blue = RGBColor(40, 90, 200);
+    let green = RGBColor(30, 150, 60);
+    let yellow = RGBColor(220, 170, 0);
+    chart
+        .draw_series(std::iter::once(band(&train, blue)))
+        .map_err(&err)?;
+    chart
+        .draw_series(std::iter::once(band(&test, green)))
+        .map_err(&err)?;
+    for (name, c, colour) in [
+        ("PPO train", &train, blue),
+        ("PPO test", &test, green),
+        ("DDPG test", &ddpg, yellow),
+    ] {
+        chart
+            .draw_series(LineSeries::new(
+                c.iter().map(|p| (p.0, p.1)),
+                colour.stroke_width(2),
+            ))
+            .map_err(&err)?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2)));
+    }
+    for (name, level, colour) in levels {
+        if level.is_finite() {
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, level), (x_max, level)],
+                    colour.stroke_width(2),
+                ))
+                .map_err(&err)?
+                .label(format!("{name} {level:.0}"))
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.3))
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(&err)?;
+    root.present().map_err(&err)?;
+    Ok(())
+}
+
+/// Writes the plots, the tables and the raw results into `dir`.
+pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBuf>, TrainError> {
+    std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
+    let summaries: Vec<SetSummary> = [TaskSet::Learn, TaskSet::Play]
+        .into_iter()
+        .map(|s| summarise(results, s))
+        .filter(|s| s.tasks > 0)
+        .collect();
+    let mut written = Vec::new();
+    let mut put = |name: &str, text: String| -> Result<(), TrainError> {
+        let p = dir.join(name);
+        write_atomically(&p, text.as_bytes())
+            .map_err(|e| FileError::new(&p, format!("cannot write: {e}")))?;
+        written.push(p);
+        Ok(())
+    };
+    put("fig6_table.md", markdown(results, &summaries))?;
+    put("fig6_table.csv", csv(&summaries))?;
+    put(
+        "fig6_results.json",
+        serde_json::to_string(&serde_json::json!({"results": results, "summaries": summaries}))
+            .expect("serialises"),
+    )?;
+    for (set, s) in [TaskSet::Learn, TaskSet::Play]
+        .into_iter()
+        .filter_map(|set| {
+            summaries
+                .iter()
+                .find(|s| s.set == set_name(set))
+                .map(|s| (set, s))
+        })
+    {
+        let p = dir.join(format!("fig6_{}.png", set_name(set)));
+        plot_set(&p, results, set, s)?;
+        written.push(p);
+    }
+    Ok(written)
+}

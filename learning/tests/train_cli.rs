@@ -1,0 +1,165 @@
+//! The `train` command line as scripts use it: one JSON object on stdout, clear errors naming
+//! the place, and a Ctrl-C that keeps the last checkpoint.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+fn train(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(args)
+        .output()
+        .expect("train runs")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not one JSON object ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn each_command_prints_the_documented_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck");
+    let ppo = json(&train(&[
+        "ppo",
+        "--task",
+        "T7",
+        "--episodes",
+        "32",
+        "--seed",
+        "1",
+        "--json",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+    ]));
+    assert_eq!(ppo["task"], "T7");
+    assert!(ppo["final_test_return"].as_f64().unwrap().is_finite());
+    let curve = ppo["test_curve"].as_array().unwrap();
+    assert_eq!(curve.last().unwrap()[0], 32);
+    // The checkpoint evaluates to the run's final test return.
+    let eval = json(&train(&[
+        "eval",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(eval["final_test_return"], ppo["final_test_return"]);
+
+    for args in [
+        vec!["rrt", "--task", "T3", "--seed", "0", "--json"],
+        vec!["experts", "--task", "T3", "--json"],
+        vec!["optimum", "--task", "T3", "--iterations", "3", "--json"],
+        vec!["ddpg", "--task", "T3", "--episodes", "48", "--json"],
+    ] {
+        let v = json(&train(&args));
+        assert_eq!(v["task"], "T3", "{args:?}");
+        assert!(
+            v["final_test_return"].as_f64().unwrap().is_finite(),
+            "{args:?}"
+        );
+        assert!(v["test_curve"].is_array(), "{args:?}");
+    }
+    let experts = json(&train(&["experts", "--task", "T3", "--json"]));
+    assert_eq!(experts["synthetic"], true);
+    assert_eq!(experts["demonstrations"].as_array().unwrap().len(), 10);
+}
+
+#[test]
+fn bad_input_is_refused_with_the_place_named() {
+    let out = train(&["ppo", "--task", "T12", "--json"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("unknown task `T12`"),
+        "{}",
+        stderr(&out)
+    );
+
+    let out = train(&["ppo", "--task", "T1", "--episodes", "0"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("--episodes must be at least 1"),
+        "{}",
+        stderr(&out)
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("bad.toml");
+    std::fs::write(&model, "[joints.pitch]\nk = 1.0\ntau = -0.04\n").unwrap();
+    let out = train(&["rrt", "--task", "T1", "--model", model.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(e.contains("bad.toml") && e.contains("tau"), "{e}");
+
+    let out = train(&["eval", "--checkpoint", dir.path().to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("agent.json"), "{}", stderr(&out));
+
+    let config = dir.path().join("ppo.json");
+    std::fs::write(&config, "{\"epochs\": 5,\n \"learning_rat\": 1}").unwrap();
+    let out = train(&["ppo", "--task", "T1", "--config", config.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let e = stderr(&out);
+    assert!(
+        e.contains("ppo.json:2:") && e.contains("learning_rat"),
+        "{e}"
+    );
+}
+
+#[test]
+fn ctrl_c_keeps_the_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck");
+    let child = Command::new(env!("CARGO_BIN_EXE_train"))
+        .args([
+            "ppo",
+            "--task",
+            "T2",
+            "--episodes",
+            "1000000",
+            "--checkpoint",
+            ck.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let meta = ck.join("agent.json");
+    let started = Instant::now();
+    while !Path::new(&meta).exists() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("stopped after"), "{}", stderr(&out));
+    let eval = json(&train(&[
+        "eval",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+        "--json",
+    ]));
+    let episodes = eval["episodes"].as_u64().unwrap();
+    assert!(episodes >= 100 && episodes < 1_000_000, "{episodes}");
+}
