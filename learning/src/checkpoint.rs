@@ -198,7 +198,7 @@ pub fn load_ppo(dir: &Path) -> Result<(PpoAgent, CheckpointMeta), TrainError> {
         )
         .into());
     }
-    let mut nets = ActorCritic::new(0, &training_device());
+    let mut nets = ActorCritic::new(0, crate::nets::INITIAL_LOG_STD, &training_device());
     load_module_bytes(&mut nets, bytes, &weights_path(dir))?;
     Ok((
         PpoAgent {

@@ -98,11 +98,21 @@ pub struct PolicyNet {
 
 impl PolicyNet {
     pub fn new(obs_dim: usize, act_dim: usize, rng: &mut NoiseSource, device: &Device) -> Self {
+        Self::with_log_std(obs_dim, act_dim, INITIAL_LOG_STD, rng, device)
+    }
+
+    pub fn with_log_std(
+        obs_dim: usize,
+        act_dim: usize,
+        log_std: f32,
+        rng: &mut NoiseSource,
+        device: &Device,
+    ) -> Self {
         PolicyNet {
             hidden: orthogonal_linear(obs_dim, HIDDEN, 2f64.sqrt(), rng, device),
             // A small output gain starts every action near zero (CleanRL's 0.01).
             mean: orthogonal_linear(HIDDEN, act_dim, 0.01, rng, device),
-            log_std: Param::from_tensor(Tensor::full([act_dim], INITIAL_LOG_STD, device)),
+            log_std: Param::from_tensor(Tensor::full([act_dim], log_std, device)),
         }
     }
 

@@ -51,6 +51,8 @@ pub struct PpoConfig {
     /// the value net to resolve the approach or too large once the bonus appears. Reported
     /// returns are always the raw ones.
     pub normalize_rewards: bool,
+    /// Initial log standard deviation of the policy's Gaussian.
+    pub initial_log_std: f32,
     /// Test with the mean action every this many episodes.
     pub test_every: usize,
     pub perturbation: Perturbation,
@@ -71,6 +73,7 @@ impl Default for PpoConfig {
             max_grad_norm: 0.5,
             normalize_rewards: true,
             test_every: 100,
+            initial_log_std: crate::nets::INITIAL_LOG_STD,
             perturbation: Perturbation::TRAINING,
         }
     }
@@ -84,10 +87,10 @@ pub struct ActorCritic {
 }
 
 impl ActorCritic {
-    pub fn new(seed: u64, device: &Device) -> Self {
+    pub fn new(seed: u64, initial_log_std: f32, device: &Device) -> Self {
         let mut rng = NoiseSource::new(seed ^ 0x5EED_0F_A11);
         ActorCritic {
-            policy: PolicyNet::new(OBS_DIM, ACT_DIM, &mut rng, device),
+            policy: PolicyNet::with_log_std(OBS_DIM, ACT_DIM, initial_log_std, &mut rng, device),
             value: ValueNet::new(OBS_DIM, &mut rng, device),
         }
     }
@@ -101,9 +104,9 @@ pub struct PpoAgent {
 }
 
 impl PpoAgent {
-    pub fn new(seed: u64) -> Self {
+    pub fn new(seed: u64, initial_log_std: f32) -> Self {
         PpoAgent {
-            nets: ActorCritic::new(seed, &training_device()),
+            nets: ActorCritic::new(seed, initial_log_std, &training_device()),
             normalizer: RunningNormalizer::new(observation_min_std()),
         }
     }
@@ -221,7 +224,7 @@ pub fn train(
         return Err(TrainError::Input("--episodes must be at least 1".into()));
     }
     let device = training_device();
-    let mut agent = PpoAgent::new(seed);
+    let mut agent = PpoAgent::new(seed, config.initial_log_std);
     let mut optimizer = AdamConfig::new()
         .with_epsilon(1e-5) // Trick: Adam ε = 1e-5 instead of 1e-8.
         .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm))) // Trick: gradient clipping.

@@ -416,6 +416,7 @@ pub fn plot_set(
     let ys: Vec<f64> = train
         .iter()
         .chain(&test)
+        .chain(&ddpg)
         .flat_map(|(_, m, s)| [m - s, m + s])
         .chain(levels.iter().map(|l| l.1))
         .filter(|y| y.is_finite())
@@ -439,6 +440,8 @@ pub fn plot_set(
         .configure_mesh()
         .x_desc("episode")
         .y_desc("return")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0}"))
         .label_style(("sans-serif", 13))
         .draw()
         .map_err(&err)?;
