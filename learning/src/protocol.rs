@@ -179,7 +179,7 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
             )?;
             Box::new(move |r| r.ddpg_test.push(run.test_curve))
         }
-        Job::Baselines(t) => {
+        Job::Baselines(_) => {
             let mut rrt_returns = Vec::new();
             for seed in 0..config.rrt_runs {
                 let (_, e) = rrt::run(&env, &rrt::RrtConfig::default(), seed)
@@ -192,7 +192,6 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 .collect();
             let best = optimum::optimise(&env, &config.optimum, interrupt, |_, _| {});
             let optimum_return = Some(best.episode.episode_return());
-            let _ = t;
             Box::new(move |r| {
                 r.rrt_returns = rrt_returns;
                 r.expert_returns = expert_returns;
