@@ -239,17 +239,21 @@ pub fn meta(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{EnvConfig, Perturbation, ReachEnv, run_episode};
+    use crate::env::{EnvConfig, Perturbation, evaluate};
     use crate::ppo::{PpoConfig, train};
     use hardware::actuator::ActuatorModel;
     use hardware::board::TargetId;
 
-    fn trained() -> PpoAgent {
-        let config = EnvConfig {
+    fn task() -> EnvConfig {
+        EnvConfig {
             model: ActuatorModel::nominal(),
             target: TargetId::new(4).unwrap(),
             perturbation: Perturbation::NONE,
-        };
+        }
+    }
+
+    fn trained() -> PpoAgent {
+        let config = task();
         let ppo = PpoConfig {
             envs: 4,
             ..PpoConfig::default()
@@ -272,15 +276,8 @@ mod tests {
         let (loaded, m) = load_ppo(dir.path()).unwrap();
         assert_eq!(m.task, "T4");
         assert_eq!(loaded.normalizer, agent.normalizer);
-        let config = EnvConfig {
-            model: ActuatorModel::nominal(),
-            target: TargetId::new(4).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
-        let run = |a: &PpoAgent| {
-            let mut env = ReachEnv::new(config.clone(), 0);
-            run_episode(&mut env, |o, _| a.mean_action(o)).actions
-        };
+        let config = task();
+        let run = |a: &PpoAgent| evaluate(&config, |o, _| a.mean_action(o)).actions;
         assert_eq!(run(&agent), run(&loaded));
     }
 

@@ -15,7 +15,7 @@ use hardware::noise::NoiseSource;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{
-    ACT_DIM, EnvConfig, OBS_DIM, Perturbation, ReachEnv, observation_min_std, run_episode,
+    ACT_DIM, EnvConfig, OBS_DIM, Perturbation, ReachEnv, evaluate, observation_min_std,
 };
 use crate::nets::{PolicyNet, ValueNet, matrix, to_vec, training_device, vector};
 use crate::normalizer::RunningNormalizer;
@@ -112,14 +112,7 @@ struct Transition {
 }
 
 pub fn test_return(agent: &DdpgAgent, env_config: &EnvConfig) -> f64 {
-    let mut env = ReachEnv::new(
-        EnvConfig {
-            perturbation: Perturbation::NONE,
-            ..env_config.clone()
-        },
-        0,
-    );
-    run_episode(&mut env, |o, _| agent.action(o)).episode_return()
+    evaluate(env_config, |o, _| agent.action(o)).episode_return()
 }
 
 pub fn train(

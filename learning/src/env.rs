@@ -265,10 +265,12 @@ pub fn run_episode(
     episode
 }
 
-/// Replays joint velocity commands (one per control period, at most 40) from home through the
-/// servo model and scores them with the task reward. RRT paths, experts and the optimiser all
-/// end up here, so every controller is scored the same way.
-pub fn execute_velocities(config: &EnvConfig, commands: &[JointVector]) -> Episode {
+/// One episode on the unperturbed dynamics: how every controller is tested and scored. The
+/// twin is deterministic then, so one episode is the exact expected return.
+pub fn evaluate(
+    config: &EnvConfig,
+    policy: impl FnMut(&[f32; OBS_DIM], usize) -> [f64; ACT_DIM],
+) -> Episode {
     let mut env = ReachEnv::new(
         EnvConfig {
             perturbation: Perturbation::NONE,
@@ -276,8 +278,15 @@ pub fn execute_velocities(config: &EnvConfig, commands: &[JointVector]) -> Episo
         },
         0,
     );
+    run_episode(&mut env, policy)
+}
+
+/// Replays joint velocity commands (one per control period, at most 40) from home through the
+/// servo model and scores them with the task reward. RRT paths, experts and the optimiser all
+/// end up here, so every controller is scored the same way.
+pub fn execute_velocities(config: &EnvConfig, commands: &[JointVector]) -> Episode {
     let mut i = 0;
-    run_episode(&mut env, |_, _| {
+    evaluate(config, |_, _| {
         let u = commands.get(i).copied().unwrap_or([0.0; N_JOINTS]);
         i += 1;
         velocity_to_action(&u)

@@ -13,7 +13,7 @@ use hardware::kinematics::{forward, inverse};
 use hardware::noise::NoiseSource;
 use nalgebra::Vector3;
 
-use crate::env::{EnvConfig, Episode, Perturbation, ReachEnv, run_episode, velocity_to_action};
+use crate::env::{EnvConfig, Episode, evaluate, velocity_to_action};
 
 /// Demonstrations per expert and task (paper §IV-B).
 pub const DEMOS_PER_EXPERT: usize = 5;
@@ -152,15 +152,8 @@ pub fn demonstrate(config: &EnvConfig, style: ExpertStyle, index: usize) -> Demo
         | index as u64;
     let mut rng = NoiseSource::new(seed ^ 0xE4_9E27);
     let gesture = Gesture::draw(style, &mut rng);
-    let mut env = ReachEnv::new(
-        EnvConfig {
-            perturbation: Perturbation::NONE,
-            ..config.clone()
-        },
-        0,
-    );
     let target = config.target;
-    let episode = run_episode(&mut env, |obs, step| {
+    let episode = evaluate(config, |obs, step| {
         let q: JointVector = std::array::from_fn(|j| obs[j] as f64);
         let next = intention(style, &gesture, target, (step + 1) as f64 * CONTROL_PERIOD);
         let u: JointVector =
@@ -202,6 +195,7 @@ pub fn check(demo: &Demonstration) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::Perturbation;
     use hardware::actuator::ActuatorModel;
 
     #[test]

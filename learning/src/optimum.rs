@@ -14,8 +14,7 @@ use hardware::kinematics::inverse;
 
 use crate::Interrupt;
 use crate::env::{
-    ACT_DIM, EnvConfig, Episode, Perturbation, ReachEnv, action_to_velocity, execute_velocities,
-    run_episode,
+    ACT_DIM, EnvConfig, Episode, Perturbation, action_to_velocity, evaluate, execute_velocities,
 };
 
 /// Joints the optimiser moves (pitch, yaw, insertion).
@@ -65,14 +64,7 @@ fn warm_start(config: &EnvConfig) -> Vec<[f64; MOVED]> {
     let period = hardware::board::CONTROL_PERIOD;
     let mut best: Option<(f64, Vec<[f64; MOVED]>)> = None;
     for gain in [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0] {
-        let mut env = ReachEnv::new(
-            EnvConfig {
-                perturbation: Perturbation::NONE,
-                ..config.clone()
-            },
-            0,
-        );
-        let episode = run_episode(&mut env, |obs, _| {
+        let episode = evaluate(config, |obs, _| {
             let mut a = [0.0; ACT_DIM];
             for j in 0..MOVED {
                 a[j] = (gain * (goal[j] - obs[j] as f64) / (limits[j] * period)).clamp(-1.0, 1.0);

@@ -14,7 +14,7 @@ use hardware::noise::NoiseSource;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{
-    ACT_DIM, EnvConfig, OBS_DIM, Perturbation, ReachEnv, observation_min_std, run_episode,
+    ACT_DIM, EnvConfig, OBS_DIM, Perturbation, ReachEnv, evaluate, observation_min_std,
 };
 use crate::nets::{PolicyNet, ValueNet, matrix, to_vec, training_device, vector};
 use crate::normalizer::RunningNormalizer;
@@ -196,17 +196,9 @@ pub struct PpoRun {
     pub episodes: usize,
 }
 
-/// Test return: one episode with the mean action on the unperturbed dynamics. The twin is
-/// deterministic then, so one episode is the exact expected return.
+/// Test return: one episode with the mean action on the unperturbed dynamics.
 pub fn test_return(agent: &PpoAgent, env_config: &EnvConfig) -> f64 {
-    let mut env = ReachEnv::new(
-        EnvConfig {
-            perturbation: Perturbation::NONE,
-            ..env_config.clone()
-        },
-        0,
-    );
-    run_episode(&mut env, |o, _| agent.mean_action(o)).episode_return()
+    evaluate(env_config, |o, _| agent.mean_action(o)).episode_return()
 }
 
 /// Trains a PPO agent for `episodes` episodes. `on_update(episodes_done, agent)` is called
@@ -457,39 +449,24 @@ mod tests {
             target: hardware::board::TargetId::new(7).unwrap(),
             perturbation: Perturbation::NONE,
         };
-        let run = train(
-            &PpoConfig::default(),
-            &config,
-            480,
-            0,
-            &Interrupt::new(),
-            |_, _, _| {},
-        )
-        .unwrap();
-        let first = run.test_curve.first().unwrap().1;
-        let last = run.test_curve.last().unwrap().1;
+        let run = |episodes| {
+            train(
+                &PpoConfig::default(),
+                &config,
+                episodes,
+                0,
+                &Interrupt::new(),
+                |_, _, _| {},
+            )
+            .unwrap()
+            .test_curve
+        };
+        let curve = run(480);
+        let (first, last) = (curve.first().unwrap().1, curve.last().unwrap().1);
         // Standing still at home earns about -1550 on T7; the start is near that.
-        assert!(last - first > 1500.0, "{:?}", run.test_curve);
+        assert!(last - first > 1500.0, "{curve:?}");
         // Deterministic from the seed.
-        let again = train(
-            &PpoConfig::default(),
-            &config,
-            32,
-            0,
-            &Interrupt::new(),
-            |_, _, _| {},
-        )
-        .unwrap();
-        let once = train(
-            &PpoConfig::default(),
-            &config,
-            32,
-            0,
-            &Interrupt::new(),
-            |_, _, _| {},
-        )
-        .unwrap();
-        assert_eq!(again.test_curve, once.test_curve);
+        assert_eq!(run(32), run(32));
     }
 
     #[test]

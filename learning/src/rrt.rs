@@ -12,7 +12,7 @@ use hardware::kinematics::{forward, in_workspace, inverse};
 use hardware::noise::NoiseSource;
 use nalgebra::Vector3;
 
-use crate::env::{EnvConfig, Episode, Perturbation, ReachEnv, run_episode, velocity_to_action};
+use crate::env::{EnvConfig, Episode, evaluate, velocity_to_action};
 
 #[derive(Clone, Debug)]
 pub struct RrtConfig {
@@ -118,14 +118,7 @@ pub fn follow(config: &EnvConfig, path: &[Vector3<f64>]) -> Episode {
     let limits = velocity_limits();
     let mut index = 0;
     // The observation carries the measured joints in its first four entries.
-    let mut env = ReachEnv::new(
-        EnvConfig {
-            perturbation: Perturbation::NONE,
-            ..config.clone()
-        },
-        0,
-    );
-    run_episode(&mut env, |obs, _| {
+    evaluate(config, |obs, _| {
         let q: JointVector = std::array::from_fn(|j| obs[j] as f64);
         let scale_for = |wp: &JointVector| {
             (0..N_JOINTS)
@@ -159,6 +152,7 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::Perturbation;
     use hardware::actuator::ActuatorModel;
 
     #[test]

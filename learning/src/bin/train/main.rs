@@ -217,9 +217,6 @@ fn run(cli: Cli) -> Result<()> {
             config,
             common,
         } => {
-            if episodes == 0 {
-                bail!("--episodes must be at least 1");
-            }
             let env = env_config(&common, task)?;
             let dir =
                 checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
@@ -307,9 +304,6 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             common,
         } => {
-            if episodes == 0 {
-                bail!("--episodes must be at least 1");
-            }
             let env = env_config(&common, task)?;
             let interrupt = interrupt_on_ctrl_c();
             let pb = bar(episodes as u64, &format!("ddpg {task} seed {seed}"));
@@ -436,8 +430,7 @@ fn run(cli: Cli) -> Result<()> {
             let env = env_config(&common, task)?;
             let r = ppo::test_return(&agent, &env);
             if trace {
-                let mut e = ReachEnv::new(env.clone(), 0);
-                let episode = learning::env::run_episode(&mut e, |o, _| agent.mean_action(o));
+                let episode = learning::env::evaluate(&env, |o, _| agent.mean_action(o));
                 for (t, a) in episode.actions.iter().enumerate() {
                     let q = episode.positions[t + 1];
                     let d = (hardware::kinematics::forward(&q) - task.position()).norm();
