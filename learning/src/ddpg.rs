@@ -138,18 +138,9 @@ pub fn train(
     let mut actor_opt = AdamConfig::new().init();
     let mut critic_opt = AdamConfig::new().init();
     let mut normalizer = RunningNormalizer::new(observation_min_std());
-    let env_config = EnvConfig {
-        perturbation: config.perturbation,
-        ..env_config.clone()
-    };
-    let mut envs: Vec<ReachEnv> = (0..config.envs)
-        .map(|i| {
-            ReachEnv::new(
-                env_config.clone(),
-                seed.wrapping_mul(1000).wrapping_add(500 + i as u64),
-            )
-        })
-        .collect();
+    // Seeds apart from PPO's (`seed·1000 + i`), so the two learners draw different episodes.
+    let first_seed = seed.wrapping_mul(1000).wrapping_add(500);
+    let mut envs = ReachEnv::batch(env_config, config.perturbation, config.envs, first_seed);
     let mut buffer: Vec<Transition> =
         Vec::with_capacity(episodes * EPISODE_STEPS + config.envs * EPISODE_STEPS);
     let (mut train_curve, mut test_curve) = (Curve::new(), Curve::new());

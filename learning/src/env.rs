@@ -150,6 +150,24 @@ impl ReachEnv {
         }
     }
 
+    /// `count` copies of the task with `perturbation`, seeded `first_seed + i`.
+    pub fn batch(
+        config: &EnvConfig,
+        perturbation: Perturbation,
+        count: usize,
+        first_seed: u64,
+    ) -> Vec<ReachEnv> {
+        (0..count)
+            .map(|i| {
+                let config = EnvConfig {
+                    perturbation,
+                    ..config.clone()
+                };
+                ReachEnv::new(config, first_seed.wrapping_add(i as u64))
+            })
+            .collect()
+    }
+
     pub fn config(&self) -> &EnvConfig {
         &self.config
     }

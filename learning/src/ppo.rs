@@ -222,18 +222,8 @@ pub fn train(
         .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm))) // Trick: gradient clipping.
         .init();
     let mut rng = NoiseSource::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0xA5);
-    let env_config = EnvConfig {
-        perturbation: config.perturbation,
-        ..env_config.clone()
-    };
-    let mut envs: Vec<ReachEnv> = (0..config.envs)
-        .map(|i| {
-            ReachEnv::new(
-                env_config.clone(),
-                seed.wrapping_mul(1000).wrapping_add(i as u64),
-            )
-        })
-        .collect();
+    let first_seed = seed.wrapping_mul(1000);
+    let mut envs = ReachEnv::batch(env_config, config.perturbation, config.envs, first_seed);
     let updates = episodes.div_ceil(config.envs);
     let n_samples = config.envs * EPISODE_STEPS;
     let mut train_curve = Curve::new();
