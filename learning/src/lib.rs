@@ -13,6 +13,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 pub mod checkpoint;
+pub mod correction;
 pub mod ddpg;
 pub mod env;
 pub mod experts;
