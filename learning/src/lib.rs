@@ -12,6 +12,7 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+pub mod bc;
 pub mod checkpoint;
 pub mod correction;
 pub mod ddpg;
