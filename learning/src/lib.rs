@@ -18,6 +18,7 @@ pub mod correction;
 pub mod ddpg;
 pub mod env;
 pub mod experts;
+pub mod gail;
 pub mod nets;
 pub mod normalizer;
 pub mod optimum;
