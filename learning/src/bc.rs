@@ -6,7 +6,7 @@
 use burn::optim::{AdamConfig, GradientsParams};
 use hardware::noise::NoiseSource;
 
-use crate::env::{ACT_DIM, Episode, OBS_DIM, observe};
+use crate::env::{ACT_DIM, Episode, OBS_DIM, Pair, observe};
 use crate::nets::{matrix, training_device};
 use crate::ppo::{PpoAgent, shuffle};
 
@@ -29,7 +29,7 @@ impl Default for BcConfig {
 
 /// The (observation, action) pairs of demonstrations, observations computed from their
 /// measured positions exactly as the environment does.
-pub fn pairs(demos: &[&Episode]) -> Vec<([f32; OBS_DIM], [f32; ACT_DIM])> {
+pub fn pairs(demos: &[&Episode]) -> Vec<Pair> {
     let mut out = Vec::new();
     for d in demos {
         for (t, a) in d.actions.iter().enumerate() {
@@ -42,7 +42,7 @@ pub fn pairs(demos: &[&Episode]) -> Vec<([f32; OBS_DIM], [f32; ACT_DIM])> {
 }
 
 /// Mean squared error of the agent's mean action on the pairs.
-pub fn mse(agent: &PpoAgent, pairs: &[([f32; OBS_DIM], [f32; ACT_DIM])]) -> f64 {
+pub fn mse(agent: &PpoAgent, pairs: &[Pair]) -> f64 {
     let obs: Vec<[f32; OBS_DIM]> = pairs.iter().map(|p| p.0).collect();
     let actions = agent.mean_actions(&obs);
     let total: f64 = actions

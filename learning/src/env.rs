@@ -21,6 +21,9 @@ pub const OBS_DIM: usize = 21;
 /// Action size: one velocity per joint.
 pub const ACT_DIM: usize = N_JOINTS;
 
+/// One (raw observation, action) pair, the unit demonstrations and discriminators work in.
+pub type Pair = ([f32; OBS_DIM], [f32; ACT_DIM]);
+
 /// Scale of the near-field features, metres of tip motion. The reward's exponential bonus pays
 /// only within a few millimetres; a running normaliser fitted to the whole 10–15 cm approach
 /// squeezes that region to a few hundredths, so the joint error is also given through

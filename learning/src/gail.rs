@@ -14,8 +14,8 @@
 //! grows without bound as the generator becomes indistinguishable from the demonstrations, and
 //! does not vanish early when D is small (unlike `log D`, which saturates at −∞ there).
 //!
-//! The generator loop (PPO on this reward), `train gail` and the figures are issue 5's
-//! remaining work.
+//! The generator loop (PPO on this reward through [`crate::ppo::train_with`] and a
+//! [`crate::ppo::LearningSignal`]), `train gail` and the figures are issue 5's remaining work.
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -23,12 +23,9 @@ use burn::prelude::*;
 use burn::tensor::activation::{log_sigmoid, sigmoid};
 use hardware::noise::NoiseSource;
 
-use crate::env::{ACT_DIM, OBS_DIM};
+use crate::env::{ACT_DIM, OBS_DIM, Pair};
 use crate::nets::{DiscriminatorNet, matrix, to_vec, training_device};
 use crate::normalizer::RunningNormalizer;
-
-/// One (observation, action) pair.
-pub type Pair = ([f32; OBS_DIM], [f32; ACT_DIM]);
 
 /// Eq. (5) for D = P(demonstration), from logits: `−mean(log D(demos)) − mean(log(1 − D(generator)))`.
 pub fn discriminator_loss(generator_logits: Tensor<1>, demo_logits: Tensor<1>) -> Tensor<1> {

@@ -14,7 +14,7 @@ use hardware::noise::NoiseSource;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{
-    ACT_DIM, EnvConfig, OBS_DIM, Perturbation, ReachEnv, evaluate, observation_min_std,
+    ACT_DIM, EnvConfig, OBS_DIM, Pair, Perturbation, ReachEnv, evaluate, observation_min_std,
 };
 use crate::nets::{PolicyNet, ValueNet, matrix, to_vec, training_device, vector};
 use crate::normalizer::RunningNormalizer;
@@ -185,6 +185,23 @@ pub fn advantages(
     out
 }
 
+/// Where the learning signal comes from: the task reward (PPO) or a learned one (GAIL's
+/// discriminator). Called once per rollout with its raw (observation, action) pairs in
+/// sample-major order and the task's rewards for them; returns the rewards to learn from.
+/// Reported returns and test curves always use the task reward.
+pub trait LearningSignal {
+    fn rewards(&mut self, pairs: &[Pair], task_rewards: &[f64]) -> Vec<f64>;
+}
+
+/// PPO's signal: the task reward itself.
+pub struct TaskReward;
+
+impl LearningSignal for TaskReward {
+    fn rewards(&mut self, _pairs: &[Pair], task_rewards: &[f64]) -> Vec<f64> {
+        task_rewards.to_vec()
+    }
+}
+
 /// What a training run produced.
 pub struct PpoRun {
     pub agent: PpoAgent,
@@ -209,6 +226,27 @@ pub fn train(
     env_config: &EnvConfig,
     episodes: usize,
     seed: u64,
+    interrupt: &Interrupt,
+    on_update: impl FnMut(usize, &PpoAgent, &Curve),
+) -> Result<PpoRun, TrainError> {
+    train_with(
+        config,
+        env_config,
+        episodes,
+        seed,
+        &mut TaskReward,
+        interrupt,
+        on_update,
+    )
+}
+
+/// [`train`] learning from `signal` instead of the task reward.
+pub fn train_with(
+    config: &PpoConfig,
+    env_config: &EnvConfig,
+    episodes: usize,
+    seed: u64,
+    signal: &mut dyn LearningSignal,
     interrupt: &Interrupt,
     mut on_update: impl FnMut(usize, &PpoAgent, &Curve),
 ) -> Result<PpoRun, TrainError> {
@@ -252,6 +290,7 @@ pub fn train(
         let mut act_buf: Vec<[f32; ACT_DIM]> = Vec::with_capacity(n_samples);
         let mut logp_buf: Vec<f32> = Vec::with_capacity(n_samples);
         let mut rew_buf: Vec<f64> = Vec::with_capacity(n_samples);
+        let mut pair_buf: Vec<Pair> = Vec::with_capacity(n_samples);
         let mut val_buf: Vec<f64> = Vec::with_capacity(n_samples);
         let mut returns = vec![0.0; config.envs];
         for _t in 0..EPISODE_STEPS {
@@ -275,15 +314,21 @@ pub fn train(
                 let action: [f64; ACT_DIM] = std::array::from_fn(|j| a[j] as f64);
                 let step = envs[e].step(&action);
                 returns[e] += step.reward;
+                pair_buf.push((raw_obs[e], a));
                 obs_buf.push(normed[e].clone());
                 act_buf.push(a);
                 logp_buf.push(logp as f32);
-                discounted[e] = discounted[e] * config.gamma + step.reward;
                 rew_buf.push(step.reward);
                 val_buf.push(values[e] as f64);
                 raw_obs[e] = step.observation;
             }
-            if config.normalize_rewards {
+        }
+        let mut rew_buf = signal.rewards(&pair_buf, &rew_buf);
+        if config.normalize_rewards {
+            for t in 0..EPISODE_STEPS {
+                for e in 0..config.envs {
+                    discounted[e] = discounted[e] * config.gamma + rew_buf[t * config.envs + e];
+                }
                 let g: Vec<[f32; 1]> = discounted.iter().map(|g| [*g as f32]).collect();
                 return_stats.update(&g);
             }
@@ -457,6 +502,46 @@ mod tests {
         assert!(last - first > 1500.0, "{curve:?}");
         // Deterministic from the seed.
         assert_eq!(run(32), run(32));
+    }
+
+    #[test]
+    fn a_learning_signal_replaces_the_task_reward() {
+        // A signal that pays for turning the handle, which the task reward cannot see: PPO
+        // learns to turn it, and the test curve is still the task's return.
+        struct RollReward;
+        impl LearningSignal for RollReward {
+            fn rewards(&mut self, pairs: &[Pair], _task: &[f64]) -> Vec<f64> {
+                pairs
+                    .iter()
+                    .map(|(_, a)| a[3].clamp(-1.0, 1.0) as f64)
+                    .collect()
+            }
+        }
+        let config = EnvConfig {
+            model: hardware::device::default_true_model(),
+            target: hardware::board::TargetId::new(0).unwrap(),
+            perturbation: Perturbation::NONE,
+        };
+        let mean_roll = |signal: &mut dyn LearningSignal| {
+            let run = train_with(
+                &PpoConfig::default(),
+                &config,
+                320,
+                4,
+                signal,
+                &Interrupt::new(),
+                |_, _, _| {},
+            )
+            .unwrap();
+            let episode = evaluate(&config, |o, _| run.agent.mean_action(o));
+            assert_eq!(run.test_curve.last().unwrap().1, episode.episode_return());
+            episode.actions.iter().map(|a| a[3]).sum::<f64>() / episode.actions.len() as f64
+        };
+        let (paid, blind) = (mean_roll(&mut RollReward), mean_roll(&mut TaskReward));
+        assert!(
+            paid > blind + 0.3,
+            "mean roll action {paid} paid for, {blind} under the task reward"
+        );
     }
 
     #[test]
