@@ -191,7 +191,7 @@ pub fn save_ppo(dir: &Path, agent: &PpoAgent, meta: CheckpointMeta) -> Result<()
 /// Loads a PPO agent saved by [`save_ppo`].
 pub fn load_ppo(dir: &Path) -> Result<(PpoAgent, CheckpointMeta), TrainError> {
     let (meta, bytes) = read(dir)?;
-    if meta.algorithm != "ppo" && meta.algorithm != "gail" {
+    if meta.algorithm != "ppo" {
         return Err(FileError::new(
             &meta_path(dir),
             format!("a `{}` checkpoint, not a PPO policy", meta.algorithm),

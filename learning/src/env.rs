@@ -122,9 +122,6 @@ pub struct Step {
     pub reward: f64,
     /// Tip–target distance after the step, metres.
     pub distance: f64,
-    /// The 2 s limit was reached. This is a truncation, not a terminal state: value targets
-    /// bootstrap through it.
-    pub truncated: bool,
 }
 
 /// One reaching environment.
@@ -171,10 +168,6 @@ impl ReachEnv {
             .collect()
     }
 
-    pub fn config(&self) -> &EnvConfig {
-        &self.config
-    }
-
     pub fn target(&self) -> TargetId {
         self.config.target
     }
@@ -207,10 +200,6 @@ impl ReachEnv {
         self.q
     }
 
-    pub fn steps_taken(&self) -> usize {
-        self.step
-    }
-
     /// Applies `action` for one control period.
     pub fn step(&mut self, action: &[f64; ACT_DIM]) -> Step {
         let mut a = *action;
@@ -230,7 +219,6 @@ impl ReachEnv {
             observation: self.observation(),
             reward: step_reward(distance),
             distance,
-            truncated: self.step >= EPISODE_STEPS,
         }
     }
 }

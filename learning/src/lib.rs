@@ -6,6 +6,8 @@
 //! - [`env`]: the task, its observation and reward, perturbation, scoring of any controller.
 //! - [`nets`], [`normalizer`]: networks and the observation statistics saved with them.
 //! - [`ppo`], [`ddpg`]: the learners. [`rrt`], [`experts`], [`optimum`]: the baselines.
+//! - [`correction`], [`bc`], [`gail`]: issue 5's pieces so far (trajectory correction,
+//!   behaviour cloning, the discriminator).
 //! - [`checkpoint`]: burnpack weights plus JSON metadata, atomically written.
 //! - [`protocol`]: the whole Fig. 6 protocol, its plots and its table.
 

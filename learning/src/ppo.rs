@@ -269,7 +269,6 @@ pub fn train_with(
     let mut done = 0;
     let mut next_test = config.test_every;
     let mut return_stats = RunningNormalizer::new(vec![1e-8]);
-    let mut discounted = vec![0.0f64; config.envs];
 
     for update in 0..updates {
         if interrupt.is_set() {
@@ -287,7 +286,6 @@ pub fn train_with(
         let mut raw_obs: Vec<[f32; OBS_DIM]> = envs.iter_mut().map(ReachEnv::reset).collect();
         // Sample-major buffers indexed [t * envs + e].
         let mut obs_buf: Vec<Vec<f32>> = Vec::with_capacity(n_samples);
-        let mut act_buf: Vec<[f32; ACT_DIM]> = Vec::with_capacity(n_samples);
         let mut logp_buf: Vec<f32> = Vec::with_capacity(n_samples);
         let mut rew_buf: Vec<f64> = Vec::with_capacity(n_samples);
         let mut pair_buf: Vec<Pair> = Vec::with_capacity(n_samples);
@@ -316,7 +314,6 @@ pub fn train_with(
                 returns[e] += step.reward;
                 pair_buf.push((raw_obs[e], a));
                 obs_buf.push(normed[e].clone());
-                act_buf.push(a);
                 logp_buf.push(logp as f32);
                 rew_buf.push(step.reward);
                 val_buf.push(values[e] as f64);
@@ -325,6 +322,7 @@ pub fn train_with(
         }
         let mut rew_buf = signal.rewards(&pair_buf, &rew_buf);
         if config.normalize_rewards {
+            let mut discounted = vec![0.0f64; config.envs];
             for t in 0..EPISODE_STEPS {
                 for e in 0..config.envs {
                     discounted[e] = discounted[e] * config.gamma + rew_buf[t * config.envs + e];
@@ -332,16 +330,11 @@ pub fn train_with(
                 let g: Vec<[f32; 1]> = discounted.iter().map(|g| [*g as f32]).collect();
                 return_stats.update(&g);
             }
+            let scale = 1.0 / return_stats.var[0].sqrt().max(1e-8);
+            for r in &mut rew_buf {
+                *r = (*r * scale).clamp(-10.0, 10.0);
+            }
         }
-        let reward_scale = if config.normalize_rewards {
-            1.0 / return_stats.var[0].sqrt().max(1e-8)
-        } else {
-            1.0
-        };
-        for r in &mut rew_buf {
-            *r = (*r * reward_scale).clamp(-10.0, 10.0);
-        }
-        discounted.fill(0.0);
         // Every episode was truncated at 40 steps: bootstrap from the value of its last state.
         let last: Vec<Vec<f32>> = raw_obs
             .iter()
@@ -369,7 +362,7 @@ pub fn train_with(
             shuffle(&mut order, &mut rng);
             for chunk in order.chunks(config.minibatch) {
                 let obs: Vec<&[f32]> = chunk.iter().map(|&i| obs_buf[i].as_slice()).collect();
-                let acts: Vec<&[f32]> = chunk.iter().map(|&i| act_buf[i].as_slice()).collect();
+                let acts: Vec<&[f32]> = chunk.iter().map(|&i| pair_buf[i].1.as_slice()).collect();
                 let old_logp: Vec<f32> = chunk.iter().map(|&i| logp_buf[i]).collect();
                 let mut adv: Vec<f32> = chunk.iter().map(|&i| adv_buf[i]).collect();
                 // Trick: advantages normalised per minibatch.
@@ -392,14 +385,12 @@ pub fn train_with(
             }
         }
 
-        let before = done;
         done = (done + config.envs).min(episodes);
         let mean_return = returns.iter().sum::<f64>() / returns.len() as f64;
         train_curve.push((done, mean_return));
+        // Every update adds episodes, so a test is never taken twice at one count.
         if done >= next_test || update + 1 == updates {
-            if before < next_test || test_curve.last().map(|p| p.0) != Some(done) {
-                test_curve.push((done, test_return(&agent, &env_config)));
-            }
+            test_curve.push((done, test_return(&agent, env_config)));
             while next_test <= done {
                 next_test += config.test_every;
             }
