@@ -15,6 +15,7 @@
 
 pub mod actuator;
 pub mod board;
+pub mod clock;
 pub mod csv;
 pub mod device;
 pub mod error;

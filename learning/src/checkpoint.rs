@@ -191,7 +191,8 @@ pub fn save_ppo(dir: &Path, agent: &PpoAgent, meta: CheckpointMeta) -> Result<()
 /// Loads a PPO agent saved by [`save_ppo`].
 pub fn load_ppo(dir: &Path) -> Result<(PpoAgent, CheckpointMeta), TrainError> {
     let (meta, bytes) = read(dir)?;
-    if meta.algorithm != "ppo" {
+    // PPO, GAIL generators and cloned policies are all the PPO actor-critic.
+    if !["ppo", "gail", "bc"].contains(&meta.algorithm.as_str()) {
         return Err(FileError::new(
             &meta_path(dir),
             format!("a `{}` checkpoint, not a PPO policy", meta.algorithm),

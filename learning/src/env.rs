@@ -86,8 +86,13 @@ pub fn observe(
         o[14 + k] = error as f32;
         o[17 + k] = (metres / NEAR_FIELD_M).tanh() as f32;
     }
-    o[20] = (EPISODE_STEPS.saturating_sub(step)) as f32 / EPISODE_STEPS as f32;
+    o[20] = time_remaining(step);
     o
+}
+
+/// The observation's last feature: the fraction of the episode left at `step` (0 after it).
+pub fn time_remaining(step: usize) -> f32 {
+    (EPISODE_STEPS.saturating_sub(step)) as f32 / EPISODE_STEPS as f32
 }
 
 /// The smallest spread each observation feature is normalised by (see

@@ -15,18 +15,22 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 pub mod bc;
+pub mod bundle;
 pub mod checkpoint;
 pub mod correction;
 pub mod ddpg;
 pub mod env;
 pub mod experts;
+pub mod figures;
 pub mod gail;
+pub mod imitation;
 pub mod nets;
 pub mod normalizer;
 pub mod optimum;
 pub mod ppo;
 pub mod protocol;
 pub mod rrt;
+pub mod scoring;
 
 pub use hardware;
 

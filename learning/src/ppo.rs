@@ -7,7 +7,7 @@
 
 use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use hardware::board::EPISODE_STEPS;
 use hardware::noise::NoiseSource;
@@ -125,6 +125,15 @@ impl PpoAgent {
             .collect()
     }
 
+    /// The same agent with its exploration log-std set to `log_std` on every joint.
+    pub fn with_log_std(&self, log_std: f32) -> Self {
+        let mut agent = self.clone();
+        let device = agent.nets.policy.log_std.val().device();
+        agent.nets.policy.log_std =
+            burn::module::Param::from_tensor(Tensor::full([ACT_DIM], log_std, &device));
+        agent
+    }
+
     pub fn mean_action(&self, observation: &[f32; OBS_DIM]) -> [f64; ACT_DIM] {
         self.mean_actions(std::slice::from_ref(observation))[0]
     }
@@ -185,23 +194,6 @@ pub fn advantages(
     out
 }
 
-/// Where the learning signal comes from: the task reward (PPO) or a learned one (GAIL's
-/// discriminator). Called once per rollout with its raw (observation, action) pairs in
-/// sample-major order and the task's rewards for them; returns the rewards to learn from.
-/// Reported returns and test curves always use the task reward.
-pub trait LearningSignal {
-    fn rewards(&mut self, pairs: &[Pair], task_rewards: &[f64]) -> Vec<f64>;
-}
-
-/// PPO's signal: the task reward itself.
-pub struct TaskReward;
-
-impl LearningSignal for TaskReward {
-    fn rewards(&mut self, _pairs: &[Pair], task_rewards: &[f64]) -> Vec<f64> {
-        task_rewards.to_vec()
-    }
-}
-
 /// What a training run produced.
 pub struct PpoRun {
     pub agent: PpoAgent,
@@ -227,72 +219,159 @@ pub fn train(
     episodes: usize,
     seed: u64,
     interrupt: &Interrupt,
-    on_update: impl FnMut(usize, &PpoAgent, &Curve),
-) -> Result<PpoRun, TrainError> {
-    train_with(
-        config,
-        env_config,
-        episodes,
-        seed,
-        &mut TaskReward,
-        interrupt,
-        on_update,
-    )
-}
-
-/// [`train`] learning from `signal` instead of the task reward.
-pub fn train_with(
-    config: &PpoConfig,
-    env_config: &EnvConfig,
-    episodes: usize,
-    seed: u64,
-    signal: &mut dyn LearningSignal,
-    interrupt: &Interrupt,
     mut on_update: impl FnMut(usize, &PpoAgent, &Curve),
 ) -> Result<PpoRun, TrainError> {
     if episodes == 0 {
         return Err(TrainError::Input("--episodes must be at least 1".into()));
     }
-    let device = training_device();
-    let mut agent = PpoAgent::new(seed, config.initial_log_std);
-    let mut optimizer = AdamConfig::new()
-        .with_epsilon(1e-5) // Trick: Adam ε = 1e-5 instead of 1e-8.
-        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm))) // Trick: gradient clipping.
-        .init();
-    let mut rng = NoiseSource::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0xA5);
-    let first_seed = seed.wrapping_mul(1000);
-    let mut envs = ReachEnv::batch(env_config, config.perturbation, config.envs, first_seed);
     let updates = episodes.div_ceil(config.envs);
-    let n_samples = config.envs * EPISODE_STEPS;
+    let agent = PpoAgent::new(seed, config.initial_log_std);
+    let mut learner = PpoLearner::new(config, env_config, seed, agent, updates);
     let mut train_curve = Curve::new();
     let mut test_curve = Curve::new();
     let mut done = 0;
     let mut next_test = config.test_every;
-    let mut return_stats = RunningNormalizer::new(vec![1e-8]);
-
     for update in 0..updates {
         if interrupt.is_set() {
             break;
         }
-        // Trick: linear learning-rate annealing to zero over the run.
-        let lr = config.learning_rate * (1.0 - update as f64 / updates as f64);
+        let rollout = learner.collect();
+        let rewards = rollout.task_rewards.clone();
+        learner.learn(&rollout, rewards);
 
-        // ---- Rollout: all envs step together so each policy call is one batched forward ----
+        done = (done + config.envs).min(episodes);
+        train_curve.push((done, rollout.mean_task_return()));
+        // Every update adds episodes, so a test is never taken twice at one count.
+        if done >= next_test || update + 1 == updates {
+            test_curve.push((done, test_return(&learner.agent, env_config)));
+            while next_test <= done {
+                next_test += config.test_every;
+            }
+        }
+        on_update(done, &learner.agent, &test_curve);
+    }
+    Ok(PpoRun {
+        agent: learner.agent,
+        train_curve,
+        test_curve,
+        episodes: done,
+    })
+}
+
+/// One rollout of `envs` whole episodes, sample-major (`[t * envs + e]`).
+pub struct Rollout {
+    envs: usize,
+    /// Normalised observations, as the nets saw them.
+    observations: Vec<Vec<f32>>,
+    log_probs: Vec<f32>,
+    values: Vec<f64>,
+    /// `V(s_40)` per env, for the time-limit bootstrap.
+    bootstrap: Vec<f64>,
+    /// Raw (observation, sampled action) pairs.
+    pub pairs: Vec<Pair>,
+    /// The task reward of every sample.
+    pub task_rewards: Vec<f64>,
+    /// The observation each env ended in (after step 40).
+    pub final_observations: Vec<[f32; OBS_DIM]>,
+}
+
+impl Rollout {
+    /// The mean over the episodes of their task return.
+    pub fn mean_task_return(&self) -> f64 {
+        self.task_rewards.iter().sum::<f64>() / self.envs as f64
+    }
+
+    /// The observation after each sample (sample-major like the rest).
+    pub fn next_observation(&self, i: usize) -> &[f32; OBS_DIM] {
+        match self.pairs.get(i + self.envs) {
+            Some((o, _)) => o,
+            None => &self.final_observations[i % self.envs],
+        }
+    }
+}
+
+/// PPO one update at a time, so a caller (GAIL) can step several learners in lock-step and
+/// put its own rewards between the rollout and the optimisation.
+pub struct PpoLearner {
+    pub agent: PpoAgent,
+    config: PpoConfig,
+    optimizer: ModuleOptimizer,
+    rng: NoiseSource,
+    envs: Vec<ReachEnv>,
+    /// Statistics of the discounted return, for reward scaling.
+    return_stats: RunningNormalizer,
+    update: usize,
+    total_updates: usize,
+    /// Whether rollouts update the observation statistics (see [`PpoLearner::freeze_normalizer`]).
+    normalizer_frozen: bool,
+}
+
+impl PpoLearner {
+    /// A learner that starts from `agent` (fresh, or a trained one to fine-tune) and anneals
+    /// its learning rate to zero over `total_updates`.
+    pub fn new(
+        config: &PpoConfig,
+        env_config: &EnvConfig,
+        seed: u64,
+        agent: PpoAgent,
+        total_updates: usize,
+    ) -> Self {
+        PpoLearner {
+            agent,
+            config: config.clone(),
+            optimizer: AdamConfig::new()
+                .with_epsilon(1e-5) // Trick: Adam ε = 1e-5 instead of 1e-8.
+                .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm))) // Trick: gradient clipping.
+                .init(),
+            rng: NoiseSource::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0xA5),
+            envs: ReachEnv::batch(
+                env_config,
+                config.perturbation,
+                config.envs,
+                seed.wrapping_mul(1000),
+            ),
+            return_stats: RunningNormalizer::new(vec![1e-8]),
+            update: 0,
+            total_updates: total_updates.max(1),
+            normalizer_frozen: false,
+        }
+    }
+
+    /// Trick (fine-tuning): keep the starting agent's observation statistics. The policy's
+    /// weights mean something only with the statistics they were trained with; updating them
+    /// with a new run's states moves every input, and a policy that lands within a millimetre
+    /// stops doing so before a single gradient step.
+    pub fn freeze_normalizer(mut self) -> Self {
+        self.normalizer_frozen = true;
+        self
+    }
+
+    /// Rolls out one episode per env with the current policy (all envs step together so each
+    /// policy call is one batched forward).
+    pub fn collect(&mut self) -> Rollout {
+        let envs = self.config.envs;
+        let n_samples = envs * EPISODE_STEPS;
+        let agent = &mut self.agent;
         let policy = agent.nets.policy.valid();
         let value_net = agent.nets.value.valid();
         let plain = policy.log_std.val().device();
         let log_std: Vec<f32> = to_vec(policy.log_std());
         let std: Vec<f64> = log_std.iter().map(|l| (*l as f64).exp()).collect();
-        let mut raw_obs: Vec<[f32; OBS_DIM]> = envs.iter_mut().map(ReachEnv::reset).collect();
-        // Sample-major buffers indexed [t * envs + e].
-        let mut obs_buf: Vec<Vec<f32>> = Vec::with_capacity(n_samples);
-        let mut logp_buf: Vec<f32> = Vec::with_capacity(n_samples);
-        let mut rew_buf: Vec<f64> = Vec::with_capacity(n_samples);
-        let mut pair_buf: Vec<Pair> = Vec::with_capacity(n_samples);
-        let mut val_buf: Vec<f64> = Vec::with_capacity(n_samples);
-        let mut returns = vec![0.0; config.envs];
+        let mut raw_obs: Vec<[f32; OBS_DIM]> = self.envs.iter_mut().map(ReachEnv::reset).collect();
+        let mut rollout = Rollout {
+            envs,
+            observations: Vec::with_capacity(n_samples),
+            log_probs: Vec::with_capacity(n_samples),
+            values: Vec::with_capacity(n_samples),
+            bootstrap: Vec::new(),
+            pairs: Vec::with_capacity(n_samples),
+            task_rewards: Vec::with_capacity(n_samples),
+            final_observations: Vec::new(),
+        };
         for _t in 0..EPISODE_STEPS {
-            agent.normalizer.update(&raw_obs);
+            if !self.normalizer_frozen {
+                agent.normalizer.update(&raw_obs);
+            }
             let normed: Vec<Vec<f32>> = raw_obs
                 .iter()
                 .map(|o| agent.normalizer.normalize(o))
@@ -300,39 +379,23 @@ pub fn train_with(
             let x = matrix(&normed, OBS_DIM, &plain);
             let mean = to_vec(policy.forward(x.clone()));
             let values = to_vec(value_net.forward(x));
-            for e in 0..config.envs {
+            for (e, normed) in normed.into_iter().enumerate() {
                 let mut a = [0f32; ACT_DIM];
                 let mut logp = 0.0;
                 for j in 0..ACT_DIM {
-                    let noise = rng.gaussian();
+                    let noise = self.rng.gaussian();
                     a[j] = (mean[e * ACT_DIM + j] as f64 + std[j] * noise) as f32;
                     logp += -0.5 * noise * noise - log_std[j] as f64 - 0.5 * LN_2PI as f64;
                 }
                 // Trick: the env clips the action; the log-prob is of the unclipped sample.
                 let action: [f64; ACT_DIM] = std::array::from_fn(|j| a[j] as f64);
-                let step = envs[e].step(&action);
-                returns[e] += step.reward;
-                pair_buf.push((raw_obs[e], a));
-                obs_buf.push(normed[e].clone());
-                logp_buf.push(logp as f32);
-                rew_buf.push(step.reward);
-                val_buf.push(values[e] as f64);
+                let step = self.envs[e].step(&action);
+                rollout.pairs.push((raw_obs[e], a));
+                rollout.observations.push(normed);
+                rollout.log_probs.push(logp as f32);
+                rollout.task_rewards.push(step.reward);
+                rollout.values.push(values[e] as f64);
                 raw_obs[e] = step.observation;
-            }
-        }
-        let mut rew_buf = signal.rewards(&pair_buf, &rew_buf);
-        if config.normalize_rewards {
-            let mut discounted = vec![0.0f64; config.envs];
-            for t in 0..EPISODE_STEPS {
-                for e in 0..config.envs {
-                    discounted[e] = discounted[e] * config.gamma + rew_buf[t * config.envs + e];
-                }
-                let g: Vec<[f32; 1]> = discounted.iter().map(|g| [*g as f32]).collect();
-                return_stats.update(&g);
-            }
-            let scale = 1.0 / return_stats.var[0].sqrt().max(1e-8);
-            for r in &mut rew_buf {
-                *r = (*r * scale).clamp(-10.0, 10.0);
             }
         }
         // Every episode was truncated at 40 steps: bootstrap from the value of its last state.
@@ -340,16 +403,54 @@ pub fn train_with(
             .iter()
             .map(|o| agent.normalizer.normalize(o))
             .collect();
-        let bootstrap = to_vec(value_net.forward(matrix(&last, OBS_DIM, &plain)));
+        rollout.final_observations = raw_obs;
+        rollout.bootstrap = to_vec(value_net.forward(matrix(&last, OBS_DIM, &plain)))
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        rollout
+    }
+
+    /// One PPO update on `rollout` with `rewards` (one per sample) as the learning signal.
+    pub fn learn(&mut self, rollout: &Rollout, mut rewards: Vec<f64>) {
+        let config = &self.config;
+        let envs = rollout.envs;
+        let n_samples = rollout.pairs.len();
+        assert_eq!(rewards.len(), n_samples, "one reward per sample");
+        let device = training_device();
+        // Trick: linear learning-rate annealing to zero over the run.
+        let lr = config.learning_rate * (1.0 - self.update as f64 / self.total_updates as f64);
+        self.update += 1;
+
+        if config.normalize_rewards {
+            let mut discounted = vec![0.0f64; envs];
+            for t in 0..EPISODE_STEPS {
+                for e in 0..envs {
+                    discounted[e] = discounted[e] * config.gamma + rewards[t * envs + e];
+                }
+                let g: Vec<[f32; 1]> = discounted.iter().map(|g| [*g as f32]).collect();
+                self.return_stats.update(&g);
+            }
+            let scale = 1.0 / self.return_stats.var[0].sqrt().max(1e-8);
+            for r in &mut rewards {
+                *r = (*r * scale).clamp(-10.0, 10.0);
+            }
+        }
 
         // ---- Advantages, eq. (4), per episode in plain Rust ----
         let mut adv_buf = vec![0.0f32; n_samples];
         let mut ret_buf = vec![0.0f32; n_samples];
-        for e in 0..config.envs {
-            let idx: Vec<usize> = (0..EPISODE_STEPS).map(|t| t * config.envs + e).collect();
-            let r: Vec<f64> = idx.iter().map(|&i| rew_buf[i]).collect();
-            let v: Vec<f64> = idx.iter().map(|&i| val_buf[i]).collect();
-            let a = advantages(&r, &v, bootstrap[e] as f64, config.gamma, config.gae_lambda);
+        for e in 0..envs {
+            let idx: Vec<usize> = (0..EPISODE_STEPS).map(|t| t * envs + e).collect();
+            let r: Vec<f64> = idx.iter().map(|&i| rewards[i]).collect();
+            let v: Vec<f64> = idx.iter().map(|&i| rollout.values[i]).collect();
+            let a = advantages(
+                &r,
+                &v,
+                rollout.bootstrap[e],
+                config.gamma,
+                config.gae_lambda,
+            );
             for (k, &i) in idx.iter().enumerate() {
                 adv_buf[i] = a[k] as f32;
                 ret_buf[i] = (a[k] + v[k]) as f32;
@@ -357,13 +458,20 @@ pub fn train_with(
         }
 
         // ---- Optimise the combined loss over minibatches ----
+        let agent = &mut self.agent;
         let mut order: Vec<usize> = (0..n_samples).collect();
         for _epoch in 0..config.epochs {
-            shuffle(&mut order, &mut rng);
+            shuffle(&mut order, &mut self.rng);
             for chunk in order.chunks(config.minibatch) {
-                let obs: Vec<&[f32]> = chunk.iter().map(|&i| obs_buf[i].as_slice()).collect();
-                let acts: Vec<&[f32]> = chunk.iter().map(|&i| pair_buf[i].1.as_slice()).collect();
-                let old_logp: Vec<f32> = chunk.iter().map(|&i| logp_buf[i]).collect();
+                let obs: Vec<&[f32]> = chunk
+                    .iter()
+                    .map(|&i| rollout.observations[i].as_slice())
+                    .collect();
+                let acts: Vec<&[f32]> = chunk
+                    .iter()
+                    .map(|&i| rollout.pairs[i].1.as_slice())
+                    .collect();
+                let old_logp: Vec<f32> = chunk.iter().map(|&i| rollout.log_probs[i]).collect();
                 let mut adv: Vec<f32> = chunk.iter().map(|&i| adv_buf[i]).collect();
                 // Trick: advantages normalised per minibatch.
                 normalize_in_place(&mut adv);
@@ -381,28 +489,10 @@ pub fn train_with(
                 let loss = l_clip.neg() + l_vf.mul_scalar(config.value_coef)
                     - entropy.mul_scalar(config.entropy_coef);
                 let grads = GradientsParams::from_grads(loss.backward(), &agent.nets);
-                agent.nets = optimizer.step(lr, agent.nets, grads);
+                agent.nets = self.optimizer.step(lr, agent.nets.clone(), grads);
             }
         }
-
-        done = (done + config.envs).min(episodes);
-        let mean_return = returns.iter().sum::<f64>() / returns.len() as f64;
-        train_curve.push((done, mean_return));
-        // Every update adds episodes, so a test is never taken twice at one count.
-        if done >= next_test || update + 1 == updates {
-            test_curve.push((done, test_return(&agent, env_config)));
-            while next_test <= done {
-                next_test += config.test_every;
-            }
-        }
-        on_update(done, &agent, &test_curve);
     }
-    Ok(PpoRun {
-        agent,
-        train_curve,
-        test_curve,
-        episodes: done,
-    })
 }
 
 /// Fisher–Yates with our generator.
@@ -496,39 +586,35 @@ mod tests {
     }
 
     #[test]
-    fn a_learning_signal_replaces_the_task_reward() {
-        // A signal that pays for turning the handle, which the task reward cannot see: PPO
-        // learns to turn it, and the test curve is still the task's return.
-        struct RollReward;
-        impl LearningSignal for RollReward {
-            fn rewards(&mut self, pairs: &[Pair], _task: &[f64]) -> Vec<f64> {
-                pairs
-                    .iter()
-                    .map(|(_, a)| a[3].clamp(-1.0, 1.0) as f64)
-                    .collect()
-            }
-        }
+    fn a_learner_learns_from_the_rewards_it_is_given() {
+        // Rewards that pay for turning the handle, which the task reward cannot see (GAIL
+        // passes the discriminator's the same way): PPO learns to turn it.
         let config = EnvConfig {
             model: hardware::device::default_true_model(),
             target: hardware::board::TargetId::new(0).unwrap(),
             perturbation: Perturbation::NONE,
         };
-        let mean_roll = |signal: &mut dyn LearningSignal| {
-            let run = train_with(
-                &PpoConfig::default(),
-                &config,
-                320,
-                4,
-                signal,
-                &Interrupt::new(),
-                |_, _, _| {},
-            )
-            .unwrap();
-            let episode = evaluate(&config, |o, _| run.agent.mean_action(o));
-            assert_eq!(run.test_curve.last().unwrap().1, episode.episode_return());
+        let mean_roll = |pay_for_roll: bool| {
+            let ppo = PpoConfig::default();
+            let agent = PpoAgent::new(4, ppo.initial_log_std);
+            let mut learner = PpoLearner::new(&ppo, &config, 4, agent, 20);
+            for _ in 0..20 {
+                let rollout = learner.collect();
+                let rewards = if pay_for_roll {
+                    rollout
+                        .pairs
+                        .iter()
+                        .map(|(_, a)| a[3].clamp(-1.0, 1.0) as f64)
+                        .collect()
+                } else {
+                    rollout.task_rewards.clone()
+                };
+                learner.learn(&rollout, rewards);
+            }
+            let episode = evaluate(&config, |o, _| learner.agent.mean_action(o));
             episode.actions.iter().map(|a| a[3]).sum::<f64>() / episode.actions.len() as f64
         };
-        let (paid, blind) = (mean_roll(&mut RollReward), mean_roll(&mut TaskReward));
+        let (paid, blind) = (mean_roll(true), mean_roll(false));
         assert!(
             paid > blind + 0.3,
             "mean roll action {paid} paid for, {blind} under the task reward"

@@ -15,6 +15,8 @@ use learning::env::{EnvConfig, Perturbation, ReachEnv};
 use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, protocol, rrt};
 use serde_json::json;
 
+mod imitation;
+
 #[derive(Parser)]
 #[command(
     name = "train",
@@ -122,11 +124,64 @@ enum Command {
         #[command(flatten)]
         common: Common,
     },
-    /// Benchmarks: environment steps per second.
+    /// Benchmarks: environment steps per second; with --bundle also scoring latency.
     Bench {
         #[arg(long, default_value_t = 200_000)]
         steps: usize,
+        /// A model bundle whose discriminator to time.
+        #[arg(long)]
+        bundle: Option<PathBuf>,
     },
+    #[command(flatten)]
+    Imitation(imitation::ImitationCommand),
+}
+
+/// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
+fn bench_scoring(dir: &Path) -> Result<()> {
+    use learning::gail::transitions;
+    let b = learning::bundle::load(dir)?;
+    let scorer = learning::scoring::Scorer::new(&b.discriminator);
+    let (task, kinds) = b
+        .evaluation
+        .iter()
+        .next()
+        .context("the bundle has no evaluation data")?;
+    let target: TargetId = task.parse().map_err(|m: String| anyhow::anyhow!(m))?;
+    let episode = kinds["expert"][0].to_episode(target);
+    let pairs = transitions(&[&episode]);
+    let rounds = 2000;
+    let started = Instant::now();
+    let mut sink = 0.0;
+    for _ in 0..rounds {
+        for p in &pairs {
+            sink += scorer.score(std::hint::black_box(p));
+        }
+    }
+    let per_pair = started.elapsed().as_secs_f64() / (rounds * pairs.len()) as f64;
+    let started = Instant::now();
+    for _ in 0..rounds / 10 {
+        let mut live = scorer.live(target);
+        for q in &episode.positions {
+            sink += live.push(*q).unwrap_or(0.0);
+        }
+    }
+    let per_tick = started.elapsed().as_secs_f64() / (rounds / 10 * episode.positions.len()) as f64;
+    let started = Instant::now();
+    for _ in 0..rounds / 10 {
+        sink += b
+            .discriminator
+            .trajectory_score(std::hint::black_box(&pairs));
+    }
+    let per_batched = started.elapsed().as_secs_f64() / (rounds / 10 * pairs.len()) as f64;
+    std::hint::black_box(sink);
+    println!(
+        "scoring: {:.1} µs per pair (plain Rust), {:.1} µs per live tick, {:.1} µs per pair in a burn batch of {}",
+        per_pair * 1e6,
+        per_tick * 1e6,
+        per_batched * 1e6,
+        pairs.len()
+    );
+    Ok(())
 }
 
 fn load_model(path: Option<&Path>) -> Result<ActuatorModel> {
@@ -516,7 +571,11 @@ fn run(cli: Cli) -> Result<()> {
                 bail!("interrupted: partial results written to {}", out.display());
             }
         }
-        Command::Bench { steps } => {
+        Command::Imitation(c) => imitation::run(c)?,
+        Command::Bench { steps, bundle } => {
+            if let Some(dir) = bundle {
+                bench_scoring(&dir)?;
+            }
             let env_cfg = EnvConfig {
                 model: hardware::device::default_true_model(),
                 target: TargetId::new(3).expect("T3"),

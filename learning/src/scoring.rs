@@ -1,0 +1,307 @@
+//! The scoring API the station uses (paper §IV-D, eq. 6): `D_w(τ)`, the mean of the
+//! discriminator over a (partial) trajectory's pairs, and the live score
+//! `Score = c5·D_w(τ) − c6·Time` with the instructor's weights.
+//!
+//! Pairs are built exactly as in training ([`crate::gail::transitions_of`]): measured joints
+//! at the 50 ms control period, the action being the motion over the next period. A recording
+//! at another period (any multiple of 1 ms, rig-model.md §4) is resampled onto that grid.
+//!
+//! The forward pass is plain Rust on weights copied out of the burn module once: scoring one
+//! sample is a 25→256→128→1 product, a few tens of microseconds, without tensor overhead, and
+//! the station does not need a burn device at all for it.
+
+use hardware::board::{CONTROL_PERIOD, TargetId};
+use hardware::joints::JointVector;
+use hardware::measurement::Measurement;
+use hardware::trajectory::Trajectory;
+use serde::{Deserialize, Serialize};
+
+use crate::env::{ACT_DIM, OBS_DIM, Pair};
+use crate::gail::{Discriminator, transitions_of};
+use crate::nets::{LEAKY_SLOPE, to_vec};
+use crate::normalizer::RunningNormalizer;
+
+const INPUT: usize = OBS_DIM + ACT_DIM;
+
+/// One dense layer, row-major `[out][in]` for a cache-friendly dot product per output.
+#[derive(Clone, Debug)]
+struct Dense {
+    inputs: usize,
+    weights: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl Dense {
+    fn from_linear(l: &burn::nn::Linear) -> Self {
+        let w = to_vec(l.weight.val()); // [in, out], row-major
+        let b = l.bias.as_ref().map(|b| to_vec(b.val())).unwrap_or_default();
+        let outputs = b.len();
+        let inputs = w.len() / outputs;
+        let mut weights = vec![0f32; w.len()];
+        for i in 0..inputs {
+            for o in 0..outputs {
+                weights[o * inputs + i] = w[i * outputs + o];
+            }
+        }
+        Dense {
+            inputs,
+            weights,
+            bias: b,
+        }
+    }
+
+    fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
+        out.clear();
+        out.extend(self.bias.iter().enumerate().map(|(o, b)| {
+            let row = &self.weights[o * self.inputs..(o + 1) * self.inputs];
+            b + row.iter().zip(x).map(|(w, x)| w * x).sum::<f32>()
+        }));
+    }
+}
+
+fn leaky(x: &mut [f32]) {
+    for v in x {
+        if *v < 0.0 {
+            *v *= LEAKY_SLOPE as f32;
+        }
+    }
+}
+
+/// A recorded trajectory's score inputs.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TrajectoryScore {
+    /// `D_w(τ)`, in [0, 1].
+    pub d_w: f64,
+    /// The trajectory's duration.
+    pub time_s: f64,
+    /// Pairs scored (control periods with a successor).
+    pub pairs: usize,
+}
+
+impl TrajectoryScore {
+    /// Eq. (6): `c5·D_w(τ) − c6·Time`.
+    pub fn live_score(&self, c5: f64, c6: f64) -> f64 {
+        live_score(self.d_w, self.time_s, c5, c6)
+    }
+}
+
+/// Eq. (6): `c5·D_w − c6·Time`.
+pub fn live_score(d_w: f64, time_s: f64, c5: f64, c6: f64) -> f64 {
+    c5 * d_w - c6 * time_s
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ScoreError {
+    #[error("the recording is shorter than two control periods ({0:.3} s); nothing to score")]
+    TooShort(f64),
+}
+
+/// The discriminator as a plain-Rust scorer.
+#[derive(Clone, Debug)]
+pub struct Scorer {
+    normalizer: RunningNormalizer,
+    layers: [Dense; 3],
+}
+
+impl Scorer {
+    pub fn new(d: &Discriminator) -> Self {
+        Scorer {
+            normalizer: d.normalizer.clone(),
+            layers: [
+                Dense::from_linear(&d.net.first),
+                Dense::from_linear(&d.net.second),
+                Dense::from_linear(&d.net.out),
+            ],
+        }
+    }
+
+    /// `D_w(s, a)` for one pair.
+    pub fn score(&self, pair: &Pair) -> f64 {
+        let mut x = self.normalizer.normalize(&pair.0);
+        x.extend(pair.1.iter().map(|v| v.clamp(-1.0, 1.0)));
+        debug_assert_eq!(x.len(), INPUT);
+        let (mut h1, mut h2, mut out) = (Vec::new(), Vec::new(), Vec::new());
+        self.layers[0].forward(&x, &mut h1);
+        leaky(&mut h1);
+        self.layers[1].forward(&h1, &mut h2);
+        leaky(&mut h2);
+        self.layers[2].forward(&h2, &mut out);
+        1.0 / (1.0 + (-(out[0] as f64)).exp())
+    }
+
+    /// `D_w(τ)` of joint positions sampled at the control period.
+    pub fn d_w(&self, positions: &[JointVector], target: TargetId) -> Option<f64> {
+        let pairs = transitions_of(positions, target);
+        (!pairs.is_empty())
+            .then(|| pairs.iter().map(|p| self.score(p)).sum::<f64>() / pairs.len() as f64)
+    }
+
+    /// Scores a recording in the measurement format (any uniform period).
+    pub fn score_measurement(
+        &self,
+        m: &Measurement,
+        target: TargetId,
+    ) -> Result<TrajectoryScore, ScoreError> {
+        let positions = resample_to_control_period(&Trajectory::from_measurement(m));
+        let time_s = (m.len().saturating_sub(1)) as f64 * m.period;
+        let pairs = positions.len().saturating_sub(1);
+        match self.d_w(&positions, target) {
+            Some(d_w) => Ok(TrajectoryScore { d_w, time_s, pairs }),
+            None => Err(ScoreError::TooShort(time_s)),
+        }
+    }
+
+    /// A live scorer for one attempt at `target`.
+    pub fn live(&self, target: TargetId) -> LiveScorer<'_> {
+        LiveScorer {
+            scorer: self,
+            target,
+            positions: Vec::new(),
+            sum: 0.0,
+        }
+    }
+}
+
+/// Joint positions at `t = 0, 50 ms, 100 ms, …` within the trajectory.
+pub fn resample_to_control_period(t: &Trajectory) -> Vec<JointVector> {
+    if t.is_empty() {
+        return Vec::new();
+    }
+    let n = (t.duration() / CONTROL_PERIOD + 1e-9).floor() as usize + 1;
+    (0..n)
+        .map(|i| t.sample(i as f64 * CONTROL_PERIOD))
+        .collect()
+}
+
+/// `D_w` of an attempt in progress: push the measured joints at every control tick; each push
+/// scores one new pair (the previous tick's state and the motion since), so the cost per tick
+/// is one forward pass whatever the attempt's length.
+pub struct LiveScorer<'a> {
+    scorer: &'a Scorer,
+    target: TargetId,
+    positions: Vec<JointVector>,
+    sum: f64,
+}
+
+impl LiveScorer<'_> {
+    pub fn push(&mut self, q: JointVector) -> Option<f64> {
+        self.positions.push(q);
+        let n = self.positions.len();
+        if n >= 2 {
+            // The pair for step n − 2 needs positions n − 3 (for the rate), n − 2 and n − 1.
+            let from = n.saturating_sub(3);
+            let window = &self.positions[from..];
+            let pairs = transitions_of(window, self.target);
+            let mut pair = *pairs.last().expect("two positions give a pair");
+            // `transitions_of` numbers steps from the window start; the time feature must
+            // count from the attempt's start.
+            let step = n - 2;
+            pair.0[OBS_DIM - 1] = crate::env::time_remaining(step);
+            self.sum += self.scorer.score(&pair);
+        }
+        self.d_w()
+    }
+
+    /// The mean so far (None before the first pair).
+    pub fn d_w(&self) -> Option<f64> {
+        let pairs = self.positions.len().saturating_sub(1);
+        (pairs > 0).then(|| self.sum / pairs as f64)
+    }
+
+    pub fn elapsed_s(&self) -> f64 {
+        self.positions.len().saturating_sub(1) as f64 * CONTROL_PERIOD
+    }
+
+    /// Eq. (6) for the attempt so far.
+    pub fn live_score(&self, c5: f64, c6: f64) -> Option<f64> {
+        self.d_w().map(|d| live_score(d, self.elapsed_s(), c5, c6))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::{EnvConfig, Perturbation, evaluate};
+    use crate::experts::{ExpertStyle, demonstrate};
+    use crate::gail::transitions;
+
+    fn setup() -> (Discriminator, crate::env::Episode) {
+        let config = EnvConfig {
+            model: hardware::device::default_true_model(),
+            target: TargetId::new(6).unwrap(),
+            perturbation: Perturbation::NONE,
+        };
+        let demo = demonstrate(&config, ExpertStyle::Brisk, 1).episode;
+        let other = evaluate(&config, |_, t| [0.7, 0.2, -0.1, (t as f64 * 0.3).sin()]);
+        let e = transitions(&[&demo]);
+        let g = transitions(&[&other]);
+        let mut d = Discriminator::for_demonstrations(2, &e);
+        d.train(&g, &e, 40, 32, 1e-3, 2);
+        (d, demo)
+    }
+
+    #[test]
+    fn the_plain_rust_scorer_agrees_with_the_burn_discriminator() {
+        let (d, demo) = setup();
+        let pairs = transitions(&[&demo]);
+        let scorer = Scorer::new(&d);
+        for (p, burn) in pairs.iter().zip(d.scores(&pairs)) {
+            assert!(
+                (scorer.score(p) - burn).abs() < 1e-5,
+                "{} vs {burn}",
+                scorer.score(p)
+            );
+        }
+        let whole = scorer.d_w(&demo.positions, demo.target).unwrap();
+        assert!((whole - d.trajectory_score(&pairs)).abs() < 1e-5);
+    }
+
+    #[test]
+    fn live_scoring_tick_by_tick_equals_scoring_the_whole_attempt() {
+        let (d, demo) = setup();
+        let scorer = Scorer::new(&d);
+        let mut live = scorer.live(demo.target);
+        assert_eq!(live.push(demo.positions[0]), None);
+        let mut last = None;
+        for q in &demo.positions[1..] {
+            last = live.push(*q);
+        }
+        let whole = scorer.d_w(&demo.positions, demo.target).unwrap();
+        assert!((last.unwrap() - whole).abs() < 1e-9);
+        assert!((live.elapsed_s() - 2.0).abs() < 1e-9);
+        let s = live.live_score(10.0, 0.5).unwrap();
+        assert!((s - (10.0 * whole - 0.5 * 2.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_recording_at_10_ms_scores_like_the_same_motion_at_50_ms() {
+        let (d, demo) = setup();
+        let scorer = Scorer::new(&d);
+        // Linear interpolation of the 50 ms samples onto a 10 ms grid: the 50 ms points are
+        // kept exactly, so resampling must give back the same pairs.
+        let coarse = demo.to_trajectory();
+        let n = (coarse.duration() / 0.01).round() as usize + 1;
+        let fine: Vec<JointVector> = (0..n).map(|i| coarse.sample(i as f64 * 0.01)).collect();
+        let m = Measurement {
+            period: 0.01,
+            commands: vec![[0.0; 4]; n],
+            positions: fine,
+            extra: Vec::new(),
+        };
+        let s = scorer.score_measurement(&m, demo.target).unwrap();
+        let direct = scorer.d_w(&demo.positions, demo.target).unwrap();
+        assert!((s.d_w - direct).abs() < 1e-6, "{} vs {direct}", s.d_w);
+        assert!((s.time_s - 2.0).abs() < 1e-9);
+        assert_eq!(s.pairs, 40);
+        let short = Measurement {
+            period: 0.01,
+            commands: vec![[0.0; 4]; 3],
+            positions: vec![[0.0, 0.0, 0.28, 0.0]; 3],
+            extra: Vec::new(),
+        };
+        assert_eq!(
+            scorer.score_measurement(&short, demo.target),
+            Err(ScoreError::TooShort(0.02))
+        );
+    }
+}

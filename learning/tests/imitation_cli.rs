@@ -1,0 +1,202 @@
+//! `train gail | bc | fig7 | fig8 | score` as scripts use them, on a small bundle built here,
+//! and Fig. 8's finding on the bundle the station ships.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn train(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(args)
+        .output()
+        .expect("train runs")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "not one JSON object ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+const KINDS: [&str; 5] = ["expert", "ppo_corrected", "ppo_uncorrected", "gail", "bc"];
+
+#[test]
+fn a_small_bundle_through_every_imitation_command() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bundle = tmp.path().join("bundle");
+    let figures = tmp.path().join("figures");
+    let config = tmp.path().join("config.json");
+    std::fs::write(&config, r#"{"ppo_seeds": 1, "bc_epochs": 3}"#).unwrap();
+    let g = json(&train(&[
+        "gail",
+        "--bundle",
+        s(&bundle),
+        "--figures",
+        s(&figures),
+        "--tasks",
+        "T0,T9",
+        "--rounds",
+        "2",
+        "--ppo-episodes",
+        "32",
+        "--config",
+        s(&config),
+        "--json",
+    ]));
+    assert_eq!(g["rounds"], 2);
+    assert_eq!(g["completed"], true);
+    for f in [
+        "fig7_A_learn.png",
+        "fig7_A_play.png",
+        "fig7_table.md",
+        "fig8.png",
+        "fig8_table.csv",
+    ] {
+        assert!(figures.join(f).is_file(), "{f}");
+    }
+
+    // fig8: exactly {TASK: {KIND: {mean, std}}}, and the same numbers as the gail run printed.
+    let f8 = json(&train(&["fig8", "--bundle", s(&bundle), "--json"]));
+    let tasks: Vec<&String> = f8.as_object().unwrap().keys().collect();
+    assert_eq!(tasks, ["T0", "T9"]);
+    for t in ["T0", "T9"] {
+        let row = f8[t].as_object().unwrap();
+        assert_eq!(row.len(), 5);
+        for k in KINDS {
+            let m = row[k]["mean"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&m), "{t} {k} {m}");
+            assert!(row[k]["std"].as_f64().unwrap() >= 0.0);
+        }
+    }
+    assert_eq!(f8, g["fig8"]);
+
+    let f7 = json(&train(&[
+        "fig7",
+        "--bundle",
+        s(&bundle),
+        "--out",
+        s(&tmp.path().join("f7")),
+        "--json",
+    ]));
+    assert_eq!(f7["rows"].as_array().unwrap().len(), 2);
+
+    // score: a synthetic expert recording in the measurement format.
+    let demos = tmp.path().join("demos");
+    assert!(
+        train(&["experts", "--task", "T9", "--out", s(&demos)])
+            .status
+            .success()
+    );
+    let csv: PathBuf = std::fs::read_dir(&demos)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let sc = json(&train(&[
+        "score",
+        "--bundle",
+        s(&bundle),
+        "--data",
+        s(&csv),
+        "--task",
+        "T9",
+        "--json",
+    ]));
+    let keys: Vec<&String> = sc.as_object().unwrap().keys().collect();
+    assert_eq!(keys, ["d_w", "time_s"]);
+    assert!((sc["time_s"].as_f64().unwrap() - 2.0).abs() < 1e-9);
+    let weighted = json(&train(&[
+        "score",
+        "--bundle",
+        s(&bundle),
+        "--data",
+        s(&csv),
+        "--task",
+        "T9",
+        "--c5",
+        "100",
+        "--c6",
+        "2",
+        "--json",
+    ]));
+    let expected = 100.0 * sc["d_w"].as_f64().unwrap() - 2.0 * 2.0;
+    assert!((weighted["score"].as_f64().unwrap() - expected).abs() < 1e-9);
+
+    // bc from the bundle's demonstrations.
+    let bc = json(&train(&[
+        "bc",
+        "--bundle",
+        s(&bundle),
+        "--task",
+        "T0",
+        "--checkpoint",
+        s(&tmp.path().join("bc")),
+        "--json",
+    ]));
+    assert_eq!(bc["task"], "T0");
+    assert_eq!(bc["demonstrations"], 20);
+    let eval = json(&train(&[
+        "eval",
+        "--checkpoint",
+        s(&tmp.path().join("bc")),
+        "--json",
+    ]));
+    assert_eq!(eval["final_test_return"], bc["final_test_return"]);
+
+    // Bad input is named.
+    let out = train(&[
+        "score",
+        "--bundle",
+        s(&bundle),
+        "--data",
+        s(&csv),
+        "--task",
+        "T3",
+        "--json",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not T3"));
+    let out = train(&["fig8", "--bundle", s(&tmp.path().join("nope")), "--json"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nope"));
+    std::fs::write(&csv, "t,q_pitch\n0,0\n").unwrap();
+    let out = train(&[
+        "score",
+        "--bundle",
+        s(&bundle),
+        "--data",
+        s(&csv),
+        "--task",
+        "T9",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains(s(&csv)), "{err}");
+}
+
+/// The shipped default bundle (assets/models/reach-bundle, made by `train gail` as the README says) must
+/// show Fig. 8's finding on every task.
+#[test]
+fn the_shipped_bundle_separates_uncorrected_ppo_on_every_task() {
+    let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle");
+    let f8 = json(&train(&["fig8", "--bundle", s(&bundle), "--json"]));
+    let rows = f8.as_object().unwrap();
+    assert_eq!(rows.len(), 12);
+    for (task, row) in rows {
+        let m = |k: &str| row[k]["mean"].as_f64().unwrap();
+        assert!(
+            m("expert") > m("ppo_uncorrected") && m("ppo_corrected") > m("ppo_uncorrected"),
+            "{task}: {row}"
+        );
+    }
+}
