@@ -152,11 +152,61 @@ impl Trajectory {
     pub fn save(&self, path: &Path) -> Result<(), FileError> {
         crate::error::write_text(path, &self.to_csv())
     }
+
+    /// A uniform trajectory at `period` from samples at increasing but irregular times (e.g.
+    /// telemetry as it arrived), linearly interpolated, starting at the first sample's time.
+    /// Samples whose time does not increase are dropped.
+    pub fn from_timed_samples(samples: &[(f64, JointVector)], period: f64) -> Self {
+        let mut kept: Vec<(f64, JointVector)> = Vec::with_capacity(samples.len());
+        for &(t, q) in samples {
+            if kept.last().is_none_or(|(last, _)| t > *last) {
+                kept.push((t, q));
+            }
+        }
+        let Some(&(t0, _)) = kept.first() else {
+            return Trajectory::new(period, Vec::new());
+        };
+        let span = kept.last().expect("non-empty").0 - t0;
+        let n = (span / period + 1e-9).floor() as usize + 1;
+        let mut k = 0;
+        let positions = (0..n)
+            .map(|i| {
+                let t = t0 + i as f64 * period;
+                while k + 1 < kept.len() && kept[k + 1].0 < t {
+                    k += 1;
+                }
+                let (ta, a) = kept[k];
+                let Some(&(tb, b)) = kept.get(k + 1) else {
+                    return a;
+                };
+                let f = ((t - ta) / (tb - ta)).clamp(0.0, 1.0);
+                std::array::from_fn(|j| a[j] + f * (b[j] - a[j]))
+            })
+            .collect();
+        Trajectory::new(period, positions)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn irregular_samples_become_a_uniform_trajectory() {
+        // q = t on every joint, sampled at irregular times with a repeat: linear, so the
+        // interpolation is exact.
+        let times = [0.100, 0.118, 0.118, 0.139, 0.160, 0.181, 0.200];
+        let samples: Vec<(f64, JointVector)> = times.iter().map(|&t| (t, [t; 4])).collect();
+        let tr = Trajectory::from_timed_samples(&samples, 0.01);
+        assert_eq!(tr.len(), 11);
+        for (i, q) in tr.positions.iter().enumerate() {
+            assert!(
+                (q[2] - (0.100 + i as f64 * 0.01)).abs() < 1e-12,
+                "{i}: {q:?}"
+            );
+        }
+        assert!(Trajectory::from_timed_samples(&[], 0.01).is_empty());
+    }
 
     #[test]
     fn interpolates_and_holds_the_ends() {

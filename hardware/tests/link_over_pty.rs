@@ -416,6 +416,42 @@ fn cli_record_replay_and_bad_input() {
         String::from_utf8_lossy(&out.stderr)
     );
 
+    // Replay again with the roll left to the hand, recording what the joints did (the live
+    // trajectory correction): nobody turns the simulated handle, so the roll stays put
+    // while the other joints follow the trajectory.
+    let rec_path = dir.path().join("played.csv");
+    let out = rig_cli(&[
+        "replay",
+        "--port",
+        &dev.port,
+        traj_path.to_str().unwrap(),
+        "--free",
+        "roll",
+        "--record",
+        rec_path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let played = Trajectory::load(&rec_path).unwrap();
+    let traj = Trajectory::from_measurement(&measured);
+    assert!((played.period - 0.01).abs() < 1e-12);
+    assert!(
+        (played.duration() - traj.duration()).abs() < 0.1,
+        "{} vs {}",
+        played.duration(),
+        traj.duration()
+    );
+    let roll: Vec<f64> = played.positions.iter().map(|q| q[3]).collect();
+    let spread = roll.iter().cloned().fold(f64::MIN, f64::max)
+        - roll.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread < 1e-3, "the free roll moved by {spread} rad");
+    let end = played.positions.last().unwrap();
+    let goal = traj.positions.last().unwrap();
+    assert!((end[0] - goal[0]).abs() < 0.02, "{end:?} vs {goal:?}");
+
     // A commands file with a bad cell: refused with line and column, nothing written.
     let bad = dir.path().join("bad.csv");
     let text = std::fs::read_to_string(&cmd_path).unwrap();

@@ -75,6 +75,7 @@ pub struct BundleResults {
     pub outcomes: Vec<TaskOutcome>,
     pub discriminator_loss: Vec<f64>,
     pub wall_seconds: f64,
+    pub stage_seconds: BTreeMap<String, f64>,
 }
 
 /// A loaded bundle.
@@ -233,6 +234,7 @@ fn write_into(dir: &Path, im: &Imitation, provenance: Provenance) -> Result<Mani
             outcomes: im.outcomes.clone(),
             discriminator_loss: im.discriminator_loss.clone(),
             wall_seconds: im.wall_seconds,
+            stage_seconds: im.stage_seconds.clone(),
         },
     )?;
     let mut files = BTreeMap::new();

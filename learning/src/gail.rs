@@ -210,8 +210,10 @@ impl Discriminator {
 pub struct GailConfig {
     /// Generator updates (one PPO update per task per round).
     pub rounds: usize,
-    /// Discriminator minibatch steps per round. Few, so it does not outrun the generators.
-    pub discriminator_steps: usize,
+    /// Discriminator minibatch steps per round, per task (the discriminator is shared, and
+    /// with a fixed number of steps for twelve tasks it stays too weak to notice a generator
+    /// drifting off its target: T0 returned −450 while D still rated it 0.63).
+    pub discriminator_steps_per_task: usize,
     pub discriminator_batch: usize,
     pub discriminator_lr: f64,
     /// The generators' PPO; fine-tuning a trained actor wants a smaller step than PPO's own.
@@ -257,7 +259,7 @@ impl Default for GailConfig {
     fn default() -> Self {
         GailConfig {
             rounds: 150,
-            discriminator_steps: 4,
+            discriminator_steps_per_task: 4,
             discriminator_batch: 256,
             discriminator_lr: 3e-4,
             ppo: PpoConfig {
@@ -318,8 +320,9 @@ fn for_each_parallel<T: Send>(items: &mut [T], threads: usize, f: impl Fn(&mut T
 /// Trains one generator per `(task, starting actor)` against one discriminator on `demos`
 /// (all tasks' demonstration pairs), with `reference_negatives` (may be empty) always among
 /// the discriminator's non-demonstrations. `initial` continues from a trained discriminator
-/// (with `discriminator_steps = 0` it stays fixed and only the generators learn). `on_round(round, run_so_far_losses)` after every round;
-/// `interrupt` stops it between rounds with everything learnt so far.
+/// (with `discriminator_steps_per_task = 0` it stays fixed and only the generators learn).
+/// `on_round(round, discriminator_loss)` after every round; `interrupt` stops it between
+/// rounds with everything learnt so far.
 pub fn train_gail(
     config: &GailConfig,
     tasks: &[(EnvConfig, PpoAgent)],
@@ -406,7 +409,7 @@ pub fn train_gail(
             &mut rng,
             &generated,
             demos,
-            config.discriminator_steps
+            config.discriminator_steps_per_task * slots.len()
                 + if round == 0 {
                     config.discriminator_warmup_steps
                 } else {
@@ -547,7 +550,7 @@ mod tests {
         let gail_config = GailConfig {
             rounds: 40,
             test_every: 10,
-            discriminator_steps: 0,
+            discriminator_steps_per_task: 0,
             discriminator_warmup_steps: 0,
             ..GailConfig::default()
         };

@@ -3,9 +3,9 @@
 //! 1. PPO per task (best of a few seeds by test return): reaches, but its roll is arbitrary.
 //! 2. Demonstrations per task: both synthetic experts' five demos, plus PPO trajectories
 //!    corrected with those demos' roll ([`crate::correction`]).
-//! 3. GAIL: one generator per task, started from the task's PPO actor, against one
+//! 3. Behaviour cloning per task on the same demonstrations (the paper's comparison).
+//! 4. GAIL: one generator per task, started from the task's cloned policy, against one
 //!    discriminator on all tasks' demonstrations ([`crate::gail::train_gail`]).
-//! 4. Behaviour cloning per task on the same demonstrations (the paper's comparison).
 //! 5. Evaluation: 5 trajectories per kind per task, none of them seen in training: expert demos
 //!    with indices after the training ones, PPO (uncorrected), PPO corrected with those held-out
 //!    experts' roll, GAIL and BC. Run 0 is the nominal dynamics, runs 1–4 the training
@@ -265,6 +265,8 @@ pub struct Imitation {
     pub rounds: usize,
     pub completed: bool,
     pub wall_seconds: f64,
+    /// Wall time of each stage (ppo, demonstrations, bc, gail, evaluation).
+    pub stage_seconds: BTreeMap<String, f64>,
 }
 
 /// Maps `f` over `items` on `threads` workers, keeping order.
@@ -321,6 +323,12 @@ pub fn run(
         ));
     }
     let started = std::time::Instant::now();
+    let mut stage_seconds = BTreeMap::new();
+    let mut stage_started = std::time::Instant::now();
+    let mut stage_done = |name: &str| {
+        stage_seconds.insert(name.to_string(), stage_started.elapsed().as_secs_f64());
+        stage_started = std::time::Instant::now();
+    };
     let envs: Vec<EnvConfig> = tasks.iter().map(|&t| env_for(model, t)).collect();
 
     // ---- 1. PPO per task, best of `ppo_seeds` ----
@@ -346,6 +354,7 @@ pub fn run(
             "interrupted while training PPO; no bundle written".into(),
         ));
     }
+    stage_done("ppo");
     let mut best: Vec<Option<(u64, f64, PpoAgent)>> = vec![None; tasks.len()];
     for r in runs {
         let (i, s, run) = r?;
@@ -385,6 +394,7 @@ pub fn run(
         .collect();
     let demo_sets: Vec<Vec<Episode>> = demo_sets.into_iter().map(|(d, _)| d).collect();
     progress("demonstrations", tasks.len(), tasks.len());
+    stage_done("demonstrations");
     let demo_pairs: Vec<Pair> = demo_sets
         .iter()
         .flat_map(|set| transitions(&set.iter().collect::<Vec<_>>()))
@@ -398,6 +408,7 @@ pub fn run(
             clone_policy(&demos, &bc_config, seed.wrapping_add(0xBC + i as u64))
         });
     progress("bc", tasks.len(), tasks.len());
+    stage_done("bc");
 
     // ---- 4. GAIL ----
     let starts: Vec<(EnvConfig, PpoAgent)> = envs
@@ -419,6 +430,7 @@ pub fn run(
         interrupt,
         |r, _| progress("gail", r, config.gail.rounds),
     )?;
+    stage_done("gail");
 
     // ---- 5. Evaluation ----
     let evaluated = parallel_map(&(0..tasks.len()).collect::<Vec<_>>(), threads, |&i| {
@@ -448,6 +460,7 @@ pub fn run(
         by_kind
     });
     progress("evaluation", tasks.len(), tasks.len());
+    stage_done("evaluation");
 
     let mut evaluation = BTreeMap::new();
     let mut outcomes = Vec::new();
@@ -507,6 +520,7 @@ pub fn run(
         rounds: gail.rounds,
         completed: gail.rounds == config.gail.rounds,
         wall_seconds: started.elapsed().as_secs_f64(),
+        stage_seconds,
     })
 }
 

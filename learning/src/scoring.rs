@@ -23,39 +23,34 @@ use crate::normalizer::RunningNormalizer;
 
 const INPUT: usize = OBS_DIM + ACT_DIM;
 
-/// One dense layer, row-major `[out][in]` for a cache-friendly dot product per output.
+/// One dense layer in burn's `[in][out]` layout: the forward pass adds `x_i · row_i` into the
+/// outputs for each input, a loop over independent outputs that the compiler vectorises.
 #[derive(Clone, Debug)]
 struct Dense {
-    inputs: usize,
+    outputs: usize,
     weights: Vec<f32>,
     bias: Vec<f32>,
 }
 
 impl Dense {
     fn from_linear(l: &burn::nn::Linear) -> Self {
-        let w = to_vec(l.weight.val()); // [in, out], row-major
-        let b = l.bias.as_ref().map(|b| to_vec(b.val())).unwrap_or_default();
-        let outputs = b.len();
-        let inputs = w.len() / outputs;
-        let mut weights = vec![0f32; w.len()];
-        for i in 0..inputs {
-            for o in 0..outputs {
-                weights[o * inputs + i] = w[i * outputs + o];
-            }
-        }
+        let weights = to_vec(l.weight.val()); // [in, out], row-major
+        let bias = l.bias.as_ref().map(|b| to_vec(b.val())).unwrap_or_default();
         Dense {
-            inputs,
+            outputs: bias.len(),
             weights,
-            bias: b,
+            bias,
         }
     }
 
     fn forward(&self, x: &[f32], out: &mut Vec<f32>) {
         out.clear();
-        out.extend(self.bias.iter().enumerate().map(|(o, b)| {
-            let row = &self.weights[o * self.inputs..(o + 1) * self.inputs];
-            b + row.iter().zip(x).map(|(w, x)| w * x).sum::<f32>()
-        }));
+        out.extend_from_slice(&self.bias);
+        for (xi, row) in x.iter().zip(self.weights.chunks_exact(self.outputs)) {
+            for (o, w) in out.iter_mut().zip(row) {
+                *o += xi * w;
+            }
+        }
     }
 }
 

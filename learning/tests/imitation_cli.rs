@@ -134,6 +134,34 @@ fn a_small_bundle_through_every_imitation_command() {
     let expected = 100.0 * sc["d_w"].as_f64().unwrap() - 2.0 * 2.0;
     assert!((weighted["score"].as_f64().unwrap() - expected).abs() < 1e-9);
 
+    // correct: a stand-in PPO file takes another recording's roll, the rest bit-for-bit.
+    let files: Vec<PathBuf> = {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&demos)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v
+    };
+    let fixed_path = tmp.path().join("corrected.csv");
+    let c = json(&train(&[
+        "correct",
+        "--ppo",
+        s(&files[0]),
+        "--expert",
+        s(&files[7]),
+        "--out",
+        s(&fixed_path),
+        "--json",
+    ]));
+    assert_eq!(c["samples"], 41);
+    let read = |p: &Path| hardware::trajectory::Trajectory::load(p).unwrap();
+    let (ppo, expert, fixed) = (read(&files[0]), read(&files[7]), read(&fixed_path));
+    for i in 0..ppo.len() {
+        assert_eq!(&fixed.positions[i][..3], &ppo.positions[i][..3]);
+        assert_eq!(fixed.positions[i][3], expert.positions[i][3]);
+    }
+
     // bc from the bundle's demonstrations.
     let bc = json(&train(&[
         "bc",
@@ -184,10 +212,69 @@ fn a_small_bundle_through_every_imitation_command() {
     assert!(!out.status.success() && err.contains(s(&csv)), "{err}");
 }
 
-/// The shipped default bundle (assets/models/reach-bundle, made by `train gail` as the README says) must
-/// show Fig. 8's finding on every task.
 #[test]
-fn the_shipped_bundle_separates_uncorrected_ppo_on_every_task() {
+fn ctrl_c_during_gail_writes_a_bundle_that_says_it_is_incomplete() {
+    use std::io::BufRead;
+    let tmp = tempfile::tempdir().unwrap();
+    let bundle = tmp.path().join("bundle");
+    let config = tmp.path().join("config.json");
+    std::fs::write(&config, r#"{"ppo_seeds": 1, "bc_epochs": 3}"#).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_train"))
+        .args([
+            "gail",
+            "--bundle",
+            s(&bundle),
+            "--tasks",
+            "T5",
+            "--rounds",
+            "1000000",
+            "--ppo-episodes",
+            "32",
+            "--config",
+            s(&config),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(child.stderr.take().unwrap()).lines();
+    for line in lines.by_ref() {
+        if line.unwrap().contains("imitation: gail") {
+            break;
+        }
+    }
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let rest: Vec<String> = lines.map(|l| l.unwrap()).collect();
+    let status = child.wait().unwrap();
+    assert!(
+        !status.success(),
+        "an interrupted run must not look complete"
+    );
+    assert!(
+        rest.iter().any(|l| l.contains("completed: false")),
+        "{rest:?}"
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(bundle.join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(manifest["completed"], false);
+    let rounds = manifest["gail_rounds"].as_u64().unwrap();
+    assert!(rounds >= 1 && rounds < 1_000_000, "{rounds}");
+    // Still a valid bundle: it loads and scores.
+    let f8 = json(&train(&["fig8", "--bundle", s(&bundle), "--json"]));
+    assert!(f8["T5"]["expert"]["mean"].as_f64().is_some());
+}
+
+/// The shipped default bundle (assets/models/reach-bundle, made by `train gail` as the README
+/// says) must show Fig. 8's finding on every task, and GAIL must reach like the experts and
+/// move the handle more like them than PPO does.
+#[test]
+fn the_shipped_bundle_shows_the_papers_findings_on_every_task() {
     let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle");
     let f8 = json(&train(&["fig8", "--bundle", s(&bundle), "--json"]));
     let rows = f8.as_object().unwrap();
@@ -198,5 +285,19 @@ fn the_shipped_bundle_separates_uncorrected_ppo_on_every_task() {
             m("expert") > m("ppo_uncorrected") && m("ppo_corrected") > m("ppo_uncorrected"),
             "{task}: {row}"
         );
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let f7 = json(&train(&[
+        "fig7",
+        "--bundle",
+        s(&bundle),
+        "--out",
+        s(tmp.path()),
+        "--json",
+    ]));
+    for row in f7["rows"].as_array().unwrap() {
+        let v = |k: &str| row[k].as_f64().unwrap();
+        assert!(v("gail_return") >= v("expert_return"), "{row}");
+        assert!(v("roll_error_gail_deg") < v("roll_error_ppo_deg"), "{row}");
     }
 }

@@ -62,6 +62,11 @@ enum Command {
         /// Joints left to the hand during the replay, e.g. `--free roll`.
         #[arg(long, value_delimiter = ',')]
         free: Vec<Joint>,
+        /// Write what the joints did during playback (t, q_* at 10 ms). With `--free roll`
+        /// this is the live trajectory correction: the expert's handle motion, which
+        /// `train correct` puts into the replayed trajectory.
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// Convert a session recording to a measurement CSV.
     Export {
@@ -130,7 +135,8 @@ fn run(cli: Cli) -> Result<()> {
             port,
             trajectory,
             free,
-        } => replay(&port, &trajectory, &free),
+            record,
+        } => replay(&port, &trajectory, &free, record.as_deref()),
         Command::Export { session, out } => {
             let rec = SessionRecording::load(&session)?;
             if rec.truncated {
@@ -233,7 +239,7 @@ fn record(port: &str, commands: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
-fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
+fn replay(port: &str, path: &Path, free: &[Joint], record: Option<&Path>) -> Result<()> {
     let trajectory = Trajectory::load(path)?;
     let mut rig = SerialRig::open(port)?;
     rig.clear_faults()?;
@@ -246,6 +252,8 @@ fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
     );
     bar.set_message("approaching");
     let started = Instant::now();
+    let mut playing = false;
+    let mut recorded: Vec<(f64, JointVector)> = Vec::new();
     loop {
         if cancel.load(Ordering::SeqCst) {
             rig.replay(ReplayAction::Stop, 0)?;
@@ -255,12 +263,18 @@ fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
         rig.heartbeat()?;
         let state = rig.wait(Duration::from_millis(20))?;
         bar.set_position(state.replay_index as u64);
+        if playing {
+            recorded.push((state.time_ms as f64 * 1e-3, state.q));
+        }
         for event in rig.take_events() {
             match event {
                 RigEvent::Replay {
                     event: ReplayEventKind::Playing,
                     ..
-                } => bar.set_message("playing"),
+                } => {
+                    playing = true;
+                    bar.set_message("playing");
+                }
                 RigEvent::Replay {
                     event: ReplayEventKind::Finished,
                     ..
@@ -271,6 +285,18 @@ fn replay(port: &str, path: &Path, free: &[Joint]) -> Result<()> {
                         trajectory.len(),
                         started.elapsed().as_secs_f64()
                     );
+                    if let Some(out) = record {
+                        let played = Trajectory::from_timed_samples(&recorded, 0.01);
+                        if played.len() < 2 {
+                            bail!("no telemetry arrived during the replay; nothing to record");
+                        }
+                        played.save(out)?;
+                        eprintln!(
+                            "rig: recorded {:.2} s of playback in {}",
+                            played.duration(),
+                            out.display()
+                        );
+                    }
                     return Ok(());
                 }
                 RigEvent::Replay {

@@ -75,6 +75,20 @@ pub enum ImitationCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Trajectory correction from files: PPO's trajectory with the roll of an expert's
+    /// recording (e.g. `rig replay PPO.csv --free roll --record expert.csv`).
+    Correct {
+        /// The replayed (PPO) trajectory.
+        #[arg(long)]
+        ppo: PathBuf,
+        /// The recording whose roll to take (any uniform period; interpolated onto PPO's).
+        #[arg(long)]
+        expert: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     /// D_w of a recorded trajectory (measurement format) for a task, and eq. (6) with --c5/--c6.
     Score {
         #[arg(long)]
@@ -141,6 +155,7 @@ pub fn run(command: ImitationCommand) -> Result<()> {
             };
             let interrupt = interrupt_on_ctrl_c();
             let pb = bar(config.gail.rounds as u64, "imitation");
+            let last_stage = std::sync::Mutex::new(String::new());
             let im = imitation::run(
                 &config,
                 &model,
@@ -149,6 +164,12 @@ pub fn run(command: ImitationCommand) -> Result<()> {
                 threads_or_cores(threads),
                 &interrupt,
                 |stage, done, total| {
+                    // One line per stage on stderr, also when no terminal shows the bar.
+                    let mut last = last_stage.lock().unwrap();
+                    if *last != stage {
+                        pb.suspend(|| eprintln!("imitation: {stage}"));
+                        *last = stage.to_string();
+                    }
                     pb.set_message(format!("{stage} {done}/{total}"));
                     if stage == "gail" {
                         pb.set_position(done as u64);
@@ -183,6 +204,7 @@ pub fn run(command: ImitationCommand) -> Result<()> {
                     json!({
                         "bundle": dir,
                         "wall_seconds": im.wall_seconds,
+                        "stage_seconds": im.stage_seconds,
                         "rounds": im.rounds,
                         "completed": im.completed,
                         "training_data_hash": manifest.training_data_hash,
@@ -195,11 +217,17 @@ pub fn run(command: ImitationCommand) -> Result<()> {
                 print!("{}", figures::fig7_markdown(&rows));
                 println!();
                 print!("{}", figures::fig8_markdown(&fig8));
+                let stages: Vec<String> = im
+                    .stage_seconds
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.0} s"))
+                    .collect();
                 eprintln!(
-                    "bundle in {} ({} GAIL rounds, {:.0} s); figures in {}",
+                    "bundle in {} ({} GAIL rounds, {:.0} s: {}); figures in {}",
                     dir.display(),
                     im.rounds,
                     im.wall_seconds,
+                    stages.join(", "),
                     figures_dir.display()
                 );
             }
@@ -284,6 +312,39 @@ pub fn run(command: ImitationCommand) -> Result<()> {
                 println!("{}", serde_json::to_string(&f)?);
             } else {
                 print!("{}", figures::fig8_markdown(&f));
+            }
+        }
+        ImitationCommand::Correct {
+            ppo,
+            expert,
+            out,
+            json: json_out,
+        } => {
+            let p = hardware::trajectory::Trajectory::load(&ppo)?;
+            let e = hardware::trajectory::Trajectory::load(&expert)?;
+            let fixed = learning::correction::correct(&p, &e)
+                .map_err(|m| anyhow::anyhow!("{} with {}: {m}", ppo.display(), expert.display()))?;
+            fixed.save(&out)?;
+            let change = (fixed
+                .positions
+                .iter()
+                .zip(&p.positions)
+                .map(|(a, b)| (a[3] - b[3]).powi(2))
+                .sum::<f64>()
+                / fixed.len() as f64)
+                .sqrt()
+                .to_degrees();
+            if json_out {
+                println!(
+                    "{}",
+                    json!({"samples": fixed.len(), "duration_s": fixed.duration(), "roll_change_rms_deg": change, "out": out})
+                );
+            } else {
+                eprintln!(
+                    "wrote {} ({} samples; roll changed by {change:.1}° RMS)",
+                    out.display(),
+                    fixed.len()
+                );
             }
         }
         ImitationCommand::Score {
