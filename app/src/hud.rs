@@ -3,7 +3,7 @@
 use bevy::prelude::*;
 use hardware::board::{TargetId, TaskSet};
 
-use crate::rig_link::RigPose;
+use crate::rig_link::RigStatus;
 use crate::scene::TargetMarker;
 
 #[derive(Component)]
@@ -12,7 +12,7 @@ struct TargetLabel(TargetId);
 #[derive(Component)]
 struct StatusLine;
 
-pub(super) fn plugin(app: &mut App) {
+pub(crate) fn plugin(app: &mut App) {
     app.add_systems(Startup, spawn_hud)
         .add_systems(Update, (place_target_labels, show_status));
 }
@@ -35,7 +35,7 @@ fn spawn_hud(mut commands: Commands) {
         TextFont::from_font_size(16.0),
         TextColor(Color::srgb(0.85, 0.88, 0.92)),
         BackgroundColor(Color::srgba(0.0, 0.0, 0.0, 0.65)),
-        Node { position_type: PositionType::Absolute, left: Val::Px(12.0), bottom: Val::Px(10.0), padding: UiRect::all(Val::Px(6.0)), ..default() },
+        Node { position_type: PositionType::Absolute, right: Val::Px(12.0), bottom: Val::Px(10.0), padding: UiRect::all(Val::Px(6.0)), ..default() },
     ));
     commands.spawn((
         StatusLine,
@@ -44,8 +44,8 @@ fn spawn_hud(mut commands: Commands) {
         TextColor(Color::srgb(0.6, 0.95, 0.6)),
         Node {
             position_type: PositionType::Absolute,
-            left: Val::Px(16.0),
-            top: Val::Px(12.0),
+            right: Val::Px(16.0),
+            top: Val::Px(70.0),
             ..default()
         },
     ));
@@ -73,12 +73,12 @@ fn place_target_labels(
     }
 }
 
-fn show_status(pose: Res<RigPose>, mut status: Query<&mut Text, With<StatusLine>>) {
-    if !pose.is_changed() {
+fn show_status(rig: Res<RigStatus>, mut status: Query<&mut Text, With<StatusLine>>) {
+    if !rig.is_changed() {
         return;
     }
     let targets = TaskSet::Learn.targets().len() + TaskSet::Play.targets().len();
     for mut text in &mut status {
-        text.0 = format!("{}   |   {targets} targets on the board", pose.status);
+        text.0 = format!("{}   |   {targets} targets on the board", rig.line);
     }
 }

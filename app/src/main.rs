@@ -1,34 +1,20 @@
-//! `station`: the laparoscopy training station. Thin: plugins over `hardware` (and later
-//! `learning`); each plugin lives in its own file.
-
-mod hud;
-mod rig_link;
-mod scene;
-mod smoke;
+//! `station`: the laparoscopy training station. Thin: settings, then the plugins.
 
 use bevy::prelude::*;
 use clap::Parser;
-
-#[derive(Parser, Debug, Clone, Resource)]
-#[command(
-    name = "station",
-    version,
-    about = "Laparoscopy training station (simulated rig by default)"
-)]
-pub struct StationArgs {
-    /// Serial port of a real rig (or of `rig sim-device`); the in-process simulated rig when absent.
-    #[arg(long)]
-    pub port: Option<String>,
-    /// Smoke mode: render this many frames, then exit.
-    #[arg(long)]
-    pub frames: Option<u32>,
-    /// With --frames: write a screenshot of the last frame here (PNG).
-    #[arg(long, requires = "frames")]
-    pub screenshot: Option<std::path::PathBuf>,
-}
+use station::cli::StationArgs;
+use station::config::{self, Dirs, RigChoice};
 
 fn main() -> AppExit {
     let args = StationArgs::parse();
+    let dirs = Dirs::resolve(args.config_dir.clone(), args.data_dir.clone());
+    let (mut settings, problem) = config::load(&dirs.config_file());
+    if let Some(why) = problem {
+        eprintln!("station: {why}");
+    }
+    if let Some(port) = &args.port {
+        settings.rig = RigChoice::Serial { port: port.clone() };
+    }
     let mut app = App::new();
     app.add_plugins(DefaultPlugins.set(WindowPlugin {
         primary_window: Some(Window {
@@ -38,7 +24,9 @@ fn main() -> AppExit {
         }),
         ..default()
     }));
-    app.insert_resource(args);
-    app.add_plugins((scene::plugin, rig_link::plugin, hud::plugin, smoke::plugin));
+    app.insert_resource(args)
+        .insert_resource(dirs)
+        .insert_resource(settings);
+    app.add_plugins((station::core, station::interface));
     app.run()
 }

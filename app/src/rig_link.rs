@@ -1,9 +1,15 @@
-//! The link to the rig: the in-process simulated rig by default, a serial rig with `--port`.
+//! The link to the rig: the in-process simulated rig by default, a serial rig when chosen.
 //!
 //! The rig is driven from its own control thread at 100 Hz, not from the render loop: a slow
 //! frame (software rendering, a shader compile) must not starve the device's 100 ms watchdog,
 //! and a frozen UI must not leave a stale command in force. The thread sends zero velocity
-//! when the UI's command is older than [`STALE_COMMAND`].
+//! when the UI's hand command is older than [`STALE_COMMAND`].
+//!
+//! The ECS side talks to the thread through a mailbox: the hand command, requests (upload and
+//! replay a trajectory, emergency stop, clear faults), and back every new sample (with the
+//! instant it arrived, to measure the delay to the live score), the rig's events and the
+//! link's health. A lost link is reported at once and retried every second; nothing waits
+//! on the rig in the ECS.
 
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -12,159 +18,367 @@ use bevy::prelude::*;
 use hardware::board::HOME;
 use hardware::device::DeviceConfig;
 use hardware::joints::JointVector;
-use hardware::protocol::Mode;
-use hardware::rig::{Rig, RigClient, RigState, SerialRig, SimClock};
+use hardware::protocol::{Mode, ReplayAction, ReplayEventKind};
+use hardware::rig::{Rig, RigClient, RigEvent, RigState, SerialRig, SimClock};
+use hardware::trajectory::Trajectory;
 
-use crate::StationArgs;
+use crate::config::{RigChoice, StationConfig};
 
 const CONTROL_PERIOD: Duration = Duration::from_millis(10);
 const STALE_COMMAND: Duration = Duration::from_millis(100);
+const RECONNECT_EVERY: Duration = Duration::from_secs(1);
+
+/// What the ECS asks of the rig besides the hand command.
+#[derive(Clone, Debug)]
+pub enum RigRequest {
+    /// Upload and replay (slow approach to its start first, on the device).
+    Replay {
+        trajectory: Trajectory,
+        free_joints: u8,
+    },
+    StopReplay,
+    EmergencyStop,
+    ClearFaults,
+    /// Play `commands` on the device's sample grid and measure (the workbench's excitation);
+    /// the control loop is the recorder's while it runs.
+    Record {
+        commands: Vec<JointVector>,
+        period: f64,
+    },
+}
+
+/// One sample as it arrived from the rig.
+#[derive(Clone, Copy, Debug)]
+pub struct Sample {
+    pub state: RigState,
+    pub arrived: Instant,
+}
 
 #[derive(Default)]
-struct Shared {
+struct Mailbox {
     command: Option<(JointVector, Instant)>,
-    state: Option<RigState>,
+    requests: Vec<RigRequest>,
+    samples: Vec<Sample>,
+    events: Vec<RigEvent>,
     error: Option<String>,
+    connected: bool,
+    replaying: bool,
+    recorded: Option<Result<hardware::measurement::Measurement, String>>,
     stop: bool,
 }
+
+/// Opens a rig; called by the thread at start and on every reconnect.
+pub type Opener = Box<dyn FnMut() -> Result<Box<dyn Rig>, String> + Send>;
 
 /// The control thread's mailbox. Dropping it stops the thread, which leaves the rig idle.
 #[derive(Resource)]
 pub struct RigLink {
-    shared: Arc<Mutex<Shared>>,
+    mailbox: Arc<Mutex<Mailbox>>,
     pub description: String,
 }
 
+fn run_requests(
+    rig: &mut dyn Rig,
+    requests: Vec<RigRequest>,
+    replaying: &mut bool,
+    recorded: &mut Option<Result<hardware::measurement::Measurement, String>>,
+) -> Result<(), String> {
+    for r in requests {
+        match r {
+            RigRequest::Replay {
+                trajectory,
+                free_joints,
+            } => {
+                rig.clear_faults().map_err(|e| e.to_string())?;
+                rig.upload_trajectory(&trajectory)
+                    .map_err(|e| e.to_string())?;
+                rig.replay(ReplayAction::Start, free_joints)
+                    .map_err(|e| e.to_string())?;
+                *replaying = true;
+            }
+            RigRequest::StopReplay => {
+                rig.replay(ReplayAction::Stop, 0)
+                    .map_err(|e| e.to_string())?;
+                *replaying = false;
+                rig.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
+            }
+            RigRequest::EmergencyStop => {
+                rig.emergency_stop().map_err(|e| e.to_string())?;
+                *replaying = false;
+            }
+            RigRequest::ClearFaults => {
+                rig.clear_faults().map_err(|e| e.to_string())?;
+                rig.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
+            }
+            RigRequest::Record { commands, period } => {
+                let cancel = std::sync::atomic::AtomicBool::new(false);
+                *recorded = Some(
+                    rig.record(&commands, period, &cancel, &mut |_| {})
+                        .map_err(|e| e.to_string()),
+                );
+                rig.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
+            }
+        }
+    }
+    Ok(())
+}
+
 impl RigLink {
-    /// Starts the control thread over an open rig.
-    pub fn start(mut rig: Box<dyn Rig>, description: String) -> Self {
-        let shared = Arc::new(Mutex::new(Shared::default()));
-        let worker = shared.clone();
+    /// Starts the control thread; `open` is called again after a lost link.
+    pub fn start(mut open: Opener, description: String) -> Self {
+        let mailbox = Arc::new(Mutex::new(Mailbox::default()));
+        let worker = mailbox.clone();
         std::thread::Builder::new()
             .name("rig-control".into())
             .spawn(move || {
-                if let Err(e) = rig.set_mode(Mode::Follow) {
-                    worker.lock().expect("rig link").error = Some(e.to_string());
-                }
+                let mut rig: Option<Box<dyn Rig>> = None;
+                let mut last_attempt: Option<Instant> = None;
+                let mut last_time_ms = None;
+                let mut replaying = false;
                 loop {
                     let started = Instant::now();
-                    let command = {
-                        let s = worker.lock().expect("rig link");
-                        if s.stop {
+                    let (command, requests) = {
+                        let mut m = worker.lock().expect("rig link");
+                        if m.stop {
                             break;
                         }
-                        s.command
+                        (m.command, std::mem::take(&mut m.requests))
                     };
-                    let u = match command {
-                        Some((u, at)) if at.elapsed() < STALE_COMMAND => u,
-                        _ => [0.0; 4],
-                    };
-                    let result = rig.command_velocity(u).and_then(|_| rig.poll());
+                    if rig.is_none() && last_attempt.is_none_or(|t| t.elapsed() >= RECONNECT_EVERY)
                     {
-                        let mut s = worker.lock().expect("rig link");
-                        match result {
-                            Ok(state) => {
-                                s.state = Some(state);
-                                s.error = None;
+                        last_attempt = Some(Instant::now());
+                        match open().and_then(|mut r| {
+                            r.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
+                            Ok(r)
+                        }) {
+                            Ok(r) => {
+                                rig = Some(r);
+                                let mut m = worker.lock().expect("rig link");
+                                m.error = None;
+                                m.connected = true;
                             }
-                            Err(e) => s.error = Some(e.to_string()),
+                            Err(e) => {
+                                let mut m = worker.lock().expect("rig link");
+                                m.error = Some(e);
+                                m.connected = false;
+                            }
+                        }
+                    }
+                    if let Some(r) = rig.as_mut() {
+                        let mut recorded = None;
+                        let result =
+                            run_requests(r.as_mut(), requests, &mut replaying, &mut recorded)
+                                .and_then(|_| {
+                                    if replaying {
+                                        r.heartbeat().map_err(|e| e.to_string())?;
+                                    } else {
+                                        let u = match command {
+                                            Some((u, at)) if at.elapsed() < STALE_COMMAND => u,
+                                            _ => [0.0; 4],
+                                        };
+                                        r.command_velocity(u).map_err(|e| e.to_string())?;
+                                    }
+                                    r.poll().map_err(|e| e.to_string())
+                                });
+                        let events = r.take_events();
+                        for e in &events {
+                            if let RigEvent::Replay {
+                                event: ReplayEventKind::Finished | ReplayEventKind::Stopped,
+                                ..
+                            } = e
+                            {
+                                replaying = false;
+                                let _ = r.set_mode(Mode::Follow);
+                            }
+                        }
+                        let mut m = worker.lock().expect("rig link");
+                        if recorded.is_some() {
+                            m.recorded = recorded;
+                        }
+                        m.events.extend(events);
+                        m.replaying = replaying;
+                        match result {
+                            Ok(_) => {
+                                let arrived = Instant::now();
+                                for state in r.take_telemetry() {
+                                    if last_time_ms.is_none_or(|t| state.time_ms > t) {
+                                        last_time_ms = Some(state.time_ms);
+                                        m.samples.push(Sample { state, arrived });
+                                    }
+                                }
+                                m.error = None;
+                            }
+                            Err(e) => {
+                                // The link is gone: say so now, reconnect in a second.
+                                m.error = Some(e);
+                                m.connected = false;
+                                drop(m);
+                                rig = None;
+                                replaying = false;
+                            }
                         }
                     }
                     std::thread::sleep(CONTROL_PERIOD.saturating_sub(started.elapsed()));
                 }
-                let _ = rig.set_mode(Mode::Idle);
+                if let Some(mut r) = rig {
+                    let _ = r.set_mode(Mode::Idle);
+                }
             })
             .expect("spawning the rig control thread");
         RigLink {
-            shared,
+            mailbox,
             description,
         }
     }
 
+    /// The hand's velocity command (the simulated rig's "hand"; ignored while replaying).
     pub fn command(&self, u: JointVector) {
-        self.shared.lock().expect("rig link").command = Some((u, Instant::now()));
+        self.mailbox.lock().expect("rig link").command = Some((u, Instant::now()));
     }
 
-    pub fn latest(&self) -> (Option<RigState>, Option<String>) {
-        let s = self.shared.lock().expect("rig link");
-        (s.state, s.error.clone())
+    pub fn request(&self, r: RigRequest) {
+        self.mailbox.lock().expect("rig link").requests.push(r);
+    }
+
+    /// The result of a [`RigRequest::Record`], once.
+    pub fn take_recording(&self) -> Option<Result<hardware::measurement::Measurement, String>> {
+        self.mailbox.lock().expect("rig link").recorded.take()
+    }
+
+    /// Samples, events and the link's error since the last call.
+    fn drain(&self) -> (Vec<Sample>, Vec<RigEvent>, Option<String>, bool, bool) {
+        let mut m = self.mailbox.lock().expect("rig link");
+        (
+            std::mem::take(&mut m.samples),
+            std::mem::take(&mut m.events),
+            m.error.clone(),
+            m.connected,
+            m.replaying,
+        )
     }
 }
 
 impl Drop for RigLink {
     fn drop(&mut self) {
-        if let Ok(mut s) = self.shared.lock() {
-            s.stop = true;
+        if let Ok(mut m) = self.mailbox.lock() {
+            m.stop = true;
         }
     }
 }
 
-/// The rig's last measured pose and a line saying how the link is.
+/// The rig as the rest of the station sees it, updated once per frame.
 #[derive(Resource, Debug, Clone)]
-pub struct RigPose {
+pub struct RigStatus {
+    /// The last measured joints.
     pub q: JointVector,
-    pub status: String,
+    pub state: Option<RigState>,
+    pub connected: bool,
+    pub replaying: bool,
+    /// The link's problem, if any (shown at once, in words).
+    pub error: Option<String>,
+    pub line: String,
 }
 
-impl Default for RigPose {
+impl Default for RigStatus {
     fn default() -> Self {
-        RigPose {
+        RigStatus {
             q: HOME,
-            status: "not connected".into(),
+            state: None,
+            connected: false,
+            replaying: false,
+            error: None,
+            line: "rig: not connected".into(),
         }
     }
 }
 
-pub(super) fn plugin(app: &mut App) {
-    app.init_resource::<RigPose>()
+/// This frame's new samples, in order.
+#[derive(Message, Clone, Debug)]
+pub struct RigSample(pub Sample);
+
+/// This frame's rig events (faults, replay progress).
+#[derive(Message, Clone, Debug)]
+pub struct RigNotice(pub RigEvent);
+
+/// The link went down (once per loss).
+#[derive(Message, Clone, Debug)]
+pub struct LinkLost(pub String);
+
+/// Reads the rig into the ECS; everything that reacts to samples runs after it.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct ReadRig;
+
+pub(crate) fn plugin(app: &mut App) {
+    app.init_resource::<RigStatus>()
+        .add_message::<RigSample>()
+        .add_message::<RigNotice>()
+        .add_message::<LinkLost>()
         .add_systems(Startup, connect)
-        .add_systems(Update, (send_hand_command, read_state).chain());
+        .add_systems(PreUpdate, read_rig.in_set(ReadRig));
 }
 
-fn connect(mut commands: Commands, args: Res<StationArgs>, mut pose: ResMut<RigPose>) {
-    let opened: Result<(Box<dyn Rig>, String), String> = match &args.port {
-        Some(port) => SerialRig::open(port)
-            .map(|r| (Box::new(r) as Box<dyn Rig>, format!("rig on {port}")))
-            .map_err(|e| e.to_string()),
-        None => RigClient::simulated(DeviceConfig::default(), SimClock::RealTime)
-            .map(|r| (Box::new(r) as Box<dyn Rig>, "simulated rig".to_string()))
-            .map_err(|e| e.to_string()),
-    };
-    match opened {
-        Ok((rig, description)) => {
-            pose.status = format!("{description}: connecting");
-            commands.insert_resource(RigLink::start(rig, description));
+/// Opens the rig the settings choose.
+pub fn opener(choice: &RigChoice) -> (Opener, String) {
+    match choice.clone() {
+        RigChoice::Simulated => (
+            Box::new(|| {
+                RigClient::simulated(DeviceConfig::default(), SimClock::RealTime)
+                    .map(|r| Box::new(r) as Box<dyn Rig>)
+                    .map_err(|e| e.to_string())
+            }),
+            "simulated rig".to_string(),
+        ),
+        RigChoice::Serial { port } => {
+            let description = format!("rig on {port}");
+            (
+                Box::new(move || {
+                    SerialRig::open(&port)
+                        .map(|r| Box::new(r) as Box<dyn Rig>)
+                        .map_err(|e| e.to_string())
+                }),
+                description,
+            )
         }
-        Err(e) => pose.status = format!("no rig: {e}"),
     }
 }
 
-/// Arrow keys tilt the tool, W/S insert and withdraw, Q/E roll: the hand on the simulated rig.
-fn keyboard_command(keys: &ButtonInput<KeyCode>) -> JointVector {
-    let axis =
-        |pos: KeyCode, neg: KeyCode| (keys.pressed(pos) as i32 - keys.pressed(neg) as i32) as f64;
-    [
-        0.25 * axis(KeyCode::ArrowUp, KeyCode::ArrowDown),
-        0.25 * axis(KeyCode::ArrowLeft, KeyCode::ArrowRight),
-        0.03 * axis(KeyCode::KeyS, KeyCode::KeyW),
-        1.0 * axis(KeyCode::KeyE, KeyCode::KeyQ),
-    ]
-}
-
-fn send_hand_command(link: Option<Res<RigLink>>, keys: Res<ButtonInput<KeyCode>>) {
-    if let Some(link) = link {
-        link.command(keyboard_command(&keys));
+fn connect(mut commands: Commands, config: Res<StationConfig>, existing: Option<Res<RigLink>>) {
+    if existing.is_some() {
+        return; // A test (or the caller) supplied its own link.
     }
+    let (open, description) = opener(&config.rig);
+    commands.insert_resource(RigLink::start(open, description));
 }
 
-fn read_state(link: Option<Res<RigLink>>, mut pose: ResMut<RigPose>) {
+fn read_rig(
+    link: Option<Res<RigLink>>,
+    mut status: ResMut<RigStatus>,
+    mut samples: MessageWriter<RigSample>,
+    mut notices: MessageWriter<RigNotice>,
+    mut lost: MessageWriter<LinkLost>,
+) {
     let Some(link) = link else { return };
-    let (state, error) = link.latest();
-    let status = match (state, error) {
-        (_, Some(e)) => format!("{}: {e}", link.description),
+    let (new, events, error, connected, replaying) = link.drain();
+    if status.connected && !connected {
+        lost.write(LinkLost(
+            error.clone().unwrap_or_else(|| "link lost".into()),
+        ));
+    }
+    for s in new {
+        status.q = s.state.q;
+        status.state = Some(s.state);
+        samples.write(RigSample(s));
+    }
+    for e in events {
+        notices.write(RigNotice(e));
+    }
+    status.connected = connected;
+    status.replaying = replaying;
+    status.error = error.clone();
+    let line = match (&error, &status.state) {
+        (Some(e), _) => format!("{}: {e}", link.description),
         (None, None) => format!("{}: connecting", link.description),
-        (Some(state), None) => {
-            pose.q = state.q;
+        (None, Some(state)) => {
             let faults = state.faults();
             if faults.is_empty() {
                 format!("{}: {}", link.description, state.mode.name())
@@ -174,7 +388,7 @@ fn read_state(link: Option<Res<RigLink>>, mut pose: ResMut<RigPose>) {
             }
         }
     };
-    if pose.status != status {
-        pose.status = status;
+    if status.line != line {
+        status.line = line;
     }
 }

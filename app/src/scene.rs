@@ -8,7 +8,8 @@ use hardware::board::{TARGET_PLANE_Z, TargetId, TaskSet};
 use hardware::kinematics::{forward, shaft_direction};
 use nalgebra::Vector3;
 
-use crate::rig_link::RigPose;
+use crate::demonstration::Demonstration;
+use crate::rig_link::RigStatus;
 
 /// Rig frame (x, y, z-up) to Bevy (x, y-up, z): a proper rotation, so handedness is kept.
 pub fn to_bevy(v: &Vector3<f64>) -> Vec3 {
@@ -22,13 +23,17 @@ pub struct ToolShaft;
 #[derive(Component)]
 pub struct ToolTip;
 
+/// The translucent ghost tool that plays the demonstration.
+#[derive(Component)]
+pub struct GhostShaft;
+
 /// A target disc on the board.
 #[derive(Component)]
 pub struct TargetMarker(pub TargetId);
 
 pub const SHAFT_LENGTH: f32 = 0.45;
 
-pub(super) fn plugin(app: &mut App) {
+pub(crate) fn plugin(app: &mut App) {
     app.insert_resource(ClearColor(Color::srgb(0.09, 0.10, 0.12)))
         .insert_resource(GlobalAmbientLight {
             color: Color::WHITE,
@@ -36,7 +41,7 @@ pub(super) fn plugin(app: &mut App) {
             ..default()
         })
         .add_systems(Startup, spawn_scene)
-        .add_systems(Update, follow_rig_pose);
+        .add_systems(Update, (follow_rig_pose, follow_demonstration));
 }
 
 fn spawn_scene(
@@ -117,6 +122,17 @@ fn spawn_scene(
         Transform::IDENTITY,
     ));
     commands.spawn((
+        GhostShaft,
+        Mesh3d(meshes.add(Cylinder::new(0.0035, SHAFT_LENGTH))),
+        MeshMaterial3d(materials.add(StandardMaterial {
+            base_color: Color::srgba(0.3, 0.9, 0.6, 0.35),
+            alpha_mode: AlphaMode::Blend,
+            ..default()
+        })),
+        Transform::IDENTITY,
+        Visibility::Hidden,
+    ));
+    commands.spawn((
         ToolTip,
         Mesh3d(meshes.add(Sphere::new(0.004))),
         MeshMaterial3d(materials.add(StandardMaterial {
@@ -128,21 +144,45 @@ fn spawn_scene(
     ));
 }
 
+/// Where a shaft with joints `q` sits (the cylinder's axis is +y; its centre half a length back
+/// from the tip).
+pub fn shaft_transform(q: &hardware::joints::JointVector) -> Transform {
+    let tip_pos = to_bevy(&forward(q));
+    let dir = to_bevy(&shaft_direction(q[0], q[1])).normalize();
+    Transform {
+        translation: tip_pos - dir * (SHAFT_LENGTH / 2.0),
+        rotation: Quat::from_rotation_arc(Vec3::Y, -dir) * Quat::from_rotation_y(q[3] as f32),
+        ..default()
+    }
+}
+
 /// Places the tool where the rig's joints put it.
 fn follow_rig_pose(
-    pose: Res<RigPose>,
+    status: Res<RigStatus>,
     mut shaft: Query<&mut Transform, (With<ToolShaft>, Without<ToolTip>)>,
     mut tip: Query<&mut Transform, (With<ToolTip>, Without<ToolShaft>)>,
 ) {
-    let q = pose.q;
-    let tip_pos = to_bevy(&forward(&q));
-    let dir = to_bevy(&shaft_direction(q[0], q[1])).normalize();
+    let q = status.q;
     for mut t in &mut shaft {
-        // The cylinder's axis is +y; its centre sits half a length back from the tip.
-        t.translation = tip_pos - dir * (SHAFT_LENGTH / 2.0);
-        t.rotation = Quat::from_rotation_arc(Vec3::Y, -dir) * Quat::from_rotation_y(q[3] as f32);
+        *t = shaft_transform(&q);
     }
     for mut t in &mut tip {
-        t.translation = tip_pos;
+        t.translation = to_bevy(&forward(&q));
+    }
+}
+
+/// The ghost plays the demonstration; it is hidden when there is none.
+fn follow_demonstration(
+    demo: Option<Res<Demonstration>>,
+    mut ghost: Query<(&mut Transform, &mut Visibility), With<GhostShaft>>,
+) {
+    for (mut t, mut visible) in &mut ghost {
+        match &demo {
+            Some(d) => {
+                *t = shaft_transform(&d.pose());
+                *visible = Visibility::Visible;
+            }
+            None => *visible = Visibility::Hidden,
+        }
     }
 }

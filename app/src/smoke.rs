@@ -4,12 +4,12 @@
 use bevy::prelude::*;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured, save_to_disk};
 
-use crate::StationArgs;
+use crate::cli::StationArgs;
 
 #[derive(Resource, Default)]
 struct FramesRendered(u32);
 
-pub(super) fn plugin(app: &mut App) {
+pub(crate) fn plugin(app: &mut App) {
     app.init_resource::<FramesRendered>()
         .add_systems(Last, count_frames);
 }

@@ -366,11 +366,28 @@ pub struct RigInfo {
     pub protocol_version: u16,
 }
 
+/// How many unread telemetry samples a client keeps (10 s at 100 Hz).
+pub const TELEMETRY_QUEUE: usize = 1000;
+
+/// The serial ports present (names to pass to [`SerialRig::open`]).
+pub fn serial_ports() -> Result<Vec<String>, RigError> {
+    serialport::available_ports()
+        .map(|ports| ports.into_iter().map(|p| p.port_name).collect())
+        .map_err(|e| RigError::Port {
+            port: "(listing ports)".into(),
+            message: e.to_string(),
+        })
+}
+
 /// What the station and the tools need from a rig.
 pub trait Rig: Send {
     fn info(&self) -> &RigInfo;
     /// Reads what has arrived (without waiting) and returns the latest state.
     fn poll(&mut self) -> Result<RigState, RigError>;
+    /// Every telemetry sample received since the last call, in order (at most the last
+    /// [`TELEMETRY_QUEUE`]): what a recorder writes, so no sample is skipped when the caller
+    /// polls less often than the rig reports.
+    fn take_telemetry(&mut self) -> Vec<RigState>;
     /// Events since the last call.
     fn take_events(&mut self) -> Vec<RigEvent>;
     /// Keeps the device's watchdog fed; the control loop calls it every cycle.
@@ -401,6 +418,7 @@ pub struct RigClient<T: Transport> {
     info: RigInfo,
     seq: u16,
     latest: Option<RigState>,
+    telemetry: std::collections::VecDeque<RigState>,
     events: Vec<RigEvent>,
     acks: HashMap<u16, AckStatus>,
     record_samples: VecDeque<(u32, [f32; N_JOINTS])>,
@@ -436,6 +454,7 @@ impl<T: Transport> RigClient<T> {
             transport,
             seq: 0,
             latest: None,
+            telemetry: std::collections::VecDeque::new(),
             events: Vec::new(),
             acks: HashMap::new(),
             record_samples: VecDeque::new(),
@@ -496,7 +515,14 @@ impl<T: Transport> RigClient<T> {
             DeviceMessage::Ack { seq, status } => {
                 self.acks.insert(seq, status);
             }
-            DeviceMessage::Telemetry(t) => self.latest = Some(RigState::from_telemetry(&t)),
+            DeviceMessage::Telemetry(t) => {
+                let state = RigState::from_telemetry(&t);
+                self.latest = Some(state);
+                if self.telemetry.len() == TELEMETRY_QUEUE {
+                    self.telemetry.pop_front();
+                }
+                self.telemetry.push_back(state);
+            }
             DeviceMessage::Fault { code, time_ms } => {
                 self.events.push(RigEvent::Fault { code, time_ms })
             }
@@ -561,6 +587,10 @@ impl<T: Transport> Rig for RigClient<T> {
     fn poll(&mut self) -> Result<RigState, RigError> {
         self.pump(Duration::ZERO)?;
         self.state()
+    }
+
+    fn take_telemetry(&mut self) -> Vec<RigState> {
+        self.telemetry.drain(..).collect()
     }
 
     fn wait(&mut self, duration: Duration) -> Result<RigState, RigError> {

@@ -145,16 +145,6 @@ impl Scorer {
             None => Err(ScoreError::TooShort(time_s)),
         }
     }
-
-    /// A live scorer for one attempt at `target`.
-    pub fn live(&self, target: TargetId) -> LiveScorer<'_> {
-        LiveScorer {
-            scorer: self,
-            target,
-            positions: Vec::new(),
-            sum: 0.0,
-        }
-    }
 }
 
 /// Joint positions at `t = 0, 50 ms, 100 ms, …` within the trajectory.
@@ -170,29 +160,41 @@ pub fn resample_to_control_period(t: &Trajectory) -> Vec<JointVector> {
 
 /// `D_w` of an attempt in progress: push the measured joints at every control tick; each push
 /// scores one new pair (the previous tick's state and the motion since), so the cost per tick
-/// is one forward pass whatever the attempt's length.
-pub struct LiveScorer<'a> {
-    scorer: &'a Scorer,
+/// is one forward pass whatever the attempt's length. It holds no reference to the scorer, so
+/// it can live in the station's state beside it.
+#[derive(Clone, Debug)]
+pub struct LiveScore {
     target: TargetId,
     positions: Vec<JointVector>,
     sum: f64,
 }
 
-impl LiveScorer<'_> {
-    pub fn push(&mut self, q: JointVector) -> Option<f64> {
+impl LiveScore {
+    pub fn new(target: TargetId) -> Self {
+        LiveScore {
+            target,
+            positions: Vec::new(),
+            sum: 0.0,
+        }
+    }
+
+    pub fn target(&self) -> TargetId {
+        self.target
+    }
+
+    /// Adds the joints measured at the next control tick; returns `D_w` so far.
+    pub fn push(&mut self, scorer: &Scorer, q: JointVector) -> Option<f64> {
         self.positions.push(q);
         let n = self.positions.len();
         if n >= 2 {
             // The pair for step n − 2 needs positions n − 3 (for the rate), n − 2 and n − 1.
-            let from = n.saturating_sub(3);
-            let window = &self.positions[from..];
+            let window = &self.positions[n.saturating_sub(3)..];
             let pairs = transitions_of(window, self.target);
             let mut pair = *pairs.last().expect("two positions give a pair");
             // `transitions_of` numbers steps from the window start; the time feature must
             // count from the attempt's start.
-            let step = n - 2;
-            pair.0[OBS_DIM - 1] = crate::env::time_remaining(step);
-            self.sum += self.scorer.score(&pair);
+            pair.0[OBS_DIM - 1] = crate::env::time_remaining(n - 2);
+            self.sum += scorer.score(&pair);
         }
         self.d_w()
     }
@@ -255,11 +257,11 @@ mod tests {
     fn live_scoring_tick_by_tick_equals_scoring_the_whole_attempt() {
         let (d, demo) = setup();
         let scorer = Scorer::new(&d);
-        let mut live = scorer.live(demo.target);
-        assert_eq!(live.push(demo.positions[0]), None);
+        let mut live = LiveScore::new(demo.target);
+        assert_eq!(live.push(&scorer, demo.positions[0]), None);
         let mut last = None;
         for q in &demo.positions[1..] {
-            last = live.push(*q);
+            last = live.push(&scorer, *q);
         }
         let whole = scorer.d_w(&demo.positions, demo.target).unwrap();
         assert!((last.unwrap() - whole).abs() < 1e-9);

@@ -151,12 +151,12 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Ports => {
-            let ports = serialport::available_ports().context("listing serial ports")?;
+            let ports = hardware::rig::serial_ports().context("listing serial ports")?;
             if ports.is_empty() {
                 eprintln!("rig: no serial ports found");
             }
             for p in ports {
-                println!("{}", p.port_name);
+                println!("{p}");
             }
             Ok(())
         }

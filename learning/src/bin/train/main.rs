@@ -160,9 +160,9 @@ fn bench_scoring(dir: &Path) -> Result<()> {
     let per_pair = started.elapsed().as_secs_f64() / (rounds * pairs.len()) as f64;
     let started = Instant::now();
     for _ in 0..rounds / 10 {
-        let mut live = scorer.live(target);
+        let mut live = learning::scoring::LiveScore::new(target);
         for q in &episode.positions {
-            sink += live.push(*q).unwrap_or(0.0);
+            sink += live.push(&scorer, *q).unwrap_or(0.0);
         }
     }
     let per_tick = started.elapsed().as_secs_f64() / (rounds / 10 * episode.positions.len()) as f64;

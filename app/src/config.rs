@@ -1,0 +1,196 @@
+//! The station's settings, remembered between runs (the instructor's choices), and where it
+//! keeps its files.
+//!
+//! `station.json` lives in the user's config directory, sessions in the data directory (both
+//! from `directories`, overridable with `--config-dir` / `--data-dir` so tests and a clinic's
+//! shared machine can put them elsewhere). A settings file that cannot be read is reported
+//! with its line and column and the defaults are used; it is not overwritten until the
+//! instructor saves.
+
+use std::path::{Path, PathBuf};
+
+use bevy::prelude::*;
+use hardware::board::{TargetId, TaskSet};
+use hardware::error::{FileError, read_text, write_atomically};
+use serde::{Deserialize, Serialize};
+
+use crate::practice::Rules;
+
+/// Which targets a session practises.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskChoice {
+    /// T0–T7.
+    Learn,
+    /// T8–T11.
+    Play,
+    /// Any list, e.g. `["T1", "T9"]`.
+    Custom(Vec<String>),
+}
+
+impl TaskChoice {
+    pub fn targets(&self) -> Result<Vec<TargetId>, String> {
+        match self {
+            TaskChoice::Learn => Ok(TaskSet::Learn.targets().to_vec()),
+            TaskChoice::Play => Ok(TaskSet::Play.targets().to_vec()),
+            TaskChoice::Custom(names) => {
+                if names.is_empty() {
+                    return Err("the custom task list is empty".into());
+                }
+                names.iter().map(|n| n.parse::<TargetId>()).collect()
+            }
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum RigChoice {
+    /// The in-process simulated rig (the default: the station runs without hardware).
+    Simulated,
+    /// A serial rig (or `rig sim-device`) on this port.
+    Serial { port: String },
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum CameraChoice {
+    /// Frames rendered from the twin (no camera needed).
+    Synthetic,
+    /// A camera device by index.
+    Device { index: u32 },
+}
+
+#[derive(Resource, Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct StationConfig {
+    pub trainee: String,
+    pub tasks: TaskChoice,
+    /// Free order (any remaining target next, recognised automatically) or the list's order.
+    pub free_order: bool,
+    pub rules: Rules,
+    pub rig: RigChoice,
+    pub camera: CameraChoice,
+    /// The model bundle (default: the one shipped in assets/models/reach-bundle).
+    pub bundle: Option<PathBuf>,
+}
+
+impl Default for StationConfig {
+    fn default() -> Self {
+        StationConfig {
+            trainee: "trainee".into(),
+            tasks: TaskChoice::Learn,
+            free_order: true,
+            rules: Rules::default(),
+            rig: RigChoice::Simulated,
+            camera: CameraChoice::Synthetic,
+            bundle: None,
+        }
+    }
+}
+
+/// Where the station reads and writes.
+#[derive(Resource, Clone, Debug)]
+pub struct Dirs {
+    pub config: PathBuf,
+    pub data: PathBuf,
+}
+
+impl Dirs {
+    /// The user's directories, or the given overrides.
+    pub fn resolve(config: Option<PathBuf>, data: Option<PathBuf>) -> Dirs {
+        let project = directories::ProjectDirs::from("org", "lapsim", "station");
+        let fallback = || PathBuf::from(".lapsim");
+        Dirs {
+            config: config.unwrap_or_else(|| {
+                project
+                    .as_ref()
+                    .map(|p| p.config_dir().to_path_buf())
+                    .unwrap_or_else(fallback)
+            }),
+            data: data.unwrap_or_else(|| {
+                project
+                    .as_ref()
+                    .map(|p| p.data_dir().to_path_buf())
+                    .unwrap_or_else(fallback)
+            }),
+        }
+    }
+
+    pub fn config_file(&self) -> PathBuf {
+        self.config.join("station.json")
+    }
+
+    pub fn sessions(&self) -> PathBuf {
+        self.data.join("sessions")
+    }
+}
+
+/// Reads the settings; a missing file is the defaults, a bad one is the defaults and a reason.
+pub fn load(path: &Path) -> (StationConfig, Option<String>) {
+    if !path.exists() {
+        return (StationConfig::default(), None);
+    }
+    let parsed = read_text(path).map_err(|e| e.to_string()).and_then(|text| {
+        serde_json::from_str::<StationConfig>(&text).map_err(|e| {
+            FileError::new(
+                path,
+                format!("line {}, column {}: {e}", e.line(), e.column()),
+            )
+            .to_string()
+        })
+    });
+    match parsed {
+        Ok(c) => (c, None),
+        Err(why) => (
+            StationConfig::default(),
+            Some(format!("settings not loaded, using defaults: {why}")),
+        ),
+    }
+}
+
+pub fn save(path: &Path, config: &StationConfig) -> Result<(), FileError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
+    }
+    let text = serde_json::to_string_pretty(config).expect("settings serialise");
+    write_atomically(path, text.as_bytes())
+        .map_err(|e| FileError::new(path, format!("cannot write: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_round_trip_and_a_bad_file_names_its_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cfg/station.json");
+        assert_eq!(load(&path), (StationConfig::default(), None));
+        let chosen = StationConfig {
+            trainee: "A. Resident".into(),
+            tasks: TaskChoice::Custom(vec!["T1".into(), "T9".into()]),
+            free_order: false,
+            rig: RigChoice::Serial {
+                port: "/dev/ttyUSB0".into(),
+            },
+            ..StationConfig::default()
+        };
+        save(&path, &chosen).unwrap();
+        assert_eq!(load(&path), (chosen.clone(), None));
+        assert_eq!(
+            chosen.tasks.targets().unwrap(),
+            vec![TargetId::new(1).unwrap(), TargetId::new(9).unwrap()]
+        );
+        std::fs::write(&path, "{\n  \"trainee\": \"x\",\n  \"colour\": 3\n}").unwrap();
+        let (c, why) = load(&path);
+        assert_eq!(c, StationConfig::default());
+        let why = why.unwrap();
+        assert!(
+            why.contains("station.json") && why.contains("line 3") && why.contains("colour"),
+            "{why}"
+        );
+        assert!(TaskChoice::Custom(vec!["T12".into()]).targets().is_err());
+    }
+}

@@ -1,0 +1,47 @@
+//! The laparoscopy training station: Bevy plugins over `hardware` (the rig) and `learning`
+//! (the model bundle, scoring). A library so headless tests run the real plugins.
+//!
+//! - [`core`]: no window, no renderer: settings, the rig link, the models, practice sessions
+//!   demonstrations and the calibration workbench. This is what the headless tests run.
+//! - [`interface`]: the 3-D scene, the HUD, the egui panels, the keyboard hand and the smoke
+//!   mode.
+
+use bevy::prelude::*;
+
+pub mod cli;
+pub mod config;
+pub mod contacts;
+pub mod demonstration;
+pub mod hand;
+pub mod hud;
+pub mod models;
+pub mod panels;
+pub mod practice;
+pub mod rig_link;
+pub mod scene;
+pub mod session;
+pub mod smoke;
+pub mod workbench;
+
+/// Everything but the screen: what runs headless.
+pub fn core(app: &mut App) {
+    app.add_plugins((
+        models::plugin,
+        rig_link::plugin,
+        session::plugin,
+        demonstration::plugin,
+        workbench::plugin,
+        contacts::plugin,
+    ));
+}
+
+/// What the trainee sees and touches.
+pub fn interface(app: &mut App) {
+    app.add_plugins((
+        scene::plugin,
+        hud::plugin,
+        hand::plugin,
+        panels::plugin,
+        smoke::plugin,
+    ));
+}

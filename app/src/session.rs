@@ -1,0 +1,317 @@
+//! Practice sessions in the ECS: a session starts on [`StartPractice`], every rig sample goes
+//! through the [`Practice`] engine in the frame it arrives, and everything is written as it
+//! happens: the samples and each trial's result go to the session file (one JSON line each,
+//! synced to disk at every trial's end), so a crash or power cut loses at most the trial in
+//! progress. Faults, a lost link and the emergency stop end the trial in progress as
+//! interrupted, kept and marked.
+
+use std::path::PathBuf;
+
+use bevy::prelude::*;
+use hardware::joints::JointVector;
+use hardware::rig::RigEvent;
+use hardware::session::{SessionEvent, SessionHeader, SessionSample, SessionWriter};
+
+use crate::config::{Dirs, StationConfig};
+use crate::models::Models;
+use crate::practice::{Live, Practice, TrialResult};
+use crate::rig_link::{LinkLost, ReadRig, RigLink, RigNotice, RigRequest, RigSample};
+
+#[derive(Message, Clone, Debug, Default)]
+pub struct StartPractice;
+
+#[derive(Message, Clone, Debug, Default)]
+pub struct EmergencyStop;
+
+/// After a stop, fault or lost link: clear the rig's faults and go on with the next trial.
+#[derive(Message, Clone, Debug, Default)]
+pub struct ResumePractice;
+
+#[derive(Message, Clone, Debug)]
+pub struct TrialFinished(pub TrialResult);
+
+/// The hand command last sent (recorded with each sample as `u`).
+#[derive(Resource, Default, Clone, Copy, Debug)]
+pub struct HandCommand(pub JointVector);
+
+/// Delay from a sample arriving from the rig to the live score being updated with it.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Latency {
+    pub samples: u64,
+    pub total_us: f64,
+    pub max_us: f64,
+}
+
+impl Latency {
+    pub fn mean_us(&self) -> f64 {
+        self.total_us / self.samples.max(1) as f64
+    }
+}
+
+#[derive(Resource)]
+pub struct PracticeRun {
+    pub practice: Practice,
+    pub path: PathBuf,
+    writer: Option<SessionWriter>,
+    first_ms: Option<u32>,
+    pub latency: Latency,
+    /// A write failed: recording stopped, and the station says so.
+    pub problem: Option<String>,
+    pub ended: bool,
+    /// Why the session is paused (after an interruption) until [`ResumePractice`].
+    pub paused: Option<String>,
+}
+
+/// What the live panels show, refreshed whenever a sample is processed.
+#[derive(Resource, Default, Clone, Debug)]
+pub struct LiveReadout {
+    pub live: Option<Live>,
+    pub last_result: Option<TrialResult>,
+}
+
+/// Practice runs after the rig is read, in the same frame.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunPractice;
+
+pub(crate) fn plugin(app: &mut App) {
+    app.init_resource::<HandCommand>()
+        .init_resource::<LiveReadout>()
+        .add_message::<StartPractice>()
+        .add_message::<EmergencyStop>()
+        .add_message::<ResumePractice>()
+        .add_message::<TrialFinished>()
+        .configure_sets(PreUpdate, RunPractice.after(ReadRig))
+        .add_systems(
+            PreUpdate,
+            (
+                start_practice,
+                emergency_stop,
+                resume_practice,
+                feed_practice,
+                interrupt_on_faults,
+            )
+                .chain()
+                .in_set(RunPractice),
+        );
+}
+
+pub fn file_safe(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() { "trainee".into() } else { s }
+}
+
+fn start_practice(
+    mut commands: Commands,
+    mut starts: MessageReader<StartPractice>,
+    config: Res<StationConfig>,
+    dirs: Res<Dirs>,
+    models: Res<Models>,
+    link: Option<Res<RigLink>>,
+) {
+    if starts.read().last().is_none() {
+        return;
+    }
+    let targets = match config.tasks.targets() {
+        Ok(t) => t,
+        Err(why) => {
+            warn!("cannot start practice: {why}");
+            return;
+        }
+    };
+    let mut practice = Practice::new(config.rules.clone(), targets, models.scorer.clone());
+    if !config.free_order {
+        practice = practice.in_order();
+    }
+    let started = hardware::clock::now_rfc3339_utc();
+    let dir = dirs.sessions().join(file_safe(&config.trainee));
+    let path = dir.join(format!("{}.jsonl", started.replace(':', "-")));
+    let mut header = SessionHeader::new(
+        0.01,
+        link.map(|l| l.description.clone()).unwrap_or_default(),
+    );
+    header.trainee = Some(config.trainee.clone());
+    header.started = Some(started);
+    let opened = std::fs::create_dir_all(&dir)
+        .and_then(|_| SessionWriter::create(&path, &header))
+        .map_err(|e| format!("{}: cannot record: {e}", path.display()));
+    let (writer, problem) = match opened {
+        Ok(w) => (Some(w), None),
+        Err(e) => (None, Some(e)),
+    };
+    commands.insert_resource(PracticeRun {
+        practice,
+        path,
+        writer,
+        first_ms: None,
+        latency: Latency::default(),
+        problem,
+        ended: false,
+        paused: None,
+    });
+}
+
+impl PracticeRun {
+    fn write(&mut self, f: impl FnOnce(&mut SessionWriter) -> std::io::Result<()>) {
+        if let Some(w) = &mut self.writer
+            && let Err(e) = f(w)
+        {
+            self.problem = Some(format!("{}: recording stopped: {e}", self.path.display()));
+            self.writer = None;
+        }
+    }
+
+    fn t_of(&mut self, time_ms: u32) -> f64 {
+        let first = *self.first_ms.get_or_insert(time_ms);
+        time_ms.wrapping_sub(first) as f64 * 1e-3
+    }
+
+    fn record_result(&mut self, t: f64, result: &TrialResult) {
+        let detail = serde_json::to_string(result).expect("results serialise");
+        self.write(|w| {
+            w.event(&SessionEvent {
+                event: "trial_end".into(),
+                t,
+                detail,
+            })?;
+            w.sync()
+        });
+    }
+
+    /// Ends the trial in progress as interrupted, recorded at once, and pauses the session.
+    pub fn interrupt(&mut self, why: &str) -> Option<TrialResult> {
+        if self.paused.is_none() && !self.ended {
+            self.paused = Some(why.to_string());
+        }
+        let result = self.practice.interrupt(why)?;
+        let t = self.first_ms.map_or(0.0, |_| result.time_s);
+        self.record_result(t, &result);
+        Some(result)
+    }
+}
+
+fn feed_practice(
+    run: Option<ResMut<PracticeRun>>,
+    mut samples: MessageReader<RigSample>,
+    hand: Res<HandCommand>,
+    mut readout: ResMut<LiveReadout>,
+    mut finished: MessageWriter<TrialFinished>,
+) {
+    let Some(mut run) = run else {
+        samples.clear();
+        return;
+    };
+    let mut processed = false;
+    for RigSample(sample) in samples.read() {
+        if run.ended {
+            break;
+        }
+        let t = run.t_of(sample.state.time_ms);
+        let q = sample.state.q;
+        let u = hand.0;
+        run.write(|w| {
+            w.sample(&SessionSample {
+                t,
+                u,
+                q,
+                grip: sample.state.grip,
+            })
+        });
+        if run.paused.is_some() {
+            continue;
+        }
+        if let Some(result) = run.practice.on_sample(t, q) {
+            run.record_result(t, &result);
+            readout.last_result = Some(result.clone());
+            finished.write(TrialFinished(result));
+        }
+        let delay = sample.arrived.elapsed().as_secs_f64() * 1e6;
+        let l = &mut run.latency;
+        l.samples += 1;
+        l.total_us += delay;
+        l.max_us = l.max_us.max(delay);
+        processed = true;
+        if run.practice.finished() {
+            run.ended = true;
+            run.write(|w| {
+                w.event(&SessionEvent {
+                    event: "session_end".into(),
+                    t,
+                    detail: String::new(),
+                })?;
+                w.sync()
+            });
+        }
+    }
+    if processed {
+        readout.live = run.practice.live();
+    }
+}
+
+fn emergency_stop(
+    mut stops: MessageReader<EmergencyStop>,
+    link: Option<Res<RigLink>>,
+    run: Option<ResMut<PracticeRun>>,
+    mut readout: ResMut<LiveReadout>,
+) {
+    if stops.read().last().is_none() {
+        return;
+    }
+    // The rig first: stopping it must not wait on anything else.
+    if let Some(link) = &link {
+        link.request(RigRequest::EmergencyStop);
+    }
+    if let Some(mut run) = run
+        && let Some(r) = run.interrupt("emergency stop")
+    {
+        readout.last_result = Some(r);
+        readout.live = None;
+    }
+}
+
+fn resume_practice(
+    mut resumes: MessageReader<ResumePractice>,
+    link: Option<Res<RigLink>>,
+    run: Option<ResMut<PracticeRun>>,
+) {
+    if resumes.read().last().is_none() {
+        return;
+    }
+    if let Some(link) = &link {
+        link.request(RigRequest::ClearFaults);
+    }
+    if let Some(mut run) = run {
+        run.paused = None;
+    }
+}
+
+fn interrupt_on_faults(
+    run: Option<ResMut<PracticeRun>>,
+    mut lost: MessageReader<LinkLost>,
+    mut notices: MessageReader<RigNotice>,
+    mut readout: ResMut<LiveReadout>,
+) {
+    let mut why = lost
+        .read()
+        .last()
+        .map(|l| format!("rig link lost: {}", l.0));
+    for RigNotice(e) in notices.read() {
+        if let RigEvent::Fault { code, .. } = e {
+            why = Some(format!("rig fault: {}", code.describe()));
+        }
+    }
+    if let (Some(why), Some(mut run)) = (why, run)
+        && let Some(r) = run.interrupt(&why)
+    {
+        readout.last_result = Some(r);
+        readout.live = None;
+    }
+}

@@ -1,0 +1,207 @@
+//! The calibration workbench in the station: load a measurement (or record one on the rig with
+//! the standard excitation), compare the twin with it, rank the physical effects the model
+//! lacks, add one, refit, and watch the error history fall; save the model for training.
+//!
+//! The engine is `hardware::identify`; the work runs on a background thread (a diagnosis takes
+//! seconds) and the result is picked up by a system, so the station never freezes.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::mpsc::{Receiver, channel};
+
+use bevy::prelude::*;
+use hardware::actuator::{ActuatorModel, EffectKind};
+use hardware::identify::{self, Comparison, Diagnosis, Split};
+use hardware::joints::Joint;
+use hardware::measurement::Measurement;
+
+use crate::rig_link::{RigLink, RigRequest};
+
+#[derive(Message, Clone, Debug)]
+pub enum WorkbenchAction {
+    /// Read a measurement file.
+    Load(PathBuf),
+    /// Record the standard excitation of this length on the rig.
+    Record { seconds: f64 },
+    /// Rank the missing effects on the current measurement.
+    Diagnose,
+    /// Add one effect and refit.
+    Add(EffectKind, Joint),
+    /// Write the current model.
+    Save(PathBuf),
+}
+
+/// One step of the error history.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Revision {
+    pub label: String,
+    pub comparison: Comparison,
+}
+
+enum Job {
+    Diagnosis(Diagnosis),
+    Fitted(String, Result<identify::FitResult, String>),
+}
+
+#[derive(Resource)]
+pub struct Workbench {
+    pub measurement: Option<(String, Measurement)>,
+    pub model: ActuatorModel,
+    pub diagnosis: Option<Diagnosis>,
+    /// Validation errors after each revision, oldest first.
+    pub history: Vec<Revision>,
+    pub busy: Option<String>,
+    pub message: Option<String>,
+    job: Option<Mutex<Receiver<Job>>>,
+}
+
+impl Default for Workbench {
+    fn default() -> Self {
+        Workbench {
+            measurement: None,
+            model: ActuatorModel::nominal(),
+            diagnosis: None,
+            history: Vec::new(),
+            busy: None,
+            message: None,
+            job: None,
+        }
+    }
+}
+
+impl Workbench {
+    fn split(&self) -> Option<(Measurement, Split)> {
+        self.measurement
+            .as_ref()
+            .map(|(_, m)| (m.clone(), Split::default_for(m.len())))
+    }
+
+    fn start(&mut self, what: &str, work: impl FnOnce() -> Job + Send + 'static) {
+        let (tx, rx) = channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(work());
+        });
+        self.job = Some(Mutex::new(rx));
+        self.busy = Some(what.to_string());
+    }
+
+    fn use_measurement(&mut self, name: String, m: Measurement) {
+        let split = Split::default_for(m.len());
+        let c = identify::compare(&self.model, &m, &split);
+        self.history = vec![Revision {
+            label: format!("{name}: current model"),
+            comparison: c,
+        }];
+        self.diagnosis = None;
+        self.measurement = Some((name, m));
+    }
+}
+
+pub(crate) fn plugin(app: &mut App) {
+    app.init_resource::<Workbench>()
+        .add_message::<WorkbenchAction>()
+        .add_systems(Update, (act, pick_up_results, pick_up_recording).chain());
+}
+
+fn act(
+    mut actions: MessageReader<WorkbenchAction>,
+    mut bench: ResMut<Workbench>,
+    link: Option<Res<RigLink>>,
+) {
+    for a in actions.read() {
+        if bench.busy.is_some() {
+            bench.message = Some("busy: wait for the current step".into());
+            continue;
+        }
+        bench.message = None;
+        match a.clone() {
+            WorkbenchAction::Load(path) => match Measurement::load(&path) {
+                Ok(m) => bench.use_measurement(path.display().to_string(), m),
+                Err(e) => bench.message = Some(e.to_string()),
+            },
+            WorkbenchAction::Record { seconds } => match &link {
+                Some(link) => {
+                    link.request(RigRequest::Record {
+                        commands: identify::standard_excitation(seconds, 0.01),
+                        period: 0.01,
+                    });
+                    bench.busy = Some(format!("recording {seconds:.0} s of excitation on the rig"));
+                }
+                None => bench.message = Some("no rig to record on".into()),
+            },
+            WorkbenchAction::Diagnose => match bench.split() {
+                Some((m, split)) => {
+                    let model = bench.model.clone();
+                    bench.start("ranking the missing effects", move || {
+                        Job::Diagnosis(identify::diagnose(&model, &m, &split))
+                    });
+                }
+                None => bench.message = Some("load or record a measurement first".into()),
+            },
+            WorkbenchAction::Add(kind, joint) => match bench.split() {
+                Some((m, split)) => {
+                    let model = bench.model.clone();
+                    let label = format!("+ {kind} on {joint}");
+                    bench.start(&format!("fitting {label}"), move || {
+                        Job::Fitted(label, identify::fit(&model, &m, &split, &[(kind, joint)]))
+                    });
+                }
+                None => bench.message = Some("load or record a measurement first".into()),
+            },
+            WorkbenchAction::Save(path) => {
+                bench.message = Some(
+                    match hardware::model_file::save_model(&bench.model, &path) {
+                        Ok(()) => format!(
+                            "model saved to {}; train on it with --model",
+                            path.display()
+                        ),
+                        Err(e) => e.to_string(),
+                    },
+                );
+            }
+        }
+    }
+}
+
+fn pick_up_results(mut bench: ResMut<Workbench>) {
+    let Some(rx) = &bench.job else { return };
+    let Ok(job) = rx.lock().expect("workbench job").try_recv() else {
+        return;
+    };
+    bench.job = None;
+    bench.busy = None;
+    match job {
+        Job::Diagnosis(d) => {
+            bench.message = Some(match d.candidates.first() {
+                Some(c) if c.significant => format!(
+                    "most likely missing: {} on {} ({:.0} % of the error)",
+                    c.effect,
+                    c.joint,
+                    100.0 * c.improvement
+                ),
+                _ => "no significant effect is missing".into(),
+            });
+            bench.diagnosis = Some(d);
+        }
+        Job::Fitted(label, Ok(fit)) => {
+            bench.model = fit.model;
+            bench.history.push(Revision {
+                label,
+                comparison: fit.after,
+            });
+            bench.diagnosis = None;
+        }
+        Job::Fitted(_, Err(e)) => bench.message = Some(e),
+    }
+}
+
+fn pick_up_recording(mut bench: ResMut<Workbench>, link: Option<Res<RigLink>>) {
+    let Some(link) = link else { return };
+    if let Some(result) = link.take_recording() {
+        bench.busy = None;
+        match result {
+            Ok(m) => bench.use_measurement("recording on the rig".into(), m),
+            Err(e) => bench.message = Some(format!("recording failed: {e}")),
+        }
+    }
+}

@@ -1,0 +1,337 @@
+//! The station's real plugins, headless (`MinimalPlugins`, no window, no renderer): a scripted
+//! trainee practises on the simulated rig; a demonstration goes to the rig; an emergency stop
+//! halts the rig and keeps the session; a lost link is reported and the trial kept.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use bevy::prelude::*;
+use hardware::board::TargetId;
+use hardware::joints::JointVector;
+use hardware::kinematics::inverse;
+use hardware::session::SessionRecording;
+use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
+use station::demonstration::{Demonstration, StartDemonstration, demonstration_trajectory};
+use station::models::Models;
+use station::practice::{Outcome, TrialResult};
+use station::rig_link::{RigLink, RigStatus};
+use station::session::{EmergencyStop, HandCommand, PracticeRun, StartPractice};
+
+fn bundle() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle")
+}
+
+fn station(dirs: &Path, tasks: &[&str], rig: RigChoice) -> App {
+    let mut app = App::new();
+    // The pieces the core needs besides the minimal ones: transforms (for the contact physics).
+    app.add_plugins((MinimalPlugins, TransformPlugin));
+    app.insert_resource(StationConfig {
+        trainee: "scripted trainee".into(),
+        tasks: TaskChoice::Custom(tasks.iter().map(|t| t.to_string()).collect()),
+        rig,
+        bundle: Some(bundle()),
+        ..StationConfig::default()
+    })
+    .insert_resource(Dirs {
+        config: dirs.join("config"),
+        data: dirs.join("data"),
+    })
+    .add_plugins(station::core);
+    app
+}
+
+/// Updates until `done` or `timeout`, pacing at about 100 Hz like a display would; returns the
+/// mean duration of one update.
+fn run_until(app: &mut App, timeout: Duration, mut done: impl FnMut(&mut App) -> bool) -> Duration {
+    let started = Instant::now();
+    let (mut total, mut n) = (Duration::ZERO, 0u32);
+    while !done(app) {
+        assert!(started.elapsed() < timeout, "timed out");
+        let t = Instant::now();
+        app.update();
+        total += t.elapsed();
+        n += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    total / n.max(1)
+}
+
+/// The scripted trainee: a hand that steers the tool to the nearest target still to do with a
+/// saturating joint-space P-controller, as a steady resident would.
+fn scripted_hand(
+    link: Option<Res<RigLink>>,
+    status: Res<RigStatus>,
+    run: Option<Res<PracticeRun>>,
+    mut hand: ResMut<HandCommand>,
+) {
+    let (Some(link), Some(run)) = (link, run) else {
+        return;
+    };
+    let q = status.q;
+    let tip = hardware::kinematics::forward(&q);
+    let Some(target) = run.practice.remaining().iter().min_by(|a, b| {
+        (a.position() - tip)
+            .norm()
+            .total_cmp(&(b.position() - tip).norm())
+    }) else {
+        link.command([0.0; 4]);
+        return;
+    };
+    let goal = inverse(&target.position(), q[3]).unwrap();
+    let limits = [0.4, 0.4, 0.05, 1.0];
+    let u: JointVector = std::array::from_fn(|j| {
+        if j == 3 {
+            0.0
+        } else {
+            (4.0 * (goal[j] - q[j])).clamp(-limits[j], limits[j])
+        }
+    });
+    link.command(u);
+    hand.0 = u;
+}
+
+fn connected(app: &mut App) -> bool {
+    app.world().resource::<RigStatus>().connected
+        && app.world().resource::<RigStatus>().state.is_some()
+}
+
+#[test]
+fn a_scripted_trainee_practises_a_whole_session() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = station(tmp.path(), &["T1", "T9"], RigChoice::Simulated);
+    app.add_systems(Update, scripted_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    assert!(
+        app.world().resource::<Models>().scorer.is_some(),
+        "the shipped bundle loads"
+    );
+    app.world_mut().write_message(StartPractice);
+    let frame = run_until(&mut app, Duration::from_secs(60), |app| {
+        app.world()
+            .get_resource::<PracticeRun>()
+            .is_some_and(|r| r.ended)
+    });
+    let run = app.world().resource::<PracticeRun>();
+    let results = run.practice.results.clone();
+    // Free order: the nearest first (T1 at 10 cm), then T9.
+    let targets: Vec<&str> = results.iter().filter_map(|r| r.target.as_deref()).collect();
+    assert_eq!(targets, ["T1", "T9"], "{results:?}");
+    for r in &results {
+        assert_eq!(r.outcome, Outcome::Reached, "{r:?}");
+        let d = r.d_w.expect("scored by the discriminator");
+        assert!((0.0..=1.0).contains(&d));
+        assert!(
+            (r.score - (100.0 * d - 2.0 * r.time_s)).abs() < 1e-9,
+            "eq. (6)"
+        );
+        assert!(r.time_s > 0.5 && r.time_s < 20.0, "{r:?}");
+        assert!(r.path_length_m > 0.09, "{r:?}");
+    }
+    assert_eq!(run.practice.failures(), 0);
+    // Recorded as it happened: every sample, both trials and the end, readable and exportable.
+    let rec = SessionRecording::load(&run.path).unwrap();
+    assert_eq!(rec.header.trainee.as_deref(), Some("scripted trainee"));
+    let ends: Vec<TrialResult> = rec
+        .events
+        .iter()
+        .filter(|e| e.event == "trial_end")
+        .map(|e| serde_json::from_str(&e.detail).unwrap())
+        .collect();
+    assert_eq!(ends, results);
+    assert!(rec.events.iter().any(|e| e.event == "session_end"));
+    let total: f64 = results.iter().map(|r| r.time_s).sum();
+    let span = rec.samples.last().unwrap().t;
+    assert!((span - total).abs() < 0.05, "{span} vs {total}");
+    assert!(
+        rec.samples.len() as f64 > span / 0.01 * 0.8,
+        "samples: {}",
+        rec.samples.len()
+    );
+    assert!(rec.to_measurement(&run.path).is_ok());
+    eprintln!(
+        "headless ECS update: {:.0} µs mean; rig sample to live score: {:.0} µs mean, {:.0} µs max over {} samples",
+        frame.as_secs_f64() * 1e6,
+        run.latency.mean_us(),
+        run.latency.max_us,
+        run.latency.samples
+    );
+}
+
+#[test]
+fn a_demonstration_sends_the_bundles_trajectory_to_the_rig() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = station(tmp.path(), &["T3"], RigChoice::Simulated);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    let target = TargetId::new(3).unwrap();
+    app.world_mut().write_message(StartDemonstration(target));
+    run_until(&mut app, Duration::from_secs(5), |app| {
+        app.world().get_resource::<Demonstration>().is_some()
+    });
+    let expected = demonstration_trajectory(app.world().resource::<Models>(), target).unwrap();
+    let demo = app.world().resource::<Demonstration>().clone();
+    assert_eq!(demo.trajectory, expected, "the generator's own trajectory");
+    assert!(
+        demo.waiting_for_rig,
+        "the ghost waits for the rig's approach"
+    );
+    // The rig approaches, plays, and ends where the demonstration ends; the ghost played too.
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        let d = app.world().resource::<Demonstration>();
+        !d.waiting_for_rig && !app.world().resource::<RigStatus>().replaying && d.t > 0.0
+    });
+    run_until(&mut app, Duration::from_secs(3), |app| {
+        !app.world().resource::<Demonstration>().playing
+    });
+    let end = *expected.positions.last().unwrap();
+    let q = app.world().resource::<RigStatus>().q;
+    for j in 0..3 {
+        assert!((q[j] - end[j]).abs() < 0.01, "joint {j}: {q:?} vs {end:?}");
+    }
+    let d = app.world().resource::<Demonstration>();
+    assert!((d.t - expected.duration()).abs() < 1e-9);
+}
+
+#[test]
+fn an_emergency_stop_halts_the_rig_and_keeps_the_session() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = station(tmp.path(), &["T10"], RigChoice::Simulated);
+    app.add_systems(Update, scripted_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    app.world_mut().write_message(StartPractice);
+    // Let the trainee get going, then stop.
+    run_until(&mut app, Duration::from_secs(10), |app| {
+        app.world()
+            .resource::<RigStatus>()
+            .state
+            .is_some_and(|s| s.qd[0].abs() + s.qd[1].abs() > 0.1)
+    });
+    app.world_mut().write_message(EmergencyStop);
+    let stopped_at = Instant::now();
+    run_until(&mut app, Duration::from_secs(5), |_| {
+        stopped_at.elapsed() > Duration::from_millis(300)
+    });
+    let q0 = app.world().resource::<RigStatus>().q;
+    let later = Instant::now();
+    run_until(&mut app, Duration::from_secs(5), |_| {
+        later.elapsed() > Duration::from_millis(300)
+    });
+    let state = app.world().resource::<RigStatus>().state.unwrap();
+    assert!(
+        !state.faults().is_empty(),
+        "the stop is latched as a fault: {state:?}"
+    );
+    // Halted: the joints no longer move (beyond the encoder's noise), though the hand still
+    // pushes.
+    for j in 0..4 {
+        assert!(
+            (state.q[j] - q0[j]).abs() < 1e-3,
+            "joint {j} moved: {q0:?} → {:?}",
+            state.q
+        );
+    }
+    let run = app.world().resource::<PracticeRun>();
+    assert!(run.paused.is_some());
+    let last = run.practice.results.last().unwrap();
+    assert_eq!(last.outcome, Outcome::Interrupted);
+    assert_eq!(last.note.as_deref(), Some("emergency stop"));
+    let rec = SessionRecording::load(&run.path).unwrap();
+    assert!(
+        rec.events
+            .iter()
+            .any(|e| e.event == "trial_end" && e.detail.contains("emergency stop"))
+    );
+}
+
+#[test]
+fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
+    use station::workbench::{Workbench, WorkbenchAction};
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = station(tmp.path(), &["T0"], RigChoice::Simulated);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    // Record the standard excitation on the (simulated) rig, whose true dynamics hide effects
+    // the nominal model lacks.
+    app.world_mut()
+        .write_message(WorkbenchAction::Record { seconds: 20.0 });
+    run_until(&mut app, Duration::from_secs(60), |app| {
+        app.world().resource::<Workbench>().measurement.is_some()
+    });
+    app.world_mut().write_message(WorkbenchAction::Diagnose);
+    run_until(&mut app, Duration::from_secs(300), |app| {
+        app.world().resource::<Workbench>().diagnosis.is_some()
+    });
+    let bench = app.world().resource::<Workbench>();
+    let top = bench.diagnosis.as_ref().unwrap().candidates[0].clone();
+    assert!(top.significant, "{}", top.evidence);
+    let truth = hardware::device::default_true_model();
+    assert!(
+        truth.joint(top.joint).effect(top.effect).is_some(),
+        "{} on {} is not among the rig's hidden effects",
+        top.effect,
+        top.joint
+    );
+    app.world_mut()
+        .write_message(WorkbenchAction::Add(top.effect, top.joint));
+    run_until(&mut app, Duration::from_secs(300), |app| {
+        app.world().resource::<Workbench>().history.len() == 2
+    });
+    let bench = app.world().resource::<Workbench>();
+    let (before, after) = (
+        bench.history[0].comparison.clone(),
+        bench.history[1].comparison.clone(),
+    );
+    assert!(
+        after.tip_rmse_mm < 0.8 * before.tip_rmse_mm,
+        "tip error {:.3} → {:.3} mm",
+        before.tip_rmse_mm,
+        after.tip_rmse_mm
+    );
+    let saved = tmp.path().join("rev1.toml");
+    app.world_mut()
+        .write_message(WorkbenchAction::Save(saved.clone()));
+    app.update();
+    let model = hardware::model_file::load_model(&saved).unwrap();
+    assert!(model.joint(top.joint).effect(top.effect).is_some());
+    eprintln!(
+        "workbench: {} on {} found; tip error {:.3} → {:.3} mm",
+        top.effect, top.joint, before.tip_rmse_mm, after.tip_rmse_mm
+    );
+}
+
+/// A hand that pushes the tip 5 mm into the board under T0 (not a reach: 5 mm off).
+fn pressing_hand(
+    link: Option<Res<RigLink>>,
+    status: Res<RigStatus>,
+    mut hand: ResMut<HandCommand>,
+) {
+    let Some(link) = link else { return };
+    let q = status.q;
+    let mut goal_tip = TargetId::new(0).unwrap().position();
+    goal_tip.z -= 0.005;
+    let goal = inverse(&goal_tip, q[3]).unwrap();
+    let limits = [0.4, 0.4, 0.05, 1.0];
+    let u: JointVector = std::array::from_fn(|j| {
+        if j == 3 {
+            0.0
+        } else {
+            (4.0 * (goal[j] - q[j])).clamp(-limits[j], limits[j])
+        }
+    });
+    link.command(u);
+    hand.0 = u;
+}
+
+#[test]
+fn pressing_into_the_board_counts_a_contact() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = station(tmp.path(), &["T0"], RigChoice::Simulated);
+    app.add_systems(Update, pressing_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    app.world_mut().write_message(StartPractice);
+    run_until(&mut app, Duration::from_secs(20), |app| {
+        app.world()
+            .get_resource::<PracticeRun>()
+            .and_then(|r| r.practice.live())
+            .is_some_and(|l| l.contacts >= 1)
+    });
+    assert!(app.world().resource::<station::contacts::ContactCount>().0 >= 1);
+}
