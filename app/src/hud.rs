@@ -1,20 +1,16 @@
-//! Text over the scene: target labels and the rig's status.
+//! Text over the scene: target labels and the legend (the rig's status is in the top bar).
 
 use bevy::prelude::*;
-use hardware::board::{TargetId, TaskSet};
+use hardware::board::TargetId;
 
-use crate::rig_link::RigStatus;
 use crate::scene::TargetMarker;
 
 #[derive(Component)]
 struct TargetLabel(TargetId);
 
-#[derive(Component)]
-struct StatusLine;
-
 pub(crate) fn plugin(app: &mut App) {
     app.add_systems(Startup, spawn_hud)
-        .add_systems(Update, (place_target_labels, show_status));
+        .add_systems(Update, place_target_labels);
 }
 
 fn spawn_hud(mut commands: Commands) {
@@ -31,23 +27,11 @@ fn spawn_hud(mut commands: Commands) {
         ));
     }
     commands.spawn((
-        Text::new("Learn set T0-T7 (blue, 10 cm)    Play set T8-T11 (orange, 15 cm)\nArrow keys tilt the tool, W/S insert and withdraw, Q/E roll"),
-        TextFont::from_font_size(16.0),
+        Text::new("Reach a target and hold the tip on it for half a second.\nBlue: learn set   Orange: play set   Yellow: heading for   Green: done   Grey: not today\nSimulated rig: arrows tilt, W/S insert and withdraw, Q/E roll"),
+        TextFont::from_font_size(14.0),
         TextColor(Color::srgb(0.85, 0.88, 0.92)),
         BackgroundColor(Color::srgba(0.0, 0.0, 0.0, 0.65)),
         Node { position_type: PositionType::Absolute, right: Val::Px(12.0), bottom: Val::Px(10.0), padding: UiRect::all(Val::Px(6.0)), ..default() },
-    ));
-    commands.spawn((
-        StatusLine,
-        Text::new(""),
-        TextFont::from_font_size(18.0),
-        TextColor(Color::srgb(0.6, 0.95, 0.6)),
-        Node {
-            position_type: PositionType::Absolute,
-            right: Val::Px(16.0),
-            top: Val::Px(70.0),
-            ..default()
-        },
     ));
 }
 
@@ -70,15 +54,5 @@ fn place_target_labels(
             node.left = Val::Px(screen.x - 9.0);
             node.top = Val::Px(screen.y - 9.0);
         }
-    }
-}
-
-fn show_status(rig: Res<RigStatus>, mut status: Query<&mut Text, With<StatusLine>>) {
-    if !rig.is_changed() {
-        return;
-    }
-    let targets = TaskSet::Learn.targets().len() + TaskSet::Play.targets().len();
-    for mut text in &mut status {
-        text.0 = format!("{}   |   {targets} targets on the board", rig.line);
     }
 }

@@ -83,6 +83,8 @@ struct Trial {
     index: usize,
     started_s: f64,
     last_tip: Option<nalgebra::Vector3<f64>>,
+    /// The tip every 10 mm of travel or so (for the 3-D review), bounded.
+    path: Vec<nalgebra::Vector3<f64>>,
     path_length_m: f64,
     contacts: u32,
     /// One live `D_w` per remaining target: which one the trial was for is known only at the
@@ -150,6 +152,7 @@ impl Practice {
             index: self.results.len(),
             started_s: t_s,
             last_tip: None,
+            path: Vec::new(),
             path_length_m: 0.0,
             contacts: 0,
             scores: self.remaining.iter().map(|&t| LiveScore::new(t)).collect(),
@@ -182,6 +185,9 @@ impl Practice {
             trial.path_length_m += (tip - last).norm();
         }
         trial.last_tip = Some(tip);
+        if trial.path.last().is_none_or(|p| (p - tip).norm() > 0.001) && trial.path.len() < 5000 {
+            trial.path.push(tip);
+        }
         // The live score runs on the 50 ms grid the discriminator was trained on.
         if let Some(scorer) = &self.scorer {
             while t_s + 1e-9 >= trial.next_tick_s {
@@ -253,6 +259,14 @@ impl Practice {
         result
     }
 
+    /// The tip's path in the trial in progress (or the last one), for the 3-D view.
+    pub fn trial_path(&self) -> &[nalgebra::Vector3<f64>] {
+        self.trial
+            .as_ref()
+            .map(|t| t.path.as_slice())
+            .unwrap_or(&[])
+    }
+
     /// The trial in progress for the live panels.
     pub fn live(&self) -> Option<Live> {
         let trial = self.trial.as_ref()?;
@@ -317,8 +331,12 @@ mod tests {
         assert_eq!(r1.len(), 1);
         assert_eq!(r1[0].outcome, Outcome::Reached);
         assert_eq!(r1[0].target.as_deref(), Some("T5"));
-        // Reached at 1.5 s, held 0.5 s: ends at about 2 s.
-        assert!((r1[0].time_s - 2.0).abs() < 0.03, "{}", r1[0].time_s);
+        // Within 3 mm a little before the glide ends at 1.5 s, then held 0.5 s.
+        assert!(
+            r1[0].time_s > 1.9 && r1[0].time_s <= 2.0,
+            "{}",
+            r1[0].time_s
+        );
         // Path: home to the target, about the straight-line distance.
         let straight = (targets[1].position() - forward(&HOME)).norm();
         assert!(r1[0].path_length_m >= straight * 0.99 && r1[0].path_length_m < straight * 1.3);
@@ -356,9 +374,8 @@ mod tests {
         assert_eq!(results[0].outcome, Outcome::TimedOut);
         assert!((results[0].time_s - 3.0).abs() < 0.011);
         assert_eq!(p.failures(), 1);
-        // The target is still to do, and a new trial starts with the next sample.
+        // The target is still to do, and the samples after the time-out began a new trial.
         assert_eq!(p.remaining(), &[target]);
-        assert!(p.live().is_none());
         p.on_sample(t + 0.01, HOME);
         assert_eq!(p.live().unwrap().index, 1);
         // An emergency stop mid-trial keeps it, marked.

@@ -27,6 +27,8 @@ use crate::config::{RigChoice, StationConfig};
 const CONTROL_PERIOD: Duration = Duration::from_millis(10);
 const STALE_COMMAND: Duration = Duration::from_millis(100);
 const RECONNECT_EVERY: Duration = Duration::from_secs(1);
+/// A rig that has sent no telemetry for this long is treated as lost (it reports at 100 Hz).
+const SILENT_AFTER: Duration = Duration::from_millis(300);
 
 /// What the ECS asks of the rig besides the hand command.
 #[derive(Clone, Debug)]
@@ -134,6 +136,7 @@ impl RigLink {
                 let mut rig: Option<Box<dyn Rig>> = None;
                 let mut last_attempt: Option<Instant> = None;
                 let mut last_time_ms = None;
+                let mut last_heard = Instant::now();
                 let mut replaying = false;
                 loop {
                     let started = Instant::now();
@@ -153,6 +156,9 @@ impl RigLink {
                         }) {
                             Ok(r) => {
                                 rig = Some(r);
+                                last_heard = Instant::now();
+                                // A new link's clock starts anew.
+                                last_time_ms = None;
                                 let mut m = worker.lock().expect("rig link");
                                 m.error = None;
                                 m.connected = true;
@@ -169,6 +175,13 @@ impl RigLink {
                         let result =
                             run_requests(r.as_mut(), requests, &mut replaying, &mut recorded)
                                 .and_then(|_| {
+                                    // A recording holds the loop for its whole length.
+                                    if recorded.is_none() && last_heard.elapsed() > SILENT_AFTER {
+                                        return Err(format!(
+                                            "the rig has sent nothing for {} ms (unplugged or switched off?)",
+                                            last_heard.elapsed().as_millis()
+                                        ));
+                                    }
                                     if replaying {
                                         r.heartbeat().map_err(|e| e.to_string())?;
                                     } else {
@@ -200,7 +213,11 @@ impl RigLink {
                         match result {
                             Ok(_) => {
                                 let arrived = Instant::now();
-                                for state in r.take_telemetry() {
+                                let telemetry = r.take_telemetry();
+                                if !telemetry.is_empty() {
+                                    last_heard = arrived;
+                                }
+                                for state in telemetry {
                                     if last_time_ms.is_none_or(|t| state.time_ms > t) {
                                         last_time_ms = Some(state.time_ms);
                                         m.samples.push(Sample { state, arrived });

@@ -8,8 +8,21 @@ use hardware::board::{TARGET_PLANE_Z, TargetId, TaskSet};
 use hardware::kinematics::{forward, shaft_direction};
 use nalgebra::Vector3;
 
+use crate::config::StationConfig;
 use crate::demonstration::Demonstration;
 use crate::rig_link::RigStatus;
+use crate::session::PracticeRun;
+
+/// Target looks: in this session and still to do, done, the one being attempted, or not in
+/// this session.
+#[derive(Resource)]
+struct TargetLooks {
+    learn: Handle<StandardMaterial>,
+    play: Handle<StandardMaterial>,
+    done: Handle<StandardMaterial>,
+    attempted: Handle<StandardMaterial>,
+    inactive: Handle<StandardMaterial>,
+}
 
 /// Rig frame (x, y, z-up) to Bevy (x, y-up, z): a proper rotation, so handedness is kept.
 pub fn to_bevy(v: &Vector3<f64>) -> Vec3 {
@@ -41,7 +54,15 @@ pub(crate) fn plugin(app: &mut App) {
             ..default()
         })
         .add_systems(Startup, spawn_scene)
-        .add_systems(Update, (follow_rig_pose, follow_demonstration));
+        .add_systems(
+            Update,
+            (
+                follow_rig_pose,
+                follow_demonstration,
+                highlight_targets,
+                draw_paths,
+            ),
+        );
 }
 
 fn spawn_scene(
@@ -82,6 +103,23 @@ fn spawn_scene(
     let play = materials.add(StandardMaterial {
         base_color: Color::srgb(0.90, 0.50, 0.10),
         ..default()
+    });
+    commands.insert_resource(TargetLooks {
+        learn: learn.clone(),
+        play: play.clone(),
+        done: materials.add(StandardMaterial {
+            base_color: Color::srgb(0.20, 0.75, 0.30),
+            ..default()
+        }),
+        attempted: materials.add(StandardMaterial {
+            base_color: Color::srgb(1.0, 0.95, 0.3),
+            emissive: LinearRgba::rgb(0.6, 0.55, 0.1),
+            ..default()
+        }),
+        inactive: materials.add(StandardMaterial {
+            base_color: Color::srgb(0.55, 0.55, 0.55),
+            ..default()
+        }),
     });
     let disc = meshes.add(Cylinder::new(0.012, 0.002));
     for target in TargetId::all() {
@@ -184,5 +222,58 @@ fn follow_demonstration(
             }
             None => *visible = Visibility::Hidden,
         }
+    }
+}
+
+/// Colours the targets by the session: the chosen set in its colour, the one being attempted
+/// glowing, done ones green, the rest grey.
+fn highlight_targets(
+    looks: Option<Res<TargetLooks>>,
+    config: Res<StationConfig>,
+    run: Option<Res<PracticeRun>>,
+    mut markers: Query<(&TargetMarker, &mut MeshMaterial3d<StandardMaterial>)>,
+) {
+    let Some(looks) = looks else { return };
+    let chosen = config.tasks.targets().unwrap_or_default();
+    let attempted = run
+        .as_ref()
+        .and_then(|r| r.practice.live())
+        .and_then(|l| l.attempted);
+    for (marker, mut material) in &mut markers {
+        let t = marker.0;
+        let look = if !chosen.contains(&t) {
+            &looks.inactive
+        } else if attempted == Some(t) {
+            &looks.attempted
+        } else if run
+            .as_ref()
+            .is_some_and(|r| !r.practice.remaining().contains(&t))
+        {
+            &looks.done
+        } else if t.set() == TaskSet::Learn {
+            &looks.learn
+        } else {
+            &looks.play
+        };
+        if material.0 != *look {
+            material.0 = look.clone();
+        }
+    }
+}
+
+/// The review's 3-D view: the trainee's path in the current trial (white) against the
+/// demonstration's path (green).
+fn draw_paths(mut gizmos: Gizmos, run: Option<Res<PracticeRun>>, demo: Option<Res<Demonstration>>) {
+    if let Some(run) = run {
+        let path = run.practice.trial_path();
+        if path.len() > 1 {
+            gizmos.linestrip(path.iter().map(to_bevy), Color::srgb(0.95, 0.95, 0.95));
+        }
+    }
+    if let Some(demo) = demo {
+        gizmos.linestrip(
+            demo.trajectory.tip_path().iter().map(to_bevy),
+            Color::srgb(0.3, 0.9, 0.5),
+        );
     }
 }

@@ -48,11 +48,42 @@ impl Latency {
     }
 }
 
+type WriteJob = Box<dyn FnOnce(&mut SessionWriter) -> std::io::Result<()> + Send>;
+
+/// The session file's writer on its own thread: the ECS hands it lines and never waits on the
+/// disk (a trial's `fsync` can take 100 ms on a slow disk, longer than several frames).
+struct Recorder {
+    jobs: std::sync::mpsc::Sender<WriteJob>,
+    failed: std::sync::Arc<std::sync::Mutex<Option<String>>>,
+}
+
+impl Recorder {
+    fn start(mut writer: SessionWriter, path: PathBuf) -> Recorder {
+        let (jobs, rx) = std::sync::mpsc::channel::<WriteJob>();
+        let failed = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let report = failed.clone();
+        std::thread::Builder::new()
+            .name("session-writer".into())
+            .spawn(move || {
+                for job in rx {
+                    if let Err(e) = job(&mut writer) {
+                        *report.lock().expect("recorder") =
+                            Some(format!("{}: recording stopped: {e}", path.display()));
+                        break;
+                    }
+                }
+                let _ = writer.sync();
+            })
+            .expect("spawning the session writer");
+        Recorder { jobs, failed }
+    }
+}
+
 #[derive(Resource)]
 pub struct PracticeRun {
     pub practice: Practice,
     pub path: PathBuf,
-    writer: Option<SessionWriter>,
+    recorder: Option<Recorder>,
     first_ms: Option<u32>,
     pub latency: Latency,
     /// A write failed: recording stopped, and the station says so.
@@ -143,14 +174,14 @@ fn start_practice(
     let opened = std::fs::create_dir_all(&dir)
         .and_then(|_| SessionWriter::create(&path, &header))
         .map_err(|e| format!("{}: cannot record: {e}", path.display()));
-    let (writer, problem) = match opened {
-        Ok(w) => (Some(w), None),
+    let (recorder, problem) = match opened {
+        Ok(w) => (Some(Recorder::start(w, path.clone())), None),
         Err(e) => (None, Some(e)),
     };
     commands.insert_resource(PracticeRun {
         practice,
         path,
-        writer,
+        recorder,
         first_ms: None,
         latency: Latency::default(),
         problem,
@@ -160,12 +191,32 @@ fn start_practice(
 }
 
 impl PracticeRun {
-    fn write(&mut self, f: impl FnOnce(&mut SessionWriter) -> std::io::Result<()>) {
-        if let Some(w) = &mut self.writer
-            && let Err(e) = f(w)
-        {
-            self.problem = Some(format!("{}: recording stopped: {e}", self.path.display()));
-            self.writer = None;
+    fn write(
+        &mut self,
+        f: impl FnOnce(&mut SessionWriter) -> std::io::Result<()> + Send + 'static,
+    ) {
+        let Some(r) = &self.recorder else { return };
+        let failed = r.failed.lock().expect("recorder").clone();
+        if let Some(why) = failed {
+            self.problem = Some(why);
+            self.recorder = None;
+            return;
+        }
+        let _ = r.jobs.send(Box::new(f));
+    }
+
+    /// Waits until everything handed to the writer is on disk (for tests and exports).
+    pub fn wait_for_disk(&self) {
+        if let Some(r) = &self.recorder {
+            let (done, wait) = std::sync::mpsc::channel();
+            let sent = r.jobs.send(Box::new(move |w: &mut SessionWriter| {
+                let result = w.sync();
+                let _ = done.send(());
+                result
+            }));
+            if sent.is_ok() {
+                let _ = wait.recv_timeout(std::time::Duration::from_secs(10));
+            }
         }
     }
 
@@ -176,7 +227,7 @@ impl PracticeRun {
 
     fn record_result(&mut self, t: f64, result: &TrialResult) {
         let detail = serde_json::to_string(result).expect("results serialise");
-        self.write(|w| {
+        self.write(move |w| {
             w.event(&SessionEvent {
                 event: "trial_end".into(),
                 t,
@@ -217,14 +268,8 @@ fn feed_practice(
         let t = run.t_of(sample.state.time_ms);
         let q = sample.state.q;
         let u = hand.0;
-        run.write(|w| {
-            w.sample(&SessionSample {
-                t,
-                u,
-                q,
-                grip: sample.state.grip,
-            })
-        });
+        let grip = sample.state.grip;
+        run.write(move |w| w.sample(&SessionSample { t, u, q, grip }));
         if run.paused.is_some() {
             continue;
         }
@@ -241,7 +286,7 @@ fn feed_practice(
         processed = true;
         if run.practice.finished() {
             run.ended = true;
-            run.write(|w| {
+            run.write(move |w| {
                 w.event(&SessionEvent {
                     event: "session_end".into(),
                     t,

@@ -129,6 +129,7 @@ fn a_scripted_trainee_practises_a_whole_session() {
     }
     assert_eq!(run.practice.failures(), 0);
     // Recorded as it happened: every sample, both trials and the end, readable and exportable.
+    run.wait_for_disk();
     let rec = SessionRecording::load(&run.path).unwrap();
     assert_eq!(rec.header.trainee.as_deref(), Some("scripted trainee"));
     let ends: Vec<TrialResult> = rec
@@ -234,6 +235,7 @@ fn an_emergency_stop_halts_the_rig_and_keeps_the_session() {
     let last = run.practice.results.last().unwrap();
     assert_eq!(last.outcome, Outcome::Interrupted);
     assert_eq!(last.note.as_deref(), Some("emergency stop"));
+    run.wait_for_disk();
     let rec = SessionRecording::load(&run.path).unwrap();
     assert!(
         rec.events
@@ -334,4 +336,128 @@ fn pressing_into_the_board_counts_a_contact() {
             .is_some_and(|l| l.contacts >= 1)
     });
     assert!(app.world().resource::<station::contacts::ContactCount>().0 >= 1);
+}
+
+#[test]
+fn a_silent_serial_rig_is_reported_at_once_the_trial_kept_and_reconnecting_resumes() {
+    use station::session::ResumePractice;
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let pty = Arc::new(hardware::pty::Pty::open().unwrap());
+    let port = pty.path().to_str().unwrap().to_string();
+    let serve = |stop: Arc<AtomicBool>| {
+        let pty = pty.clone();
+        std::thread::spawn(move || {
+            let device =
+                hardware::device::DeviceCore::new(hardware::device::DeviceConfig::default());
+            hardware::pty::serve(&pty, device, &stop).unwrap();
+        })
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = serve(stop.clone());
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = station(tmp.path(), &["T2"], RigChoice::Serial { port });
+    app.add_systems(Update, scripted_hand);
+    run_until(&mut app, Duration::from_secs(20), connected);
+    app.world_mut().write_message(StartPractice);
+    run_until(&mut app, Duration::from_secs(10), |app| {
+        app.world()
+            .get_resource::<PracticeRun>()
+            .is_some_and(|r| r.practice.live().is_some())
+    });
+    // The rig goes silent (unplugged, powered off).
+    stop.store(true, Ordering::SeqCst);
+    let silent_at = Instant::now();
+    server.join().unwrap();
+    run_until(&mut app, Duration::from_secs(5), |app| {
+        app.world().resource::<PracticeRun>().paused.is_some()
+    });
+    let noticed = silent_at.elapsed();
+    assert!(
+        noticed < Duration::from_secs(1),
+        "noticed after {noticed:?}"
+    );
+    let status = app.world().resource::<RigStatus>();
+    assert!(
+        !status.connected && status.line.contains("sent nothing"),
+        "{}",
+        status.line
+    );
+    let run = app.world().resource::<PracticeRun>();
+    let kept = run.practice.results.last().unwrap();
+    assert_eq!(kept.outcome, Outcome::Interrupted);
+    assert!(
+        kept.note.as_deref().unwrap().contains("rig link lost"),
+        "{kept:?}"
+    );
+    run.wait_for_disk();
+    let rec = SessionRecording::load(&run.path).unwrap();
+    assert!(
+        rec.events
+            .iter()
+            .any(|e| e.event == "trial_end" && e.detail.contains("interrupted"))
+    );
+    // Plugged in again: the station reconnects by itself; the trainee carries on.
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = serve(stop.clone());
+    run_until(&mut app, Duration::from_secs(20), |app| {
+        app.world().resource::<RigStatus>().connected
+    });
+    app.world_mut().write_message(ResumePractice);
+    run_until(&mut app, Duration::from_secs(60), |app| {
+        app.world().resource::<PracticeRun>().ended
+    });
+    let run = app.world().resource::<PracticeRun>();
+    assert_eq!(
+        run.practice.results.last().unwrap().outcome,
+        Outcome::Reached
+    );
+    eprintln!("a silent rig was noticed after {} ms", noticed.as_millis());
+    stop.store(true, Ordering::SeqCst);
+    server.join().unwrap();
+}
+
+#[test]
+fn without_a_model_bundle_practice_is_scored_on_time_and_the_station_says_why() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = App::new();
+    app.add_plugins((MinimalPlugins, TransformPlugin));
+    let missing = tmp.path().join("no-such-bundle");
+    app.insert_resource(StationConfig {
+        tasks: TaskChoice::Custom(vec!["T1".into()]),
+        bundle: Some(missing.clone()),
+        ..StationConfig::default()
+    })
+    .insert_resource(Dirs {
+        config: tmp.path().join("config"),
+        data: tmp.path().join("data"),
+    })
+    .add_plugins(station::core)
+    .add_systems(Update, scripted_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    let problem = app.world().resource::<Models>().problem.clone().unwrap();
+    assert!(
+        problem.contains("no-such-bundle") && problem.contains("time only"),
+        "{problem}"
+    );
+    app.world_mut()
+        .write_message(StartDemonstration(TargetId::new(1).unwrap()));
+    app.world_mut().write_message(StartPractice);
+    run_until(&mut app, Duration::from_secs(60), |app| {
+        app.world()
+            .get_resource::<PracticeRun>()
+            .is_some_and(|r| r.ended)
+    });
+    assert!(app.world().get_resource::<Demonstration>().is_none());
+    let why = app
+        .world()
+        .resource::<station::demonstration::DemoProblem>()
+        .0
+        .clone()
+        .unwrap();
+    assert!(why.contains("no-such-bundle"), "{why}");
+    let r = &app.world().resource::<PracticeRun>().practice.results[0];
+    assert_eq!(r.outcome, Outcome::Reached);
+    assert!(r.d_w.is_none());
+    assert!((r.score + 2.0 * r.time_s).abs() < 1e-9);
 }
