@@ -21,6 +21,9 @@ pub struct StationArgs {
     /// Where sessions are recorded (default: the user's data directory).
     #[arg(long)]
     pub data_dir: Option<PathBuf>,
+    /// Open on the practice page with a session started (for a trainee's kiosk).
+    #[arg(long)]
+    pub practise: bool,
     /// Smoke mode: render this many frames, then exit.
     #[arg(long)]
     pub frames: Option<u32>,

@@ -43,7 +43,20 @@ struct PanelState {
 pub(crate) fn plugin(app: &mut App) {
     app.add_plugins(EguiPlugin::default())
         .init_resource::<PanelState>()
+        .add_systems(Startup, open_on_request)
         .add_systems(EguiPrimaryContextPass, panels);
+}
+
+/// `--practise`: open on the practice page with a session started.
+fn open_on_request(
+    args: Option<Res<crate::cli::StationArgs>>,
+    mut state: ResMut<PanelState>,
+    mut start: MessageWriter<StartPractice>,
+) {
+    if args.is_some_and(|a| a.practise) {
+        state.tab = Tab::Practise;
+        start.write(StartPractice);
+    }
 }
 
 /// Every finished trial of `trainee` in the data directory, oldest session first.
@@ -265,6 +278,20 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
         }
     }
     ui.label("(a new rig choice takes effect at the next start)");
+    ui.separator();
+    ui.label("Camera");
+    ui.horizontal(|ui| {
+        let device = matches!(settings.camera, crate::config::CameraChoice::Device { .. });
+        if ui.radio(!device, "synthetic (from the twin)").clicked() {
+            settings.camera = crate::config::CameraChoice::Synthetic;
+        }
+        if ui.radio(device, "camera device").clicked() && !device {
+            settings.camera = crate::config::CameraChoice::Device { index: 0 };
+        }
+        if let crate::config::CameraChoice::Device { index } = &mut settings.camera {
+            ui.add(egui::DragValue::new(index).prefix("index "));
+        }
+    });
     ui.separator();
     if ui.button("Save settings").clicked() {
         state.saved = Some(match config::save(&dirs.config_file(), settings) {

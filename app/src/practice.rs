@@ -106,6 +106,8 @@ pub struct Practice {
     trial: Option<Trial>,
     pub results: Vec<TrialResult>,
     now_s: f64,
+    /// The finished trial's tip path, kept for the review until the next trial has one.
+    last_path: Vec<nalgebra::Vector3<f64>>,
 }
 
 impl Practice {
@@ -118,6 +120,7 @@ impl Practice {
             trial: None,
             results: Vec::new(),
             now_s: 0.0,
+            last_path: Vec::new(),
         }
     }
 
@@ -232,6 +235,7 @@ impl Practice {
     fn finish(&mut self, outcome: Outcome, note: Option<String>) -> TrialResult {
         let trial = self.trial.take().expect("a trial in progress");
         let time_s = self.now_s - trial.started_s;
+        self.last_path = trial.path.clone();
         let d_w = trial
             .attempted
             .and_then(|t| trial.scores.iter().find(|s| s.target() == t))

@@ -158,6 +158,10 @@ fn start_practice(
             return;
         }
     };
+    // Starting a session is when the instructor's choices are settled: remember them.
+    if let Err(e) = crate::config::save(&dirs.config_file(), &config) {
+        warn!("settings not saved: {e}");
+    }
     let mut practice = Practice::new(config.rules.clone(), targets, models.scorer.clone());
     if !config.free_order {
         practice = practice.in_order();

@@ -395,9 +395,9 @@ pub fn train_gail(
             .collect();
         // Trick (reference negatives): the generators start from behaviour cloning and never
         // show the discriminator the reward-blind handle motion the correction removes, so
-        // PPO's own uncorrected rollouts stay among its negatives, as many as one round of
-        // generator samples. (The paper's generator starts as the PPO actor, so its
-        // discriminator saw them too.)
+        // PPO's own uncorrected rollouts (and an idle hand, see the pipeline) stay among its
+        // negatives, as many as one round of generator samples. (The paper's generator starts
+        // as the PPO actor, so its discriminator saw PPO's rollouts too.)
         if !reference_negatives.is_empty() {
             let n = generated.len();
             generated.extend((0..n).map(|_| {

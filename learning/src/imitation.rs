@@ -388,9 +388,17 @@ pub fn run(
             }
             (set, uncorrected)
         });
+    // Also among the negatives: a hand that never moves. Every demonstration starts with a
+    // reaction time of standing still, and without this the discriminator rated a trainee
+    // idling at home as a perfect demonstration (D_w = 1.00 on the station).
+    let idle: Vec<Episode> = envs
+        .iter()
+        .map(|e| evaluate(e, |_, _| [0.0; ACT_DIM]))
+        .collect();
     let reference_negatives: Vec<Pair> = demo_sets
         .iter()
         .flat_map(|(_, u)| transitions(&u.iter().collect::<Vec<_>>()))
+        .chain(transitions(&idle.iter().collect::<Vec<_>>()))
         .collect();
     let demo_sets: Vec<Vec<Episode>> = demo_sets.into_iter().map(|(d, _)| d).collect();
     progress("demonstrations", tasks.len(), tasks.len());
