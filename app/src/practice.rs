@@ -11,6 +11,9 @@ use hardware::kinematics::forward;
 use learning::scoring::{LiveScore, Scorer};
 use serde::{Deserialize, Serialize};
 
+/// Path length is counted over tip positions this far apart.
+pub const PATH_STEP_M: f64 = 0.001;
+
 /// What counts as a reach, and the instructor's settings.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Rules {
@@ -184,12 +187,18 @@ impl Practice {
         let rules = self.rules.clone();
         let trial = self.trial.as_mut().expect("started");
         let tip = forward(&q);
-        if let Some(last) = trial.last_tip {
-            trial.path_length_m += (tip - last).norm();
-        }
         trial.last_tip = Some(tip);
-        if trial.path.last().is_none_or(|p| (p - tip).norm() > 0.001) && trial.path.len() < 5000 {
-            trial.path.push(tip);
+        // Path length over points 1 mm apart: the encoders' noise at 100 Hz would otherwise
+        // add metres of "path" to a tool held still.
+        match trial.path.last() {
+            None => trial.path.push(tip),
+            Some(p) if (p - tip).norm() > PATH_STEP_M => {
+                trial.path_length_m += (p - tip).norm();
+                if trial.path.len() < 20_000 {
+                    trial.path.push(tip);
+                }
+            }
+            _ => {}
         }
         // The live score runs on the 50 ms grid the discriminator was trained on.
         if let Some(scorer) = &self.scorer {
@@ -389,5 +398,22 @@ mod tests {
         assert_eq!(r.contacts, 1);
         assert_eq!(r.note.as_deref(), Some("emergency stop"));
         assert_eq!(p.results.len(), 2);
+    }
+
+    #[test]
+    fn a_tool_held_still_has_no_path_length_despite_encoder_noise() {
+        let mut p = Practice::new(Rules::default(), vec![TargetId::new(3).unwrap()], None);
+        let mut noise = hardware::noise::NoiseSource::new(1);
+        for i in 0..2000 {
+            // About ±0.1 mm at the tip.
+            let q: JointVector =
+                std::array::from_fn(|j| HOME[j] + 3e-4 * noise.gaussian() * (j < 2) as u8 as f64);
+            p.on_sample(i as f64 * 0.01, q);
+        }
+        assert!(
+            p.live().unwrap().path_length_m < 0.002,
+            "{}",
+            p.live().unwrap().path_length_m
+        );
     }
 }

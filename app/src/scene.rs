@@ -261,19 +261,46 @@ fn highlight_targets(
     }
 }
 
-/// The review's 3-D view: the trainee's path in the current trial (white) against the
-/// demonstration's path (green).
-fn draw_paths(mut gizmos: Gizmos, run: Option<Res<PracticeRun>>, demo: Option<Res<Demonstration>>) {
-    if let Some(run) = run {
+/// Paths are drawn 2 mm above the tip so the last centimetre, which runs along the board, is
+/// not hidden in it.
+fn lifted(p: &Vector3<f64>) -> Vec3 {
+    to_bevy(&(p + Vector3::new(0.0, 0.0, 0.002)))
+}
+
+/// The review's 3-D view: the trainee's path in the current (or last) trial, white, against
+/// the demonstration's path for the same target, green.
+fn draw_paths(
+    mut gizmos: Gizmos,
+    run: Option<Res<PracticeRun>>,
+    demo: Option<Res<Demonstration>>,
+    models: Res<crate::models::Models>,
+    mut reference: Local<Option<(hardware::board::TargetId, Vec<Vector3<f64>>)>>,
+) {
+    let mut target = None;
+    if let Some(run) = &run {
         let path = run.practice.trial_path();
         if path.len() > 1 {
-            gizmos.linestrip(path.iter().map(to_bevy), Color::srgb(0.95, 0.95, 0.95));
+            gizmos.linestrip(path.iter().map(lifted), Color::srgb(0.95, 0.95, 0.95));
         }
+        target = run.practice.live().and_then(|l| l.attempted).or_else(|| {
+            run.practice
+                .results
+                .last()
+                .and_then(|r| r.target.as_deref())
+                .and_then(|t| t.parse().ok())
+        });
     }
+    let green = Color::srgb(0.3, 0.9, 0.5);
     if let Some(demo) = demo {
-        gizmos.linestrip(
-            demo.trajectory.tip_path().iter().map(to_bevy),
-            Color::srgb(0.3, 0.9, 0.5),
-        );
+        gizmos.linestrip(demo.trajectory.tip_path().iter().map(lifted), green);
+    } else if let Some(t) = target {
+        if reference.as_ref().is_none_or(|(rt, _)| *rt != t) {
+            *reference = crate::demonstration::demonstration_trajectory(&models, t)
+                .ok()
+                .map(|tr| (t, tr.tip_path()));
+        }
+        if let Some((_, path)) = reference.as_ref() {
+            gizmos.linestrip(path.iter().map(lifted), green);
+        }
     }
 }
