@@ -77,17 +77,22 @@ fn scripted_hand(
         link.command([0.0; 4]);
         return;
     };
-    let goal = inverse(&target.position(), q[3]).unwrap();
+    let u = steer(q, &target.position());
+    link.command(u);
+    hand.0 = u;
+}
+
+/// A saturating joint-space P-controller that takes the tip to `tip`, the roll left alone.
+fn steer(q: JointVector, tip: &nalgebra::Vector3<f64>) -> JointVector {
+    let goal = inverse(tip, q[3]).unwrap();
     let limits = [0.4, 0.4, 0.05, 1.0];
-    let u: JointVector = std::array::from_fn(|j| {
+    std::array::from_fn(|j| {
         if j == 3 {
             0.0
         } else {
             (4.0 * (goal[j] - q[j])).clamp(-limits[j], limits[j])
         }
-    });
-    link.command(u);
-    hand.0 = u;
+    })
 }
 
 fn connected(app: &mut App) -> bool {
@@ -309,15 +314,7 @@ fn pressing_hand(
     let q = status.q;
     let mut goal_tip = TargetId::new(0).unwrap().position();
     goal_tip.z -= 0.005;
-    let goal = inverse(&goal_tip, q[3]).unwrap();
-    let limits = [0.4, 0.4, 0.05, 1.0];
-    let u: JointVector = std::array::from_fn(|j| {
-        if j == 3 {
-            0.0
-        } else {
-            (4.0 * (goal[j] - q[j])).clamp(-limits[j], limits[j])
-        }
-    });
+    let u = steer(q, &goal_tip);
     link.command(u);
     hand.0 = u;
 }
