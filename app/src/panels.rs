@@ -419,6 +419,19 @@ fn practise(
     if !run.practice.has_discriminator() {
         ui.label("no discriminator: scored on time only");
     }
+    if let Some(last) = &readout.last_result {
+        let what = match last.outcome {
+            Outcome::Reached => format!("reached {}", last.target.clone().unwrap_or_default()),
+            Outcome::TimedOut => "time ran out".to_string(),
+            Outcome::Interrupted => {
+                format!("interrupted: {}", last.note.clone().unwrap_or_default())
+            }
+        };
+        ui.strong(format!(
+            "last trial: {what} in {:.1} s, score {:.1}",
+            last.time_s, last.score
+        ));
+    }
     let remaining: Vec<String> = run
         .practice
         .remaining()

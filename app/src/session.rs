@@ -27,9 +27,6 @@ pub struct EmergencyStop;
 #[derive(Message, Clone, Debug, Default)]
 pub struct ResumePractice;
 
-#[derive(Message, Clone, Debug)]
-pub struct TrialFinished(pub TrialResult);
-
 /// The hand command last sent (recorded with each sample as `u`).
 #[derive(Resource, Default, Clone, Copy, Debug)]
 pub struct HandCommand(pub JointVector);
@@ -110,7 +107,6 @@ pub(crate) fn plugin(app: &mut App) {
         .add_message::<StartPractice>()
         .add_message::<EmergencyStop>()
         .add_message::<ResumePractice>()
-        .add_message::<TrialFinished>()
         .configure_sets(PreUpdate, RunPractice.after(ReadRig))
         .add_systems(
             PreUpdate,
@@ -258,7 +254,6 @@ fn feed_practice(
     mut samples: MessageReader<RigSample>,
     hand: Res<HandCommand>,
     mut readout: ResMut<LiveReadout>,
-    mut finished: MessageWriter<TrialFinished>,
 ) {
     let Some(mut run) = run else {
         samples.clear();
@@ -279,8 +274,7 @@ fn feed_practice(
         }
         if let Some(result) = run.practice.on_sample(t, q) {
             run.record_result(t, &result);
-            readout.last_result = Some(result.clone());
-            finished.write(TrialFinished(result));
+            readout.last_result = Some(result);
         }
         let delay = sample.arrived.elapsed().as_secs_f64() * 1e6;
         let l = &mut run.latency;
