@@ -81,7 +81,13 @@ pub struct PracticeRun {
     pub practice: Practice,
     pub path: PathBuf,
     recorder: Option<Recorder>,
-    first_ms: Option<u32>,
+    /// The rig clock's reading at `clock_offset_s` of session time; a reconnected rig's clock
+    /// starts again, and the session time carries on from where it was.
+    clock_base_ms: Option<u32>,
+    clock_offset_s: f64,
+    last_ms: u32,
+    /// Session time of the last sample (what an interruption is stamped with).
+    last_t: f64,
     pub latency: Latency,
     /// A write failed: recording stopped, and the station says so.
     pub problem: Option<String>,
@@ -182,7 +188,10 @@ fn start_practice(
         practice,
         path,
         recorder,
-        first_ms: None,
+        clock_base_ms: None,
+        clock_offset_s: 0.0,
+        last_ms: 0,
+        last_t: 0.0,
         latency: Latency::default(),
         problem,
         ended: false,
@@ -220,9 +229,21 @@ impl PracticeRun {
         }
     }
 
+    /// Session time of a sample stamped `time_ms` by the rig.
     fn t_of(&mut self, time_ms: u32) -> f64 {
-        let first = *self.first_ms.get_or_insert(time_ms);
-        time_ms.wrapping_sub(first) as f64 * 1e-3
+        let base = match self.clock_base_ms {
+            Some(base) if time_ms >= self.last_ms => base,
+            Some(_) => {
+                // A new rig clock (reconnected): continue one sample after the last time.
+                self.clock_offset_s = self.last_t + 0.01;
+                self.clock_base_ms = Some(time_ms);
+                time_ms
+            }
+            None => *self.clock_base_ms.insert(time_ms),
+        };
+        self.last_ms = time_ms;
+        self.last_t = self.clock_offset_s + (time_ms - base) as f64 * 1e-3;
+        self.last_t
     }
 
     fn record_result(&mut self, t: f64, result: &TrialResult) {
@@ -243,8 +264,7 @@ impl PracticeRun {
             self.paused = Some(why.to_string());
         }
         let result = self.practice.interrupt(why)?;
-        let t = self.first_ms.map_or(0.0, |_| result.time_s);
-        self.record_result(t, &result);
+        self.record_result(self.last_t, &result);
         Some(result)
     }
 }

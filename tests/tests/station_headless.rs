@@ -409,6 +409,11 @@ fn a_silent_serial_rig_is_reported_at_once_the_trial_kept_and_reconnecting_resum
         run.practice.results.last().unwrap().outcome,
         Outcome::Reached
     );
+    // The new rig's clock started again; the session's time carries on.
+    run.wait_for_disk();
+    let rec = SessionRecording::load(&run.path).unwrap();
+    assert!(rec.samples.windows(2).all(|w| w[1].t > w[0].t));
+    assert!(rec.samples.last().unwrap().t < 120.0);
     eprintln!("a silent rig was noticed after {} ms", noticed.as_millis());
     stop.store(true, Ordering::SeqCst);
     server.join().unwrap();
