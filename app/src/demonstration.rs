@@ -10,7 +10,7 @@ use hardware::joints::JointVector;
 use hardware::protocol::ReplayEventKind;
 use hardware::rig::RigEvent;
 use hardware::trajectory::Trajectory;
-use learning::env::{EnvConfig, Perturbation};
+use learning::env::EnvConfig;
 use learning::imitation::{Condition, rollout};
 
 use crate::models::Models;
@@ -101,11 +101,7 @@ pub fn demonstration_trajectory(models: &Models, target: TargetId) -> Result<Tra
             .map_err(|e| format!("the bundle's model file: {e}"))?,
         None => hardware::device::default_true_model(),
     };
-    let env = EnvConfig {
-        model,
-        target,
-        perturbation: Perturbation::NONE,
-    };
+    let env = EnvConfig::nominal(model, target);
     Ok(rollout(&env, agent, Condition::Nominal).to_trajectory())
 }
 

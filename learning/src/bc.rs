@@ -81,17 +81,16 @@ pub fn clone_policy(demos: &[&Episode], config: &BcConfig, seed: u64) -> PpoAgen
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{EnvConfig, Perturbation, evaluate};
+    use crate::env::{EnvConfig, evaluate};
     use crate::experts::demonstrations;
     use hardware::board::TargetId;
 
     #[test]
     fn cloning_fits_the_demonstrated_actions_and_reaches_like_the_experts() {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: TargetId::new(6).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            TargetId::new(6).unwrap(),
+        );
         let demos = demonstrations(&config);
         let episodes: Vec<&Episode> = demos.iter().map(|d| &d.episode).collect();
         let data = pairs(&episodes);

@@ -240,17 +240,13 @@ pub fn meta(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{EnvConfig, Perturbation, evaluate};
+    use crate::env::{EnvConfig, evaluate};
     use crate::ppo::{PpoConfig, train};
     use hardware::actuator::ActuatorModel;
     use hardware::board::TargetId;
 
     fn task() -> EnvConfig {
-        EnvConfig {
-            model: ActuatorModel::nominal(),
-            target: TargetId::new(4).unwrap(),
-            perturbation: Perturbation::NONE,
-        }
+        EnvConfig::nominal(ActuatorModel::nominal(), TargetId::new(4).unwrap())
     }
 
     fn trained() -> PpoAgent {

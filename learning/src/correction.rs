@@ -59,17 +59,16 @@ pub fn correct(ppo: &Trajectory, expert: &Trajectory) -> Result<Trajectory, Corr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{EnvConfig, Perturbation, evaluate};
+    use crate::env::{EnvConfig, evaluate};
     use crate::experts::{ExpertStyle, demonstrate};
     use hardware::board::TargetId;
 
     #[test]
     fn correction_keeps_ppo_joints_bit_for_bit_and_takes_the_expert_roll() {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: TargetId::new(5).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            TargetId::new(5).unwrap(),
+        );
         // A stand-in for PPO whose roll wanders, as the reward-blind policy's does.
         let ppo =
             evaluate(&config, |_, t| [-0.6, 0.4, 0.1, (t as f64 * 0.4).sin()]).to_trajectory();

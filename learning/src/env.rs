@@ -59,6 +59,17 @@ pub struct EnvConfig {
     pub perturbation: Perturbation,
 }
 
+impl EnvConfig {
+    /// The task on `model`'s dynamics without perturbation: how every controller is tested.
+    pub fn nominal(model: ActuatorModel, target: TargetId) -> Self {
+        EnvConfig {
+            model,
+            target,
+            perturbation: Perturbation::NONE,
+        }
+    }
+}
+
 /// The observation of the state at step `step` (0..=40), from measured positions now and one
 /// control period before.
 pub fn observe(
@@ -312,11 +323,7 @@ mod tests {
     use super::*;
 
     fn config(target: usize) -> EnvConfig {
-        EnvConfig {
-            model: ActuatorModel::nominal(),
-            target: TargetId::new(target).unwrap(),
-            perturbation: Perturbation::NONE,
-        }
+        EnvConfig::nominal(ActuatorModel::nominal(), TargetId::new(target).unwrap())
     }
 
     #[test]

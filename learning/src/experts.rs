@@ -195,18 +195,14 @@ pub fn check(demo: &Demonstration) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Perturbation;
+
     use hardware::actuator::ActuatorModel;
 
     #[test]
     fn every_demo_stays_in_the_workspace_and_ends_within_a_centimetre() {
         let model = hardware::device::default_true_model();
         for target in TargetId::all() {
-            let config = EnvConfig {
-                model: model.clone(),
-                target,
-                perturbation: Perturbation::NONE,
-            };
+            let config = EnvConfig::nominal(model.clone(), target);
             let demos = demonstrations(&config);
             assert_eq!(demos.len(), 10);
             for d in &demos {
@@ -218,11 +214,7 @@ mod tests {
 
     #[test]
     fn the_two_styles_differ_and_each_demo_is_reproducible() {
-        let config = EnvConfig {
-            model: ActuatorModel::nominal(),
-            target: TargetId::new(2).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(ActuatorModel::nominal(), TargetId::new(2).unwrap());
         let a = demonstrate(&config, ExpertStyle::Steady, 0);
         let again = demonstrate(&config, ExpertStyle::Steady, 0);
         assert_eq!(a.episode.positions, again.episode.positions);

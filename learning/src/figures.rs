@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use hardware::board::{TargetId, TaskSet};
-use hardware::error::{FileError, write_atomically};
+use hardware::error::FileError;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +13,7 @@ use crate::TrainError;
 use crate::bundle::Bundle;
 use crate::gail::transitions;
 use crate::imitation::{Kind, TaskOutcome};
-use crate::protocol::{mean_std, set_name};
+use crate::protocol::{mean_std, plot_err, put, set_name};
 
 /// Mean and sample standard deviation.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
@@ -116,10 +116,6 @@ pub fn fig8_csv(f: &Fig8) -> String {
         s.push('\n');
     }
     s
-}
-
-fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> TrainError + '_ {
-    move |e| FileError::new(path, format!("cannot draw the plot: {e:?}")).into()
 }
 
 fn kind_colour(k: Kind) -> RGBColor {
@@ -443,14 +439,6 @@ pub fn plot_fig7(
         .draw_series(LineSeries::new(scores, gail_colour.stroke_width(2)))
         .map_err(&err)?;
     root.present().map_err(&err)?;
-    Ok(())
-}
-
-fn put(dir: &Path, name: &str, text: &str, written: &mut Vec<PathBuf>) -> Result<(), TrainError> {
-    let p = dir.join(name);
-    write_atomically(&p, text.as_bytes())
-        .map_err(|e| FileError::new(&p, format!("cannot write: {e}")))?;
-    written.push(p);
     Ok(())
 }
 

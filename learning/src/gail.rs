@@ -457,7 +457,7 @@ pub fn train_gail(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Perturbation;
+
     use crate::experts::demonstrations;
     use crate::nets::{default_device, vector};
 
@@ -477,11 +477,10 @@ mod tests {
 
     #[test]
     fn the_discriminator_learns_to_tell_demonstrations_from_a_roll_blind_controller() {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: TargetId::new(1).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            TargetId::new(1).unwrap(),
+        );
         let demos = demonstrations(&config);
         let demo_eps: Vec<&Episode> = demos.iter().map(|d| &d.episode).collect();
         // A controller that reaches but spins the handle, as reward-blind PPO may.
@@ -507,11 +506,10 @@ mod tests {
 
     #[test]
     fn a_short_seeded_gail_run_raises_the_discriminator_score_of_the_generator() {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: TargetId::new(1).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            TargetId::new(1).unwrap(),
+        );
         let demos = demonstrations(&config);
         let demo_eps: Vec<&Episode> = demos.iter().map(|d| &d.episode).collect();
         let demo_pairs = transitions(&demo_eps);

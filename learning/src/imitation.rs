@@ -299,14 +299,6 @@ fn parallel_map<T: Sync, R: Send>(
         .collect()
 }
 
-fn env_for(model: &ActuatorModel, target: TargetId) -> EnvConfig {
-    EnvConfig {
-        model: model.clone(),
-        target,
-        perturbation: Perturbation::NONE,
-    }
-}
-
 /// Runs the pipeline. `progress(stage, done, total)` reports each step.
 pub fn run(
     config: &ImitationConfig,
@@ -329,7 +321,10 @@ pub fn run(
         stage_seconds.insert(name.to_string(), stage_started.elapsed().as_secs_f64());
         stage_started = std::time::Instant::now();
     };
-    let envs: Vec<EnvConfig> = tasks.iter().map(|&t| env_for(model, t)).collect();
+    let envs: Vec<EnvConfig> = tasks
+        .iter()
+        .map(|&t| EnvConfig::nominal(model.clone(), t))
+        .collect();
 
     // ---- 1. PPO per task, best of `ppo_seeds` ----
     let jobs: Vec<(usize, u64)> = (0..tasks.len())
@@ -537,8 +532,8 @@ mod tests {
     use super::*;
 
     fn env(t: usize) -> EnvConfig {
-        env_for(
-            &hardware::device::default_true_model(),
+        EnvConfig::nominal(
+            hardware::device::default_true_model(),
             TargetId::new(t).unwrap(),
         )
     }

@@ -151,11 +151,10 @@ mod tests {
 
     #[test]
     fn the_optimiser_improves_on_its_warm_start_and_beats_rrt() {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: TargetId::new(1).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            TargetId::new(1).unwrap(),
+        );
         let settings = OptimumConfig {
             iterations: 20,
             ..Default::default()

@@ -560,11 +560,10 @@ mod tests {
 
     #[test]
     fn a_short_seeded_run_raises_the_test_return_clearly() {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: hardware::board::TargetId::new(7).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            hardware::board::TargetId::new(7).unwrap(),
+        );
         let run = |episodes| {
             train(
                 &PpoConfig::default(),
@@ -589,11 +588,10 @@ mod tests {
     fn a_learner_learns_from_the_rewards_it_is_given() {
         // Rewards that pay for turning the handle, which the task reward cannot see (GAIL
         // passes the discriminator's the same way): PPO learns to turn it.
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: hardware::board::TargetId::new(0).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            hardware::board::TargetId::new(0).unwrap(),
+        );
         let mean_roll = |pay_for_roll: bool| {
             let ppo = PpoConfig::default();
             let agent = PpoAgent::new(4, ppo.initial_log_std);

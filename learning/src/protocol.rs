@@ -17,7 +17,7 @@ use hardware::error::{FileError, write_atomically};
 use plotters::prelude::*;
 use serde::Serialize;
 
-use crate::env::{EnvConfig, Perturbation};
+use crate::env::EnvConfig;
 use crate::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};
 
 /// The paper's final returns (Fig. 6 / §IV-B): experts and RRT, per task set.
@@ -60,14 +60,6 @@ pub struct ProtocolResults {
     pub tasks: BTreeMap<String, TaskResults>,
     pub wall_seconds: f64,
     pub completed: bool,
-}
-
-fn env_config(model: &ActuatorModel, target: TargetId) -> EnvConfig {
-    EnvConfig {
-        model: model.clone(),
-        target,
-        perturbation: Perturbation::NONE,
-    }
 }
 
 /// Runs the protocol. `progress(done, total, what)` after each job.
@@ -152,7 +144,7 @@ fn describe(job: Job) -> String {
 type Update = Box<dyn FnOnce(&mut TaskResults) + Send>;
 
 fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<Update, TrainError> {
-    let env = env_config(&config.model, job_target(job));
+    let env = EnvConfig::nominal(config.model.clone(), job_target(job));
     Ok(match job {
         Job::Ppo(_, seed) => {
             let run = ppo::train(
@@ -377,7 +369,8 @@ pub fn csv(summaries: &[SetSummary]) -> String {
     out
 }
 
-fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> TrainError + '_ {
+/// Maps a plotters error to one naming the plot's file (shared by every figure).
+pub(crate) fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> TrainError + '_ {
     move |e| FileError::new(path, format!("cannot draw the plot: {e:?}")).into()
 }
 
@@ -498,6 +491,21 @@ pub fn plot_set(
     Ok(())
 }
 
+/// Writes one output file atomically into `dir` and lists it in `written` (shared by every
+/// figure).
+pub(crate) fn put(
+    dir: &Path,
+    name: &str,
+    text: &str,
+    written: &mut Vec<PathBuf>,
+) -> Result<(), TrainError> {
+    let p = dir.join(name);
+    write_atomically(&p, text.as_bytes())
+        .map_err(|e| FileError::new(&p, format!("cannot write: {e}")))?;
+    written.push(p);
+    Ok(())
+}
+
 /// Writes the plots, the tables and the raw results into `dir`.
 pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBuf>, TrainError> {
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
@@ -507,19 +515,19 @@ pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBu
         .filter(|s| s.tasks > 0)
         .collect();
     let mut written = Vec::new();
-    let mut put = |name: &str, text: String| -> Result<(), TrainError> {
-        let p = dir.join(name);
-        write_atomically(&p, text.as_bytes())
-            .map_err(|e| FileError::new(&p, format!("cannot write: {e}")))?;
-        written.push(p);
-        Ok(())
-    };
-    put("fig6_table.md", markdown(results, &summaries))?;
-    put("fig6_table.csv", csv(&summaries))?;
     put(
+        dir,
+        "fig6_table.md",
+        &markdown(results, &summaries),
+        &mut written,
+    )?;
+    put(dir, "fig6_table.csv", &csv(&summaries), &mut written)?;
+    put(
+        dir,
         "fig6_results.json",
-        serde_json::to_string(&serde_json::json!({"results": results, "summaries": summaries}))
+        &serde_json::to_string(&serde_json::json!({"results": results, "summaries": summaries}))
             .expect("serialises"),
+        &mut written,
     )?;
     for (set, s) in [TaskSet::Learn, TaskSet::Play]
         .into_iter()

@@ -152,7 +152,7 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::Perturbation;
+
     use hardware::actuator::ActuatorModel;
 
     #[test]
@@ -171,11 +171,7 @@ mod tests {
 
     #[test]
     fn the_executed_path_ends_near_the_target_and_earns_the_bonus() {
-        let config = EnvConfig {
-            model: ActuatorModel::nominal(),
-            target: TargetId::new(9).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(ActuatorModel::nominal(), TargetId::new(9).unwrap());
         let (_, episode) = run(&config, &RrtConfig::default(), 3).unwrap();
         assert!(episode.final_distance < 0.003, "{}", episode.final_distance);
         assert!(

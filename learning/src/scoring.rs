@@ -218,16 +218,15 @@ impl LiveScore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{EnvConfig, Perturbation, evaluate};
+    use crate::env::{EnvConfig, evaluate};
     use crate::experts::{ExpertStyle, demonstrate};
     use crate::gail::transitions;
 
     fn setup() -> (Discriminator, crate::env::Episode) {
-        let config = EnvConfig {
-            model: hardware::device::default_true_model(),
-            target: TargetId::new(6).unwrap(),
-            perturbation: Perturbation::NONE,
-        };
+        let config = EnvConfig::nominal(
+            hardware::device::default_true_model(),
+            TargetId::new(6).unwrap(),
+        );
         let demo = demonstrate(&config, ExpertStyle::Brisk, 1).episode;
         let other = evaluate(&config, |_, t| [0.7, 0.2, -0.1, (t as f64 * 0.3).sin()]);
         let e = transitions(&[&demo]);

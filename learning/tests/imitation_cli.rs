@@ -2,7 +2,7 @@
 //! and Fig. 8's finding on the bundle the station ships.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 mod common;
 use common::{json, train};

@@ -198,11 +198,10 @@ fn load_model(path: Option<&Path>) -> Result<ActuatorModel> {
 }
 
 fn env_config(common: &Common, task: TargetId) -> Result<EnvConfig> {
-    Ok(EnvConfig {
-        model: load_model(common.model.as_deref())?,
-        target: task,
-        perturbation: Perturbation::NONE,
-    })
+    Ok(EnvConfig::nominal(
+        load_model(common.model.as_deref())?,
+        task,
+    ))
 }
 
 fn interrupt_on_ctrl_c() -> Interrupt {
