@@ -4,7 +4,8 @@
 #
 #   - Debian packages: compiler tools, ALSA/udev/X11/Wayland headers for Bevy and serialport,
 #     the Vulkan loader with Mesa's software driver (lavapipe) so a window renders without a
-#     GPU, Xvfb for the screenshot tests, and DejaVu fonts for the calibration report's plots.
+#     GPU, Xvfb for the screenshot tests, DejaVu fonts for the calibration report's plots, and
+#     libclang for the V4L2 (USB camera) bindings that nokhwa generates at build time.
 #   - The ONNX Runtime shared library, unpacked from the PyPI `onnxruntime` wheel into
 #     /usr/local/lib, which the dynamic loader searches by default, so `ort` (load-dynamic)
 #     finds it without any environment variable.
@@ -23,6 +24,7 @@ packages=(
   libvulkan1 mesa-vulkan-drivers vulkan-tools
   xvfb xauth
   fonts-dejavu-core
+  libclang-dev
 )
 
 missing=()

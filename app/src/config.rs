@@ -73,6 +73,13 @@ pub struct StationConfig {
     pub camera: CameraChoice,
     /// The model bundle (default: the one shipped in assets/models/reach-bundle).
     pub bundle: Option<PathBuf>,
+    /// Run the camera and the segmenter (the camera panel, the tip error).
+    pub vision: bool,
+    /// The segmentation model, ours or a torchvision Mask R-CNN export (default: the one
+    /// shipped in assets/models/segmenter.onnx).
+    pub vision_model: Option<PathBuf>,
+    /// The ONNX Runtime library (default: ORT_DYLIB_PATH, then /usr/local/lib).
+    pub onnx_runtime: Option<PathBuf>,
 }
 
 impl Default for StationConfig {
@@ -85,6 +92,9 @@ impl Default for StationConfig {
             rig: RigChoice::Simulated,
             camera: CameraChoice::Synthetic,
             bundle: None,
+            vision: true,
+            vision_model: None,
+            onnx_runtime: None,
         }
     }
 }

@@ -2,7 +2,7 @@
 //! (the model bundle, scoring). A library so headless tests run the real plugins.
 //!
 //! - [`core`]: no window, no renderer: settings, the rig link, the models, practice sessions
-//!   demonstrations and the calibration workbench. This is what the headless tests run.
+//!   demonstrations, the calibration workbench and vision (camera, segmenter, tip error). This is what the headless tests run.
 //! - [`interface`]: the 3-D scene, the HUD, the egui panels, the keyboard hand and the smoke
 //!   mode.
 
@@ -21,6 +21,7 @@ pub mod rig_link;
 pub mod scene;
 pub mod session;
 pub mod smoke;
+pub mod vision;
 pub mod workbench;
 
 /// Everything but the screen: what runs headless.
@@ -32,6 +33,7 @@ pub fn core(app: &mut App) {
         demonstration::plugin,
         workbench::plugin,
         contacts::plugin,
+        vision::plugin,
     ));
 }
 

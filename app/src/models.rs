@@ -23,26 +23,32 @@ pub struct Models {
 
 /// Where to look for the bundle: the settings' choice, else the shipped one.
 pub fn bundle_path(config: &StationConfig) -> PathBuf {
-    if let Some(p) = &config.bundle {
-        return p.clone();
+    match &config.bundle {
+        Some(p) => p.clone(),
+        None => shipped(DEFAULT_BUNDLE),
     }
-    let here = PathBuf::from(DEFAULT_BUNDLE);
-    if here.is_dir() {
+}
+
+/// A shipped asset: relative to the working directory, installed beside the executable, or
+/// in the source tree this binary was built from (the first that exists).
+pub fn shipped(relative: &str) -> PathBuf {
+    let here = PathBuf::from(relative);
+    if here.exists() {
         return here;
     }
     // Installed (the package puts assets under share/station), then the source tree this
     // binary was built from.
     let installed = std::env::current_exe().ok().and_then(|exe| {
         exe.parent()
-            .map(|d| d.join("../share/station").join(DEFAULT_BUNDLE))
+            .map(|d| d.join("../share/station").join(relative))
     });
     let source = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("..")
-        .join(DEFAULT_BUNDLE);
+        .join(relative);
     installed
         .into_iter()
         .chain([source])
-        .find(|p| p.is_dir())
+        .find(|p| p.exists())
         .unwrap_or(here)
 }
 

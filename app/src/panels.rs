@@ -14,6 +14,7 @@ use crate::models::Models;
 use crate::practice::Outcome;
 use crate::rig_link::RigStatus;
 use crate::session::{EmergencyStop, LiveReadout, PracticeRun, ResumePractice, StartPractice};
+use crate::vision::Vision;
 use crate::workbench::{Workbench, WorkbenchAction};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -23,6 +24,7 @@ pub enum Tab {
     Demonstrate,
     Practise,
     Review,
+    Camera,
     Workbench,
 }
 
@@ -31,6 +33,7 @@ struct PanelState {
     tab: Tab,
     demo_target: usize,
     ports: Vec<String>,
+    cameras: Vec<(u32, String)>,
     saved: Option<String>,
     history: Option<Vec<(String, crate::practice::TrialResult)>>,
     measurement_path: String,
@@ -38,6 +41,8 @@ struct PanelState {
     overlay_joint: usize,
     /// (revisions seen, joint) → measured and simulated series, recomputed when they change.
     overlay: Option<((usize, usize), Vec<[f64; 2]>, Vec<[f64; 2]>)>,
+    /// The camera panel's image and the frame it shows.
+    camera_texture: Option<(u64, egui::TextureHandle)>,
 }
 
 pub(crate) fn plugin(app: &mut App) {
@@ -94,6 +99,7 @@ fn panels(
     demo: Option<Res<Demonstration>>,
     demo_problem: Res<DemoProblem>,
     bench: Res<Workbench>,
+    vision: Res<Vision>,
     mut out: (
         MessageWriter<EmergencyStop>,
         MessageWriter<StartPractice>,
@@ -144,6 +150,7 @@ fn panels(
                 (Tab::Demonstrate, "2 Demonstration"),
                 (Tab::Practise, "3 Practice"),
                 (Tab::Review, "4 Review"),
+                (Tab::Camera, "Camera"),
                 (Tab::Workbench, "Workbench (engineer)"),
             ] {
                 ui.selectable_value(&mut state.tab, tab, name);
@@ -172,9 +179,73 @@ fn panels(
                 &mut out.2,
             ),
             Tab::Review => review(ui, &mut state, &settings, &dirs),
+            Tab::Camera => camera(ui, &mut state, &vision),
             Tab::Workbench => workbench(ui, &mut state, &*bench, &mut out.5),
         });
     Ok(())
+}
+
+/// The camera with the masks, the live tip error and the heading.
+fn camera(ui: &mut egui::Ui, state: &mut PanelState, vision: &Vision) {
+    ui.heading("Camera and vision");
+    let colour = if vision.running {
+        egui::Color32::from_rgb(120, 220, 120)
+    } else {
+        egui::Color32::from_rgb(240, 180, 60)
+    };
+    ui.colored_label(colour, &vision.status);
+    let Some(frame) = &vision.latest else {
+        return;
+    };
+    let stale = state
+        .camera_texture
+        .as_ref()
+        .is_none_or(|(seq, _)| *seq != frame.seq);
+    if stale {
+        let image = egui::ColorImage::from_rgb([frame.width, frame.height], &frame.overlay);
+        match &mut state.camera_texture {
+            Some((seq, texture)) => {
+                texture.set(image, egui::TextureOptions::NEAREST);
+                *seq = frame.seq;
+            }
+            None => {
+                let texture = ui
+                    .ctx()
+                    .load_texture("camera", image, egui::TextureOptions::NEAREST);
+                state.camera_texture = Some((frame.seq, texture));
+            }
+        }
+    }
+    if let Some((_, texture)) = &state.camera_texture {
+        let width = ui.available_width().min(2.0 * frame.width as f32);
+        let size = egui::vec2(width, width * frame.height as f32 / frame.width as f32);
+        ui.image(egui::load::SizedTexture::new(texture.id(), size));
+    }
+    ui.label("shaft blue, tip yellow, targets green");
+    match (frame.tip_error_mm, &frame.tip) {
+        (Some(e), Some(tip)) => ui.label(format!(
+            "tip error (vision vs kinematics): {e:.1} mm  [{:?}]",
+            tip.method
+        )),
+        _ => ui.label("tip not visible"),
+    };
+    let name =
+        |t: Option<hardware::board::TargetId>| t.map_or("—".to_string(), |t| t.to_string());
+    ui.label(format!(
+        "heading for: {} (masks), {} (motion)",
+        name(frame.heading_from_masks),
+        name(frame.heading_from_motion)
+    ));
+    ui.label(format!("{:.1} frames/s", vision.fps));
+    let points: Vec<[f64; 2]> = vision.error_history.iter().copied().collect();
+    Plot::new("tip error")
+        .height(140.0)
+        .x_axis_label("s")
+        .y_axis_label("mm")
+        .include_y(0.0)
+        .show(ui, |plot| {
+            plot.line(Line::new("tip error (mm)", PlotPoints::from(points)))
+        });
 }
 
 fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig, dirs: &Dirs) {
@@ -285,13 +356,35 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
         if ui.radio(!device, "synthetic (from the twin)").clicked() {
             settings.camera = crate::config::CameraChoice::Synthetic;
         }
-        if ui.radio(device, "camera device").clicked() && !device {
-            settings.camera = crate::config::CameraChoice::Device { index: 0 };
-        }
-        if let crate::config::CameraChoice::Device { index } = &mut settings.camera {
-            ui.add(egui::DragValue::new(index).prefix("index "));
+        if ui.radio(device, "USB camera").clicked() && !device {
+            state.cameras = hardware::camera::list_devices();
+            let first = state.cameras.first().map_or(0, |c| c.0);
+            settings.camera = crate::config::CameraChoice::Device { index: first };
         }
     });
+    if let crate::config::CameraChoice::Device { index } = &mut settings.camera {
+        ui.horizontal(|ui| {
+            let shown = state
+                .cameras
+                .iter()
+                .find(|c| c.0 == *index)
+                .map_or(format!("camera {index}"), |c| format!("{}: {}", c.0, c.1));
+            egui::ComboBox::from_id_salt("camera")
+                .selected_text(shown)
+                .show_ui(ui, |ui| {
+                    for (i, name) in &state.cameras {
+                        ui.selectable_value(index, *i, format!("{i}: {name}"));
+                    }
+                });
+            if ui.button("refresh").clicked() {
+                state.cameras = hardware::camera::list_devices();
+            }
+        });
+        if state.cameras.is_empty() {
+            ui.label("no USB cameras found");
+        }
+    }
+    ui.label("(the camera panel switches at once)");
     ui.separator();
     if ui.button("Save settings").clicked() {
         state.saved = Some(match config::save(&dirs.config_file(), settings) {

@@ -12,9 +12,11 @@
 //! - [`protocol`], [`device`], [`rig`], [`pty`]: the framed serial protocol, the device
 //!   firmware logic, the host side behind the [`rig::Rig`] trait, and the simulated rig
 //!   served over a pseudo-terminal.
+//! - [`camera`]: camera sources (synthetic and USB), the calibration, labelled frames.
 
 pub mod actuator;
 pub mod board;
+pub mod camera;
 pub mod clock;
 pub mod csv;
 pub mod device;

@@ -470,3 +470,56 @@ pub fn write_fig8(dir: &Path, f: &Fig8) -> Result<Vec<PathBuf>, TrainError> {
     written.push(p);
     Ok(written)
 }
+
+/// A training loss curve (the segmenter's report), with a 25-step moving average.
+pub fn plot_loss(path: &Path, losses: &[f64]) -> Result<(), TrainError> {
+    hardware::plot_font::register().map_err(|m| FileError::new(path, m))?;
+    let err = plot_err(path);
+    let root = BitMapBackend::new(path, (800, 400)).into_drawing_area();
+    root.fill(&WHITE).map_err(&err)?;
+    let y_max = losses
+        .iter()
+        .cloned()
+        .filter(|v| v.is_finite())
+        .fold(1e-3, f64::max)
+        * 1.05;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "segmenter training loss (weighted cross-entropy)",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..losses.len().max(1) as f64, 0.0..y_max)
+        .map_err(&err)?;
+    chart
+        .configure_mesh()
+        .x_desc("step")
+        .y_desc("loss")
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(&err)?;
+    chart
+        .draw_series(LineSeries::new(
+            losses.iter().enumerate().map(|(i, l)| (i as f64, *l)),
+            RGBColor(160, 180, 220).stroke_width(1),
+        ))
+        .map_err(&err)?;
+    let window = 25;
+    let smooth: Vec<(f64, f64)> = (0..losses.len())
+        .map(|i| {
+            let lo = i.saturating_sub(window - 1);
+            let slice = &losses[lo..=i];
+            (i as f64, slice.iter().sum::<f64>() / slice.len() as f64)
+        })
+        .collect();
+    chart
+        .draw_series(LineSeries::new(
+            smooth,
+            RGBColor(30, 70, 180).stroke_width(2),
+        ))
+        .map_err(&err)?;
+    root.present().map_err(&err)?;
+    Ok(())
+}

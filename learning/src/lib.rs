@@ -31,6 +31,7 @@ pub mod ppo;
 pub mod protocol;
 pub mod rrt;
 pub mod scoring;
+pub mod segmentation;
 
 pub use hardware;
 

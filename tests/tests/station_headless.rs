@@ -30,6 +30,8 @@ fn station(dirs: &Path, tasks: &[&str], rig: RigChoice) -> App {
         tasks: TaskChoice::Custom(tasks.iter().map(|t| t.to_string()).collect()),
         rig,
         bundle: Some(bundle()),
+        // Vision has its own tests (station_vision.rs); here it would only load the CPU.
+        vision: false,
         ..StationConfig::default()
     })
     .insert_resource(Dirs {

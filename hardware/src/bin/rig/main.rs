@@ -76,6 +76,29 @@ enum Command {
     },
     /// List the serial ports present.
     Ports,
+    /// List the USB cameras (index and name).
+    Cameras,
+    /// Render the synthetic board camera's view (and its labels) at some joints, to check a
+    /// camera calibration against the real camera's image.
+    CameraFrame {
+        /// PNG of the frame.
+        #[arg(long)]
+        out: PathBuf,
+        /// PNG of the labels (shaft blue, tip yellow, targets red).
+        #[arg(long)]
+        labels: Option<PathBuf>,
+        /// pitch,yaw,insertion,roll in rad and m (default: home).
+        #[arg(long, value_delimiter = ',')]
+        joints: Vec<f64>,
+        /// Camera calibration TOML (default: the station's board camera).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+    },
+    /// Write the default board-camera calibration as TOML (a template to edit).
+    CameraCalibration {
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// The calibration workbench: compare the twin with a measurement, find and fit what is missing.
     #[command(subcommand)]
     Calibrate(calibrate::Calibrate),
@@ -158,6 +181,28 @@ fn run(cli: Cli) -> Result<()> {
             for p in ports {
                 println!("{p}");
             }
+            Ok(())
+        }
+        Command::Cameras => {
+            let cameras = hardware::camera::list_devices();
+            if cameras.is_empty() {
+                eprintln!("rig: no USB cameras found");
+            }
+            for (i, name) in cameras {
+                println!("{i}\t{name}");
+            }
+            Ok(())
+        }
+        Command::CameraFrame {
+            out,
+            labels,
+            joints,
+            calibration,
+        } => camera_frame(&out, labels.as_deref(), &joints, calibration.as_deref()),
+        Command::CameraCalibration { out } => {
+            let text = hardware::camera::CameraCalibration::board_camera().to_toml();
+            hardware::error::write_text(&out, &text)?;
+            eprintln!("rig: wrote {}", out.display());
             Ok(())
         }
         Command::Calibrate(c) => calibrate::run(c),
@@ -432,5 +477,39 @@ fn bench_decoder(frames: u64, seed: u64) -> Result<()> {
     if outcome.corrupt_accepted > 0 || outcome.valid_decoded_intact != outcome.valid_sent {
         bail!("the decoder lost intact frames or accepted corrupt ones");
     }
+    Ok(())
+}
+
+fn camera_frame(
+    out: &Path,
+    labels: Option<&Path>,
+    joints: &[f64],
+    calibration: Option<&Path>,
+) -> Result<()> {
+    use hardware::camera::{CameraCalibration, Randomisation, SyntheticCamera, write_png};
+    let calibration = match calibration {
+        Some(p) => CameraCalibration::load(p)?,
+        None => CameraCalibration::board_camera(),
+    };
+    let q = match joints {
+        [] => hardware::board::HOME,
+        [p, y, i, r] => [*p, *y, *i, *r],
+        _ => anyhow::bail!("--joints takes pitch,yaw,insertion,roll"),
+    };
+    if !hardware::kinematics::in_workspace(&q) {
+        anyhow::bail!("--joints {q:?} are outside the workspace");
+    }
+    let frame = SyntheticCamera::new(calibration.clone(), Randomisation::none(), 1).render(&q);
+    write_png(out, calibration.width, calibration.height, &frame.frame.rgb)?;
+    if let Some(path) = labels {
+        const COLOURS: [[u8; 3]; 4] = [[0, 0, 0], [40, 110, 255], [255, 220, 0], [220, 40, 40]];
+        let rgb: Vec<u8> = frame
+            .classes
+            .iter()
+            .flat_map(|&c| COLOURS[c as usize])
+            .collect();
+        write_png(path, calibration.width, calibration.height, &rgb)?;
+    }
+    eprintln!("rig: wrote {}", out.display());
     Ok(())
 }

@@ -16,6 +16,7 @@ use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, protoc
 use serde_json::json;
 
 mod imitation;
+mod vision;
 
 #[derive(Parser)]
 #[command(
@@ -134,6 +135,8 @@ enum Command {
     },
     #[command(flatten)]
     Imitation(imitation::ImitationCommand),
+    #[command(flatten)]
+    Vision(vision::VisionCommand),
 }
 
 /// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
@@ -571,6 +574,7 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Imitation(c) => imitation::run(c)?,
+        Command::Vision(c) => vision::run(c)?,
         Command::Bench { steps, bundle } => {
             if let Some(dir) = bundle {
                 bench_scoring(&dir)?;
