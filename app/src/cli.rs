@@ -24,6 +24,9 @@ pub struct StationArgs {
     /// Open on the practice page with a session started (for a trainee's kiosk).
     #[arg(long)]
     pub practise: bool,
+    /// Open on the camera panel (the engineer checking vision).
+    #[arg(long, conflicts_with = "practise")]
+    pub camera: bool,
     /// Smoke mode: render this many frames, then exit.
     #[arg(long)]
     pub frames: Option<u32>,

@@ -58,9 +58,12 @@ fn open_on_request(
     mut state: ResMut<PanelState>,
     mut start: MessageWriter<StartPractice>,
 ) {
-    if args.is_some_and(|a| a.practise) {
+    if args.as_ref().is_some_and(|a| a.practise) {
         state.tab = Tab::Practise;
         start.write(StartPractice);
+    }
+    if args.is_some_and(|a| a.camera) {
+        state.tab = Tab::Camera;
     }
 }
 

@@ -262,8 +262,8 @@ impl Job {
         let started = Instant::now();
         let mut camera: Option<Box<dyn CameraSource>> = None;
         let mut opened_choice = self.chosen();
-        let mut by_masks = Heading::new(HEADING_HORIZON_S);
-        let mut by_motion = Heading::new(HEADING_HORIZON_S);
+        let mut by_masks = Heading::for_masks(HEADING_HORIZON_S);
+        let mut by_motion = Heading::for_motion(HEADING_HORIZON_S);
         let mut seq = 0u64;
         let mut rate = 0.0f64;
         while !self.stop.load(Ordering::SeqCst) {
@@ -319,7 +319,7 @@ impl Job {
             by_masks.push(time_s, mask_distances(&seg, &calibration));
             by_motion.push(time_s, world_distances(&fk_tip));
             seq += 1;
-            let shown = overlay(&frame.resized(seg.width, seg.height).rgb, &seg, 0.5);
+            let shown = overlay(&frame.resized(seg.width, seg.height).rgb, &seg, 0.6);
             let out = VisionFrame {
                 seq,
                 width: seg.width,

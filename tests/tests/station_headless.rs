@@ -2,13 +2,13 @@
 //! trainee practises on the simulated rig; a demonstration goes to the rig; an emergency stop
 //! halts the rig and keeps the session; a lost link is reported and the trial kept.
 
+mod common;
+
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
 use hardware::board::TargetId;
-use hardware::joints::JointVector;
-use hardware::kinematics::inverse;
 use hardware::session::SessionRecording;
 use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
 use station::demonstration::{Demonstration, StartDemonstration, demonstration_trajectory};
@@ -16,6 +16,8 @@ use station::models::Models;
 use station::practice::{Outcome, TrialResult};
 use station::rig_link::{RigLink, RigStatus};
 use station::session::{EmergencyStop, HandCommand, PracticeRun, StartPractice};
+
+use common::steer;
 
 fn bundle() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle")
@@ -82,19 +84,6 @@ fn scripted_hand(
     let u = steer(q, &target.position());
     link.command(u);
     hand.0 = u;
-}
-
-/// A saturating joint-space P-controller that takes the tip to `tip`, the roll left alone.
-fn steer(q: JointVector, tip: &nalgebra::Vector3<f64>) -> JointVector {
-    let goal = inverse(tip, q[3]).unwrap();
-    let limits = [0.4, 0.4, 0.05, 1.0];
-    std::array::from_fn(|j| {
-        if j == 3 {
-            0.0
-        } else {
-            (4.0 * (goal[j] - q[j])).clamp(-limits[j], limits[j])
-        }
-    })
 }
 
 fn connected(app: &mut App) -> bool {

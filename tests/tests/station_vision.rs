@@ -2,12 +2,15 @@
 //! tool are segmented by the shipped model and the tip error is shown; a bad model file turns
 //! vision off with the reason while the rest of the station runs on.
 
+mod common;
+
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
+use hardware::board::TargetId;
 use station::config::{Dirs, StationConfig};
-use station::rig_link::RigStatus;
+use station::rig_link::{RigLink, RigStatus};
 use station::vision::Vision;
 
 fn station(dirs: &Path, config: StationConfig) -> App {
@@ -59,10 +62,49 @@ fn the_synthetic_camera_gives_masks_and_a_live_tip_error() {
     // The tool at home: the masks find its tip within a few millimetres of the kinematics.
     let error = frame.tip_error_mm.unwrap();
     assert!(error < 4.0, "tip error {error:.2} mm");
-    assert!(frame.heading_from_motion.is_some());
+    // At rest between targets the station names no heading.
+    assert_eq!(frame.heading_from_motion, None);
     assert!(!vision.error_history.is_empty());
-    // The overlay differs from a plain frame: the masks are drawn in.
     assert_eq!(frame.overlay.len(), 320 * 240 * 3);
+
+    // The hand moves towards T4: the motion says so, and so do the masks.
+    let goal = TargetId::new(4).unwrap();
+    app.add_systems(
+        Update,
+        move |link: Option<Res<RigLink>>, status: Res<RigStatus>| {
+            if let Some(link) = link {
+                link.command(common::steer(status.q, &goal.position()));
+            }
+        },
+    );
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        let f = app.world().resource::<Vision>().latest.clone().unwrap();
+        f.heading_from_motion == Some(goal) && f.heading_from_masks == Some(goal)
+    });
+    // Still within a few millimetres once it has arrived.
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        let q = app.world().resource::<RigStatus>().q;
+        (hardware::kinematics::forward(&q) - goal.position()).norm() < 0.003
+    });
+    let seen = app
+        .world()
+        .resource::<Vision>()
+        .latest
+        .as_ref()
+        .unwrap()
+        .seq;
+    run_until(&mut app, Duration::from_secs(10), |app| {
+        app.world()
+            .resource::<Vision>()
+            .latest
+            .as_ref()
+            .unwrap()
+            .seq
+            > seen + 2
+    });
+    let frame = app.world().resource::<Vision>().latest.clone().unwrap();
+    let error = frame.tip_error_mm.expect("tip seen at the target");
+    assert!(error < 4.0, "tip error at T4 {error:.2} mm");
 }
 
 #[test]
@@ -90,4 +132,37 @@ fn a_broken_model_turns_vision_off_and_the_station_runs_on() {
     run_until(&mut app, Duration::from_secs(10), |app| {
         app.world().resource::<RigStatus>().state.unwrap().time_ms > before + 200
     });
+}
+
+#[test]
+fn an_absent_usb_camera_is_retried_and_choosing_the_synthetic_one_switches_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let absent = (0..64u32)
+        .find(|i| hardware::camera::list_devices().iter().all(|(p, _)| p != i))
+        .unwrap();
+    let mut app = station(
+        dir.path(),
+        StationConfig {
+            camera: station::config::CameraChoice::Device { index: absent },
+            ..StationConfig::default()
+        },
+    );
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        app.world().resource::<Vision>().status.contains("retrying")
+    });
+    let status = app.world().resource::<Vision>().status.clone();
+    assert!(status.contains(&format!("index {absent}")), "{status}");
+    assert!(app.world().resource::<Vision>().latest.is_none());
+    // The instructor picks the synthetic camera in Set-up: frames come without a restart.
+    app.world_mut().resource_mut::<StationConfig>().camera =
+        station::config::CameraChoice::Synthetic;
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        app.world().resource::<Vision>().latest.is_some()
+    });
+    assert!(
+        app.world()
+            .resource::<Vision>()
+            .status
+            .contains("synthetic")
+    );
 }

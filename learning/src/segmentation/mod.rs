@@ -167,10 +167,16 @@ pub fn locate_tip(
     frame: &Frame,
     calibration: &CameraCalibration,
 ) -> Option<TipEstimate> {
-    let tip = seg
-        .components(|c| c == Class::Tip as u8)
+    // The tip region is the tip-class part of the tool (the largest shaft-or-tip component):
+    // tip-coloured specks elsewhere (highlights on a target) are not the tool.
+    let tool = seg
+        .components(|c| c == Class::Tip as u8 || c == Class::Shaft as u8)
         .into_iter()
         .next()?;
+    let tip: Vec<usize> = tool
+        .into_iter()
+        .filter(|&i| seg.is(i, Class::Tip))
+        .collect();
     if tip.len() < MIN_TIP_PIXELS {
         return None;
     }
@@ -196,12 +202,14 @@ pub fn locate_tip(
         .filter_map(|&i| Some((i, depth_at(i)?)))
         .collect();
     if depths.len() >= MIN_TIP_PIXELS {
-        // Pixels mislabelled at the rim see the board behind: keep those near the median.
+        // Pixels mislabelled around the rim see the board behind the tool, farther away; a
+        // small tip seen from afar can have more of those than of its own. So keep the near
+        // cluster: from just before the 20th percentile to the depth the tip region can span.
         depths.sort_by(|a, b| a.1.total_cmp(&b.1));
-        let median = depths[depths.len() / 2].1;
+        let near = depths[depths.len() / 5].1;
         let points: Vec<Vector3<f64>> = depths
             .iter()
-            .filter(|(_, d)| (d - median).abs() < 3.0 * TOOL_RADIUS)
+            .filter(|(_, d)| *d > near - 2.0 * TOOL_RADIUS && *d < near + TIP_LENGTH)
             .map(|&(i, d)| {
                 let (x, y) = ((i % seg.width) as f64 + 0.5, (i / seg.width) as f64 + 0.5);
                 calibration.back_project(x * sx, y * sy, d)
@@ -275,21 +283,37 @@ pub fn mask_distances(seg: &Segmentation, calibration: &CameraCalibration) -> Ve
 }
 
 /// Which target the trainee is heading for: each target's distance is followed over time and
-/// extrapolated `horizon_s` ahead; the target nearest after that wins. Fed with mask distances
-/// (vision) or with the forward-kinematics tip's distances (motion), so the two can be shown
-/// side by side.
+/// extrapolated `horizon_s` ahead; the target nearest after that wins, provided the tool is
+/// closing on it (faster than `min_approach`) or already within `near` of it. A tool at rest
+/// between targets heads for none. Fed with mask distances (vision, pixels) or with the
+/// forward-kinematics tip's distances (motion, metres), so the two can be shown side by side.
 #[derive(Clone, Debug)]
 pub struct Heading {
     pub horizon_s: f64,
+    /// Distance units a second.
+    pub min_approach: f64,
+    pub near: f64,
     history: Vec<(f64, Vec<(TargetId, f64)>)>,
 }
 
 impl Heading {
-    pub fn new(horizon_s: f64) -> Self {
+    pub fn new(horizon_s: f64, min_approach: f64, near: f64) -> Self {
         Heading {
             horizon_s,
+            min_approach,
+            near,
             history: Vec::new(),
         }
+    }
+
+    /// For world distances (m): closing at 2 cm/s, or within 1 cm.
+    pub fn for_motion(horizon_s: f64) -> Self {
+        Self::new(horizon_s, 0.02, 0.01)
+    }
+
+    /// For image distances (px): closing at 15 px/s, or touching the target's mask.
+    pub fn for_masks(horizon_s: f64) -> Self {
+        Self::new(horizon_s, 15.0, 1.5)
     }
 
     /// Records distances at time `t_s` (keeps the last `horizon_s` of history).
@@ -305,12 +329,14 @@ impl Heading {
         let (t_old, old) = self.history.first()?;
         let dt = t_now - t_old;
         now.iter()
-            .map(|&(target, d)| {
+            .filter_map(|&(target, d)| {
                 let rate = match old.iter().find(|(t, _)| *t == target) {
                     Some((_, d_old)) if dt > 1e-6 => (d - d_old) / dt,
                     _ => 0.0,
                 };
-                (target, (d + rate * self.horizon_s).max(0.0))
+                let closing = -rate >= self.min_approach;
+                (closing || d <= self.near)
+                    .then_some((target, (d + rate * self.horizon_s).max(0.0)))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
@@ -409,17 +435,20 @@ mod tests {
         // Moving from home towards T2: the heading says T2 before the tip is closest to it.
         let goal = TargetId::new(2).unwrap().position();
         let start = hardware::kinematics::forward(&HOME);
-        let mut heading = Heading::new(0.5);
+        let mut heading = Heading::for_motion(0.5);
+        heading.push(0.0, world_distances(&start));
+        heading.push(0.2, world_distances(&start));
+        assert_eq!(heading.current(), None, "at rest between targets: none");
         for k in 0..6 {
             let p = start + (goal - start) * (k as f64 * 0.05);
-            heading.push(k as f64 * 0.05, world_distances(&p));
+            heading.push(0.3 + k as f64 * 0.05, world_distances(&p));
         }
         assert_eq!(heading.current().unwrap().0, TargetId::new(2).unwrap());
     }
 }
 
 /// Colours of the overlay: shaft blue, tip yellow, targets green.
-pub const OVERLAY_COLOURS: [[u8; 3]; 4] = [[0, 0, 0], [40, 110, 255], [255, 220, 0], [40, 220, 90]];
+pub const OVERLAY_COLOURS: [[u8; 3]; 4] = [[0, 0, 0], [40, 110, 255], [255, 220, 0], [0, 255, 60]];
 
 /// `rgb` with the masks blended in (`alpha` of the mask colour), for the station's camera
 /// panel and the report's samples.

@@ -52,6 +52,10 @@ pub enum VisionCommand {
         ort_lib: Option<PathBuf>,
         #[arg(long)]
         json: bool,
+        /// Also write the report (markdown, sample overlays; the loss curve when the model's
+        /// manifest FILE.json is beside it) into this directory.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
 }
 
@@ -67,11 +71,38 @@ pub fn run(command: VisionCommand) -> Result<()> {
             seed,
             ort_lib,
             json,
+            report,
         } => {
             let pb = frames_bar(images, "rendering held-out frames");
             let evaluation =
                 train::evaluate(&model, ort_lib.as_deref(), images, seed, &|| pb.inc(1))?;
             pb.finish_and_clear();
+            if let Some(dir) = report {
+                let manifest_path = model.with_extension("json");
+                let manifest = match manifest_path.exists() {
+                    true => Some(
+                        serde_json::from_str::<serde_json::Value>(&hardware::error::read_text(
+                            &manifest_path,
+                        )?)
+                        .map_err(|e| {
+                            anyhow::anyhow!(
+                                "{}:{}:{}: {e}",
+                                manifest_path.display(),
+                                e.line(),
+                                e.column()
+                            )
+                        })?,
+                    ),
+                    false => None,
+                };
+                write_report(
+                    &dir,
+                    &model,
+                    ort_lib.as_deref(),
+                    &evaluation,
+                    manifest.as_ref(),
+                )?;
+            }
             if json {
                 println!("{}", serde_json::to_string(&evaluation)?);
             } else {
@@ -163,7 +194,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 "bytes": bytes.len(),
                 "fnv1a": learning::checkpoint::fnv1a(&bytes),
                 "created_utc": hardware::clock::now_rfc3339_utc(),
-                "command": std::env::args().collect::<Vec<_>>().join(" "),
+                "command": command_line(),
                 "seed": seed,
                 "config": config,
                 "render_seconds": render_s,
@@ -179,10 +210,8 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 &report,
                 &out,
                 ort_lib.as_deref(),
-                &losses,
                 &evaluation,
-                max_abs_diff,
-                &manifest,
+                Some(&manifest),
             )?;
             print_evaluation(&evaluation);
             println!("ONNX vs burn: max |Δlogit| = {max_abs_diff:.2e}");
@@ -228,14 +257,22 @@ pub fn compare_with_burn(
         .fold(0.0, f64::max))
 }
 
+/// The command line as a user would type it (`train …`, whatever the binary's path).
+fn command_line() -> String {
+    std::iter::once("train".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The report: an evaluation table, sample overlays and, when the model has our manifest
+/// beside it, its training loss and the ONNX-vs-burn check.
 fn write_report(
     dir: &Path,
     model: &Path,
     ort_lib: Option<&Path>,
-    losses: &[f64],
     e: &train::Evaluation,
-    max_abs_diff: f64,
-    manifest: &serde_json::Value,
+    manifest: Option<&serde_json::Value>,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     // Sample overlays: four held-out frames, the image beside the model's masks.
@@ -262,14 +299,33 @@ fn write_report(
         }
     }
     write_png(&dir.join("samples.png"), 2 * w, 4 * h, &sheet)?;
-    learning::figures::plot_loss(&dir.join("loss.png"), losses)?;
+    let losses: Vec<f64> = manifest
+        .and_then(|m| m["losses"].as_array())
+        .map(|a| a.iter().filter_map(|v| v.as_f64()).collect())
+        .unwrap_or_default();
+    if !losses.is_empty() {
+        learning::figures::plot_loss(&dir.join("loss.png"), &losses)?;
+    }
     let mut md = String::new();
     md.push_str("# Segmenter: held-out evaluation\n\n");
     md.push_str(&format!(
-        "Made by `{}` on {}.\n\n",
-        manifest["command"].as_str().unwrap_or(""),
-        manifest["created_utc"].as_str().unwrap_or("")
+        "Model `{}`. Report by `{}` on {}.\n",
+        model.display(),
+        command_line(),
+        hardware::clock::now_rfc3339_utc()
     ));
+    if let Some(m) = manifest {
+        md.push_str(&format!(
+            "The model was trained by `{}` on {} ({} frames, {} steps, {:.0} s rendering and {:.0} s training on this machine).\n",
+            m["command"].as_str().unwrap_or("?"),
+            m["created_utc"].as_str().unwrap_or("?"),
+            m["config"]["frames"],
+            m["config"]["steps"],
+            m["render_seconds"].as_f64().unwrap_or(f64::NAN),
+            m["train_seconds"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    md.push('\n');
     md.push_str(&format!(
         "{} held-out synthetic frames (seed {}, evaluation randomisation: appearance as in training, camera 0.5 mm / 0.05° off its calibration), run through ONNX Runtime.\n\n",
         e.images, e.seed
@@ -288,10 +344,18 @@ fn write_report(
         e.tip_error_mm, e.tip_error_p95_mm, e.tip_found, e.tip_visible
     ));
     md.push_str(&format!(
-        "Inference: {:.1} frames/s at 320×240 through ONNX Runtime on this machine (2 intra-op threads).\n\nONNX file vs burn on the same frame: max |Δlogit| = {max_abs_diff:.2e}.\n\n",
+        "Inference: {:.1} frames/s at 320×240 through ONNX Runtime on this machine (2 intra-op threads; segmentation only, the frames are rendered beforehand).\n\n",
         e.fps
     ));
-    md.push_str("![samples](samples.png)\n\nLeft: the frame; right: the masks (shaft blue, tip yellow, targets green), the located tip (magenta) and the true tip (white).\n\n![loss](loss.png)\n");
+    if let Some(diff) = manifest.and_then(|m| m["onnx_vs_burn_max_abs_diff"].as_f64()) {
+        md.push_str(&format!(
+            "ONNX file vs burn on the same held-out frame: max |Δlogit| = {diff:.2e}.\n\n"
+        ));
+    }
+    md.push_str("![samples](samples.png)\n\nLeft: the frame; right: the masks (shaft blue, tip yellow, targets green), the located tip (magenta) and the true tip (white).\n");
+    if !losses.is_empty() {
+        md.push_str("\n![loss](loss.png)\n");
+    }
     hardware::error::write_text(&dir.join("README.md"), &md)?;
     hardware::error::write_text(
         &dir.join("evaluation.json"),
