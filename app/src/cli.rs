@@ -33,4 +33,92 @@ pub struct StationArgs {
     /// With --frames: write a screenshot of the last frame here (PNG).
     #[arg(long, requires = "frames")]
     pub screenshot: Option<PathBuf>,
+    /// Instructor tools that run without opening the station.
+    #[command(subcommand)]
+    pub command: Option<StationCommand>,
+}
+
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum StationCommand {
+    /// The study mode's statistics.
+    #[command(subcommand)]
+    Study(StudyCommand),
+}
+
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum StudyCommand {
+    /// Two-sample t-test from summary statistics (for example a published table): Student's
+    /// pooled test, or Welch's with --welch.
+    Ttest {
+        /// Group A as MEAN,SD,N (sample standard deviation).
+        #[arg(long, value_parser = parse_summary)]
+        a: records::stats::Summary,
+        /// Group B as MEAN,SD,N.
+        #[arg(long, value_parser = parse_summary)]
+        b: records::stats::Summary,
+        /// Welch's test (unequal variances) instead of the pooled one.
+        #[arg(long)]
+        welch: bool,
+        /// Print one JSON object: {"t", "df", "p_two_sided"}.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// `MEAN,SD,N`, e.g. `178.48,86.97,25`.
+fn parse_summary(text: &str) -> Result<records::stats::Summary, String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [mean, sd, n] = parts[..] else {
+        return Err(format!(
+            "expected MEAN,SD,N (e.g. 178.48,86.97,25), got {text:?}"
+        ));
+    };
+    let number = |name: &str, v: &str| -> Result<f64, String> {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{name} must be a number, got {v:?}"))
+    };
+    let n: usize = n
+        .parse()
+        .map_err(|_| format!("N must be a whole number, got {n:?}"))?;
+    Ok(records::stats::Summary {
+        mean: number("MEAN", mean)?,
+        sd: number("SD", sd)?,
+        n,
+    })
+}
+
+/// Runs an instructor tool; the exit code.
+pub fn run_command(command: StationCommand) -> i32 {
+    match command {
+        StationCommand::Study(StudyCommand::Ttest { a, b, welch, json }) => {
+            let test = if welch {
+                records::stats::welch(&a, &b)
+            } else {
+                records::stats::student(&a, &b)
+            };
+            match test {
+                Ok(r) if json => {
+                    println!(
+                        "{}",
+                        serde_json::json!({"t": r.t, "df": r.df, "p_two_sided": r.p_two_sided})
+                    );
+                    0
+                }
+                Ok(r) => {
+                    let name = if welch { "Welch" } else { "Student (pooled)" };
+                    println!(
+                        "{name}: t = {:.3}, df = {:.2}, two-sided p = {:.4}",
+                        r.t, r.df, r.p_two_sided
+                    );
+                    0
+                }
+                Err(e) => {
+                    eprintln!("station: {e}");
+                    2
+                }
+            }
+        }
+    }
 }

@@ -17,6 +17,7 @@ pub mod hud;
 pub mod models;
 pub mod panels;
 pub mod practice;
+pub mod records;
 pub mod rig_link;
 pub mod scene;
 pub mod session;
@@ -34,6 +35,7 @@ pub fn core(app: &mut App) {
         workbench::plugin,
         contacts::plugin,
         vision::plugin,
+        records::plugin,
     ));
 }
 

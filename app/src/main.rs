@@ -6,7 +6,13 @@ use station::cli::StationArgs;
 use station::config::{self, Dirs, RigChoice};
 
 fn main() -> AppExit {
-    let args = StationArgs::parse();
+    let mut args = StationArgs::parse();
+    if let Some(command) = args.command.take() {
+        return match station::cli::run_command(command) {
+            0 => AppExit::Success,
+            code => AppExit::from_code(code as u8),
+        };
+    }
     let dirs = Dirs::resolve(args.config_dir.clone(), args.data_dir.clone());
     let (mut settings, problem) = config::load(&dirs.config_file());
     if let Some(why) = problem {

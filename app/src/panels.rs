@@ -67,26 +67,24 @@ fn open_on_request(
     }
 }
 
-/// Every finished trial of `trainee` in the data directory, oldest session first.
-pub fn history(dirs: &Dirs, trainee: &str) -> Vec<(String, crate::practice::TrialResult)> {
-    let dir = dirs.sessions().join(crate::session::file_safe(trainee));
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
-        .unwrap_or_default();
-    files.sort();
-    let mut out = Vec::new();
-    for f in files {
-        let Ok(rec) = hardware::session::SessionRecording::load(&f) else {
-            continue;
-        };
-        let session = rec.header.started.clone().unwrap_or_default();
-        for e in rec.events.iter().filter(|e| e.event == "trial_end") {
-            if let Ok(r) = serde_json::from_str(&e.detail) {
-                out.push((session.clone(), r));
-            }
-        }
-    }
-    out
+/// Every finished trial of `trainee` in the records database, oldest session first.
+pub fn history(
+    dirs: &Dirs,
+    trainee: &str,
+) -> Result<Vec<(String, crate::practice::TrialResult)>, String> {
+    let db = records::db::Records::open(&crate::records::database_path(dirs))
+        .map_err(|e| e.to_string())?;
+    let sessions = db.history(trainee).map_err(|e| e.to_string())?;
+    Ok(sessions
+        .into_iter()
+        .flat_map(|(session, trials)| {
+            trials.into_iter().filter_map(move |t| {
+                serde_json::from_str(&t.detail)
+                    .ok()
+                    .map(|r| (session.started.clone(), r))
+            })
+        })
+        .collect())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -604,7 +602,10 @@ fn trials_table<'a>(
 fn review(ui: &mut egui::Ui, state: &mut PanelState, settings: &StationConfig, dirs: &Dirs) {
     ui.heading(format!("Review: {}", settings.trainee));
     if state.history.is_none() || ui.button("reload").clicked() {
-        state.history = Some(history(dirs, &settings.trainee));
+        state.history = Some(history(dirs, &settings.trainee).unwrap_or_else(|e| {
+            warn!("history: {e}");
+            Vec::new()
+        }));
     }
     let history = state.history.as_deref().unwrap_or_default();
     if history.is_empty() {

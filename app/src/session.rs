@@ -80,6 +80,11 @@ impl Recorder {
 pub struct PracticeRun {
     pub practice: Practice,
     pub path: PathBuf,
+    pub trainee: String,
+    /// When the session started (RFC 3339 UTC), as in the session file's header.
+    pub started: String,
+    /// The task list, e.g. "T0,T1,T2".
+    pub tasks: String,
     recorder: Option<Recorder>,
     /// The rig clock's reading at `clock_offset_s` of session time; a reconnected rig's clock
     /// starts again, and the session time carries on from where it was.
@@ -126,6 +131,15 @@ pub(crate) fn plugin(app: &mut App) {
                 .chain()
                 .in_set(RunPractice),
         );
+}
+
+fn targets_text(practice: &Practice) -> String {
+    practice
+        .remaining()
+        .iter()
+        .map(|t| t.to_string())
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 pub fn file_safe(name: &str) -> String {
@@ -176,7 +190,8 @@ fn start_practice(
         link.map(|l| l.description.clone()).unwrap_or_default(),
     );
     header.trainee = Some(config.trainee.clone());
-    header.started = Some(started);
+    header.started = Some(started.clone());
+    let tasks = targets_text(&practice);
     let opened = std::fs::create_dir_all(&dir)
         .and_then(|_| SessionWriter::create(&path, &header))
         .map_err(|e| format!("{}: cannot record: {e}", path.display()));
@@ -187,6 +202,9 @@ fn start_practice(
     commands.insert_resource(PracticeRun {
         practice,
         path,
+        trainee: config.trainee.clone(),
+        started,
+        tasks,
         recorder,
         clock_base_ms: None,
         clock_offset_s: 0.0,

@@ -86,6 +86,13 @@ fn scripted_hand(
     hand.0 = u;
 }
 
+/// Trials the records thread has committed since the station started.
+fn committed(app: &mut App) -> usize {
+    app.world()
+        .get_resource::<station::records::RecordsLink>()
+        .map_or(0, |l| *l.committed.lock().unwrap())
+}
+
 fn connected(app: &mut App) -> bool {
     app.world().resource::<RigStatus>().connected
         && app.world().resource::<RigStatus>().state.is_some()
@@ -145,6 +152,18 @@ fn a_scripted_trainee_practises_a_whole_session() {
         rec.samples.len()
     );
     assert!(rec.to_measurement(&run.path).is_ok());
+    // And in the records database, each trial committed as it ended (on its own thread).
+    let started = run.started.clone();
+    let n = results.len();
+    run_until(&mut app, Duration::from_secs(10), |app| committed(app) >= n);
+    let dirs = app.world().resource::<Dirs>().clone();
+    let stored = station::panels::history(&dirs, "scripted trainee").unwrap();
+    assert_eq!(
+        stored.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(),
+        results
+    );
+    assert_eq!(stored[0].0, started);
+    let run = app.world().resource::<PracticeRun>();
     eprintln!(
         "headless ECS update: {:.0} µs mean; rig sample to live score: {:.0} µs mean, {:.0} µs max over {} samples",
         frame.as_secs_f64() * 1e6,
@@ -453,4 +472,61 @@ fn without_a_model_bundle_practice_is_scored_on_time_and_the_station_says_why() 
     assert_eq!(r.outcome, Outcome::Reached);
     assert!(r.d_w.is_none());
     assert!((r.score + 2.0 * r.time_s).abs() < 1e-9);
+}
+
+#[test]
+fn sessions_recorded_as_files_are_imported_into_the_records_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A session file from before the database: two trials.
+    let dir = tmp.path().join("data/sessions/old_trainee");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut header = hardware::session::SessionHeader::new(0.01, "simulated rig");
+    header.trainee = Some("old trainee".into());
+    header.started = Some("2026-11-02T09:00:00Z".into());
+    let path = dir.join("2026-11-02T09-00-00Z.jsonl");
+    let mut writer = hardware::session::SessionWriter::create(&path, &header).unwrap();
+    let trials: Vec<TrialResult> = (0..2)
+        .map(|i| TrialResult {
+            index: i,
+            target: Some(format!("T{i}")),
+            outcome: if i == 0 {
+                Outcome::Reached
+            } else {
+                Outcome::TimedOut
+            },
+            time_s: 4.0 + i as f64,
+            d_w: Some(0.6),
+            score: 52.0,
+            path_length_m: 0.15,
+            contacts: 0,
+            note: None,
+        })
+        .collect();
+    for t in &trials {
+        writer
+            .event(&hardware::session::SessionEvent {
+                event: "trial_end".into(),
+                t: t.time_s,
+                detail: serde_json::to_string(t).unwrap(),
+            })
+            .unwrap();
+    }
+    writer.sync().unwrap();
+    drop(writer);
+    for start in 0..2 {
+        // Started twice: the second start finds everything already there.
+        let mut app = station(tmp.path(), &["T1"], RigChoice::Simulated);
+        run_until(&mut app, Duration::from_secs(20), |app| {
+            committed(app) >= if start == 0 { 2 } else { 0 }
+                && station::panels::history(app.world().resource::<Dirs>(), "old trainee")
+                    .is_ok_and(|h| h.len() == 2)
+        });
+        let dirs = app.world().resource::<Dirs>().clone();
+        let stored = station::panels::history(&dirs, "old trainee").unwrap();
+        assert_eq!(
+            stored.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(),
+            trials
+        );
+        assert_eq!(stored[0].0, "2026-11-02T09:00:00Z");
+    }
 }

@@ -1,0 +1,175 @@
+//! Trainee records in the SQLite database (`records.sqlite` in the data directory), written on
+//! a thread of their own: each finished trial is one transaction, committed as it ends. At
+//! start the sessions recorded as files before the database existed are imported (again
+//! harmlessly: a recording and its trials are stored once).
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Sender, channel};
+use std::sync::{Arc, Mutex};
+
+use bevy::prelude::*;
+use records::db::{Phase, Records, TrialRow};
+
+use crate::config::Dirs;
+use crate::practice::TrialResult;
+use crate::session::PracticeRun;
+
+pub fn database_path(dirs: &Dirs) -> PathBuf {
+    dirs.data.join("records.sqlite")
+}
+
+struct Job {
+    trainee: String,
+    started: String,
+    tasks: String,
+    recording: String,
+    result: TrialResult,
+}
+
+/// The database thread's mailbox and what it last reported.
+#[derive(Resource)]
+pub struct RecordsLink {
+    jobs: Mutex<Sender<Job>>,
+    /// A write or open failure, in words (the panels show it); trials stay in the session files.
+    pub problem: Arc<Mutex<Option<String>>>,
+    /// Trials committed since the station started (imports included).
+    pub committed: Arc<Mutex<usize>>,
+}
+
+pub(crate) fn plugin(app: &mut App) {
+    app.add_systems(Startup, start)
+        .add_systems(PostUpdate, forward_finished_trials);
+}
+
+pub fn row_of(result: &TrialResult) -> TrialRow {
+    let outcome = serde_json::to_value(result.outcome)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default();
+    TrialRow {
+        ordinal: result.index as i64,
+        target: result.target.clone(),
+        outcome,
+        time_s: result.time_s,
+        d_w: result.d_w,
+        score: result.score,
+        path_length_m: result.path_length_m,
+        contacts: result.contacts as i64,
+        detail: serde_json::to_string(result).expect("results serialise"),
+    }
+}
+
+fn store(db: &mut Records, job: &Job) -> Result<bool, records::db::RecordsError> {
+    let session = db.begin_session(
+        &job.trainee,
+        &job.started,
+        Phase::Practice,
+        &job.tasks,
+        Some(&job.recording),
+    )?;
+    db.add_trial(session, &row_of(&job.result))
+}
+
+/// Every trial of the session files under `sessions` into the database; the count added.
+pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, String> {
+    let mut files: Vec<PathBuf> = Vec::new();
+    for dir in std::fs::read_dir(sessions).into_iter().flatten().flatten() {
+        for f in std::fs::read_dir(dir.path())
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if f.path().extension().is_some_and(|e| e == "jsonl") {
+                files.push(f.path());
+            }
+        }
+    }
+    files.sort();
+    let mut added = 0;
+    for f in files {
+        let rec = hardware::session::SessionRecording::load(&f).map_err(|e| e.to_string())?;
+        let (Some(trainee), Some(started)) =
+            (rec.header.trainee.clone(), rec.header.started.clone())
+        else {
+            continue;
+        };
+        for e in rec.events.iter().filter(|e| e.event == "trial_end") {
+            let Ok(result) = serde_json::from_str::<TrialResult>(&e.detail) else {
+                continue;
+            };
+            let job = Job {
+                trainee: trainee.clone(),
+                started: started.clone(),
+                tasks: String::new(),
+                recording: f.display().to_string(),
+                result,
+            };
+            added += store(db, &job).map_err(|e| e.to_string())? as usize;
+        }
+    }
+    Ok(added)
+}
+
+fn start(mut commands: Commands, dirs: Res<Dirs>) {
+    let (tx, rx) = channel::<Job>();
+    let problem = Arc::new(Mutex::new(None));
+    let committed = Arc::new(Mutex::new(0usize));
+    let (report, count) = (problem.clone(), committed.clone());
+    let path = database_path(&dirs);
+    let sessions = dirs.sessions();
+    let spawned = std::thread::Builder::new()
+        .name("records".into())
+        .spawn(move || {
+            let say = |why: String| *report.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
+            let mut db = match Records::open(&path) {
+                Ok(db) => db,
+                Err(e) => return say(format!("records not kept: {e}")),
+            };
+            match import_session_files(&mut db, &sessions) {
+                Ok(n) => *count.lock().unwrap_or_else(|p| p.into_inner()) += n,
+                Err(e) => say(format!("importing earlier sessions: {e}")),
+            }
+            for job in rx {
+                match store(&mut db, &job) {
+                    Ok(_) => *count.lock().unwrap_or_else(|p| p.into_inner()) += 1,
+                    Err(e) => say(format!(
+                        "trial not stored in the records (it is in {}): {e}",
+                        job.recording
+                    )),
+                }
+            }
+        });
+    if let Err(e) = spawned {
+        *problem.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("records not kept: {e}"));
+    }
+    commands.insert_resource(RecordsLink {
+        jobs: Mutex::new(tx),
+        problem,
+        committed,
+    });
+}
+
+/// Hands every newly finished trial to the database thread, in the frame it finished.
+fn forward_finished_trials(
+    run: Option<Res<PracticeRun>>,
+    link: Option<Res<RecordsLink>>,
+    mut sent: Local<(PathBuf, usize)>,
+) {
+    let (Some(run), Some(link)) = (run, link) else {
+        return;
+    };
+    if sent.0 != run.path {
+        *sent = (run.path.clone(), 0);
+    }
+    let jobs = link.jobs.lock().unwrap_or_else(|p| p.into_inner());
+    for result in &run.practice.results[sent.1..] {
+        let _ = jobs.send(Job {
+            trainee: run.trainee.clone(),
+            started: run.started.clone(),
+            tasks: run.tasks.clone(),
+            recording: run.path.display().to_string(),
+            result: result.clone(),
+        });
+    }
+    sent.1 = run.practice.results.len();
+}

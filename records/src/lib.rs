@@ -1,0 +1,7 @@
+//! What instructors need beyond one session: the records database ([`db`]) and the study
+//! mode's statistics ([`stats`]).
+//!
+//! No Bevy, no burn: the station and the command line build on it.
+
+pub mod db;
+pub mod stats;
