@@ -63,6 +63,35 @@ pub enum StudyCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Put a trainee in a study group (e.g. station, box).
+    Group {
+        #[arg(long)]
+        trainee: String,
+        #[arg(long)]
+        group: String,
+    },
+    /// Enter a trainee's test scores by hand (the box-training group has no station sessions).
+    Enter {
+        #[arg(long)]
+        trainee: String,
+        #[arg(long)]
+        pre: Option<f64>,
+        #[arg(long)]
+        post: Option<f64>,
+    },
+    /// The study report from the records: eq. (7) test scores, improvements, the group
+    /// t-tests and plots (index.html, improvement.png, curves.png, study.json).
+    Report {
+        #[arg(long, default_value = "study-report")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 300.0)]
+        c7: f64,
+        #[arg(long, default_value_t = 100.0)]
+        c8: f64,
+        /// Print the results as JSON too.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 /// `MEAN,SD,N`, e.g. `178.48,86.97,25`.
@@ -90,35 +119,74 @@ fn parse_summary(text: &str) -> Result<records::stats::Summary, String> {
 }
 
 /// Runs an instructor tool; the exit code.
-pub fn run_command(command: StationCommand) -> i32 {
+pub fn run_command(command: StationCommand, dirs: &crate::config::Dirs) -> i32 {
+    match run_study(command, dirs) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("station: {e}");
+            2
+        }
+    }
+}
+
+fn run_study(command: StationCommand, dirs: &crate::config::Dirs) -> Result<(), String> {
+    use records::db::{Phase, Records};
+    let StationCommand::Study(command) = command;
+    let open = || Records::open(&crate::records::database_path(dirs)).map_err(|e| e.to_string());
+    let now = hardware::clock::now_rfc3339_utc();
     match command {
-        StationCommand::Study(StudyCommand::Ttest { a, b, welch, json }) => {
-            let test = if welch {
+        StudyCommand::Ttest { a, b, welch, json } => {
+            let r = if welch {
                 records::stats::welch(&a, &b)
             } else {
                 records::stats::student(&a, &b)
-            };
-            match test {
-                Ok(r) if json => {
-                    println!(
-                        "{}",
-                        serde_json::json!({"t": r.t, "df": r.df, "p_two_sided": r.p_two_sided})
-                    );
-                    0
-                }
-                Ok(r) => {
-                    let name = if welch { "Welch" } else { "Student (pooled)" };
-                    println!(
-                        "{name}: t = {:.3}, df = {:.2}, two-sided p = {:.4}",
-                        r.t, r.df, r.p_two_sided
-                    );
-                    0
-                }
-                Err(e) => {
-                    eprintln!("station: {e}");
-                    2
+            }
+            .map_err(|e| e.to_string())?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"t": r.t, "df": r.df, "p_two_sided": r.p_two_sided})
+                );
+            } else {
+                let name = if welch { "Welch" } else { "Student (pooled)" };
+                println!(
+                    "{name}: t = {:.3}, df = {:.2}, two-sided p = {:.4}",
+                    r.t, r.df, r.p_two_sided
+                );
+            }
+        }
+        StudyCommand::Group { trainee, group } => {
+            open()?
+                .set_group(&trainee, Some(&group), &now)
+                .map_err(|e| e.to_string())?;
+        }
+        StudyCommand::Enter { trainee, pre, post } => {
+            if pre.is_none() && post.is_none() {
+                return Err("give --pre, --post or both".into());
+            }
+            let db = open()?;
+            for (phase, score) in [(Phase::PreTest, pre), (Phase::PostTest, post)] {
+                if let Some(score) = score {
+                    if !score.is_finite() {
+                        return Err(format!("{}: the score must be a number", phase.as_str()));
+                    }
+                    db.enter_score(&trainee, phase, score, &now)
+                        .map_err(|e| e.to_string())?;
                 }
             }
         }
+        StudyCommand::Report { out, c7, c8, json } => {
+            let db = open()?;
+            let study = records::study::results(&db, &records::study::StudyConfig { c7, c8 })
+                .map_err(|e| e.to_string())?;
+            let written = records::study::write_report(&out, &study)?;
+            if json {
+                println!("{}", serde_json::to_string(&study).expect("serialises"));
+            }
+            for w in written {
+                eprintln!("station: wrote {}", w.display());
+            }
+        }
     }
+    Ok(())
 }

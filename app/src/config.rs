@@ -73,6 +73,8 @@ pub struct StationConfig {
     pub camera: CameraChoice,
     /// The model bundle (default: the one shipped in assets/models/reach-bundle).
     pub bundle: Option<PathBuf>,
+    /// What the next session is: practice, or a study's pre- or post-test (scored by eq. 7).
+    pub phase: records::db::Phase,
     /// Run the camera and the segmenter (the camera panel, the tip error).
     pub vision: bool,
     /// The segmentation model, ours or a torchvision Mask R-CNN export (default: the one
@@ -92,6 +94,7 @@ impl Default for StationConfig {
             rig: RigChoice::Simulated,
             camera: CameraChoice::Synthetic,
             bundle: None,
+            phase: records::db::Phase::Practice,
             vision: true,
             vision_model: None,
             onnx_runtime: None,

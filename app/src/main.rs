@@ -7,13 +7,13 @@ use station::config::{self, Dirs, RigChoice};
 
 fn main() -> AppExit {
     let mut args = StationArgs::parse();
+    let dirs = Dirs::resolve(args.config_dir.clone(), args.data_dir.clone());
     if let Some(command) = args.command.take() {
-        return match station::cli::run_command(command) {
+        return match station::cli::run_command(command, &dirs) {
             0 => AppExit::Success,
             code => AppExit::from_code(code as u8),
         };
     }
-    let dirs = Dirs::resolve(args.config_dir.clone(), args.data_dir.clone());
     let (mut settings, problem) = config::load(&dirs.config_file());
     if let Some(why) = problem {
         eprintln!("station: {why}");

@@ -255,6 +255,15 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
         ui.label("Trainee");
         ui.text_edit_singleline(&mut settings.trainee);
     });
+    ui.horizontal(|ui| {
+        use records::db::Phase;
+        ui.label("Session");
+        ui.selectable_value(&mut settings.phase, Phase::Practice, "practice");
+        ui.selectable_value(&mut settings.phase, Phase::PreTest, "pre-test");
+        ui.selectable_value(&mut settings.phase, Phase::PostTest, "post-test");
+    })
+    .response
+    .on_hover_text("Study mode: the pre- and post-test are scored by eq. (7); `station study report` compares the groups");
     ui.label("Task set");
     let mut custom = matches!(settings.tasks, TaskChoice::Custom(_));
     ui.horizontal(|ui| {

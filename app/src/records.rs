@@ -22,6 +22,7 @@ struct Job {
     trainee: String,
     started: String,
     tasks: String,
+    phase: Phase,
     recording: String,
     result: TrialResult,
 }
@@ -63,7 +64,7 @@ fn store(db: &mut Records, job: &Job) -> Result<bool, records::db::RecordsError>
     let session = db.begin_session(
         &job.trainee,
         &job.started,
-        Phase::Practice,
+        job.phase,
         &job.tasks,
         Some(&job.recording),
     )?;
@@ -101,6 +102,7 @@ pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, 
                 trainee: trainee.clone(),
                 started: started.clone(),
                 tasks: String::new(),
+                phase: Phase::Practice,
                 recording: f.display().to_string(),
                 result,
             };
@@ -167,6 +169,7 @@ fn forward_finished_trials(
             trainee: run.trainee.clone(),
             started: run.started.clone(),
             tasks: run.tasks.clone(),
+            phase: run.phase,
             recording: run.path.display().to_string(),
             result: result.clone(),
         });

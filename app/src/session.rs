@@ -85,6 +85,7 @@ pub struct PracticeRun {
     pub started: String,
     /// The task list, e.g. "T0,T1,T2".
     pub tasks: String,
+    pub phase: records::db::Phase,
     recorder: Option<Recorder>,
     /// The rig clock's reading at `clock_offset_s` of session time; a reconnected rig's clock
     /// starts again, and the session time carries on from where it was.
@@ -205,6 +206,7 @@ fn start_practice(
         trainee: config.trainee.clone(),
         started,
         tasks,
+        phase: config.phase,
         recorder,
         clock_base_ms: None,
         clock_offset_s: 0.0,

@@ -64,3 +64,82 @@ fn bad_summaries_are_named_and_help_lists_the_subcommands() {
     let help = String::from_utf8_lossy(&station(&["--help"]).stdout).to_string();
     assert!(help.contains("study"), "{help}");
 }
+
+#[test]
+fn groups_and_hand_entered_scores_make_a_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let data = data.to_str().unwrap();
+    let improvements = [
+        ("s1", "station", 80.0),
+        ("s2", "station", 95.0),
+        ("b1", "box", 30.0),
+        ("b2", "box", 50.0),
+    ];
+    for (name, group, imp) in improvements {
+        let out = station(&[
+            "--data-dir",
+            data,
+            "study",
+            "group",
+            "--trainee",
+            name,
+            "--group",
+            group,
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let post = format!("{}", 100.0 + imp);
+        let out = station(&[
+            "--data-dir",
+            data,
+            "study",
+            "enter",
+            "--trainee",
+            name,
+            "--pre",
+            "100",
+            "--post",
+            &post,
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let report = dir.path().join("report");
+    let out = station(&[
+        "--data-dir",
+        data,
+        "study",
+        "report",
+        "--out",
+        report.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let c = &v["comparison"];
+    assert_eq!(c["a"], "box");
+    assert_eq!(c["summary_b"]["mean"].as_f64().unwrap(), 87.5);
+    // Box 30, 50 against station 80, 95: pooled t by hand = (40 − 87.5) / sqrt(((200 + 112.5)/2)·(1/2 + 1/2)).
+    let t = (40.0 - 87.5) / ((200.0f64 + 112.5) / 2.0).sqrt();
+    assert!(
+        (c["student"]["t"].as_f64().unwrap() - t).abs() < 1e-9,
+        "{c}"
+    );
+    for f in ["index.html", "improvement.png", "curves.png", "study.json"] {
+        assert!(report.join(f).is_file(), "{f}");
+    }
+    // Nothing to enter is refused.
+    let out = station(&["--data-dir", data, "study", "enter", "--trainee", "x"]);
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -40,6 +40,15 @@ const MIGRATIONS: &[&str] = &[
         UNIQUE (session_id, ordinal)
     );
     CREATE INDEX trials_by_session ON trials(session_id);",
+    // 2: study scores entered by hand (the box-trainer group has no station sessions).
+    "CREATE TABLE manual_scores (
+        id INTEGER PRIMARY KEY,
+        trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+        phase TEXT NOT NULL,
+        score REAL NOT NULL,
+        entered TEXT NOT NULL,
+        UNIQUE (trainee_id, phase)
+    );",
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
@@ -356,6 +365,37 @@ impl Records {
             })
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// A study score entered by hand (pre- or post-test), replacing an earlier entry.
+    pub fn enter_score(
+        &self,
+        trainee: &str,
+        phase: Phase,
+        score: f64,
+        now: &str,
+    ) -> Result<(), RecordsError> {
+        let id = self.trainee(trainee, now)?;
+        self.connection
+            .execute(
+                "INSERT INTO manual_scores (trainee_id, phase, score, entered) VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT (trainee_id, phase) DO UPDATE SET score = excluded.score, entered = excluded.entered",
+                params![id, phase.as_str(), score, now],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(())
+    }
+
+    pub fn manual_score(&self, trainee: &str, phase: Phase) -> Result<Option<f64>, RecordsError> {
+        self.connection
+            .query_row(
+                "SELECT m.score FROM manual_scores m JOIN trainees t ON t.id = m.trainee_id
+                 WHERE t.name = ?1 AND m.phase = ?2",
+                params![trainee, phase.as_str()],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))
     }
 
     pub fn trial_count(&self) -> Result<i64, RecordsError> {

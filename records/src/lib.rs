@@ -1,7 +1,8 @@
 //! What instructors need beyond one session: the records database ([`db`]) and the study
-//! mode's statistics ([`stats`]).
+//! mode's statistics ([`stats`], [`study`]).
 //!
 //! No Bevy, no burn: the station and the command line build on it.
 
 pub mod db;
 pub mod stats;
+pub mod study;
