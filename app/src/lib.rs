@@ -12,6 +12,7 @@ pub mod cli;
 pub mod config;
 pub mod contacts;
 pub mod demonstration;
+pub mod gates;
 pub mod hand;
 pub mod hud;
 pub mod models;

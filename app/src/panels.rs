@@ -34,6 +34,8 @@ struct PanelState {
     demo_target: usize,
     ports: Vec<String>,
     cameras: Vec<(u32, String)>,
+    /// The gates for the rules they were computed with.
+    gates: Option<(crate::practice::Rules, Vec<crate::gates::Gate>)>,
     saved: Option<String>,
     history: Option<Vec<(String, crate::practice::TrialResult)>>,
     measurement_path: String,
@@ -179,11 +181,63 @@ fn panels(
                 &mut out.1,
                 &mut out.2,
             ),
-            Tab::Review => review(ui, &mut state, &settings, &dirs),
+            Tab::Review => review(ui, &mut state, &settings, &dirs, &models),
             Tab::Camera => camera(ui, &mut state, &vision),
             Tab::Workbench => workbench(ui, &mut state, &*bench, &mut out.5),
         });
     Ok(())
+}
+
+/// Each task's proficiency gate (from the experts) and the trainee's progress towards it.
+fn gates_table(
+    ui: &mut egui::Ui,
+    state: &mut PanelState,
+    settings: &StationConfig,
+    models: &Models,
+    history: &[(String, crate::practice::TrialResult)],
+) {
+    let (Some(bundle), Some(scorer)) = (&models.bundle, &models.scorer) else {
+        ui.label("proficiency gates need the model bundle (its expert demonstrations)");
+        return;
+    };
+    if state
+        .gates
+        .as_ref()
+        .is_none_or(|(rules, _)| *rules != settings.rules)
+    {
+        state.gates = Some((
+            settings.rules.clone(),
+            crate::gates::expert_gates(bundle, scorer, &settings.rules),
+        ));
+    }
+    let Some((_, gates)) = &state.gates else {
+        return;
+    };
+    let trials: Vec<crate::practice::TrialResult> =
+        history.iter().map(|(_, t)| t.clone()).collect();
+    ui.label(format!(
+        "Proficiency gates: the experts' time and score, met on {} attempts in a row",
+        crate::gates::CONSECUTIVE
+    ));
+    egui::Grid::new("gates").striped(true).show(ui, |ui| {
+        for h in ["task", "time ≤", "score ≥", "attempts", "progress"] {
+            ui.strong(h);
+        }
+        ui.end_row();
+        for gate in gates {
+            let p = crate::gates::progress(gate, &trials);
+            ui.label(gate.target.to_string());
+            ui.label(format!("{:.1} s", gate.max_time_s));
+            ui.label(format!("{:.0}", gate.min_score));
+            ui.label(p.attempts.to_string());
+            if p.passed {
+                ui.colored_label(egui::Color32::from_rgb(120, 220, 120), "passed");
+            } else {
+                ui.label(format!("{} of {}", p.streak, crate::gates::CONSECUTIVE));
+            }
+            ui.end_row();
+        }
+    });
 }
 
 /// The camera with the masks, the live tip error and the heading.
@@ -608,7 +662,13 @@ fn trials_table<'a>(
         });
 }
 
-fn review(ui: &mut egui::Ui, state: &mut PanelState, settings: &StationConfig, dirs: &Dirs) {
+fn review(
+    ui: &mut egui::Ui,
+    state: &mut PanelState,
+    settings: &StationConfig,
+    dirs: &Dirs,
+    models: &Models,
+) {
     ui.heading(format!("Review: {}", settings.trainee));
     if state.history.is_none() || ui.button("reload").clicked() {
         state.history = Some(history(dirs, &settings.trainee).unwrap_or_else(|e| {
@@ -616,7 +676,8 @@ fn review(ui: &mut egui::Ui, state: &mut PanelState, settings: &StationConfig, d
             Vec::new()
         }));
     }
-    let history = state.history.as_deref().unwrap_or_default();
+    let history = state.history.clone().unwrap_or_default();
+    gates_table(ui, state, settings, models, &history);
     if history.is_empty() {
         ui.label("no recorded trials yet");
         return;
