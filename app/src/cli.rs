@@ -79,6 +79,14 @@ pub enum StudyCommand {
         #[arg(long)]
         post: Option<f64>,
     },
+    /// The validity check: synthetic trainees from novice to expert-like scored by the
+    /// station (rules from the settings, the model bundle's discriminator); Spearman's ρ.
+    Validity {
+        #[arg(long, default_value_t = 10)]
+        trainees: usize,
+        #[arg(long)]
+        json: bool,
+    },
     /// The study report from the records: eq. (7) test scores, improvements, the group
     /// t-tests and plots (index.html, improvement.png, curves.png, study.json).
     Report {
@@ -173,6 +181,35 @@ fn run_study(command: StationCommand, dirs: &crate::config::Dirs) -> Result<(), 
                     db.enter_score(&trainee, phase, score, &now)
                         .map_err(|e| e.to_string())?;
                 }
+            }
+        }
+        StudyCommand::Validity { trainees, json } => {
+            if trainees < 3 {
+                return Err("--trainees must be at least 3".into());
+            }
+            let (config, _) = crate::config::load(&dirs.config_file());
+            let models = crate::models::load(&config);
+            let scorer = models
+                .scorer
+                .ok_or_else(|| models.problem.unwrap_or_default())?;
+            let (rows, rho, rho_d_w) =
+                crate::synthetic_trainees::validity(&config.rules, &scorer, trainees);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"trainees": rows, "spearman_score": rho, "spearman_d_w": rho_d_w})
+                );
+            } else {
+                println!("skill  mean score  mean D_w  mean time (s)");
+                for r in &rows {
+                    println!(
+                        "{:5.2}  {:10.1}  {:8.3}  {:13.2}",
+                        r.skill, r.mean_score, r.mean_d_w, r.mean_time_s
+                    );
+                }
+                println!(
+                    "Spearman rho (skill, score) = {rho:.3}; (skill, D_w alone) = {rho_d_w:.3}"
+                );
             }
         }
         StudyCommand::Report { out, c7, c8, json } => {

@@ -23,6 +23,7 @@ pub mod rig_link;
 pub mod scene;
 pub mod session;
 pub mod smoke;
+pub mod synthetic_trainees;
 pub mod vision;
 pub mod workbench;
 
