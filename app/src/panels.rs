@@ -103,6 +103,7 @@ fn panels(
     demo_problem: Res<DemoProblem>,
     bench: Res<Workbench>,
     vision: Res<Vision>,
+    records: Option<Res<crate::records::RecordsLink>>,
     mut out: (
         MessageWriter<EmergencyStop>,
         MessageWriter<StartPractice>,
@@ -146,6 +147,13 @@ fn panels(
                 None => ui.label("models: GAIL bundle loaded"),
                 Some(p) => ui.colored_label(egui::Color32::from_rgb(240, 180, 60), p),
             };
+            if let Some(why) = records
+                .as_ref()
+                .and_then(|r| r.problem.lock().ok()?.clone())
+            {
+                ui.separator();
+                ui.colored_label(egui::Color32::from_rgb(240, 180, 60), why);
+            }
         });
         ui.horizontal(|ui| {
             for (tab, name) in [
