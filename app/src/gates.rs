@@ -60,17 +60,6 @@ fn expert_trial(
     })
 }
 
-fn mean_sd(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = if xs.len() > 1 {
-        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (mean, var.sqrt())
-}
-
 /// The gate of every task the bundle has expert demonstrations for.
 pub fn expert_gates(bundle: &Bundle, scorer: &Scorer, rules: &Rules) -> Vec<Gate> {
     let mut gates = Vec::new();
@@ -90,8 +79,10 @@ pub fn expert_gates(bundle: &Bundle, scorer: &Scorer, rules: &Rules) -> Vec<Gate
         if trials.is_empty() {
             continue;
         }
-        let (t_mean, t_sd) = mean_sd(&trials.iter().map(|t| t.time_s).collect::<Vec<_>>());
-        let (s_mean, s_sd) = mean_sd(&trials.iter().map(|t| t.score).collect::<Vec<_>>());
+        let (t_mean, t_sd) =
+            learning::protocol::mean_std(&trials.iter().map(|t| t.time_s).collect::<Vec<_>>());
+        let (s_mean, s_sd) =
+            learning::protocol::mean_std(&trials.iter().map(|t| t.score).collect::<Vec<_>>());
         gates.push(Gate {
             target,
             max_time_s: t_mean + 2.0 * t_sd,
