@@ -75,6 +75,9 @@ pub struct StationConfig {
     pub bundle: Option<PathBuf>,
     /// What the next session is: practice, or a study's pre- or post-test (scored by eq. 7).
     pub phase: records::db::Phase,
+    /// The trainee's study group (e.g. "station"); empty: not in a study. Stored in the
+    /// records with the trainee's next trial.
+    pub study_group: String,
     /// Run the camera and the segmenter (the camera panel, the tip error).
     pub vision: bool,
     /// The segmentation model, ours or a torchvision Mask R-CNN export (default: the one
@@ -95,6 +98,7 @@ impl Default for StationConfig {
             camera: CameraChoice::Synthetic,
             bundle: None,
             phase: records::db::Phase::Practice,
+            study_group: String::new(),
             vision: true,
             vision_model: None,
             onnx_runtime: None,

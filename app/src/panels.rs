@@ -326,6 +326,12 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
     })
     .response
     .on_hover_text("Study mode: the pre- and post-test are scored by eq. (7); `station study report` compares the groups");
+    ui.horizontal(|ui| {
+        ui.label("Study group");
+        ui.add(
+            egui::TextEdit::singleline(&mut settings.study_group).hint_text("none (e.g. station)"),
+        );
+    });
     ui.label("Task set");
     let mut custom = matches!(settings.tasks, TaskChoice::Custom(_));
     ui.horizontal(|ui| {

@@ -23,6 +23,8 @@ struct Job {
     started: String,
     tasks: String,
     phase: Phase,
+    /// The study group to record for the trainee; empty leaves it as it is.
+    group: String,
     recording: String,
     result: TrialResult,
 }
@@ -30,7 +32,8 @@ struct Job {
 /// The database thread's mailbox and what it last reported.
 #[derive(Resource)]
 pub struct RecordsLink {
-    jobs: Mutex<Sender<Job>>,
+    jobs: Mutex<Option<Sender<Job>>>,
+    thread: Mutex<Option<std::thread::JoinHandle<()>>>,
     /// A write or open failure, in words (the panels show it); trials stay in the session files.
     pub problem: Arc<Mutex<Option<String>>>,
     /// Trials committed since the station started (imports included).
@@ -39,7 +42,8 @@ pub struct RecordsLink {
 
 pub(crate) fn plugin(app: &mut App) {
     app.add_systems(Startup, start)
-        .add_systems(PostUpdate, forward_finished_trials);
+        .add_systems(PostUpdate, forward_finished_trials)
+        .add_systems(Last, finish_on_exit);
 }
 
 pub fn row_of(result: &TrialResult) -> TrialRow {
@@ -61,6 +65,9 @@ pub fn row_of(result: &TrialResult) -> TrialRow {
 }
 
 fn store(db: &mut Records, job: &Job) -> Result<bool, records::db::RecordsError> {
+    if !job.group.is_empty() {
+        db.set_group(&job.trainee, Some(&job.group), &job.started)?;
+    }
     let session = db.begin_session(
         &job.trainee,
         &job.started,
@@ -103,6 +110,7 @@ pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, 
                 started: started.clone(),
                 tasks: String::new(),
                 phase: Phase::Practice,
+                group: String::new(),
                 recording: f.display().to_string(),
                 result,
             };
@@ -141,14 +149,33 @@ fn start(mut commands: Commands, dirs: Res<Dirs>) {
                 }
             }
         });
-    if let Err(e) = spawned {
-        *problem.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("records not kept: {e}"));
-    }
+    let thread = match spawned {
+        Ok(handle) => Some(handle),
+        Err(e) => {
+            *problem.lock().unwrap_or_else(|p| p.into_inner()) =
+                Some(format!("records not kept: {e}"));
+            None
+        }
+    };
     commands.insert_resource(RecordsLink {
-        jobs: Mutex::new(tx),
+        jobs: Mutex::new(Some(tx)),
+        thread: Mutex::new(thread),
         problem,
         committed,
     });
+}
+
+/// When the station closes, the trials still queued are committed before it goes (the
+/// session file has them anyway, and the next start would import them).
+fn finish_on_exit(mut exits: MessageReader<AppExit>, link: Option<Res<RecordsLink>>) {
+    if exits.read().last().is_none() {
+        return;
+    }
+    let Some(link) = link else { return };
+    drop(link.jobs.lock().unwrap_or_else(|p| p.into_inner()).take());
+    if let Some(handle) = link.thread.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        let _ = handle.join();
+    }
 }
 
 /// Hands every newly finished trial to the database thread, in the frame it finished.
@@ -164,12 +191,14 @@ fn forward_finished_trials(
         *sent = (run.path.clone(), 0);
     }
     let jobs = link.jobs.lock().unwrap_or_else(|p| p.into_inner());
+    let Some(jobs) = jobs.as_ref() else { return };
     for result in &run.practice.results[sent.1..] {
         let _ = jobs.send(Job {
             trainee: run.trainee.clone(),
             started: run.started.clone(),
             tasks: run.tasks.clone(),
             phase: run.phase,
+            group: run.study_group.clone(),
             recording: run.path.display().to_string(),
             result: result.clone(),
         });

@@ -86,6 +86,7 @@ pub struct PracticeRun {
     /// The task list, e.g. "T0,T1,T2".
     pub tasks: String,
     pub phase: records::db::Phase,
+    pub study_group: String,
     recorder: Option<Recorder>,
     /// The rig clock's reading at `clock_offset_s` of session time; a reconnected rig's clock
     /// starts again, and the session time carries on from where it was.
@@ -207,6 +208,7 @@ fn start_practice(
         started,
         tasks,
         phase: config.phase,
+        study_group: config.study_group.trim().to_string(),
         recorder,
         clock_base_ms: None,
         clock_offset_s: 0.0,

@@ -34,6 +34,7 @@ fn station(dirs: &Path, tasks: &[&str], rig: RigChoice) -> App {
         bundle: Some(bundle()),
         // Vision has its own tests (station_vision.rs); here it would only load the CPU.
         vision: false,
+        study_group: "station".into(),
         ..StationConfig::default()
     })
     .insert_resource(Dirs {
@@ -163,6 +164,11 @@ fn a_scripted_trainee_practises_a_whole_session() {
         results
     );
     assert_eq!(stored[0].0, started);
+    let db = records::db::Records::open(&station::records::database_path(&dirs)).unwrap();
+    assert_eq!(
+        db.group_of("scripted trainee").unwrap().as_deref(),
+        Some("station")
+    );
     let run = app.world().resource::<PracticeRun>();
     eprintln!(
         "headless ECS update: {:.0} µs mean; rig sample to live score: {:.0} µs mean, {:.0} µs max over {} samples",
