@@ -314,12 +314,18 @@ impl Job {
                 }
             };
             let time_s = started.elapsed().as_secs_f64();
-            let tip = locate_tip(&seg, &frame.resized(seg.width, seg.height), &calibration);
+            // The frame at the size it was segmented at (a copy only for a camera of another size).
+            let frame = if (frame.width, frame.height) == (seg.width, seg.height) {
+                frame
+            } else {
+                frame.resized(seg.width, seg.height)
+            };
+            let tip = locate_tip(&seg, &frame, &calibration);
             let fk_tip = forward(&q);
             by_masks.push(time_s, mask_distances(&seg, &calibration));
             by_motion.push(time_s, world_distances(&fk_tip));
             seq += 1;
-            let shown = overlay(&frame.resized(seg.width, seg.height).rgb, &seg, 0.6);
+            let shown = overlay(&frame.rgb, &seg, 0.6);
             let out = VisionFrame {
                 seq,
                 width: seg.width,
