@@ -8,7 +8,7 @@ use hardware::board::{CONTROL_PERIOD, TargetId};
 use learning::bundle::Bundle;
 use learning::scoring::Scorer;
 
-use crate::practice::{Outcome, Practice, Rules, TrialResult};
+use crate::practice::{Outcome, Rules, TrialResult, single_trial};
 
 /// Consecutive attempts that must meet the gate.
 pub const CONSECUTIVE: usize = 2;
@@ -49,14 +49,10 @@ fn expert_trial(
     rules: &Rules,
     scorer: &Scorer,
 ) -> Option<TrialResult> {
-    let mut practice = Practice::new(rules.clone(), vec![target], Some(scorer.clone()));
     let last = *positions.last()?;
-    let steps = (rules.timeout_s / CONTROL_PERIOD).ceil() as usize + positions.len();
-    (0..steps).find_map(|k| {
-        practice.on_sample(
-            k as f64 * CONTROL_PERIOD,
-            *positions.get(k).unwrap_or(&last),
-        )
+    single_trial(rules, target, scorer, CONTROL_PERIOD, |t| {
+        let k = (t / CONTROL_PERIOD).round() as usize;
+        *positions.get(k).unwrap_or(&last)
     })
 }
 

@@ -98,6 +98,25 @@ struct Trial {
     within_since: Option<f64>,
 }
 
+/// One trial at `target` alone with the hand at `hand(t)` every `period_s`, until the engine
+/// ends it (at the latest at its time-out): how recorded or synthetic hands (the experts'
+/// demonstrations, graded synthetic trainees) are scored exactly as a trainee is.
+pub fn single_trial(
+    rules: &Rules,
+    target: TargetId,
+    scorer: &Scorer,
+    period_s: f64,
+    mut hand: impl FnMut(f64) -> JointVector,
+) -> Option<TrialResult> {
+    let mut practice = Practice::new(rules.clone(), vec![target], Some(scorer.clone()));
+    // One period past the time-out is enough: the engine ends every trial by then.
+    let steps = (rules.timeout_s / period_s).ceil() as usize + 2;
+    (0..steps).find_map(|k| {
+        let t = k as f64 * period_s;
+        practice.on_sample(t, hand(t))
+    })
+}
+
 /// A practice session's trials.
 pub struct Practice {
     pub rules: Rules,

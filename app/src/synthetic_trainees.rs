@@ -9,7 +9,7 @@ use hardware::noise::NoiseSource;
 use learning::scoring::Scorer;
 use nalgebra::Vector3;
 
-use crate::practice::{Practice, Rules, TrialResult};
+use crate::practice::{Rules, TrialResult, single_trial};
 
 /// Sample period of the simulated hand (the rig's telemetry rate).
 const PERIOD_S: f64 = 0.01;
@@ -62,17 +62,9 @@ pub fn session(skill: f64, rules: &Rules, scorer: &Scorer, seed: u64) -> Vec<Tri
     let mut rng = NoiseSource::new(seed);
     let mut results = Vec::new();
     for target in TargetId::all() {
-        let mut practice = Practice::new(rules.clone(), vec![target], Some(scorer.clone()));
         let mut tip = attempt(skill, target, &mut rng);
-        let steps = ((rules.timeout_s + 1.0) / PERIOD_S) as usize;
-        for k in 0..steps {
-            let t = k as f64 * PERIOD_S;
-            let q = inverse(&tip(t), 0.0).expect("the hand stays below the fulcrum");
-            if let Some(r) = practice.on_sample(t, q) {
-                results.push(r);
-                break;
-            }
-        }
+        let hand = |t| inverse(&tip(t), 0.0).expect("the hand stays below the fulcrum");
+        results.extend(single_trial(rules, target, scorer, PERIOD_S, hand));
     }
     results
 }

@@ -314,12 +314,8 @@ impl Job {
                 }
             };
             let time_s = started.elapsed().as_secs_f64();
-            // The frame at the size it was segmented at (a copy only for a camera of another size).
-            let frame = if (frame.width, frame.height) == (seg.width, seg.height) {
-                frame
-            } else {
-                frame.resized(seg.width, seg.height)
-            };
+            // The frame at the size it was segmented at (borrowed when the sizes agree).
+            let frame = frame.resized(seg.width, seg.height);
             let tip = locate_tip(&seg, &frame, &calibration);
             let fk_tip = forward(&q);
             by_masks.push(time_s, mask_distances(&seg, &calibration));

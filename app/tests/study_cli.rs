@@ -10,6 +10,14 @@ fn station(args: &[&str]) -> std::process::Output {
         .expect("station runs")
 }
 
+fn succeeded(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn table_one_from_the_command_line() {
     let out = station(&[
@@ -21,11 +29,7 @@ fn table_one_from_the_command_line() {
         "101.96,75.97,25",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!((v["t"].as_f64().unwrap() - 3.313).abs() < 5e-4, "{v}");
     assert_eq!(v["df"].as_f64().unwrap(), 48.0);
@@ -87,11 +91,7 @@ fn groups_and_hand_entered_scores_make_a_report() {
             "--group",
             group,
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        succeeded(&out);
         let post = format!("{}", 100.0 + imp);
         let out = station(&[
             "--data-dir",
@@ -105,11 +105,7 @@ fn groups_and_hand_entered_scores_make_a_report() {
             "--post",
             &post,
         ]);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        succeeded(&out);
     }
     let report = dir.path().join("report");
     let out = station(&[
@@ -121,11 +117,7 @@ fn groups_and_hand_entered_scores_make_a_report() {
         report.to_str().unwrap(),
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let c = &v["comparison"];
     assert_eq!(c["a"], "box");

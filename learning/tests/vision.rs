@@ -7,7 +7,7 @@ use learning::segmentation::onnx::{
     self, Dim, FLOAT, GraphProto, INT64, float_tensor, int64_tensor, node, value_info,
 };
 use learning::segmentation::runtime::{Segmenter, Signature, VisionError};
-use learning::segmentation::train::burn_logits;
+use learning::segmentation::train::{burn_logits, onnx_vs_burn};
 use prost::Message;
 
 fn write(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> std::path::PathBuf {
@@ -24,16 +24,10 @@ fn the_onnx_export_agrees_with_burn() {
     let cal = CameraCalibration::board_camera();
     let frame = SyntheticCamera::new(cal.clone(), Randomisation::evaluation(), 3)
         .render(&hardware::board::HOME);
-    let mut segmenter = Segmenter::open(&path, None, cal.width, cal.height).unwrap();
+    let segmenter = Segmenter::open(&path, None, cal.width, cal.height).unwrap();
     assert_eq!(segmenter.signature, Signature::Ours);
-    let from_onnx = segmenter.logits(&frame.frame).unwrap();
+    let max = onnx_vs_burn(&net, &path, None, &frame.frame).unwrap();
     let from_burn = burn_logits(&net, &frame.frame.rgb, cal.width, cal.height);
-    assert_eq!(from_onnx.len(), from_burn.len());
-    let max = from_onnx
-        .iter()
-        .zip(&from_burn)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
     let scale = from_burn.iter().map(|v| v.abs()).fold(0.0f32, f32::max);
     assert!(scale > 0.01, "logits not trivially zero");
     assert!(max < 1e-4, "max |onnx - burn| = {max}");

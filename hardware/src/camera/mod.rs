@@ -37,10 +37,11 @@ impl Frame {
     }
 
     /// This frame scaled to `width × height` by averaging (or repeating) source pixels, so a
-    /// 640×480 camera feeds a 320×240 model. Depth takes the nearest sample.
-    pub fn resized(&self, width: usize, height: usize) -> Frame {
+    /// 640×480 camera feeds a 320×240 model. Depth takes the nearest sample. A frame already
+    /// that size is borrowed, not copied (the live path segments every frame).
+    pub fn resized(&self, width: usize, height: usize) -> std::borrow::Cow<'_, Frame> {
         if width == self.width && height == self.height {
-            return self.clone();
+            return std::borrow::Cow::Borrowed(self);
         }
         let mut rgb = vec![0u8; width * height * 3];
         let mut depth = self
@@ -71,12 +72,12 @@ impl Frame {
                 }
             }
         }
-        Frame {
+        std::borrow::Cow::Owned(Frame {
             width,
             height,
             rgb,
             depth_m: depth,
-        }
+        })
     }
 }
 

@@ -162,9 +162,9 @@ impl SyntheticCamera {
 
     fn appearance(&mut self) -> Appearance {
         let r = self.randomisation.clone();
-        let forward = Vector3::from(self.calibration.rotation_matrix().column(2));
+        let optical_axis = Vector3::from(self.calibration.rotation_matrix().column(2));
         // Light from above, behind the camera (a laparoscope carries its own light).
-        let nominal_light = (Vector3::z() * 1.2 - forward).normalize();
+        let nominal_light = (Vector3::z() * 1.2 - optical_axis).normalize();
         let mut a = Appearance {
             light: nominal_light,
             ambient: 0.35,
@@ -229,7 +229,7 @@ impl SyntheticCamera {
         let mut classes = vec![0u8; w * h];
         let mut instances = vec![0u8; w * h];
         let mut depth = vec![f32::NAN; w * h];
-        let forward = Vector3::from(truth.rotation_matrix().column(2));
+        let optical_axis = Vector3::from(truth.rotation_matrix().column(2));
         const SUBSAMPLES: [(f64, f64); 4] =
             [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)];
         for y in 0..h {
@@ -251,7 +251,7 @@ impl SyntheticCamera {
                 classes[i] = class as u8;
                 instances[i] = instance;
                 if centre.surface != Surface::Background {
-                    depth[i] = ((centre.point - eye).dot(&forward)) as f32;
+                    depth[i] = ((centre.point - eye).dot(&optical_axis)) as f32;
                 }
                 let mut sum = [0.0; 3];
                 if !self.supersample {
@@ -295,14 +295,10 @@ impl SyntheticCamera {
             },
             classes,
             instances,
-            tip_world: forward_tip(q),
+            tip_world: forward(q),
             joints: *q,
         }
     }
-}
-
-fn forward_tip(q: &JointVector) -> Vector3<f64> {
-    forward(q)
 }
 
 fn shade(hit: &scene::Hit, dir: &Vector3<f64>, tool: &ToolPose, look: &Appearance) -> [f64; 3] {

@@ -101,6 +101,21 @@ impl Segmentation {
         out
     }
 
+    /// The tool: the largest component of shaft and tip pixels, as (all its pixels, its tip
+    /// pixels). Tip-coloured specks elsewhere (a highlight on a target) are not the tool.
+    pub fn tool(&self) -> Option<(Vec<usize>, Vec<usize>)> {
+        let tool = self
+            .components(|c| c == Class::Tip as u8 || c == Class::Shaft as u8)
+            .into_iter()
+            .next()?;
+        let tip = tool
+            .iter()
+            .copied()
+            .filter(|&i| self.is(i, Class::Tip))
+            .collect();
+        Some((tool, tip))
+    }
+
     /// The target masks, each matched to the board target whose centre projects nearest its
     /// centroid (within 30 px); components too small to be a target are dropped.
     pub fn targets(&self, calibration: &CameraCalibration) -> Vec<(TargetId, Vec<usize>)> {
@@ -167,16 +182,7 @@ pub fn locate_tip(
     frame: &Frame,
     calibration: &CameraCalibration,
 ) -> Option<TipEstimate> {
-    // The tip region is the tip-class part of the tool (the largest shaft-or-tip component):
-    // tip-coloured specks elsewhere (highlights on a target) are not the tool.
-    let tool = seg
-        .components(|c| c == Class::Tip as u8 || c == Class::Shaft as u8)
-        .into_iter()
-        .next()?;
-    let tip: Vec<usize> = tool
-        .into_iter()
-        .filter(|&i| seg.is(i, Class::Tip))
-        .collect();
+    let (_, tip) = seg.tool()?;
     if tip.len() < MIN_TIP_PIXELS {
         return None;
     }
@@ -246,23 +252,12 @@ pub fn locate_tip(
 
 /// Per-target image distance (pixels) from the tip region to each visible target mask.
 pub fn mask_distances(seg: &Segmentation, calibration: &CameraCalibration) -> Vec<(TargetId, f64)> {
-    let Some(tip) = seg
-        .components(|c| c == Class::Tip as u8 || c == Class::Shaft as u8)
-        .into_iter()
-        .next()
-    else {
+    let Some((tool, tip)) = seg.tool() else {
         return Vec::new();
     };
     let w = seg.width;
-    // The tool's lowest pixels stand in for its end when the tip region itself is hidden.
-    let tip_pixels: Vec<usize> = {
-        let tips: Vec<usize> = tip
-            .iter()
-            .copied()
-            .filter(|&i| seg.is(i, Class::Tip))
-            .collect();
-        if tips.is_empty() { tip } else { tips }
-    };
+    // The whole tool stands in for its tip when the tip region itself is hidden.
+    let tip_pixels = if tip.is_empty() { tool } else { tip };
     seg.targets(calibration)
         .into_iter()
         .map(|(t, pixels)| {
@@ -352,7 +347,7 @@ pub fn world_distances(tip: &Vector3<f64>) -> Vec<(TargetId, f64)> {
 /// Intersection and union counts per class over many frames, and the IoU they give.
 #[derive(Clone, Debug, Default)]
 pub struct IouCounts {
-    /// Indexed by [`IouClass`].
+    /// Indexed like [`IOU_CLASSES`].
     pub intersection: [u64; 4],
     pub union: [u64; 4],
 }

@@ -122,6 +122,11 @@ impl Segmenter {
         width: usize,
         height: usize,
     ) -> Result<Self, VisionError> {
+        if width % 8 != 0 || height % 8 != 0 {
+            return Err(VisionError::Runtime(format!(
+                "the input size {width}×{height} must be a multiple of 8"
+            )));
+        }
         let environment = init_runtime(library)?;
         let path = model.display().to_string();
         let bytes = std::fs::read(model).map_err(|e| VisionError::Read {
@@ -159,11 +164,6 @@ impl Segmenter {
                 ),
             }
         })?;
-        if width % 8 != 0 || height % 8 != 0 {
-            return Err(VisionError::Runtime(format!(
-                "the input size {width}×{height} must be a multiple of 8"
-            )));
-        }
         Ok(Segmenter {
             session,
             signature,

@@ -64,15 +64,15 @@ pub fn render_frames(
     randomisation: &Randomisation,
     on_frame: &(dyn Fn() + Sync),
 ) -> Vec<LabelledFrame> {
-    let threads = 2;
+    let per_thread = n.div_ceil(2).max(1);
     let mut out: Vec<Option<LabelledFrame>> = vec![None; n];
     std::thread::scope(|scope| {
-        for (t, chunk) in out.chunks_mut(n.div_ceil(threads).max(1)).enumerate() {
+        for (t, chunk) in out.chunks_mut(per_thread).enumerate() {
             let randomisation = randomisation.clone();
             scope.spawn(move || {
                 for (k, slot) in chunk.iter_mut().enumerate() {
                     // Each frame has its own seed, so the set does not depend on the thread count.
-                    let index = (t * n.div_ceil(threads).max(1) + k) as u64;
+                    let index = (t * per_thread + k) as u64;
                     let frame_seed = seed.wrapping_mul(1_000_003).wrapping_add(index);
                     let mut rng = NoiseSource::new(frame_seed);
                     let q = random_tool_pose(&mut rng);
@@ -182,6 +182,23 @@ pub fn train_segmenter(
     (net, steps_done)
 }
 
+/// Largest absolute difference between burn's logits for `net` and ONNX Runtime's for the
+/// exported `model`, on one frame.
+pub fn onnx_vs_burn(
+    net: &SegNet,
+    model: &Path,
+    library: Option<&Path>,
+    frame: &hardware::camera::Frame,
+) -> Result<f64, VisionError> {
+    let burn = burn_logits(net, &frame.rgb, frame.width, frame.height);
+    let onnx = Segmenter::open(model, library, frame.width, frame.height)?.logits(frame)?;
+    Ok(burn
+        .iter()
+        .zip(&onnx)
+        .map(|(a, b)| (a - b).abs() as f64)
+        .fold(0.0, f64::max))
+}
+
 /// Logits of `net` (burn, CPU) for one frame, `[4 · H · W]`.
 pub fn burn_logits(net: &SegNet, rgb: &[u8], width: usize, height: usize) -> Vec<f32> {
     let device = default_device();
@@ -225,11 +242,8 @@ pub fn evaluate(
     let mut counts = IouCounts::default();
     let mut errors = Vec::new();
     let mut tip_visible = 0;
-    let mut inference_s = 0.0;
     for f in &frames {
-        let start = Instant::now();
         let seg = segmenter.segment(&f.frame)?;
-        inference_s += start.elapsed().as_secs_f64();
         counts.add(&seg.classes, &f.classes);
         let visible =
             f.classes.iter().filter(|&&c| c == Class::Tip as u8).count() >= super::MIN_TIP_PIXELS;
@@ -244,7 +258,6 @@ pub fn evaluate(
         segmenter.segment(&f.frame)?;
     }
     let warm_s = start.elapsed().as_secs_f64();
-    let _ = inference_s;
     errors.sort_by(f64::total_cmp);
     let mean = if errors.is_empty() {
         f64::NAN

@@ -59,10 +59,6 @@ pub enum VisionCommand {
     },
 }
 
-fn frames_bar(n: usize, what: &str) -> indicatif::ProgressBar {
-    bar(n as u64, what)
-}
-
 pub fn run(command: VisionCommand) -> Result<()> {
     match command {
         VisionCommand::SegmenterEval {
@@ -73,7 +69,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
             json,
             report,
         } => {
-            let pb = frames_bar(images, "rendering held-out frames");
+            let pb = bar(images as u64, "rendering held-out frames");
             let evaluation =
                 train::evaluate(&model, ort_lib.as_deref(), images, seed, &|| pb.inc(1))?;
             pb.finish_and_clear();
@@ -145,7 +141,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
             learning::segmentation::runtime::init_runtime(ort_lib.as_deref())?;
             let interrupt = interrupt_on_ctrl_c();
             let started = Instant::now();
-            let pb = frames_bar(config.frames, "rendering training frames");
+            let pb = bar(config.frames as u64, "rendering training frames");
             let data =
                 train::render_frames(config.frames, seed, &Randomisation::training(), &|| {
                     pb.inc(1)
@@ -184,8 +180,8 @@ pub fn run(command: VisionCommand) -> Result<()> {
             // The file against burn, on a held-out frame.
             let probe =
                 &train::render_frames(1, seed ^ 0xC0FFEE, &Randomisation::evaluation(), &|| {})[0];
-            let max_abs_diff = compare_with_burn(&net, &out, ort_lib.as_deref(), probe)?;
-            let pb = frames_bar(eval_images, "rendering held-out frames");
+            let max_abs_diff = train::onnx_vs_burn(&net, &out, ort_lib.as_deref(), &probe.frame)?;
+            let pb = bar(eval_images as u64, "rendering held-out frames");
             let evaluation =
                 train::evaluate(&out, ort_lib.as_deref(), eval_images, 1, &|| pb.inc(1))?;
             pb.finish_and_clear();
@@ -237,24 +233,6 @@ fn print_evaluation(e: &train::Evaluation) {
         e.tip_error_mm, e.tip_error_p95_mm, e.tip_found, e.tip_visible
     );
     println!("  {:.1} frames/s through ONNX Runtime at 320×240", e.fps);
-}
-
-/// Largest absolute difference between burn's logits and ONNX Runtime's on one frame.
-pub fn compare_with_burn(
-    net: &learning::segmentation::net::SegNet,
-    model: &Path,
-    ort_lib: Option<&Path>,
-    frame: &hardware::camera::LabelledFrame,
-) -> Result<f64> {
-    let (w, h) = (frame.frame.width, frame.frame.height);
-    let burn = train::burn_logits(net, &frame.frame.rgb, w, h);
-    let mut segmenter = Segmenter::open(model, ort_lib, w, h)?;
-    let onnx = segmenter.logits(&frame.frame)?;
-    Ok(burn
-        .iter()
-        .zip(&onnx)
-        .map(|(a, b)| (a - b).abs() as f64)
-        .fold(0.0, f64::max))
 }
 
 /// The command line as a user would type it (`train …`, whatever the binary's path).
