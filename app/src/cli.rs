@@ -141,7 +141,7 @@ fn run_study(command: StationCommand, dirs: &crate::config::Dirs) -> Result<(), 
     use records::db::{Phase, Records};
     let StationCommand::Study(command) = command;
     let open = || Records::open(&crate::records::database_path(dirs)).map_err(|e| e.to_string());
-    let now = hardware::clock::now_rfc3339_utc();
+    let now = twin::clock::now_rfc3339_utc();
     match command {
         StudyCommand::Ttest { a, b, welch, json } => {
             let r = if welch {

@@ -10,8 +10,8 @@
 use std::path::{Path, PathBuf};
 
 use bevy::prelude::*;
-use hardware::board::{TargetId, TaskSet};
-use hardware::error::{FileError, read_text, write_atomically};
+use twin::board::{TargetId, TaskSet};
+use twin::error::{FileError, read_text, write_atomically};
 use serde::{Deserialize, Serialize};
 
 use crate::practice::Rules;

@@ -4,8 +4,8 @@
 
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
-use hardware::board::TARGET_PLANE_Z;
-use hardware::kinematics::forward;
+use twin::board::TARGET_PLANE_Z;
+use twin::kinematics::forward;
 use nalgebra::Vector3;
 
 use crate::rig_link::RigStatus;
@@ -53,7 +53,7 @@ fn spawn_bodies(mut commands: Commands) {
         Sensor,
         ActiveEvents::COLLISION_EVENTS,
         ActiveCollisionTypes::default() | ActiveCollisionTypes::KINEMATIC_STATIC,
-        Transform::from_translation(to_bevy(&forward(&hardware::board::HOME))),
+        Transform::from_translation(to_bevy(&forward(&twin::board::HOME))),
     ));
 }
 

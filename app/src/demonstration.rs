@@ -5,11 +5,11 @@
 //! pause, step, speed and loop act on the ghost.
 
 use bevy::prelude::*;
-use hardware::board::TargetId;
-use hardware::joints::JointVector;
-use hardware::protocol::ReplayEventKind;
-use hardware::rig::RigEvent;
-use hardware::trajectory::Trajectory;
+use twin::board::TargetId;
+use twin::joints::JointVector;
+use link::protocol::ReplayEventKind;
+use link::rig::RigEvent;
+use twin::trajectory::Trajectory;
 use learning::env::EnvConfig;
 use learning::imitation::{Condition, rollout};
 
@@ -97,9 +97,9 @@ pub fn demonstration_trajectory(models: &Models, target: TargetId) -> Result<Tra
         .get(&target)
         .ok_or_else(|| format!("the bundle has no demonstration for {target}"))?;
     let model = match &bundle.manifest.model_file {
-        Some(p) => hardware::model_file::load_model(std::path::Path::new(p))
+        Some(p) => twin::model_file::load_model(std::path::Path::new(p))
             .map_err(|e| format!("the bundle's model file: {e}"))?,
-        None => hardware::device::default_true_model(),
+        None => twin::true_model::default_true_model(),
     };
     let env = EnvConfig::nominal(model, target);
     Ok(rollout(&env, agent, Condition::Nominal).to_trajectory())

@@ -4,7 +4,7 @@
 //! are run through the same practice engine and rules as a trainee, so the gate is measured
 //! the way the trainee is.
 
-use hardware::board::{CONTROL_PERIOD, TargetId};
+use twin::board::{CONTROL_PERIOD, TargetId};
 use learning::bundle::Bundle;
 use learning::scoring::Scorer;
 
@@ -44,7 +44,7 @@ pub struct GateProgress {
 /// A demonstration as the station would see it: its positions every control period, then the
 /// hand held still at the last one, until the practice engine ends the trial.
 fn expert_trial(
-    positions: &[hardware::joints::JointVector],
+    positions: &[twin::joints::JointVector],
     target: TargetId,
     rules: &Rules,
     scorer: &Scorer,

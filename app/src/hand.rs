@@ -5,7 +5,7 @@
 
 use bevy::input::mouse::{AccumulatedMouseMotion, AccumulatedMouseScroll};
 use bevy::prelude::*;
-use hardware::joints::JointVector;
+use twin::joints::JointVector;
 
 use crate::rig_link::RigLink;
 use crate::session::HandCommand;

@@ -1,7 +1,7 @@
 //! Text over the scene: target labels and the legend (the rig's status is in the top bar).
 
 use bevy::prelude::*;
-use hardware::board::TargetId;
+use twin::board::TargetId;
 
 use crate::scene::TargetMarker;
 

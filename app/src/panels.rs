@@ -6,7 +6,7 @@
 use bevy::prelude::*;
 use bevy_egui::{EguiContexts, EguiPlugin, EguiPrimaryContextPass, egui};
 use egui_plot::{Legend, Line, Plot, PlotPoints, Points};
-use hardware::board::TargetId;
+use twin::board::TargetId;
 
 use crate::config::{self, Dirs, RigChoice, StationConfig, TaskChoice};
 use crate::demonstration::{DemoControl, DemoProblem, Demonstration, StartDemonstration};
@@ -293,7 +293,7 @@ fn camera(ui: &mut egui::Ui, state: &mut PanelState, vision: &Vision) {
         _ => ui.label("tip not visible"),
     };
     let name =
-        |t: Option<hardware::board::TargetId>| t.map_or("—".to_string(), |t| t.to_string());
+        |t: Option<twin::board::TargetId>| t.map_or("—".to_string(), |t| t.to_string());
     ui.label(format!(
         "heading for: {} (masks), {} (motion)",
         name(frame.heading_from_masks),
@@ -403,7 +403,7 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
             serial = false;
         }
         if ui.radio(serial, "serial port").clicked() && !serial {
-            state.ports = hardware::rig::serial_ports().unwrap_or_default();
+            state.ports = link::rig::serial_ports().unwrap_or_default();
             settings.rig = RigChoice::Serial {
                 port: state.ports.first().cloned().unwrap_or_default(),
             };
@@ -419,7 +419,7 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
                     }
                 });
             if ui.button("refresh").clicked() {
-                state.ports = hardware::rig::serial_ports().unwrap_or_default();
+                state.ports = link::rig::serial_ports().unwrap_or_default();
             }
         });
         if state.ports.is_empty() {
@@ -435,7 +435,7 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
             settings.camera = crate::config::CameraChoice::Synthetic;
         }
         if ui.radio(device, "USB camera").clicked() && !device {
-            state.cameras = hardware::camera::list_devices();
+            state.cameras = vision::list_devices();
             let first = state.cameras.first().map_or(0, |c| c.0);
             settings.camera = crate::config::CameraChoice::Device { index: first };
         }
@@ -455,7 +455,7 @@ fn setup(ui: &mut egui::Ui, state: &mut PanelState, settings: &mut StationConfig
                     }
                 });
             if ui.button("refresh").clicked() {
-                state.cameras = hardware::camera::list_devices();
+                state.cameras = vision::list_devices();
             }
         });
         if state.cameras.is_empty() {
@@ -737,7 +737,7 @@ fn workbench(
     bench: &Workbench,
     act: &mut MessageWriter<WorkbenchAction>,
 ) {
-    use hardware::joints::Joint;
+    use twin::joints::Joint;
     ui.heading("Calibration workbench");
     ui.label(
         "Compare the twin with the rig, find the missing effect, add it, watch the error fall.",
@@ -792,7 +792,7 @@ fn workbench(
         });
     let key = (bench.history.len(), state.overlay_joint);
     if state.overlay.as_ref().is_none_or(|o| o.0 != key) {
-        let sim = hardware::identify::free_run(&bench.model, m);
+        let sim = identify::free_run(&bench.model, m);
         let stride = (m.len() / 1500).max(1);
         let j = state.overlay_joint;
         let measured = (0..m.len())

@@ -5,9 +5,9 @@
 //! Plain Rust, fed one rig sample at a time; the Bevy plugin ([`crate::session`]) owns it,
 //! records what it decides, and shows it.
 
-use hardware::board::{CONTROL_PERIOD, TargetId};
-use hardware::joints::JointVector;
-use hardware::kinematics::forward;
+use twin::board::{CONTROL_PERIOD, TargetId};
+use twin::joints::JointVector;
+use twin::kinematics::forward;
 use learning::scoring::{LiveScore, Scorer};
 use serde::{Deserialize, Serialize};
 
@@ -327,8 +327,8 @@ impl Practice {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hardware::board::HOME;
-    use hardware::kinematics::inverse;
+    use twin::board::HOME;
+    use twin::kinematics::inverse;
 
     fn pose_at(t: TargetId) -> JointVector {
         inverse(&t.position(), 0.0).unwrap()
@@ -422,7 +422,7 @@ mod tests {
     #[test]
     fn a_tool_held_still_has_no_path_length_despite_encoder_noise() {
         let mut p = Practice::new(Rules::default(), vec![TargetId::new(3).unwrap()], None);
-        let mut noise = hardware::noise::NoiseSource::new(1);
+        let mut noise = twin::noise::NoiseSource::new(1);
         for i in 0..2000 {
             // About ±0.1 mm at the tip.
             let q: JointVector =

@@ -95,7 +95,7 @@ pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, 
     files.sort();
     let mut added = 0;
     for f in files {
-        let rec = hardware::session::SessionRecording::load(&f).map_err(|e| e.to_string())?;
+        let rec = twin::session::SessionRecording::load(&f).map_err(|e| e.to_string())?;
         let (Some(trainee), Some(started)) =
             (rec.header.trainee.clone(), rec.header.started.clone())
         else {

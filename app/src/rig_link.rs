@@ -15,12 +15,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use hardware::board::HOME;
-use hardware::device::DeviceConfig;
-use hardware::joints::JointVector;
-use hardware::protocol::{Mode, ReplayAction, ReplayEventKind};
-use hardware::rig::{Rig, RigClient, RigEvent, RigState, SerialRig, SimClock};
-use hardware::trajectory::Trajectory;
+use twin::board::HOME;
+use link::device::DeviceConfig;
+use twin::joints::JointVector;
+use link::protocol::{Mode, ReplayAction, ReplayEventKind};
+use link::rig::{Rig, RigClient, RigEvent, RigState, SerialRig, SimClock};
+use twin::trajectory::Trajectory;
 
 use crate::config::{RigChoice, StationConfig};
 
@@ -65,7 +65,7 @@ struct Mailbox {
     error: Option<String>,
     connected: bool,
     replaying: bool,
-    recorded: Option<Result<hardware::measurement::Measurement, String>>,
+    recorded: Option<Result<twin::measurement::Measurement, String>>,
     stop: bool,
 }
 
@@ -83,7 +83,7 @@ fn run_requests(
     rig: &mut dyn Rig,
     requests: Vec<RigRequest>,
     replaying: &mut bool,
-    recorded: &mut Option<Result<hardware::measurement::Measurement, String>>,
+    recorded: &mut Option<Result<twin::measurement::Measurement, String>>,
 ) -> Result<(), String> {
     for r in requests {
         match r {
@@ -258,7 +258,7 @@ impl RigLink {
     }
 
     /// The result of a [`RigRequest::Record`], once.
-    pub fn take_recording(&self) -> Option<Result<hardware::measurement::Measurement, String>> {
+    pub fn take_recording(&self) -> Option<Result<twin::measurement::Measurement, String>> {
         self.mailbox.lock().expect("rig link").recorded.take()
     }
 

@@ -4,8 +4,8 @@
 //! place that converts.
 
 use bevy::prelude::*;
-use hardware::board::{TARGET_PLANE_Z, TargetId, TaskSet};
-use hardware::kinematics::{forward, shaft_direction};
+use twin::board::{TARGET_PLANE_Z, TargetId, TaskSet};
+use twin::kinematics::{forward, shaft_direction};
 use nalgebra::Vector3;
 
 use crate::config::StationConfig;
@@ -184,7 +184,7 @@ fn spawn_scene(
 
 /// Where a shaft with joints `q` sits (the cylinder's axis is +y; its centre half a length back
 /// from the tip).
-pub fn shaft_transform(q: &hardware::joints::JointVector) -> Transform {
+pub fn shaft_transform(q: &twin::joints::JointVector) -> Transform {
     let tip_pos = to_bevy(&forward(q));
     let dir = to_bevy(&shaft_direction(q[0], q[1])).normalize();
     Transform {
@@ -274,7 +274,7 @@ fn draw_paths(
     run: Option<Res<PracticeRun>>,
     demo: Option<Res<Demonstration>>,
     models: Res<crate::models::Models>,
-    mut reference: Local<Option<(hardware::board::TargetId, Vec<Vector3<f64>>)>>,
+    mut reference: Local<Option<(twin::board::TargetId, Vec<Vector3<f64>>)>>,
 ) {
     let mut target = None;
     if let Some(run) = &run {

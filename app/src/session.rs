@@ -8,9 +8,9 @@
 use std::path::PathBuf;
 
 use bevy::prelude::*;
-use hardware::joints::JointVector;
-use hardware::rig::RigEvent;
-use hardware::session::{SessionEvent, SessionHeader, SessionSample, SessionWriter};
+use twin::joints::JointVector;
+use link::rig::RigEvent;
+use twin::session::{SessionEvent, SessionHeader, SessionSample, SessionWriter};
 
 use crate::config::{Dirs, StationConfig};
 use crate::models::Models;
@@ -184,7 +184,7 @@ fn start_practice(
     if !config.free_order {
         practice = practice.in_order();
     }
-    let started = hardware::clock::now_rfc3339_utc();
+    let started = twin::clock::now_rfc3339_utc();
     let dir = dirs.sessions().join(file_safe(&config.trainee));
     let path = dir.join(format!("{}.jsonl", started.replace(':', "-")));
     let mut header = SessionHeader::new(

@@ -3,9 +3,9 @@
 //! late, aims off and corrects, moves slowly and shakes, each in proportion to `1 − s`; the
 //! motion goes through the same practice engine, rules and discriminator as a real trainee.
 
-use hardware::board::{HOME, TargetId};
-use hardware::kinematics::{forward, inverse};
-use hardware::noise::NoiseSource;
+use twin::board::{HOME, TargetId};
+use twin::kinematics::{forward, inverse};
+use twin::noise::NoiseSource;
 use learning::scoring::Scorer;
 use nalgebra::Vector3;
 

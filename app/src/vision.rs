@@ -14,12 +14,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use hardware::board::TargetId;
-use hardware::camera::{
+use twin::board::TargetId;
+use vision::{
     CameraCalibration, CameraError, CameraSource, PoseFeed, Randomisation, SyntheticCamera,
     SyntheticCameraSource,
 };
-use hardware::kinematics::forward;
+use twin::kinematics::forward;
 use learning::segmentation::runtime::Segmenter;
 use learning::segmentation::{
     Heading, TipEstimate, locate_tip, mask_distances, overlay, world_distances,
@@ -236,7 +236,7 @@ impl Job {
                     feed: self.pose.clone(),
                 }))
             }
-            CameraChoice::Device { index } => hardware::camera::open_device(index),
+            CameraChoice::Device { index } => vision::open_device(index),
         }
     }
 

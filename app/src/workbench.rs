@@ -2,7 +2,7 @@
 //! the standard excitation), compare the twin with it, rank the physical effects the model
 //! lacks, add one, refit, and watch the error history fall; save the model for training.
 //!
-//! The engine is `hardware::identify`; the work runs on a background thread (a diagnosis takes
+//! The engine is `identify`; the work runs on a background thread (a diagnosis takes
 //! seconds) and the result is picked up by a system, so the station never freezes.
 
 use std::path::PathBuf;
@@ -10,10 +10,10 @@ use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, channel};
 
 use bevy::prelude::*;
-use hardware::actuator::{ActuatorModel, EffectKind};
-use hardware::identify::{self, Comparison, Diagnosis, Split};
-use hardware::joints::Joint;
-use hardware::measurement::Measurement;
+use twin::actuator::{ActuatorModel, EffectKind};
+use identify::{self, Comparison, Diagnosis, Split};
+use twin::joints::Joint;
+use twin::measurement::Measurement;
 
 use crate::rig_link::{RigLink, RigRequest};
 
@@ -150,7 +150,7 @@ fn act(
             },
             WorkbenchAction::Save(path) => {
                 bench.message = Some(
-                    match hardware::model_file::save_model(&bench.model, &path) {
+                    match twin::model_file::save_model(&bench.model, &path) {
                         Ok(()) => format!(
                             "model saved to {}; train on it with --model",
                             path.display()

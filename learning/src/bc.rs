@@ -4,7 +4,7 @@
 //! `mean_action`).
 
 use burn::optim::{AdamConfig, GradientsParams};
-use hardware::noise::NoiseSource;
+use twin::noise::NoiseSource;
 
 use crate::env::{ACT_DIM, Episode, OBS_DIM, Pair, observe};
 use crate::nets::{matrix, training_device};
@@ -83,12 +83,12 @@ mod tests {
     use super::*;
     use crate::env::{EnvConfig, evaluate};
     use crate::experts::demonstrations;
-    use hardware::board::TargetId;
+    use twin::board::TargetId;
 
     #[test]
     fn cloning_fits_the_demonstrated_actions_and_reaches_like_the_experts() {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(6).unwrap(),
         );
         let demos = demonstrations(&config);

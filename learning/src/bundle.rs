@@ -20,8 +20,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use hardware::board::TargetId;
-use hardware::error::{FileError, read_text, write_atomically};
+use twin::board::TargetId;
+use twin::error::{FileError, read_text, write_atomically};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, CheckpointMeta, fnv1a};
@@ -251,7 +251,7 @@ fn write_into(dir: &Path, im: &Imitation, provenance: Provenance) -> Result<Mani
     ]);
     let manifest = Manifest {
         format: FORMAT.into(),
-        created: hardware::clock::now_rfc3339_utc(),
+        created: twin::clock::now_rfc3339_utc(),
         versions,
         tasks: im.tasks.iter().map(|t| t.to_string()).collect(),
         training_data_hash: files[DEMONSTRATIONS].fnv1a.clone(),
@@ -318,7 +318,7 @@ pub fn load_discriminator(dir: &Path) -> Result<Discriminator, TrainError> {
         )
         .into());
     }
-    let mut rng = hardware::noise::NoiseSource::new(0);
+    let mut rng = twin::noise::NoiseSource::new(0);
     let mut net = DiscriminatorNet::new(
         crate::env::OBS_DIM + crate::env::ACT_DIM,
         &mut rng,
@@ -402,7 +402,7 @@ mod tests {
         config.gail.rounds = 2;
         config.gail.test_every = 1;
         let tasks = [TargetId::new(0).unwrap(), TargetId::new(9).unwrap()];
-        let model = hardware::device::default_true_model();
+        let model = twin::true_model::default_true_model();
         let im = run(
             &config,
             &model,

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::Bytes;
-use hardware::error::{FileError, read_text, write_atomically};
+use twin::error::{FileError, read_text, write_atomically};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{ACT_DIM, OBS_DIM};
@@ -242,8 +242,8 @@ mod tests {
     use super::*;
     use crate::env::{EnvConfig, evaluate};
     use crate::ppo::{PpoConfig, train};
-    use hardware::actuator::ActuatorModel;
-    use hardware::board::TargetId;
+    use twin::actuator::ActuatorModel;
+    use twin::board::TargetId;
 
     fn task() -> EnvConfig {
         EnvConfig::nominal(ActuatorModel::nominal(), TargetId::new(4).unwrap())

@@ -7,8 +7,8 @@
 //! free (`rig replay --free roll`) while an expert turns only the handle, and the recorded roll
 //! is what this function receives as `expert`.
 
-use hardware::joints::Joint;
-use hardware::trajectory::Trajectory;
+use twin::joints::Joint;
+use twin::trajectory::Trajectory;
 
 const ROLL: usize = 3;
 const _: () = assert!(Joint::Roll as usize == ROLL);
@@ -61,12 +61,12 @@ mod tests {
     use super::*;
     use crate::env::{EnvConfig, evaluate};
     use crate::experts::{ExpertStyle, demonstrate};
-    use hardware::board::TargetId;
+    use twin::board::TargetId;
 
     #[test]
     fn correction_keeps_ppo_joints_bit_for_bit_and_takes_the_expert_roll() {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(5).unwrap(),
         );
         // A stand-in for PPO whose roll wanders, as the reward-blind policy's does.

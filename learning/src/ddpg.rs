@@ -10,8 +10,8 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::tanh;
-use hardware::board::EPISODE_STEPS;
-use hardware::noise::NoiseSource;
+use twin::board::EPISODE_STEPS;
+use twin::noise::NoiseSource;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{

@@ -2,17 +2,17 @@
 //! on the hardware twin with a model file (`rig-model.md` §2, learning.md "Environment").
 //!
 //! An action is the four joint velocities in [-1, 1], scaled to the velocity limits and passed
-//! through the same safety limiter the rig applies ([`hardware::safety::clamp_command`]). The
+//! through the same safety limiter the rig applies ([`twin::safety::clamp_command`]). The
 //! observation is computed from measured joint positions only ([`observe`]), so the same
 //! function turns a rig recording into the states GAIL and the live scores see.
 
-use hardware::actuator::{ActuatorModel, Twin, period_steps};
-use hardware::board::{CONTROL_PERIOD, EPISODE_STEPS, HOME, TargetId, step_reward};
-use hardware::joints::{JointVector, N_JOINTS, velocity_limits};
-use hardware::kinematics::{forward, inverse};
-use hardware::noise::NoiseSource;
-use hardware::safety::{DEFAULT_LOOKAHEAD, clamp_command};
-use hardware::trajectory::Trajectory;
+use twin::actuator::{ActuatorModel, Twin, period_steps};
+use twin::board::{CONTROL_PERIOD, EPISODE_STEPS, HOME, TargetId, step_reward};
+use twin::joints::{JointVector, N_JOINTS, velocity_limits};
+use twin::kinematics::{forward, inverse};
+use twin::noise::NoiseSource;
+use twin::safety::{DEFAULT_LOOKAHEAD, clamp_command};
+use twin::trajectory::Trajectory;
 
 /// Observation size: joints (4), joint velocities (4), tip (3), tip→target in metres (3),
 /// joint error to the target pose (3: pitch, yaw, insertion), the same error in the near field
@@ -374,7 +374,7 @@ mod tests {
         for _ in 0..40 {
             env.step(&[0.0, 0.0, 1.0, 0.0]);
         }
-        let (_, hi) = hardware::Joint::Insertion.range();
+        let (_, hi) = twin::Joint::Insertion.range();
         // The limiter looks 50 ms ahead; the servo's lag carries the joint a little past.
         assert!(env.joints()[2] <= hi + 3e-3, "{:?}", env.joints());
         let mut free = ReachEnv::new(config(0), 1);

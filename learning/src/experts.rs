@@ -7,10 +7,10 @@
 //! pattern) tracked through the servo model by a proportional "hand" that corrects towards it
 //! every control period, so the recorded joints carry the rig's dynamics like a real recording.
 
-use hardware::board::{CONTROL_PERIOD, EPISODE_STEPS, HOME, TargetId};
-use hardware::joints::JointVector;
-use hardware::kinematics::{forward, inverse};
-use hardware::noise::NoiseSource;
+use twin::board::{CONTROL_PERIOD, EPISODE_STEPS, HOME, TargetId};
+use twin::joints::JointVector;
+use twin::kinematics::{forward, inverse};
+use twin::noise::NoiseSource;
 use nalgebra::Vector3;
 
 use crate::env::{EnvConfig, Episode, evaluate, velocity_to_action};
@@ -179,7 +179,7 @@ pub fn demonstrations(config: &EnvConfig) -> Vec<Demonstration> {
 /// Checks the demonstration rules: every sample in the workspace, the end within 1 cm.
 pub fn check(demo: &Demonstration) -> Result<(), String> {
     for (i, q) in demo.episode.positions.iter().enumerate() {
-        if !hardware::kinematics::in_workspace(q) {
+        if !twin::kinematics::in_workspace(q) {
             return Err(format!("sample {i} leaves the workspace: {q:?}"));
         }
     }
@@ -196,11 +196,11 @@ pub fn check(demo: &Demonstration) -> Result<(), String> {
 mod tests {
     use super::*;
 
-    use hardware::actuator::ActuatorModel;
+    use twin::actuator::ActuatorModel;
 
     #[test]
     fn every_demo_stays_in_the_workspace_and_ends_within_a_centimetre() {
-        let model = hardware::device::default_true_model();
+        let model = twin::true_model::default_true_model();
         for target in TargetId::all() {
             let config = EnvConfig::nominal(model.clone(), target);
             let demos = demonstrations(&config);

@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use hardware::board::{TargetId, TaskSet};
-use hardware::error::FileError;
+use twin::board::{TargetId, TaskSet};
+use twin::error::FileError;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +13,7 @@ use crate::TrainError;
 use crate::bundle::Bundle;
 use crate::gail::transitions;
 use crate::imitation::{Kind, TaskOutcome};
-use crate::protocol::{mean_std, plot_err, put, set_name};
+use crate::protocol::{mean_std, set_name};
 
 /// Mean and sample standard deviation.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
@@ -130,11 +130,9 @@ fn kind_colour(k: Kind) -> RGBColor {
 
 /// Grouped bars per task with ± std whiskers.
 pub fn plot_fig8(path: &Path, f: &Fig8) -> Result<(), TrainError> {
-    hardware::plot_font::register().map_err(|m| FileError::new(path, m))?;
     let tasks = task_order(f.keys().cloned());
-    let err = plot_err(path);
-    let root = BitMapBackend::new(path, (1100, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(&err)?;
+    let err = plots::draw_error(path);
+    let root = plots::canvas(path, (1100, 520))?;
     let n = tasks.len() as f64;
     let mut chart = ChartBuilder::on(&root)
         .caption(
@@ -310,7 +308,6 @@ pub fn plot_fig7(
     rows: &[Fig7Row],
     set: TaskSet,
 ) -> Result<(), TrainError> {
-    hardware::plot_font::register().map_err(|m| FileError::new(path, m))?;
     let tasks: Vec<&TaskOutcome> = outcomes
         .iter()
         .filter(|o| o.task.parse::<TargetId>().is_ok_and(|t| t.set() == set))
@@ -363,9 +360,8 @@ pub fn plot_fig7(
         .collect();
     let y_min = ys.iter().cloned().fold(0.0, f64::min);
     let y_max = ys.iter().cloned().fold(1.0, f64::max) * 1.08;
-    let err = plot_err(path);
-    let root = BitMapBackend::new(path, (900, 760)).into_drawing_area();
-    root.fill(&WHITE).map_err(&err)?;
+    let err = plots::draw_error(path);
+    let root = plots::canvas(path, (900, 760))?;
     let (top, bottom) = root.split_vertically(440);
     let gail_colour = kind_colour(Kind::Gail);
     let mut chart = ChartBuilder::on(&top)
@@ -447,8 +443,8 @@ pub fn write_fig7(dir: &Path, outcomes: &[TaskOutcome]) -> Result<Vec<PathBuf>, 
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
     let rows = fig7_rows(outcomes);
     let mut written = Vec::new();
-    put(dir, "fig7_table.md", &fig7_markdown(&rows), &mut written)?;
-    put(dir, "fig7_table.csv", &fig7_csv(&rows), &mut written)?;
+    plots::put(dir, "fig7_table.md", &fig7_markdown(&rows), &mut written)?;
+    plots::put(dir, "fig7_table.csv", &fig7_csv(&rows), &mut written)?;
     for set in [TaskSet::Learn, TaskSet::Play] {
         if !set_rows(&rows, set).is_empty() {
             let p = dir.join(format!("fig7_{}.png", set_name(set)));
@@ -463,8 +459,8 @@ pub fn write_fig7(dir: &Path, outcomes: &[TaskOutcome]) -> Result<Vec<PathBuf>, 
 pub fn write_fig8(dir: &Path, f: &Fig8) -> Result<Vec<PathBuf>, TrainError> {
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
     let mut written = Vec::new();
-    put(dir, "fig8_table.md", &fig8_markdown(f), &mut written)?;
-    put(dir, "fig8_table.csv", &fig8_csv(f), &mut written)?;
+    plots::put(dir, "fig8_table.md", &fig8_markdown(f), &mut written)?;
+    plots::put(dir, "fig8_table.csv", &fig8_csv(f), &mut written)?;
     let p = dir.join("fig8.png");
     plot_fig8(&p, f)?;
     written.push(p);
@@ -473,10 +469,8 @@ pub fn write_fig8(dir: &Path, f: &Fig8) -> Result<Vec<PathBuf>, TrainError> {
 
 /// A training loss curve (the segmenter's report), with a 25-step moving average.
 pub fn plot_loss(path: &Path, losses: &[f64]) -> Result<(), TrainError> {
-    hardware::plot_font::register().map_err(|m| FileError::new(path, m))?;
-    let err = plot_err(path);
-    let root = BitMapBackend::new(path, (800, 400)).into_drawing_area();
-    root.fill(&WHITE).map_err(&err)?;
+    let err = plots::draw_error(path);
+    let root = plots::canvas(path, (800, 400))?;
     let y_max = losses
         .iter()
         .cloned()

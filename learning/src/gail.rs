@@ -37,13 +37,13 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::{log_sigmoid, sigmoid};
-use hardware::noise::NoiseSource;
+use twin::noise::NoiseSource;
 
 use burn::optim::ModuleOptimizer;
 use serde::{Deserialize, Serialize};
 
-use hardware::board::{CONTROL_PERIOD, TargetId};
-use hardware::joints::JointVector;
+use twin::board::{CONTROL_PERIOD, TargetId};
+use twin::joints::JointVector;
 
 use crate::env::{
     ACT_DIM, EnvConfig, Episode, OBS_DIM, Pair, evaluate, observation_min_std, observe,
@@ -478,7 +478,7 @@ mod tests {
     #[test]
     fn the_discriminator_learns_to_tell_demonstrations_from_a_roll_blind_controller() {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(1).unwrap(),
         );
         let demos = demonstrations(&config);
@@ -507,7 +507,7 @@ mod tests {
     #[test]
     fn a_short_seeded_gail_run_raises_the_discriminator_score_of_the_generator() {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(1).unwrap(),
         );
         let demos = demonstrations(&config);

@@ -13,9 +13,9 @@
 
 use std::collections::BTreeMap;
 
-use hardware::actuator::ActuatorModel;
-use hardware::board::TargetId;
-use hardware::joints::JointVector;
+use twin::actuator::ActuatorModel;
+use twin::board::TargetId;
+use twin::joints::JointVector;
 use serde::{Deserialize, Serialize};
 
 use crate::bc::{BcConfig, clone_policy};
@@ -533,7 +533,7 @@ mod tests {
 
     fn env(t: usize) -> EnvConfig {
         EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(t).unwrap(),
         )
     }
@@ -555,7 +555,7 @@ mod tests {
             assert_eq!(fixed.positions[t][3], expert.positions[t][3]);
             // The roll action is the one that moves the roll from sample t to t + 1.
             let u = (expert.positions[t + 1][3] - expert.positions[t][3])
-                / hardware::board::CONTROL_PERIOD;
+                / twin::board::CONTROL_PERIOD;
             assert!(
                 (fixed.actions[t][3] - velocity_to_action(&[0.0, 0.0, 0.0, u])[3]).abs() < 1e-12
             );

@@ -33,7 +33,6 @@ pub mod rrt;
 pub mod scoring;
 pub mod segmentation;
 
-pub use hardware;
 
 /// `(episode, return)` points of a learning curve.
 pub type Curve = Vec<(usize, f64)>;
@@ -61,7 +60,7 @@ pub enum TrainError {
     Input(String),
     /// A file that cannot be read, parsed or written, with its place.
     #[error(transparent)]
-    File(#[from] hardware::error::FileError),
+    File(#[from] twin::error::FileError),
     #[error("{0}")]
     Checkpoint(String),
 }

@@ -8,7 +8,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::{leaky_relu, relu};
-use hardware::noise::NoiseSource;
+use twin::noise::NoiseSource;
 use nalgebra::DMatrix;
 
 /// Hidden width of every policy, value and Q network (paper, Fig. 2).

@@ -8,9 +8,9 @@
 //! saturating joint-space P-controllers. What it finds is a lower bound on the true optimum;
 //! it is the upper reference for the learners.
 
-use hardware::board::{EPISODE_STEPS, HOME};
-use hardware::joints::JointVector;
-use hardware::kinematics::inverse;
+use twin::board::{EPISODE_STEPS, HOME};
+use twin::joints::JointVector;
+use twin::kinematics::inverse;
 
 use crate::Interrupt;
 use crate::env::{
@@ -60,8 +60,8 @@ fn execute(config: &EnvConfig, actions: &[[f64; MOVED]]) -> Episode {
 /// few gains, recorded as open-loop actions.
 fn warm_start(config: &EnvConfig) -> Vec<[f64; MOVED]> {
     let goal = inverse(&config.target.position(), HOME[3]).expect("targets lie below the fulcrum");
-    let limits = hardware::joints::velocity_limits();
-    let period = hardware::board::CONTROL_PERIOD;
+    let limits = twin::joints::velocity_limits();
+    let period = twin::board::CONTROL_PERIOD;
     let mut best: Option<(f64, Vec<[f64; MOVED]>)> = None;
     for gain in [0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0] {
         let episode = evaluate(config, |obs, _| {
@@ -147,12 +147,12 @@ pub fn optimise(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hardware::board::TargetId;
+    use twin::board::TargetId;
 
     #[test]
     fn the_optimiser_improves_on_its_warm_start_and_beats_rrt() {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(1).unwrap(),
         );
         let settings = OptimumConfig {

@@ -9,8 +9,8 @@ use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use hardware::board::EPISODE_STEPS;
-use hardware::noise::NoiseSource;
+use twin::board::EPISODE_STEPS;
+use twin::noise::NoiseSource;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{
@@ -561,8 +561,8 @@ mod tests {
     #[test]
     fn a_short_seeded_run_raises_the_test_return_clearly() {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
-            hardware::board::TargetId::new(7).unwrap(),
+            twin::true_model::default_true_model(),
+            twin::board::TargetId::new(7).unwrap(),
         );
         let run = |episodes| {
             train(
@@ -589,8 +589,8 @@ mod tests {
         // Rewards that pay for turning the handle, which the task reward cannot see (GAIL
         // passes the discriminator's the same way): PPO learns to turn it.
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
-            hardware::board::TargetId::new(0).unwrap(),
+            twin::true_model::default_true_model(),
+            twin::board::TargetId::new(0).unwrap(),
         );
         let mean_roll = |pay_for_roll: bool| {
             let ppo = PpoConfig::default();

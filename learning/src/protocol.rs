@@ -11,9 +11,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use hardware::actuator::ActuatorModel;
-use hardware::board::{TargetId, TaskSet};
-use hardware::error::{FileError, write_atomically};
+use twin::actuator::ActuatorModel;
+use twin::board::{TargetId, TaskSet};
+use twin::error::{FileError, write_atomically};
 use plotters::prelude::*;
 use serde::Serialize;
 
@@ -369,11 +369,6 @@ pub fn csv(summaries: &[SetSummary]) -> String {
     out
 }
 
-/// Maps a plotters error to one naming the plot's file (shared by every figure).
-pub(crate) fn plot_err<E: std::fmt::Debug>(path: &Path) -> impl Fn(E) -> TrainError + '_ {
-    move |e| FileError::new(path, format!("cannot draw the plot: {e:?}")).into()
-}
-
 /// One Fig. 6 panel: PPO train and test mean ± std, DDPG test mean, the expert, RRT and
 /// optimum levels.
 pub fn plot_set(
@@ -382,7 +377,6 @@ pub fn plot_set(
     set: TaskSet,
     summary: &SetSummary,
 ) -> Result<(), TrainError> {
-    hardware::plot_font::register().map_err(|m| FileError::new(path, m))?;
     let tasks: Vec<&TaskResults> = set
         .targets()
         .iter()
@@ -415,9 +409,8 @@ pub fn plot_set(
         .collect();
     let y_min = ys.iter().cloned().fold(0.0, f64::min);
     let y_max = ys.iter().cloned().fold(1.0, f64::max) * 1.05;
-    let err = plot_err(path);
-    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(&err)?;
+    let err = plots::draw_error(path);
+    let root = plots::canvas(path, (900, 560))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
             format!("PPO on {} (twin; {} tasks)", summary.set, summary.tasks),
@@ -491,21 +484,6 @@ pub fn plot_set(
     Ok(())
 }
 
-/// Writes one output file atomically into `dir` and lists it in `written` (shared by every
-/// figure).
-pub(crate) fn put(
-    dir: &Path,
-    name: &str,
-    text: &str,
-    written: &mut Vec<PathBuf>,
-) -> Result<(), TrainError> {
-    let p = dir.join(name);
-    write_atomically(&p, text.as_bytes())
-        .map_err(|e| FileError::new(&p, format!("cannot write: {e}")))?;
-    written.push(p);
-    Ok(())
-}
-
 /// Writes the plots, the tables and the raw results into `dir`.
 pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBuf>, TrainError> {
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
@@ -515,14 +493,14 @@ pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBu
         .filter(|s| s.tasks > 0)
         .collect();
     let mut written = Vec::new();
-    put(
+    plots::put(
         dir,
         "fig6_table.md",
         &markdown(results, &summaries),
         &mut written,
     )?;
-    put(dir, "fig6_table.csv", &csv(&summaries), &mut written)?;
-    put(
+    plots::put(dir, "fig6_table.csv", &csv(&summaries), &mut written)?;
+    plots::put(
         dir,
         "fig6_results.json",
         &serde_json::to_string(&serde_json::json!({"results": results, "summaries": summaries}))

@@ -6,10 +6,10 @@
 //! textbook planner, so the executed path ends up to 2 mm off; that, the tree's detours and
 //! the follower's lag are what separate RRT from a learned controller.
 
-use hardware::board::{CONTROL_PERIOD, HOME, TargetId};
-use hardware::joints::{JointVector, N_JOINTS, velocity_limits};
-use hardware::kinematics::{forward, in_workspace, inverse};
-use hardware::noise::NoiseSource;
+use twin::board::{CONTROL_PERIOD, HOME, TargetId};
+use twin::joints::{JointVector, N_JOINTS, velocity_limits};
+use twin::kinematics::{forward, in_workspace, inverse};
+use twin::noise::NoiseSource;
 use nalgebra::Vector3;
 
 use crate::env::{EnvConfig, Episode, evaluate, velocity_to_action};
@@ -153,7 +153,7 @@ pub fn run(
 mod tests {
     use super::*;
 
-    use hardware::actuator::ActuatorModel;
+    use twin::actuator::ActuatorModel;
 
     #[test]
     fn rrt_reaches_every_target_within_2000_vertices_in_2_mm_steps() {

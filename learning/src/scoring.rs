@@ -10,10 +10,10 @@
 //! sample is a 25→256→128→1 product, a few tens of microseconds, without tensor overhead, and
 //! the station does not need a burn device at all for it.
 
-use hardware::board::{CONTROL_PERIOD, TargetId};
-use hardware::joints::JointVector;
-use hardware::measurement::Measurement;
-use hardware::trajectory::Trajectory;
+use twin::board::{CONTROL_PERIOD, TargetId};
+use twin::joints::JointVector;
+use twin::measurement::Measurement;
+use twin::trajectory::Trajectory;
 use serde::{Deserialize, Serialize};
 
 use crate::env::{ACT_DIM, OBS_DIM, Pair};
@@ -224,7 +224,7 @@ mod tests {
 
     fn setup() -> (Discriminator, crate::env::Episode) {
         let config = EnvConfig::nominal(
-            hardware::device::default_true_model(),
+            twin::true_model::default_true_model(),
             TargetId::new(6).unwrap(),
         );
         let demo = demonstrate(&config, ExpertStyle::Brisk, 1).episode;

@@ -137,7 +137,7 @@ fn a_small_bundle_through_every_imitation_command() {
         "--json",
     ]));
     assert_eq!(c["samples"], 41);
-    let read = |p: &Path| hardware::trajectory::Trajectory::load(p).unwrap();
+    let read = |p: &Path| twin::trajectory::Trajectory::load(p).unwrap();
     let (ppo, expert, fixed) = (read(&files[0]), read(&files[7]), read(&fixed_path));
     for i in 0..ppo.len() {
         assert_eq!(&fixed.positions[i][..3], &ppo.positions[i][..3]);

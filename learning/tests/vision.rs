@@ -1,7 +1,7 @@
 //! The segmenter through ONNX Runtime: our export agrees with burn, a torchvision-style
 //! Mask R-CNN export is read, and wrong or broken files are refused with a clear error.
 
-use hardware::camera::{CameraCalibration, Class, Frame, Randomisation, SyntheticCamera};
+use vision::{CameraCalibration, Class, Frame, Randomisation, SyntheticCamera};
 use learning::segmentation::net::SegNet;
 use learning::segmentation::onnx::{
     self, Dim, FLOAT, GraphProto, INT64, float_tensor, int64_tensor, node, value_info,
@@ -23,7 +23,7 @@ fn the_onnx_export_agrees_with_burn() {
     let path = write(&dir, "seg.onnx", &onnx::export_segnet(&net, &[]));
     let cal = CameraCalibration::board_camera();
     let frame = SyntheticCamera::new(cal.clone(), Randomisation::evaluation(), 3)
-        .render(&hardware::board::HOME);
+        .render(&twin::board::HOME);
     let segmenter = Segmenter::open(&path, None, cal.width, cal.height).unwrap();
     assert_eq!(segmenter.signature, Signature::Ours);
     let max = onnx_vs_burn(&net, &path, None, &frame.frame).unwrap();

@@ -142,7 +142,6 @@ pub fn results(db: &Records, config: &StudyConfig) -> Result<StudyResults, Recor
 /// group's box plot), `curves.png` (practice learning curves) and `study.json` into `dir`.
 pub fn write_report(dir: &Path, study: &StudyResults) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
-    hardware::plot_font::register()?;
     let mut written = Vec::new();
     let improvement = dir.join("improvement.png");
     plot_improvement(&improvement, study).map_err(|e| format!("{}: {e}", improvement.display()))?;
@@ -151,14 +150,14 @@ pub fn write_report(dir: &Path, study: &StudyResults) -> Result<Vec<PathBuf>, St
     plot_curves(&curves, study).map_err(|e| format!("{}: {e}", curves.display()))?;
     written.push(curves);
     let json = dir.join("study.json");
-    hardware::error::write_text(
+    twin::error::write_text(
         &json,
         &serde_json::to_string_pretty(study).expect("serialises"),
     )
     .map_err(|e| e.to_string())?;
     written.push(json);
     let html = dir.join("index.html");
-    hardware::error::write_text(&html, &html_report(study)).map_err(|e| e.to_string())?;
+    twin::error::write_text(&html, &html_report(study)).map_err(|e| e.to_string())?;
     written.push(html);
     Ok(written)
 }
@@ -227,8 +226,7 @@ fn plot_improvement(path: &Path, study: &StudyResults) -> PlotResult {
         .iter()
         .fold((0.0f64, 1.0f64), |(a, b), &x| (a.min(x), b.max(x)));
     let pad = 0.1 * (hi - lo).max(1.0);
-    let root = BitMapBackend::new(path, (640, 420)).into_drawing_area();
-    root.fill(&WHITE)?;
+    let root = plots::canvas(path, (640, 420))?;
     let mut chart = ChartBuilder::on(&root)
         .caption("improvement (post − pre) by group", ("sans-serif", 18))
         .margin(12)
@@ -300,8 +298,7 @@ fn plot_curves(path: &Path, study: &StudyResults) -> PlotResult {
     let (lo, hi) = ys
         .iter()
         .fold((0.0f64, 1.0f64), |(a, b), &x| (a.min(x), b.max(x)));
-    let root = BitMapBackend::new(path, (640, 420)).into_drawing_area();
-    root.fill(&WHITE)?;
+    let root = plots::canvas(path, (640, 420))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "practice: mean trial score (eq. 6) per session",

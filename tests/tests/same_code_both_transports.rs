@@ -4,8 +4,8 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use hardware::device::{DeviceConfig, DeviceCore};
-use hardware::rig::{Rig, SerialRig, SimClock, SimulatedRig};
+use link::device::{DeviceConfig, DeviceCore};
+use link::rig::{Rig, SerialRig, SimClock, SimulatedRig};
 
 #[test]
 fn in_process_and_pty_rigs_measure_the_same() {
@@ -13,13 +13,13 @@ fn in_process_and_pty_rigs_measure_the_same() {
         noise: None,
         ..DeviceConfig::default()
     };
-    let pty = hardware::pty::Pty::open().unwrap();
+    let pty = link::pty::Pty::open().unwrap();
     let port = pty.path().to_str().unwrap().to_string();
     let stop = Arc::new(AtomicBool::new(false));
     let server = {
         let (stop, config) = (stop.clone(), config.clone());
         std::thread::spawn(move || {
-            hardware::pty::serve(&pty, DeviceCore::new(config), &stop).unwrap()
+            link::pty::serve(&pty, DeviceCore::new(config), &stop).unwrap()
         })
     };
 

@@ -8,8 +8,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use hardware::board::TargetId;
-use hardware::session::SessionRecording;
+use twin::board::TargetId;
+use twin::session::SessionRecording;
 use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
 use station::demonstration::{Demonstration, StartDemonstration, demonstration_trajectory};
 use station::models::Models;
@@ -73,7 +73,7 @@ fn scripted_hand(
         return;
     };
     let q = status.q;
-    let tip = hardware::kinematics::forward(&q);
+    let tip = twin::kinematics::forward(&q);
     let Some(target) = run.practice.remaining().iter().min_by(|a, b| {
         (a.position() - tip)
             .norm()
@@ -285,7 +285,7 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     let bench = app.world().resource::<Workbench>();
     let top = bench.diagnosis.as_ref().unwrap().candidates[0].clone();
     assert!(top.significant, "{}", top.evidence);
-    let truth = hardware::device::default_true_model();
+    let truth = twin::true_model::default_true_model();
     assert!(
         truth.joint(top.joint).effect(top.effect).is_some(),
         "{} on {} is not among the rig's hidden effects",
@@ -312,7 +312,7 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     app.world_mut()
         .write_message(WorkbenchAction::Save(saved.clone()));
     app.update();
-    let model = hardware::model_file::load_model(&saved).unwrap();
+    let model = twin::model_file::load_model(&saved).unwrap();
     assert!(model.joint(top.joint).effect(top.effect).is_some());
     eprintln!(
         "workbench: {} on {} found; tip error {:.3} → {:.3} mm",
@@ -356,14 +356,14 @@ fn a_silent_serial_rig_is_reported_at_once_the_trial_kept_and_reconnecting_resum
     use station::session::ResumePractice;
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering};
-    let pty = Arc::new(hardware::pty::Pty::open().unwrap());
+    let pty = Arc::new(link::pty::Pty::open().unwrap());
     let port = pty.path().to_str().unwrap().to_string();
     let serve = |stop: Arc<AtomicBool>| {
         let pty = pty.clone();
         std::thread::spawn(move || {
             let device =
-                hardware::device::DeviceCore::new(hardware::device::DeviceConfig::default());
-            hardware::pty::serve(&pty, device, &stop).unwrap();
+                link::device::DeviceCore::new(link::device::DeviceConfig::default());
+            link::pty::serve(&pty, device, &stop).unwrap();
         })
     };
     let stop = Arc::new(AtomicBool::new(false));
@@ -486,11 +486,11 @@ fn sessions_recorded_as_files_are_imported_into_the_records_once() {
     // A session file from before the database: two trials.
     let dir = tmp.path().join("data/sessions/old_trainee");
     std::fs::create_dir_all(&dir).unwrap();
-    let mut header = hardware::session::SessionHeader::new(0.01, "simulated rig");
+    let mut header = twin::session::SessionHeader::new(0.01, "simulated rig");
     header.trainee = Some("old trainee".into());
     header.started = Some("2026-11-02T09:00:00Z".into());
     let path = dir.join("2026-11-02T09-00-00Z.jsonl");
-    let mut writer = hardware::session::SessionWriter::create(&path, &header).unwrap();
+    let mut writer = twin::session::SessionWriter::create(&path, &header).unwrap();
     let trials: Vec<TrialResult> = (0..2)
         .map(|i| TrialResult {
             index: i,
@@ -510,7 +510,7 @@ fn sessions_recorded_as_files_are_imported_into_the_records_once() {
         .collect();
     for t in &trials {
         writer
-            .event(&hardware::session::SessionEvent {
+            .event(&twin::session::SessionEvent {
                 event: "trial_end".into(),
                 t: t.time_s,
                 detail: serde_json::to_string(t).unwrap(),

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use hardware::board::TargetId;
+use twin::board::TargetId;
 use station::config::{Dirs, StationConfig};
 use station::rig_link::{RigLink, RigStatus};
 use station::vision::Vision;
@@ -84,7 +84,7 @@ fn the_synthetic_camera_gives_masks_and_a_live_tip_error() {
     // Still within a few millimetres once it has arrived.
     run_until(&mut app, Duration::from_secs(30), |app| {
         let q = app.world().resource::<RigStatus>().q;
-        (hardware::kinematics::forward(&q) - goal.position()).norm() < 0.003
+        (twin::kinematics::forward(&q) - goal.position()).norm() < 0.003
     });
     let seen = app
         .world()
@@ -138,7 +138,7 @@ fn a_broken_model_turns_vision_off_and_the_station_runs_on() {
 fn an_absent_usb_camera_is_retried_and_choosing_the_synthetic_one_switches_at_once() {
     let dir = tempfile::tempdir().unwrap();
     let absent = (0..64u32)
-        .find(|i| hardware::camera::list_devices().iter().all(|(p, _)| p != i))
+        .find(|i| vision::list_devices().iter().all(|(p, _)| p != i))
         .unwrap();
     let mut app = station(
         dir.path(),

@@ -3,7 +3,7 @@
 //!
 //! The paper uses Mask R-CNN; we cannot download its weights, so [`net::SegNet`] (a compact
 //! U-Net, reasons in its docs) is trained here with burn on frames from the synthetic camera
-//! ([`hardware::camera::SyntheticCamera`]), exported to ONNX by our own writer ([`onnx`]) and
+//! ([`vision::SyntheticCamera`]), exported to ONNX by our own writer ([`onnx`]) and
 //! run through ONNX Runtime ([`runtime`]), which also takes a torchvision Mask R-CNN export.
 //!
 //! - [`train`]: `train segmenter` — data, the training loop, the held-out evaluation.
@@ -16,9 +16,9 @@ pub mod onnx;
 pub mod runtime;
 pub mod train;
 
-use hardware::board::{TARGET_PLANE_Z, TargetId};
-use hardware::camera::scene::{TIP_LENGTH, TOOL_RADIUS};
-use hardware::camera::{CameraCalibration, Class, Frame};
+use twin::board::{TARGET_PLANE_Z, TargetId};
+use vision::scene::{TIP_LENGTH, TOOL_RADIUS};
+use vision::{CameraCalibration, Class, Frame};
 use nalgebra::Vector3;
 
 /// A class for every pixel of a `width × height` image.
@@ -384,10 +384,10 @@ impl IouCounts {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hardware::board::HOME;
-    use hardware::camera::{Randomisation, SyntheticCamera};
+    use twin::board::HOME;
+    use vision::{Randomisation, SyntheticCamera};
 
-    fn truth_segmentation(frame: &hardware::camera::LabelledFrame) -> Segmentation {
+    fn truth_segmentation(frame: &vision::LabelledFrame) -> Segmentation {
         Segmentation {
             width: frame.frame.width,
             height: frame.frame.height,
@@ -399,10 +399,10 @@ mod tests {
     fn the_tip_from_true_masks_and_depth_is_within_a_millimetre() {
         let cal = CameraCalibration::board_camera();
         let mut cam = SyntheticCamera::new(cal.clone(), Randomisation::none(), 1);
-        let mut rng = hardware::noise::NoiseSource::new(4);
+        let mut rng = twin::noise::NoiseSource::new(4);
         let mut errors = Vec::new();
         for _ in 0..20 {
-            let q = hardware::camera::random_tool_pose(&mut rng);
+            let q = vision::random_tool_pose(&mut rng);
             let frame = cam.render(&q);
             if let Some(tip) = locate_tip(&truth_segmentation(&frame), &frame.frame, &cal) {
                 assert_eq!(tip.method, TipMethod::Depth);
@@ -429,7 +429,7 @@ mod tests {
         assert_eq!(found.len(), 12, "{found:?}");
         // Moving from home towards T2: the heading says T2 before the tip is closest to it.
         let goal = TargetId::new(2).unwrap().position();
-        let start = hardware::kinematics::forward(&HOME);
+        let start = twin::kinematics::forward(&HOME);
         let mut heading = Heading::for_motion(0.5);
         heading.push(0.0, world_distances(&start));
         heading.push(0.2, world_distances(&start));

@@ -26,8 +26,8 @@ use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::relu;
-use hardware::camera::Class;
-use hardware::noise::NoiseSource;
+use vision::Class;
+use twin::noise::NoiseSource;
 
 /// One convolution as the exporter needs it.
 #[derive(Clone, Copy, Debug)]

@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use hardware::camera::{Class, Frame};
+use vision::{Class, Frame};
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, ValueType};
 use prost::Message;

@@ -13,10 +13,10 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::log_softmax;
-use hardware::camera::{
+use vision::{
     CameraCalibration, Class, LabelledFrame, Randomisation, SyntheticCamera, random_tool_pose,
 };
-use hardware::noise::NoiseSource;
+use twin::noise::NoiseSource;
 use serde::{Deserialize, Serialize};
 
 use super::net::{SegNet, image_tensor, planar};
@@ -188,7 +188,7 @@ pub fn onnx_vs_burn(
     net: &SegNet,
     model: &Path,
     library: Option<&Path>,
-    frame: &hardware::camera::Frame,
+    frame: &vision::Frame,
 ) -> Result<f64, VisionError> {
     let burn = burn_logits(net, &frame.rgb, frame.width, frame.height);
     let onnx = Segmenter::open(model, library, frame.width, frame.height)?.logits(frame)?;

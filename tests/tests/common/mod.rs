@@ -1,7 +1,7 @@
 //! What the headless station tests share.
 
-use hardware::joints::JointVector;
-use hardware::kinematics::inverse;
+use twin::joints::JointVector;
+use twin::kinematics::inverse;
 
 /// A saturating joint-space P-controller that takes the tip to `tip`, the roll left alone.
 pub fn steer(q: JointVector, tip: &nalgebra::Vector3<f64>) -> JointVector {

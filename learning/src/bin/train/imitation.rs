@@ -3,8 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use hardware::board::TargetId;
-use hardware::measurement::Measurement;
+use twin::board::TargetId;
+use twin::measurement::Measurement;
 use learning::imitation::{self, ImitationConfig};
 use learning::scoring::Scorer;
 use learning::{bundle, checkpoint, figures, ppo};
@@ -120,7 +120,7 @@ fn read_config(path: Option<&Path>) -> Result<ImitationConfig> {
     Ok(match path {
         None => ImitationConfig::default(),
         Some(p) => {
-            let text = hardware::error::read_text(p)?;
+            let text = twin::error::read_text(p)?;
             serde_json::from_str(&text)
                 .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column()))?
         }
@@ -320,8 +320,8 @@ pub fn run(command: ImitationCommand) -> Result<()> {
             out,
             json: json_out,
         } => {
-            let p = hardware::trajectory::Trajectory::load(&ppo)?;
-            let e = hardware::trajectory::Trajectory::load(&expert)?;
+            let p = twin::trajectory::Trajectory::load(&ppo)?;
+            let e = twin::trajectory::Trajectory::load(&expert)?;
             let fixed = learning::correction::correct(&p, &e)
                 .map_err(|m| anyhow::anyhow!("{} with {}: {m}", ppo.display(), expert.display()))?;
             fixed.save(&out)?;

@@ -8,8 +8,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use hardware::actuator::ActuatorModel;
-use hardware::board::{EPISODE_STEPS, TargetId};
+use twin::actuator::ActuatorModel;
+use twin::board::{EPISODE_STEPS, TargetId};
 use indicatif::{ProgressBar, ProgressStyle};
 use learning::env::{EnvConfig, Perturbation, ReachEnv};
 use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, protocol, rrt};
@@ -189,9 +189,9 @@ fn bench_scoring(dir: &Path) -> Result<()> {
 
 fn load_model(path: Option<&Path>) -> Result<ActuatorModel> {
     match path {
-        None => Ok(hardware::device::default_true_model()),
+        None => Ok(twin::true_model::default_true_model()),
         Some(p) => {
-            let model = hardware::model_file::load_model(p)?;
+            let model = twin::model_file::load_model(p)?;
             model
                 .validate()
                 .map_err(|m| anyhow::anyhow!("{}: {m}", p.display()))?;
@@ -280,7 +280,7 @@ fn run(cli: Cli) -> Result<()> {
             let config = match config {
                 None => ppo::PpoConfig::default(),
                 Some(p) => {
-                    let text = hardware::error::read_text(&p)?;
+                    let text = twin::error::read_text(&p)?;
                     serde_json::from_str(&text).map_err(|e| {
                         anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column())
                     })?
@@ -490,7 +490,7 @@ fn run(cli: Cli) -> Result<()> {
                 let episode = learning::env::evaluate(&env, |o, _| agent.mean_action(o));
                 for (t, a) in episode.actions.iter().enumerate() {
                     let q = episode.positions[t + 1];
-                    let d = (hardware::kinematics::forward(&q) - task.position()).norm();
+                    let d = (twin::kinematics::forward(&q) - task.position()).norm();
                     eprintln!(
                         "step {t:>2}: distance {:>7.2} mm, reward {:>7.1}, action {:?}, joints {:?}",
                         d * 1e3,
@@ -551,8 +551,8 @@ fn run(cli: Cli) -> Result<()> {
             pb.finish_and_clear();
             let written = protocol::write_outputs(&out, &results)?;
             let summaries: Vec<protocol::SetSummary> = [
-                hardware::board::TaskSet::Learn,
-                hardware::board::TaskSet::Play,
+                twin::board::TaskSet::Learn,
+                twin::board::TaskSet::Play,
             ]
             .into_iter()
             .map(|s| protocol::summarise(&results, s))
@@ -580,7 +580,7 @@ fn run(cli: Cli) -> Result<()> {
                 bench_scoring(&dir)?;
             }
             let env_cfg = EnvConfig {
-                model: hardware::device::default_true_model(),
+                model: twin::true_model::default_true_model(),
                 target: TargetId::new(3).expect("T3"),
                 perturbation: Perturbation::TRAINING,
             };

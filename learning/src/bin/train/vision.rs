@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use hardware::camera::{CameraCalibration, Randomisation, write_png};
+use vision::{CameraCalibration, Randomisation, write_png};
 use learning::segmentation::train::{self, SegmenterConfig};
 use learning::segmentation::{Segmentation, locate_tip, onnx, overlay, runtime::Segmenter};
 use serde_json::json;
@@ -77,7 +77,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 let manifest_path = model.with_extension("json");
                 let manifest = match manifest_path.exists() {
                     true => Some(
-                        serde_json::from_str::<serde_json::Value>(&hardware::error::read_text(
+                        serde_json::from_str::<serde_json::Value>(&twin::error::read_text(
                             &manifest_path,
                         )?)
                         .map_err(|e| {
@@ -119,7 +119,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
             let mut config: SegmenterConfig = match config {
                 None => SegmenterConfig::default(),
                 Some(p) => {
-                    let text = hardware::error::read_text(&p)?;
+                    let text = twin::error::read_text(&p)?;
                     serde_json::from_str(&text).map_err(|e| {
                         anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column())
                     })?
@@ -175,7 +175,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 std::fs::create_dir_all(dir)
                     .with_context(|| format!("creating {}", dir.display()))?;
             }
-            hardware::error::write_atomically(&out, &bytes)
+            twin::error::write_atomically(&out, &bytes)
                 .with_context(|| format!("writing {}", out.display()))?;
             // The file against burn, on a held-out frame.
             let probe =
@@ -189,7 +189,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 "model": out.file_name().map(|n| n.to_string_lossy().to_string()),
                 "bytes": bytes.len(),
                 "fnv1a": learning::checkpoint::fnv1a(&bytes),
-                "created_utc": hardware::clock::now_rfc3339_utc(),
+                "created_utc": twin::clock::now_rfc3339_utc(),
                 "command": command_line(),
                 "seed": seed,
                 "config": config,
@@ -201,7 +201,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 "evaluation": evaluation,
             });
             let manifest_path = out.with_extension("json");
-            hardware::error::write_text(&manifest_path, &serde_json::to_string_pretty(&manifest)?)?;
+            twin::error::write_text(&manifest_path, &serde_json::to_string_pretty(&manifest)?)?;
             write_report(
                 &report,
                 &out,
@@ -290,7 +290,7 @@ fn write_report(
         "Model `{}`. Report by `{}` on {}.\n",
         model.display(),
         command_line(),
-        hardware::clock::now_rfc3339_utc()
+        twin::clock::now_rfc3339_utc()
     ));
     if let Some(m) = manifest {
         md.push_str(&format!(
@@ -334,8 +334,8 @@ fn write_report(
     if !losses.is_empty() {
         md.push_str("\n![loss](loss.png)\n");
     }
-    hardware::error::write_text(&dir.join("README.md"), &md)?;
-    hardware::error::write_text(
+    twin::error::write_text(&dir.join("README.md"), &md)?;
+    twin::error::write_text(
         &dir.join("evaluation.json"),
         &serde_json::to_string_pretty(e)?,
     )?;

@@ -4,20 +4,12 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use anyhow::{Context, Result, anyhow};
-use hardware::actuator::ActuatorModel;
-use hardware::identify::{self, Diagnosis, JointDiagnostics, Split};
-use hardware::joints::Joint;
-use hardware::measurement::Measurement;
+use anyhow::{Context, Result};
+use twin::actuator::ActuatorModel;
+use identify::{self, Diagnosis, JointDiagnostics, Split};
+use twin::joints::Joint;
+use twin::measurement::Measurement;
 use plotters::prelude::*;
-
-fn register_font() -> Result<()> {
-    hardware::plot_font::register().map_err(|m| anyhow!(m))
-}
-
-fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow!("drawing a plot: {e:?}")
-}
 
 struct Panel {
     title: String,
@@ -29,49 +21,34 @@ struct Panel {
     marker: Option<f64>,
 }
 
-fn bounds(points: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = points
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    if !lo.is_finite() {
-        return (-1.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
-    (lo - pad, hi + pad)
-}
-
 fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
     let rows = panels.len().div_ceil(columns);
-    let root =
-        BitMapBackend::new(path, (560 * columns as u32, 300 * rows as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err)?;
+    let root = plots::canvas(path, (560 * columns as u32, 300 * rows as u32))?;
     let areas = root.split_evenly((rows, columns));
     for (area, panel) in areas.iter().zip(panels) {
-        let (x0, x1) = bounds(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
-        let (y0, y1) = bounds(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let (x0, x1) = plots::padded_range(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+        let (y0, y1) = plots::padded_range(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 18))
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(64)
             .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(plot_err)?;
+            .map_err(plots::draw_error(path))?;
         chart
             .configure_mesh()
             .x_desc(panel.x_label.as_str())
             .y_desc(panel.y_label.as_str())
             .label_style(("sans-serif", 13))
             .draw()
-            .map_err(plot_err)?;
+            .map_err(plots::draw_error(path))?;
         if let Some(x) = panel.marker {
             chart
                 .draw_series(LineSeries::new(
                     [(x, y0), (x, y1)],
                     BLACK.mix(0.4).stroke_width(1),
                 ))
-                .map_err(plot_err)?;
+                .map_err(plots::draw_error(path))?;
         }
         for (name, colour, points, line) in &panel.series {
             let colour = *colour;
@@ -81,7 +58,7 @@ fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
                         points.iter().copied(),
                         colour.stroke_width(1),
                     ))
-                    .map_err(plot_err)?
+                    .map_err(plots::draw_error(path))?
                     .label(name.as_str())
                     .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
             } else {
@@ -91,7 +68,7 @@ fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
                             .iter()
                             .map(|&p| Circle::new(p, 1, colour.mix(0.35).filled())),
                     )
-                    .map_err(plot_err)?
+                    .map_err(plots::draw_error(path))?
                     .label(name.as_str())
                     .legend(move |(x, y)| Circle::new((x + 8, y), 3, colour.filled()));
             }
@@ -103,10 +80,10 @@ fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
                 .border_style(BLACK.mix(0.3))
                 .label_font(("sans-serif", 13))
                 .draw()
-                .map_err(plot_err)?;
+                .map_err(plots::draw_error(path))?;
         }
     }
-    root.present().map_err(plot_err)?;
+    root.present().map_err(plots::draw_error(path))?;
     Ok(())
 }
 
@@ -153,7 +130,6 @@ pub fn write(
     model: &ActuatorModel,
     split: &Split,
 ) -> Result<()> {
-    register_font()?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let diagnosis: Diagnosis = identify::diagnose(model, m, split);
     let diags = identify::diagnostics(&diagnosis.baseline_model, m, split);
@@ -263,7 +239,7 @@ pub fn write(
         draw_history(&dir.join("history.png"), &history)?;
     }
     let html = page(data_path, m, &diagnosis, history.len() > 1);
-    hardware::error::write_text(&dir.join("index.html"), &html)?;
+    twin::error::write_text(&dir.join("index.html"), &html)?;
     Ok(())
 }
 
@@ -271,8 +247,7 @@ fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
     // Best on top: bar k from the top is candidate k.
     let shown: Vec<_> = d.candidates.iter().take(12).collect();
     let n = shown.len().max(1);
-    let root = BitMapBackend::new(path, (1120, 60 + 30 * n as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(plot_err)?;
+    let root = plots::canvas(path, (1120, 60 + 30 * n as u32))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "validation error each candidate removes (red: significant)",
@@ -282,7 +257,7 @@ fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
         .x_label_area_size(34)
         .y_label_area_size(10)
         .build_cartesian_2d(0.0..100.0, 0.0..n as f64)
-        .map_err(plot_err)?;
+        .map_err(plots::draw_error(path))?;
     chart
         .configure_mesh()
         .disable_y_mesh()
@@ -290,7 +265,7 @@ fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
         .x_desc("% of the joint's error removed")
         .label_style(("sans-serif", 13))
         .draw()
-        .map_err(plot_err)?;
+        .map_err(plots::draw_error(path))?;
     for (k, c) in shown.iter().enumerate() {
         let top = (n - k) as f64;
         let width = (100.0 * c.improvement).clamp(0.0, 100.0);
@@ -304,7 +279,7 @@ fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
                 [(0.0, top - 0.85), (width, top - 0.15)],
                 colour.filled(),
             )])
-            .map_err(plot_err)?;
+            .map_err(plots::draw_error(path))?;
         let label = format!(
             "{} on {}  {:.0} %",
             c.effect,
@@ -319,9 +294,9 @@ fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
         });
         chart
             .draw_series([Text::new(label, (x, top - 0.3), style)])
-            .map_err(plot_err)?;
+            .map_err(plots::draw_error(path))?;
     }
-    root.present().map_err(plot_err)?;
+    root.present().map_err(plots::draw_error(path))?;
     Ok(())
 }
 

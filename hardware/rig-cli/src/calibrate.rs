@@ -1,14 +1,14 @@
-//! `rig calibrate`: the calibration workbench on the command line, over `hardware::identify`.
+//! `rig calibrate`: the calibration workbench on the command line, over `identify`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use hardware::actuator::{ActuatorModel, EffectKind};
-use hardware::identify::{self, Comparison, Split, json};
-use hardware::joints::Joint;
-use hardware::measurement::Measurement;
-use hardware::model_file::{load_model, save_model};
+use twin::actuator::{ActuatorModel, EffectKind};
+use identify::{self, Comparison, Split, json};
+use twin::joints::Joint;
+use twin::measurement::Measurement;
+use twin::model_file::{load_model, save_model};
 
 #[derive(Subcommand)]
 pub enum Calibrate {
@@ -180,14 +180,14 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             seconds,
             period,
         } => {
-            hardware::actuator::period_steps(period).map_err(anyhow::Error::msg)?;
+            twin::actuator::period_steps(period).map_err(anyhow::Error::msg)?;
             if !(seconds > 0.0 && seconds <= 3600.0) {
                 bail!("--seconds must be in (0, 3600]");
             }
             let commands = identify::standard_excitation(seconds, period);
-            let positions = hardware::actuator::simulate(
+            let positions = twin::actuator::simulate(
                 &ActuatorModel::nominal(),
-                hardware::board::HOME,
+                twin::board::HOME,
                 &commands,
                 period,
                 None,

@@ -15,12 +15,12 @@ use std::ops::Range;
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
 
-use crate::actuator::{
+use twin::actuator::{
     ActuatorModel, Effect, EffectKind, JointModel, STEP, simulate, simulate_joint,
 };
-use crate::joints::{Joint, JointVector, N_JOINTS};
-use crate::kinematics::forward;
-use crate::measurement::Measurement;
+use twin::joints::{Joint, JointVector, N_JOINTS};
+use twin::kinematics::forward;
+use twin::measurement::Measurement;
 
 /// Fraction of the samples used to estimate parameters; the rest validates.
 pub const ESTIMATE_FRACTION: f64 = 0.7;
@@ -1111,13 +1111,13 @@ fn the_standard_excitation_stays_in_the_workspace() {
     let commands = standard_excitation(60.0, 0.01);
     let q = simulate(
         &ActuatorModel::nominal(),
-        crate::board::HOME,
+        twin::board::HOME,
         &commands,
         0.01,
         None,
     );
-    assert!(q.iter().all(crate::kinematics::in_workspace));
-    let limits = crate::joints::velocity_limits();
+    assert!(q.iter().all(twin::kinematics::in_workspace));
+    let limits = twin::joints::velocity_limits();
     assert!(
         commands
             .iter()
@@ -1128,8 +1128,8 @@ fn the_standard_excitation_stays_in_the_workspace() {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actuator::MeasurementNoise;
-    use crate::board::HOME;
+    use twin::actuator::MeasurementNoise;
+    use twin::board::HOME;
 
     fn measure(truth: &ActuatorModel, seconds: f64) -> Measurement {
         let period = 0.01;

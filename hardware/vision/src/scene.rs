@@ -4,9 +4,9 @@
 
 use nalgebra::Vector3;
 
-use crate::board::{TARGET_PLANE_Z, TargetId};
-use crate::joints::{Joint, JointVector};
-use crate::kinematics::{forward, shaft_direction};
+use twin::board::{TARGET_PLANE_Z, TargetId};
+use twin::joints::{Joint, JointVector};
+use twin::kinematics::{forward, shaft_direction};
 
 /// Target discs: 30 mm across, 2 mm thick, top face in the target plane.
 pub const TARGET_RADIUS: f64 = 0.015;
@@ -199,7 +199,7 @@ mod tests {
 
     #[test]
     fn a_ray_down_the_axis_hits_the_tip_cap_then_the_board() {
-        let tool = ToolPose::from_joints(&crate::board::HOME);
+        let tool = ToolPose::from_joints(&twin::board::HOME);
         let origin = Vector3::new(0.0, 0.0, -0.1);
         let hit = cast(&origin, &-Vector3::z(), Some(&tool));
         // Inside the shaft the first face out is the tip cap at z = -0.28.
@@ -216,7 +216,7 @@ mod tests {
 
     #[test]
     fn a_sideways_ray_meets_the_shaft_surface() {
-        let tool = ToolPose::from_joints(&crate::board::HOME);
+        let tool = ToolPose::from_joints(&twin::board::HOME);
         let hit = cast_tool(&Vector3::new(-0.1, 0.0, -0.2), &Vector3::x(), &tool).unwrap();
         assert_eq!(hit.surface, Surface::Shaft);
         assert!((hit.point.x + TOOL_RADIUS).abs() < 1e-12);

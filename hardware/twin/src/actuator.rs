@@ -8,6 +8,7 @@
 //! [`JointServo::step_1ms`]; files, calibration and the CLI pick it up from the catalogue.
 
 use crate::joints::{Joint, JointVector, N_JOINTS};
+use crate::fast_math;
 use crate::noise::NoiseSource;
 
 /// Integration step, seconds (§3: h = 1 ms).
@@ -417,13 +418,13 @@ impl JointServo {
                 // Skipping the term is bit-identical when it is below half an ulp of `a`:
                 // x² > 51.3 gives exp(-x²) < 2^-74, and |a| ≥ s·2^-20 makes s·2^-74 < |a|·2^-54.
                 if !(x2 > 51.3 && a.abs() >= p.stribeck * (1.0 / 1_048_576.0)) {
-                    a -= p.stribeck * fastmath::exp(-x2) * sign;
+                    a -= p.stribeck * fast_math::exp(-x2) * sign;
                 }
             }
         }
         // gravity: load torque on pitch and yaw.
         if p.gravity != 0.0 {
-            a -= p.gravity * fastmath::sin(self.th);
+            a -= p.gravity * fast_math::sin(self.th);
         }
         // accel_limit: torque saturation (written out: `f64::clamp` checks its bounds).
         let a = if a > p.accel_limit { p.accel_limit } else { a };
@@ -458,193 +459,7 @@ impl JointServo {
 /// `tanh(w/eps)`. Beyond |x| = 20 tanh is ±1 to the last bit.
 #[inline]
 fn smooth_sign(w: f64) -> f64 {
-    fastmath::tanh(w * (1.0 / FRICTION_EPS))
-}
-
-/// The transcendental functions of the inner loop, inlined. The libm calls cost more than the
-/// rest of a servo step together; these agree with them to a few units in the last place
-/// (tested below), which is far inside any physical parameter's uncertainty, and they are as
-/// deterministic.
-pub mod fastmath {
-    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-
-    /// `2^(j/256)`, j = 0..255, correctly rounded.
-    #[rustfmt::skip]
-    const EXP2_TABLE: [u64; 256] = [
-        0x3ff0000000000000, 0x3ff00b1afa5abcbf, 0x3ff0163da9fb3335, 0x3ff02168143b0281,
-        0x3ff02c9a3e778061, 0x3ff037d42e11bbcc, 0x3ff04315e86e7f85, 0x3ff04e5f72f654b1,
-        0x3ff059b0d3158574, 0x3ff0650a0e3c1f89, 0x3ff0706b29ddf6de, 0x3ff07bd42b72a836,
-        0x3ff0874518759bc8, 0x3ff092bdf66607e0, 0x3ff09e3ecac6f383, 0x3ff0a9c79b1f3919,
-        0x3ff0b5586cf9890f, 0x3ff0c0f145e46c85, 0x3ff0cc922b7247f7, 0x3ff0d83b23395dec,
-        0x3ff0e3ec32d3d1a2, 0x3ff0efa55fdfa9c5, 0x3ff0fb66affed31b, 0x3ff1073028d7233e,
-        0x3ff11301d0125b51, 0x3ff11edbab5e2ab6, 0x3ff12abdc06c31cc, 0x3ff136a814f204ab,
-        0x3ff1429aaea92de0, 0x3ff14e95934f312e, 0x3ff15a98c8a58e51, 0x3ff166a45471c3c2,
-        0x3ff172b83c7d517b, 0x3ff17ed48695bbc0, 0x3ff18af9388c8dea, 0x3ff1972658375d2f,
-        0x3ff1a35beb6fcb75, 0x3ff1af99f8138a1c, 0x3ff1bbe084045cd4, 0x3ff1c82f95281c6b,
-        0x3ff1d4873168b9aa, 0x3ff1e0e75eb44027, 0x3ff1ed5022fcd91d, 0x3ff1f9c18438ce4d,
-        0x3ff2063b88628cd6, 0x3ff212be3578a819, 0x3ff21f49917ddc96, 0x3ff22bdda27912d1,
-        0x3ff2387a6e756238, 0x3ff2451ffb82140a, 0x3ff251ce4fb2a63f, 0x3ff25e85711ece75,
-        0x3ff26b4565e27cdd, 0x3ff2780e341ddf29, 0x3ff284dfe1f56381, 0x3ff291ba7591bb70,
-        0x3ff29e9df51fdee1, 0x3ff2ab8a66d10f13, 0x3ff2b87fd0dad990, 0x3ff2c57e39771b2f,
-        0x3ff2d285a6e4030b, 0x3ff2df961f641589, 0x3ff2ecafa93e2f56, 0x3ff2f9d24abd886b,
-        0x3ff306fe0a31b715, 0x3ff31432edeeb2fd, 0x3ff32170fc4cd831, 0x3ff32eb83ba8ea32,
-        0x3ff33c08b26416ff, 0x3ff3496266e3fa2d, 0x3ff356c55f929ff1, 0x3ff36431a2de883b,
-        0x3ff371a7373aa9cb, 0x3ff37f26231e754a, 0x3ff38cae6d05d866, 0x3ff39a401b7140ef,
-        0x3ff3a7db34e59ff7, 0x3ff3b57fbfec6cf4, 0x3ff3c32dc313a8e5, 0x3ff3d0e544ede173,
-        0x3ff3dea64c123422, 0x3ff3ec70df1c5175, 0x3ff3fa4504ac801c, 0x3ff40822c367a024,
-        0x3ff4160a21f72e2a, 0x3ff423fb2709468a, 0x3ff431f5d950a897, 0x3ff43ffa3f84b9d4,
-        0x3ff44e086061892d, 0x3ff45c2042a7d232, 0x3ff46a41ed1d0057, 0x3ff4786d668b3237,
-        0x3ff486a2b5c13cd0, 0x3ff494e1e192aed2, 0x3ff4a32af0d7d3de, 0x3ff4b17dea6db7d7,
-        0x3ff4bfdad5362a27, 0x3ff4ce41b817c114, 0x3ff4dcb299fddd0d, 0x3ff4eb2d81d8abff,
-        0x3ff4f9b2769d2ca7, 0x3ff508417f4531ee, 0x3ff516daa2cf6642, 0x3ff5257de83f4eef,
-        0x3ff5342b569d4f82, 0x3ff542e2f4f6ad27, 0x3ff551a4ca5d920f, 0x3ff56070dde910d2,
-        0x3ff56f4736b527da, 0x3ff57e27dbe2c4cf, 0x3ff58d12d497c7fd, 0x3ff59c0827ff07cc,
-        0x3ff5ab07dd485429, 0x3ff5ba11fba87a03, 0x3ff5c9268a5946b7, 0x3ff5d84590998b93,
-        0x3ff5e76f15ad2148, 0x3ff5f6a320dceb71, 0x3ff605e1b976dc09, 0x3ff6152ae6cdf6f4,
-        0x3ff6247eb03a5585, 0x3ff633dd1d1929fd, 0x3ff6434634ccc320, 0x3ff652b9febc8fb7,
-        0x3ff6623882552225, 0x3ff671c1c70833f6, 0x3ff68155d44ca973, 0x3ff690f4b19e9538,
-        0x3ff6a09e667f3bcd, 0x3ff6b052fa75173e, 0x3ff6c012750bdabf, 0x3ff6cfdcddd47645,
-        0x3ff6dfb23c651a2f, 0x3ff6ef9298593ae5, 0x3ff6ff7df9519484, 0x3ff70f7466f42e87,
-        0x3ff71f75e8ec5f74, 0x3ff72f8286ead08a, 0x3ff73f9a48a58174, 0x3ff74fbd35d7cbfd,
-        0x3ff75feb564267c9, 0x3ff77024b1ab6e09, 0x3ff780694fde5d3f, 0x3ff790b938ac1cf6,
-        0x3ff7a11473eb0187, 0x3ff7b17b0976cfdb, 0x3ff7c1ed0130c132, 0x3ff7d26a62ff86f0,
-        0x3ff7e2f336cf4e62, 0x3ff7f3878491c491, 0x3ff80427543e1a12, 0x3ff814d2add106d9,
-        0x3ff82589994cce13, 0x3ff8364c1eb941f7, 0x3ff8471a4623c7ad, 0x3ff857f4179f5b21,
-        0x3ff868d99b4492ed, 0x3ff879cad931a436, 0x3ff88ac7d98a6699, 0x3ff89bd0a478580f,
-        0x3ff8ace5422aa0db, 0x3ff8be05bad61778, 0x3ff8cf3216b5448c, 0x3ff8e06a5e0866d9,
-        0x3ff8f1ae99157736, 0x3ff902fed0282c8a, 0x3ff9145b0b91ffc6, 0x3ff925c353aa2fe2,
-        0x3ff93737b0cdc5e5, 0x3ff948b82b5f98e5, 0x3ff95a44cbc8520f, 0x3ff96bdd9a7670b3,
-        0x3ff97d829fde4e50, 0x3ff98f33e47a22a2, 0x3ff9a0f170ca07ba, 0x3ff9b2bb4d53fe0d,
-        0x3ff9c49182a3f090, 0x3ff9d674194bb8d5, 0x3ff9e86319e32323, 0x3ff9fa5e8d07f29e,
-        0x3ffa0c667b5de565, 0x3ffa1e7aed8eb8bb, 0x3ffa309bec4a2d33, 0x3ffa42c980460ad8,
-        0x3ffa5503b23e255d, 0x3ffa674a8af46052, 0x3ffa799e1330b358, 0x3ffa8bfe53c12e59,
-        0x3ffa9e6b5579fdbf, 0x3ffab0e521356eba, 0x3ffac36bbfd3f37a, 0x3ffad5ff3a3c2774,
-        0x3ffae89f995ad3ad, 0x3ffafb4ce622f2ff, 0x3ffb0e07298db666, 0x3ffb20ce6c9a8952,
-        0x3ffb33a2b84f15fb, 0x3ffb468415b749b1, 0x3ffb59728de5593a, 0x3ffb6c6e29f1c52a,
-        0x3ffb7f76f2fb5e47, 0x3ffb928cf22749e4, 0x3ffba5b030a1064a, 0x3ffbb8e0b79a6f1f,
-        0x3ffbcc1e904bc1d2, 0x3ffbdf69c3f3a207, 0x3ffbf2c25bd71e09, 0x3ffc06286141b33d,
-        0x3ffc199bdd85529c, 0x3ffc2d1cd9fa652c, 0x3ffc40ab5fffd07a, 0x3ffc544778fafb22,
-        0x3ffc67f12e57d14b, 0x3ffc7ba88988c933, 0x3ffc8f6d9406e7b5, 0x3ffca3405751c4db,
-        0x3ffcb720dcef9069, 0x3ffccb0f2e6d1675, 0x3ffcdf0b555dc3fa, 0x3ffcf3155b5bab74,
-        0x3ffd072d4a07897c, 0x3ffd1b532b08c968, 0x3ffd2f87080d89f2, 0x3ffd43c8eacaa1d6,
-        0x3ffd5818dcfba487, 0x3ffd6c76e862e6d3, 0x3ffd80e316c98398, 0x3ffd955d71ff6075,
-        0x3ffda9e603db3285, 0x3ffdbe7cd63a8315, 0x3ffdd321f301b460, 0x3ffde7d5641c0658,
-        0x3ffdfc97337b9b5f, 0x3ffe11676b197d17, 0x3ffe264614f5a129, 0x3ffe3b333b16ee12,
-        0x3ffe502ee78b3ff6, 0x3ffe653924676d76, 0x3ffe7a51fbc74c83, 0x3ffe8f7977cdb740,
-        0x3ffea4afa2a490da, 0x3ffeb9f4867cca6e, 0x3ffecf482d8e67f1, 0x3ffee4aaa2188510,
-        0x3ffefa1bee615a27, 0x3fff0f9c1cb6412a, 0x3fff252b376bba97, 0x3fff3ac948dd7274,
-        0x3fff50765b6e4540, 0x3fff6632798844f8, 0x3fff7bfdad9cbe14, 0x3fff91d802243c89,
-        0x3fffa7c1819e90d8, 0x3fffbdba3692d514, 0x3fffd3c22b8f71f1, 0x3fffe9d96b2a23d9,
-    ];
-
-    /// `e^x`; flushes results below 1e-307 to 0.
-    #[inline]
-    pub fn exp(x: f64) -> f64 {
-        if x < -707.0 {
-            return 0.0;
-        }
-        if x > 709.0 {
-            return f64::INFINITY;
-        }
-        exp_in_range(x)
-    }
-
-    /// `e^x` for -707 ≤ x ≤ 709, unchecked.
-    ///
-    /// `x = (256·n + j)·ln2/256 + r` with |r| ≤ ln2/512, so `e^x = 2^n · 2^(j/256) · e^r`,
-    /// and `e^r` is a degree-4 series (error below 4e-17) in Estrin's form: the servo step
-    /// is latency-bound, and this keeps the dependency chain short.
-    #[inline]
-    fn exp_in_range(x: f64) -> f64 {
-        // Round to nearest by the 1.5·2^52 trick: `f64::round` is a library call on baseline
-        // x86-64 (no SSE4.1) and cost more than the rest of this function.
-        const SHIFTER: f64 = 6_755_399_441_055_744.0;
-        let shifted = x * (256.0 * std::f64::consts::LOG2_E) + SHIFTER;
-        let k = shifted - SHIFTER;
-        let r = (x - k * (LN2_HI / 256.0)) - k * (LN2_LO / 256.0);
-        // In the binade of SHIFTER one unit is one ulp, so the integer is in the low bits.
-        let k = shifted.to_bits() as i64 - SHIFTER.to_bits() as i64;
-        let (n, j) = (k >> 8, (k & 255) as usize);
-        let r2 = r * r;
-        let p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * (1.0 / 24.0));
-        p * f64::from_bits(EXP2_TABLE[j]) * f64::from_bits(((n + 1023) as u64) << 52)
-    }
-
-    /// `tanh(x)`.
-    #[inline]
-    pub fn tanh(x: f64) -> f64 {
-        let a = x.abs();
-        let t = if a > 20.0 {
-            1.0
-        } else if a < 0.05 {
-            // Odd Taylor series; the first omitted term is below 1e-17 relative here.
-            let a2 = a * a;
-            let mut p = -1382.0 / 155_925.0;
-            p = p * a2 + 62.0 / 2835.0;
-            p = p * a2 - 17.0 / 315.0;
-            p = p * a2 + 2.0 / 15.0;
-            p = p * a2 - 1.0 / 3.0;
-            a + a * a2 * p
-        } else {
-            let e = exp_in_range(-2.0 * a); // 0.05 ≤ a ≤ 20: in range
-            (1.0 - e) / (1.0 + e)
-        };
-        t.copysign(x)
-    }
-
-    /// `sin(x)`; a series on |x| ≤ π/4 (pitch and yaw never leave it), libm beyond.
-    #[inline]
-    pub fn sin(x: f64) -> f64 {
-        if x.abs() > std::f64::consts::FRAC_PI_4 {
-            return x.sin();
-        }
-        let x2 = x * x;
-        let mut p = -1.0 / 1_307_674_368_000.0;
-        p = p * x2 + 1.0 / 6_227_020_800.0;
-        p = p * x2 - 1.0 / 39_916_800.0;
-        p = p * x2 + 1.0 / 362_880.0;
-        p = p * x2 - 1.0 / 5_040.0;
-        p = p * x2 + 1.0 / 120.0;
-        p = p * x2 - 1.0 / 6.0;
-        x + x * x2 * p
-    }
-
-    #[cfg(test)]
-    mod tests {
-        fn ulps(a: f64, b: f64) -> f64 {
-            if a == b {
-                0.0
-            } else {
-                ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON
-            }
-        }
-
-        #[test]
-        fn agree_with_libm() {
-            let (mut worst_exp, mut worst_tanh, mut worst_sin) = (0.0f64, 0.0f64, 0.0f64);
-            for i in 0..=200_000 {
-                let x = -700.0 + 1400.0 * i as f64 / 200_000.0;
-                worst_exp = worst_exp.max(ulps(super::exp(x), x.exp()));
-                let y = -25.0 + 50.0 * i as f64 / 200_000.0;
-                worst_tanh = worst_tanh.max(ulps(super::tanh(y), y.tanh()));
-                let s = -0.0999 * (i as f64 / 20_000.0 - 5.0) * 1.6;
-                worst_sin = worst_sin.max(ulps(super::sin(s), s.sin()));
-            }
-            for x in [1e-300, 1e-10, 1e-3, 0.049999, 0.05, 0.050001] {
-                worst_tanh = worst_tanh.max(ulps(super::tanh(x), x.tanh()));
-                worst_sin = worst_sin.max(ulps(super::sin(x), x.sin()));
-            }
-            assert!(worst_exp <= 4.0, "exp off by {worst_exp} ulp");
-            // (1 - e)/(1 + e) loses a few bits where e is near 1 (|x| just above 0.05): 8e-16
-            // relative there, 4e-17 absolute, invisible next to any friction coefficient.
-            assert!(worst_tanh <= 12.0, "tanh off by {worst_tanh} ulp");
-            assert!(worst_sin <= 4.0, "sin off by {worst_sin} ulp");
-            assert_eq!(super::exp(-800.0), 0.0);
-            assert_eq!(super::tanh(0.0), 0.0);
-            assert_eq!(super::tanh(-30.0), -1.0);
-        }
-    }
+    fast_math::tanh(w * (1.0 / FRICTION_EPS))
 }
 
 /// Gaussian measurement noise per joint (standard deviations in joint units) with its seed.

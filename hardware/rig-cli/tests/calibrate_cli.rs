@@ -4,8 +4,8 @@
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 
-use hardware::actuator::EffectKind;
-use hardware::joints::Joint;
+use twin::actuator::EffectKind;
+use twin::joints::Joint;
 
 const RIG: &str = env!("CARGO_BIN_EXE_rig");
 

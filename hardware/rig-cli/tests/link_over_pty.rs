@@ -6,14 +6,15 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use hardware::actuator::simulate;
-use hardware::board::HOME;
-use hardware::device::{APPROACH_SPEED_FRACTION, default_true_model};
-use hardware::joints::{JointVector, velocity_limits};
-use hardware::measurement::Measurement;
-use hardware::protocol::{FaultCode, Mode, ReplayAction, ReplayEventKind};
-use hardware::rig::{Rig, RigError, RigEvent, SerialRig};
-use hardware::trajectory::Trajectory;
+use twin::actuator::simulate;
+use twin::board::HOME;
+use link::device::APPROACH_SPEED_FRACTION;
+use twin::true_model::default_true_model;
+use twin::joints::{JointVector, velocity_limits};
+use twin::measurement::Measurement;
+use link::protocol::{FaultCode, Mode, ReplayAction, ReplayEventKind};
+use link::rig::{Rig, RigError, RigEvent, SerialRig};
+use twin::trajectory::Trajectory;
 
 const RIG: &str = env!("CARGO_BIN_EXE_rig");
 
@@ -96,7 +97,7 @@ fn handshake_then_recorded_telemetry_matches_the_twin() {
     assert!(rig.info().firmware.contains("sim-rig"), "{:?}", rig.info());
     assert_eq!(
         rig.info().protocol_version,
-        hardware::protocol::PROTOCOL_VERSION
+        link::protocol::PROTOCOL_VERSION
     );
     let state = rig.poll().unwrap();
     assert_eq!(state.mode, Mode::Idle);
@@ -357,7 +358,7 @@ fn emergency_stop_mid_replay_halts_and_latches() {
 
 #[test]
 fn a_port_that_is_not_a_rig_is_refused_clearly() {
-    let pty = hardware::pty::Pty::open().unwrap();
+    let pty = link::pty::Pty::open().unwrap();
     let err = match SerialRig::open(pty.path().to_str().unwrap()) {
         Err(e) => e,
         Ok(_) => panic!("an empty line is not a rig"),

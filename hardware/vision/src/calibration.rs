@@ -9,8 +9,8 @@ use std::path::Path;
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::board::TARGET_PLANE_Z;
-use crate::error::{FileError, read_text};
+use twin::board::TARGET_PLANE_Z;
+use twin::error::{FileError, read_text};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -199,7 +199,7 @@ mod tests {
     #[test]
     fn board_camera_sees_every_target() {
         let cal = CameraCalibration::board_camera();
-        for t in crate::board::TargetId::all() {
+        for t in twin::board::TargetId::all() {
             let (u, v, _) = cal.project(&t.position()).unwrap();
             assert!(
                 u > 10.0 && u < 310.0 && v > 10.0 && v < 230.0,

@@ -5,7 +5,7 @@
 //! all little-endian, the CRC-32 (IEEE) over `seq | type | body`. The zero delimiter lets a
 //! receiver resynchronise after garbage: it drops bytes up to the next zero.
 
-use crate::joints::N_JOINTS;
+use twin::joints::N_JOINTS;
 
 pub const PROTOCOL_VERSION: u16 = 1;
 /// Largest payload (before COBS) either side accepts.
@@ -316,7 +316,7 @@ pub struct Telemetry {
     pub mode: Mode,
     /// Active faults, bit set of [`FaultCode`].
     pub faults: u16,
-    /// Clamps applied since the last telemetry, bits of [`crate::safety::ClampReport::bits`].
+    /// Clamps applied since the last telemetry, bits of [`twin::safety::ClampReport::bits`].
     pub clamps: u16,
     /// Sample index of the replay, when replaying.
     pub replay_index: u32,
@@ -742,7 +742,7 @@ pub fn trajectory_checksum(samples: &[[f32; WIRE_JOINTS]]) -> u32 {
 /// Deterministic random streams for the decoder's robustness test and bench.
 pub mod fuzz {
     use super::*;
-    use crate::noise::NoiseSource;
+    use twin::noise::NoiseSource;
 
     /// A random but valid host message.
     pub fn random_host_message(rng: &mut NoiseSource) -> HostMessage {
@@ -892,7 +892,7 @@ pub mod fuzz {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::noise::NoiseSource;
+    use twin::noise::NoiseSource;
 
     #[test]
     fn crc32_check_value() {

@@ -9,10 +9,10 @@ use nalgebra::Vector3;
 use super::calibration::CameraCalibration;
 use super::scene::{self, Surface, ToolPose};
 use super::{CameraError, CameraSource, Frame};
-use crate::board::{HOME, TARGET_PLANE_Z};
-use crate::joints::JointVector;
-use crate::kinematics::{forward, in_workspace, inverse};
-use crate::noise::NoiseSource;
+use twin::board::{HOME, TARGET_PLANE_Z};
+use twin::joints::JointVector;
+use twin::kinematics::{forward, in_workspace, inverse};
+use twin::noise::NoiseSource;
 
 /// Per-pixel classes of the labels (and of the segmenter's output).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -372,7 +372,7 @@ pub fn random_tool_pose(rng: &mut NoiseSource) -> JointVector {
     loop {
         let near_target = rng.uniform() < 0.5;
         let tip = if near_target {
-            let t = crate::board::TargetId::new((rng.uniform() * 12.0) as usize % 12)
+            let t = twin::board::TargetId::new((rng.uniform() * 12.0) as usize % 12)
                 .unwrap()
                 .position();
             Vector3::new(
@@ -442,7 +442,7 @@ impl CameraSource for SyntheticCameraSource {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::scene::TOOL_RADIUS;
+    use crate::scene::TOOL_RADIUS;
 
     #[test]
     fn labels_match_the_geometry() {

@@ -10,14 +10,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use hardware::actuator::{ActuatorModel, Effect, EffectKind, Twin};
-use hardware::device::{DeviceConfig, DeviceCore, default_noise, default_true_model};
-use hardware::joints::{Joint, JointVector};
-use hardware::measurement::u_column;
-use hardware::protocol::{Mode, ReplayAction, ReplayEventKind};
-use hardware::rig::{Rig, RigEvent, SerialRig};
-use hardware::session::SessionRecording;
-use hardware::trajectory::Trajectory;
+use twin::actuator::{ActuatorModel, Effect, EffectKind, Twin};
+use link::device::{DeviceConfig, DeviceCore};
+use twin::true_model::{default_noise, default_true_model};
+use twin::joints::{Joint, JointVector};
+use twin::measurement::u_column;
+use link::protocol::{Mode, ReplayAction, ReplayEventKind};
+use link::rig::{Rig, RigEvent, SerialRig};
+use twin::session::SessionRecording;
+use twin::trajectory::Trajectory;
 use indicatif::{ProgressBar, ProgressStyle};
 
 #[derive(Parser)]
@@ -174,7 +175,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Ports => {
-            let ports = hardware::rig::serial_ports().context("listing serial ports")?;
+            let ports = link::rig::serial_ports().context("listing serial ports")?;
             if ports.is_empty() {
                 eprintln!("rig: no serial ports found");
             }
@@ -184,7 +185,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Cameras => {
-            let cameras = hardware::camera::list_devices();
+            let cameras = vision::list_devices();
             if cameras.is_empty() {
                 eprintln!("rig: no USB cameras found");
             }
@@ -200,8 +201,8 @@ fn run(cli: Cli) -> Result<()> {
             calibration,
         } => camera_frame(&out, labels.as_deref(), &joints, calibration.as_deref()),
         Command::CameraCalibration { out } => {
-            let text = hardware::camera::CameraCalibration::board_camera().to_toml();
-            hardware::error::write_text(&out, &text)?;
+            let text = vision::CameraCalibration::board_camera().to_toml();
+            twin::error::write_text(&out, &text)?;
             eprintln!("rig: wrote {}", out.display());
             Ok(())
         }
@@ -214,7 +215,7 @@ fn run(cli: Cli) -> Result<()> {
 
 fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
     let model = match model {
-        Some(p) => hardware::model_file::load_model(p)?,
+        Some(p) => twin::model_file::load_model(p)?,
         None => default_true_model(),
     };
     if !(noise_scale.is_finite() && noise_scale >= 0.0) {
@@ -227,7 +228,7 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
         noise: (noise_scale > 0.0).then_some(noise),
         ..DeviceConfig::default()
     };
-    let pty = hardware::pty::Pty::open().context("opening a pseudo-terminal")?;
+    let pty = link::pty::Pty::open().context("opening a pseudo-terminal")?;
     println!("{}", pty.path().display());
     use std::io::Write;
     std::io::stdout().flush()?;
@@ -236,7 +237,7 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
         pty.path().display()
     );
     let stop = interrupt_flag();
-    let stats = hardware::pty::serve(&pty, DeviceCore::new(config), &stop)?;
+    let stats = link::pty::serve(&pty, DeviceCore::new(config), &stop)?;
     eprintln!("rig: stopped; {stats:?}");
     Ok(())
 }
@@ -244,7 +245,7 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
 fn record(port: &str, commands: &Path, out: &Path) -> Result<()> {
     let required: Vec<String> = Joint::ALL.iter().map(|&j| u_column(j)).collect();
     let required: Vec<&str> = required.iter().map(String::as_str).collect();
-    let table = hardware::csv::read_table(commands, &required)?;
+    let table = twin::csv::read_table(commands, &required)?;
     let cols: Vec<usize> = required
         .iter()
         .map(|c| table.column_index(c).expect("required"))
@@ -269,7 +270,7 @@ fn record(port: &str, commands: &Path, out: &Path) -> Result<()> {
     bar.finish_and_clear();
     let measurement = match result {
         Ok(m) => m,
-        Err(hardware::rig::RigError::Interrupted) => {
+        Err(link::rig::RigError::Interrupted) => {
             bail!("interrupted: nothing written, the rig is idle")
         }
         Err(e) => return Err(e.into()),
@@ -383,7 +384,7 @@ fn all_effects_model() -> ActuatorModel {
 
 fn bench_twin(steps: usize) -> Result<()> {
     let model = all_effects_model();
-    let mut twin = Twin::new(&model, hardware::board::HOME);
+    let mut twin = Twin::new(&model, twin::board::HOME);
     // An episode's commands change every step and reverse, so friction and backlash are busy;
     // they are computed beforehand so that only the twin is timed. A fresh twin every 40 steps,
     // as an environment resets each episode.
@@ -404,7 +405,7 @@ fn bench_twin(steps: usize) -> Result<()> {
         twin.advance(&episode[i % 40], 50);
         checksum += twin.measure()[0];
         if i % 40 == 39 {
-            twin = Twin::new(&model, hardware::board::HOME);
+            twin = Twin::new(&model, twin::board::HOME);
         }
     }
     let secs = start.elapsed().as_secs_f64();
@@ -416,21 +417,21 @@ fn bench_twin(steps: usize) -> Result<()> {
 }
 
 fn bench_diagnose(seconds: f64) -> Result<()> {
-    use hardware::identify::{Split, diagnose};
+    use identify::{Split, diagnose};
     // The simulated rig's true model hides five effects; measure it through an excitation
     // like the workbench's standard one.
     let truth = default_true_model();
     let period = 0.01;
-    let commands = hardware::identify::standard_excitation(seconds, period);
+    let commands = identify::standard_excitation(seconds, period);
     let noise = default_noise(7);
-    let positions = hardware::actuator::simulate(
+    let positions = twin::actuator::simulate(
         &truth,
-        hardware::board::HOME,
+        twin::board::HOME,
         &commands,
         period,
         Some(&noise),
     );
-    let m = hardware::measurement::Measurement {
+    let m = twin::measurement::Measurement {
         period,
         commands,
         positions,
@@ -458,7 +459,7 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
 
 fn bench_decoder(frames: u64, seed: u64) -> Result<()> {
     let start = Instant::now();
-    let (outcome, stats) = hardware::protocol::fuzz::run(frames, seed);
+    let (outcome, stats) = link::protocol::fuzz::run(frames, seed);
     let secs = start.elapsed().as_secs_f64();
     println!(
         "decoder: {} frames ({} bytes) in {secs:.2} s = {:.0} frames/s, {:.1} MB/s",
@@ -486,17 +487,17 @@ fn camera_frame(
     joints: &[f64],
     calibration: Option<&Path>,
 ) -> Result<()> {
-    use hardware::camera::{CameraCalibration, Randomisation, SyntheticCamera, write_png};
+    use vision::{CameraCalibration, Randomisation, SyntheticCamera, write_png};
     let calibration = match calibration {
         Some(p) => CameraCalibration::load(p)?,
         None => CameraCalibration::board_camera(),
     };
     let q = match joints {
-        [] => hardware::board::HOME,
+        [] => twin::board::HOME,
         [p, y, i, r] => [*p, *y, *i, *r],
         _ => anyhow::bail!("--joints takes pitch,yaw,insertion,roll"),
     };
-    if !hardware::kinematics::in_workspace(&q) {
+    if !twin::kinematics::in_workspace(&q) {
         anyhow::bail!("--joints {q:?} are outside the workspace");
     }
     let frame = SyntheticCamera::new(calibration.clone(), Randomisation::none(), 1).render(&q);

@@ -10,13 +10,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::actuator::period_steps;
+use twin::actuator::period_steps;
 use crate::device::{DeviceConfig, DeviceCore};
-use crate::joints::{JointVector, N_JOINTS};
-use crate::measurement::Measurement;
+use twin::joints::{JointVector, N_JOINTS};
+use twin::measurement::Measurement;
 use crate::protocol::*;
-use crate::safety::{ClampReport, clamp_command, clamp_velocity};
-use crate::trajectory::Trajectory;
+use twin::safety::{ClampReport, clamp_command, clamp_velocity};
+use twin::trajectory::Trajectory;
 
 /// How long a request waits for its acknowledgement.
 const ACK_TIMEOUT: Duration = Duration::from_millis(500);
@@ -649,7 +649,7 @@ impl<T: Transport> Rig for RigClient<T> {
             .positions
             .iter()
             .enumerate()
-            .find(|(_, q)| !crate::kinematics::in_workspace(q))
+            .find(|(_, q)| !twin::kinematics::in_workspace(q))
         {
             return Err(RigError::InvalidArgument(format!(
                 "sample {i} ({q:?}) is outside the workspace"
@@ -804,9 +804,9 @@ impl<T: Transport> Rig for RigClient<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actuator::simulate;
-    use crate::board::HOME;
-    use crate::device::default_true_model;
+    use twin::actuator::simulate;
+    use twin::board::HOME;
+    use twin::true_model::default_true_model;
 
     fn noiseless() -> DeviceConfig {
         DeviceConfig {

@@ -126,24 +126,24 @@ pub fn open_device(index: u32) -> Result<Box<dyn CameraSource>, CameraError> {
     }
 }
 
-/// Writes an RGB image as PNG, atomically (see [`crate::error::write_atomically`]).
+/// Writes an RGB image as PNG, atomically (see [`twin::error::write_atomically`]).
 pub fn write_png(
     path: &std::path::Path,
     width: usize,
     height: usize,
     rgb: &[u8],
-) -> Result<(), crate::error::FileError> {
+) -> Result<(), twin::error::FileError> {
     let mut bytes = Vec::new();
     {
         let mut encoder = png::Encoder::new(&mut bytes, width as u32, height as u32);
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
         let fail = |e: png::EncodingError| {
-            crate::error::FileError::new(path, format!("cannot encode PNG: {e}"))
+            twin::error::FileError::new(path, format!("cannot encode PNG: {e}"))
         };
         let mut writer = encoder.write_header().map_err(fail)?;
         writer.write_image_data(rgb).map_err(fail)?;
     }
-    crate::error::write_atomically(path, &bytes)
-        .map_err(|e| crate::error::FileError::new(path, format!("cannot write: {e}")))
+    twin::error::write_atomically(path, &bytes)
+        .map_err(|e| twin::error::FileError::new(path, format!("cannot write: {e}")))
 }
