@@ -76,9 +76,9 @@ pub fn expert_gates(bundle: &Bundle, scorer: &Scorer, rules: &Rules) -> Vec<Gate
             continue;
         }
         let (t_mean, t_sd) =
-            learning::protocol::mean_std(&trials.iter().map(|t| t.time_s).collect::<Vec<_>>());
+            learning::twin::stats::mean_std(&trials.iter().map(|t| t.time_s).collect::<Vec<_>>());
         let (s_mean, s_sd) =
-            learning::protocol::mean_std(&trials.iter().map(|t| t.score).collect::<Vec<_>>());
+            learning::twin::stats::mean_std(&trials.iter().map(|t| t.score).collect::<Vec<_>>());
         gates.push(Gate {
             target,
             max_time_s: t_mean + 2.0 * t_sd,

@@ -1,8 +1,10 @@
-//! The laparoscopy training station: Bevy plugins over `hardware` (the rig) and `learning`
+//! The laparoscopy training station: Bevy plugins over the rig's crates (`twin`, `link`,
+//! `identify`, `vision`) and `learning`
 //! (the model bundle, scoring). A library so headless tests run the real plugins.
 //!
 //! - [`core`]: no window, no renderer: settings, the rig link, the models, practice sessions
-//!   demonstrations, the calibration workbench and vision (camera, segmenter, tip error). This is what the headless tests run.
+//!   demonstrations, the calibration workbench, vision (camera, segmenter, tip error), the
+//!   records and the panels' background lookups. This is what the headless tests run.
 //! - [`interface`]: the 3-D scene, the HUD, the egui panels, the keyboard hand and the smoke
 //!   mode.
 
@@ -15,6 +17,7 @@ pub mod demonstration;
 pub mod gates;
 pub mod hand;
 pub mod hud;
+pub mod lookups;
 pub mod models;
 pub mod panels;
 pub mod practice;
@@ -38,6 +41,7 @@ pub fn core(app: &mut App) {
         contacts::plugin,
         vision::plugin,
         records::plugin,
+        lookups::plugin,
     ));
 }
 

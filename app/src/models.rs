@@ -3,6 +3,7 @@
 //! unavailable, and the panel says what is missing and where it looked.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use bevy::prelude::*;
 use learning::bundle::{self, Bundle};
@@ -15,7 +16,7 @@ pub const DEFAULT_BUNDLE: &str = "assets/models/reach-bundle";
 
 #[derive(Resource, Default)]
 pub struct Models {
-    pub bundle: Option<Bundle>,
+    pub bundle: Option<Arc<Bundle>>,
     pub scorer: Option<Scorer>,
     /// What is missing, in words, when there is no bundle.
     pub problem: Option<String>,
@@ -57,7 +58,7 @@ pub fn load(config: &StationConfig) -> Models {
     match bundle::load(&path) {
         Ok(b) => Models {
             scorer: Some(Scorer::new(&b.discriminator)),
-            bundle: Some(b),
+            bundle: Some(Arc::new(b)),
             problem: None,
         },
         Err(e) => Models {

@@ -13,7 +13,8 @@ use crate::TrainError;
 use crate::bundle::Bundle;
 use crate::gail::transitions;
 use crate::imitation::{Kind, TaskOutcome};
-use crate::protocol::{mean_std, set_name};
+use crate::fig6::set_name;
+use twin::stats::mean_std;
 
 /// Mean and sample standard deviation.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
@@ -216,16 +217,12 @@ pub struct Fig7Row {
     pub roll_error_bc_deg: f64,
 }
 
-fn mean(xs: &[f64]) -> f64 {
-    xs.iter().sum::<f64>() / xs.len().max(1) as f64
-}
-
 pub fn fig7_rows(outcomes: &[TaskOutcome]) -> Vec<Fig7Row> {
     outcomes
         .iter()
         .map(|o| {
-            let r = |k: Kind| mean(&o.returns[k.key()]);
-            let roll = |k: Kind| mean(&o.roll_error_deg[k.key()]);
+            let r = |k: Kind| mean_std(&o.returns[k.key()]).0;
+            let roll = |k: Kind| mean_std(&o.roll_error_deg[k.key()]).0;
             Fig7Row {
                 task: o.task.clone(),
                 ppo_return: r(Kind::PpoUncorrected),
@@ -256,7 +253,7 @@ pub fn fig7_markdown(rows: &[Fig7Row]) -> String {
          |---|---|---|---|---|---|---|---|\n",
     );
     let line = |name: &str, r: &[&Fig7Row]| -> String {
-        let m = |f: &dyn Fn(&Fig7Row) -> f64| mean(&r.iter().map(|x| f(x)).collect::<Vec<_>>());
+        let m = |f: &dyn Fn(&Fig7Row) -> f64| mean_std(&r.iter().map(|x| f(x)).collect::<Vec<_>>()).0;
         format!(
             "| {name} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.1} | {:.1} |\n",
             m(&|x| x.ppo_return),
@@ -338,7 +335,7 @@ pub fn plot_fig7(
     let returns = curve(&|p| p.task_return);
     let scores = curve(&|p| p.d_score);
     let r = set_rows(rows, set);
-    let level = |f: &dyn Fn(&Fig7Row) -> f64| mean(&r.iter().map(|x| f(x)).collect::<Vec<_>>());
+    let level = |f: &dyn Fn(&Fig7Row) -> f64| mean_std(&r.iter().map(|x| f(x)).collect::<Vec<_>>()).0;
     let levels = [
         ("BC", level(&|x| x.bc_return), kind_colour(Kind::Bc)),
         (

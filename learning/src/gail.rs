@@ -18,7 +18,7 @@
 //! noise-free trajectory, uncorrected PPO included, as a demonstration). It is still a function
 //! of the sampled action, through the dynamics, so it is a valid GAIL reward `r(s_t, s_{t+1})`.
 //!
-//! Reward form for the generator (stated, as the issue asks): the discriminator's logit,
+//! Reward form for the generator: the discriminator's logit,
 //! `r = log D − log(1 − D)` ([`GailReward::Logit`], the default). On the twin the usual
 //! `−log(1 − D)` ([`GailReward::NegLogOneMinusD`], kept as an option) flattens to 0 on
 //! everything once D rejects the generator, and the generators drifted off the targets (T1:
@@ -57,11 +57,6 @@ use crate::{Interrupt, TrainError};
 /// Eq. (5) for D = P(demonstration), from logits: `−mean(log D(demos)) − mean(log(1 − D(generator)))`.
 pub fn discriminator_loss(generator_logits: Tensor<1>, demo_logits: Tensor<1>) -> Tensor<1> {
     (log_sigmoid(demo_logits).mean() + log_sigmoid(generator_logits.neg()).mean()).neg()
-}
-
-/// The generator's reward for a discriminator output `d`.
-pub fn generator_reward(d: f64) -> f64 {
-    -(1.0 - d).max(1e-12).ln()
 }
 
 /// The discriminator's pairs for a sequence of measured joint positions at the control period:
@@ -244,9 +239,10 @@ pub enum GailReward {
 }
 
 impl GailReward {
+    /// The generator's reward for a discriminator output `d = D(s, s')`.
     pub fn of(self, d: f64) -> f64 {
         match self {
-            GailReward::NegLogOneMinusD => generator_reward(d),
+            GailReward::NegLogOneMinusD => -(1.0 - d).max(1e-12).ln(),
             GailReward::Logit => {
                 let d = d.clamp(1e-12, 1.0 - 1e-12);
                 d.ln() - (1.0 - d).ln()
@@ -472,7 +468,7 @@ mod tests {
         );
         let expected = -(0.25f64.ln()) - (0.5f64.ln() + 0.25f64.ln()) / 2.0;
         assert!((to_vec(l)[0] as f64 - expected).abs() < 1e-5);
-        assert!((generator_reward(0.75) - 4f64.ln()).abs() < 1e-12);
+        assert!((GailReward::NegLogOneMinusD.of(0.75) - 4f64.ln()).abs() < 1e-12);
     }
 
     #[test]

@@ -6,10 +6,14 @@
 //! - [`env`]: the task, its observation and reward, perturbation, scoring of any controller.
 //! - [`nets`], [`normalizer`]: networks and the observation statistics saved with them.
 //! - [`ppo`], [`ddpg`]: the learners. [`rrt`], [`experts`], [`optimum`]: the baselines.
-//! - [`correction`], [`bc`], [`gail`]: issue 5's pieces so far (trajectory correction,
-//!   behaviour cloning, the discriminator).
+//! - [`correction`], [`bc`], [`gail`], [`imitation`]: trajectory correction, behaviour
+//!   cloning, GAIL with its discriminator, and the imitation pipeline that trains them.
+//! - [`bundle`], [`scoring`]: the model bundle the station loads, and the discriminator as a
+//!   plain-Rust scorer of a trainee's motion.
+//! - [`figures`]: Fig. 7 and Fig. 8 from a bundle. [`segmentation`]: the camera's segmenter.
 //! - [`checkpoint`]: burnpack weights plus JSON metadata, atomically written.
-//! - [`protocol`]: the whole Fig. 6 protocol, its plots and its table.
+//! - [`fig6`]: the Fig. 6 experiment (PPO, DDPG and the baselines on every task), its plots
+//!   and its table.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,7 +32,7 @@ pub mod nets;
 pub mod normalizer;
 pub mod optimum;
 pub mod ppo;
-pub mod protocol;
+pub mod fig6;
 pub mod rrt;
 pub mod scoring;
 pub mod segmentation;

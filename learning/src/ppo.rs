@@ -24,7 +24,8 @@ use crate::{Curve, Interrupt, TrainError};
 const LN_2PI: f32 = 1.837_877_1;
 
 /// Hyper-parameters. The defaults are the paper's where it gives them (ε, c1, c2, γ, λ) and
-/// otherwise chosen by a small sweep on the twin (learning rate, batch: see the issue notes).
+/// otherwise chosen by a small sweep on the twin (learning rate, batch; the sweep is
+/// `docs/results/ppo-sweep.sh`).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PpoConfig {
@@ -148,6 +149,16 @@ pub fn gaussian_log_prob(mean: Tensor<2>, log_std: Tensor<1>, actions: Tensor<2>
     let z = (actions - mean) / log_std.clone().exp();
     let per_dim = z.square().mul_scalar(-0.5) - log_std - LN_2PI * 0.5;
     per_dim.sum_dim(1).squeeze_dim(1)
+}
+
+/// [`gaussian_log_prob`] of the sample `mean + σ·z`, from its standardised noise `z`, in plain
+/// Rust: what the rollout stores per step without building a tensor (tested against it).
+pub fn gaussian_log_prob_of_noise(z: &[f64], log_std: &[f32]) -> f64 {
+    let mut logp = 0.0;
+    for (z, log_std) in z.iter().zip(log_std) {
+        logp += -0.5 * z * z - *log_std as f64 - 0.5 * LN_2PI as f64;
+    }
+    logp
 }
 
 /// Entropy of the diagonal Gaussian, `Σ (½ + ½ ln 2π + log σ)`: `[a] → [1]`.
@@ -381,12 +392,12 @@ impl PpoLearner {
             let values = to_vec(value_net.forward(x));
             for (e, normed) in normed.into_iter().enumerate() {
                 let mut a = [0f32; ACT_DIM];
-                let mut logp = 0.0;
+                let mut noise = [0f64; ACT_DIM];
                 for j in 0..ACT_DIM {
-                    let noise = self.rng.gaussian();
-                    a[j] = (mean[e * ACT_DIM + j] as f64 + std[j] * noise) as f32;
-                    logp += -0.5 * noise * noise - log_std[j] as f64 - 0.5 * LN_2PI as f64;
+                    noise[j] = self.rng.gaussian();
+                    a[j] = (mean[e * ACT_DIM + j] as f64 + std[j] * noise[j]) as f32;
                 }
+                let logp = gaussian_log_prob_of_noise(&noise, &log_std);
                 // Trick: the env clips the action; the log-prob is of the unclipped sample.
                 let action: [f64; ACT_DIM] = std::array::from_fn(|j| a[j] as f64);
                 let step = self.envs[e].step(&action);
@@ -556,6 +567,23 @@ mod tests {
         close(to_vec(lp)[0], -0.5 + 1.0 - ln2pi, 1e-5);
         let h = gaussian_entropy(vector(&[0.0, -1.0], &d));
         close(to_vec(h)[0], 2.0 * (0.5 + 0.5 * ln2pi) - 1.0, 1e-5);
+    }
+
+    #[test]
+    fn the_rollout_log_prob_is_the_tensor_one() {
+        let d = default_device();
+        let mean = [0.3f32, -0.2, 0.05, 0.9];
+        let log_std = [-0.5f32, 0.0, -1.5, 0.4];
+        let z = [0.7f64, -1.3, 2.1, 0.0];
+        let action: Vec<f32> = (0..4)
+            .map(|j| (mean[j] as f64 + (log_std[j] as f64).exp() * z[j]) as f32)
+            .collect();
+        let tensor = gaussian_log_prob(
+            matrix(&[mean], 4, &d),
+            vector(&log_std, &d),
+            matrix(&[[action[0], action[1], action[2], action[3]]], 4, &d),
+        );
+        close(to_vec(tensor)[0], gaussian_log_prob_of_noise(&z, &log_std), 1e-4);
     }
 
     #[test]

@@ -19,12 +19,10 @@ impl Summary {
         if xs.len() < 2 {
             return None;
         }
-        let n = xs.len() as f64;
-        let mean = xs.iter().sum::<f64>() / n;
-        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        let (mean, sd) = twin::stats::mean_std(xs);
         Some(Summary {
             mean,
-            sd: var.sqrt(),
+            sd,
             n: xs.len(),
         })
     }

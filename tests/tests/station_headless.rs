@@ -17,33 +17,7 @@ use station::practice::{Outcome, TrialResult};
 use station::rig_link::{RigLink, RigStatus};
 use station::session::{EmergencyStop, HandCommand, PracticeRun, StartPractice};
 
-use common::steer;
-
-fn bundle() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle")
-}
-
-fn station(dirs: &Path, tasks: &[&str], rig: RigChoice) -> App {
-    let mut app = App::new();
-    // The pieces the core needs besides the minimal ones: transforms (for the contact physics).
-    app.add_plugins((MinimalPlugins, TransformPlugin));
-    app.insert_resource(StationConfig {
-        trainee: "scripted trainee".into(),
-        tasks: TaskChoice::Custom(tasks.iter().map(|t| t.to_string()).collect()),
-        rig,
-        bundle: Some(bundle()),
-        // Vision has its own tests (station_vision.rs); here it would only load the CPU.
-        vision: false,
-        study_group: "station".into(),
-        ..StationConfig::default()
-    })
-    .insert_resource(Dirs {
-        config: dirs.join("config"),
-        data: dirs.join("data"),
-    })
-    .add_plugins(station::core);
-    app
-}
+use common::{headless_station, steer};
 
 /// Updates until `done` or `timeout`, pacing at about 100 Hz like a display would; returns the
 /// mean duration of one update.
@@ -102,7 +76,7 @@ fn connected(app: &mut App) -> bool {
 #[test]
 fn a_scripted_trainee_practises_a_whole_session() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut app = station(tmp.path(), &["T1", "T9"], RigChoice::Simulated);
+    let mut app = headless_station(tmp.path(), &["T1", "T9"], RigChoice::Simulated);
     app.add_systems(Update, scripted_hand);
     run_until(&mut app, Duration::from_secs(10), connected);
     assert!(
@@ -158,7 +132,7 @@ fn a_scripted_trainee_practises_a_whole_session() {
     let n = results.len();
     run_until(&mut app, Duration::from_secs(10), |app| committed(app) >= n);
     let dirs = app.world().resource::<Dirs>().clone();
-    let stored = station::panels::history(&dirs, "scripted trainee").unwrap();
+    let stored = station::lookups::history(&dirs, "scripted trainee").unwrap();
     assert_eq!(
         stored.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(),
         results
@@ -182,7 +156,7 @@ fn a_scripted_trainee_practises_a_whole_session() {
 #[test]
 fn a_demonstration_sends_the_bundles_trajectory_to_the_rig() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut app = station(tmp.path(), &["T3"], RigChoice::Simulated);
+    let mut app = headless_station(tmp.path(), &["T3"], RigChoice::Simulated);
     run_until(&mut app, Duration::from_secs(10), connected);
     let target = TargetId::new(3).unwrap();
     app.world_mut().write_message(StartDemonstration(target));
@@ -216,7 +190,7 @@ fn a_demonstration_sends_the_bundles_trajectory_to_the_rig() {
 #[test]
 fn an_emergency_stop_halts_the_rig_and_keeps_the_session() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut app = station(tmp.path(), &["T10"], RigChoice::Simulated);
+    let mut app = headless_station(tmp.path(), &["T10"], RigChoice::Simulated);
     app.add_systems(Update, scripted_hand);
     run_until(&mut app, Duration::from_secs(10), connected);
     app.world_mut().write_message(StartPractice);
@@ -269,7 +243,7 @@ fn an_emergency_stop_halts_the_rig_and_keeps_the_session() {
 fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     use station::workbench::{Workbench, WorkbenchAction};
     let tmp = tempfile::tempdir().unwrap();
-    let mut app = station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     run_until(&mut app, Duration::from_secs(10), connected);
     // Record the standard excitation on the (simulated) rig, whose true dynamics hide effects
     // the nominal model lacks.
@@ -338,7 +312,7 @@ fn pressing_hand(
 #[test]
 fn pressing_into_the_board_counts_a_contact() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut app = station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     app.add_systems(Update, pressing_hand);
     run_until(&mut app, Duration::from_secs(10), connected);
     app.world_mut().write_message(StartPractice);
@@ -369,7 +343,7 @@ fn a_silent_serial_rig_is_reported_at_once_the_trial_kept_and_reconnecting_resum
     let stop = Arc::new(AtomicBool::new(false));
     let server = serve(stop.clone());
     let tmp = tempfile::tempdir().unwrap();
-    let mut app = station(tmp.path(), &["T2"], RigChoice::Serial { port });
+    let mut app = headless_station(tmp.path(), &["T2"], RigChoice::Serial { port });
     app.add_systems(Update, scripted_hand);
     run_until(&mut app, Duration::from_secs(20), connected);
     app.world_mut().write_message(StartPractice);
@@ -521,14 +495,14 @@ fn sessions_recorded_as_files_are_imported_into_the_records_once() {
     drop(writer);
     for start in 0..2 {
         // Started twice: the second start finds everything already there.
-        let mut app = station(tmp.path(), &["T1"], RigChoice::Simulated);
+        let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
         run_until(&mut app, Duration::from_secs(20), |app| {
             committed(app) >= if start == 0 { 2 } else { 0 }
-                && station::panels::history(app.world().resource::<Dirs>(), "old trainee")
+                && station::lookups::history(app.world().resource::<Dirs>(), "old trainee")
                     .is_ok_and(|h| h.len() == 2)
         });
         let dirs = app.world().resource::<Dirs>().clone();
-        let stored = station::panels::history(&dirs, "old trainee").unwrap();
+        let stored = station::lookups::history(&dirs, "old trainee").unwrap();
         assert_eq!(
             stored.iter().map(|(_, r)| r.clone()).collect::<Vec<_>>(),
             trials

@@ -12,7 +12,7 @@
 //! - [`model_file`], [`csv`], [`measurement`], [`trajectory`], [`session`]: files (§4, §5);
 //!   [`error`]: the file error that names the place, and atomic writes.
 //! - [`safety`]: the limiter every device path applies (§6).
-//! - [`noise`], [`clock`]: seeded noise and wall-clock stamps.
+//! - [`noise`], [`clock`], [`stats`]: seeded noise, wall-clock stamps, sample statistics.
 
 pub mod actuator;
 pub mod board;
@@ -27,6 +27,7 @@ pub mod model_file;
 pub mod noise;
 pub mod safety;
 pub mod session;
+pub mod stats;
 pub mod trajectory;
 pub mod true_model;
 

@@ -1,5 +1,9 @@
 //! What the headless station tests share.
 
+use std::path::Path;
+
+use bevy::prelude::*;
+use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
 use twin::joints::JointVector;
 use twin::kinematics::inverse;
 
@@ -14,4 +18,34 @@ pub fn steer(q: JointVector, tip: &nalgebra::Vector3<f64>) -> JointVector {
             (4.0 * (goal[j] - q[j])).clamp(-limits[j], limits[j])
         }
     })
+}
+
+#[allow(dead_code)] // not every test binary uses each helper
+pub fn bundle() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle")
+}
+
+/// The station's core plugins headless (`MinimalPlugins`, no window), on `rig`, for a scripted
+/// trainee with these tasks, the shipped bundle and vision off.
+#[allow(dead_code)]
+pub fn headless_station(dirs: &Path, tasks: &[&str], rig: RigChoice) -> App {
+    let mut app = App::new();
+    // The pieces the core needs besides the minimal ones: transforms (for the contact physics).
+    app.add_plugins((MinimalPlugins, TransformPlugin));
+    app.insert_resource(StationConfig {
+        trainee: "scripted trainee".into(),
+        tasks: TaskChoice::Custom(tasks.iter().map(|t| t.to_string()).collect()),
+        rig,
+        bundle: Some(bundle()),
+        // Vision has its own tests (station_vision.rs); here it would only load the CPU.
+        vision: false,
+        study_group: "station".into(),
+        ..StationConfig::default()
+    })
+    .insert_resource(Dirs {
+        config: dirs.join("config"),
+        data: dirs.join("data"),
+    })
+    .add_plugins(station::core);
+    app
 }

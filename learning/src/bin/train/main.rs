@@ -12,7 +12,7 @@ use twin::actuator::ActuatorModel;
 use twin::board::{EPISODE_STEPS, TargetId};
 use indicatif::{ProgressBar, ProgressStyle};
 use learning::env::{EnvConfig, Perturbation, ReachEnv};
-use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, protocol, rrt};
+use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, fig6, rrt};
 use serde_json::json;
 
 mod imitation;
@@ -42,103 +42,128 @@ struct Common {
 #[derive(Subcommand)]
 enum Command {
     /// PPO on one task.
-    Ppo {
-        #[arg(long)]
-        task: TargetId,
-        #[arg(long, default_value_t = 1500)]
-        episodes: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Checkpoint directory, rewritten after every test (default: runs/ppo-TASK-sSEED).
-        #[arg(long)]
-        checkpoint: Option<PathBuf>,
-        /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[command(flatten)]
-        common: Common,
-    },
+    Ppo(PpoArgs),
     /// DDPG on one task, same nets and protocol.
-    Ddpg {
-        #[arg(long)]
-        task: TargetId,
-        #[arg(long, default_value_t = 1500)]
-        episodes: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[command(flatten)]
-        common: Common,
-    },
+    Ddpg(DdpgArgs),
     /// RRT (2 mm step, ≤ 2000 vertices), `--runs` runs from `--seed` on.
-    Rrt {
-        #[arg(long)]
-        task: TargetId,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long, default_value_t = 10)]
-        runs: u64,
-        #[command(flatten)]
-        common: Common,
-    },
+    Rrt(RrtArgs),
     /// The two synthetic experts' five demonstrations each; `--out` writes them as trajectories.
-    Experts {
-        #[arg(long)]
-        task: TargetId,
-        #[arg(long)]
-        out: Option<PathBuf>,
-        #[command(flatten)]
-        common: Common,
-    },
+    Experts(ExpertsArgs),
     /// The best return trajectory optimisation finds on the twin.
-    Optimum {
-        #[arg(long)]
-        task: TargetId,
-        #[arg(long, default_value_t = 300)]
-        iterations: usize,
-        #[command(flatten)]
-        common: Common,
-    },
+    Optimum(OptimumArgs),
     /// Evaluate a saved PPO checkpoint with the mean action.
-    Eval {
-        #[arg(long)]
-        checkpoint: PathBuf,
-        /// Print every step: tip distance, action and joints.
-        #[arg(long)]
-        trace: bool,
-        #[command(flatten)]
-        common: Common,
-    },
+    Eval(EvalArgs),
     /// The whole Fig. 6 protocol: plots (PNG), table (CSV, Markdown) and raw results (JSON).
-    Fig6 {
-        #[arg(long, default_value = "runs/fig6")]
-        out: PathBuf,
-        #[arg(long, default_value_t = 10)]
-        seeds: u64,
-        #[arg(long, default_value_t = 1500)]
-        episodes: usize,
-        /// Tasks (default all twelve), comma separated.
-        #[arg(long, value_delimiter = ',')]
-        tasks: Vec<TargetId>,
-        /// Worker threads (default: the cores).
-        #[arg(long)]
-        threads: Option<usize>,
-        #[command(flatten)]
-        common: Common,
-    },
+    Fig6(Fig6Args),
     /// Benchmarks: environment steps per second; with --bundle also scoring latency.
-    Bench {
-        #[arg(long, default_value_t = 200_000)]
-        steps: usize,
-        /// A model bundle whose discriminator to time.
-        #[arg(long)]
-        bundle: Option<PathBuf>,
-    },
+    Bench(BenchArgs),
     #[command(flatten)]
     Imitation(imitation::ImitationCommand),
     #[command(flatten)]
     Vision(vision::VisionCommand),
 }
 
+#[derive(clap::Args)]
+struct PpoArgs {
+    #[arg(long)]
+    task: TargetId,
+    #[arg(long, default_value_t = 1500)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Checkpoint directory, rewritten after every test (default: runs/ppo-TASK-sSEED).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct DdpgArgs {
+    #[arg(long)]
+    task: TargetId,
+    #[arg(long, default_value_t = 1500)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct RrtArgs {
+    #[arg(long)]
+    task: TargetId,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long, default_value_t = 10)]
+    runs: u64,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct ExpertsArgs {
+    #[arg(long)]
+    task: TargetId,
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct OptimumArgs {
+    #[arg(long)]
+    task: TargetId,
+    #[arg(long, default_value_t = 300)]
+    iterations: usize,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Print every step: tip distance, action and joints.
+    #[arg(long)]
+    trace: bool,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct Fig6Args {
+    #[arg(long, default_value = "runs/fig6")]
+    out: PathBuf,
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    #[arg(long, default_value_t = 1500)]
+    episodes: usize,
+    /// Tasks (default all twelve), comma separated.
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<TargetId>,
+    /// Worker threads (default: the cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    #[arg(long, default_value_t = 200_000)]
+    steps: usize,
+    /// A model bundle whose discriminator to time.
+    #[arg(long)]
+    bundle: Option<PathBuf>,
+}
+
+/// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
 /// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
 fn bench_scoring(dir: &Path) -> Result<()> {
     use learning::gail::transitions;
@@ -266,341 +291,361 @@ fn main() {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Ppo {
-            task,
+        Command::Ppo(args) => run_ppo(args)?,
+        Command::Ddpg(args) => run_ddpg(args)?,
+        Command::Rrt(args) => run_rrt(args)?,
+        Command::Experts(args) => run_experts(args)?,
+        Command::Optimum(args) => run_optimum(args)?,
+        Command::Eval(args) => run_eval(args)?,
+        Command::Fig6(args) => run_fig6(args)?,
+        Command::Imitation(c) => imitation::run(c)?,
+        Command::Vision(c) => vision::run(c)?,
+        Command::Bench(args) => run_bench(args)?,
+    }
+    Ok(())
+}
+
+fn run_ppo(args: PpoArgs) -> Result<()> {
+    let PpoArgs { task,
             episodes,
             seed,
             checkpoint,
             config,
-            common,
-        } => {
-            let env = env_config(&common, task)?;
-            let dir =
-                checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
-            let config = match config {
-                None => ppo::PpoConfig::default(),
-                Some(p) => {
-                    let text = twin::error::read_text(&p)?;
-                    serde_json::from_str(&text).map_err(|e| {
-                        anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column())
-                    })?
-                }
-            };
-            let interrupt = interrupt_on_ctrl_c();
-            let pb = bar(episodes as u64, &format!("ppo {task} seed {seed}"));
-            let mut meta = checkpoint::meta(
-                "ppo",
-                &task.to_string(),
-                seed,
-                0,
-                serde_json::to_value(&config)?,
-            );
-            meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
-            let mut last_saved = None;
-            let mut save_error = None;
-            let run = ppo::train(
-                &config,
-                &env,
-                episodes,
-                seed,
-                &interrupt,
-                |done, agent, test| {
-                    pb.set_position(done as u64);
-                    if let Some((_, r)) = test.last() {
-                        pb.set_message(format!("test {r:.0}"));
-                    }
-                    // Checkpoint after every test, so an interrupted run keeps its last one.
-                    if test.len() != last_saved.unwrap_or(usize::MAX) && !test.is_empty() {
-                        last_saved = Some(test.len());
-                        let m = checkpoint::CheckpointMeta {
-                            episodes: done,
-                            test_curve: test.clone(),
-                            ..meta.clone()
-                        };
-                        if let Err(e) = checkpoint::save_ppo(&dir, agent, m) {
-                            save_error = Some(e);
-                        }
-                    }
-                },
-            )?;
-            pb.finish_and_clear();
-            if let Some(e) = save_error {
-                return Err(e).context("saving the checkpoint");
-            }
-            checkpoint::save_ppo(
-                &dir,
-                &run.agent,
-                checkpoint::CheckpointMeta {
-                    episodes: run.episodes,
-                    train_curve: run.train_curve.clone(),
-                    test_curve: run.test_curve.clone(),
-                    ..meta
-                },
-            )?;
-            let final_return = run.test_curve.last().map(|p| p.1).unwrap_or(f64::NAN);
-            if run.episodes < episodes {
-                eprintln!(
-                    "stopped after {} of {episodes} episodes; checkpoint in {}",
-                    run.episodes,
-                    dir.display()
-                );
-            } else {
-                eprintln!("checkpoint in {}", dir.display());
-            }
-            report(
-                task,
-                final_return,
-                &run.test_curve,
-                common.json,
-                json!({"episodes": run.episodes, "checkpoint": dir}),
-            );
+            common } = args;
+    let env = env_config(&common, task)?;
+    let dir =
+        checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
+    let config = match config {
+        None => ppo::PpoConfig::default(),
+        Some(p) => {
+            let text = twin::error::read_text(&p)?;
+            serde_json::from_str(&text).map_err(|e| {
+                anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column())
+            })?
         }
-        Command::Ddpg {
-            task,
+    };
+    let interrupt = interrupt_on_ctrl_c();
+    let pb = bar(episodes as u64, &format!("ppo {task} seed {seed}"));
+    let mut meta = checkpoint::meta(
+        "ppo",
+        &task.to_string(),
+        seed,
+        0,
+        serde_json::to_value(&config)?,
+    );
+    meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
+    let mut last_saved = None;
+    let mut save_error = None;
+    let run = ppo::train(
+        &config,
+        &env,
+        episodes,
+        seed,
+        &interrupt,
+        |done, agent, test| {
+            pb.set_position(done as u64);
+            if let Some((_, r)) = test.last() {
+                pb.set_message(format!("test {r:.0}"));
+            }
+            // Checkpoint after every test, so an interrupted run keeps its last one.
+            if test.len() != last_saved.unwrap_or(usize::MAX) && !test.is_empty() {
+                last_saved = Some(test.len());
+                let m = checkpoint::CheckpointMeta {
+                    episodes: done,
+                    test_curve: test.clone(),
+                    ..meta.clone()
+                };
+                if let Err(e) = checkpoint::save_ppo(&dir, agent, m) {
+                    save_error = Some(e);
+                }
+            }
+        },
+    )?;
+    pb.finish_and_clear();
+    if let Some(e) = save_error {
+        return Err(e).context("saving the checkpoint");
+    }
+    checkpoint::save_ppo(
+        &dir,
+        &run.agent,
+        checkpoint::CheckpointMeta {
+            episodes: run.episodes,
+            train_curve: run.train_curve.clone(),
+            test_curve: run.test_curve.clone(),
+            ..meta
+        },
+    )?;
+    let final_return = run.test_curve.last().map(|p| p.1).unwrap_or(f64::NAN);
+    if run.episodes < episodes {
+        eprintln!(
+            "stopped after {} of {episodes} episodes; checkpoint in {}",
+            run.episodes,
+            dir.display()
+        );
+    } else {
+        eprintln!("checkpoint in {}", dir.display());
+    }
+    report(
+        task,
+        final_return,
+        &run.test_curve,
+        common.json,
+        json!({"episodes": run.episodes, "checkpoint": dir}),
+    );
+    Ok(())
+}
+
+fn run_ddpg(args: DdpgArgs) -> Result<()> {
+    let DdpgArgs { task,
             episodes,
             seed,
-            common,
-        } => {
-            let env = env_config(&common, task)?;
-            let interrupt = interrupt_on_ctrl_c();
-            let pb = bar(episodes as u64, &format!("ddpg {task} seed {seed}"));
-            let run = ddpg::train(
-                &ddpg::DdpgConfig::default(),
-                &env,
-                episodes,
-                seed,
-                &interrupt,
-                |done, test| {
-                    pb.set_position(done as u64);
-                    if let Some((_, r)) = test.last() {
-                        pb.set_message(format!("test {r:.0}"));
-                    }
-                },
-            )?;
-            pb.finish_and_clear();
-            let final_return = run.test_curve.last().map(|p| p.1).unwrap_or(f64::NAN);
-            report(
-                task,
-                final_return,
-                &run.test_curve,
-                common.json,
-                json!({"episodes": run.episodes}),
-            );
-        }
-        Command::Rrt {
-            task,
+            common } = args;
+    let env = env_config(&common, task)?;
+    let interrupt = interrupt_on_ctrl_c();
+    let pb = bar(episodes as u64, &format!("ddpg {task} seed {seed}"));
+    let run = ddpg::train(
+        &ddpg::DdpgConfig::default(),
+        &env,
+        episodes,
+        seed,
+        &interrupt,
+        |done, test| {
+            pb.set_position(done as u64);
+            if let Some((_, r)) = test.last() {
+                pb.set_message(format!("test {r:.0}"));
+            }
+        },
+    )?;
+    pb.finish_and_clear();
+    let final_return = run.test_curve.last().map(|p| p.1).unwrap_or(f64::NAN);
+    report(
+        task,
+        final_return,
+        &run.test_curve,
+        common.json,
+        json!({"episodes": run.episodes}),
+    );
+    Ok(())
+}
+
+fn run_rrt(args: RrtArgs) -> Result<()> {
+    let RrtArgs { task,
             seed,
             runs,
-            common,
-        } => {
-            if runs == 0 {
-                bail!("--runs must be at least 1");
-            }
-            let env = env_config(&common, task)?;
-            let mut returns = Vec::new();
-            let mut vertices = Vec::new();
-            for s in seed..seed + runs {
-                let (plan, episode) = rrt::run(&env, &rrt::RrtConfig::default(), s)?;
-                returns.push(episode.episode_return());
-                vertices.push(plan.vertices);
-            }
-            let (mean, std) = protocol::mean_std(&returns);
-            if !common.json {
-                eprintln!("{runs} RRT runs: return {mean:.0} ± {std:.0}, vertices {vertices:?}");
-            }
-            report(
-                task,
-                mean,
-                &Vec::new(),
-                common.json,
-                json!({"returns": returns, "vertices": vertices}),
-            );
+            common } = args;
+    if runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    let env = env_config(&common, task)?;
+    let mut returns = Vec::new();
+    let mut vertices = Vec::new();
+    for s in seed..seed + runs {
+        let (plan, episode) = rrt::run(&env, &rrt::RrtConfig::default(), s)?;
+        returns.push(episode.episode_return());
+        vertices.push(plan.vertices);
+    }
+    let (mean, std) = twin::stats::mean_std(&returns);
+    if !common.json {
+        eprintln!("{runs} RRT runs: return {mean:.0} ± {std:.0}, vertices {vertices:?}");
+    }
+    report(
+        task,
+        mean,
+        &Vec::new(),
+        common.json,
+        json!({"returns": returns, "vertices": vertices}),
+    );
+    Ok(())
+}
+
+fn run_experts(args: ExpertsArgs) -> Result<()> {
+    let ExpertsArgs { task, out, common } = args;
+    let env = env_config(&common, task)?;
+    let demos = experts::demonstrations(&env);
+    for d in &demos {
+        experts::check(d)
+            .map_err(|m| anyhow::anyhow!("{} #{}: {m}", d.style.label(), d.index))?;
+    }
+    if let Some(dir) = &out {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating {}", dir.display()))?;
+        for d in &demos {
+            let p = dir.join(format!("{task}-{}-{}.csv", d.style.label(), d.index));
+            d.episode.to_trajectory().save(&p)?;
         }
-        Command::Experts { task, out, common } => {
-            let env = env_config(&common, task)?;
-            let demos = experts::demonstrations(&env);
-            for d in &demos {
-                experts::check(d)
-                    .map_err(|m| anyhow::anyhow!("{} #{}: {m}", d.style.label(), d.index))?;
-            }
-            if let Some(dir) = &out {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("creating {}", dir.display()))?;
-                for d in &demos {
-                    let p = dir.join(format!("{task}-{}-{}.csv", d.style.label(), d.index));
-                    d.episode.to_trajectory().save(&p)?;
-                }
-                eprintln!(
-                    "wrote {} synthetic demonstrations to {}",
-                    demos.len(),
-                    dir.display()
-                );
-            }
-            let returns: Vec<f64> = demos.iter().map(|d| d.episode.episode_return()).collect();
-            let (mean, _) = protocol::mean_std(&returns);
-            let per_style: Vec<serde_json::Value> = demos
-                .iter()
-                .map(|d| json!({"style": d.style.label(), "index": d.index, "return": d.episode.episode_return(), "final_distance_mm": d.episode.final_distance * 1e3}))
-                .collect();
-            report(
-                task,
-                mean,
-                &Vec::new(),
-                common.json,
-                json!({"synthetic": true, "demonstrations": per_style}),
-            );
-        }
-        Command::Optimum {
-            task,
+        eprintln!(
+            "wrote {} synthetic demonstrations to {}",
+            demos.len(),
+            dir.display()
+        );
+    }
+    let returns: Vec<f64> = demos.iter().map(|d| d.episode.episode_return()).collect();
+    let (mean, _) = twin::stats::mean_std(&returns);
+    let per_style: Vec<serde_json::Value> = demos
+        .iter()
+        .map(|d| json!({"style": d.style.label(), "index": d.index, "return": d.episode.episode_return(), "final_distance_mm": d.episode.final_distance * 1e3}))
+        .collect();
+    report(
+        task,
+        mean,
+        &Vec::new(),
+        common.json,
+        json!({"synthetic": true, "demonstrations": per_style}),
+    );
+    Ok(())
+}
+
+fn run_optimum(args: OptimumArgs) -> Result<()> {
+    let OptimumArgs { task,
             iterations,
-            common,
-        } => {
-            let env = env_config(&common, task)?;
-            let interrupt = interrupt_on_ctrl_c();
-            let pb = bar(iterations as u64, &format!("optimum {task}"));
-            let settings = optimum::OptimumConfig {
-                iterations,
-                ..Default::default()
-            };
-            let r = optimum::optimise(&env, &settings, &interrupt, |i, best| {
-                pb.set_position(i as u64);
-                pb.set_message(format!("best {best:.0}"));
-            });
-            pb.finish_and_clear();
-            report(
-                task,
-                r.episode.episode_return(),
-                &Vec::new(),
-                common.json,
-                json!({"warm_start_return": r.warm_start_return, "iterations": r.iterations, "final_distance_mm": r.episode.final_distance * 1e3}),
-            );
-        }
-        Command::Eval {
-            checkpoint: dir,
+            common } = args;
+    let env = env_config(&common, task)?;
+    let interrupt = interrupt_on_ctrl_c();
+    let pb = bar(iterations as u64, &format!("optimum {task}"));
+    let settings = optimum::OptimumConfig {
+        iterations,
+        ..Default::default()
+    };
+    let r = optimum::optimise(&env, &settings, &interrupt, |i, best| {
+        pb.set_position(i as u64);
+        pb.set_message(format!("best {best:.0}"));
+    });
+    pb.finish_and_clear();
+    report(
+        task,
+        r.episode.episode_return(),
+        &Vec::new(),
+        common.json,
+        json!({"warm_start_return": r.warm_start_return, "iterations": r.iterations, "final_distance_mm": r.episode.final_distance * 1e3}),
+    );
+    Ok(())
+}
+
+fn run_eval(args: EvalArgs) -> Result<()> {
+    let EvalArgs { checkpoint: dir,
             trace,
-            common,
-        } => {
-            let (agent, meta) = checkpoint::load_ppo(&dir)?;
-            let task: TargetId = meta.task.parse().map_err(|m: String| {
-                anyhow::anyhow!("{}: {m}", checkpoint::meta_path(&dir).display())
-            })?;
-            let env = env_config(&common, task)?;
-            let r = ppo::test_return(&agent, &env);
-            if trace {
-                let episode = learning::env::evaluate(&env, |o, _| agent.mean_action(o));
-                for (t, a) in episode.actions.iter().enumerate() {
-                    let q = episode.positions[t + 1];
-                    let d = (twin::kinematics::forward(&q) - task.position()).norm();
-                    eprintln!(
-                        "step {t:>2}: distance {:>7.2} mm, reward {:>7.1}, action {:?}, joints {:?}",
-                        d * 1e3,
-                        episode.rewards[t],
-                        a.map(|x| (x * 1000.0).round() / 1000.0),
-                        q.map(|x| (x * 10000.0).round() / 10000.0)
-                    );
-                }
-            }
-            report(
-                task,
-                r,
-                &meta.test_curve,
-                common.json,
-                json!({"episodes": meta.episodes, "seed": meta.seed}),
+            common } = args;
+    let (agent, meta) = checkpoint::load_ppo(&dir)?;
+    let task: TargetId = meta.task.parse().map_err(|m: String| {
+        anyhow::anyhow!("{}: {m}", checkpoint::meta_path(&dir).display())
+    })?;
+    let env = env_config(&common, task)?;
+    let r = ppo::test_return(&agent, &env);
+    if trace {
+        let episode = learning::env::evaluate(&env, |o, _| agent.mean_action(o));
+        for (t, a) in episode.actions.iter().enumerate() {
+            let q = episode.positions[t + 1];
+            let d = (twin::kinematics::forward(&q) - task.position()).norm();
+            eprintln!(
+                "step {t:>2}: distance {:>7.2} mm, reward {:>7.1}, action {:?}, joints {:?}",
+                d * 1e3,
+                episode.rewards[t],
+                a.map(|x| (x * 1000.0).round() / 1000.0),
+                q.map(|x| (x * 10000.0).round() / 10000.0)
             );
         }
-        Command::Fig6 {
-            out,
+    }
+    report(
+        task,
+        r,
+        &meta.test_curve,
+        common.json,
+        json!({"episodes": meta.episodes, "seed": meta.seed}),
+    );
+    Ok(())
+}
+
+fn run_fig6(args: Fig6Args) -> Result<()> {
+    let Fig6Args { out,
             seeds,
             episodes,
             tasks,
             threads,
-            common,
-        } => {
-            if episodes == 0 || seeds == 0 {
-                bail!("--episodes and --seeds must be at least 1");
-            }
-            let model = load_model(common.model.as_deref())?;
-            let tasks = if tasks.is_empty() {
-                TargetId::all().collect()
-            } else {
-                tasks
-            };
-            let threads = threads.unwrap_or_else(|| {
-                std::thread::available_parallelism()
-                    .map(|n| n.get())
-                    .unwrap_or(1)
-            });
-            let config = protocol::ProtocolConfig {
-                model,
-                tasks,
-                seeds,
-                episodes,
-                rrt_runs: 10,
-                threads,
-                ppo: ppo::PpoConfig::default(),
-                ddpg: ddpg::DdpgConfig::default(),
-                optimum: optimum::OptimumConfig::default(),
-            };
-            let interrupt = interrupt_on_ctrl_c();
-            let jobs = config.tasks.len() * (1 + 2 * seeds as usize);
-            let pb = bar(jobs as u64, "fig6");
-            let results = protocol::run(&config, &interrupt, |done, _, what| {
-                pb.set_position(done as u64);
-                pb.set_message(what.to_string());
-            })?;
-            pb.finish_and_clear();
-            let written = protocol::write_outputs(&out, &results)?;
-            let summaries: Vec<protocol::SetSummary> = [
-                twin::board::TaskSet::Learn,
-                twin::board::TaskSet::Play,
-            ]
-            .into_iter()
-            .map(|s| protocol::summarise(&results, s))
-            .filter(|s| s.tasks > 0)
-            .collect();
-            if common.json {
-                println!(
-                    "{}",
-                    json!({"wall_seconds": results.wall_seconds, "completed": results.completed, "summaries": summaries, "files": written})
-                );
-            } else {
-                print!("{}", protocol::markdown(&results, &summaries));
-                for p in &written {
-                    eprintln!("wrote {}", p.display());
-                }
-            }
-            if !results.completed {
-                bail!("interrupted: partial results written to {}", out.display());
-            }
-        }
-        Command::Imitation(c) => imitation::run(c)?,
-        Command::Vision(c) => vision::run(c)?,
-        Command::Bench { steps, bundle } => {
-            if let Some(dir) = bundle {
-                bench_scoring(&dir)?;
-            }
-            let env_cfg = EnvConfig {
-                model: twin::true_model::default_true_model(),
-                target: TargetId::new(3).expect("T3"),
-                perturbation: Perturbation::TRAINING,
-            };
-            let mut env = ReachEnv::new(env_cfg, 1);
-            let started = Instant::now();
-            let mut n = 0;
-            while n < steps {
-                env.reset();
-                for t in 0..EPISODE_STEPS {
-                    let a = [0.5, -0.5, 0.2, (t as f64 * 0.3).sin()];
-                    std::hint::black_box(env.step(&a));
-                }
-                n += EPISODE_STEPS;
-            }
-            let s = started.elapsed().as_secs_f64();
-            println!(
-                "{n} environment steps (50 ms each, with observation and reward) in {s:.3} s: {:.0} steps/s",
-                n as f64 / s
-            );
+            common } = args;
+    if episodes == 0 || seeds == 0 {
+        bail!("--episodes and --seeds must be at least 1");
+    }
+    let model = load_model(common.model.as_deref())?;
+    let tasks = if tasks.is_empty() {
+        TargetId::all().collect()
+    } else {
+        tasks
+    };
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let config = fig6::ProtocolConfig {
+        model,
+        tasks,
+        seeds,
+        episodes,
+        rrt_runs: 10,
+        threads,
+        ppo: ppo::PpoConfig::default(),
+        ddpg: ddpg::DdpgConfig::default(),
+        optimum: optimum::OptimumConfig::default(),
+    };
+    let interrupt = interrupt_on_ctrl_c();
+    let jobs = config.tasks.len() * (1 + 2 * seeds as usize);
+    let pb = bar(jobs as u64, "fig6");
+    let results = fig6::run(&config, &interrupt, |done, _, what| {
+        pb.set_position(done as u64);
+        pb.set_message(what.to_string());
+    })?;
+    pb.finish_and_clear();
+    let written = fig6::write_outputs(&out, &results)?;
+    let summaries: Vec<fig6::SetSummary> = [
+        twin::board::TaskSet::Learn,
+        twin::board::TaskSet::Play,
+    ]
+    .into_iter()
+    .map(|s| fig6::summarise(&results, s))
+    .filter(|s| s.tasks > 0)
+    .collect();
+    if common.json {
+        println!(
+            "{}",
+            json!({"wall_seconds": results.wall_seconds, "completed": results.completed, "summaries": summaries, "files": written})
+        );
+    } else {
+        print!("{}", fig6::markdown(&results, &summaries));
+        for p in &written {
+            eprintln!("wrote {}", p.display());
         }
     }
+    if !results.completed {
+        bail!("interrupted: partial results written to {}", out.display());
+    }
+    Ok(())
+}
+
+fn run_bench(args: BenchArgs) -> Result<()> {
+    let BenchArgs { steps, bundle } = args;
+    if let Some(dir) = bundle {
+        bench_scoring(&dir)?;
+    }
+    let env_cfg = EnvConfig {
+        model: twin::true_model::default_true_model(),
+        target: TargetId::new(3).expect("T3"),
+        perturbation: Perturbation::TRAINING,
+    };
+    let mut env = ReachEnv::new(env_cfg, 1);
+    let started = Instant::now();
+    let mut n = 0;
+    while n < steps {
+        env.reset();
+        for t in 0..EPISODE_STEPS {
+            let a = [0.5, -0.5, 0.2, (t as f64 * 0.3).sin()];
+            std::hint::black_box(env.step(&a));
+        }
+        n += EPISODE_STEPS;
+    }
+    let s = started.elapsed().as_secs_f64();
+    println!(
+        "{n} environment steps (50 ms each, with observation and reward) in {s:.3} s: {:.0} steps/s",
+        n as f64 / s
+    );
     Ok(())
 }

@@ -195,19 +195,7 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
 
 // ---- Statistics, table and plots ----
 
-pub fn mean_std(xs: &[f64]) -> (f64, f64) {
-    if xs.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = if xs.len() > 1 {
-        xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
-    } else {
-        0.0
-    };
-    (mean, var.sqrt())
-}
+use twin::stats::mean_std;
 
 /// Mean and std across curves that share their episode grid (runs of one configuration do).
 fn curve_band(curves: &[&Curve]) -> Vec<(f64, f64, f64)> {

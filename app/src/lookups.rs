@@ -1,0 +1,239 @@
+//! What the panels show but must not compute inside a frame: the trainee's history from the
+//! records database, the proficiency gates (the experts' demonstrations run through the
+//! practice engine), the workbench's measured-against-twin overlay (a free-run simulation),
+//! and the serial ports and USB cameras present (device scans that can block).
+//!
+//! A panel writes a [`Lookup`] message and draws the last [`Answers`]; one worker thread does
+//! the work in order and a system moves its answers into the resource. A slow database or a
+//! hanging device scan therefore delays an answer, never a frame.
+
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
+
+use bevy::prelude::*;
+use learning::bundle::Bundle;
+use learning::scoring::Scorer;
+use twin::actuator::ActuatorModel;
+use twin::measurement::Measurement;
+
+use crate::config::Dirs;
+use crate::gates::Gate;
+use crate::practice::{Rules, TrialResult};
+
+/// Every finished trial of a trainee, with the start of the session it belongs to, oldest first.
+pub type History = Vec<(String, TrialResult)>;
+
+/// Where a trainee's history is read from: the station's records database, or a test double.
+pub trait HistorySource: Send + Sync + 'static {
+    fn history(&self, trainee: &str) -> Result<History, String>;
+}
+
+/// The records database in the data directory.
+pub struct RecordsDatabase(pub Dirs);
+
+impl HistorySource for RecordsDatabase {
+    fn history(&self, trainee: &str) -> Result<History, String> {
+        history(&self.0, trainee)
+    }
+}
+
+/// Every finished trial of `trainee` in the records database, oldest session first.
+pub fn history(dirs: &Dirs, trainee: &str) -> Result<History, String> {
+    let db = records::db::Records::open(&crate::records::database_path(dirs))
+        .map_err(|e| e.to_string())?;
+    let sessions = db.history(trainee).map_err(|e| e.to_string())?;
+    Ok(sessions
+        .into_iter()
+        .flat_map(|(session, trials)| {
+            trials.into_iter().filter_map(move |t| {
+                serde_json::from_str(&t.detail)
+                    .ok()
+                    .map(|r| (session.started.clone(), r))
+            })
+        })
+        .collect())
+}
+
+/// The history source the worker uses; inserted before startup to replace the database.
+#[derive(Resource, Clone)]
+pub struct HistoryFrom(pub Arc<dyn HistorySource>);
+
+/// A request from a panel.
+#[derive(Message, Clone, Debug)]
+pub enum Lookup {
+    History {
+        trainee: String,
+    },
+    Gates {
+        rules: Rules,
+    },
+    /// Measured against the model's free run on one joint, at most 1500 points each.
+    Overlay {
+        key: (usize, usize),
+        model: ActuatorModel,
+        measurement: Arc<Measurement>,
+    },
+    SerialPorts,
+    Cameras,
+}
+
+/// The measured and simulated series of one joint, for the revision and joint in `key`.
+#[derive(Clone, Debug)]
+pub struct Overlay {
+    pub key: (usize, usize),
+    pub measured: Vec<[f64; 2]>,
+    pub simulated: Vec<[f64; 2]>,
+}
+
+/// The last answer to each kind of lookup, and what is still being worked on.
+#[derive(Resource, Default)]
+pub struct Answers {
+    /// `(trainee, their trials or why they could not be read)`.
+    pub history: Option<(String, Result<History, String>)>,
+    /// The gates for the rules they were computed with; `Err` when there is no bundle.
+    pub gates: Option<(Rules, Result<Vec<Gate>, String>)>,
+    pub overlay: Option<Overlay>,
+    pub ports: Option<Vec<String>>,
+    pub cameras: Option<Vec<(u32, String)>>,
+    /// Lookups sent and not answered yet.
+    pub pending: usize,
+}
+
+impl Answers {
+    pub fn history_of(&self, trainee: &str) -> Option<&Result<History, String>> {
+        self.history
+            .as_ref()
+            .filter(|(who, _)| who == trainee)
+            .map(|(_, h)| h)
+    }
+}
+
+enum Answer {
+    History(String, Result<History, String>),
+    Gates(Rules, Result<Vec<Gate>, String>),
+    Overlay(Overlay),
+    Ports(Vec<String>),
+    Cameras(Vec<(u32, String)>),
+}
+
+/// What the worker needs besides the request: the models for the gates.
+struct Context {
+    history: Arc<dyn HistorySource>,
+    bundle: Option<Arc<Bundle>>,
+    scorer: Option<Scorer>,
+}
+
+#[derive(Resource)]
+struct Worker {
+    requests: Mutex<Sender<Lookup>>,
+    answers: Mutex<Receiver<Answer>>,
+}
+
+pub(crate) fn plugin(app: &mut App) {
+    app.add_message::<Lookup>()
+        .init_resource::<Answers>()
+        .add_systems(Startup, start_worker)
+        .add_systems(Update, (send_lookups, take_answers).chain());
+}
+
+fn start_worker(
+    mut commands: Commands,
+    dirs: Res<Dirs>,
+    models: Res<crate::models::Models>,
+    source: Option<Res<HistoryFrom>>,
+) {
+    let context = Context {
+        history: source
+            .map(|s| s.0.clone())
+            .unwrap_or_else(|| Arc::new(RecordsDatabase(dirs.clone()))),
+        bundle: models.bundle.clone(),
+        scorer: models.scorer.clone(),
+    };
+    let (request_tx, request_rx) = channel::<Lookup>();
+    let (answer_tx, answer_rx) = channel();
+    std::thread::Builder::new()
+        .name("panel lookups".into())
+        .spawn(move || {
+            for request in request_rx {
+                if answer_tx.send(answer(&context, request)).is_err() {
+                    break;
+                }
+            }
+        })
+        .expect("spawning the lookup thread");
+    commands.insert_resource(Worker {
+        requests: Mutex::new(request_tx),
+        answers: Mutex::new(answer_rx),
+    });
+}
+
+fn answer(context: &Context, request: Lookup) -> Answer {
+    match request {
+        Lookup::History { trainee } => {
+            let h = context.history.history(&trainee);
+            Answer::History(trainee, h)
+        }
+        Lookup::Gates { rules } => {
+            let gates = match (&context.bundle, &context.scorer) {
+                (Some(bundle), Some(scorer)) => {
+                    Ok(crate::gates::expert_gates(bundle, scorer, &rules))
+                }
+                _ => Err(
+                    "proficiency gates need the model bundle (its expert demonstrations)".into(),
+                ),
+            };
+            Answer::Gates(rules, gates)
+        }
+        Lookup::Overlay {
+            key,
+            model,
+            measurement: m,
+        } => {
+            let sim = identify::free_run(&model, &m);
+            let stride = (m.len() / 1500).max(1);
+            let j = key.1;
+            Answer::Overlay(Overlay {
+                key,
+                measured: (0..m.len())
+                    .step_by(stride)
+                    .map(|i| [i as f64 * m.period, m.positions[i][j]])
+                    .collect(),
+                simulated: (0..sim.len())
+                    .step_by(stride)
+                    .map(|i| [i as f64 * m.period, sim[i][j]])
+                    .collect(),
+            })
+        }
+        Lookup::SerialPorts => Answer::Ports(link::rig::serial_ports().unwrap_or_default()),
+        Lookup::Cameras => Answer::Cameras(vision::list_devices()),
+    }
+}
+
+fn send_lookups(
+    mut lookups: MessageReader<Lookup>,
+    worker: Option<Res<Worker>>,
+    mut answers: ResMut<Answers>,
+) {
+    let Some(worker) = worker else { return };
+    let requests = worker.requests.lock().expect("lookup requests");
+    for lookup in lookups.read() {
+        if requests.send(lookup.clone()).is_ok() {
+            answers.pending += 1;
+        }
+    }
+}
+
+fn take_answers(worker: Option<Res<Worker>>, mut answers: ResMut<Answers>) {
+    let Some(worker) = worker else { return };
+    let received = worker.answers.lock().expect("lookup answers");
+    while let Ok(answer) = received.try_recv() {
+        answers.pending = answers.pending.saturating_sub(1);
+        match answer {
+            Answer::History(trainee, h) => answers.history = Some((trainee, h)),
+            Answer::Gates(rules, g) => answers.gates = Some((rules, g)),
+            Answer::Overlay(o) => answers.overlay = Some(o),
+            Answer::Ports(p) => answers.ports = Some(p),
+            Answer::Cameras(c) => answers.cameras = Some(c),
+        }
+    }
+}

@@ -1,0 +1,221 @@
+//! The station's panels (egui): the instructor's set-up, demonstration controls, the live
+//! practice readout, the review with the trainee's history, the camera and the calibration
+//! workbench, one file each, and the always-visible emergency stop.
+//!
+//! Panels only draw resources and send messages. Whatever takes time (the records database,
+//! the proficiency gates, a free-run simulation, scanning for serial ports and cameras) is a
+//! [`Lookup`] answered by a worker (`crate::lookups`); the work itself happens in the core
+//! plugins, which the headless tests run without any of this.
+
+use bevy::ecs::system::SystemParam;
+use bevy::prelude::*;
+use bevy_egui::{EguiContexts, EguiPlugin, EguiPrimaryContextPass, egui};
+
+use crate::config::{Dirs, StationConfig};
+use crate::demonstration::{DemoControl, DemoProblem, Demonstration, StartDemonstration};
+use crate::lookups::{Answers, Lookup};
+use crate::models::Models;
+use crate::rig_link::RigStatus;
+use crate::session::{EmergencyStop, LiveReadout, PracticeRun, ResumePractice, StartPractice};
+use crate::vision::Vision;
+use crate::workbench::{Workbench, WorkbenchAction};
+
+mod camera;
+mod demonstration;
+pub mod palette;
+mod practice;
+mod review;
+mod setup;
+mod workbench;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Tab {
+    #[default]
+    Setup,
+    Demonstrate,
+    Practise,
+    Review,
+    Camera,
+    Workbench,
+}
+
+/// What the panels remember between frames: choices and text being edited, never results.
+#[derive(Resource, Default)]
+struct PanelState {
+    tab: Tab,
+    demo_target: usize,
+    saved: Option<String>,
+    measurement_path: String,
+    model_path: String,
+    overlay_joint: usize,
+    /// The camera panel's image and the frame it shows.
+    camera_texture: Option<(u64, egui::TextureHandle)>,
+    // What has been asked of the lookup worker, so that a frame asks once, not every frame.
+    asked_ports: bool,
+    asked_cameras: bool,
+    /// The trainee and the records' commit count the history was asked for.
+    history_asked: Option<(String, usize)>,
+    gates_asked: Option<crate::practice::Rules>,
+    /// (revisions seen, joint) of the overlay asked for.
+    overlay_asked: Option<(usize, usize)>,
+}
+
+/// What the panels read.
+#[derive(SystemParam)]
+struct Shown<'w> {
+    dirs: Res<'w, Dirs>,
+    rig: Res<'w, RigStatus>,
+    models: Res<'w, Models>,
+    readout: Res<'w, LiveReadout>,
+    run: Option<Res<'w, PracticeRun>>,
+    demo: Option<Res<'w, Demonstration>>,
+    demo_problem: Res<'w, DemoProblem>,
+    bench: Res<'w, Workbench>,
+    vision: Res<'w, Vision>,
+    records: Option<Res<'w, crate::records::RecordsLink>>,
+    answers: Res<'w, Answers>,
+}
+
+/// What the panels send.
+#[derive(SystemParam)]
+struct Requests<'w> {
+    stop: MessageWriter<'w, EmergencyStop>,
+    start_practice: MessageWriter<'w, StartPractice>,
+    resume_practice: MessageWriter<'w, ResumePractice>,
+    start_demonstration: MessageWriter<'w, StartDemonstration>,
+    demo_control: MessageWriter<'w, DemoControl>,
+    workbench: MessageWriter<'w, WorkbenchAction>,
+    lookup: MessageWriter<'w, Lookup>,
+}
+
+pub(crate) fn plugin(app: &mut App) {
+    app.add_plugins(EguiPlugin::default())
+        .init_resource::<PanelState>()
+        .add_systems(Startup, open_on_request)
+        .add_systems(EguiPrimaryContextPass, panels);
+}
+
+/// `--practise`: open on the practice page with a session started.
+fn open_on_request(
+    args: Option<Res<crate::cli::StationArgs>>,
+    mut state: ResMut<PanelState>,
+    mut start: MessageWriter<StartPractice>,
+) {
+    if args.as_ref().is_some_and(|a| a.practise) {
+        state.tab = Tab::Practise;
+        start.write(StartPractice);
+    }
+    if args.is_some_and(|a| a.camera) {
+        state.tab = Tab::Camera;
+    }
+}
+
+fn panels(
+    mut contexts: EguiContexts,
+    mut state: ResMut<PanelState>,
+    mut settings: ResMut<StationConfig>,
+    shown: Shown,
+    mut send: Requests,
+) -> Result {
+    let ctx = contexts.ctx_mut()?;
+    let mut root = egui::Ui::new(
+        ctx.clone(),
+        "station".into(),
+        egui::UiBuilder::new()
+            .layer_id(egui::LayerId::background())
+            .max_rect(ctx.viewport_rect()),
+    );
+    egui::Panel::top("status").show(&mut root, |ui| {
+        status_bar(ui, &shown, &mut send);
+        ui.horizontal(|ui| {
+            for (tab, name) in [
+                (Tab::Setup, "1 Set-up"),
+                (Tab::Demonstrate, "2 Demonstration"),
+                (Tab::Practise, "3 Practice"),
+                (Tab::Review, "4 Review"),
+                (Tab::Camera, "Camera"),
+                (Tab::Workbench, "Workbench (engineer)"),
+            ] {
+                ui.selectable_value(&mut state.tab, tab, name);
+            }
+        });
+    });
+    egui::Panel::left("work")
+        .min_size(330.0)
+        .show(&mut root, |ui| match state.tab {
+            Tab::Setup => setup::show(ui, &mut state, &mut settings, &shown, &mut send),
+            Tab::Demonstrate => demonstration::show(ui, &mut state, &settings, &shown, &mut send),
+            Tab::Practise => practice::show(ui, &settings, &shown, &mut send),
+            Tab::Review => review::show(ui, &settings, &shown, &mut send),
+            Tab::Camera => camera::show(ui, &mut state, &shown.vision),
+            Tab::Workbench => workbench::show(ui, &mut state, &shown, &mut send),
+        });
+    Ok(())
+}
+
+/// The stop button, the rig's state, and any problem with the models or the records.
+fn status_bar(ui: &mut egui::Ui, shown: &Shown, send: &mut Requests) {
+    ui.horizontal(|ui| {
+        let stop = egui::Button::new(
+            egui::RichText::new(" STOP ")
+                .strong()
+                .color(egui::Color32::WHITE),
+        )
+        .fill(palette::STOP);
+        if ui
+            .add(stop)
+            .on_hover_text("Emergency stop: halts the rig at once")
+            .clicked()
+        {
+            send.stop.write(EmergencyStop);
+        }
+        let colour = if shown.rig.error.is_some() {
+            palette::FAULT
+        } else {
+            palette::GOOD
+        };
+        ui.colored_label(colour, &shown.rig.line);
+        ui.separator();
+        match &shown.models.problem {
+            None => ui.label("models: GAIL bundle loaded"),
+            Some(p) => ui.colored_label(palette::WARNING, p),
+        };
+        if let Some(why) = shown
+            .records
+            .as_ref()
+            .and_then(|r| r.problem.lock().ok()?.clone())
+        {
+            ui.separator();
+            ui.colored_label(palette::WARNING, why);
+        }
+    });
+}
+
+/// One row per trial: number, target, outcome, time, D_w and score.
+fn trials_table<'a>(
+    ui: &mut egui::Ui,
+    results: impl Iterator<Item = &'a crate::practice::TrialResult>,
+) {
+    use crate::practice::Outcome;
+    egui::Grid::new(ui.next_auto_id())
+        .striped(true)
+        .show(ui, |ui| {
+            for h in ["#", "target", "result", "time", "D_w", "score"] {
+                ui.strong(h);
+            }
+            ui.end_row();
+            for r in results {
+                ui.label(format!("{}", r.index + 1));
+                ui.label(r.target.clone().unwrap_or_default());
+                ui.label(match r.outcome {
+                    Outcome::Reached => "reached",
+                    Outcome::TimedOut => "timed out",
+                    Outcome::Interrupted => "interrupted",
+                });
+                ui.label(format!("{:.1} s", r.time_s));
+                ui.label(r.d_w.map(|d| format!("{d:.2}")).unwrap_or("–".into()));
+                ui.label(format!("{:.1}", r.score));
+                ui.end_row();
+            }
+        });
+}

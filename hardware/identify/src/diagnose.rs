@@ -1,0 +1,304 @@
+//! Which effect of the catalogue is missing: every candidate fitted on every joint, ranked by
+//! the validation error it removes, with its evidence.
+
+use super::*;
+
+/// One candidate of [`diagnose`]: the model with one more effect on one joint.
+#[derive(Clone, Debug)]
+pub struct Candidate {
+    pub effect: EffectKind,
+    pub joint: Joint,
+    /// The whole model with the candidate added and fitted.
+    pub model: ActuatorModel,
+    pub comparison: Comparison,
+    /// Fraction of the joint's baseline validation RMSE removed (may be negative).
+    pub improvement: f64,
+    /// Change of the joint's validation AIC (negative is better).
+    pub aic_change: f64,
+    pub significant: bool,
+    pub params: Vec<(String, f64)>,
+    /// The whole joint's fitted parameters, with standard errors.
+    pub parameters: Vec<FittedParameter>,
+    pub evidence: String,
+}
+
+#[derive(Clone, Debug)]
+pub struct Diagnosis {
+    /// The input model with every joint's parameters refitted: the best model without
+    /// anything added.
+    pub baseline_model: ActuatorModel,
+    pub baseline: Comparison,
+    /// Best first.
+    pub candidates: Vec<Candidate>,
+}
+
+/// AIC of Gaussian residuals: n·ln(RSS/n) + 2p.
+pub(crate) fn aic(rss: f64, n: usize, params: usize) -> f64 {
+    let n = n.max(1) as f64;
+    n * (rss.max(1e-300) / n).ln() + 2.0 * params as f64
+}
+
+pub(crate) fn free_parameters(model: &JointModel) -> usize {
+    2 + model
+        .effects()
+        .iter()
+        .map(|e| e.kind().parameter_names().len())
+        .sum::<usize>()
+}
+
+/// Refits the model as it is, every joint.
+pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorModel {
+    let fits = refit_joints(model, m, split);
+    ActuatorModel {
+        joints: fits.map(|f| f.model),
+    }
+}
+
+/// Refits every joint of the model as it is, one thread per joint.
+pub(crate) fn refit_joints(model: &ActuatorModel, m: &Measurement, split: &Split) -> [JointFit; N_JOINTS] {
+    std::thread::scope(|scope| {
+        let handles = Joint::ALL.map(|j| {
+            let jm = model.joint(j).clone();
+            scope.spawn(move || fit_joint(&jm, j, m, split))
+        });
+        handles.map(|h| h.join().expect("fit thread"))
+    })
+}
+
+/// Adds `kind` to `base` and fits it from each starting value; the best fit wins.
+pub(crate) fn add_and_fit(
+    data: &JointData<'_>,
+    base: &JointModel,
+    kind: EffectKind,
+    joint: Joint,
+) -> JointFit {
+    initial_guesses(kind, joint, data)
+        .into_iter()
+        .map(|e| fit_joint_data(data, &base.clone().with_effect(e)))
+        .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
+        .expect("at least one start")
+}
+
+/// Tries every (effect, joint) of the catalogue the model lacks, refits, and ranks them by
+/// how much of the joint's validation error they remove.
+pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagnosis {
+    let baseline_model = refit(model, m, split);
+    let baseline = compare(&baseline_model, m, split);
+    let diags = diagnostics(&baseline_model, m, split);
+    let diags = &diags;
+    let n_val = split.validate.len();
+    let mut candidates: Vec<Candidate> = std::thread::scope(|scope| {
+        let handles: Vec<_> = Joint::ALL
+            .into_iter()
+            .map(|joint| {
+                let base = baseline_model.joint(joint).clone();
+                let baseline_model = &baseline_model;
+                let baseline = &baseline;
+                scope.spawn(move || {
+                    let data = JointData::new(m, joint, split);
+                    let base_rss = data.validation_rss(&base);
+                    let base_aic = aic(base_rss, n_val, free_parameters(&base));
+                    let mut out = Vec::new();
+                    for kind in EffectKind::ALL {
+                        if !kind.applies_to(joint) || base.effect(kind).is_some() {
+                            continue;
+                        }
+                        let fit = add_and_fit(&data, &base, kind, joint);
+                        let mut whole = baseline_model.clone();
+                        whole.joints[joint.index()] = fit.model.clone();
+                        let comparison = compare(&whole, m, split);
+                        let j = joint.index();
+                        let improvement = if baseline.rmse[j] > 0.0 {
+                            1.0 - comparison.rmse[j] / baseline.rmse[j]
+                        } else {
+                            0.0
+                        };
+                        let cand_rss = data.validation_rss(&fit.model);
+                        let aic_change =
+                            aic(cand_rss, n_val, free_parameters(&fit.model)) - base_aic;
+                        let significant =
+                            improvement >= MIN_IMPROVEMENT && aic_change <= -MIN_AIC_DROP;
+                        let effect = fit.model.effect(kind).expect("added");
+                        let params: Vec<(String, f64)> = kind
+                            .parameter_names()
+                            .iter()
+                            .map(|n| n.to_string())
+                            .zip(effect.parameters())
+                            .collect();
+                        let evidence = evidence(
+                            kind,
+                            &diags[j],
+                            baseline.rmse[j],
+                            comparison.rmse[j],
+                            &params,
+                            significant,
+                        );
+                        out.push(Candidate {
+                            effect: kind,
+                            joint,
+                            model: whole,
+                            comparison,
+                            improvement,
+                            aic_change,
+                            significant,
+                            params,
+                            parameters: fit.parameters,
+                            evidence,
+                        });
+                    }
+                    out
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("candidate thread"))
+            .collect()
+    });
+    // Best first; between near-equals the simpler effect wins (a Stribeck term with a large
+    // breakaway speed is Coulomb friction with a spare parameter).
+    let rank =
+        |c: &Candidate| c.improvement - PARSIMONY * (c.effect.parameter_names().len() - 1) as f64;
+    candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
+    Diagnosis {
+        baseline_model,
+        baseline,
+        candidates,
+    }
+}
+
+pub(crate) fn evidence(
+    kind: EffectKind,
+    diag: &JointDiagnostics,
+    before: f64,
+    after: f64,
+    params: &[(String, f64)],
+    significant: bool,
+) -> String {
+    let joint = diag.joint;
+    let unit = joint.unit();
+    let values: Vec<String> = params
+        .iter()
+        .map(|(n, v)| format!("{n} = {v:.4}"))
+        .collect();
+    let share = if before > 0.0 {
+        100.0 * (1.0 - after / before)
+    } else {
+        0.0
+    };
+    format!(
+        "{}; adding {kind} ({}) on {joint} with {} takes the {joint} validation RMSE from {before:.2e} to {after:.2e} {unit} ({share:.0} % removed){}",
+        symptom(kind, diag, params),
+        kind.meaning(),
+        values.join(", "),
+        if significant { "" } else { "; not significant" }
+    )
+}
+
+/// What the baseline's residual shows that this effect would explain, in numbers.
+pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String, f64)]) -> String {
+    let joint = d.joint;
+    let unit = joint.unit();
+    let p = if d.time.len() > 1 {
+        d.time[1] - d.time[0]
+    } else {
+        1.0
+    };
+    // The residual's rate: what the model gets wrong about the joint's velocity, over five
+    // samples so that encoder noise does not swamp it.
+    let rate: Vec<f64> = d
+        .residual
+        .windows(6)
+        .map(|w| (w[5] - w[0]) / (5.0 * p))
+        .collect();
+    let mean = |xs: &mut dyn Iterator<Item = f64>| {
+        let (s, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+        if n > 0 { s / n as f64 } else { 0.0 }
+    };
+    let n = rate.len();
+    match kind {
+        EffectKind::Coulomb | EffectKind::Stribeck => {
+            let vmax = d.velocity.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            let band = 0.15 * vmax;
+            let above = mean(
+                &mut (0..n)
+                    .filter(|&i| d.velocity[i] > 0.0 && d.velocity[i] < band)
+                    .map(|i| rate[i]),
+            );
+            let below = mean(
+                &mut (0..n)
+                    .filter(|&i| d.velocity[i] < 0.0 && d.velocity[i] > -band)
+                    .map(|i| rate[i]),
+            );
+            format!(
+                "the residual's rate jumps by {:.3} {unit}/s where the {joint} velocity changes sign",
+                below - above
+            )
+        }
+        EffectKind::Delay => {
+            let (lag, r) = d
+                .command_correlation
+                .iter()
+                .copied()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .unwrap_or((0.0, 0.0));
+            format!(
+                "the residual's rate follows the {joint} command best {:.0} ms later (r = {r:.2})",
+                lag * 1000.0
+            )
+        }
+        EffectKind::Gravity => {
+            // Under a velocity loop a load torque shows in the position as its running integral.
+            let mut integral = 0.0;
+            let load: Vec<f64> = d
+                .measured
+                .iter()
+                .map(|q| {
+                    integral += q.sin() * p;
+                    integral
+                })
+                .collect();
+            format!(
+                "the residual follows the running integral of sin({joint}) with r = {:.2}",
+                correlation(&d.residual, &load).abs()
+            )
+        }
+        EffectKind::Backlash => {
+            let after = mean(
+                &mut (0..n)
+                    .filter(|&i| d.since_reversal[i] < 0.1)
+                    .map(|i| rate[i].abs()),
+            );
+            let elsewhere = mean(
+                &mut (0..n)
+                    .filter(|&i| d.since_reversal[i] >= 0.1)
+                    .map(|i| rate[i].abs()),
+            );
+            format!(
+                "the residual moves at {after:.2e} {unit}/s in the 100 ms after a command reversal against {elsewhere:.2e} elsewhere"
+            )
+        }
+        EffectKind::AccelLimit => {
+            let mut acc: Vec<f64> = d.acceleration[..n].iter().map(|a| a.abs()).collect();
+            acc.sort_by(f64::total_cmp);
+            let threshold = acc.get(n * 9 / 10).copied().unwrap_or(0.0);
+            let high = mean(
+                &mut (0..n)
+                    .filter(|&i| d.acceleration[i].abs() >= threshold)
+                    .map(|i| rate[i].abs()),
+            );
+            let rest = mean(
+                &mut (0..n)
+                    .filter(|&i| d.acceleration[i].abs() < threshold)
+                    .map(|i| rate[i].abs()),
+            );
+            format!(
+                "the residual moves at {high:.2e} {unit}/s in the 10 % of samples with the largest acceleration against {rest:.2e} elsewhere"
+            )
+        }
+        EffectKind::Quantization => {
+            let r = params.first().map_or(0.0, |p| p.1);
+            format!("the measured {joint} positions lie on a grid of {r:.3e} {unit}")
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! Residual diagnostics per joint: the force error against angle, velocity, time since a
+//! reversal, and its correlation with lagged commands.
+
+use super::*;
+
+/// What the residual of one joint looks like against the quantities each effect depends on:
+/// the data behind the workbench's plots and the evidence sentences.
+#[derive(Clone, Debug)]
+pub struct JointDiagnostics {
+    pub joint: Joint,
+    pub time: Vec<f64>,
+    pub measured: Vec<f64>,
+    pub simulated: Vec<f64>,
+    /// measured − simulated.
+    pub residual: Vec<f64>,
+    /// Measured velocity (central difference).
+    pub velocity: Vec<f64>,
+    /// Measured acceleration (second difference).
+    pub acceleration: Vec<f64>,
+    /// Seconds since the command last changed sign.
+    pub since_reversal: Vec<f64>,
+    /// Correlation of the residual's change with the command `lag` seconds earlier.
+    pub command_correlation: Vec<(f64, f64)>,
+}
+
+pub(crate) fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    if n < 3 {
+        return 0.0;
+    }
+    let (ma, mb) = (
+        a[..n].iter().sum::<f64>() / n as f64,
+        b[..n].iter().sum::<f64>() / n as f64,
+    );
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for i in 0..n {
+        let (x, y) = (a[i] - ma, b[i] - mb);
+        sab += x * y;
+        saa += x * x;
+        sbb += y * y;
+    }
+    if saa > 0.0 && sbb > 0.0 {
+        sab / (saa * sbb).sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// Residual diagnostics of every joint for `model` on the whole measurement (the initial
+/// position estimated on the estimation part, as in [`compare`]).
+pub fn diagnostics(model: &ActuatorModel, m: &Measurement, split: &Split) -> Vec<JointDiagnostics> {
+    let sim = aligned_free_run(model, m, split.estimate.clone());
+    let n = m.len();
+    let p = m.period;
+    Joint::ALL
+        .iter()
+        .map(|&joint| {
+            let j = joint.index();
+            let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
+            let simulated: Vec<f64> = sim.iter().map(|q| q[j]).collect();
+            let residual: Vec<f64> = measured
+                .iter()
+                .zip(&simulated)
+                .map(|(a, b)| a - b)
+                .collect();
+            let at = |i: isize| measured[i.clamp(0, n as isize - 1) as usize];
+            let velocity = (0..n as isize)
+                .map(|i| (at(i + 1) - at(i - 1)) / (2.0 * p))
+                .collect();
+            let acceleration = (0..n as isize)
+                .map(|i| (at(i + 1) - 2.0 * at(i) + at(i - 1)) / (p * p))
+                .collect();
+            let mut last_reversal = 0.0;
+            let mut sign = 0.0;
+            let since_reversal = m
+                .commands
+                .iter()
+                .enumerate()
+                .map(|(i, u)| {
+                    let s = u[j].signum();
+                    if u[j] != 0.0 && s != sign {
+                        sign = s;
+                        last_reversal = i as f64 * p;
+                    }
+                    i as f64 * p - last_reversal
+                })
+                .collect();
+            // The residual's rate against the command at each lag: a delay shows as a peak away
+            // from zero.
+            let rate: Vec<f64> = residual.windows(2).map(|w| (w[1] - w[0]) / p).collect();
+            let command: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
+            let max_lag = ((MAX_FIT_DELAY_MS as f64 * STEP) / p).round() as usize;
+            let command_correlation = (0..=max_lag.min(n / 4))
+                .map(|lag| {
+                    (
+                        lag as f64 * p,
+                        correlation(&rate[lag..], &command[..command.len() - lag]),
+                    )
+                })
+                .collect();
+            JointDiagnostics {
+                joint,
+                time: m.times(),
+                measured,
+                simulated,
+                residual,
+                velocity,
+                acceleration,
+                since_reversal,
+                command_correlation,
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,73 @@
+//! JSON forms of the results, as `rig calibrate --json` prints them.
+
+use serde_json::{Map, Value, json};
+
+use crate::*;
+
+fn per_joint(v: &JointVector) -> Value {
+    Value::Object(
+        Joint::ALL
+            .iter()
+            .map(|j| (j.name().to_string(), json!(v[j.index()])))
+            .collect(),
+    )
+}
+
+pub fn comparison(c: &Comparison) -> Value {
+    json!({"rmse": per_joint(&c.rmse), "fit_percent": per_joint(&c.fit_percent), "tip_rmse_mm": c.tip_rmse_mm})
+}
+
+pub fn model(m: &ActuatorModel) -> Value {
+    let mut joints = Map::new();
+    for j in Joint::ALL {
+        let jm = m.joint(j);
+        let effects: Map<String, Value> = jm
+            .effects()
+            .iter()
+            .map(|e| {
+                let params: Map<String, Value> = e
+                    .kind()
+                    .parameter_names()
+                    .iter()
+                    .zip(e.parameters())
+                    .map(|(n, v)| (n.to_string(), json!(v)))
+                    .collect();
+                (e.kind().name().to_string(), Value::Object(params))
+            })
+            .collect();
+        joints.insert(
+            j.name().into(),
+            json!({"k": jm.k, "tau": jm.tau, "effects": effects}),
+        );
+    }
+    Value::Object(joints)
+}
+
+pub fn diagnosis(d: &Diagnosis) -> Value {
+    let candidates: Vec<Value> = d
+        .candidates
+        .iter()
+        .map(|c| {
+            let params: Map<String, Value> = c
+                .params
+                .iter()
+                .map(|(n, v)| (n.clone(), json!(v)))
+                .collect();
+            json!({
+                "effect": c.effect.name(),
+                "joint": c.joint.name(),
+                "rmse": per_joint(&c.comparison.rmse),
+                "tip_rmse_mm": c.comparison.tip_rmse_mm,
+                "improvement": c.improvement,
+                "significant": c.significant,
+                "params": params,
+                "evidence": c.evidence,
+            })
+        })
+        .collect();
+    json!({"baseline": comparison(&d.baseline), "candidates": candidates})
+}
+
+pub fn fit_result(f: &FitResult) -> Value {
+    json!({"before": comparison(&f.before), "after": comparison(&f.after), "model": model(&f.model)})
+}
