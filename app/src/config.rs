@@ -10,9 +10,9 @@
 use std::path::{Path, PathBuf};
 
 use bevy::prelude::*;
+use serde::{Deserialize, Serialize};
 use twin::board::{TargetId, TaskSet};
 use twin::error::{FileError, read_text, write_atomically};
-use serde::{Deserialize, Serialize};
 
 use crate::practice::Rules;
 

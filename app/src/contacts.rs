@@ -4,9 +4,9 @@
 
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
+use nalgebra::Vector3;
 use twin::board::TARGET_PLANE_Z;
 use twin::kinematics::forward;
-use nalgebra::Vector3;
 
 use crate::rig_link::RigStatus;
 use crate::scene::to_bevy;

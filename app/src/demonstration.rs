@@ -5,13 +5,13 @@
 //! pause, step, speed and loop act on the ghost.
 
 use bevy::prelude::*;
-use twin::board::TargetId;
-use twin::joints::JointVector;
-use link::protocol::ReplayEventKind;
-use link::rig::RigEvent;
-use twin::trajectory::Trajectory;
 use learning::env::EnvConfig;
 use learning::imitation::{Condition, rollout};
+use link::protocol::ReplayEventKind;
+use link::rig::RigEvent;
+use twin::board::TargetId;
+use twin::joints::JointVector;
+use twin::trajectory::Trajectory;
 
 use crate::models::Models;
 use crate::rig_link::{ReadRig, RigLink, RigNotice, RigRequest, RigStatus};

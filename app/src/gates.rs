@@ -4,9 +4,9 @@
 //! are run through the same practice engine and rules as a trainee, so the gate is measured
 //! the way the trainee is.
 
-use twin::board::{CONTROL_PERIOD, TargetId};
 use learning::bundle::Bundle;
 use learning::scoring::Scorer;
+use twin::board::{CONTROL_PERIOD, TargetId};
 
 use crate::practice::{Outcome, Rules, TrialResult, single_trial};
 
@@ -76,9 +76,9 @@ pub fn expert_gates(bundle: &Bundle, scorer: &Scorer, rules: &Rules) -> Vec<Gate
             continue;
         }
         let (t_mean, t_sd) =
-            learning::twin::stats::mean_std(&trials.iter().map(|t| t.time_s).collect::<Vec<_>>());
+            twin::stats::mean_std(&trials.iter().map(|t| t.time_s).collect::<Vec<_>>());
         let (s_mean, s_sd) =
-            learning::twin::stats::mean_std(&trials.iter().map(|t| t.score).collect::<Vec<_>>());
+            twin::stats::mean_std(&trials.iter().map(|t| t.score).collect::<Vec<_>>());
         gates.push(Gate {
             target,
             max_time_s: t_mean + 2.0 * t_sd,

@@ -5,11 +5,11 @@
 //! Plain Rust, fed one rig sample at a time; the Bevy plugin ([`crate::session`]) owns it,
 //! records what it decides, and shows it.
 
+use learning::scoring::{LiveScore, Scorer};
+use serde::{Deserialize, Serialize};
 use twin::board::{CONTROL_PERIOD, TargetId};
 use twin::joints::JointVector;
 use twin::kinematics::forward;
-use learning::scoring::{LiveScore, Scorer};
-use serde::{Deserialize, Serialize};
 
 /// Path length is counted over tip positions this far apart.
 pub const PATH_STEP_M: f64 = 0.001;

@@ -15,11 +15,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use twin::board::HOME;
 use link::device::DeviceConfig;
-use twin::joints::JointVector;
 use link::protocol::{Mode, ReplayAction, ReplayEventKind};
 use link::rig::{Rig, RigClient, RigEvent, RigState, SerialRig, SimClock};
+use twin::board::HOME;
+use twin::joints::JointVector;
 use twin::trajectory::Trajectory;
 
 use crate::config::{RigChoice, StationConfig};

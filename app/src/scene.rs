@@ -4,9 +4,9 @@
 //! place that converts.
 
 use bevy::prelude::*;
+use nalgebra::Vector3;
 use twin::board::{TARGET_PLANE_Z, TargetId, TaskSet};
 use twin::kinematics::{forward, shaft_direction};
-use nalgebra::Vector3;
 
 use crate::config::StationConfig;
 use crate::demonstration::Demonstration;

@@ -8,8 +8,8 @@
 use std::path::PathBuf;
 
 use bevy::prelude::*;
-use twin::joints::JointVector;
 use link::rig::RigEvent;
+use twin::joints::JointVector;
 use twin::session::{SessionEvent, SessionHeader, SessionSample, SessionWriter};
 
 use crate::config::{Dirs, StationConfig};

@@ -3,11 +3,11 @@
 //! late, aims off and corrects, moves slowly and shakes, each in proportion to `1 − s`; the
 //! motion goes through the same practice engine, rules and discriminator as a real trainee.
 
+use learning::scoring::Scorer;
+use nalgebra::Vector3;
 use twin::board::{HOME, TargetId};
 use twin::kinematics::{forward, inverse};
 use twin::noise::NoiseSource;
-use learning::scoring::Scorer;
-use nalgebra::Vector3;
 
 use crate::practice::{Rules, TrialResult, single_trial};
 

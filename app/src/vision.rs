@@ -14,15 +14,15 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use twin::board::TargetId;
-use vision::{
-    CameraCalibration, CameraError, CameraSource, PoseFeed, Randomisation, SyntheticCamera,
-    SyntheticCameraSource,
-};
-use twin::kinematics::forward;
 use learning::segmentation::runtime::Segmenter;
 use learning::segmentation::{
     Heading, TipEstimate, locate_tip, mask_distances, overlay, world_distances,
+};
+use twin::board::TargetId;
+use twin::kinematics::forward;
+use vision::{
+    CameraCalibration, CameraError, CameraSource, PoseFeed, Randomisation, SyntheticCamera,
+    SyntheticCameraSource,
 };
 
 use crate::config::{CameraChoice, Dirs, StationConfig};

@@ -10,8 +10,8 @@ use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, channel};
 
 use bevy::prelude::*;
-use twin::actuator::{ActuatorModel, EffectKind};
 use identify::{self, Comparison, Diagnosis, Split};
+use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 use twin::measurement::Measurement;
 
@@ -149,15 +149,13 @@ fn act(
                 None => bench.message = Some("load or record a measurement first".into()),
             },
             WorkbenchAction::Save(path) => {
-                bench.message = Some(
-                    match twin::model_file::save_model(&bench.model, &path) {
-                        Ok(()) => format!(
-                            "model saved to {}; train on it with --model",
-                            path.display()
-                        ),
-                        Err(e) => e.to_string(),
-                    },
-                );
+                bench.message = Some(match twin::model_file::save_model(&bench.model, &path) {
+                    Ok(()) => format!(
+                        "model saved to {}; train on it with --model",
+                        path.display()
+                    ),
+                    Err(e) => e.to_string(),
+                });
             }
         }
     }

@@ -20,9 +20,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
 use twin::board::TargetId;
 use twin::error::{FileError, read_text, write_atomically};
-use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{self, CheckpointMeta, fnv1a};
 use crate::gail::Discriminator;

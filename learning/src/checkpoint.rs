@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use burn::store::{BurnpackStore, ModuleSnapshot};
 use burn::tensor::Bytes;
-use twin::error::{FileError, read_text, write_atomically};
 use serde::{Deserialize, Serialize};
+use twin::error::{FileError, read_text, write_atomically};
 
 use crate::env::{ACT_DIM, OBS_DIM};
 use crate::nets::training_device;

@@ -10,9 +10,9 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::tanh;
+use serde::{Deserialize, Serialize};
 use twin::board::EPISODE_STEPS;
 use twin::noise::NoiseSource;
-use serde::{Deserialize, Serialize};
 
 use crate::env::{
     ACT_DIM, EnvConfig, OBS_DIM, Perturbation, ReachEnv, evaluate, observation_min_std,

@@ -7,11 +7,11 @@
 //! pattern) tracked through the servo model by a proportional "hand" that corrects towards it
 //! every control period, so the recorded joints carry the rig's dynamics like a real recording.
 
+use nalgebra::Vector3;
 use twin::board::{CONTROL_PERIOD, EPISODE_STEPS, HOME, TargetId};
 use twin::joints::JointVector;
 use twin::kinematics::{forward, inverse};
 use twin::noise::NoiseSource;
-use nalgebra::Vector3;
 
 use crate::env::{EnvConfig, Episode, evaluate, velocity_to_action};
 

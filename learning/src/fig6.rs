@@ -11,11 +11,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use twin::actuator::ActuatorModel;
-use twin::board::{TargetId, TaskSet};
-use twin::error::{FileError, write_atomically};
 use plotters::prelude::*;
 use serde::Serialize;
+use twin::actuator::ActuatorModel;
+use twin::board::{TargetId, TaskSet};
+use twin::error::FileError;
 
 use crate::env::EnvConfig;
 use crate::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};

@@ -4,16 +4,16 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use twin::board::{TargetId, TaskSet};
-use twin::error::FileError;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
+use twin::board::{TargetId, TaskSet};
+use twin::error::FileError;
 
 use crate::TrainError;
 use crate::bundle::Bundle;
+use crate::fig6::set_name;
 use crate::gail::transitions;
 use crate::imitation::{Kind, TaskOutcome};
-use crate::fig6::set_name;
 use twin::stats::mean_std;
 
 /// Mean and sample standard deviation.
@@ -253,7 +253,8 @@ pub fn fig7_markdown(rows: &[Fig7Row]) -> String {
          |---|---|---|---|---|---|---|---|\n",
     );
     let line = |name: &str, r: &[&Fig7Row]| -> String {
-        let m = |f: &dyn Fn(&Fig7Row) -> f64| mean_std(&r.iter().map(|x| f(x)).collect::<Vec<_>>()).0;
+        let m =
+            |f: &dyn Fn(&Fig7Row) -> f64| mean_std(&r.iter().map(|x| f(x)).collect::<Vec<_>>()).0;
         format!(
             "| {name} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.1} | {:.1} |\n",
             m(&|x| x.ppo_return),
@@ -322,12 +323,13 @@ pub fn plot_fig7(
                 let x = tasks[0].gail_curve[i].episodes as f64;
                 (
                     x,
-                    mean(
+                    mean_std(
                         &tasks
                             .iter()
                             .map(|t| f(&t.gail_curve[i]))
                             .collect::<Vec<_>>(),
-                    ),
+                    )
+                    .0,
                 )
             })
             .collect()
@@ -335,7 +337,8 @@ pub fn plot_fig7(
     let returns = curve(&|p| p.task_return);
     let scores = curve(&|p| p.d_score);
     let r = set_rows(rows, set);
-    let level = |f: &dyn Fn(&Fig7Row) -> f64| mean_std(&r.iter().map(|x| f(x)).collect::<Vec<_>>()).0;
+    let level =
+        |f: &dyn Fn(&Fig7Row) -> f64| mean_std(&r.iter().map(|x| f(x)).collect::<Vec<_>>()).0;
     let levels = [
         ("BC", level(&|x| x.bc_return), kind_colour(Kind::Bc)),
         (

@@ -13,10 +13,10 @@
 
 use std::collections::BTreeMap;
 
+use serde::{Deserialize, Serialize};
 use twin::actuator::ActuatorModel;
 use twin::board::TargetId;
 use twin::joints::JointVector;
-use serde::{Deserialize, Serialize};
 
 use crate::bc::{BcConfig, clone_policy};
 use crate::correction::correct;
@@ -554,8 +554,8 @@ mod tests {
             }
             assert_eq!(fixed.positions[t][3], expert.positions[t][3]);
             // The roll action is the one that moves the roll from sample t to t + 1.
-            let u = (expert.positions[t + 1][3] - expert.positions[t][3])
-                / twin::board::CONTROL_PERIOD;
+            let u =
+                (expert.positions[t + 1][3] - expert.positions[t][3]) / twin::board::CONTROL_PERIOD;
             assert!(
                 (fixed.actions[t][3] - velocity_to_action(&[0.0, 0.0, 0.0, u])[3]).abs() < 1e-12
             );

@@ -25,6 +25,7 @@ pub mod correction;
 pub mod ddpg;
 pub mod env;
 pub mod experts;
+pub mod fig6;
 pub mod figures;
 pub mod gail;
 pub mod imitation;
@@ -32,11 +33,9 @@ pub mod nets;
 pub mod normalizer;
 pub mod optimum;
 pub mod ppo;
-pub mod fig6;
 pub mod rrt;
 pub mod scoring;
 pub mod segmentation;
-
 
 /// `(episode, return)` points of a learning curve.
 pub type Curve = Vec<(usize, f64)>;

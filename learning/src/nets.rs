@@ -8,8 +8,8 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::{leaky_relu, relu};
-use twin::noise::NoiseSource;
 use nalgebra::DMatrix;
+use twin::noise::NoiseSource;
 
 /// Hidden width of every policy, value and Q network (paper, Fig. 2).
 pub const HIDDEN: usize = 256;

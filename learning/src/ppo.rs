@@ -9,9 +9,9 @@ use burn::grad_clipping::GradientClippingConfig;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
+use serde::{Deserialize, Serialize};
 use twin::board::EPISODE_STEPS;
 use twin::noise::NoiseSource;
-use serde::{Deserialize, Serialize};
 
 use crate::env::{
     ACT_DIM, EnvConfig, OBS_DIM, Pair, Perturbation, ReachEnv, evaluate, observation_min_std,
@@ -583,7 +583,11 @@ mod tests {
             vector(&log_std, &d),
             matrix(&[[action[0], action[1], action[2], action[3]]], 4, &d),
         );
-        close(to_vec(tensor)[0], gaussian_log_prob_of_noise(&z, &log_std), 1e-4);
+        close(
+            to_vec(tensor)[0],
+            gaussian_log_prob_of_noise(&z, &log_std),
+            1e-4,
+        );
     }
 
     #[test]

@@ -6,11 +6,11 @@
 //! textbook planner, so the executed path ends up to 2 mm off; that, the tree's detours and
 //! the follower's lag are what separate RRT from a learned controller.
 
+use nalgebra::Vector3;
 use twin::board::{CONTROL_PERIOD, HOME, TargetId};
 use twin::joints::{JointVector, N_JOINTS, velocity_limits};
 use twin::kinematics::{forward, in_workspace, inverse};
 use twin::noise::NoiseSource;
-use nalgebra::Vector3;
 
 use crate::env::{EnvConfig, Episode, evaluate, velocity_to_action};
 

@@ -10,11 +10,11 @@
 //! sample is a 25→256→128→1 product, a few tens of microseconds, without tensor overhead, and
 //! the station does not need a burn device at all for it.
 
+use serde::{Deserialize, Serialize};
 use twin::board::{CONTROL_PERIOD, TargetId};
 use twin::joints::JointVector;
 use twin::measurement::Measurement;
 use twin::trajectory::Trajectory;
-use serde::{Deserialize, Serialize};
 
 use crate::env::{ACT_DIM, OBS_DIM, Pair};
 use crate::gail::{Discriminator, transitions_of};

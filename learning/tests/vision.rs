@@ -1,7 +1,6 @@
 //! The segmenter through ONNX Runtime: our export agrees with burn, a torchvision-style
 //! Mask R-CNN export is read, and wrong or broken files are refused with a clear error.
 
-use vision::{CameraCalibration, Class, Frame, Randomisation, SyntheticCamera};
 use learning::segmentation::net::SegNet;
 use learning::segmentation::onnx::{
     self, Dim, FLOAT, GraphProto, INT64, float_tensor, int64_tensor, node, value_info,
@@ -9,6 +8,7 @@ use learning::segmentation::onnx::{
 use learning::segmentation::runtime::{Segmenter, Signature, VisionError};
 use learning::segmentation::train::{burn_logits, onnx_vs_burn};
 use prost::Message;
+use vision::{CameraCalibration, Class, Frame, Randomisation, SyntheticCamera};
 
 fn write(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> std::path::PathBuf {
     let p = dir.path().join(name);

@@ -11,13 +11,50 @@ use serde_json::Value;
 
 /// `(crate, what it must never compile)`.
 const FORBIDDEN: &[(&str, &[&str])] = &[
-    ("records", &["serialport", "nix", "nokhwa", "levenberg-marquardt", "bevy", "burn"]),
+    (
+        "records",
+        &[
+            "serialport",
+            "nix",
+            "nokhwa",
+            "levenberg-marquardt",
+            "bevy",
+            "burn",
+        ],
+    ),
     ("learning", &["serialport", "nix", "bevy"]),
-    ("twin", &["serialport", "nix", "nokhwa", "levenberg-marquardt", "plotters", "bevy", "burn"]),
+    (
+        "twin",
+        &[
+            "serialport",
+            "nix",
+            "nokhwa",
+            "levenberg-marquardt",
+            "plotters",
+            "bevy",
+            "burn",
+        ],
+    ),
     ("identify", &["serialport", "nix", "nokhwa", "bevy", "burn"]),
-    ("link", &["nokhwa", "levenberg-marquardt", "plotters", "bevy", "burn"]),
-    ("vision", &["serialport", "levenberg-marquardt", "bevy", "burn"]),
-    ("plots", &["serialport", "nix", "nokhwa", "levenberg-marquardt", "bevy", "burn"]),
+    (
+        "link",
+        &["nokhwa", "levenberg-marquardt", "plotters", "bevy", "burn"],
+    ),
+    (
+        "vision",
+        &["serialport", "levenberg-marquardt", "bevy", "burn"],
+    ),
+    (
+        "plots",
+        &[
+            "serialport",
+            "nix",
+            "nokhwa",
+            "levenberg-marquardt",
+            "bevy",
+            "burn",
+        ],
+    ),
     ("rig-cli", &["bevy", "burn"]),
 ];
 
@@ -128,14 +165,18 @@ fn the_check_catches_serialport_added_to_records() {
         .iter_mut()
         .find(|n| n["id"].as_str().unwrap().contains("/records#"))
         .expect("records is in the resolve graph");
-    records["deps"].as_array_mut().unwrap().push(serde_json::json!({
-        "name": "serialport",
-        "pkg": serialport,
-        "dep_kinds": [{"kind": null, "target": null}],
-    }));
+    records["deps"]
+        .as_array_mut()
+        .unwrap()
+        .push(serde_json::json!({
+            "name": "serialport",
+            "pkg": serialport,
+            "dep_kinds": [{"kind": null, "target": null}],
+        }));
     let v = violations(&meta);
     assert!(
-        v.iter().any(|line| line == "records compiles serialport: records → serialport"),
+        v.iter()
+            .any(|line| line == "records compiles serialport: records → serialport"),
         "{v:?}"
     );
 }

@@ -18,9 +18,7 @@ fn in_process_and_pty_rigs_measure_the_same() {
     let stop = Arc::new(AtomicBool::new(false));
     let server = {
         let (stop, config) = (stop.clone(), config.clone());
-        std::thread::spawn(move || {
-            link::pty::serve(&pty, DeviceCore::new(config), &stop).unwrap()
-        })
+        std::thread::spawn(move || link::pty::serve(&pty, DeviceCore::new(config), &stop).unwrap())
     };
 
     let period = 0.01;

@@ -4,18 +4,17 @@
 
 mod common;
 
-use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use twin::board::TargetId;
-use twin::session::SessionRecording;
 use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
 use station::demonstration::{Demonstration, StartDemonstration, demonstration_trajectory};
 use station::models::Models;
 use station::practice::{Outcome, TrialResult};
 use station::rig_link::{RigLink, RigStatus};
 use station::session::{EmergencyStop, HandCommand, PracticeRun, StartPractice};
+use twin::board::TargetId;
+use twin::session::SessionRecording;
 
 use common::{headless_station, steer};
 
@@ -335,8 +334,7 @@ fn a_silent_serial_rig_is_reported_at_once_the_trial_kept_and_reconnecting_resum
     let serve = |stop: Arc<AtomicBool>| {
         let pty = pty.clone();
         std::thread::spawn(move || {
-            let device =
-                link::device::DeviceCore::new(link::device::DeviceConfig::default());
+            let device = link::device::DeviceCore::new(link::device::DeviceConfig::default());
             link::pty::serve(&pty, device, &stop).unwrap();
         })
     };

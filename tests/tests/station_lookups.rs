@@ -66,7 +66,10 @@ fn a_slow_records_database_does_not_slow_the_frame() {
     };
     let telemetry_before = device_time(&app);
     loop {
-        assert!(started.elapsed() < Duration::from_secs(20), "no answer in 20 s");
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "no answer in 20 s"
+        );
         app.update();
         frames += 1;
         if slow.in_query.load(Ordering::SeqCst) {
@@ -82,7 +85,11 @@ fn a_slow_records_database_does_not_slow_the_frame() {
     let history = answers
         .history_of("scripted trainee")
         .expect("the review got its answer");
-    assert_eq!(history.as_ref().map(Vec::len), Ok(0), "a new trainee has no trials");
+    assert_eq!(
+        history.as_ref().map(Vec::len),
+        Ok(0),
+        "a new trainee has no trials"
+    );
     // Done on the worker, not in a system on this thread...
     assert_ne!(
         slow.thread.lock().unwrap().expect("queried"),

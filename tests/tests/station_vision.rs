@@ -8,10 +8,10 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use twin::board::TargetId;
 use station::config::{Dirs, StationConfig};
 use station::rig_link::{RigLink, RigStatus};
 use station::vision::Vision;
+use twin::board::TargetId;
 
 fn station(dirs: &Path, config: StationConfig) -> App {
     let mut app = App::new();

@@ -51,8 +51,7 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, vision: &Vision) {
         )),
         _ => ui.label("tip not visible"),
     };
-    let name =
-        |t: Option<twin::board::TargetId>| t.map_or("—".to_string(), |t| t.to_string());
+    let name = |t: Option<twin::board::TargetId>| t.map_or("—".to_string(), |t| t.to_string());
     ui.label(format!(
         "heading for: {} (masks), {} (motion)",
         name(frame.heading_from_masks),
@@ -69,4 +68,3 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, vision: &Vision) {
             plot.line(Line::new("tip error (mm)", PlotPoints::from(points)))
         });
 }
-

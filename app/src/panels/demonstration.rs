@@ -32,7 +32,8 @@ pub(super) fn show(
             }
         });
     if ui.button("▶ Demonstrate on the rig").clicked() {
-        send.start_demonstration.write(StartDemonstration(targets[state.demo_target]));
+        send.start_demonstration
+            .write(StartDemonstration(targets[state.demo_target]));
     }
     if let Some(p) = &problem.0 {
         ui.colored_label(palette::WARNING, p);
@@ -83,4 +84,3 @@ pub(super) fn show(
         }
     }
 }
-

@@ -146,7 +146,7 @@ fn panels(
             Tab::Setup => setup::show(ui, &mut state, &mut settings, &shown, &mut send),
             Tab::Demonstrate => demonstration::show(ui, &mut state, &settings, &shown, &mut send),
             Tab::Practise => practice::show(ui, &settings, &shown, &mut send),
-            Tab::Review => review::show(ui, &settings, &shown, &mut send),
+            Tab::Review => review::show(ui, &mut state, &settings, &shown, &mut send),
             Tab::Camera => camera::show(ui, &mut state, &shown.vision),
             Tab::Workbench => workbench::show(ui, &mut state, &shown, &mut send),
         });

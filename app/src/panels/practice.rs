@@ -7,7 +7,12 @@ use crate::config::StationConfig;
 use crate::practice::Outcome;
 use crate::session::{ResumePractice, StartPractice};
 
-pub(super) fn show(ui: &mut egui::Ui, settings: &StationConfig, shown: &Shown, send: &mut Requests) {
+pub(super) fn show(
+    ui: &mut egui::Ui,
+    settings: &StationConfig,
+    shown: &Shown,
+    send: &mut Requests,
+) {
     let readout = &*shown.readout;
     let run = shown.run.as_deref();
     ui.heading("Practice");
@@ -26,10 +31,7 @@ pub(super) fn show(ui: &mut egui::Ui, settings: &StationConfig, shown: &Shown, s
         }
     }
     if let Some(why) = &run.paused {
-        ui.colored_label(
-            palette::FAULT,
-            format!("paused: {why}"),
-        );
+        ui.colored_label(palette::FAULT, format!("paused: {why}"));
         if ui.button("clear and continue").clicked() {
             send.resume_practice.write(ResumePractice);
         }

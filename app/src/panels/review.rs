@@ -83,7 +83,9 @@ pub(super) fn show(
                     .color(palette::FAILED),
             );
         });
-    egui::ScrollArea::vertical().show(ui, |ui| super::trials_table(ui, history.iter().map(|(_, r)| r)));
+    egui::ScrollArea::vertical().show(ui, |ui| {
+        super::trials_table(ui, history.iter().map(|(_, r)| r))
+    });
 }
 
 /// Each task's proficiency gate (from the experts) and the trainee's progress towards it.
@@ -141,4 +143,3 @@ fn gates_table(
         }
     });
 }
-

@@ -200,4 +200,3 @@ pub(super) fn show(
         ui.label(s);
     }
 }
-

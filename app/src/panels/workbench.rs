@@ -21,14 +21,16 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         ui.text_edit_singleline(&mut state.measurement_path)
             .on_hover_text("measurement CSV (t, u_*, q_*)");
         if ui.button("load").clicked() {
-            send.workbench.write(WorkbenchAction::Load(state.measurement_path.clone().into()));
+            send.workbench
+                .write(WorkbenchAction::Load(state.measurement_path.clone().into()));
         }
     });
     if ui
         .button("record 30 s of standard excitation on the rig")
         .clicked()
     {
-        send.workbench.write(WorkbenchAction::Record { seconds: 30.0 });
+        send.workbench
+            .write(WorkbenchAction::Record { seconds: 30.0 });
     }
     if let Some(b) = &bench.busy {
         ui.horizontal(|ui| {
@@ -80,8 +82,14 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                 .height(160.0)
                 .legend(Legend::default())
                 .show(ui, |plot| {
-                    plot.line(Line::new("measured", PlotPoints::from(overlay.measured.clone())));
-                    plot.line(Line::new("twin", PlotPoints::from(overlay.simulated.clone())));
+                    plot.line(Line::new(
+                        "measured",
+                        PlotPoints::from(overlay.measured.clone()),
+                    ));
+                    plot.line(Line::new(
+                        "twin",
+                        PlotPoints::from(overlay.simulated.clone()),
+                    ));
                 });
         }
         _ => {
@@ -111,7 +119,8 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                 ))
                 .on_hover_text(&c.evidence);
                 if ui.button("add").clicked() {
-                    send.workbench.write(WorkbenchAction::Add(c.effect, c.joint));
+                    send.workbench
+                        .write(WorkbenchAction::Add(c.effect, c.joint));
                 }
                 ui.end_row();
             }
@@ -136,7 +145,8 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     ui.horizontal(|ui| {
         ui.text_edit_singleline(&mut state.model_path);
         if ui.button("save model").clicked() {
-            send.workbench.write(WorkbenchAction::Save(state.model_path.clone().into()));
+            send.workbench
+                .write(WorkbenchAction::Save(state.model_path.clone().into()));
         }
     });
 }

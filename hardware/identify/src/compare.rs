@@ -44,7 +44,11 @@ pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
 /// initial position is in effect estimated: the mean residual of the estimation part is
 /// removed everywhere. Without this, any effect that shifts the free run a little would
 /// "explain" the first sample's noise.
-pub(crate) fn initial_offsets(sim: &[JointVector], m: &Measurement, range: Range<usize>) -> JointVector {
+pub(crate) fn initial_offsets(
+    sim: &[JointVector],
+    m: &Measurement,
+    range: Range<usize>,
+) -> JointVector {
     let n = range.len().max(1) as f64;
     std::array::from_fn(|j| {
         range

@@ -55,7 +55,11 @@ pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorM
 }
 
 /// Refits every joint of the model as it is, one thread per joint.
-pub(crate) fn refit_joints(model: &ActuatorModel, m: &Measurement, split: &Split) -> [JointFit; N_JOINTS] {
+pub(crate) fn refit_joints(
+    model: &ActuatorModel,
+    m: &Measurement,
+    split: &Split,
+) -> [JointFit; N_JOINTS] {
     std::thread::scope(|scope| {
         let handles = Joint::ALL.map(|j| {
             let jm = model.joint(j).clone();

@@ -1,6 +1,6 @@
 //! The device side of the link: what the rig's FPGA firmware does, run here over the twin.
 //! The simulated rig (in-process or behind a pseudo-terminal) is this code; a firmware
-//! engineer can read it as the reference for `hardware/PROTOCOL.md`.
+//! engineer can read it as the reference for `PROTOCOL.md`.
 //!
 //! Time advances in 1 ms ticks ([`DeviceCore::tick`]); messages are handled between ticks.
 //! Safety (§6) lives here as on the host: every command passes [`clamp_command`], the
@@ -9,14 +9,14 @@
 
 use std::collections::VecDeque;
 
+use crate::protocol::*;
 use twin::actuator::{ActuatorModel, MeasurementNoise, Twin};
 use twin::board::HOME;
 use twin::joints::{Joint, JointVector, N_JOINTS, velocity_limits};
 use twin::kinematics::{CONE_HALF_ANGLE, cone_angle};
-use crate::protocol::*;
-use twin::true_model::{default_noise, default_true_model};
 use twin::safety::{ClampReport, DEFAULT_LOOKAHEAD, clamp_command};
 use twin::trajectory::Trajectory;
+use twin::true_model::{default_noise, default_true_model};
 
 /// Approach to a replay's start pose: at most this fraction of the velocity limits (§6).
 pub const APPROACH_SPEED_FRACTION: f64 = 0.2;

@@ -1,4 +1,4 @@
-//! The framed binary protocol of the serial link. `hardware/PROTOCOL.md` is the message
+//! The framed binary protocol of the serial link. `hardware/link/PROTOCOL.md` is the message
 //! table for the firmware side; this module is its reference implementation.
 //!
 //! Wire form of a frame: `0x00 COBS(payload) 0x00`, payload = `seq:u16 | type:u8 | body | crc:u32`,

@@ -10,11 +10,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use twin::actuator::period_steps;
 use crate::device::{DeviceConfig, DeviceCore};
+use crate::protocol::*;
+use twin::actuator::period_steps;
 use twin::joints::{JointVector, N_JOINTS};
 use twin::measurement::Measurement;
-use crate::protocol::*;
 use twin::safety::{ClampReport, clamp_command, clamp_velocity};
 use twin::trajectory::Trajectory;
 

@@ -47,7 +47,12 @@ pub fn draw_error<E: Debug>(path: &Path) -> impl Fn(E) -> FileError + '_ {
 }
 
 /// Writes `text` to `dir/name` atomically and adds the path to `written`.
-pub fn put(dir: &Path, name: &str, text: &str, written: &mut Vec<PathBuf>) -> Result<(), FileError> {
+pub fn put(
+    dir: &Path,
+    name: &str,
+    text: &str,
+    written: &mut Vec<PathBuf>,
+) -> Result<(), FileError> {
     let p = dir.join(name);
     write_atomically(&p, text.as_bytes())
         .map_err(|e| FileError::new(&p, format!("cannot write: {e}")))?;
@@ -70,7 +75,8 @@ mod tests {
     fn a_canvas_in_a_missing_directory_names_the_file() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("absent/plot.png");
-        let result = canvas(&path, (64, 48)).and_then(|root| root.present().map_err(draw_error(&path)));
+        let result =
+            canvas(&path, (64, 48)).and_then(|root| root.present().map_err(draw_error(&path)));
         let err = result.expect_err("the directory does not exist");
         assert!(err.to_string().contains("plot.png"), "{err}");
     }

@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use twin::actuator::{ActuatorModel, EffectKind};
 use identify::{self, Comparison, Split, json};
+use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 use twin::measurement::Measurement;
 use twin::model_file::{load_model, save_model};

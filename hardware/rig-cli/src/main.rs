@@ -10,16 +10,16 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use twin::actuator::{ActuatorModel, Effect, EffectKind, Twin};
+use indicatif::{ProgressBar, ProgressStyle};
 use link::device::{DeviceConfig, DeviceCore};
-use twin::true_model::{default_noise, default_true_model};
-use twin::joints::{Joint, JointVector};
-use twin::measurement::u_column;
 use link::protocol::{Mode, ReplayAction, ReplayEventKind};
 use link::rig::{Rig, RigEvent, SerialRig};
+use twin::actuator::{ActuatorModel, Effect, EffectKind, Twin};
+use twin::joints::{Joint, JointVector};
+use twin::measurement::u_column;
 use twin::session::SessionRecording;
 use twin::trajectory::Trajectory;
-use indicatif::{ProgressBar, ProgressStyle};
+use twin::true_model::{default_noise, default_true_model};
 
 #[derive(Parser)]
 #[command(
@@ -424,13 +424,8 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
     let period = 0.01;
     let commands = identify::standard_excitation(seconds, period);
     let noise = default_noise(7);
-    let positions = twin::actuator::simulate(
-        &truth,
-        twin::board::HOME,
-        &commands,
-        period,
-        Some(&noise),
-    );
+    let positions =
+        twin::actuator::simulate(&truth, twin::board::HOME, &commands, period, Some(&noise));
     let m = twin::measurement::Measurement {
         period,
         commands,

@@ -5,11 +5,11 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use twin::actuator::ActuatorModel;
 use identify::{self, Diagnosis, JointDiagnostics, Split};
+use plotters::prelude::*;
+use twin::actuator::ActuatorModel;
 use twin::joints::Joint;
 use twin::measurement::Measurement;
-use plotters::prelude::*;
 
 struct Panel {
     title: String,
@@ -26,8 +26,10 @@ fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
     let root = plots::canvas(path, (560 * columns as u32, 300 * rows as u32))?;
     let areas = root.split_evenly((rows, columns));
     for (area, panel) in areas.iter().zip(panels) {
-        let (x0, x1) = plots::padded_range(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
-        let (y0, y1) = plots::padded_range(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let (x0, x1) =
+            plots::padded_range(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+        let (y0, y1) =
+            plots::padded_range(panel.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 18))
             .margin(8)

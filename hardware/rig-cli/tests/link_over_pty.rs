@@ -6,15 +6,15 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use twin::actuator::simulate;
-use twin::board::HOME;
 use link::device::APPROACH_SPEED_FRACTION;
-use twin::true_model::default_true_model;
-use twin::joints::{JointVector, velocity_limits};
-use twin::measurement::Measurement;
 use link::protocol::{FaultCode, Mode, ReplayAction, ReplayEventKind};
 use link::rig::{Rig, RigError, RigEvent, SerialRig};
+use twin::actuator::simulate;
+use twin::board::HOME;
+use twin::joints::{JointVector, velocity_limits};
+use twin::measurement::Measurement;
 use twin::trajectory::Trajectory;
+use twin::true_model::default_true_model;
 
 const RIG: &str = env!("CARGO_BIN_EXE_rig");
 

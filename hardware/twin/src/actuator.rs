@@ -7,8 +7,8 @@
 //! [`EffectKind`], give it its parameter names, and add its term in [`ServoParams`] and
 //! [`JointServo::step_1ms`]; files, calibration and the CLI pick it up from the catalogue.
 
-use crate::joints::{Joint, JointVector, N_JOINTS};
 use crate::fast_math;
+use crate::joints::{Joint, JointVector, N_JOINTS};
 use crate::noise::NoiseSource;
 
 /// Integration step, seconds (§3: h = 1 ms).

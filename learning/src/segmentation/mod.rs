@@ -16,10 +16,10 @@ pub mod onnx;
 pub mod runtime;
 pub mod train;
 
+use nalgebra::Vector3;
 use twin::board::{TARGET_PLANE_Z, TargetId};
 use vision::scene::{TIP_LENGTH, TOOL_RADIUS};
 use vision::{CameraCalibration, Class, Frame};
-use nalgebra::Vector3;
 
 /// A class for every pixel of a `width × height` image.
 #[derive(Clone, Debug, PartialEq)]

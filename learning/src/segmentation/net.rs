@@ -26,8 +26,8 @@ use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::relu;
-use vision::Class;
 use twin::noise::NoiseSource;
+use vision::Class;
 
 /// One convolution as the exporter needs it.
 #[derive(Clone, Copy, Debug)]

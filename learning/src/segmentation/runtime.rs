@@ -11,10 +11,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use vision::{Class, Frame};
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, ValueType};
 use prost::Message;
+use vision::{Class, Frame};
 
 use super::Segmentation;
 use super::net::planar;

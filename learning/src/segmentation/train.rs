@@ -13,11 +13,11 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use burn::tensor::activation::log_softmax;
+use serde::{Deserialize, Serialize};
+use twin::noise::NoiseSource;
 use vision::{
     CameraCalibration, Class, LabelledFrame, Randomisation, SyntheticCamera, random_tool_pose,
 };
-use twin::noise::NoiseSource;
-use serde::{Deserialize, Serialize};
 
 use super::net::{SegNet, image_tensor, planar};
 use super::runtime::{Segmenter, VisionError};

@@ -7,6 +7,7 @@ use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
 use twin::joints::JointVector;
 use twin::kinematics::inverse;
 
+#[allow(dead_code)] // not every test binary steers
 /// A saturating joint-space P-controller that takes the tip to `tip`, the roll left alone.
 pub fn steer(q: JointVector, tip: &nalgebra::Vector3<f64>) -> JointVector {
     let goal = inverse(tip, q[3]).unwrap();

@@ -3,12 +3,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use twin::board::TargetId;
-use twin::measurement::Measurement;
 use learning::imitation::{self, ImitationConfig};
 use learning::scoring::Scorer;
 use learning::{bundle, checkpoint, figures, ppo};
 use serde_json::json;
+use twin::board::TargetId;
+use twin::measurement::Measurement;
 
 use crate::{Common, bar, env_config, interrupt_on_ctrl_c, load_model, report};
 

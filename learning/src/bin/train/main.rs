@@ -8,12 +8,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use twin::actuator::ActuatorModel;
-use twin::board::{EPISODE_STEPS, TargetId};
 use indicatif::{ProgressBar, ProgressStyle};
 use learning::env::{EnvConfig, Perturbation, ReachEnv};
-use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, fig6, rrt};
+use learning::{Curve, Interrupt, checkpoint, ddpg, experts, fig6, optimum, ppo, rrt};
 use serde_json::json;
+use twin::actuator::ActuatorModel;
+use twin::board::{EPISODE_STEPS, TargetId};
 
 mod imitation;
 mod vision;
@@ -235,11 +235,16 @@ fn env_config(common: &Common, task: TargetId) -> Result<EnvConfig> {
 fn interrupt_on_ctrl_c() -> Interrupt {
     let interrupt = Interrupt::new();
     let flag = interrupt.clone();
-    // A second handler cannot be installed; fine, this runs once per process.
-    let _ = ctrlc::set_handler(move || {
-        eprintln!("\ninterrupted: finishing the current update, keeping the last checkpoint");
-        flag.set();
-    });
+    // Signals are received on a thread of their own, so the message can be printed safely.
+    // Installed once per process: every subcommand calls this once.
+    if let Ok(mut signals) = signal_hook::iterator::Signals::new([signal_hook::consts::SIGINT]) {
+        std::thread::spawn(move || {
+            for _ in signals.forever() {
+                eprintln!("\ninterrupted: finishing the current update, keeping the last checkpoint");
+                flag.set();
+            }
+        });
+    }
     interrupt
 }
 
@@ -306,22 +311,22 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn run_ppo(args: PpoArgs) -> Result<()> {
-    let PpoArgs { task,
-            episodes,
-            seed,
-            checkpoint,
-            config,
-            common } = args;
+    let PpoArgs {
+        task,
+        episodes,
+        seed,
+        checkpoint,
+        config,
+        common,
+    } = args;
     let env = env_config(&common, task)?;
-    let dir =
-        checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
+    let dir = checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
     let config = match config {
         None => ppo::PpoConfig::default(),
         Some(p) => {
             let text = twin::error::read_text(&p)?;
-            serde_json::from_str(&text).map_err(|e| {
-                anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column())
-            })?
+            serde_json::from_str(&text)
+                .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column()))?
         }
     };
     let interrupt = interrupt_on_ctrl_c();
@@ -396,10 +401,12 @@ fn run_ppo(args: PpoArgs) -> Result<()> {
 }
 
 fn run_ddpg(args: DdpgArgs) -> Result<()> {
-    let DdpgArgs { task,
-            episodes,
-            seed,
-            common } = args;
+    let DdpgArgs {
+        task,
+        episodes,
+        seed,
+        common,
+    } = args;
     let env = env_config(&common, task)?;
     let interrupt = interrupt_on_ctrl_c();
     let pb = bar(episodes as u64, &format!("ddpg {task} seed {seed}"));
@@ -429,10 +436,12 @@ fn run_ddpg(args: DdpgArgs) -> Result<()> {
 }
 
 fn run_rrt(args: RrtArgs) -> Result<()> {
-    let RrtArgs { task,
-            seed,
-            runs,
-            common } = args;
+    let RrtArgs {
+        task,
+        seed,
+        runs,
+        common,
+    } = args;
     if runs == 0 {
         bail!("--runs must be at least 1");
     }
@@ -463,12 +472,10 @@ fn run_experts(args: ExpertsArgs) -> Result<()> {
     let env = env_config(&common, task)?;
     let demos = experts::demonstrations(&env);
     for d in &demos {
-        experts::check(d)
-            .map_err(|m| anyhow::anyhow!("{} #{}: {m}", d.style.label(), d.index))?;
+        experts::check(d).map_err(|m| anyhow::anyhow!("{} #{}: {m}", d.style.label(), d.index))?;
     }
     if let Some(dir) = &out {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         for d in &demos {
             let p = dir.join(format!("{task}-{}-{}.csv", d.style.label(), d.index));
             d.episode.to_trajectory().save(&p)?;
@@ -496,9 +503,11 @@ fn run_experts(args: ExpertsArgs) -> Result<()> {
 }
 
 fn run_optimum(args: OptimumArgs) -> Result<()> {
-    let OptimumArgs { task,
-            iterations,
-            common } = args;
+    let OptimumArgs {
+        task,
+        iterations,
+        common,
+    } = args;
     let env = env_config(&common, task)?;
     let interrupt = interrupt_on_ctrl_c();
     let pb = bar(iterations as u64, &format!("optimum {task}"));
@@ -522,13 +531,16 @@ fn run_optimum(args: OptimumArgs) -> Result<()> {
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
-    let EvalArgs { checkpoint: dir,
-            trace,
-            common } = args;
+    let EvalArgs {
+        checkpoint: dir,
+        trace,
+        common,
+    } = args;
     let (agent, meta) = checkpoint::load_ppo(&dir)?;
-    let task: TargetId = meta.task.parse().map_err(|m: String| {
-        anyhow::anyhow!("{}: {m}", checkpoint::meta_path(&dir).display())
-    })?;
+    let task: TargetId = meta
+        .task
+        .parse()
+        .map_err(|m: String| anyhow::anyhow!("{}: {m}", checkpoint::meta_path(&dir).display()))?;
     let env = env_config(&common, task)?;
     let r = ppo::test_return(&agent, &env);
     if trace {
@@ -556,12 +568,14 @@ fn run_eval(args: EvalArgs) -> Result<()> {
 }
 
 fn run_fig6(args: Fig6Args) -> Result<()> {
-    let Fig6Args { out,
-            seeds,
-            episodes,
-            tasks,
-            threads,
-            common } = args;
+    let Fig6Args {
+        out,
+        seeds,
+        episodes,
+        tasks,
+        threads,
+        common,
+    } = args;
     if episodes == 0 || seeds == 0 {
         bail!("--episodes and --seeds must be at least 1");
     }
@@ -596,14 +610,12 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let written = fig6::write_outputs(&out, &results)?;
-    let summaries: Vec<fig6::SetSummary> = [
-        twin::board::TaskSet::Learn,
-        twin::board::TaskSet::Play,
-    ]
-    .into_iter()
-    .map(|s| fig6::summarise(&results, s))
-    .filter(|s| s.tasks > 0)
-    .collect();
+    let summaries: Vec<fig6::SetSummary> =
+        [twin::board::TaskSet::Learn, twin::board::TaskSet::Play]
+            .into_iter()
+            .map(|s| fig6::summarise(&results, s))
+            .filter(|s| s.tasks > 0)
+            .collect();
     if common.json {
         println!(
             "{}",

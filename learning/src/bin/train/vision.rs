@@ -4,10 +4,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use vision::{CameraCalibration, Randomisation, write_png};
 use learning::segmentation::train::{self, SegmenterConfig};
 use learning::segmentation::{Segmentation, locate_tip, onnx, overlay, runtime::Segmenter};
 use serde_json::json;
+use vision::{CameraCalibration, Randomisation, write_png};
 
 use crate::{bar, interrupt_on_ctrl_c};
 
