@@ -22,7 +22,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
             "burn",
         ],
     ),
-    ("learning", &["serialport", "nix", "bevy"]),
+    ("learning", &["serialport", "nix", "nokhwa", "bevy"]),
     (
         "twin",
         &[
