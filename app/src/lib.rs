@@ -1,8 +1,8 @@
 //! The laparoscopy training station: Bevy plugins over the rig's crates (`twin`, `link`,
-//! `identify`, `vision`) and `learning`
-//! (the model bundle, scoring). A library so headless tests run the real plugins.
+//! `identify`, `vision`), `learning` (the model bundle, scoring) and `records`. A library so
+//! headless tests run the real plugins.
 //!
-//! - [`core`]: no window, no renderer: settings, the rig link, the models, practice sessions
+//! - [`core`]: no window, no renderer: settings, the rig link, the models, practice sessions,
 //!   demonstrations, the calibration workbench, vision (camera, segmenter, tip error), the
 //!   records and the panels' background lookups. This is what the headless tests run.
 //! - [`interface`]: the 3-D scene, the HUD, the egui panels, the keyboard hand and the smoke

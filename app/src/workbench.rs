@@ -39,6 +39,9 @@ pub struct Revision {
 }
 
 enum Job {
+    /// A measurement (read from a file or recorded on the rig) and the current model's
+    /// errors on it.
+    Measured(String, Result<(Measurement, Comparison), String>),
     Diagnosis(Diagnosis),
     Fitted(String, Result<identify::FitResult, String>),
 }
@@ -85,9 +88,25 @@ impl Workbench {
         self.busy = Some(what.to_string());
     }
 
-    fn use_measurement(&mut self, name: String, m: Measurement) {
-        let split = Split::default_for(m.len());
-        let c = identify::compare(&self.model, &m, &split);
+    /// Gets a measurement and compares the current model with it (a free run of the whole
+    /// file), both on the worker; the result becomes the workbench's measurement.
+    fn measure(
+        &mut self,
+        what: &str,
+        name: String,
+        get: impl FnOnce() -> Result<Measurement, String> + Send + 'static,
+    ) {
+        let model = self.model.clone();
+        self.start(what, move || {
+            let compared = get().map(|m| {
+                let c = identify::compare(&model, &m, &Split::default_for(m.len()));
+                (m, c)
+            });
+            Job::Measured(name, compared)
+        });
+    }
+
+    fn use_measurement(&mut self, name: String, m: Measurement, c: Comparison) {
         self.history = vec![Revision {
             label: format!("{name}: current model"),
             comparison: c,
@@ -115,10 +134,12 @@ fn act(
         }
         bench.message = None;
         match a.clone() {
-            WorkbenchAction::Load(path) => match Measurement::load(&path) {
-                Ok(m) => bench.use_measurement(path.display().to_string(), m),
-                Err(e) => bench.message = Some(e.to_string()),
-            },
+            WorkbenchAction::Load(path) => {
+                let name = path.display().to_string();
+                bench.measure("reading the measurement", name, move || {
+                    Measurement::load(&path).map_err(|e| e.to_string())
+                });
+            }
             WorkbenchAction::Record { seconds } => match &link {
                 Some(link) => {
                     link.request(RigRequest::Record {
@@ -169,6 +190,8 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
     bench.job = None;
     bench.busy = None;
     match job {
+        Job::Measured(name, Ok((m, c))) => bench.use_measurement(name, m, c),
+        Job::Measured(_, Err(e)) => bench.message = Some(e),
         Job::Diagnosis(d) => {
             bench.message = Some(match d.candidates.first() {
                 Some(c) if c.significant => format!(
@@ -198,7 +221,11 @@ fn pick_up_recording(mut bench: ResMut<Workbench>, link: Option<Res<RigLink>>) {
     if let Some(result) = link.take_recording() {
         bench.busy = None;
         match result {
-            Ok(m) => bench.use_measurement("recording on the rig".into(), m),
+            Ok(m) => bench.measure(
+                "comparing the twin with the recording",
+                "recording on the rig".into(),
+                move || Ok(m),
+            ),
             Err(e) => bench.message = Some(format!("recording failed: {e}")),
         }
     }

@@ -1,5 +1,6 @@
-//! The panels' lookups run off the frame: a records database that takes 200 ms a query (a
-//! test double around the real one) delays the review's answer, never the station's updates.
+//! What the panels show is computed off the frame: a records database that takes 200 ms a
+//! query (a test double around the real one) delays the review's answer, never the station's
+//! updates; the workbench reads and compares a measurement on its worker.
 
 mod common;
 
@@ -103,4 +104,67 @@ fn a_slow_records_database_does_not_slow_the_frame() {
     );
     // And the rig's telemetry kept arriving meanwhile.
     assert!(device_time(&app) > telemetry_before);
+}
+
+#[test]
+fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
+    use station::workbench::{Workbench, WorkbenchAction};
+    use twin::measurement::Measurement;
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    app.update();
+
+    // A file that is not a measurement: the error names it, and the station goes on.
+    let bad = tmp.path().join("not-a-measurement.csv");
+    std::fs::write(&bad, "t,u_pitch\n0,zero\n").unwrap();
+    app.world_mut()
+        .write_message(WorkbenchAction::Load(bad.clone()));
+    let started = Instant::now();
+    app.update();
+    while app.world().resource::<Workbench>().busy.is_some() {
+        assert!(started.elapsed() < Duration::from_secs(20));
+        app.update();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let message = app.world().resource::<Workbench>().message.clone().unwrap();
+    assert!(message.contains("not-a-measurement.csv"), "{message}");
+
+    // 20 s of the standard excitation on the simulated rig's true dynamics.
+    let period = 0.01;
+    let commands = identify::standard_excitation(20.0, period);
+    let positions = twin::actuator::simulate(
+        &twin::true_model::default_true_model(),
+        twin::board::HOME,
+        &commands,
+        period,
+        None,
+    );
+    let m = Measurement {
+        period,
+        positions: positions[..commands.len()].to_vec(),
+        commands,
+        extra: Vec::new(),
+    };
+    let good = tmp.path().join("excitation.csv");
+    std::fs::write(&good, m.to_csv()).unwrap();
+    app.world_mut().write_message(WorkbenchAction::Load(good));
+    let started = Instant::now();
+    let mut frames_while_busy = 0;
+    loop {
+        assert!(started.elapsed() < Duration::from_secs(60));
+        app.update();
+        let bench = app.world().resource::<Workbench>();
+        if bench.busy.is_some() {
+            frames_while_busy += 1;
+        } else if bench.measurement.is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.measurement.as_ref().unwrap().1.len(), m.len());
+    // The nominal model lacks the rig's hidden effects: a visible error, one revision.
+    assert_eq!(bench.history.len(), 1);
+    assert!(bench.history[0].comparison.tip_rmse_mm > 0.0);
+    assert!(frames_while_busy >= 1, "the comparison ran inside a frame");
 }

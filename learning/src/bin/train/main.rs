@@ -240,7 +240,9 @@ fn interrupt_on_ctrl_c() -> Interrupt {
     if let Ok(mut signals) = signal_hook::iterator::Signals::new([signal_hook::consts::SIGINT]) {
         std::thread::spawn(move || {
             for _ in signals.forever() {
-                eprintln!("\ninterrupted: finishing the current update, keeping the last checkpoint");
+                eprintln!(
+                    "\ninterrupted: finishing the current update, keeping the last checkpoint"
+                );
                 flag.set();
             }
         });
