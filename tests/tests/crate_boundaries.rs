@@ -9,7 +9,10 @@ use std::process::Command;
 
 use serde_json::Value;
 
-/// `(crate, what it must never compile)`.
+/// `(crate, what it must never compile)`. `cargo metadata` resolves features once for the
+/// whole workspace, so an optional dependency another crate switches on (vision's `nokhwa`,
+/// which the station enables) shows up under every crate that uses the same library; such
+/// optional ones are checked per crate with `cargo tree -p CRATE` instead (see ARCHITECTURE.md).
 const FORBIDDEN: &[(&str, &[&str])] = &[
     (
         "records",
@@ -22,7 +25,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
             "burn",
         ],
     ),
-    ("learning", &["serialport", "nix", "nokhwa", "bevy"]),
+    ("learning", &["serialport", "nix", "bevy"]),
     (
         "twin",
         &[
