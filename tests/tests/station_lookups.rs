@@ -141,8 +141,8 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
     );
     let m = Measurement {
         period,
-        positions: positions[..commands.len()].to_vec(),
         commands,
+        positions,
         extra: Vec::new(),
     };
     let good = tmp.path().join("excitation.csv");
