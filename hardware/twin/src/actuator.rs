@@ -3,10 +3,12 @@
 //! A command `u` (desired joint velocity, constant over each sample period) goes in, a
 //! measured joint position comes out. The base model is a first-order velocity loop with gain
 //! `k` and time constant `tau`; on top of it sits a catalogue of named effects, each with
-//! named parameters ([`EffectKind`]). To add an effect: add a variant to [`Effect`] and
-//! [`EffectKind`], give it its parameter names, and add its term in [`ServoParams`] and
-//! [`JointServo::step_1ms`]; files, calibration and the CLI pick it up from the catalogue.
+//! named parameters ([`EffectKind`]), and the engineer's own terms ([`CustomTerm`]). To add
+//! an effect: add a variant to [`Effect`] and [`EffectKind`], give it its parameter names and
+//! domains, and add its term in [`ServoParams`] and [`JointServo::step_1ms`]; files,
+//! calibration and the CLI pick it up from the catalogue.
 
+use crate::custom_term::{CustomTerm, PreparedTerm};
 use crate::fast_math;
 use crate::joints::{Joint, JointVector, N_JOINTS};
 use crate::noise::NoiseSource;
@@ -25,20 +27,39 @@ pub const FRICTION_EPS: f64 = 0.01;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum EffectKind {
     Delay,
+    Saturation,
     Coulomb,
     Stribeck,
     Gravity,
+    Offset,
+    Cogging,
+    PositionLoop,
     Backlash,
     AccelLimit,
     Quantization,
 }
 
+/// The values a parameter may take.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Domain {
+    /// ≥ 0 (0 is the same as the effect absent).
+    NonNegative,
+    /// > 0.
+    Positive,
+    /// Any finite number (offsets, phases).
+    Any,
+}
+
 impl EffectKind {
-    pub const ALL: [EffectKind; 7] = [
+    pub const ALL: [EffectKind; 11] = [
         EffectKind::Delay,
+        EffectKind::Saturation,
         EffectKind::Coulomb,
         EffectKind::Stribeck,
         EffectKind::Gravity,
+        EffectKind::Offset,
+        EffectKind::Cogging,
+        EffectKind::PositionLoop,
         EffectKind::Backlash,
         EffectKind::AccelLimit,
         EffectKind::Quantization,
@@ -47,9 +68,13 @@ impl EffectKind {
     pub fn name(self) -> &'static str {
         match self {
             EffectKind::Delay => "delay",
+            EffectKind::Saturation => "saturation",
             EffectKind::Coulomb => "coulomb",
             EffectKind::Stribeck => "stribeck",
             EffectKind::Gravity => "gravity",
+            EffectKind::Offset => "offset",
+            EffectKind::Cogging => "cogging",
+            EffectKind::PositionLoop => "position_loop",
             EffectKind::Backlash => "backlash",
             EffectKind::AccelLimit => "accel_limit",
             EffectKind::Quantization => "quantization",
@@ -64,12 +89,41 @@ impl EffectKind {
     pub fn parameter_names(self) -> &'static [&'static str] {
         match self {
             EffectKind::Delay => &["d"],
+            EffectKind::Saturation => &["v"],
             EffectKind::Coulomb => &["c"],
             EffectKind::Stribeck => &["s", "vs"],
-            EffectKind::Gravity => &["g"],
+            EffectKind::Gravity => &["g", "p"],
+            EffectKind::Offset => &["o"],
+            EffectKind::Cogging => &["m", "n", "p"],
+            EffectKind::PositionLoop => &["kp"],
             EffectKind::Backlash => &["b"],
             EffectKind::AccelLimit => &["a"],
             EffectKind::Quantization => &["r"],
+        }
+    }
+
+    /// The domain of each parameter, in [`EffectKind::parameter_names`] order.
+    pub fn parameter_domains(self) -> &'static [Domain] {
+        use Domain::*;
+        match self {
+            EffectKind::Saturation | EffectKind::AccelLimit => &[Positive],
+            EffectKind::Stribeck => &[NonNegative, Positive],
+            EffectKind::Gravity => &[NonNegative, Any],
+            EffectKind::Offset => &[Any],
+            EffectKind::Cogging => &[NonNegative, Positive, Any],
+            EffectKind::Delay
+            | EffectKind::Coulomb
+            | EffectKind::PositionLoop
+            | EffectKind::Backlash
+            | EffectKind::Quantization => &[NonNegative],
+        }
+    }
+
+    /// The value a model file may leave out (§3: gravity's angle offset defaults to 0).
+    pub fn parameter_default(self, name: &str) -> Option<f64> {
+        match (self, name) {
+            (EffectKind::Gravity, "p") => Some(0.0),
+            _ => None,
         }
     }
 
@@ -77,17 +131,19 @@ impl EffectKind {
     pub fn meaning(self) -> &'static str {
         match self {
             EffectKind::Delay => "transport delay of the command link",
+            EffectKind::Saturation => "the servo's speed ceiling: the command is clipped",
             EffectKind::Coulomb => "dry friction",
             EffectKind::Stribeck => "breakaway friction decaying with speed",
-            EffectKind::Gravity => "load torque proportional to sin(angle)",
+            EffectKind::Gravity => "load torque proportional to sin(angle + p)",
+            EffectKind::Offset => "constant bias: drive offset or constant load",
+            EffectKind::Cogging => "position-periodic torque ripple",
+            EffectKind::PositionLoop => {
+                "stiffness toward the integrated command (a position servo)"
+            }
             EffectKind::Backlash => "transmission dead band between motor and output",
             EffectKind::AccelLimit => "saturation of the servo's acceleration",
             EffectKind::Quantization => "encoder resolution of the measurement",
         }
-    }
-
-    pub fn applies_to(self, joint: Joint) -> bool {
-        self != EffectKind::Gravity || joint.has_gravity()
     }
 
     /// Builds the effect from parameters in [`EffectKind::parameter_names`] order.
@@ -101,9 +157,17 @@ impl EffectKind {
         );
         match self {
             EffectKind::Delay => Effect::Delay { d: p[0] },
+            EffectKind::Saturation => Effect::Saturation { v: p[0] },
             EffectKind::Coulomb => Effect::Coulomb { c: p[0] },
             EffectKind::Stribeck => Effect::Stribeck { s: p[0], vs: p[1] },
-            EffectKind::Gravity => Effect::Gravity { g: p[0] },
+            EffectKind::Gravity => Effect::Gravity { g: p[0], p: p[1] },
+            EffectKind::Offset => Effect::Offset { o: p[0] },
+            EffectKind::Cogging => Effect::Cogging {
+                m: p[0],
+                n: p[1],
+                p: p[2],
+            },
+            EffectKind::PositionLoop => Effect::PositionLoop { kp: p[0] },
             EffectKind::Backlash => Effect::Backlash { b: p[0] },
             EffectKind::AccelLimit => Effect::AccelLimit { a: p[0] },
             EffectKind::Quantization => Effect::Quantization { r: p[0] },
@@ -122,12 +186,20 @@ impl std::fmt::Display for EffectKind {
 pub enum Effect {
     /// `u_d = u(t - d)`; `d` a multiple of 1 ms.
     Delay { d: f64 },
+    /// `u_d = clamp(u_d, -v, v)`.
+    Saturation { v: f64 },
     /// `- c·tanh(w/eps)`.
     Coulomb { c: f64 },
     /// `- s·exp(-(w/vs)²)·tanh(w/eps)`.
     Stribeck { s: f64, vs: f64 },
-    /// `- g·sin(th)`, pitch and yaw only.
-    Gravity { g: f64 },
+    /// `- g·sin(th + p)`.
+    Gravity { g: f64, p: f64 },
+    /// `+ o`.
+    Offset { o: f64 },
+    /// `- m·sin(n·th + p)`.
+    Cogging { m: f64, n: f64, p: f64 },
+    /// `+ kp·(r - th)`.
+    PositionLoop { kp: f64 },
     /// Output follows the motor with a dead band of width `b`.
     Backlash { b: f64 },
     /// `a = clamp(a, -A, A)`.
@@ -140,9 +212,13 @@ impl Effect {
     pub fn kind(&self) -> EffectKind {
         match self {
             Effect::Delay { .. } => EffectKind::Delay,
+            Effect::Saturation { .. } => EffectKind::Saturation,
             Effect::Coulomb { .. } => EffectKind::Coulomb,
             Effect::Stribeck { .. } => EffectKind::Stribeck,
             Effect::Gravity { .. } => EffectKind::Gravity,
+            Effect::Offset { .. } => EffectKind::Offset,
+            Effect::Cogging { .. } => EffectKind::Cogging,
+            Effect::PositionLoop { .. } => EffectKind::PositionLoop,
             Effect::Backlash { .. } => EffectKind::Backlash,
             Effect::AccelLimit { .. } => EffectKind::AccelLimit,
             Effect::Quantization { .. } => EffectKind::Quantization,
@@ -153,26 +229,41 @@ impl Effect {
     pub fn parameters(&self) -> Vec<f64> {
         match *self {
             Effect::Delay { d } => vec![d],
+            Effect::Saturation { v } => vec![v],
             Effect::Coulomb { c } => vec![c],
             Effect::Stribeck { s, vs } => vec![s, vs],
-            Effect::Gravity { g } => vec![g],
+            Effect::Gravity { g, p } => vec![g, p],
+            Effect::Offset { o } => vec![o],
+            Effect::Cogging { m, n, p } => vec![m, n, p],
+            Effect::PositionLoop { kp } => vec![kp],
             Effect::Backlash { b } => vec![b],
             Effect::AccelLimit { a } => vec![a],
             Effect::Quantization { r } => vec![r],
         }
     }
 
-    /// Checks the parameter values; the message names the parameter.
-    pub fn validate(&self, joint: Joint) -> Result<(), String> {
+    /// Checks the parameter values; the message starts with the parameter's name.
+    pub fn validate(&self) -> Result<(), String> {
         let kind = self.kind();
-        if !kind.applies_to(joint) {
-            return Err(format!(
-                "{kind} does not apply to {joint} (gravity acts on pitch and yaw only)"
-            ));
-        }
-        for (name, v) in kind.parameter_names().iter().zip(self.parameters()) {
-            if !v.is_finite() || v < 0.0 {
-                return Err(format!("{name} must be a finite number ≥ 0, got {v}"));
+        for ((name, v), domain) in kind
+            .parameter_names()
+            .iter()
+            .zip(self.parameters())
+            .zip(kind.parameter_domains())
+        {
+            let ok = v.is_finite()
+                && match domain {
+                    Domain::NonNegative => v >= 0.0,
+                    Domain::Positive => v > 0.0,
+                    Domain::Any => true,
+                };
+            if !ok {
+                let what = match domain {
+                    Domain::NonNegative => "a finite number ≥ 0",
+                    Domain::Positive => "a finite number > 0",
+                    Domain::Any => "a finite number",
+                };
+                return Err(format!("{name} must be {what}, got {v}"));
             }
         }
         match *self {
@@ -181,10 +272,6 @@ impl Effect {
             }
             Effect::Delay { d } if d > MAX_DELAY => {
                 Err(format!("d must be at most {MAX_DELAY} s, got {d} s"))
-            }
-            Effect::Stribeck { vs, .. } if vs <= 0.0 => Err("vs must be > 0".to_string()),
-            Effect::AccelLimit { a } if a <= 0.0 => {
-                Err("a must be > 0 (an absent limit is no limit)".into())
             }
             _ => Ok(()),
         }
@@ -196,12 +283,14 @@ fn is_whole_ms(seconds: f64) -> bool {
     (ms - ms.round()).abs() < 1e-6
 }
 
-/// The model of one joint: the base `k`, `tau` and its active effects (at most one per kind).
+/// The model of one joint: the base `k`, `tau`, its active effects (at most one per kind) and
+/// the engineer's custom terms (distinct names).
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointModel {
     pub k: f64,
     pub tau: f64,
     effects: Vec<Effect>,
+    custom: Vec<CustomTerm>,
 }
 
 impl JointModel {
@@ -210,6 +299,7 @@ impl JointModel {
             k,
             tau,
             effects: Vec::new(),
+            custom: Vec::new(),
         }
     }
 
@@ -249,7 +339,40 @@ impl JointModel {
         self
     }
 
-    pub fn validate(&self, joint: Joint) -> Result<(), String> {
+    /// Custom terms, in the order they were added.
+    pub fn custom_terms(&self) -> &[CustomTerm] {
+        &self.custom
+    }
+
+    pub fn custom_term(&self, name: &str) -> Option<&CustomTerm> {
+        self.custom.iter().find(|t| t.name == name)
+    }
+
+    /// Adds the term, or replaces the one of the same name where it stood.
+    pub fn set_custom_term(&mut self, term: CustomTerm) {
+        match self.custom.iter_mut().find(|t| t.name == term.name) {
+            Some(slot) => *slot = term,
+            None => self.custom.push(term),
+        }
+    }
+
+    pub fn remove_custom_term(&mut self, name: &str) -> Option<CustomTerm> {
+        let i = self.custom.iter().position(|t| t.name == name)?;
+        Some(self.custom.remove(i))
+    }
+
+    pub fn with_custom_term(mut self, term: CustomTerm) -> Self {
+        self.set_custom_term(term);
+        self
+    }
+
+    /// True when the joint holds a position of its own (a position loop): an offset of its
+    /// initial position then decays instead of persisting.
+    pub fn has_position_loop(&self) -> bool {
+        matches!(self.effect(EffectKind::PositionLoop), Some(Effect::PositionLoop { kp }) if *kp > 0.0)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
         if !(self.k.is_finite() && self.k > 0.0) {
             return Err(format!("k must be a finite number > 0, got {}", self.k));
         }
@@ -260,7 +383,7 @@ impl JointModel {
             ));
         }
         for e in &self.effects {
-            e.validate(joint)
+            e.validate()
                 .map_err(|m| format!("effect {}: {m}", e.kind()))?;
         }
         Ok(())
@@ -297,7 +420,7 @@ impl ActuatorModel {
     pub fn validate(&self) -> Result<(), String> {
         for j in Joint::ALL {
             self.joint(j)
-                .validate(j)
+                .validate()
                 .map_err(|m| format!("joints.{j}: {m}"))?;
         }
         Ok(())
@@ -310,12 +433,22 @@ struct ServoParams {
     k: f64,
     inv_tau: f64,
     delay_steps: usize,
+    saturation: f64,
     /// Either friction effect is present: one test instead of two on the hot path.
     friction: bool,
     coulomb: f64,
     stribeck: f64,
     inv_vs: f64,
     gravity: f64,
+    gravity_phase: f64,
+    offset: f64,
+    cogging: f64,
+    cogging_periods: f64,
+    cogging_phase: f64,
+    position_gain: f64,
+    /// Any of gravity, offset, cogging or the position loop is present (one test for the
+    /// four on the hot path; the nominal twin skips them all).
+    loads: bool,
     half_backlash: f64,
     accel_limit: f64,
     resolution: f64,
@@ -327,11 +460,19 @@ impl ServoParams {
             k: m.k,
             inv_tau: 1.0 / m.tau,
             delay_steps: 0,
+            saturation: f64::INFINITY,
             friction: false,
             coulomb: 0.0,
             stribeck: 0.0,
             inv_vs: 0.0,
             gravity: 0.0,
+            gravity_phase: 0.0,
+            offset: 0.0,
+            cogging: 0.0,
+            cogging_periods: 0.0,
+            cogging_phase: 0.0,
+            position_gain: 0.0,
+            loads: false,
             half_backlash: 0.0,
             accel_limit: f64::INFINITY,
             resolution: 0.0,
@@ -339,53 +480,89 @@ impl ServoParams {
         for e in m.effects() {
             match *e {
                 Effect::Delay { d } => p.delay_steps = (d / STEP).round() as usize,
+                Effect::Saturation { v } => p.saturation = v,
                 Effect::Coulomb { c } => p.coulomb = c,
                 Effect::Stribeck { s, vs } => {
                     p.stribeck = s;
                     p.inv_vs = 1.0 / vs;
                 }
-                Effect::Gravity { g } => p.gravity = g,
+                Effect::Gravity { g, p: phase } => {
+                    p.gravity = g;
+                    p.gravity_phase = phase;
+                }
+                Effect::Offset { o } => p.offset = o,
+                Effect::Cogging { m, n, p: phase } => {
+                    p.cogging = m;
+                    p.cogging_periods = n;
+                    p.cogging_phase = phase;
+                }
+                Effect::PositionLoop { kp } => p.position_gain = kp,
                 Effect::Backlash { b } => p.half_backlash = b / 2.0,
                 Effect::AccelLimit { a } => p.accel_limit = a,
                 Effect::Quantization { r } => p.resolution = r,
             }
         }
         p.friction = p.coulomb != 0.0 || p.stribeck != 0.0;
+        p.loads = p.gravity != 0.0 || p.offset != 0.0 || p.cogging != 0.0 || p.position_gain != 0.0;
         p
     }
 }
 
-/// The state of one joint's servo: motor velocity `w`, motor position `th`, output `q`, and
-/// the commands still in flight on the delayed link.
+/// The state of one joint's servo: motor velocity `w`, motor position `th`, output `q`, the
+/// reference `r` the commands integrate to, and the commands still in flight on the delayed
+/// link.
 #[derive(Clone, Debug)]
 pub struct JointServo {
     params: ServoParams,
     pub w: f64,
     pub th: f64,
     pub q: f64,
+    pub r: f64,
+    /// Integration steps taken (the custom terms' `t` is `steps·h`).
+    steps: u64,
     /// Ring buffer of past commands (present when there is a delay): the command of step `n`
     /// is at `n & DELAY_MASK`, so `u(t - d)` is `delay_steps` slots behind the head.
     delay_line: Option<Box<[f64; DELAY_SLOTS]>>,
     delay_head: usize,
+    custom: Option<Box<[PreparedTerm]>>,
 }
 
 impl JointServo {
-    /// At rest at position `q0` (`w = 0`, `th = q = q0`, no command in flight).
+    /// At rest at position `q0` (`w = 0`, `th = q = r = q0`, no command in flight).
     pub fn new(model: &JointModel, q0: f64) -> Self {
         let params = ServoParams::from_model(model);
+        let custom = (!model.custom_terms().is_empty()).then(|| {
+            model
+                .custom_terms()
+                .iter()
+                .map(CustomTerm::prepare)
+                .collect()
+        });
         JointServo {
             params,
             w: 0.0,
             th: q0,
             q: q0,
+            r: q0,
+            steps: 0,
             delay_line: (params.delay_steps > 0).then(|| Box::new([0.0; DELAY_SLOTS])),
             delay_head: 0,
+            custom,
         }
     }
 
-    /// Stops the motor where it is and forgets commands in flight (a brake).
+    /// The same, with the reference starting at `r0` (a position-commanded servo whose goal
+    /// is not where it rests, §3–§4).
+    pub fn with_reference(mut self, r0: f64) -> Self {
+        self.r = r0;
+        self
+    }
+
+    /// Stops the motor where it is and forgets commands in flight (a brake). The reference
+    /// moves to the motor, so a position loop holds the braked pose.
     pub fn brake(&mut self) {
         self.w = 0.0;
+        self.r = self.th;
         if let Some(line) = &mut self.delay_line {
             line.fill(0.0);
         }
@@ -405,6 +582,16 @@ impl JointServo {
                 line[head.wrapping_sub(p.delay_steps) & DELAY_MASK]
             }
         };
+        // saturation: the servo's speed ceiling (written out: `f64::clamp` checks its bounds).
+        let u_d = if u_d > p.saturation {
+            p.saturation
+        } else if u_d < -p.saturation {
+            -p.saturation
+        } else {
+            u_d
+        };
+        // The reference position the command integrates to.
+        self.r += STEP * u_d;
         let w = self.w;
         // base: first-order velocity loop.
         let mut a = (p.k * u_d - w) * p.inv_tau;
@@ -422,11 +609,29 @@ impl JointServo {
                 }
             }
         }
-        // gravity: load torque on pitch and yaw.
-        if p.gravity != 0.0 {
-            a -= p.gravity * fast_math::sin(self.th);
+        if p.loads {
+            // gravity: load torque about the joint axis, offset angle p.
+            if p.gravity != 0.0 {
+                a -= p.gravity * fast_math::sin(self.th + p.gravity_phase);
+            }
+            // offset: constant bias.
+            a += p.offset;
+            // cogging: torque ripple with n periods per joint unit.
+            if p.cogging != 0.0 {
+                a -= p.cogging * fast_math::sin(p.cogging_periods * self.th + p.cogging_phase);
+            }
+            // position_loop: a servo that also pulls back to its reference.
+            a += p.position_gain * (self.r - self.th);
         }
-        // accel_limit: torque saturation (written out: `f64::clamp` checks its bounds).
+        // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
+        if let Some(terms) = &self.custom {
+            let vars = [self.th, w, u_d, self.r, self.steps as f64 * STEP];
+            for term in terms.iter() {
+                a += term.eval(vars);
+            }
+        }
+        self.steps += 1;
+        // accel_limit: torque saturation.
         let a = if a > p.accel_limit { p.accel_limit } else { a };
         let a = if a < -p.accel_limit {
             -p.accel_limit
@@ -485,6 +690,14 @@ impl Twin {
             servos,
             noise: None,
         }
+    }
+
+    /// The references start at `r0` instead of at `q0` (see [`JointServo::with_reference`]).
+    pub fn with_reference(mut self, r0: JointVector) -> Self {
+        for (servo, r) in self.servos.iter_mut().zip(r0) {
+            servo.r = r;
+        }
+        self
     }
 
     pub fn with_noise(mut self, noise: &MeasurementNoise) -> Self {
@@ -548,8 +761,19 @@ pub fn period_steps(period: f64) -> Result<usize, String> {
 /// Free-run simulation of one joint: `commands[i]` acts over `[t_i, t_i+1)`, and the result
 /// holds the measured position at each `t_i`, *before* `commands[i]` is applied (§3).
 pub fn simulate_joint(model: &JointModel, q0: f64, commands: &[f64], period: f64) -> Vec<f64> {
+    simulate_joint_from(model, q0, q0, commands, period)
+}
+
+/// [`simulate_joint`] with the reference starting at `r0`.
+pub fn simulate_joint_from(
+    model: &JointModel,
+    q0: f64,
+    r0: f64,
+    commands: &[f64],
+    period: f64,
+) -> Vec<f64> {
     let steps = period_steps(period).expect("valid period");
-    let mut servo = JointServo::new(model, q0);
+    let mut servo = JointServo::new(model, q0).with_reference(r0);
     commands
         .iter()
         .map(|&u| {
@@ -570,8 +794,20 @@ pub fn simulate(
     period: f64,
     noise: Option<&MeasurementNoise>,
 ) -> Vec<JointVector> {
+    simulate_from(model, q0, q0, commands, period, noise)
+}
+
+/// [`simulate`] with the references starting at `r0`.
+pub fn simulate_from(
+    model: &ActuatorModel,
+    q0: JointVector,
+    r0: JointVector,
+    commands: &[JointVector],
+    period: f64,
+    noise: Option<&MeasurementNoise>,
+) -> Vec<JointVector> {
     let steps = period_steps(period).expect("valid period");
-    let mut twin = Twin::new(model, q0);
+    let mut twin = Twin::new(model, q0).with_reference(r0);
     if let Some(n) = noise {
         twin = twin.with_noise(n);
     }
@@ -647,7 +883,7 @@ mod tests {
     #[test]
     fn gravity_pulls_towards_zero_angle() {
         // No command, starting at 0.3 rad: the initial acceleration is -g·sin(0.3).
-        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Gravity { g: 2.0 });
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Gravity { g: 2.0, p: 0.0 });
         let mut s = JointServo::new(&m, 0.3);
         s.step_1ms(0.0);
         assert!((s.w - STEP * (-2.0 * 0.3f64.sin())).abs() < 1e-15);
@@ -766,21 +1002,132 @@ mod tests {
     }
 
     #[test]
+    fn saturation_caps_the_commanded_speed() {
+        let m = JointModel::new(1.0, 0.020).with_effect(Effect::Saturation { v: 0.3 });
+        assert!((steady_velocity(&m, 0.8) - 0.3).abs() < 1e-9);
+        assert!((steady_velocity(&m, -0.8) + 0.3).abs() < 1e-9);
+        assert!((steady_velocity(&m, 0.2) - 0.2).abs() < 1e-9);
+        // The reference integrates the clipped command.
+        let mut s = JointServo::new(&m, 0.0);
+        for _ in 0..1000 {
+            s.step_1ms(0.8);
+        }
+        assert!((s.r - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn offset_shifts_the_steady_velocity_by_o_tau() {
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Offset { o: -2.0 });
+        assert!((steady_velocity(&m, 0.5) - (0.5 - 2.0 * 0.040)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn gravity_has_its_angle_offset() {
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Gravity { g: 2.0, p: 0.1 });
+        let mut s = JointServo::new(&m, 0.3);
+        s.step_1ms(0.0);
+        assert!((s.w - STEP * (-2.0 * 0.4f64.sin())).abs() < 1e-15);
+    }
+
+    #[test]
+    fn cogging_is_periodic_in_the_motor_angle() {
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Cogging {
+            m: 3.0,
+            n: 24.0,
+            p: 0.5,
+        });
+        let first_accel = |th0: f64| {
+            let mut s = JointServo::new(&m, th0);
+            s.step_1ms(0.0);
+            s.w / STEP
+        };
+        let th = 0.2;
+        assert!((first_accel(th) + 3.0 * (24.0 * th + 0.5f64).sin()).abs() < 1e-12);
+        let period = std::f64::consts::TAU / 24.0;
+        assert!((first_accel(th) - first_accel(th + period)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_position_loop_pulls_back_to_the_reference() {
+        // Pushed by a constant load, a pure velocity loop drifts for ever; with a position
+        // loop it settles where kp·(r - th) balances the load.
+        let load = Effect::Offset { o: 1.0 };
+        let velocity_only = JointModel::new(1.0, 0.040).with_effect(load);
+        let with_loop = velocity_only
+            .clone()
+            .with_effect(Effect::PositionLoop { kp: 50.0 });
+        let run = |m: &JointModel| {
+            let mut s = JointServo::new(m, 0.0);
+            for _ in 0..5000 {
+                s.step_1ms(0.0);
+            }
+            s.th
+        };
+        assert!(run(&velocity_only) > 0.15);
+        assert!((run(&with_loop) - 1.0 / 50.0).abs() < 1e-6);
+        // A reference that starts away from the pose is pulled towards.
+        let mut s = JointServo::new(
+            &JointModel::new(1.0, 0.04).with_effect(Effect::PositionLoop { kp: 50.0 }),
+            0.0,
+        )
+        .with_reference(0.1);
+        for _ in 0..5000 {
+            s.step_1ms(0.0);
+        }
+        assert!((s.th - 0.1).abs() < 1e-5, "{}", s.th);
+    }
+
+    #[test]
+    fn a_custom_term_equal_to_coulomb_simulates_the_same() {
+        use crate::custom_term::{CustomTerm, TermParameter};
+        let catalogue = JointModel::new(1.0, 0.040).with_effect(Effect::Coulomb { c: 0.35 });
+        let custom = JointModel::new(1.0, 0.040).with_custom_term(
+            CustomTerm::new(
+                "dry",
+                "-c * tanh(w / 0.01)",
+                vec![TermParameter::free("c", 0.35)],
+            )
+            .unwrap(),
+        );
+        let commands: Vec<f64> = (0..400).map(|i| 0.3 * (i as f64 * 0.05).sin()).collect();
+        let a = simulate_joint(&catalogue, 0.0, &commands, 0.01);
+        let b = simulate_joint(&custom, 0.0, &commands, 0.01);
+        // The catalogue uses the inlined tanh, the term libm's: a few ulps per step.
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+        }
+        assert!(a.iter().any(|x| x.abs() > 0.01));
+    }
+
+    #[test]
+    fn a_custom_term_sees_time_and_the_reference() {
+        use crate::custom_term::{CustomTerm, TermParameter};
+        // a = k·(t - r) from rest with u = 0 and r = 0: w(t) ≈ k·t²/2.
+        let m = JointModel::new(1.0, 1000.0).with_custom_term(
+            CustomTerm::new("ramp", "k * (t - r)", vec![TermParameter::free("k", 2.0)]).unwrap(),
+        );
+        let mut s = JointServo::new(&m, 0.0);
+        for _ in 0..1000 {
+            s.step_1ms(0.0);
+        }
+        assert!((s.w - 1.0).abs() < 0.01, "{}", s.w);
+    }
+
+    #[test]
     fn validation_names_the_parameter() {
-        let mut m = JointModel::nominal(Joint::Insertion);
-        m.set_effect(Effect::Gravity { g: 1.0 });
+        // Every effect may sit on every joint (§3): gravity on insertion is a model.
+        let m =
+            JointModel::nominal(Joint::Insertion).with_effect(Effect::Gravity { g: 1.0, p: 0.0 });
+        assert!(m.validate().is_ok());
+        let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Saturation { v: 0.0 });
         assert!(
-            m.validate(Joint::Insertion)
+            m.validate()
                 .unwrap_err()
-                .contains("gravity")
+                .contains("v must be a finite number > 0")
         );
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Delay { d: 0.0105 });
-        assert!(
-            m.validate(Joint::Yaw)
-                .unwrap_err()
-                .contains("multiple of 1 ms")
-        );
+        assert!(m.validate().unwrap_err().contains("multiple of 1 ms"));
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Coulomb { c: -1.0 });
-        assert!(m.validate(Joint::Yaw).unwrap_err().contains("c must be"));
+        assert!(m.validate().unwrap_err().contains("c must be"));
     }
 }

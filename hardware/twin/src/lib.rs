@@ -18,6 +18,7 @@ pub mod actuator;
 pub mod board;
 pub mod clock;
 pub mod csv;
+pub mod custom_term;
 pub mod error;
 pub mod fast_math;
 pub mod joints;

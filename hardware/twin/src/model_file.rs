@@ -12,133 +12,294 @@
 //! `tau` keeps the nominal value of that parameter. Every unknown key, joint, effect or
 //! parameter is refused with its line and column.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
-use serde::Deserialize;
 use toml::Spanned;
+use toml::de::{DeTable, DeValue};
 
 use crate::actuator::{ActuatorModel, EffectKind, JointModel};
+use crate::custom_term::{CustomTerm, TermParameter};
 use crate::error::FileError;
 use crate::joints::Joint;
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawFile {
-    #[serde(default)]
-    joints: BTreeMap<Spanned<String>, Spanned<RawJoint>>,
+/// The key under `effects` that holds the custom terms (§3).
+pub const CUSTOM: &str = "custom";
+
+/// Reads the file's tables with the place of every key and value.
+struct Reader<'t> {
+    text: &'t str,
+    path: &'t Path,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawJoint {
-    k: Option<Spanned<f64>>,
-    tau: Option<Spanned<f64>>,
-    #[serde(default)]
-    effects: BTreeMap<Spanned<String>, Spanned<BTreeMap<Spanned<String>, Spanned<f64>>>>,
+impl Reader<'_> {
+    fn error(&self, offset: usize, field: &str, message: impl Into<String>) -> FileError {
+        FileError::new(self.path, message)
+            .at_offset(self.text, offset)
+            .field(field)
+    }
+
+    fn table<'a, 'i>(
+        &self,
+        value: &'a Spanned<DeValue<'i>>,
+        field: &str,
+    ) -> Result<&'a DeTable<'i>, FileError> {
+        match value.get_ref() {
+            DeValue::Table(t) => Ok(t),
+            _ => Err(self.error(value.span().start, field, "expected a table")),
+        }
+    }
+
+    /// A number (TOML float or integer).
+    fn number(&self, value: &Spanned<DeValue<'_>>, field: &str) -> Result<f64, FileError> {
+        let parsed = match value.get_ref() {
+            DeValue::Float(f) => f.as_str().parse::<f64>().ok(),
+            DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix())
+                .ok()
+                .map(|i| i as f64),
+            _ => None,
+        };
+        parsed.ok_or_else(|| self.error(value.span().start, field, "expected a number"))
+    }
+
+    /// A custom term's parameter: a number (fitted from there) or `{ value, fixed }`.
+    fn term_parameter(
+        &self,
+        name: &str,
+        value: &Spanned<DeValue<'_>>,
+        field: &str,
+    ) -> Result<TermParameter, FileError> {
+        let shape = "expected a number or { value = NUMBER, fixed = true|false }";
+        match value.get_ref() {
+            DeValue::Float(_) | DeValue::Integer(_) => {
+                Ok(TermParameter::free(name, self.number(value, field)?))
+            }
+            DeValue::Table(t) => {
+                let mut number = None;
+                let mut fixed = false;
+                for (key, v) in t.iter() {
+                    let sub = format!("{field}.{}", key.get_ref());
+                    match key.get_ref().as_ref() {
+                        "value" => number = Some(self.number(v, &sub)?),
+                        "fixed" => match v.get_ref() {
+                            DeValue::Boolean(b) => fixed = *b,
+                            _ => {
+                                return Err(self.error(
+                                    v.span().start,
+                                    &sub,
+                                    "expected true or false",
+                                ));
+                            }
+                        },
+                        _ => {
+                            return Err(self.error(
+                                key.span().start,
+                                &sub,
+                                format!("unknown key ({shape})"),
+                            ));
+                        }
+                    }
+                }
+                let value = number.ok_or_else(|| {
+                    self.error(
+                        value.span().start,
+                        field,
+                        format!("missing `value` ({shape})"),
+                    )
+                })?;
+                Ok(TermParameter {
+                    name: name.to_string(),
+                    value,
+                    fixed,
+                })
+            }
+            _ => Err(self.error(value.span().start, field, shape)),
+        }
+    }
 }
 
 /// Parses a model file's text; `path` only labels errors.
 pub fn parse_model(text: &str, path: &Path) -> Result<ActuatorModel, FileError> {
-    let raw: RawFile = toml::from_str(text).map_err(|e| {
+    let root = DeTable::parse(text).map_err(|e| {
         let err = FileError::new(path, e.message().trim().to_string());
         match e.span() {
             Some(span) => err.at_offset(text, span.start),
             None => err,
         }
     })?;
-    let at = |offset: usize, field: String, message: String| {
-        FileError::new(path, message)
-            .at_offset(text, offset)
-            .field(field)
-    };
+    let r = Reader { text, path };
     let mut model = ActuatorModel::nominal();
-    for (name, joint_table) in &raw.joints {
-        let joint = Joint::from_name(name.get_ref()).ok_or_else(|| {
-            at(
-                name.span().start,
-                format!("joints.{}", name.get_ref()),
-                "unknown joint (expected pitch, yaw, insertion or roll)".into(),
-            )
-        })?;
-        let raw_joint = joint_table.get_ref();
-        let mut jm = JointModel::nominal(joint);
-        if let Some(k) = &raw_joint.k {
-            jm.k = *k.get_ref();
-        }
-        if let Some(tau) = &raw_joint.tau {
-            jm.tau = *tau.get_ref();
-        }
-        // Check the base with the span of the offending value.
-        let base_check = JointModel::new(jm.k, jm.tau);
-        if let Err(m) = base_check.validate(joint) {
-            let (field, span) = if m.starts_with("k ") {
-                ("k", raw_joint.k.as_ref().map(|s| s.span().start))
-            } else {
-                ("tau", raw_joint.tau.as_ref().map(|s| s.span().start))
-            };
-            return Err(at(
-                span.unwrap_or(joint_table.span().start),
-                format!("joints.{joint}.{field}"),
-                m,
+    for (key, value) in root.get_ref().iter() {
+        if key.get_ref() != "joints" {
+            return Err(r.error(
+                key.span().start,
+                key.get_ref(),
+                "unknown key (a model file holds [joints.NAME] tables)",
             ));
         }
-        for (effect_name, params) in &raw_joint.effects {
-            let field = format!("joints.{joint}.effects.{}", effect_name.get_ref());
-            let kind = EffectKind::from_name(effect_name.get_ref()).ok_or_else(|| {
-                let known: Vec<&str> = EffectKind::ALL.iter().map(|k| k.name()).collect();
-                at(
-                    effect_name.span().start,
-                    field.clone(),
-                    format!("unknown effect (known: {})", known.join(", ")),
+        for (name, joint_value) in r.table(value, "joints")?.iter() {
+            let joint = Joint::from_name(name.get_ref()).ok_or_else(|| {
+                r.error(
+                    name.span().start,
+                    &format!("joints.{}", name.get_ref()),
+                    "unknown joint (expected pitch, yaw, insertion or roll)",
                 )
             })?;
-            let names = kind.parameter_names();
-            for (pname, pval) in params.get_ref() {
-                if !names.contains(&pname.get_ref().as_str()) {
-                    return Err(at(
-                        pname.span().start,
-                        format!("{field}.{}", pname.get_ref()),
-                        format!("unknown parameter ({kind} takes {})", names.join(", ")),
-                    ));
-                }
-                let _ = pval;
-            }
-            let mut values = Vec::with_capacity(names.len());
-            for &n in names {
-                let v = params
-                    .get_ref()
-                    .iter()
-                    .find(|(k, _)| k.get_ref() == n)
-                    .map(|(_, v)| v);
-                match v {
-                    Some(v) => values.push(*v.get_ref()),
-                    None => {
-                        return Err(at(
-                            effect_name.span().start,
-                            field.clone(),
-                            format!("missing parameter `{n}`"),
-                        ));
-                    }
-                }
-            }
-            let effect = kind.with_parameters(&values);
-            if let Err(m) = effect.validate(joint) {
-                // Point at the parameter the message names, else at the effect.
-                let span = params
-                    .get_ref()
-                    .iter()
-                    .find(|(k, _)| m.starts_with(&format!("{} ", k.get_ref())))
-                    .map(|(_, v)| v.span().start)
-                    .unwrap_or(effect_name.span().start);
-                return Err(at(span, field, m));
-            }
-            jm.set_effect(effect);
+            let field = format!("joints.{joint}");
+            let jm = parse_joint(
+                &r,
+                joint,
+                r.table(joint_value, &field)?,
+                joint_value.span().start,
+            )?;
+            model.joints[joint.index()] = jm;
         }
-        model.joints[joint.index()] = jm;
     }
     Ok(model)
+}
+
+fn parse_joint(
+    r: &Reader<'_>,
+    joint: Joint,
+    table: &DeTable<'_>,
+    table_start: usize,
+) -> Result<JointModel, FileError> {
+    let mut jm = JointModel::nominal(joint);
+    let mut k_at = None;
+    let mut tau_at = None;
+    let mut effects = None;
+    for (key, value) in table.iter() {
+        let field = format!("joints.{joint}.{}", key.get_ref());
+        match key.get_ref().as_ref() {
+            "k" => {
+                jm.k = r.number(value, &field)?;
+                k_at = Some(value.span().start);
+            }
+            "tau" => {
+                jm.tau = r.number(value, &field)?;
+                tau_at = Some(value.span().start);
+            }
+            "effects" => effects = Some(r.table(value, &field)?),
+            _ => {
+                return Err(r.error(
+                    key.span().start,
+                    &field,
+                    "unknown key (a joint has k, tau and effects)",
+                ));
+            }
+        }
+    }
+    // Check the base with the place of the offending value.
+    if let Err(m) = JointModel::new(jm.k, jm.tau).validate() {
+        let (name, at) = if m.starts_with("k ") {
+            ("k", k_at)
+        } else {
+            ("tau", tau_at)
+        };
+        return Err(r.error(
+            at.unwrap_or(table_start),
+            &format!("joints.{joint}.{name}"),
+            m,
+        ));
+    }
+    for (effect_name, params) in effects.into_iter().flat_map(|t| t.iter()) {
+        let field = format!("joints.{joint}.effects.{}", effect_name.get_ref());
+        if effect_name.get_ref() == CUSTOM {
+            for (term_name, term) in r.table(params, &field)?.iter() {
+                let term_field = format!("{field}.{}", term_name.get_ref());
+                let term =
+                    parse_custom_term(r, term_name, r.table(term, &term_field)?, &term_field)?;
+                jm.set_custom_term(term);
+            }
+            continue;
+        }
+        let kind = EffectKind::from_name(effect_name.get_ref()).ok_or_else(|| {
+            let known: Vec<&str> = EffectKind::ALL.iter().map(|k| k.name()).collect();
+            r.error(
+                effect_name.span().start,
+                &field,
+                format!(
+                    "unknown effect (known: {}, and custom terms under {CUSTOM})",
+                    known.join(", ")
+                ),
+            )
+        })?;
+        let names = kind.parameter_names();
+        let table = r.table(params, &field)?;
+        let mut values: Vec<Option<(f64, usize)>> = vec![None; names.len()];
+        for (pname, pval) in table.iter() {
+            let pfield = format!("{field}.{}", pname.get_ref());
+            let Some(i) = names.iter().position(|n| *n == pname.get_ref()) else {
+                return Err(r.error(
+                    pname.span().start,
+                    &pfield,
+                    format!("unknown parameter ({kind} takes {})", names.join(", ")),
+                ));
+            };
+            values[i] = Some((r.number(pval, &pfield)?, pval.span().start));
+        }
+        let mut numbers = Vec::with_capacity(names.len());
+        for (&n, v) in names.iter().zip(&values) {
+            match v.map(|(v, _)| v).or_else(|| kind.parameter_default(n)) {
+                Some(v) => numbers.push(v),
+                None => {
+                    return Err(r.error(
+                        effect_name.span().start,
+                        &field,
+                        format!("missing parameter `{n}`"),
+                    ));
+                }
+            }
+        }
+        let effect = kind.with_parameters(&numbers);
+        if let Err(m) = effect.validate() {
+            // Point at the parameter the message names, else at the effect.
+            let at = names
+                .iter()
+                .zip(&values)
+                .find(|(n, _)| m.starts_with(&format!("{n} ")))
+                .and_then(|(_, v)| v.map(|(_, at)| at))
+                .unwrap_or(effect_name.span().start);
+            return Err(r.error(at, &field, m));
+        }
+        jm.set_effect(effect);
+    }
+    Ok(jm)
+}
+
+fn parse_custom_term(
+    r: &Reader<'_>,
+    name: &Spanned<std::borrow::Cow<'_, str>>,
+    table: &DeTable<'_>,
+    field: &str,
+) -> Result<CustomTerm, FileError> {
+    let mut expression = None;
+    let mut parameters = Vec::new();
+    for (key, value) in table.iter() {
+        let sub = format!("{field}.{}", key.get_ref());
+        if key.get_ref() == "expr" {
+            match value.get_ref() {
+                DeValue::String(s) => expression = Some((s.to_string(), value.span().start)),
+                _ => {
+                    return Err(r.error(
+                        value.span().start,
+                        &sub,
+                        "expected the expression as a string",
+                    ));
+                }
+            }
+        } else {
+            parameters.push(r.term_parameter(key.get_ref(), value, &sub)?);
+        }
+    }
+    let (expression, at) = expression.ok_or_else(|| {
+        r.error(
+            name.span().start,
+            field,
+            "missing `expr` (the term's expression)",
+        )
+    })?;
+    CustomTerm::new(name.get_ref(), &expression, parameters).map_err(|m| r.error(at, field, m))
 }
 
 /// Reads and validates a model file; nothing is returned unless all of it is valid.
@@ -167,6 +328,23 @@ pub fn model_to_toml(model: &ActuatorModel) -> String {
                 let _ = writeln!(out, "{name} = {v:?}");
             }
         }
+        for t in jm.custom_terms() {
+            let _ = writeln!(out, "[joints.{joint}.effects.{CUSTOM}.{}]", t.name);
+            // A TOML basic string: the expression's characters need only `\` and `"` escaped.
+            let expr = t.expression().replace('\\', "\\\\").replace('"', "\\\"");
+            let _ = writeln!(out, "expr = \"{expr}\"");
+            for p in &t.parameters {
+                if p.fixed {
+                    let _ = writeln!(
+                        out,
+                        "{} = {{ value = {:?}, fixed = true }}",
+                        p.name, p.value
+                    );
+                } else {
+                    let _ = writeln!(out, "{} = {:?}", p.name, p.value);
+                }
+            }
+        }
     }
     if out.is_empty() {
         out.push_str("# nominal model: every joint as in rig-model.md §3\n");
@@ -183,6 +361,7 @@ pub fn save_model(model: &ActuatorModel, path: &Path) -> Result<(), FileError> {
 mod tests {
     use super::*;
     use crate::actuator::Effect;
+    use crate::custom_term::{CustomTerm, TermParameter};
 
     fn parse(text: &str) -> Result<ActuatorModel, FileError> {
         parse_model(text, Path::new("m.toml"))
@@ -199,6 +378,12 @@ mod tests {
         );
         assert_eq!(m.joint(Joint::Pitch), &JointModel::nominal(Joint::Pitch));
         assert_eq!(parse("").unwrap(), ActuatorModel::nominal());
+        // Gravity's angle offset may be left out (§3: default 0); integers are numbers.
+        let m = parse("[joints.roll.effects.gravity]\ng = 80\n").unwrap();
+        assert_eq!(
+            m.joint(Joint::Roll).effect(EffectKind::Gravity),
+            Some(&Effect::Gravity { g: 80.0, p: 0.0 })
+        );
     }
 
     #[test]
@@ -209,12 +394,30 @@ mod tests {
         yaw.tau = 0.0412;
         yaw.set_effect(Effect::Stribeck { s: 0.2, vs: 1e-5 });
         yaw.set_effect(Effect::Delay { d: 0.012 });
-        yaw.set_effect(Effect::Gravity { g: 1.5 });
-        let text = model_to_toml(&m);
-        assert!(
-            !text.contains("pitch") && !text.contains("insertion"),
-            "{text}"
+        yaw.set_effect(Effect::Gravity { g: 1.5, p: -0.126 });
+        yaw.set_effect(Effect::Cogging {
+            m: 0.3,
+            n: 24.0,
+            p: 1.0,
+        });
+        yaw.set_effect(Effect::Offset { o: -0.02 });
+        m.joint_mut(Joint::Roll)
+            .set_effect(Effect::PositionLoop { kp: 40.0 });
+        m.joint_mut(Joint::Pitch).set_custom_term(
+            CustomTerm::new(
+                "ripple",
+                "-m * sin(n * th + p) * (1 + e * tanh(w / 0.01))",
+                vec![
+                    TermParameter::free("m", 1.0),
+                    TermParameter::free("p", 0.0),
+                    TermParameter::free("e", 0.25),
+                    TermParameter::fixed("n", 24.0),
+                ],
+            )
+            .unwrap(),
         );
+        let text = model_to_toml(&m);
+        assert!(!text.contains("insertion"), "{text}");
         assert_eq!(parse(&text).unwrap(), m);
     }
 
@@ -252,10 +455,28 @@ mod tests {
                 "c must be",
             ),
             (
-                "[joints.insertion.effects.gravity]\ng = 1.0\n",
+                "[joints.yaw.effects.custom.ripple]\nexpr = \"-m * sin(24 * th + q)\"\nm = 1.0\n",
+                2,
+                "joints.yaw.effects.custom.ripple",
+                "unknown name `q`",
+            ),
+            (
+                "[joints.yaw.effects.custom.ripple]\nexpr = \"-m * sin(24 * th)\"\nm = \"one\"\n",
+                3,
+                "joints.yaw.effects.custom.ripple.m",
+                "expected a number or { value",
+            ),
+            (
+                "[joints.yaw.effects.custom.ripple]\nexpr = \"-m * sin(24 * th)\"\nm = { value = 1.0, held = true }\n",
+                3,
+                "joints.yaw.effects.custom.ripple.m.held",
+                "unknown key",
+            ),
+            (
+                "[joints.yaw.effects.custom.ripple]\nm = 1.0\n",
                 1,
-                "joints.insertion.effects.gravity",
-                "does not apply",
+                "joints.yaw.effects.custom.ripple",
+                "missing `expr`",
             ),
             (
                 "[joints.pitch.effects.delay]\nd = 0.0015\n",

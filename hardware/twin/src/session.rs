@@ -190,12 +190,12 @@ impl SessionRecording {
                 .field("t"));
             }
         }
-        let m = Measurement {
-            period: p,
-            commands: self.samples.iter().map(|s| s.u).collect(),
-            positions: self.samples.iter().map(|s| s.q).collect(),
-            extra: vec![("grip".into(), self.samples.iter().map(|s| s.grip).collect())],
-        };
+        let m = Measurement::new(
+            p,
+            self.samples.iter().map(|s| s.u).collect(),
+            self.samples.iter().map(|s| s.q).collect(),
+        )
+        .with_extra("grip", self.samples.iter().map(|s| s.grip).collect());
         Ok(m)
     }
 }

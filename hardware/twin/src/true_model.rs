@@ -11,7 +11,7 @@ use crate::joints::Joint;
 pub fn default_true_model() -> ActuatorModel {
     let mut m = ActuatorModel::nominal();
     let pitch = m.joint_mut(Joint::Pitch);
-    pitch.set_effect(Effect::Gravity { g: 0.8 });
+    pitch.set_effect(Effect::Gravity { g: 0.8, p: 0.0 });
     pitch.set_effect(Effect::Delay { d: 0.012 });
     m.joint_mut(Joint::Yaw)
         .set_effect(Effect::Coulomb { c: 0.35 });

@@ -1,0 +1,398 @@
+//! Custom terms (rig-model.md §3): a physical effect the catalogue lacks, written by the
+//! engineer as an acceleration term over `th, w, u, r, t` and named parameters.
+//!
+//! The expression is parsed and compiled once by `exmex` (a flat, pre-ordered form that is
+//! evaluated without re-parsing); the servo's inner loop only fills in the five variables.
+//! The operator set is our own, not exmex's default: exactly the functions the spec lists,
+//! and no named constants, so that `e` or `E` can be the engineer's parameters.
+
+use std::sync::Arc;
+
+use exmex::{BinOp, Express, FlatEx, MakeOperators, Operator, ops_factory};
+
+/// The variables a term may use, in the order [`CustomTerm::eval`] takes them.
+pub const VARIABLES: [&str; 5] = ["th", "w", "u", "r", "t"];
+/// The functions a term may call.
+pub const FUNCTIONS: [&str; 12] = [
+    "sin", "cos", "tan", "exp", "ln", "sqrt", "abs", "tanh", "sign", "min", "max", "pow",
+];
+/// Variables and parameters of one term together (a bound for the evaluation buffer).
+pub const MAX_NAMES: usize = 16;
+
+fn sign(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+ops_factory!(
+    TermOps,
+    f64,
+    Operator::make_bin(
+        "^",
+        BinOp {
+            apply: |a, b| a.powf(b),
+            prio: 4,
+            is_commutative: false,
+        }
+    ),
+    Operator::make_bin(
+        "*",
+        BinOp {
+            apply: |a, b| a * b,
+            prio: 2,
+            is_commutative: true,
+        }
+    ),
+    Operator::make_bin(
+        "/",
+        BinOp {
+            apply: |a, b| a / b,
+            prio: 3,
+            is_commutative: false,
+        }
+    ),
+    Operator::make_bin_unary(
+        "+",
+        BinOp {
+            apply: |a, b| a + b,
+            prio: 0,
+            is_commutative: true,
+        },
+        |a| a
+    ),
+    Operator::make_bin_unary(
+        "-",
+        BinOp {
+            apply: |a, b| a - b,
+            prio: 1,
+            is_commutative: false,
+        },
+        |a| -a
+    ),
+    Operator::make_bin(
+        "min",
+        BinOp {
+            apply: |a, b| a.min(b),
+            prio: 0,
+            is_commutative: true,
+        }
+    ),
+    Operator::make_bin(
+        "max",
+        BinOp {
+            apply: |a, b| a.max(b),
+            prio: 0,
+            is_commutative: true,
+        }
+    ),
+    Operator::make_bin(
+        "pow",
+        BinOp {
+            apply: |a, b| a.powf(b),
+            prio: 0,
+            is_commutative: false,
+        }
+    ),
+    Operator::make_unary("sin", |a| a.sin()),
+    Operator::make_unary("cos", |a| a.cos()),
+    Operator::make_unary("tan", |a| a.tan()),
+    Operator::make_unary("exp", |a| a.exp()),
+    Operator::make_unary("ln", |a| a.ln()),
+    Operator::make_unary("sqrt", |a| a.sqrt()),
+    Operator::make_unary("abs", |a| a.abs()),
+    Operator::make_unary("tanh", |a| a.tanh()),
+    Operator::make_unary("sign", sign)
+);
+
+/// One named parameter of a custom term.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TermParameter {
+    pub name: String,
+    pub value: f64,
+    /// Held at `value` by the fits.
+    pub fixed: bool,
+}
+
+impl TermParameter {
+    pub fn free(name: &str, value: f64) -> Self {
+        TermParameter {
+            name: name.to_string(),
+            value,
+            fixed: false,
+        }
+    }
+
+    pub fn fixed(name: &str, value: f64) -> Self {
+        TermParameter {
+            fixed: true,
+            ..TermParameter::free(name, value)
+        }
+    }
+}
+
+/// Where each of the compiled expression's names takes its value from.
+#[derive(Clone, Copy, Debug)]
+enum Source {
+    Variable(usize),
+    Parameter(usize),
+}
+
+#[derive(Debug)]
+struct Compiled {
+    flat: FlatEx<f64, TermOps>,
+    /// One per name of `flat`, in exmex's order (alphabetical).
+    sources: Vec<Source>,
+}
+
+/// A term `a += expr(th, w, u, r, t; parameters)`, in joint units per second squared.
+#[derive(Clone)]
+pub struct CustomTerm {
+    pub name: String,
+    expression: String,
+    pub parameters: Vec<TermParameter>,
+    compiled: Arc<Compiled>,
+}
+
+impl std::fmt::Debug for CustomTerm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CustomTerm")
+            .field("name", &self.name)
+            .field("expression", &self.expression)
+            .field("parameters", &self.parameters)
+            .finish()
+    }
+}
+
+impl PartialEq for CustomTerm {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name
+            && self.expression == other.expression
+            && self.parameters == other.parameters
+    }
+}
+
+fn is_identifier(s: &str) -> bool {
+    let mut chars = s.chars();
+    matches!(chars.next(), Some(c) if c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+impl CustomTerm {
+    /// Compiles `expression`. The error names the offending name (an unknown one, a
+    /// parameter that shadows a variable or function, or one the expression never uses).
+    /// Parameters are kept sorted by name (the order a model file reads back in).
+    pub fn new(
+        name: &str,
+        expression: &str,
+        mut parameters: Vec<TermParameter>,
+    ) -> Result<CustomTerm, String> {
+        parameters.sort_by(|a, b| a.name.cmp(&b.name));
+        if !is_identifier(name) {
+            return Err(format!(
+                "`{name}` is not a term name (letters, digits and _)"
+            ));
+        }
+        for (i, p) in parameters.iter().enumerate() {
+            if !is_identifier(&p.name) {
+                return Err(format!("`{}` is not a parameter name", p.name));
+            }
+            if VARIABLES.contains(&p.name.as_str()) || FUNCTIONS.contains(&p.name.as_str()) {
+                return Err(format!(
+                    "parameter `{}` has the name of a variable or function",
+                    p.name
+                ));
+            }
+            if parameters[..i].iter().any(|q| q.name == p.name) {
+                return Err(format!("parameter `{}` is given twice", p.name));
+            }
+            if !p.value.is_finite() {
+                return Err(format!(
+                    "parameter `{}` must be a finite number, got {}",
+                    p.name, p.value
+                ));
+            }
+        }
+        let flat = FlatEx::<f64, TermOps>::parse(expression)
+            .map_err(|e| format!("cannot read the expression `{expression}`: {e}"))?;
+        let mut sources = Vec::new();
+        for var in flat.var_names() {
+            let source = if let Some(k) = VARIABLES.iter().position(|v| v == var) {
+                Source::Variable(k)
+            } else if let Some(i) = parameters.iter().position(|p| &p.name == var) {
+                Source::Parameter(i)
+            } else {
+                return Err(format!(
+                    "unknown name `{var}` in `{expression}` (variables: {}; functions: {}; parameters: {})",
+                    VARIABLES.join(", "),
+                    FUNCTIONS.join(", "),
+                    if parameters.is_empty() {
+                        "none".to_string()
+                    } else {
+                        parameters
+                            .iter()
+                            .map(|p| p.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    }
+                ));
+            };
+            sources.push(source);
+        }
+        if let Some(unused) = parameters
+            .iter()
+            .find(|p| !flat.var_names().iter().any(|v| v == &p.name))
+        {
+            return Err(format!(
+                "parameter `{}` does not appear in `{expression}`",
+                unused.name
+            ));
+        }
+        if sources.len() > MAX_NAMES {
+            return Err(format!(
+                "`{expression}` uses {} names; a term takes at most {MAX_NAMES}",
+                sources.len()
+            ));
+        }
+        Ok(CustomTerm {
+            name: name.to_string(),
+            expression: expression.to_string(),
+            parameters,
+            compiled: Arc::new(Compiled { flat, sources }),
+        })
+    }
+
+    pub fn expression(&self) -> &str {
+        &self.expression
+    }
+
+    pub fn parameter(&self, name: &str) -> Option<&TermParameter> {
+        self.parameters.iter().find(|p| p.name == name)
+    }
+
+    /// The same term with parameter `i` set to `value` (no recompilation).
+    pub fn with_value(&self, i: usize, value: f64) -> CustomTerm {
+        let mut t = self.clone();
+        t.parameters[i].value = value;
+        t
+    }
+
+    /// The term prepared for the inner loop with its current parameter values.
+    pub fn prepare(&self) -> PreparedTerm {
+        let mut values = [0.0; MAX_NAMES];
+        let mut variable_slots = [usize::MAX; 5];
+        for (slot, source) in self.compiled.sources.iter().enumerate() {
+            match *source {
+                Source::Variable(k) => variable_slots[k] = slot,
+                Source::Parameter(i) => values[slot] = self.parameters[i].value,
+            }
+        }
+        PreparedTerm {
+            compiled: Arc::clone(&self.compiled),
+            values,
+            variable_slots,
+        }
+    }
+
+    /// The term's value at `vars` = `[th, w, u, r, t]`.
+    pub fn eval(&self, vars: [f64; 5]) -> f64 {
+        self.prepare().eval(vars)
+    }
+}
+
+/// A compiled term with its parameter values filled in.
+#[derive(Clone, Debug)]
+pub struct PreparedTerm {
+    compiled: Arc<Compiled>,
+    values: [f64; MAX_NAMES],
+    /// Where each of `th, w, u, r, t` goes in `values`; `usize::MAX` when unused.
+    variable_slots: [usize; 5],
+}
+
+impl PreparedTerm {
+    /// The value at `vars` = `[th, w, u, r, t]`; NaN if the expression cannot be evaluated.
+    #[inline]
+    pub fn eval(&self, vars: [f64; 5]) -> f64 {
+        let mut values = self.values;
+        for (k, &slot) in self.variable_slots.iter().enumerate() {
+            if slot != usize::MAX {
+                values[slot] = vars[k];
+            }
+        }
+        let n = self.compiled.sources.len();
+        self.compiled.flat.eval(&values[..n]).unwrap_or(f64::NAN)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_spec_example_evaluates() {
+        let t = CustomTerm::new(
+            "ripple",
+            "-m * sin(n * th + p) * (1 + e * tanh(w / 0.01))",
+            vec![
+                TermParameter::free("m", 1.5),
+                TermParameter::free("p", 0.2),
+                TermParameter::free("e", 0.1),
+                TermParameter::fixed("n", 24.0),
+            ],
+        )
+        .unwrap();
+        let (th, w) = (0.3, -0.004);
+        let want = -1.5 * (24.0 * th + 0.2f64).sin() * (1.0 + 0.1 * (w / 0.01f64).tanh());
+        assert!((t.eval([th, w, 0.0, 0.0, 0.0]) - want).abs() < 1e-14);
+    }
+
+    #[test]
+    fn every_listed_function_is_known_and_sign_is_zero_at_zero() {
+        let t = CustomTerm::new(
+            "all",
+            "sin(th)+cos(th)+tan(th)+exp(w)+ln(2+u)+sqrt(4+r)+abs(t)+tanh(w)+sign(u)+min(th,w)+max(th,w)+pow(2,th)+th^2",
+            vec![],
+        )
+        .unwrap();
+        let [th, w, u, r, tt] = [0.5f64, -0.25, 0.0, 1.0, -2.0];
+        let want = th.sin()
+            + th.cos()
+            + th.tan()
+            + w.exp()
+            + (2.0 + u).ln()
+            + (4.0 + r).sqrt()
+            + tt.abs()
+            + w.tanh()
+            + 0.0
+            + th.min(w)
+            + th.max(w)
+            + 2f64.powf(th)
+            + th * th;
+        assert!((t.eval([th, w, u, r, tt]) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_names_are_named() {
+        let e = CustomTerm::new(
+            "x",
+            "-c * tanh(v / 0.01)",
+            vec![TermParameter::free("c", 1.0)],
+        )
+        .unwrap_err();
+        assert!(e.contains("unknown name `v`"), "{e}");
+        let e = CustomTerm::new(
+            "x",
+            "-c * th",
+            vec![TermParameter::free("c", 1.0), TermParameter::free("k", 1.0)],
+        )
+        .unwrap_err();
+        assert!(e.contains("`k` does not appear"), "{e}");
+        let e = CustomTerm::new("x", "w * th", vec![TermParameter::free("w", 1.0)]).unwrap_err();
+        assert!(e.contains("name of a variable"), "{e}");
+        assert!(CustomTerm::new("x", "sin(", vec![]).is_err());
+    }
+}
