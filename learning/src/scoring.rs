@@ -278,23 +278,13 @@ mod tests {
         let coarse = demo.to_trajectory();
         let n = (coarse.duration() / 0.01).round() as usize + 1;
         let fine: Vec<JointVector> = (0..n).map(|i| coarse.sample(i as f64 * 0.01)).collect();
-        let m = Measurement {
-            period: 0.01,
-            commands: vec![[0.0; 4]; n],
-            positions: fine,
-            extra: Vec::new(),
-        };
+        let m = Measurement::new(0.01, vec![[0.0; 4]; n], fine);
         let s = scorer.score_measurement(&m, demo.target).unwrap();
         let direct = scorer.d_w(&demo.positions, demo.target).unwrap();
         assert!((s.d_w - direct).abs() < 1e-6, "{} vs {direct}", s.d_w);
         assert!((s.time_s - 2.0).abs() < 1e-9);
         assert_eq!(s.pairs, 40);
-        let short = Measurement {
-            period: 0.01,
-            commands: vec![[0.0; 4]; 3],
-            positions: vec![[0.0, 0.0, 0.28, 0.0]; 3],
-            extra: Vec::new(),
-        };
+        let short = Measurement::new(0.01, vec![[0.0; 4]; 3], vec![[0.0, 0.0, 0.28, 0.0]; 3]);
         assert_eq!(
             scorer.score_measurement(&short, demo.target),
             Err(ScoreError::TooShort(0.02))

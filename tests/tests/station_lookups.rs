@@ -139,12 +139,7 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
         period,
         None,
     );
-    let m = Measurement {
-        period,
-        commands,
-        positions,
-        extra: Vec::new(),
-    };
+    let m = Measurement::new(period, commands, positions);
     let good = tmp.path().join("excitation.csv");
     std::fs::write(&good, m.to_csv()).unwrap();
     app.world_mut().write_message(WorkbenchAction::Load(good));

@@ -44,26 +44,43 @@ pub(crate) fn free_parameters(model: &JointModel) -> usize {
         .iter()
         .map(|e| e.kind().parameter_names().len())
         .sum::<usize>()
+        + model
+            .custom_terms()
+            .iter()
+            .flat_map(|t| &t.parameters)
+            .filter(|p| !p.fixed)
+            .count()
 }
 
 /// Refits the model as it is, every joint.
 pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorModel {
-    let fits = refit_joints(model, m, split);
+    refit_data(model, &Data::one_file(m, split))
+}
+
+/// [`refit`] on any [`Data`].
+pub fn refit_data(model: &ActuatorModel, data: &Data<'_>) -> ActuatorModel {
     ActuatorModel {
-        joints: fits.map(|f| f.model),
+        joints: refit_joints_data(model, data).map(|f| f.model),
     }
 }
 
-/// Refits every joint of the model as it is, one thread per joint.
-pub(crate) fn refit_joints(
-    model: &ActuatorModel,
-    m: &Measurement,
-    split: &Split,
-) -> [JointFit; N_JOINTS] {
+/// Refits every joint the data holds, one thread per joint; an absent joint keeps its model.
+pub(crate) fn refit_joints_data(model: &ActuatorModel, data: &Data<'_>) -> [JointFit; N_JOINTS] {
     std::thread::scope(|scope| {
         let handles = Joint::ALL.map(|j| {
             let jm = model.joint(j).clone();
-            scope.spawn(move || fit_joint(&jm, j, m, split))
+            let present = data.has(j);
+            scope.spawn(move || {
+                if present {
+                    fit_joint_data(&JointData::new(data, j), &jm)
+                } else {
+                    JointFit {
+                        model: jm,
+                        parameters: Vec::new(),
+                        estimation_rss: 0.0,
+                    }
+                }
+            })
         });
         handles.map(|h| h.join().expect("fit thread"))
     })
@@ -71,12 +88,12 @@ pub(crate) fn refit_joints(
 
 /// Adds `kind` to `base` and fits it from each starting value; the best fit wins.
 pub(crate) fn add_and_fit(
-    data: &JointData<'_>,
+    data: &JointData,
     base: &JointModel,
     kind: EffectKind,
     joint: Joint,
 ) -> JointFit {
-    initial_guesses(kind, joint, data)
+    initial_guesses(kind, joint, data, base)
         .into_iter()
         .map(|e| fit_joint_data(data, &base.clone().with_effect(e)))
         .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
@@ -86,38 +103,43 @@ pub(crate) fn add_and_fit(
 /// Tries every (effect, joint) of the catalogue the model lacks, refits, and ranks them by
 /// how much of the joint's validation error they remove.
 pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagnosis {
-    let baseline_model = refit(model, m, split);
-    let baseline = compare(&baseline_model, m, split);
-    let diags = diagnostics(&baseline_model, m, split);
+    diagnose_data(model, &Data::one_file(m, split))
+}
+
+/// [`diagnose`] on any [`Data`]: candidates on the joints the data holds.
+pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
+    let baseline_model = refit_data(model, data);
+    let baseline = compare_data(&baseline_model, data);
+    let diags = diagnostics_data(&baseline_model, data);
     let diags = &diags;
-    let n_val = split.validate.len();
+    let n_val = data.validate_range.len();
     let mut candidates: Vec<Candidate> = std::thread::scope(|scope| {
-        let handles: Vec<_> = Joint::ALL
-            .into_iter()
+        let handles: Vec<_> = data
+            .joints()
             .map(|joint| {
                 let base = baseline_model.joint(joint).clone();
                 let baseline_model = &baseline_model;
                 let baseline = &baseline;
                 scope.spawn(move || {
-                    let data = JointData::new(m, joint, split);
-                    let base_rss = data.validation_rss(&base);
+                    let jd = JointData::new(data, joint);
+                    let base_rss = jd.validation_rss(&base);
                     let base_aic = aic(base_rss, n_val, free_parameters(&base));
                     let mut out = Vec::new();
                     for kind in EffectKind::ALL {
-                        if !kind.applies_to(joint) || base.effect(kind).is_some() {
+                        if base.effect(kind).is_some() {
                             continue;
                         }
-                        let fit = add_and_fit(&data, &base, kind, joint);
+                        let fit = add_and_fit(&jd, &base, kind, joint);
                         let mut whole = baseline_model.clone();
                         whole.joints[joint.index()] = fit.model.clone();
-                        let comparison = compare(&whole, m, split);
+                        let comparison = compare_data(&whole, data);
                         let j = joint.index();
                         let improvement = if baseline.rmse[j] > 0.0 {
                             1.0 - comparison.rmse[j] / baseline.rmse[j]
                         } else {
                             0.0
                         };
-                        let cand_rss = data.validation_rss(&fit.model);
+                        let cand_rss = jd.validation_rss(&fit.model);
                         let aic_change =
                             aic(cand_rss, n_val, free_parameters(&fit.model)) - base_aic;
                         let significant =
@@ -129,9 +151,13 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
                             .map(|n| n.to_string())
                             .zip(effect.parameters())
                             .collect();
+                        let diag = diags
+                            .iter()
+                            .find(|d| d.joint == joint)
+                            .expect("present joint");
                         let evidence = evidence(
                             kind,
-                            &diags[j],
+                            diag,
                             baseline.rmse[j],
                             comparison.rmse[j],
                             &params,
@@ -298,6 +324,49 @@ pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String,
             );
             format!(
                 "the residual moves at {high:.2e} {unit}/s in the 10 % of samples with the largest acceleration against {rest:.2e} elsewhere"
+            )
+        }
+        EffectKind::Saturation => {
+            let mut speed: Vec<f64> = d.velocity.iter().map(|v| v.abs()).collect();
+            speed.sort_by(f64::total_cmp);
+            let top = speed.get(speed.len() * 99 / 100).copied().unwrap_or(0.0);
+            let commanded = d.commands.iter().fold(0.0f64, |a, u| a.max(u.abs()));
+            format!(
+                "the measured {joint} speed tops out at {top:.3} {unit}/s (99th percentile) while the commands reach {commanded:.3}"
+            )
+        }
+        EffectKind::Offset => {
+            let drift = mean(&mut rate.iter().copied());
+            format!("the residual drifts at {drift:.2e} {unit}/s on average")
+        }
+        EffectKind::Cogging => {
+            let peaks = angle_periodogram(&d.measured[..n], &rate);
+            let total: f64 = rate.iter().map(|r| r * r).sum::<f64>().max(1e-300);
+            match peaks.first() {
+                Some(&(periods, power)) => format!(
+                    "the residual's rate repeats {periods:.2} times per {unit} of {joint} angle ({:.0} % of its variance at that period)",
+                    100.0 * power / total
+                ),
+                None => "the angle does not span enough to look for a period".to_string(),
+            }
+        }
+        EffectKind::PositionLoop => {
+            // A servo that pulls back to its reference: the residual follows the position
+            // error against the integrated command.
+            let mut r = d.measured.first().copied().unwrap_or(0.0);
+            let lag: Vec<f64> = d
+                .commands
+                .iter()
+                .zip(&d.measured)
+                .map(|(u, q)| {
+                    let e = r - q;
+                    r += u * p;
+                    e
+                })
+                .collect();
+            format!(
+                "the residual follows the {joint} position's lag behind its integrated command with r = {:.2}",
+                correlation(&d.residual, &lag).abs()
             )
         }
         EffectKind::Quantization => {

@@ -19,6 +19,8 @@ pub struct JointDiagnostics {
     pub acceleration: Vec<f64>,
     /// Seconds since the command last changed sign.
     pub since_reversal: Vec<f64>,
+    /// The commanded velocity.
+    pub commands: Vec<f64>,
     /// Correlation of the residual's change with the command `lag` seconds earlier.
     pub command_correlation: Vec<(f64, f64)>,
 }
@@ -49,12 +51,17 @@ pub(crate) fn correlation(a: &[f64], b: &[f64]) -> f64 {
 /// Residual diagnostics of every joint for `model` on the whole measurement (the initial
 /// position estimated on the estimation part, as in [`compare`]).
 pub fn diagnostics(model: &ActuatorModel, m: &Measurement, split: &Split) -> Vec<JointDiagnostics> {
-    let sim = aligned_free_run(model, m, split.estimate.clone());
+    diagnostics_data(model, &Data::one_file(m, split))
+}
+
+/// [`diagnostics`] on the validation recording of any [`Data`], for the joints it holds.
+pub fn diagnostics_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<JointDiagnostics> {
+    let m = data.validate;
+    let sim = aligned_free_run(model, m, data.validate_align.clone());
     let n = m.len();
     let p = m.period;
-    Joint::ALL
-        .iter()
-        .map(|&joint| {
+    data.joints()
+        .map(|joint| {
             let j = joint.index();
             let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
             let simulated: Vec<f64> = sim.iter().map(|q| q[j]).collect();
@@ -107,6 +114,7 @@ pub fn diagnostics(model: &ActuatorModel, m: &Measurement, split: &Split) -> Vec
                 velocity,
                 acceleration,
                 since_reversal,
+                commands: command,
                 command_correlation,
             }
         })

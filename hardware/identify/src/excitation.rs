@@ -38,7 +38,7 @@ mod tests {
     #[test]
     pub(crate) fn the_standard_excitation_stays_in_the_workspace() {
         let commands = standard_excitation(60.0, 0.01);
-        let q = simulate(
+        let q = twin::actuator::simulate(
             &ActuatorModel::nominal(),
             twin::board::HOME,
             &commands,

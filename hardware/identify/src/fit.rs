@@ -3,67 +3,100 @@
 
 use super::*;
 
-/// One joint's series, as the fits see it.
-pub(crate) struct JointData<'a> {
-    commands: Vec<f64>,
-    measured: Vec<f64>,
-    period: f64,
-    split: &'a Split,
+/// One joint's series in one recording.
+pub(crate) struct Series {
+    pub(crate) commands: Vec<f64>,
+    pub(crate) measured: Vec<f64>,
+    q0: f64,
+    r0: f64,
+    pub(crate) period: f64,
+    /// Where the initial position is estimated (see [`initial_offsets`]).
+    align: Range<usize>,
 }
 
-impl<'a> JointData<'a> {
-    pub(crate) fn new(m: &Measurement, joint: Joint, split: &'a Split) -> Self {
+impl Series {
+    fn new(m: &Measurement, joint: Joint, align: Range<usize>) -> Self {
         let j = joint.index();
-        JointData {
+        let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
+        Series {
             commands: m.commands.iter().map(|u| u[j]).collect(),
-            measured: m.positions.iter().map(|q| q[j]).collect(),
+            q0: measured[0],
+            r0: m.initial_reference()[j],
+            measured,
             period: m.period,
-            split,
+            align,
         }
     }
 
     fn simulate(&self, model: &JointModel, upto: usize) -> Vec<f64> {
-        simulate_joint(model, self.measured[0], &self.commands[..upto], self.period)
-    }
-
-    /// Mean of measured − simulated on the estimation part (see [`initial_offsets`]).
-    fn offset(&self, sim: &[f64]) -> f64 {
-        let r = &self.split.estimate;
-        r.clone().map(|i| self.measured[i] - sim[i]).sum::<f64>() / r.len().max(1) as f64
-    }
-
-    /// Residuals on the estimation part.
-    fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
-        let r = &self.split.estimate;
-        let sim = self.aligned(model, r.end);
-        r.clone().map(|i| sim[i] - self.measured[i]).collect()
+        simulate_joint_from(model, self.q0, self.r0, &self.commands[..upto], self.period)
     }
 
     /// The free run up to `upto`, its initial position estimated (see [`aligned_free_run`]).
     fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
         let sim = self.simulate(&without_quantization(model), upto);
-        let offset = self.offset(&sim);
+        let offset = if model.has_position_loop() {
+            0.0
+        } else {
+            let r = self.align.start..self.align.end.min(upto);
+            r.clone().map(|i| self.measured[i] - sim[i]).sum::<f64>() / r.len().max(1) as f64
+        };
         let r = resolution(model);
         sim.into_iter().map(|x| quantize(x + offset, r)).collect()
     }
+}
 
-    /// Sum of squares on the validation part (free run over the whole file).
+/// One joint's data, as the fits see it: what it estimates on and what validates.
+pub(crate) struct JointData {
+    pub(crate) estimate: Series,
+    pub(crate) estimate_range: Range<usize>,
+    pub(crate) validate: Series,
+    validate_range: Range<usize>,
+}
+
+impl JointData {
+    pub(crate) fn new(data: &Data<'_>, joint: Joint) -> Self {
+        JointData {
+            estimate: Series::new(data.estimate, joint, data.estimate_range.clone()),
+            estimate_range: data.estimate_range.clone(),
+            validate: Series::new(data.validate, joint, data.validate_align.clone()),
+            validate_range: data.validate_range.clone(),
+        }
+    }
+
+    /// The measured positions the fit sees.
+    pub(crate) fn estimation_measured(&self) -> &[f64] {
+        &self.estimate.measured[self.estimate_range.clone()]
+    }
+
+    /// Residuals on the estimation part.
+    fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
+        let r = &self.estimate_range;
+        let sim = self.estimate.aligned(model, r.end);
+        r.clone()
+            .map(|i| sim[i] - self.estimate.measured[i])
+            .collect()
+    }
+
+    /// Sum of squares on the validation part (free run over the whole validation file).
     pub(crate) fn validation_rss(&self, model: &JointModel) -> f64 {
-        let sim = self.aligned(model, self.measured.len());
-        self.split
-            .validate
+        let sim = self.validate.aligned(model, self.validate.measured.len());
+        self.validate_range
             .clone()
-            .map(|i| (sim[i] - self.measured[i]).powi(2))
+            .map(|i| (sim[i] - self.validate.measured[i]).powi(2))
             .sum()
     }
 }
 
-/// The parameters LM moves, in transformed space. Delay and quantization are not among them.
+/// The parameters LM moves, in transformed space. Delay, quantization and held custom
+/// parameters are not among them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Slot {
     K,
     Tau,
     Effect(EffectKind, usize),
+    /// Parameter `.1` of custom term `.0` (indices into the joint model's terms).
+    Custom(usize, usize),
 }
 
 pub(crate) fn is_searched(kind: EffectKind) -> bool {
@@ -77,22 +110,46 @@ pub(crate) fn slots(model: &JointModel) -> Vec<Slot> {
             s.extend((0..e.kind().parameter_names().len()).map(|i| Slot::Effect(e.kind(), i)));
         }
     }
+    for (t, term) in model.custom_terms().iter().enumerate() {
+        for (i, p) in term.parameters.iter().enumerate() {
+            if !p.fixed {
+                s.push(Slot::Custom(t, i));
+            }
+        }
+    }
     s
 }
 
-/// Natural value → unbounded coordinate. tau > 1 ms, everything else > 0.
+/// Whether LM moves the slot in log space (a positive parameter) or as it is.
+fn is_logarithmic(slot: Slot) -> bool {
+    match slot {
+        Slot::K | Slot::Tau => true,
+        Slot::Effect(kind, i) => kind.parameter_domains()[i] != Domain::Any,
+        // A custom term's parameter may have either sign.
+        Slot::Custom(..) => false,
+    }
+}
+
+/// Natural value → unbounded coordinate. tau > 1 ms, positive parameters > 0.
 pub(crate) fn to_theta(slot: Slot, v: f64) -> f64 {
     match slot {
         Slot::Tau => (v - STEP).max(1e-12).ln(),
-        _ => v.max(1e-12).ln(),
+        _ if is_logarithmic(slot) => v.max(1e-12).ln(),
+        _ => v,
     }
 }
 
 pub(crate) fn from_theta(slot: Slot, t: f64) -> f64 {
     match slot {
         Slot::Tau => STEP + t.exp(),
-        _ => t.exp(),
+        _ if is_logarithmic(slot) => t.exp(),
+        _ => t,
     }
+}
+
+/// d(natural)/dθ at θ, to carry standard errors to natural units.
+fn slope(slot: Slot, t: f64) -> f64 {
+    if is_logarithmic(slot) { t.exp() } else { 1.0 }
 }
 
 pub(crate) fn get(model: &JointModel, slot: Slot) -> f64 {
@@ -103,6 +160,7 @@ pub(crate) fn get(model: &JointModel, slot: Slot) -> f64 {
             .effect(kind)
             .expect("slot of a present effect")
             .parameters()[i],
+        Slot::Custom(t, i) => model.custom_terms()[t].parameters[i].value,
     }
 }
 
@@ -117,19 +175,23 @@ pub(crate) fn with_values(template: &JointModel, slots: &[Slot], values: &[f64])
                 p[i] = v;
                 m.set_effect(kind.with_parameters(&p));
             }
+            Slot::Custom(t, i) => {
+                let term = m.custom_terms()[t].with_value(i, v);
+                m.set_custom_term(term);
+            }
         }
     }
     m
 }
 
-pub(crate) struct Problem<'a, 'b> {
-    data: &'b JointData<'a>,
+pub(crate) struct Problem<'b> {
+    data: &'b JointData,
     template: JointModel,
     slots: Vec<Slot>,
     theta: DVector<f64>,
 }
 
-impl Problem<'_, '_> {
+impl Problem<'_> {
     fn model_at(&self, theta: &DVector<f64>) -> JointModel {
         let values: Vec<f64> = self
             .slots
@@ -145,7 +207,7 @@ impl Problem<'_, '_> {
     }
 }
 
-impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_, '_> {
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     type ResidualStorage = Owned<f64, Dyn>;
     type JacobianStorage = Owned<f64, Dyn, Dyn>;
     type ParameterStorage = Owned<f64, Dyn>;
@@ -197,11 +259,15 @@ pub struct JointFit {
     pub estimation_rss: f64,
 }
 
-pub(crate) fn slot_name(slot: Slot) -> String {
+pub(crate) fn slot_name(model: &JointModel, slot: Slot) -> String {
     match slot {
         Slot::K => "k".into(),
         Slot::Tau => "tau".into(),
         Slot::Effect(kind, i) => format!("{}.{}", kind, kind.parameter_names()[i]),
+        Slot::Custom(t, i) => {
+            let term = &model.custom_terms()[t];
+            format!("custom.{}.{}", term.name, term.parameters[i].name)
+        }
     }
 }
 
@@ -210,7 +276,7 @@ pub(crate) fn sum_sq(v: &[f64]) -> f64 {
 }
 
 /// LM from the template's current values; the template's searched effects stay as they are.
-pub(crate) fn least_squares(data: &JointData<'_>, template: &JointModel) -> JointFit {
+pub(crate) fn least_squares(data: &JointData, template: &JointModel) -> JointFit {
     let slots = slots(template);
     let theta = DVector::from_iterator(
         slots.len(),
@@ -238,10 +304,9 @@ pub(crate) fn least_squares(data: &JointData<'_>, template: &JointModel) -> Join
                 .iter()
                 .enumerate()
                 .map(|(i, &s)| {
-                    let slope =
-                        from_theta(s, problem.theta[i]) - if s == Slot::Tau { STEP } else { 0.0 };
+                    let slope = slope(s, problem.theta[i]);
                     FittedParameter {
-                        name: slot_name(s),
+                        name: slot_name(&model, s),
                         value: get(&model, s),
                         std_error: (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope,
                     }
@@ -258,8 +323,15 @@ pub(crate) fn least_squares(data: &JointData<'_>, template: &JointModel) -> Join
 
 /// Starting values tried for a newly added effect (several, because friction and backlash
 /// fits have local minima), in joint units.
-pub(crate) fn initial_guesses(kind: EffectKind, joint: Joint, data: &JointData<'_>) -> Vec<Effect> {
+pub(crate) fn initial_guesses(
+    kind: EffectKind,
+    joint: Joint,
+    data: &JointData,
+    base: &JointModel,
+) -> Vec<Effect> {
     let scale = if joint == Joint::Insertion { 0.1 } else { 1.0 };
+    let series = &data.estimate;
+    let range = data.estimate_range.clone();
     match kind {
         EffectKind::Coulomb => vec![
             Effect::Coulomb { c: 0.05 * scale },
@@ -272,16 +344,41 @@ pub(crate) fn initial_guesses(kind: EffectKind, joint: Joint, data: &JointData<'
                 vs: vs * scale,
             })
             .collect(),
-        EffectKind::Gravity => vec![Effect::Gravity { g: 0.3 }, Effect::Gravity { g: 2.0 }],
+        // A light load (the rig's arms) and a heavy one (a pendulum on a bench servo).
+        EffectKind::Gravity => [0.3, 2.0, 30.0]
+            .iter()
+            .map(|&g| Effect::Gravity { g, p: 0.0 })
+            .collect(),
+        EffectKind::Saturation => {
+            // Below the largest command, or the ceiling would never be reached.
+            let peak = series.commands[range]
+                .iter()
+                .fold(0.0f64, |a, u| a.max(u.abs()));
+            let peak = if peak > 0.0 { peak } else { scale };
+            [0.5, 0.75, 0.9]
+                .iter()
+                .map(|f| Effect::Saturation { v: f * peak })
+                .collect()
+        }
+        EffectKind::Offset => vec![
+            Effect::Offset { o: 0.05 * scale },
+            Effect::Offset { o: -0.05 * scale },
+        ],
+        EffectKind::Cogging => cogging_guesses(data, base),
+        // From a soft pull to the stiffness of a hobby servo's firmware loop.
+        EffectKind::PositionLoop => [3.0, 30.0, 300.0]
+            .iter()
+            .map(|&kp| Effect::PositionLoop { kp })
+            .collect(),
         EffectKind::Backlash => vec![
             Effect::Backlash { b: 0.0005 * scale },
             Effect::Backlash { b: 0.003 * scale },
         ],
         EffectKind::AccelLimit => {
             // From the largest acceleration the measurement shows.
-            let p2 = data.period * data.period;
+            let p2 = series.period * series.period;
             let peak = data
-                .measured
+                .estimation_measured()
                 .windows(3)
                 .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / p2).abs())
                 .fold(0.0, f64::max);
@@ -293,9 +390,96 @@ pub(crate) fn initial_guesses(kind: EffectKind, joint: Joint, data: &JointData<'
         }
         EffectKind::Delay => vec![Effect::Delay { d: 0.0 }],
         EffectKind::Quantization => vec![Effect::Quantization {
-            r: estimate_resolution(&data.measured),
+            r: estimate_resolution(data.estimation_measured()),
         }],
     }
+}
+
+/// The periods per joint unit a position-periodic force shows, strongest first, with the
+/// power of each: a least-squares periodogram of the residual *rate* against the measured
+/// angle. (Under a velocity loop a force error shows in the velocity, `τ·F`, so the rate of
+/// the position residual carries it without the noise of a second difference.) The grid
+/// runs from two periods over the angle's span to the finest the sampling resolves.
+pub fn angle_periodogram(angle: &[f64], residual_rate: &[f64]) -> Vec<(f64, f64)> {
+    let n = angle.len().min(residual_rate.len());
+    if n < 16 {
+        return Vec::new();
+    }
+    let (lo, hi) = angle[..n]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    let span = hi - lo;
+    if !(span > 0.0) {
+        return Vec::new();
+    }
+    // The finest period: the angle must move less than half of it between samples for most
+    // samples (95th percentile of the step).
+    let mut steps: Vec<f64> = angle[..n].windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+    steps.sort_by(f64::total_cmp);
+    let step95 = steps[steps.len() * 95 / 100].max(1e-9);
+    let n_min = 2.0 * std::f64::consts::TAU / span;
+    let n_max = (std::f64::consts::PI / step95).min(2000.0);
+    // A quarter of the periodogram's resolution (one period more over the span).
+    let dn = 0.25 * std::f64::consts::TAU / span;
+    let mean = residual_rate[..n].iter().sum::<f64>() / n as f64;
+    let y: Vec<f64> = residual_rate[..n].iter().map(|v| v - mean).collect();
+    let mut out = Vec::new();
+    let mut periods = n_min;
+    while periods <= n_max {
+        let (mut ss, mut cc, mut sc, mut ys, mut yc) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for i in 0..n {
+            let (s, c) = (periods * angle[i]).sin_cos();
+            ss += s * s;
+            cc += c * c;
+            sc += s * c;
+            ys += y[i] * s;
+            yc += y[i] * c;
+        }
+        // The variance a fitted a·sin + b·cos explains.
+        let det = ss * cc - sc * sc;
+        let power = if det > 0.0 {
+            (cc * ys * ys - 2.0 * sc * ys * yc + ss * yc * yc) / det
+        } else {
+            0.0
+        };
+        out.push((periods, power));
+        periods += dn;
+    }
+    out.sort_by(|a, b| b.1.total_cmp(&a.1));
+    out
+}
+
+/// Starting values for cogging: the periodogram's two strongest, well separated periods,
+/// each at two phases; the amplitude from the residual rate's size (`F ≈ rate/τ`). The
+/// residual is the base model's free run against the measurement.
+fn cogging_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
+    let series = &data.estimate;
+    let range = data.estimate_range.clone();
+    let angle = &series.measured[range.clone()];
+    let sim = series.aligned(base, range.end);
+    let residual: Vec<f64> = range.clone().map(|i| series.measured[i] - sim[i]).collect();
+    let rate: Vec<f64> = residual
+        .windows(2)
+        .map(|w| (w[1] - w[0]) / series.period)
+        .collect();
+    let peaks = angle_periodogram(angle, &rate);
+    let mut chosen: Vec<f64> = Vec::new();
+    for &(n, _) in &peaks {
+        if chosen.iter().all(|&c| (c - n).abs() > 0.05 * c) {
+            chosen.push(n);
+        }
+        if chosen.len() == 2 {
+            break;
+        }
+    }
+    let rms = (rate.iter().map(|r| r * r).sum::<f64>() / rate.len().max(1) as f64).sqrt();
+    let m = (rms / base.tau).max(1e-3);
+    chosen
+        .into_iter()
+        .flat_map(|n| [0.0, std::f64::consts::PI].map(|p| Effect::Cogging { m, n, p }))
+        .collect()
 }
 
 /// |mean of e^{2πix/r}|: 1 when every x is a multiple of r, near 0 when they ignore r.
@@ -351,11 +535,11 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
 }
 
 /// Fits the template (its base and every effect it has) to one joint of the data.
-pub(crate) fn fit_joint_data(data: &JointData<'_>, template: &JointModel) -> JointFit {
+pub(crate) fn fit_joint_data(data: &JointData, template: &JointModel) -> JointFit {
     let mut template = template.clone();
     if template.effect(EffectKind::Quantization).is_some() {
         template.set_effect(Effect::Quantization {
-            r: estimate_resolution(&data.measured[data.split.estimate.clone()]),
+            r: estimate_resolution(data.estimation_measured()),
         });
     }
     if template.effect(EffectKind::Delay).is_none() {
@@ -390,8 +574,7 @@ pub(crate) fn fit_joint_data(data: &JointData<'_>, template: &JointModel) -> Joi
 
 /// Refits `model`'s joint `joint` (base first, then with its effects), best of all starts.
 pub fn fit_joint(model: &JointModel, joint: Joint, m: &Measurement, split: &Split) -> JointFit {
-    let data = JointData::new(m, joint, split);
-    fit_joint_data(&data, model)
+    fit_joint_data(&JointData::new(&Data::one_file(m, split), joint), model)
 }
 
 /// Result of [`fit`].
@@ -404,6 +587,22 @@ pub struct FitResult {
     pub parameters: [Vec<FittedParameter>; N_JOINTS],
 }
 
+/// What an engineer asks a fit to add: catalogue effects and custom terms, per joint.
+#[derive(Clone, Debug, Default)]
+pub struct Additions {
+    pub effects: Vec<(EffectKind, Joint)>,
+    pub terms: Vec<(Joint, CustomTerm)>,
+}
+
+impl Additions {
+    pub fn effects(effects: &[(EffectKind, Joint)]) -> Self {
+        Additions {
+            effects: effects.to_vec(),
+            terms: Vec::new(),
+        }
+    }
+}
+
 /// Adds the effects (with starting values) and refits every joint; the base is refitted first.
 pub fn fit(
     model: &ActuatorModel,
@@ -411,20 +610,46 @@ pub fn fit(
     split: &Split,
     add: &[(EffectKind, Joint)],
 ) -> Result<FitResult, String> {
-    if let Some((kind, joint)) = add.iter().find(|(k, j)| !k.applies_to(*j)) {
-        return Err(format!("{kind} does not apply to {joint}"));
+    fit_data(model, &Data::one_file(m, split), &Additions::effects(add))
+}
+
+/// [`fit`] on any [`Data`], adding catalogue effects and custom terms.
+pub fn fit_data(
+    model: &ActuatorModel,
+    data: &Data<'_>,
+    add: &Additions,
+) -> Result<FitResult, String> {
+    let absent = |j: &Joint| !data.has(*j);
+    if let Some((kind, joint)) = add.effects.iter().find(|(_, j)| absent(j)) {
+        return Err(format!(
+            "cannot add {kind} to {joint}: the recording does not hold {joint}"
+        ));
     }
-    let before = compare(model, m, split);
-    let mut fits = refit_joints(model, m, split);
-    for &(kind, joint) in add {
-        let data = JointData::new(m, joint, split);
+    if let Some((joint, term)) = add.terms.iter().find(|(j, _)| absent(j)) {
+        return Err(format!(
+            "cannot add the term {} to {joint}: the recording does not hold {joint}",
+            term.name
+        ));
+    }
+    let before = compare_data(model, data);
+    let mut fits = refit_joints_data(model, data);
+    for &(kind, joint) in &add.effects {
+        let jd = JointData::new(data, joint);
         let base = fits[joint.index()].model.clone();
-        fits[joint.index()] = add_and_fit(&data, &base, kind, joint);
+        fits[joint.index()] = add_and_fit(&jd, &base, kind, joint);
+    }
+    for (joint, term) in &add.terms {
+        let jd = JointData::new(data, *joint);
+        let with = fits[joint.index()]
+            .model
+            .clone()
+            .with_custom_term(term.clone());
+        fits[joint.index()] = fit_joint_data(&jd, &with);
     }
     let fitted = ActuatorModel {
         joints: fits.clone().map(|f| f.model),
     };
-    let after = compare(&fitted, m, split);
+    let after = compare_data(&fitted, data);
     Ok(FitResult {
         before,
         after,

@@ -4,17 +4,25 @@ use serde_json::{Map, Value, json};
 
 use crate::*;
 
-fn per_joint(v: &JointVector) -> Value {
+/// Joint → value for the joints the recording holds; absent joints are left out.
+fn per_joint(v: &JointVector, present: &[bool; N_JOINTS]) -> Value {
     Value::Object(
         Joint::ALL
             .iter()
+            .filter(|j| present[j.index()])
             .map(|j| (j.name().to_string(), json!(v[j.index()])))
             .collect(),
     )
 }
 
+/// `tip_rmse_mm` is null when the recording lacks a joint that moves the tip.
 pub fn comparison(c: &Comparison) -> Value {
-    json!({"rmse": per_joint(&c.rmse), "fit_percent": per_joint(&c.fit_percent), "tip_rmse_mm": c.tip_rmse_mm})
+    json!({
+        "rmse": per_joint(&c.rmse, &c.present),
+        "fit_percent": per_joint(&c.fit_percent, &c.present),
+        "tip_rmse_mm": c.tip_rmse_mm,
+        "joints": c.joints().map(|j| j.name()).collect::<Vec<_>>(),
+    })
 }
 
 pub fn model(m: &ActuatorModel) -> Value {
@@ -35,9 +43,24 @@ pub fn model(m: &ActuatorModel) -> Value {
                 (e.kind().name().to_string(), Value::Object(params))
             })
             .collect();
+        let custom: Map<String, Value> = jm
+            .custom_terms()
+            .iter()
+            .map(|t| {
+                let params: Map<String, Value> = t
+                    .parameters
+                    .iter()
+                    .map(|p| (p.name.clone(), json!({"value": p.value, "fixed": p.fixed})))
+                    .collect();
+                (
+                    t.name.clone(),
+                    json!({"expr": t.expression(), "params": params}),
+                )
+            })
+            .collect();
         joints.insert(
             j.name().into(),
-            json!({"k": jm.k, "tau": jm.tau, "effects": effects}),
+            json!({"k": jm.k, "tau": jm.tau, "effects": effects, "custom": custom}),
         );
     }
     Value::Object(joints)
@@ -56,7 +79,7 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
             json!({
                 "effect": c.effect.name(),
                 "joint": c.joint.name(),
-                "rmse": per_joint(&c.comparison.rmse),
+                "rmse": per_joint(&c.comparison.rmse, &c.comparison.present),
                 "tip_rmse_mm": c.comparison.tip_rmse_mm,
                 "improvement": c.improvement,
                 "significant": c.significant,

@@ -16,8 +16,9 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
 
 use twin::actuator::{
-    ActuatorModel, Effect, EffectKind, JointModel, STEP, simulate, simulate_joint,
+    ActuatorModel, Domain, Effect, EffectKind, JointModel, STEP, simulate_from, simulate_joint_from,
 };
+use twin::custom_term::CustomTerm;
 use twin::joints::{Joint, JointVector, N_JOINTS};
 use twin::kinematics::forward;
 use twin::measurement::Measurement;
@@ -50,7 +51,7 @@ pub use fit::*;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use twin::actuator::MeasurementNoise;
+    use twin::actuator::{MeasurementNoise, simulate};
     use twin::board::HOME;
 
     fn measure(truth: &ActuatorModel, seconds: f64) -> Measurement {
@@ -61,12 +62,7 @@ mod tests {
             seed: 3,
         };
         let positions = simulate(truth, HOME, &commands, period, Some(&noise));
-        Measurement {
-            period,
-            commands,
-            positions,
-            extra: Vec::new(),
-        }
+        Measurement::new(period, commands, positions)
     }
 
     fn hidden(effect: Effect, joint: Joint) -> ActuatorModel {
@@ -106,10 +102,20 @@ mod tests {
             true_rmse
         );
         for ((name, got), want) in top.params.iter().zip(effect.parameters()) {
-            assert!(
-                (got - want).abs() <= 0.15 * want,
-                "{name}: fitted {got}, truth {want}"
-            );
+            let error = if name == "p" {
+                // A phase: compared on the circle.
+                let d = (got - want).rem_euclid(std::f64::consts::TAU);
+                d.min(std::f64::consts::TAU - d)
+            } else {
+                (got - want).abs()
+            };
+            let tolerance = match name.as_str() {
+                "n" => 0.02 * want,
+                // A phase of 0 has no relative tolerance: 0.02 rad is 1 % of a turn.
+                "p" => (0.15 * want.abs()).max(0.02),
+                _ => 0.15 * want.abs(),
+            };
+            assert!(error <= tolerance, "{name}: fitted {got}, truth {want}");
         }
     }
 
@@ -125,7 +131,39 @@ mod tests {
 
     #[test]
     fn finds_a_hidden_gravity_load() {
-        check_found(Effect::Gravity { g: 1.5 }, Joint::Pitch);
+        check_found(Effect::Gravity { g: 1.5, p: 0.0 }, Joint::Pitch);
+    }
+
+    #[test]
+    fn finds_a_hidden_gravity_load_with_its_angle_offset() {
+        check_found(Effect::Gravity { g: 2.0, p: 0.3 }, Joint::Yaw);
+    }
+
+    #[test]
+    fn finds_a_hidden_speed_ceiling() {
+        check_found(Effect::Saturation { v: 1.0 }, Joint::Roll);
+    }
+
+    #[test]
+    fn finds_a_hidden_drive_offset() {
+        check_found(Effect::Offset { o: 0.15 }, Joint::Yaw);
+    }
+
+    #[test]
+    fn finds_a_hidden_cogging_ripple_and_its_period() {
+        check_found(
+            Effect::Cogging {
+                m: 3.0,
+                n: 24.0,
+                p: 1.0,
+            },
+            Joint::Roll,
+        );
+    }
+
+    #[test]
+    fn finds_a_hidden_position_loop() {
+        check_found(Effect::PositionLoop { kp: 20.0 }, Joint::Pitch);
     }
 
     #[test]
@@ -204,6 +242,74 @@ mod tests {
             d.candidates.iter().all(|c| !c.significant),
             "{:?}",
             d.candidates[0].evidence
+        );
+    }
+
+    #[test]
+    fn a_custom_term_written_as_coulomb_fits_like_coulomb() {
+        use twin::custom_term::{CustomTerm, TermParameter};
+        let truth = hidden(Effect::Coulomb { c: 0.35 }, Joint::Yaw);
+        let m = measure(&truth, 20.0);
+        let split = Split::default_for(m.len());
+        let data = Data::one_file(&m, &split);
+        let catalogue = fit_data(
+            &ActuatorModel::nominal(),
+            &data,
+            &Additions::effects(&[(EffectKind::Coulomb, Joint::Yaw)]),
+        )
+        .unwrap();
+        let term = CustomTerm::new(
+            "dry",
+            "-c * tanh(w / 0.01)",
+            vec![TermParameter::free("c", 0.05)],
+        )
+        .unwrap();
+        let custom = fit_data(
+            &ActuatorModel::nominal(),
+            &data,
+            &Additions {
+                effects: Vec::new(),
+                terms: vec![(Joint::Yaw, term)],
+            },
+        )
+        .unwrap();
+        let c_catalogue = catalogue
+            .model
+            .joint(Joint::Yaw)
+            .effect(EffectKind::Coulomb)
+            .unwrap()
+            .parameters()[0];
+        let yaw = custom.model.joint(Joint::Yaw);
+        let c_custom = yaw
+            .custom_term("dry")
+            .unwrap()
+            .parameter("c")
+            .unwrap()
+            .value;
+        let relative = |a: f64, b: f64| (a - b).abs() / b.abs();
+        assert!(
+            relative(c_custom, c_catalogue) < 1e-6,
+            "c: {c_custom} vs {c_catalogue}"
+        );
+        let (k, tau) = (
+            catalogue.model.joint(Joint::Yaw).k,
+            catalogue.model.joint(Joint::Yaw).tau,
+        );
+        assert!(relative(yaw.k, k) < 1e-6 && relative(yaw.tau, tau) < 1e-6);
+        let e = |f: &FitResult| f.after.rmse[Joint::Yaw.index()];
+        assert!(
+            relative(e(&custom), e(&catalogue)) < 1e-6,
+            "{} vs {}",
+            e(&custom),
+            e(&catalogue)
+        );
+        // Its parameter comes out with a standard error, named after the term.
+        assert!(
+            custom.parameters[Joint::Yaw.index()]
+                .iter()
+                .any(|p| p.name == "custom.dry.c"
+                    && p.std_error > 0.0
+                    && p.std_error < 0.1 * p.value)
         );
     }
 

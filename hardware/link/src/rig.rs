@@ -789,15 +789,13 @@ impl<T: Transport> Rig for RigClient<T> {
                 )));
             }
         }
-        Ok(Measurement {
-            period: period_ms as f64 / 1000.0,
-            commands: sent
-                .iter()
+        Ok(Measurement::new(
+            period_ms as f64 / 1000.0,
+            sent.iter()
                 .map(|u| std::array::from_fn(|j| u[j] as f64))
                 .collect(),
             positions,
-            extra: Vec::new(),
-        })
+        ))
     }
 }
 

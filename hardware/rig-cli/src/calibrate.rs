@@ -192,12 +192,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 period,
                 None,
             );
-            let m = Measurement {
-                period,
-                commands,
-                positions,
-                extra: Vec::new(),
-            };
+            let m = Measurement::new(period, commands, positions);
             m.save(&out)?;
             eprintln!(
                 "rig: wrote {} samples ({seconds} s) to {}",

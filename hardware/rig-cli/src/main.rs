@@ -426,12 +426,7 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
     let noise = default_noise(7);
     let positions =
         twin::actuator::simulate(&truth, twin::board::HOME, &commands, period, Some(&noise));
-    let m = twin::measurement::Measurement {
-        period,
-        commands,
-        positions,
-        extra: Vec::new(),
-    };
+    let m = twin::measurement::Measurement::new(period, commands, positions);
     let split = Split::default_for(m.len());
     let start = Instant::now();
     let d = diagnose(&ActuatorModel::nominal(), &m, &split);

@@ -377,12 +377,8 @@ fn rig_cli(args: &[&str]) -> std::process::Output {
 fn cli_record_replay_and_bad_input() {
     let dev = SimDevice::noiseless();
     let dir = tempfile::tempdir().unwrap();
-    let commands = Measurement {
-        period: 0.02,
-        commands: excitation(50, 0.02),
-        positions: vec![HOME; 50],
-        extra: vec![("note_col".into(), vec![1.0; 50])],
-    };
+    let commands = Measurement::new(0.02, excitation(50, 0.02), vec![HOME; 50])
+        .with_extra("note_col", vec![1.0; 50]);
     let cmd_path = dir.path().join("cmd.csv");
     commands.save(&cmd_path).unwrap();
     let out_path = dir.path().join("meas.csv");
