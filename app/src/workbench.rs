@@ -27,6 +27,9 @@ pub enum WorkbenchAction {
     Diagnose,
     /// Add one effect and refit.
     Add(EffectKind, Joint),
+    /// Add a custom term, `JOINT:NAME=EXPRESSION` (rig-model.md §3), with starting values
+    /// `NAME=VALUE` separated by spaces or commas, and refit.
+    AddTerm { spec: String, starts: String },
     /// Write the current model.
     Save(PathBuf),
 }
@@ -169,6 +172,25 @@ fn act(
                 }
                 None => bench.message = Some("load or record a measurement first".into()),
             },
+            WorkbenchAction::AddTerm { spec, starts } => {
+                let term = custom_term(&spec, &starts);
+                match (bench.split(), term) {
+                    (Some((m, split)), Ok((joint, term))) => {
+                        let model = bench.model.clone();
+                        let label = format!("+ {} = {} on {joint}", term.name, term.expression());
+                        let add = identify::Additions {
+                            effects: Vec::new(),
+                            terms: vec![(joint, term)],
+                        };
+                        bench.start(&format!("fitting {label}"), move || {
+                            let data = identify::Data::one_file(&m, &split);
+                            Job::Fitted(label, identify::fit_data(&model, &data, &add))
+                        });
+                    }
+                    (None, _) => bench.message = Some("load or record a measurement first".into()),
+                    (_, Err(e)) => bench.message = Some(e),
+                }
+            }
             WorkbenchAction::Save(path) => {
                 bench.message = Some(match twin::model_file::save_model(&bench.model, &path) {
                     Ok(()) => format!(
@@ -180,6 +202,18 @@ fn act(
             }
         }
     }
+}
+
+/// The term an engineer typed: `JOINT:NAME=EXPRESSION` and `NAME=VALUE` starting values.
+fn custom_term(spec: &str, starts: &str) -> Result<(Joint, twin::custom_term::CustomTerm), String> {
+    use twin::custom_term::{TermSpec, parse_assignment};
+    let spec: TermSpec = spec.trim().parse()?;
+    let starts = starts
+        .split([',', ' '])
+        .filter(|s| !s.trim().is_empty())
+        .map(parse_assignment)
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((spec.joint, spec.build(&starts, &[])?))
 }
 
 fn pick_up_results(mut bench: ResMut<Workbench>) {

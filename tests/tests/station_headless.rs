@@ -272,14 +272,18 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     });
     let bench = app.world().resource::<Workbench>();
     let (before, after) = (
-        bench.history[0].comparison.clone(),
-        bench.history[1].comparison.clone(),
+        bench.history[0]
+            .comparison
+            .tip_rmse_mm
+            .expect("every joint recorded"),
+        bench.history[1]
+            .comparison
+            .tip_rmse_mm
+            .expect("every joint recorded"),
     );
     assert!(
-        after.tip_rmse_mm < 0.8 * before.tip_rmse_mm,
-        "tip error {:.3} → {:.3} mm",
-        before.tip_rmse_mm,
-        after.tip_rmse_mm
+        after < 0.8 * before,
+        "tip error {before:.3} → {after:.3} mm"
     );
     let saved = tmp.path().join("rev1.toml");
     app.world_mut()
@@ -289,7 +293,7 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     assert!(model.joint(top.joint).effect(top.effect).is_some());
     eprintln!(
         "workbench: {} on {} found; tip error {:.3} → {:.3} mm",
-        top.effect, top.joint, before.tip_rmse_mm, after.tip_rmse_mm
+        top.effect, top.joint, before, after
     );
 }
 

@@ -160,6 +160,88 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
     assert_eq!(bench.measurement.as_ref().unwrap().1.len(), m.len());
     // The nominal model lacks the rig's hidden effects: a visible error, one revision.
     assert_eq!(bench.history.len(), 1);
-    assert!(bench.history[0].comparison.tip_rmse_mm > 0.0);
+    assert!(
+        bench.history[0]
+            .comparison
+            .tip_rmse_mm
+            .expect("every joint")
+            > 0.0
+    );
     assert!(frames_while_busy >= 1, "the comparison ran inside a frame");
+}
+
+/// A term of the engineer's own, typed into the workbench, is fitted on the worker and becomes
+/// a revision; a term with a syntax error is a message, not a revision.
+#[test]
+fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
+    use station::workbench::{Revision, Workbench, WorkbenchAction};
+    use twin::measurement::Measurement;
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let period = 0.01;
+    let commands = identify::standard_excitation(20.0, period);
+    let positions = twin::actuator::simulate(
+        &twin::true_model::default_true_model(),
+        twin::board::HOME,
+        &commands,
+        period,
+        None,
+    );
+    let path = tmp.path().join("excitation.csv");
+    std::fs::write(
+        &path,
+        Measurement::new(period, commands, positions).to_csv(),
+    )
+    .unwrap();
+    let settle = |app: &mut bevy::app::App| {
+        let started = Instant::now();
+        app.update();
+        while app.world().resource::<Workbench>().busy.is_some() {
+            assert!(started.elapsed() < Duration::from_secs(120));
+            app.update();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    app.world_mut().write_message(WorkbenchAction::Load(path));
+    settle(&mut app);
+    app.world_mut().write_message(WorkbenchAction::AddTerm {
+        spec: "yaw:dry=-c*tanh(w/0.01".into(),
+        starts: String::new(),
+    });
+    settle(&mut app);
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.history.len(), 1);
+    assert!(
+        bench
+            .message
+            .as_deref()
+            .unwrap_or("")
+            .contains("cannot read"),
+        "{:?}",
+        bench.message
+    );
+    // The simulated rig's yaw has dry friction of 0.35: a term written as Coulomb finds it.
+    app.world_mut().write_message(WorkbenchAction::AddTerm {
+        spec: "yaw:dry=-c*tanh(w/0.01)".into(),
+        starts: "c=0.1".into(),
+    });
+    settle(&mut app);
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.history.len(), 2, "{:?}", bench.message);
+    assert!(
+        bench.history[1].label.contains("dry"),
+        "{}",
+        bench.history[1].label
+    );
+    let yaw =
+        |r: &station::workbench::Revision| r.comparison.rmse[twin::joints::Joint::Yaw.index()];
+    assert!(yaw(&bench.history[1]) < 0.5 * yaw(&bench.history[0]));
+    let c = bench
+        .model
+        .joint(twin::joints::Joint::Yaw)
+        .custom_term("dry")
+        .and_then(|t| t.parameter("c"))
+        .map(|p| p.value)
+        .expect("the term is in the model");
+    assert!((c - 0.35).abs() < 0.05, "c = {c}");
 }

@@ -48,6 +48,9 @@ struct PanelState {
     measurement_path: String,
     model_path: String,
     overlay_joint: usize,
+    /// The workbench's custom term being typed, and its parameters' starting values.
+    term_spec: String,
+    term_starts: String,
     /// The camera panel's image and the frame it shows.
     camera_texture: Option<(u64, egui::TextureHandle)>,
     // What has been asked of the lookup worker, so that a frame asks once, not every frame.

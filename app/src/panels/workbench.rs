@@ -50,21 +50,23 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         m.period * 1e3
     ));
     if let Some(last) = bench.history.last() {
-        ui.label(format!(
-            "tip error {:.2} mm; fit per joint {:.0} / {:.0} / {:.0} / {:.0} %",
-            last.comparison.tip_rmse_mm,
-            last.comparison.fit_percent[0],
-            last.comparison.fit_percent[1],
-            last.comparison.fit_percent[2],
-            last.comparison.fit_percent[3]
-        ));
+        let c = &last.comparison;
+        let fits: Vec<String> = c
+            .joints()
+            .map(|j| format!("{j} {:.0} %", c.fit_percent[j.index()]))
+            .collect();
+        let (value, label) = c.headline();
+        ui.label(format!("{label} {value:.3}; fit {}", fits.join(", ")));
     }
-    // Overlay: measured against the model's free run, one joint.
+    // Overlay: measured against the model's free run, one joint the recording holds.
+    if !m.has(Joint::ALL[state.overlay_joint]) {
+        state.overlay_joint = m.joints().next().map_or(0, |j| j.index());
+    }
     egui::ComboBox::from_label("joint")
         .selected_text(Joint::ALL[state.overlay_joint].to_string())
         .show_ui(ui, |ui| {
-            for (i, j) in Joint::ALL.iter().enumerate() {
-                ui.selectable_value(&mut state.overlay_joint, i, j.to_string());
+            for j in m.joints() {
+                ui.selectable_value(&mut state.overlay_joint, j.index(), j.to_string());
             }
         });
     let key = (bench.history.len(), state.overlay_joint);
@@ -131,17 +133,33 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             .history
             .iter()
             .enumerate()
-            .map(|(i, r)| [i as f64, r.comparison.tip_rmse_mm])
+            .map(|(i, r)| [i as f64, r.comparison.headline().0])
             .collect();
-        ui.label("tip error per revision (mm)");
+        let label = bench.history[0].comparison.headline().1;
+        ui.label(format!("{label} per revision"));
         Plot::new("error history").height(120.0).show(ui, |plot| {
-            plot.line(Line::new("tip RMSE", PlotPoints::from(pts.clone())));
+            plot.line(Line::new("error", PlotPoints::from(pts.clone())));
             plot.points(Points::new("revisions", PlotPoints::from(pts)).radius(3.0));
         });
         for r in &bench.history {
-            ui.label(format!("{}: {:.3} mm", r.label, r.comparison.tip_rmse_mm));
+            let (value, label) = r.comparison.headline();
+            ui.label(format!("{}: {label} {value:.3}", r.label));
         }
     }
+    // A term of the engineer's own (rig-model.md §3), fitted like a catalogue effect.
+    ui.horizontal(|ui| {
+        ui.text_edit_singleline(&mut state.term_spec).on_hover_text(
+            "JOINT:NAME=EXPRESSION over th, w, u, r, t, e.g. yaw:ripple=-m*sin(24*th+p)",
+        );
+        ui.text_edit_singleline(&mut state.term_starts)
+            .on_hover_text("starting values, e.g. m=1 p=0 (every other parameter starts at 1)");
+        if ui.button("add term").clicked() {
+            send.workbench.write(WorkbenchAction::AddTerm {
+                spec: state.term_spec.clone(),
+                starts: state.term_starts.clone(),
+            });
+        }
+    });
     ui.horizontal(|ui| {
         ui.text_edit_singleline(&mut state.model_path);
         if ui.button("save model").clicked() {

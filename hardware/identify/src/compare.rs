@@ -89,6 +89,22 @@ impl Comparison {
     pub fn joints(&self) -> impl Iterator<Item = Joint> + '_ {
         Joint::ALL.into_iter().filter(|j| self.present[j.index()])
     }
+
+    /// One number for an error history: the tool-tip error in mm, or, for a recording without
+    /// the tip's joints, the largest joint error in display units. With its label.
+    pub fn headline(&self) -> (f64, String) {
+        match self.tip_rmse_mm {
+            Some(tip) => (tip, "tool-tip error (mm)".to_string()),
+            None => {
+                let (joint, value) = self
+                    .joints()
+                    .map(|j| (j, self.rmse[j.index()] * j.display_unit().0))
+                    .max_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap_or((Joint::Pitch, 0.0));
+                (value, format!("{joint} error ({})", joint.display_unit().1))
+            }
+        }
+    }
 }
 
 /// The model's free-run response to the measured commands, from the first measured pose and
@@ -104,31 +120,84 @@ pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
     )
 }
 
-/// The constant offset that best aligns `sim` with the measurement on `range`, per joint.
+/// The free run of one joint with its initial position estimated on `align`.
 ///
 /// The first measured position starts the free run (§3), but it carries the encoder noise of
-/// one sample, and a position offset never decays (the joint integrates velocity). So the
-/// initial position is in effect estimated: the mean residual of the estimation part is
-/// removed everywhere. Without this, any effect that shifts the free run a little would
-/// "explain" the first sample's noise. A joint with a position loop holds its own position
-/// (an initial offset decays), so it is not shifted.
-pub(crate) fn initial_offsets(
-    model: &ActuatorModel,
-    sim: &[JointVector],
-    m: &Measurement,
-    range: Range<usize>,
-) -> JointVector {
-    let n = range.len().max(1) as f64;
-    std::array::from_fn(|j| {
-        if model.joints[j].has_position_loop() {
-            return 0.0;
+/// one sample. So the initial position is in effect estimated: the mean residual of `align`
+/// is the estimate of that error. Without this, any effect that shifts the free run a little
+/// would "explain" the first sample's noise.
+///
+/// For a model whose response does not depend on where it starts (a velocity servo with no
+/// position-dependent force), shifting the start shifts the whole run, so the residual's mean
+/// is removed everywhere. Otherwise (gravity, cogging, a position loop pulling to a goal the
+/// file gives, a custom term) the run is simulated again from a start corrected by the mean
+/// residual of the first few samples: under a position loop the correction decays as the
+/// real servo's error would.
+///
+/// Simulated without the encoder's rounding, rounded after the shift: the shift must come
+/// before the rounding, or it would move the staircase off the encoder's grid.
+/// Samples that estimate the start of a position-dependent model (see [`JointRun::aligned`]).
+const START_SAMPLES: usize = 5;
+
+pub(crate) struct JointRun<'a> {
+    pub(crate) commands: &'a [f64],
+    pub(crate) measured: &'a [f64],
+    pub(crate) q0: f64,
+    pub(crate) r0: f64,
+    /// The reference starts at the first measured position (no goal column), so it moves with
+    /// the estimated start.
+    pub(crate) r0_is_q0: bool,
+    pub(crate) period: f64,
+    pub(crate) align: Range<usize>,
+}
+
+impl JointRun<'_> {
+    pub(crate) fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
+        let raw = without_quantization(model);
+        let sim = simulate_joint_from(&raw, self.q0, self.r0, &self.commands[..upto], self.period);
+        let range = self.align.start..self.align.end.min(upto);
+        let r = resolution(model);
+        let invariant = !raw.effects().iter().any(|e| {
+            matches!(e.kind(), EffectKind::Gravity | EffectKind::Cogging)
+                || (e.kind() == EffectKind::PositionLoop && !self.r0_is_q0)
+        }) && raw
+            .custom_terms()
+            .iter()
+            // A term of w, u and t only moves with the start.
+            .all(|t| !t.uses("th") && !t.uses("r"));
+        // Over the whole part the mean residual holds the model's own errors too. A velocity
+        // servo forgives that (the shift is all it does), so on a velocity-commanded recording
+        // it is the estimate. A position-dependent model does not (a start moved by them
+        // sticks under friction), and a goal-commanded servo starts at rest where it is
+        // measured: the start is then estimated from the first samples only, the noise of one
+        // sample averaged; the same for every model of such a recording, so that no candidate
+        // wins by changing how its start is estimated.
+        let over = if invariant && self.r0_is_q0 {
+            range.clone()
+        } else {
+            range.start..(range.start + START_SAMPLES).min(range.end)
+        };
+        let offset =
+            over.clone().map(|i| self.measured[i] - sim[i]).sum::<f64>() / over.len().max(1) as f64;
+        if invariant {
+            return sim.into_iter().map(|x| quantize(x + offset, r)).collect();
         }
-        range
-            .clone()
-            .map(|i| m.positions[i][j] - sim[i][j])
-            .sum::<f64>()
-            / n
-    })
+        let r0 = if self.r0_is_q0 {
+            self.r0 + offset
+        } else {
+            self.r0
+        };
+        simulate_joint_from(
+            &raw,
+            self.q0 + offset,
+            r0,
+            &self.commands[..upto],
+            self.period,
+        )
+        .into_iter()
+        .map(|x| quantize(x, r))
+        .collect()
+    }
 }
 
 /// The encoder resolution of a joint model, if it has one.
@@ -152,27 +221,33 @@ pub(crate) fn quantize(x: f64, r: Option<f64>) -> f64 {
     }
 }
 
-/// The free run with its initial position estimated on `estimate`: simulated without the
-/// encoder's rounding, shifted by the mean residual, then rounded. The shift must come
-/// before the rounding, or it would move the staircase off the encoder's grid.
+/// The free run of every joint, its initial position estimated on `align` (see
+/// [`JointRun::aligned`]); absent joints keep the recording's values.
 pub(crate) fn aligned_free_run(
     model: &ActuatorModel,
     m: &Measurement,
-    estimate: Range<usize>,
+    align: Range<usize>,
 ) -> Vec<JointVector> {
-    let mut raw_model = model.clone();
-    for jm in &mut raw_model.joints {
-        *jm = without_quantization(jm);
-    }
-    let mut sim = free_run(&raw_model, m);
-    let offsets = initial_offsets(model, &sim, m, estimate);
-    let r: [Option<f64>; N_JOINTS] = std::array::from_fn(|j| resolution(&model.joints[j]));
-    for q in &mut sim {
-        for j in 0..N_JOINTS {
-            q[j] = quantize(q[j] + offsets[j], r[j]);
+    let mut out = m.positions.clone();
+    let r0 = m.initial_reference();
+    for joint in m.joints() {
+        let j = joint.index();
+        let commands: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
+        let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
+        let run = JointRun {
+            commands: &commands,
+            measured: &measured,
+            q0: measured[0],
+            r0: r0[j],
+            r0_is_q0: m.goals[j].is_none(),
+            period: m.period,
+            align: align.clone(),
+        };
+        for (q, x) in out.iter_mut().zip(run.aligned(model.joint(joint), m.len())) {
+            q[j] = x;
         }
     }
-    sim
+    out
 }
 
 /// Errors on the validation part, the initial position estimated on the estimation part.

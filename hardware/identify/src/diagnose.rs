@@ -7,6 +7,9 @@ use super::*;
 #[derive(Clone, Debug)]
 pub struct Candidate {
     pub effect: EffectKind,
+    /// Effects fitted together with `effect` because neither helps without the other (see
+    /// [`POSITION_SERVO_COMPANIONS`]); usually none.
+    pub companions: Vec<EffectKind>,
     pub joint: Joint,
     /// The whole model with the candidate added and fitted.
     pub model: ActuatorModel,
@@ -129,7 +132,25 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                         if base.effect(kind).is_some() {
                             continue;
                         }
-                        let fit = add_and_fit(&jd, &base, kind, joint);
+                        let mut fit = add_and_fit(&jd, &base, kind, joint);
+                        let mut companions: Vec<EffectKind> = Vec::new();
+                        if kind == EffectKind::PositionLoop && jd.estimate.goal_commanded() {
+                            // The set the estimation data prefers, by its AIC.
+                            let n_est = jd.estimate_range.len();
+                            let est_aic = |f: &JointFit| {
+                                aic(f.estimation_rss, n_est, free_parameters(&f.model))
+                            };
+                            for set in POSITION_SERVO_COMPANIONS {
+                                if set.iter().any(|k| base.effect(*k).is_some()) {
+                                    continue;
+                                }
+                                let with = fit_position_servo(&jd, &base, joint, set);
+                                if est_aic(&with) < est_aic(&fit) {
+                                    fit = with;
+                                    companions = set.to_vec();
+                                }
+                            }
+                        }
                         let mut whole = baseline_model.clone();
                         whole.joints[joint.index()] = fit.model.clone();
                         let comparison = compare_data(&whole, data);
@@ -145,17 +166,26 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                         let significant =
                             improvement >= MIN_IMPROVEMENT && aic_change <= -MIN_AIC_DROP;
                         let effect = fit.model.effect(kind).expect("added");
-                        let params: Vec<(String, f64)> = kind
+                        let mut params: Vec<(String, f64)> = kind
                             .parameter_names()
                             .iter()
                             .map(|n| n.to_string())
                             .zip(effect.parameters())
                             .collect();
+                        for &c in &companions {
+                            let e = fit.model.effect(c).expect("fitted companion");
+                            params.extend(
+                                c.parameter_names()
+                                    .iter()
+                                    .map(|n| format!("{c}.{n}"))
+                                    .zip(e.parameters()),
+                            );
+                        }
                         let diag = diags
                             .iter()
                             .find(|d| d.joint == joint)
                             .expect("present joint");
-                        let evidence = evidence(
+                        let mut evidence = evidence(
                             kind,
                             diag,
                             baseline.rmse[j],
@@ -163,8 +193,16 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                             &params,
                             significant,
                         );
+                        if !companions.is_empty() {
+                            let names: Vec<&str> = companions.iter().map(|c| c.name()).collect();
+                            evidence.push_str(&format!(
+                                "; fitted together with {} (a position servo under a load needs them together, and the estimation data prefers them)",
+                                names.join(" and ")
+                            ));
+                        }
                         out.push(Candidate {
                             effect: kind,
+                            companions,
                             joint,
                             model: whole,
                             comparison,
@@ -187,8 +225,7 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
     });
     // Best first; between near-equals the simpler effect wins (a Stribeck term with a large
     // breakaway speed is Coulomb friction with a spare parameter).
-    let rank =
-        |c: &Candidate| c.improvement - PARSIMONY * (c.effect.parameter_names().len() - 1) as f64;
+    let rank = |c: &Candidate| c.improvement - PARSIMONY * (c.params.len() - 1) as f64;
     candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
     Diagnosis {
         baseline_model,
@@ -374,4 +411,51 @@ pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String,
             format!("the measured {joint} positions lie on a grid of {r:.3e} {unit}")
         }
     }
+}
+
+/// One revision of [`workbench_loop`]: what was added and the errors after it.
+#[derive(Clone, Debug)]
+pub struct LoopStep {
+    /// `None` for the starting model refitted as it is.
+    pub added: Option<(EffectKind, Joint)>,
+    /// What was fitted together with it (see [`Candidate::companions`]).
+    pub companions: Vec<EffectKind>,
+    pub model: ActuatorModel,
+    pub comparison: Comparison,
+}
+
+/// The workbench's loop, as an engineer runs it by hand: diagnose, add the top significant
+/// candidate, refit, and again, until nothing significant is left or `max_additions` is
+/// reached. Every step's errors are on the validation data.
+pub fn workbench_loop(
+    model: &ActuatorModel,
+    data: &Data<'_>,
+    max_additions: usize,
+    mut progress: impl FnMut(&LoopStep),
+) -> Vec<LoopStep> {
+    let start = refit_data(model, data);
+    let first = LoopStep {
+        added: None,
+        companions: Vec::new(),
+        comparison: compare_data(&start, data),
+        model: start,
+    };
+    progress(&first);
+    let mut steps = vec![first];
+    for _ in 0..max_additions {
+        let current = &steps.last().expect("a first step").model;
+        let d = diagnose_data(current, data);
+        let Some(top) = d.candidates.iter().find(|c| c.significant) else {
+            break;
+        };
+        let step = LoopStep {
+            added: Some((top.effect, top.joint)),
+            companions: top.companions.clone(),
+            comparison: top.comparison.clone(),
+            model: top.model.clone(),
+        };
+        progress(&step);
+        steps.push(step);
+    }
+    steps
 }

@@ -9,8 +9,9 @@ pub(crate) struct Series {
     pub(crate) measured: Vec<f64>,
     q0: f64,
     r0: f64,
+    r0_is_q0: bool,
     pub(crate) period: f64,
-    /// Where the initial position is estimated (see [`initial_offsets`]).
+    /// Where the initial position is estimated (see [`JointRun::aligned`]).
     align: Range<usize>,
 }
 
@@ -22,27 +23,30 @@ impl Series {
             commands: m.commands.iter().map(|u| u[j]).collect(),
             q0: measured[0],
             r0: m.initial_reference()[j],
+            r0_is_q0: m.goals[j].is_none(),
             measured,
             period: m.period,
             align,
         }
     }
 
-    fn simulate(&self, model: &JointModel, upto: usize) -> Vec<f64> {
-        simulate_joint_from(model, self.q0, self.r0, &self.commands[..upto], self.period)
+    /// Commanded by goal positions (a position servo), not by velocities.
+    pub(crate) fn goal_commanded(&self) -> bool {
+        !self.r0_is_q0
     }
 
-    /// The free run up to `upto`, its initial position estimated (see [`aligned_free_run`]).
-    fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
-        let sim = self.simulate(&without_quantization(model), upto);
-        let offset = if model.has_position_loop() {
-            0.0
-        } else {
-            let r = self.align.start..self.align.end.min(upto);
-            r.clone().map(|i| self.measured[i] - sim[i]).sum::<f64>() / r.len().max(1) as f64
-        };
-        let r = resolution(model);
-        sim.into_iter().map(|x| quantize(x + offset, r)).collect()
+    /// The free run up to `upto`, its initial position estimated.
+    pub(crate) fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
+        JointRun {
+            commands: &self.commands,
+            measured: &self.measured,
+            q0: self.q0,
+            r0: self.r0,
+            r0_is_q0: self.r0_is_q0,
+            period: self.period,
+            align: self.align.clone(),
+        }
+        .aligned(model, upto)
     }
 }
 
@@ -344,10 +348,14 @@ pub(crate) fn initial_guesses(
                 vs: vs * scale,
             })
             .collect(),
-        // A light load (the rig's arms) and a heavy one (a pendulum on a bench servo).
-        EffectKind::Gravity => [0.3, 2.0, 30.0]
+        // The rig's arms. (A heavy pendulum on a bench servo comes with its position loop,
+        // `fit_position_servo`; started that high alone, gravity finds a stiff spring that
+        // fits the estimation part and fails validation.)
+        // The angle offset from both sides too: from p = 0 alone a large offset is reached
+        // through a stiff-spring minimum.
+        EffectKind::Gravity => [(0.3, 0.0), (2.0, 0.0), (2.0, 0.5), (2.0, -0.5)]
             .iter()
-            .map(|&g| Effect::Gravity { g, p: 0.0 })
+            .map(|&(g, p)| Effect::Gravity { g, p })
             .collect(),
         EffectKind::Saturation => {
             // Below the largest command, or the ceiling would never be reached.
@@ -480,6 +488,52 @@ fn cogging_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
         .into_iter()
         .flat_map(|n| [0.0, std::f64::consts::PI].map(|p| Effect::Cogging { m, n, p }))
         .collect()
+}
+
+/// The effects a position loop is also tried with on a goal-commanded joint.
+///
+/// A position servo under a load needs its loop, the load and the friction that lets it hold
+/// still together: fitted alone, each of the three does worse than the velocity servo it
+/// replaces (measured on the BAM pendulum runs, README), so adding one at a time never
+/// finds them. The loop is therefore also fitted with gravity, and with gravity and Coulomb
+/// friction, from a base with half its velocity feed-forward; the caller keeps the set the
+/// estimation data prefers.
+pub(crate) const POSITION_SERVO_COMPANIONS: [&[EffectKind]; 2] = [
+    &[EffectKind::Gravity],
+    &[EffectKind::Gravity, EffectKind::Coulomb],
+];
+
+/// The position loop with `companions` (absent from `base`), best of a few starts.
+pub(crate) fn fit_position_servo(
+    data: &JointData,
+    base: &JointModel,
+    joint: Joint,
+    companions: &[EffectKind],
+) -> JointFit {
+    let mut start = base.clone();
+    start.k *= 0.5;
+    let mut starts = vec![start];
+    for &kind in companions {
+        starts = starts
+            .into_iter()
+            .flat_map(|m| {
+                let guesses: Vec<Effect> = match kind {
+                    EffectKind::Gravity => vec![Effect::Gravity { g: 30.0, p: 0.0 }],
+                    EffectKind::Coulomb => {
+                        vec![Effect::Coulomb { c: 1.0 }, Effect::Coulomb { c: 10.0 }]
+                    }
+                    other => initial_guesses(other, joint, data, base),
+                };
+                guesses.into_iter().map(move |e| m.clone().with_effect(e))
+            })
+            .collect();
+    }
+    starts
+        .into_iter()
+        .flat_map(|m| [100.0, 1000.0].map(|kp| m.clone().with_effect(Effect::PositionLoop { kp })))
+        .map(|m| fit_joint_data(data, &m))
+        .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
+        .expect("at least one start")
 }
 
 /// |mean of e^{2πix/r}|: 1 when every x is a multiple of r, near 0 when they ignore r.

@@ -78,6 +78,7 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
                 .collect();
             json!({
                 "effect": c.effect.name(),
+                "with": c.companions.iter().map(|k| k.name()).collect::<Vec<_>>(),
                 "joint": c.joint.name(),
                 "rmse": per_joint(&c.comparison.rmse, &c.comparison.present),
                 "tip_rmse_mm": c.comparison.tip_rmse_mm,

@@ -1,11 +1,13 @@
 //! `rig calibrate`: the calibration workbench on the command line, over `identify`.
 
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use identify::{self, Comparison, Split, json};
+use identify::{self, Additions, Comparison, Data, Split, json};
 use twin::actuator::{ActuatorModel, EffectKind};
+use twin::custom_term::{CustomTerm, TermSpec, parameter_names, parse_assignment};
 use twin::joints::Joint;
 use twin::measurement::Measurement;
 use twin::model_file::{load_model, save_model};
@@ -23,6 +25,17 @@ pub enum Calibrate {
         /// An effect to add, e.g. `coulomb:yaw` (repeatable).
         #[arg(long = "add", value_parser = parse_effect_joint)]
         add: Vec<(EffectKind, Joint)>,
+        /// A term of your own, `JOINT:NAME=EXPRESSION` over th, w, u, r, t (rig-model.md
+        /// §3), e.g. `yaw:ripple=-m*sin(24*th+p)`; its other names are parameters, fitted
+        /// from 1 unless --param says otherwise (repeatable).
+        #[arg(long = "add-term", value_parser = TermSpec::from_str)]
+        add_term: Vec<TermSpec>,
+        /// A custom parameter's starting value, `NAME=VALUE` (repeatable).
+        #[arg(long = "param", value_parser = parse_assignment)]
+        param: Vec<(String, f64)>,
+        /// A custom parameter held at its value instead of fitted (repeatable).
+        #[arg(long = "hold")]
+        hold: Vec<String>,
         /// Where to write the fitted model; its revision is appended to
         /// calibration-history.jsonl beside it.
         #[arg(long)]
@@ -38,6 +51,18 @@ pub enum Calibrate {
         #[arg(long, default_value_t = 0.01)]
         period: f64,
     },
+    /// The workbench's loop: diagnose, add the top significant effect, refit, until nothing
+    /// significant is left; prints the error after each revision.
+    Loop {
+        #[command(flatten)]
+        common: Common,
+        /// At most this many effects are added.
+        #[arg(long, default_value_t = 6)]
+        max: usize,
+        /// Where to write the final model.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Write an HTML report with plots to DIR.
     Report {
         #[command(flatten)]
@@ -45,6 +70,45 @@ pub enum Calibrate {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Resample a log with irregular time stamps onto a uniform grid (linear interpolation of
+    /// positions and goals), printing the jitter it removed.
+    Import {
+        /// The log: CSV with a header, one time column, and u_/p_/q_ columns (§4).
+        #[arg(long)]
+        data: PathBuf,
+        /// The uniform period to resample to, seconds (a multiple of 1 ms).
+        #[arg(long)]
+        period: f64,
+        #[arg(long)]
+        out: PathBuf,
+        /// The log's time column, seconds.
+        #[arg(long, default_value = "t")]
+        time_column: String,
+    },
+}
+
+/// Builds the terms of `--add-term`; every `--param` and `--hold` must name a parameter of
+/// one of them.
+fn build_terms(
+    specs: &[TermSpec],
+    params: &[(String, f64)],
+    hold: &[String],
+) -> Result<Vec<(Joint, CustomTerm)>> {
+    let mut used: Vec<String> = Vec::new();
+    let mut terms = Vec::new();
+    for spec in specs {
+        used.extend(parameter_names(&spec.expression).map_err(anyhow::Error::msg)?);
+        let term = spec
+            .build(params, hold)
+            .map_err(|m| anyhow::anyhow!("--add-term {}:{}: {m}", spec.joint, spec.name))?;
+        terms.push((spec.joint, term));
+    }
+    for name in params.iter().map(|(n, _)| n).chain(hold) {
+        if !used.contains(name) {
+            bail!("--param/--hold `{name}`: no --add-term expression has a parameter of that name");
+        }
+    }
+    Ok(terms)
 }
 
 #[derive(Args)]
@@ -55,6 +119,10 @@ pub struct Common {
     /// Model TOML (§5); the nominal model when absent.
     #[arg(long)]
     model: Option<PathBuf>,
+    /// A second recording to validate on: the whole of --data then estimates, and every
+    /// error is of a free run of this file.
+    #[arg(long)]
+    validate: Option<PathBuf>,
     /// Print one JSON object on stdout and nothing else there.
     #[arg(long)]
     json: bool,
@@ -69,13 +137,27 @@ fn parse_effect_joint(s: &str) -> Result<(EffectKind, Joint), String> {
         format!("unknown effect `{e}` (known: {})", known.join(", "))
     })?;
     let joint: Joint = j.parse()?;
-    if !kind.applies_to(joint) {
-        return Err(format!("{kind} does not apply to {joint}"));
-    }
     Ok((kind, joint))
 }
 
-fn load(common: &Common) -> Result<(Measurement, ActuatorModel, Split)> {
+/// The recordings and model of a command.
+struct Loaded {
+    m: Measurement,
+    validation: Option<Measurement>,
+    model: ActuatorModel,
+    split: Split,
+}
+
+impl Loaded {
+    fn data(&self) -> Data<'_> {
+        match &self.validation {
+            Some(v) => Data::two_files(&self.m, v),
+            None => Data::one_file(&self.m, &self.split),
+        }
+    }
+}
+
+fn load(common: &Common) -> Result<Loaded> {
     let m = Measurement::load(&common.data)?;
     if m.len() < 20 {
         bail!(
@@ -84,18 +166,51 @@ fn load(common: &Common) -> Result<(Measurement, ActuatorModel, Split)> {
             m.len()
         );
     }
+    let validation = match &common.validate {
+        Some(path) => {
+            let v = Measurement::load(path)?;
+            if v.len() < 20 {
+                bail!(
+                    "{}: {} samples are too few to validate on",
+                    path.display(),
+                    v.len()
+                );
+            }
+            if !m.joints().any(|j| v.has(j)) {
+                bail!(
+                    "{} and {} have no joint in common",
+                    common.data.display(),
+                    path.display()
+                );
+            }
+            Some(v)
+        }
+        None => None,
+    };
     let model = match &common.model {
         Some(p) => load_model(p)?,
         None => ActuatorModel::nominal(),
     };
     let split = Split::default_for(m.len());
-    Ok((m, model, split))
+    Ok(Loaded {
+        m,
+        validation,
+        model,
+        split,
+    })
+}
+
+fn validation_title(common: &Common) -> String {
+    match &common.validate {
+        Some(v) => format!("validation errors (free run of {}):", v.display()),
+        None => "validation errors (last 30 % of the file, free run):".to_string(),
+    }
 }
 
 fn print_comparison(title: &str, c: &Comparison) {
     println!("{title}");
     println!("  {:<10} {:>14} {:>8}", "joint", "RMSE", "fit %");
-    for j in Joint::ALL {
+    for j in c.joints() {
         let (scale, unit) = j.display_unit();
         println!(
             "  {:<10} {:>10.4} {:<3} {:>8.1}",
@@ -105,27 +220,36 @@ fn print_comparison(title: &str, c: &Comparison) {
             c.fit_percent[j.index()]
         );
     }
-    println!("  tool tip   {:>10.3} mm", c.tip_rmse_mm);
+    match c.tip_rmse_mm {
+        Some(tip) => println!("  tool tip   {tip:>10.3} mm"),
+        None => println!("  (no tool-tip error: the recording lacks a joint that moves the tip)"),
+    }
 }
 
 pub fn run(cmd: Calibrate) -> Result<()> {
     match cmd {
         Calibrate::Compare(common) => {
-            let (m, model, split) = load(&common)?;
-            let c = identify::compare(&model, &m, &split);
+            let loaded = load(&common)?;
+            let c = identify::compare_data(&loaded.model, &loaded.data());
             if common.json {
                 println!("{}", json::comparison(&c));
             } else {
-                print_comparison("validation errors (last 30 % of the file, free run):", &c);
+                print_comparison(&validation_title(&common), &c);
             }
         }
         Calibrate::Diagnose(common) => {
-            let (m, model, split) = load(&common)?;
-            let d = identify::diagnose(&model, &m, &split);
+            let loaded = load(&common)?;
+            let d = identify::diagnose_data(&loaded.model, &loaded.data());
             if common.json {
                 println!("{}", json::diagnosis(&d));
             } else {
-                print_comparison("baseline (the model refitted as it is):", &d.baseline);
+                print_comparison(
+                    &format!(
+                        "baseline (the model refitted as it is), {}",
+                        validation_title(&common)
+                    ),
+                    &d.baseline,
+                );
                 println!("missing effects, best first:");
                 for c in d.candidates.iter().take(10) {
                     println!(
@@ -137,25 +261,52 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                         c.evidence
                     );
                 }
+                let validate = common
+                    .validate
+                    .as_ref()
+                    .map(|v| format!(" --validate {}", v.display()))
+                    .unwrap_or_default();
                 match d.candidates.iter().find(|c| c.significant) {
                     Some(c) => println!(
-                        "next: rig calibrate fit --data {} --add {}:{} --out NEW.toml",
+                        "next: rig calibrate fit --data {}{validate} --add {}:{} --out NEW.toml",
                         common.data.display(),
                         c.effect,
                         c.joint
                     ),
                     None => println!(
-                        "no significant missing effect: the model explains this measurement"
+                        "no effect of the catalogue is significant. That alone does not show the model explains this measurement: compare the errors above with the encoder's noise, and try a term of your own with --add-term"
                     ),
                 }
             }
         }
-        Calibrate::Fit { common, add, out } => {
-            let (m, model, split) = load(&common)?;
-            let result = identify::fit(&model, &m, &split, &add).map_err(anyhow::Error::msg)?;
+        Calibrate::Fit {
+            common,
+            add,
+            add_term,
+            param,
+            hold,
+            out,
+        } => {
+            let terms = build_terms(&add_term, &param, &hold)?;
+            let loaded = load(&common)?;
+            let additions = Additions {
+                effects: add.clone(),
+                terms: terms.clone(),
+            };
+            let result = identify::fit_data(&loaded.model, &loaded.data(), &additions)
+                .map_err(anyhow::Error::msg)?;
             if let Some(out) = &out {
                 save_model(&result.model, out)?;
-                append_history(out, &common.data, &add, &result.after)?;
+                let added: Vec<String> = add
+                    .iter()
+                    .map(|(e, j)| format!("{e}:{j}"))
+                    .chain(
+                        terms
+                            .iter()
+                            .map(|(j, t)| format!("{j}:{}={}", t.name, t.expression())),
+                    )
+                    .collect();
+                append_history(out, &common, &added, &result.after)?;
             }
             if common.json {
                 println!("{}", json::fit_result(&result));
@@ -163,7 +314,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 print_comparison("before:", &result.before);
                 print_comparison("after:", &result.after);
                 println!("fitted parameters (± standard error):");
-                for j in Joint::ALL {
+                for j in result.after.joints() {
                     let parts: Vec<String> = result.parameters[j.index()]
                         .iter()
                         .map(|p| format!("{} = {:.5} ± {:.1e}", p.name, p.value, p.std_error))
@@ -200,16 +351,78 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 out.display()
             );
         }
+        Calibrate::Loop { common, max, out } => {
+            let loaded = load(&common)?;
+            let data = loaded.data();
+            let joints: Vec<Joint> = data.joints().collect();
+            let line = |s: &identify::LoopStep| {
+                let with: Vec<&str> = s.companions.iter().map(|c| c.name()).collect();
+                let what = match s.added {
+                    Some((e, j)) if with.is_empty() => format!("+ {e} on {j}"),
+                    Some((e, j)) => format!("+ {e} with {} on {j}", with.join(", ")),
+                    None => "refitted as given".to_string(),
+                };
+                let errors: Vec<String> = joints
+                    .iter()
+                    .map(|j| {
+                        let (scale, unit) = j.display_unit();
+                        format!("{j} {:.4} {unit}", s.comparison.rmse[j.index()] * scale)
+                    })
+                    .collect();
+                format!("{what:<28} {}", errors.join(", "))
+            };
+            let steps = identify::workbench_loop(&loaded.model, &data, max, |s| {
+                if !common.json {
+                    println!("{}", line(s));
+                }
+            });
+            let last = steps.last().expect("a first step");
+            if let Some(out) = &out {
+                save_model(&last.model, out)?;
+            }
+            if common.json {
+                let steps: Vec<serde_json::Value> = steps
+                    .iter()
+                    .map(|s| {
+                        serde_json::json!({
+                            "added": s.added.map(|(e, j)| format!("{e}:{j}")),
+                            "with": s.companions.iter().map(|c| c.name()).collect::<Vec<_>>(),
+                            "validation": json::comparison(&s.comparison),
+                        })
+                    })
+                    .collect();
+                println!(
+                    "{}",
+                    serde_json::json!({"steps": steps, "model": json::model(&last.model)})
+                );
+            }
+        }
+        Calibrate::Import {
+            data,
+            period,
+            out,
+            time_column,
+        } => {
+            let text = twin::error::read_text(&data)?;
+            let (m, jitter) = twin::import::import_log(&text, &data, period, &time_column)?;
+            m.save(&out)?;
+            let joints: Vec<&str> = m.joints().map(|j| j.name()).collect();
+            eprintln!(
+                "rig: {jitter}; wrote {} ({} of {} at {} ms)",
+                out.display(),
+                m.len(),
+                joints.join(", "),
+                period * 1000.0
+            );
+        }
         Calibrate::Report { common, out } => {
-            let (m, model, split) = load(&common)?;
-            crate::report::write(
-                &out,
-                &common.data,
-                common.model.as_deref(),
-                &m,
-                &model,
-                &split,
-            )?;
+            let loaded = load(&common)?;
+            let sources = crate::report::Sources {
+                data: &common.data,
+                validate: common.validate.as_deref(),
+                model: common.model.as_deref(),
+            };
+            crate::report::write(&out, &sources, &loaded.data(), &loaded.model)?;
             eprintln!(
                 "rig: report written to {}",
                 out.join("index.html").display()
@@ -230,8 +443,8 @@ pub fn history_path(model_file: &Path) -> PathBuf {
 
 fn append_history(
     model_file: &Path,
-    data: &Path,
-    added: &[(EffectKind, Joint)],
+    common: &Common,
+    added: &[String],
     after: &Comparison,
 ) -> Result<()> {
     use std::io::Write;
@@ -243,8 +456,9 @@ fn append_history(
     let record = serde_json::json!({
         "revision": revision,
         "model": model_file.display().to_string(),
-        "data": data.display().to_string(),
-        "added": added.iter().map(|(e, j)| format!("{e}:{j}")).collect::<Vec<_>>(),
+        "data": common.data.display().to_string(),
+        "validated_on": common.validate.as_ref().map(|v| v.display().to_string()),
+        "added": added,
         "validation": json::comparison(after),
     });
     let mut f = std::fs::OpenOptions::new()

@@ -114,6 +114,9 @@ enum Bench {
     Twin {
         #[arg(long, default_value_t = 2_000_000)]
         steps: usize,
+        /// Also one custom term on every joint (an expression, compiled once).
+        #[arg(long)]
+        custom: bool,
     },
     /// `calibrate diagnose` on a synthetic measurement with a hidden effect (default 60 s at 100 Hz).
     Diagnose {
@@ -207,7 +210,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Calibrate(c) => calibrate::run(c),
-        Command::Bench(Bench::Twin { steps }) => bench_twin(steps),
+        Command::Bench(Bench::Twin { steps, custom }) => bench_twin(steps, custom),
         Command::Bench(Bench::Diagnose { seconds }) => bench_diagnose(seconds),
         Command::Bench(Bench::Decoder { frames, seed }) => bench_decoder(frames, seed),
     }
@@ -359,31 +362,51 @@ fn replay(port: &str, path: &Path, free: &[Joint], record: Option<&Path>) -> Res
     }
 }
 
-/// Every effect of the catalogue on every joint it applies to.
-fn all_effects_model() -> ActuatorModel {
+/// Every effect of the catalogue on every joint; with `custom`, one custom term per joint too
+/// (a cogging ripple written as an expression).
+fn all_effects_model(custom: bool) -> ActuatorModel {
     let mut m = ActuatorModel::nominal();
     for j in Joint::ALL {
         for kind in EffectKind::ALL {
-            if !kind.applies_to(j) {
-                continue;
-            }
             let effect = match kind {
                 EffectKind::Delay => Effect::Delay { d: 0.010 },
+                EffectKind::Saturation => Effect::Saturation { v: 0.7 },
                 EffectKind::Coulomb => Effect::Coulomb { c: 0.3 },
                 EffectKind::Stribeck => Effect::Stribeck { s: 0.2, vs: 0.05 },
-                EffectKind::Gravity => Effect::Gravity { g: 0.8 },
+                EffectKind::Gravity => Effect::Gravity { g: 0.8, p: 0.05 },
+                EffectKind::Offset => Effect::Offset { o: 0.01 },
+                EffectKind::Cogging => Effect::Cogging {
+                    m: 0.05,
+                    n: 24.0,
+                    p: 0.3,
+                },
+                EffectKind::PositionLoop => Effect::PositionLoop { kp: 2.0 },
                 EffectKind::Backlash => Effect::Backlash { b: 0.001 },
                 EffectKind::AccelLimit => Effect::AccelLimit { a: 20.0 },
                 EffectKind::Quantization => Effect::Quantization { r: 0.0005 },
             };
             m.joint_mut(j).set_effect(effect);
         }
+        if custom {
+            let term = twin::custom_term::CustomTerm::new(
+                "ripple",
+                "-m * sin(n * th + p) * (1 + e * tanh(w / 0.01))",
+                vec![
+                    twin::custom_term::TermParameter::free("m", 0.05),
+                    twin::custom_term::TermParameter::free("p", 0.0),
+                    twin::custom_term::TermParameter::free("e", 0.1),
+                    twin::custom_term::TermParameter::fixed("n", 36.0),
+                ],
+            )
+            .expect("a valid term");
+            m.joint_mut(j).set_custom_term(term);
+        }
     }
     m
 }
 
-fn bench_twin(steps: usize) -> Result<()> {
-    let model = all_effects_model();
+fn bench_twin(steps: usize, custom: bool) -> Result<()> {
+    let model = all_effects_model(custom);
     let mut twin = Twin::new(&model, twin::board::HOME);
     // An episode's commands change every step and reverse, so friction and backlash are busy;
     // they are computed beforehand so that only the twin is timed. A fresh twin every 40 steps,
@@ -410,7 +433,13 @@ fn bench_twin(steps: usize) -> Result<()> {
     }
     let secs = start.elapsed().as_secs_f64();
     println!(
-        "twin: {steps} env steps of 50 ms (4 joints, all effects) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
+        "twin: {steps} env steps of 50 ms (4 joints, all {} effects{}) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
+        EffectKind::ALL.len(),
+        if custom {
+            " and one custom term each"
+        } else {
+            ""
+        },
         steps as f64 / secs
     );
     Ok(())

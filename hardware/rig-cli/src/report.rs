@@ -5,11 +5,10 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use identify::{self, Diagnosis, JointDiagnostics, Split};
+use identify::{self, Data, Diagnosis, JointDiagnostics};
 use plotters::prelude::*;
 use twin::actuator::ActuatorModel;
 use twin::joints::Joint;
-use twin::measurement::Measurement;
 
 struct Panel {
     title: String,
@@ -124,18 +123,27 @@ fn residual_panels(
         .collect()
 }
 
+/// The recordings a report is about: the one that estimates, and the one that validates
+/// when it is another file.
+pub struct Sources<'a> {
+    pub data: &'a Path,
+    pub validate: Option<&'a Path>,
+    pub model: Option<&'a Path>,
+}
+
 pub fn write(
     dir: &Path,
-    data_path: &Path,
-    model_path: Option<&Path>,
-    m: &Measurement,
+    sources: &Sources<'_>,
+    data: &Data<'_>,
     model: &ActuatorModel,
-    split: &Split,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let diagnosis: Diagnosis = identify::diagnose(model, m, split);
-    let diags = identify::diagnostics(&diagnosis.baseline_model, m, split);
-    let split_time = split.validate.start as f64 * m.period;
+    let (data_path, model_path) = (sources.data, sources.model);
+    let m = data.validate;
+    let diagnosis: Diagnosis = identify::diagnose_data(model, data);
+    let diags = identify::diagnostics_data(&diagnosis.baseline_model, data);
+    // On a separate validation file the whole plot is validation: no split to mark.
+    let split_time = data.validate_range.start as f64 * m.period;
 
     // 1. Measured against simulated, with the estimation/validation split marked.
     let overlay: Vec<Panel> = diags
@@ -165,7 +173,7 @@ pub fn write(
         })
         .collect();
     draw_panels(&dir.join("overlay.png"), 2, &overlay)?;
-    let all = Joint::ALL;
+    let all: Vec<Joint> = data.joints().collect();
     let mut over_time = residual_panels(&diags, "time (s)", |d| (d.time.clone(), 1.0), &all);
     for p in &mut over_time {
         p.marker = Some(split_time);
@@ -202,8 +210,8 @@ pub fn write(
         &residual_panels(
             &diags,
             "measured angle (deg)",
-            |d| (d.measured.clone(), 180.0 / std::f64::consts::PI),
-            &[Joint::Pitch, Joint::Yaw],
+            |d| (d.measured.clone(), d.joint.display_unit().0),
+            &all,
         ),
     )?;
     draw_panels(
@@ -240,7 +248,7 @@ pub fn write(
     if history.len() > 1 {
         draw_history(&dir.join("history.png"), &history)?;
     }
-    let html = page(data_path, m, &diagnosis, history.len() > 1);
+    let html = page(sources, data, &diagnosis, history.len() > 1);
     twin::error::write_text(&dir.join("index.html"), &html)?;
     Ok(())
 }
@@ -339,7 +347,9 @@ fn draw_history(path: &Path, history: &[(f64, f64)]) -> Result<()> {
     draw_panels(path, 1, &[panel])
 }
 
-fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) -> String {
+fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: bool) -> String {
+    let data_path = sources.data;
+    let m = data.estimate;
     let mut h = String::new();
     let esc = |s: &str| {
         s.replace('&', "&amp;")
@@ -354,14 +364,32 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
          table{{border-collapse:collapse}}td,th{{padding:.25em .8em;border-bottom:1px solid #ddd;text-align:right}}\
          td:first-child,th:first-child{{text-align:left}}img{{max-width:100%}}figcaption{{color:#555;margin-bottom:2em}}</style></head><body>"
     );
+    let joints: Vec<&str> = data.joints().map(|j| j.name()).collect();
     let _ = write!(
         h,
-        "<h1>Calibration report</h1><p>Measurement <code>{}</code>: {} samples at {} ms ({:.1} s). Errors are of a free-run simulation on the last 30&nbsp;% of the file; parameters are estimated on the first 70&nbsp;%.</p>",
+        "<h1>Calibration report</h1><p>Measurement <code>{}</code>: {} samples at {} ms ({:.1} s) of {}.",
         esc(&data_path.display().to_string()),
         m.len(),
         m.period * 1000.0,
-        m.len() as f64 * m.period
+        m.len() as f64 * m.period,
+        joints.join(", ")
     );
+    match sources.validate {
+        Some(v) => {
+            let _ = write!(
+                h,
+                " Parameters are estimated on the whole of it; errors are of a free-run simulation of <code>{}</code> ({} samples), a recording the fit never saw.</p>",
+                esc(&v.display().to_string()),
+                data.validate.len()
+            );
+        }
+        None => {
+            let _ = write!(
+                h,
+                " Errors are of a free-run simulation on the last 30&nbsp;% of the file; parameters are estimated on the first 70&nbsp;%.</p>"
+            );
+        }
+    }
     let significant: Vec<_> = d.candidates.iter().filter(|c| c.significant).collect();
     match significant.first() {
         Some(top) => {
@@ -392,10 +420,11 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
             );
         }
         None => {
+            // No candidate passing is not proof that the model explains the data: say what
+            // was tested and what remains.
             let _ = write!(
                 h,
-                "<p class=\"verdict ok\">Nothing significant is missing: the model explains this measurement (tool-tip error {:.2} mm).</p>",
-                d.baseline.tip_rmse_mm
+                "<p class=\"verdict ok\">No effect of the catalogue removes a significant share of the error. That alone does not show the model explains this measurement: compare the errors below with the encoder's noise, and look at the residual plots for structure no effect covers; a term of your own can be added with <code>--add-term</code>.</p>"
             );
         }
     }
@@ -403,7 +432,7 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
         h,
         "<h2>Where the model stands</h2><table><tr><th>joint</th><th>RMSE</th><th>fit</th></tr>"
     );
-    for j in Joint::ALL {
+    for j in d.baseline.joints() {
         let (scale, unit) = j.display_unit();
         let _ = write!(
             h,
@@ -412,11 +441,12 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
             d.baseline.fit_percent[j.index()]
         );
     }
-    let _ = write!(
-        h,
-        "<tr><td>tool tip</td><td>{:.3} mm</td><td></td></tr></table>",
-        d.baseline.tip_rmse_mm
-    );
+    match d.baseline.tip_rmse_mm {
+        Some(tip) => {
+            let _ = write!(h, "<tr><td>tool tip</td><td>{tip:.3} mm</td><td></td></tr></table>");
+        }
+        None => h.push_str("</table><p>No tool-tip error: the recording does not hold every joint that moves the tip.</p>"),
+    }
     let figures = [
         (
             "candidates.png",
@@ -444,7 +474,7 @@ fn page(data_path: &Path, m: &Measurement, d: &Diagnosis, with_history: bool) ->
         ),
         (
             "residual_angle.png",
-            "Residual against angle (pitch, yaw). A sine-shaped trend is a gravity load.",
+            "Residual against angle. A sine-shaped trend over the whole range is a gravity load; a fast ripple that repeats with the angle is cogging.",
         ),
         (
             "residual_acceleration.png",

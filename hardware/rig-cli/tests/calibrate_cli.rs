@@ -302,14 +302,132 @@ fn bad_input_is_refused_with_its_place() {
             assert!(err.contains(n), "{name}: `{n}` not in {err}");
         }
     }
-    let out = rig(&[
-        "calibrate",
-        "fit",
-        "--data",
-        p("good.csv").to_str().unwrap(),
-        "--add",
-        "gravity:roll",
-    ]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("does not apply"));
+    // Every effect may sit on every joint now (rig-model.md §3); what is refused is a term
+    // that names something unknown, a starting value that is not a number, a recording that
+    // commands one joint twice, and a log that goes back in time. Nothing is written.
+    let out_model = p("never.toml");
+    let refused = |args: &[&str], needles: &[&str]| {
+        let out = rig(args);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        let err = String::from_utf8_lossy(&out.stderr);
+        for n in needles {
+            assert!(err.contains(n), "{args:?}: `{n}` not in {err}");
+        }
+        assert!(!out_model.exists(), "{args:?} wrote a model");
+    };
+    let good_path = p("good.csv");
+    let good_path = good_path.to_str().unwrap();
+    let never = out_model.to_str().unwrap();
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            good_path,
+            "--add-term",
+            "yaw:ripple=-m*sin(24*th+q)",
+            "--param",
+            "m=1",
+            "--hold",
+            "z",
+            "--out",
+            never,
+        ],
+        &["--hold", "`z`"],
+    );
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            good_path,
+            "--add-term",
+            "yaw:ripple=-m*sin(24*th)",
+            "--param",
+            "m=one",
+            "--out",
+            never,
+        ],
+        &["m=one", "not a finite number"],
+    );
+    std::fs::write(
+        p("term.toml"),
+        "[joints.yaw.effects.custom.ripple]\nexpr = \"-m * sin(24 * th + q)\"\nm = 1.0\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            good_path,
+            "--model",
+            p("term.toml").to_str().unwrap(),
+            "--out",
+            never,
+        ],
+        &[
+            "term.toml:2",
+            "joints.yaw.effects.custom.ripple",
+            "unknown name `q`",
+        ],
+    );
+    std::fs::write(
+        p("held.toml"),
+        "[joints.yaw.effects.custom.ripple]\nexpr = \"-m * sin(24 * th)\"\nm = [1.0]\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            good_path,
+            "--model",
+            p("held.toml").to_str().unwrap(),
+            "--out",
+            never,
+        ],
+        &[
+            "held.toml:3",
+            "joints.yaw.effects.custom.ripple.m",
+            "a number or { value",
+        ],
+    );
+    std::fs::write(
+        p("twice.csv"),
+        "t,u_roll,p_roll,q_roll\n0,0,0,0\n0.01,0,0,0\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            p("twice.csv").to_str().unwrap(),
+            "--out",
+            never,
+        ],
+        &["twice.csv:1", "p_roll", "not both"],
+    );
+    std::fs::write(
+        p("log.csv"),
+        "stamp,p_roll,q_roll\n0.0,0,0\n0.007,0.1,0\n0.005,0.2,0\n",
+    )
+    .unwrap();
+    refused(
+        &[
+            "calibrate",
+            "import",
+            "--data",
+            p("log.csv").to_str().unwrap(),
+            "--period",
+            "0.01",
+            "--time-column",
+            "stamp",
+            "--out",
+            never,
+        ],
+        &["log.csv:4", "stamp", "does not increase"],
+    );
 }

@@ -109,6 +109,81 @@ ops_factory!(
     Operator::make_unary("sign", sign)
 );
 
+/// The names in `expression` that are not variables: what its parameters must be called.
+pub fn parameter_names(expression: &str) -> Result<Vec<String>, String> {
+    let flat = FlatEx::<f64, TermOps>::parse(expression)
+        .map_err(|e| format!("cannot read the expression `{expression}`: {e}"))?;
+    Ok(flat
+        .var_names()
+        .iter()
+        .filter(|v| !VARIABLES.contains(&v.as_str()))
+        .cloned()
+        .collect())
+}
+
+/// A term as an engineer types it on the command line or in the station:
+/// `JOINT:NAME=EXPRESSION`, e.g. `yaw:ripple=-m*sin(24*th+p)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TermSpec {
+    pub joint: crate::joints::Joint,
+    pub name: String,
+    pub expression: String,
+}
+
+impl std::str::FromStr for TermSpec {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let shape = "expected JOINT:NAME=EXPRESSION, e.g. yaw:ripple=-m*sin(24*th+p)";
+        let (head, expression) = s.split_once('=').ok_or_else(|| format!("`{s}`: {shape}"))?;
+        let (joint, name) = head
+            .split_once(':')
+            .ok_or_else(|| format!("`{s}`: {shape}"))?;
+        let joint: crate::joints::Joint = joint.trim().parse()?;
+        // The syntax now; the names once the parameters are known.
+        parameter_names(expression)?;
+        Ok(TermSpec {
+            joint,
+            name: name.trim().to_string(),
+            expression: expression.trim().to_string(),
+        })
+    }
+}
+
+impl TermSpec {
+    /// The term: every name of the expression that is not a variable is a parameter,
+    /// starting at its value in `starts` (else 1) and fitted unless `hold` names it.
+    pub fn build(&self, starts: &[(String, f64)], hold: &[String]) -> Result<CustomTerm, String> {
+        let parameters = parameter_names(&self.expression)?
+            .into_iter()
+            .map(|n| TermParameter {
+                value: starts
+                    .iter()
+                    .rev()
+                    .find(|(p, _)| *p == n)
+                    .map_or(1.0, |(_, v)| *v),
+                fixed: hold.contains(&n),
+                name: n,
+            })
+            .collect();
+        CustomTerm::new(&self.name, &self.expression, parameters)
+    }
+}
+
+/// `NAME=VALUE`, a parameter's starting value.
+pub fn parse_assignment(s: &str) -> Result<(String, f64), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected NAME=VALUE, e.g. m=1.0"))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .ok()
+        .filter(|v: &f64| v.is_finite())
+        .ok_or_else(|| format!("`{s}`: `{}` is not a finite number", value.trim()))?;
+    Ok((name.trim().to_string(), v))
+}
+
 /// One named parameter of a custom term.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TermParameter {
@@ -266,6 +341,16 @@ impl CustomTerm {
         })
     }
 
+    /// Whether the expression uses the variable `name` (one of [`VARIABLES`]).
+    pub fn uses(&self, name: &str) -> bool {
+        VARIABLES.iter().position(|v| *v == name).is_some_and(|k| {
+            self.compiled
+                .sources
+                .iter()
+                .any(|s| matches!(s, Source::Variable(i) if *i == k))
+        })
+    }
+
     pub fn expression(&self) -> &str {
         &self.expression
     }
@@ -373,6 +458,42 @@ mod tests {
             + 2f64.powf(th)
             + th * th;
         assert!((t.eval([th, w, u, r, tt]) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_spec_from_the_command_line_builds_its_term() {
+        let spec: TermSpec = "yaw:ripple=-m*sin(24*th+p)".parse().unwrap();
+        assert_eq!(spec.joint, crate::joints::Joint::Yaw);
+        let t = spec
+            .build(&[parse_assignment("p=0.5").unwrap()], &["p".into()])
+            .unwrap();
+        assert_eq!(t.parameter("m"), Some(&TermParameter::free("m", 1.0)));
+        assert_eq!(t.parameter("p"), Some(&TermParameter::fixed("p", 0.5)));
+        assert!("yaw-ripple".parse::<TermSpec>().is_err());
+        assert!("elbow:x=th".parse::<TermSpec>().is_err());
+        assert!(parse_assignment("m=abc").is_err());
+    }
+
+    #[test]
+    fn a_clamp_nests_min_and_max() {
+        // exmex reads a two-argument function nested as the first argument of another, not as
+        // the second: `max(min(s, x), -s)` clamps, `max(-s, min(s, x))` is refused.
+        let t = CustomTerm::new(
+            "duty",
+            "max(min(s, r - th), -s)",
+            vec![TermParameter::free("s", 0.4)],
+        )
+        .unwrap();
+        let at = |th: f64| t.eval([th, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!((at(1.0), at(-1.0), at(0.1)), (-0.4, 0.4, -0.1));
+        assert!(
+            CustomTerm::new(
+                "duty",
+                "max(-s, min(s, r - th))",
+                vec![TermParameter::free("s", 0.4)]
+            )
+            .is_err()
+        );
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub mod csv;
 pub mod custom_term;
 pub mod error;
 pub mod fast_math;
+pub mod import;
 pub mod joints;
 pub mod kinematics;
 pub mod measurement;

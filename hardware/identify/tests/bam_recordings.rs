@@ -1,0 +1,116 @@
+//! The workbench on recordings made on real hardware by others: a Feetech STS3032 hobby servo
+//! under its own firmware position loop, swinging a pendulum (BAM identification logs,
+//! `../shared/data/bam-sts3032`, Apache-2.0). What the data's authors found and what a
+//! physical reading of the servo predicts is what these tests hold the workbench to:
+//! - the runs are of a position servo with a gravity load whose angle offset the authors
+//!   fitted at −0.126 rad (`q_offset`);
+//! - the firmware's P gain `kp` in the file names scales the loop's stiffness;
+//! - a base-only model (a velocity servo following the goal's rate) can only speed up: its
+//!   time constant falls as the gain rises.
+
+use std::path::PathBuf;
+
+use identify::{Additions, Data, compare_data, fit_data, workbench_loop};
+use twin::actuator::{ActuatorModel, EffectKind};
+use twin::joints::Joint;
+use twin::measurement::Measurement;
+
+fn recording(stem: &str) -> Measurement {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/bam-sts3032/csv")
+        .join(format!("{stem}.csv"));
+    Measurement::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+const ROLL: usize = 3;
+
+#[test]
+fn a_bam_log_is_one_joint_commanded_by_goal_positions() {
+    let m = recording("m0.259_l0.07_kp16_sin_sin");
+    assert_eq!(m.present, [false, false, false, true]);
+    assert_eq!(m.len(), 600);
+    assert_eq!(m.period, 0.01);
+    // The reference starts at the goal (0), not at the resting angle the arm sags to.
+    assert_eq!(m.initial_reference()[ROLL], 0.0);
+    assert!(m.positions[0][ROLL] > 0.0);
+    let v = recording("m0.259_l0.07_kp16_up_and_down");
+    let c = compare_data(&ActuatorModel::nominal(), &Data::two_files(&m, &v));
+    assert_eq!(c.joints().collect::<Vec<_>>(), vec![Joint::Roll]);
+    assert_eq!(c.tip_rmse_mm, None);
+    let j = identify::json::comparison(&c);
+    assert_eq!(j["rmse"].as_object().unwrap().len(), 1, "{j}");
+    assert!(j["tip_rmse_mm"].is_null());
+}
+
+#[test]
+fn a_base_model_speeds_up_as_the_firmware_gain_rises() {
+    for load in ["m0.259_l0.07", "m0.457_l0.1"] {
+        let taus: Vec<f64> = [4, 8, 16, 32]
+            .iter()
+            .map(|kp| {
+                let est = recording(&format!("{load}_kp{kp}_sin_sin"));
+                let val = recording(&format!("{load}_kp{kp}_up_and_down"));
+                let f = fit_data(
+                    &ActuatorModel::nominal(),
+                    &Data::two_files(&est, &val),
+                    &Additions::default(),
+                )
+                .unwrap();
+                f.model.joint(Joint::Roll).tau
+            })
+            .collect();
+        assert!(
+            taus.windows(2).all(|w| w[1] < w[0]),
+            "{load}: tau by gain 4, 8, 16, 32: {taus:?}"
+        );
+    }
+}
+
+#[test]
+fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
+    let mut stiffness = Vec::new();
+    for kp in [4, 8, 16] {
+        let est = recording(&format!("m0.259_l0.07_kp{kp}_sin_sin"));
+        let val = recording(&format!("m0.259_l0.07_kp{kp}_up_and_down"));
+        let data = Data::two_files(&est, &val);
+        let steps = workbench_loop(&ActuatorModel::nominal(), &data, 4, |_| {});
+        let first = steps
+            .iter()
+            .find(|s| s.added.is_some())
+            .expect("something found");
+        assert_eq!(
+            (first.added, first.companions.contains(&EffectKind::Gravity)),
+            (Some((EffectKind::PositionLoop, Joint::Roll)), true),
+            "kp {kp}: found first {:?} with {:?}",
+            first.added,
+            first.companions
+        );
+        let model = steps.last().unwrap().model.joint(Joint::Roll).clone();
+        let twin::actuator::Effect::Gravity { p, .. } =
+            *model.effect(EffectKind::Gravity).expect("gravity kept")
+        else {
+            unreachable!()
+        };
+        // The authors' fit put the angle offset at −0.126 rad.
+        assert!(
+            (p + 0.126).abs() < 0.05,
+            "kp {kp}: gravity angle offset {p}"
+        );
+        let twin::actuator::Effect::PositionLoop { kp: stiff } =
+            *model.effect(EffectKind::PositionLoop).unwrap()
+        else {
+            unreachable!()
+        };
+        stiffness.push(stiff);
+        let base = steps[0].comparison.rmse[ROLL];
+        let after = steps.last().unwrap().comparison.rmse[ROLL];
+        assert!(
+            after < 0.6 * base,
+            "kp {kp}: validation error {base} → {after} rad"
+        );
+    }
+    assert!(
+        stiffness.windows(2).all(|w| w[1] > w[0]),
+        "loop stiffness by gain 4, 8, 16: {stiffness:?}"
+    );
+}
