@@ -117,6 +117,9 @@ enum Bench {
         /// Also one custom term on every joint (an expression, compiled once).
         #[arg(long)]
         custom: bool,
+        /// Only these effects (comma-separated catalogue names), on every joint; all when absent.
+        #[arg(long, value_delimiter = ',')]
+        effects: Vec<String>,
     },
     /// `calibrate diagnose` on a synthetic measurement with a hidden effect (default 60 s at 100 Hz).
     Diagnose {
@@ -210,7 +213,19 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Calibrate(c) => calibrate::run(c),
-        Command::Bench(Bench::Twin { steps, custom }) => bench_twin(steps, custom),
+        Command::Bench(Bench::Twin {
+            steps,
+            custom,
+            effects,
+        }) => {
+            let kinds = effects
+                .iter()
+                .map(|e| {
+                    EffectKind::from_name(e).ok_or_else(|| anyhow::anyhow!("unknown effect `{e}`"))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            bench_twin(steps, custom, &kinds)
+        }
         Command::Bench(Bench::Diagnose { seconds }) => bench_diagnose(seconds),
         Command::Bench(Bench::Decoder { frames, seed }) => bench_decoder(frames, seed),
     }
@@ -364,10 +379,13 @@ fn replay(port: &str, path: &Path, free: &[Joint], record: Option<&Path>) -> Res
 
 /// Every effect of the catalogue on every joint; with `custom`, one custom term per joint too
 /// (a cogging ripple written as an expression).
-fn all_effects_model(custom: bool) -> ActuatorModel {
+fn all_effects_model(custom: bool, only: &[EffectKind]) -> ActuatorModel {
     let mut m = ActuatorModel::nominal();
     for j in Joint::ALL {
         for kind in EffectKind::ALL {
+            if !only.is_empty() && !only.contains(&kind) {
+                continue;
+            }
             let effect = match kind {
                 EffectKind::Delay => Effect::Delay { d: 0.010 },
                 EffectKind::Saturation => Effect::Saturation { v: 0.7 },
@@ -405,8 +423,8 @@ fn all_effects_model(custom: bool) -> ActuatorModel {
     m
 }
 
-fn bench_twin(steps: usize, custom: bool) -> Result<()> {
-    let model = all_effects_model(custom);
+fn bench_twin(steps: usize, custom: bool, only: &[EffectKind]) -> Result<()> {
+    let model = all_effects_model(custom, only);
     let mut twin = Twin::new(&model, twin::board::HOME);
     // An episode's commands change every step and reverse, so friction and backlash are busy;
     // they are computed beforehand so that only the twin is timed. A fresh twin every 40 steps,
@@ -433,8 +451,12 @@ fn bench_twin(steps: usize, custom: bool) -> Result<()> {
     }
     let secs = start.elapsed().as_secs_f64();
     println!(
-        "twin: {steps} env steps of 50 ms (4 joints, all {} effects{}) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
-        EffectKind::ALL.len(),
+        "twin: {steps} env steps of 50 ms (4 joints, {}{}) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
+        if only.is_empty() {
+            format!("all {} effects", EffectKind::ALL.len())
+        } else {
+            only.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+        },
         if custom {
             " and one custom term each"
         } else {

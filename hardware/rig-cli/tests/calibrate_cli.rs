@@ -197,7 +197,7 @@ fn recorded_on_the_simulated_rig_the_hidden_effects_are_found_one_by_one() {
     assert!(
         std::fs::read_to_string(dir.path().join("final/index.html"))
             .unwrap()
-            .contains("Nothing significant is missing")
+            .contains("No effect of the catalogue removes a significant share")
     );
     let out = rig(&[
         "calibrate",

@@ -130,12 +130,39 @@ pub fn tanh(x: f64) -> f64 {
     t.copysign(x)
 }
 
-/// `sin(x)`; a series on |x| ≤ π/4 (pitch and yaw never leave it), libm beyond.
+/// `sin(x)`: a series on |x| ≤ π/4 (pitch and yaw never leave it); beyond, reduced by the
+/// nearest multiple of π/2 onto that interval (Cody–Waite, π/2 in three parts, exact for
+/// |x| < 1e5: a cogging ripple's `n·th` is there), libm beyond that.
 #[inline]
 pub fn sin(x: f64) -> f64 {
-    if x.abs() > std::f64::consts::FRAC_PI_4 {
+    let a = x.abs();
+    if a <= std::f64::consts::FRAC_PI_4 {
+        return sin_series(x);
+    }
+    if a > 1e5 {
         return x.sin();
     }
+    // π/2 = P1 + P2 + P3, the first two with 33 significant bits, so k·P1 and k·P2 are exact
+    // for |k| < 2^20.
+    const P1: f64 = 1.570_796_326_734_125_614_17;
+    const P2: f64 = 6.077_100_506_303_965_976_60e-11;
+    const P3: f64 = 2.022_266_248_795_950_631_54e-21;
+    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    let shifted = x * std::f64::consts::FRAC_2_PI + SHIFTER;
+    let k = shifted - SHIFTER;
+    let quadrant = (shifted.to_bits() as i64 - SHIFTER.to_bits() as i64) & 3;
+    let r = ((x - k * P1) - k * P2) - k * P3;
+    match quadrant {
+        0 => sin_series(r),
+        1 => cos_series(r),
+        2 => -sin_series(r),
+        _ => -cos_series(r),
+    }
+}
+
+/// Taylor series of sin on |x| ≤ π/4; the first omitted term is below 1e-17 relative.
+#[inline]
+fn sin_series(x: f64) -> f64 {
     let x2 = x * x;
     let mut p = -1.0 / 1_307_674_368_000.0;
     p = p * x2 + 1.0 / 6_227_020_800.0;
@@ -145,6 +172,21 @@ pub fn sin(x: f64) -> f64 {
     p = p * x2 + 1.0 / 120.0;
     p = p * x2 - 1.0 / 6.0;
     x + x * x2 * p
+}
+
+/// Taylor series of cos on |x| ≤ π/4, to x^16; the first omitted term is below 3e-18.
+#[inline]
+fn cos_series(x: f64) -> f64 {
+    let x2 = x * x;
+    let mut p = 1.0 / 20_922_789_888_000.0;
+    p = p * x2 - 1.0 / 87_178_291_200.0;
+    p = p * x2 + 1.0 / 479_001_600.0;
+    p = p * x2 - 1.0 / 3_628_800.0;
+    p = p * x2 + 1.0 / 40_320.0;
+    p = p * x2 - 1.0 / 720.0;
+    p = p * x2 + 1.0 / 24.0;
+    p = p * x2 - 0.5;
+    1.0 + x2 * p
 }
 
 #[cfg(test)]
@@ -177,6 +219,14 @@ mod tests {
         // relative there, 4e-17 absolute, invisible next to any friction coefficient.
         assert!(worst_tanh <= 12.0, "tanh off by {worst_tanh} ulp");
         assert!(worst_sin <= 4.0, "sin off by {worst_sin} ulp");
+        // Reduced arguments (a cogging ripple's n·th): absolute error, since sin is near 0 at
+        // every multiple of π and its ulps mean nothing there.
+        let mut worst_reduced = 0.0f64;
+        for i in 0..=400_000 {
+            let x = -2000.0 + 4000.0 * i as f64 / 400_000.0;
+            worst_reduced = worst_reduced.max((super::sin(x) - x.sin()).abs());
+        }
+        assert!(worst_reduced <= 4e-16, "reduced sin off by {worst_reduced}");
         assert_eq!(super::exp(-800.0), 0.0);
         assert_eq!(super::tanh(0.0), 0.0);
         assert_eq!(super::tanh(-30.0), -1.0);
