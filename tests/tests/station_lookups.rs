@@ -233,8 +233,7 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
         "{}",
         bench.history[1].label
     );
-    let yaw =
-        |r: &Revision| r.comparison.rmse[twin::joints::Joint::Yaw.index()];
+    let yaw = |r: &Revision| r.comparison.rmse[twin::joints::Joint::Yaw.index()];
     assert!(yaw(&bench.history[1]) < 0.5 * yaw(&bench.history[0]));
     let c = bench
         .model
