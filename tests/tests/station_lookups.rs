@@ -109,7 +109,6 @@ fn a_slow_records_database_does_not_slow_the_frame() {
 #[test]
 fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
     use station::workbench::{Workbench, WorkbenchAction};
-    use twin::measurement::Measurement;
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     app.update();
@@ -130,16 +129,7 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
     assert!(message.contains("not-a-measurement.csv"), "{message}");
 
     // 20 s of the standard excitation on the simulated rig's true dynamics.
-    let period = 0.01;
-    let commands = identify::standard_excitation(20.0, period);
-    let positions = twin::actuator::simulate(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        &commands,
-        period,
-        None,
-    );
-    let m = Measurement::new(period, commands, positions);
+    let m = true_rig_excitation();
     let good = tmp.path().join("excitation.csv");
     std::fs::write(&good, m.to_csv()).unwrap();
     app.world_mut().write_message(WorkbenchAction::Load(good));
@@ -175,24 +165,10 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
 #[test]
 fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
     use station::workbench::{Revision, Workbench, WorkbenchAction};
-    use twin::measurement::Measurement;
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
-    let period = 0.01;
-    let commands = identify::standard_excitation(20.0, period);
-    let positions = twin::actuator::simulate(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        &commands,
-        period,
-        None,
-    );
     let path = tmp.path().join("excitation.csv");
-    std::fs::write(
-        &path,
-        Measurement::new(period, commands, positions).to_csv(),
-    )
-    .unwrap();
+    std::fs::write(&path, true_rig_excitation().to_csv()).unwrap();
     let settle = |app: &mut bevy::app::App| {
         let started = Instant::now();
         app.update();
@@ -243,4 +219,15 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
         .map(|p| p.value)
         .expect("the term is in the model");
     assert!((c - 0.35).abs() < 0.05, "c = {c}");
+}
+
+/// 20 s of the standard excitation at 100 Hz on the simulated rig's true dynamics.
+fn true_rig_excitation() -> twin::measurement::Measurement {
+    twin::measurement::Measurement::simulated(
+        &twin::true_model::default_true_model(),
+        twin::board::HOME,
+        identify::standard_excitation(20.0, 0.01),
+        0.01,
+        None,
+    )
 }

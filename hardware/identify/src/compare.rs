@@ -56,11 +56,6 @@ impl<'a> Data<'a> {
         }
     }
 
-    /// Whether validation is on another recording.
-    pub fn separate(&self) -> bool {
-        !std::ptr::eq(self.estimate, self.validate)
-    }
-
     /// The joints both recordings hold.
     pub fn has(&self, joint: Joint) -> bool {
         self.estimate.has(joint) && self.validate.has(joint)
@@ -120,7 +115,11 @@ pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
     )
 }
 
-/// The free run of one joint with its initial position estimated on `align`.
+/// Samples that estimate the start of a position-dependent model (see [`Series::aligned`]).
+const START_SAMPLES: usize = 5;
+
+/// One joint's series in one recording, and its free run with the initial position estimated
+/// on `align`.
 ///
 /// The first measured position starts the free run (§3), but it carries the encoder noise of
 /// one sample. So the initial position is in effect estimated: the mean residual of `align`
@@ -136,22 +135,38 @@ pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
 ///
 /// Simulated without the encoder's rounding, rounded after the shift: the shift must come
 /// before the rounding, or it would move the staircase off the encoder's grid.
-/// Samples that estimate the start of a position-dependent model (see [`JointRun::aligned`]).
-const START_SAMPLES: usize = 5;
-
-pub(crate) struct JointRun<'a> {
-    pub(crate) commands: &'a [f64],
-    pub(crate) measured: &'a [f64],
-    pub(crate) q0: f64,
-    pub(crate) r0: f64,
+pub(crate) struct Series {
+    pub(crate) commands: Vec<f64>,
+    pub(crate) measured: Vec<f64>,
+    q0: f64,
+    r0: f64,
     /// The reference starts at the first measured position (no goal column), so it moves with
     /// the estimated start.
-    pub(crate) r0_is_q0: bool,
+    r0_is_q0: bool,
     pub(crate) period: f64,
-    pub(crate) align: Range<usize>,
+    align: Range<usize>,
 }
 
-impl JointRun<'_> {
+impl Series {
+    pub(crate) fn new(m: &Measurement, joint: Joint, align: Range<usize>) -> Self {
+        let j = joint.index();
+        let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
+        Series {
+            commands: m.commands.iter().map(|u| u[j]).collect(),
+            q0: measured[0],
+            r0: m.initial_reference()[j],
+            r0_is_q0: m.goals[j].is_none(),
+            measured,
+            period: m.period,
+            align,
+        }
+    }
+
+    /// Commanded by goal positions (a position servo), not by velocities.
+    pub(crate) fn goal_commanded(&self) -> bool {
+        !self.r0_is_q0
+    }
+
     pub(crate) fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
         let raw = without_quantization(model);
         let sim = simulate_joint_from(&raw, self.q0, self.r0, &self.commands[..upto], self.period);
@@ -222,29 +237,17 @@ pub(crate) fn quantize(x: f64, r: Option<f64>) -> f64 {
 }
 
 /// The free run of every joint, its initial position estimated on `align` (see
-/// [`JointRun::aligned`]); absent joints keep the recording's values.
+/// [`Series::aligned`]); absent joints keep the recording's values.
 pub(crate) fn aligned_free_run(
     model: &ActuatorModel,
     m: &Measurement,
     align: Range<usize>,
 ) -> Vec<JointVector> {
     let mut out = m.positions.clone();
-    let r0 = m.initial_reference();
     for joint in m.joints() {
-        let j = joint.index();
-        let commands: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
-        let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
-        let run = JointRun {
-            commands: &commands,
-            measured: &measured,
-            q0: measured[0],
-            r0: r0[j],
-            r0_is_q0: m.goals[j].is_none(),
-            period: m.period,
-            align: align.clone(),
-        };
-        for (q, x) in out.iter_mut().zip(run.aligned(model.joint(joint), m.len())) {
-            q[j] = x;
+        let run = Series::new(m, joint, align.clone()).aligned(model.joint(joint), m.len());
+        for (q, x) in out.iter_mut().zip(run) {
+            q[joint.index()] = x;
         }
     }
     out

@@ -3,53 +3,6 @@
 
 use super::*;
 
-/// One joint's series in one recording.
-pub(crate) struct Series {
-    pub(crate) commands: Vec<f64>,
-    pub(crate) measured: Vec<f64>,
-    q0: f64,
-    r0: f64,
-    r0_is_q0: bool,
-    pub(crate) period: f64,
-    /// Where the initial position is estimated (see [`JointRun::aligned`]).
-    align: Range<usize>,
-}
-
-impl Series {
-    fn new(m: &Measurement, joint: Joint, align: Range<usize>) -> Self {
-        let j = joint.index();
-        let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
-        Series {
-            commands: m.commands.iter().map(|u| u[j]).collect(),
-            q0: measured[0],
-            r0: m.initial_reference()[j],
-            r0_is_q0: m.goals[j].is_none(),
-            measured,
-            period: m.period,
-            align,
-        }
-    }
-
-    /// Commanded by goal positions (a position servo), not by velocities.
-    pub(crate) fn goal_commanded(&self) -> bool {
-        !self.r0_is_q0
-    }
-
-    /// The free run up to `upto`, its initial position estimated.
-    pub(crate) fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
-        JointRun {
-            commands: &self.commands,
-            measured: &self.measured,
-            q0: self.q0,
-            r0: self.r0,
-            r0_is_q0: self.r0_is_q0,
-            period: self.period,
-            align: self.align.clone(),
-        }
-        .aligned(model, upto)
-    }
-}
-
 /// One joint's data, as the fits see it: what it estimates on and what validates.
 pub(crate) struct JointData {
     pub(crate) estimate: Series,

@@ -51,7 +51,7 @@ pub use fit::*;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use twin::actuator::{MeasurementNoise, simulate};
+    use twin::actuator::MeasurementNoise;
     use twin::board::HOME;
 
     fn measure(truth: &ActuatorModel, seconds: f64) -> Measurement {
@@ -61,8 +61,7 @@ mod tests {
             std: [1e-4, 1e-4, 2e-5, 1e-4],
             seed: 3,
         };
-        let positions = simulate(truth, HOME, &commands, period, Some(&noise));
-        Measurement::new(period, commands, positions)
+        Measurement::simulated(truth, HOME, commands, period, Some(&noise))
     }
 
     fn hidden(effect: Effect, joint: Joint) -> ActuatorModel {

@@ -335,15 +335,13 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             if !(seconds > 0.0 && seconds <= 3600.0) {
                 bail!("--seconds must be in (0, 3600]");
             }
-            let commands = identify::standard_excitation(seconds, period);
-            let positions = twin::actuator::simulate(
+            let m = Measurement::simulated(
                 &ActuatorModel::nominal(),
                 twin::board::HOME,
-                &commands,
+                identify::standard_excitation(seconds, period),
                 period,
                 None,
             );
-            let m = Measurement::new(period, commands, positions);
             m.save(&out)?;
             eprintln!(
                 "rig: wrote {} samples ({seconds} s) to {}",

@@ -473,11 +473,13 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
     // like the workbench's standard one.
     let truth = default_true_model();
     let period = 0.01;
-    let commands = identify::standard_excitation(seconds, period);
-    let noise = default_noise(7);
-    let positions =
-        twin::actuator::simulate(&truth, twin::board::HOME, &commands, period, Some(&noise));
-    let m = twin::measurement::Measurement::new(period, commands, positions);
+    let m = twin::measurement::Measurement::simulated(
+        &truth,
+        twin::board::HOME,
+        identify::standard_excitation(seconds, period),
+        period,
+        Some(&default_noise(7)),
+    );
     let split = Split::default_for(m.len());
     let start = Instant::now();
     let d = diagnose(&ActuatorModel::nominal(), &m, &split);

@@ -366,12 +366,6 @@ impl JointModel {
         self
     }
 
-    /// True when the joint holds a position of its own (a position loop): an offset of its
-    /// initial position then decays instead of persisting.
-    pub fn has_position_loop(&self) -> bool {
-        matches!(self.effect(EffectKind::PositionLoop), Some(Effect::PositionLoop { kp }) if *kp > 0.0)
-    }
-
     pub fn validate(&self) -> Result<(), String> {
         if !(self.k.is_finite() && self.k > 0.0) {
             return Err(format!("k must be a finite number > 0, got {}", self.k));
@@ -518,7 +512,8 @@ pub struct JointServo {
     pub th: f64,
     pub q: f64,
     pub r: f64,
-    /// Integration steps taken (the custom terms' `t` is `steps·h`).
+    /// Integration steps taken, counted only when there are custom terms (their `t` is
+    /// `steps·h`).
     steps: u64,
     /// Ring buffer of past commands (present when there is a delay): the command of step `n`
     /// is at `n & DELAY_MASK`, so `u(t - d)` is `delay_steps` slots behind the head.
@@ -629,8 +624,9 @@ impl JointServo {
             for term in terms.iter() {
                 a += term.eval(vars);
             }
+            // Only the terms read the time.
+            self.steps += 1;
         }
-        self.steps += 1;
         // accel_limit: torque saturation.
         let a = if a > p.accel_limit { p.accel_limit } else { a };
         let a = if a < -p.accel_limit {

@@ -31,13 +31,17 @@ impl Table {
     }
 }
 
-/// Parses CSV text; `path` only labels errors. `required` columns must all be present.
-pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, FileError> {
-    let mut lines = text
-        .lines()
+/// The non-empty lines of a CSV text with their 1-based line numbers, header first.
+pub fn numbered_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines()
         .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (header_idx, header) = lines
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| (i + 1, l))
+}
+
+/// The header's line number and column names, checked: none empty, none twice.
+pub fn read_header(text: &str, path: &Path) -> Result<(usize, Vec<String>), FileError> {
+    let (header_line, header) = numbered_lines(text)
         .next()
         .ok_or_else(|| FileError::new(path, "empty file: no header line"))?;
     let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
@@ -45,44 +49,37 @@ pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, 
         if c.is_empty() {
             return Err(
                 FileError::new(path, format!("empty column name (column {})", i + 1))
-                    .at_line(header_idx + 1),
+                    .at_line(header_line),
             );
         }
         if columns[..i].contains(c) {
             return Err(FileError::new(path, "column appears twice")
-                .at_line(header_idx + 1)
+                .at_line(header_line)
                 .field(c.clone()));
         }
     }
-    for r in std::iter::once("t").chain(required.iter().copied()) {
-        if !columns.iter().any(|c| c == r) {
-            return Err(FileError::new(
-                path,
-                format!("missing column (the header has: {})", columns.join(",")),
-            )
-            .at_line(header_idx + 1)
-            .field(r));
-        }
-    }
-    let t_col = columns
-        .iter()
-        .position(|c| c == "t")
-        .expect("checked above");
+    Ok((header_line, columns))
+}
 
-    let mut rows: Vec<Vec<f64>> = Vec::new();
-    let mut period = None;
-    for (idx, line) in lines {
-        let line_no = idx + 1;
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != columns.len() {
-            return Err(FileError::new(
-                path,
-                format!("{} cells, the header has {}", cells.len(), columns.len()),
-            )
-            .at_line(line_no));
-        }
-        let mut row = Vec::with_capacity(cells.len());
-        for (cell, name) in cells.iter().zip(&columns) {
+/// One data row: a finite number for every column, or the error naming line and column.
+pub fn read_row(
+    line: &str,
+    line_no: usize,
+    columns: &[String],
+    path: &Path,
+) -> Result<Vec<f64>, FileError> {
+    let cells: Vec<&str> = line.split(',').collect();
+    if cells.len() != columns.len() {
+        return Err(FileError::new(
+            path,
+            format!("{} cells, the header has {}", cells.len(), columns.len()),
+        )
+        .at_line(line_no));
+    }
+    cells
+        .iter()
+        .zip(columns)
+        .map(|(cell, name)| {
             let v: f64 = cell.trim().parse().map_err(|_| {
                 FileError::new(path, format!("not a number: `{}`", cell.trim()))
                     .at_line(line_no)
@@ -96,8 +93,33 @@ pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, 
                 .at_line(line_no)
                 .field(name.clone()));
             }
-            row.push(v);
+            Ok(v)
+        })
+        .collect()
+}
+
+/// Parses CSV text; `path` only labels errors. `required` columns must all be present.
+pub fn parse_table(text: &str, path: &Path, required: &[&str]) -> Result<Table, FileError> {
+    let (header_line, columns) = read_header(text, path)?;
+    for r in std::iter::once("t").chain(required.iter().copied()) {
+        if !columns.iter().any(|c| c == r) {
+            return Err(FileError::new(
+                path,
+                format!("missing column (the header has: {})", columns.join(",")),
+            )
+            .at_line(header_line)
+            .field(r));
         }
+    }
+    let t_col = columns
+        .iter()
+        .position(|c| c == "t")
+        .expect("checked above");
+
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    let mut period = None;
+    for (line_no, line) in numbered_lines(text).skip(1) {
+        let row = read_row(line, line_no, &columns, path)?;
         let t = row[t_col];
         let i = rows.len();
         let time_error = |msg: String| FileError::new(path, msg).at_line(line_no).field("t");

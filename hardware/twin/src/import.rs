@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use crate::actuator::period_steps;
-use crate::csv::table_to_csv;
+use crate::csv::{numbered_lines, read_header, read_row, table_to_csv};
 use crate::error::FileError;
 use crate::measurement::Measurement;
 
@@ -46,14 +46,7 @@ pub fn import_log(
     time_column: &str,
 ) -> Result<(Measurement, Jitter), FileError> {
     period_steps(period).map_err(|m| FileError::new(path, m))?;
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let (header_idx, header) = lines
-        .next()
-        .ok_or_else(|| FileError::new(path, "empty file: no header line"))?;
-    let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+    let (header_line, columns) = read_header(text, path)?;
     let time = columns
         .iter()
         .position(|c| c == time_column)
@@ -65,35 +58,13 @@ pub fn import_log(
                     columns.join(",")
                 ),
             )
-            .at_line(header_idx + 1)
+            .at_line(header_line)
             .field(time_column)
         })?;
-    let mut rows: Vec<(usize, Vec<f64>)> = Vec::new();
-    for (idx, line) in lines {
-        let line_no = idx + 1;
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != columns.len() {
-            return Err(FileError::new(
-                path,
-                format!("{} cells, the header has {}", cells.len(), columns.len()),
-            )
-            .at_line(line_no));
-        }
-        let mut row = Vec::with_capacity(cells.len());
-        for (cell, name) in cells.iter().zip(&columns) {
-            let v: f64 = cell
-                .trim()
-                .parse()
-                .ok()
-                .filter(|v: &f64| v.is_finite())
-                .ok_or_else(|| {
-                    FileError::new(path, format!("not a finite number: `{}`", cell.trim()))
-                        .at_line(line_no)
-                        .field(name.clone())
-                })?;
-            row.push(v);
-        }
-        if let Some((_, prev)) = rows.last() {
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for (line_no, line) in numbered_lines(text).skip(1) {
+        let row = read_row(line, line_no, &columns, path)?;
+        if let Some(prev) = rows.last() {
             if row[time] <= prev[time] {
                 return Err(FileError::new(
                     path,
@@ -103,7 +74,7 @@ pub fn import_log(
                 .field(time_column));
             }
         }
-        rows.push((line_no, row));
+        rows.push(row);
     }
     if rows.len() < 2 {
         return Err(FileError::new(
@@ -111,7 +82,7 @@ pub fn import_log(
             "need at least two entries to resample",
         ));
     }
-    let t: Vec<f64> = rows.iter().map(|(_, r)| r[time]).collect();
+    let t: Vec<f64> = rows.iter().map(|r| r[time]).collect();
     let mut intervals: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
     let mean = intervals.iter().sum::<f64>() / intervals.len() as f64;
     let interval_std =
@@ -136,7 +107,7 @@ pub fn import_log(
         while seg + 2 < t.len() && t[seg + 1] < tk {
             seg += 1;
         }
-        let (a, b) = (&rows[seg].1, &rows[seg + 1].1);
+        let (a, b) = (&rows[seg], &rows[seg + 1]);
         let f = ((tk - t[seg]) / (t[seg + 1] - t[seg])).clamp(0.0, 1.0);
         let mut row = vec![k as f64 * period];
         row.extend(others.iter().map(|&c| a[c] + f * (b[c] - a[c])));

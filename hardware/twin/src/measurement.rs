@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use crate::board::HOME;
-use crate::csv::{parse_table, table_to_csv};
+use crate::csv::{parse_table, read_header, table_to_csv};
 use crate::error::FileError;
 use crate::joints::{Joint, JointVector, N_JOINTS};
 
@@ -56,6 +56,19 @@ impl Measurement {
             goals: Default::default(),
             extra: Vec::new(),
         }
+    }
+
+    /// What the twin measures for `commands` from `q0` (with encoder noise when given): the
+    /// measurement a rig with that model would record.
+    pub fn simulated(
+        model: &crate::actuator::ActuatorModel,
+        q0: JointVector,
+        commands: Vec<JointVector>,
+        period: f64,
+        noise: Option<&crate::actuator::MeasurementNoise>,
+    ) -> Self {
+        let positions = crate::actuator::simulate(model, q0, &commands, period, noise);
+        Measurement::new(period, commands, positions)
     }
 
     /// With one more extra column.
@@ -171,13 +184,9 @@ impl Measurement {
 
     pub fn parse(text: &str, path: &Path) -> Result<Self, FileError> {
         // The header decides which joints the file holds, before any row is read.
-        let header = text.lines().enumerate().find(|(_, l)| !l.trim().is_empty());
-        if let Some((i, header)) = header {
-            let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
-            Self::joint_columns(&columns, path, i + 1)?;
-        }
+        let (header_line, columns) = read_header(text, path)?;
+        let kinds = Self::joint_columns(&columns, path, header_line)?;
         let table = parse_table(text, path, &[])?;
-        let kinds = Self::joint_columns(&table.columns, path, 1)?;
         let n = table.rows.len();
         let mut commands = vec![[0.0; N_JOINTS]; n];
         let mut positions = vec![HOME; n];
