@@ -168,52 +168,143 @@ impl Series {
     }
 
     pub(crate) fn aligned(&self, model: &JointModel, upto: usize) -> Vec<f64> {
-        let raw = without_quantization(model);
-        let sim = simulate_joint_from(&raw, self.q0, self.r0, &self.commands[..upto], self.period);
-        let range = self.align.start..self.align.end.min(upto);
-        let r = resolution(model);
-        let invariant = !raw.effects().iter().any(|e| {
-            matches!(e.kind(), EffectKind::Gravity | EffectKind::Cogging)
-                || (e.kind() == EffectKind::PositionLoop && !self.r0_is_q0)
-        }) && raw
-            .custom_terms()
-            .iter()
-            // A term of w, u and t only moves with the start.
-            .all(|t| !t.uses("th") && !t.uses("r"));
-        // Over the whole part the mean residual holds the model's own errors too. A velocity
-        // servo forgives that (the shift is all it does), so on a velocity-commanded recording
-        // it is the estimate. A position-dependent model does not (a start moved by them
-        // sticks under friction), and a goal-commanded servo starts at rest where it is
-        // measured: the start is then estimated from the first samples only, the noise of one
-        // sample averaged; the same for every model of such a recording, so that no candidate
-        // wins by changing how its start is estimated.
-        let over = if invariant && self.r0_is_q0 {
-            range.clone()
-        } else {
-            range.start..(range.start + START_SAMPLES).min(range.end)
-        };
-        let offset =
-            over.clone().map(|i| self.measured[i] - sim[i]).sum::<f64>() / over.len().max(1) as f64;
-        if invariant {
-            return sim.into_iter().map(|x| quantize(x + offset, r)).collect();
+        self.aligned_many(&[model], upto)
+            .pop()
+            .expect("one run per model")
+    }
+
+    /// [`Series::aligned`] for several models, simulated side by side in the twin's lanes
+    /// (the fits' forward differences and starts come in groups).
+    pub(crate) fn aligned_many(&self, models: &[&JointModel], upto: usize) -> Vec<Vec<f64>> {
+        let mut out = Vec::with_capacity(models.len());
+        for group in models.chunks(SIMULATION_LANES) {
+            out.extend(self.aligned_group(group, upto));
         }
-        let r0 = if self.r0_is_q0 {
-            self.r0 + offset
-        } else {
-            self.r0
-        };
-        simulate_joint_from(
-            &raw,
-            self.q0 + offset,
-            r0,
-            &self.commands[..upto],
+        out
+    }
+
+    /// At most [`SIMULATION_LANES`] models at once.
+    fn aligned_group(&self, models: &[&JointModel], upto: usize) -> Vec<Vec<f64>> {
+        let range = self.align.start..self.align.end.min(upto);
+        struct Plan {
+            raw: JointModel,
+            resolution: Option<f64>,
+            invariant: bool,
+            over: Range<usize>,
+        }
+        let plans: Vec<Plan> = models
+            .iter()
+            .map(|model| {
+                let raw = without_quantization(model);
+                let invariant = !raw.effects().iter().any(|e| {
+                    matches!(e.kind(), EffectKind::Gravity | EffectKind::Cogging)
+                        || (e.kind() == EffectKind::PositionLoop && !self.r0_is_q0)
+                }) && raw
+                    .custom_terms()
+                    .iter()
+                    // A term of w, u and t only moves with the start.
+                    .all(|t| !t.uses("th") && !t.uses("r"));
+                // Over the whole part the mean residual holds the model's own errors too. A
+                // velocity servo forgives that (the shift is all it does), so on a
+                // velocity-commanded recording it is the estimate. A position-dependent model
+                // does not (a start moved by them sticks under friction), and a
+                // goal-commanded servo starts at rest where it is measured: the start is then
+                // estimated from the first samples only, the noise of one sample averaged; the
+                // same for every model of such a recording, so that no candidate wins by
+                // changing how its start is estimated.
+                let over = if invariant && self.r0_is_q0 {
+                    range.clone()
+                } else {
+                    range.start..(range.start + START_SAMPLES).min(range.end)
+                };
+                Plan {
+                    resolution: resolution(model),
+                    raw,
+                    invariant,
+                    over,
+                }
+            })
+            .collect();
+        // A model the start moves must be run again from the estimated start, so its first
+        // run only goes as far as the estimate looks.
+        let first_run = plans
+            .iter()
+            .map(|p| {
+                if p.invariant {
+                    upto
+                } else {
+                    p.over.end.max(1).min(upto)
+                }
+            })
+            .max()
+            .unwrap_or(0);
+        let raws: Vec<&JointModel> = plans.iter().map(|p| &p.raw).collect();
+        let n = plans.len();
+        let first = simulate_joints_from(
+            &raws,
+            &vec![self.q0; n],
+            &vec![self.r0; n],
+            &self.commands[..first_run],
             self.period,
-        )
-        .into_iter()
-        .map(|x| quantize(x, r))
-        .collect()
+        );
+        let offsets: Vec<f64> = plans
+            .iter()
+            .zip(&first)
+            .map(|(p, sim)| {
+                p.over
+                    .clone()
+                    .map(|i| self.measured[i] - sim[i])
+                    .sum::<f64>()
+                    / p.over.len().max(1) as f64
+            })
+            .collect();
+        // The runs again from their estimated starts, side by side.
+        let again: Vec<usize> = (0..n).filter(|&i| !plans[i].invariant).collect();
+        let mut second = if again.is_empty() {
+            Vec::new()
+        } else {
+            let starts: Vec<f64> = again.iter().map(|&i| self.q0 + offsets[i]).collect();
+            let references: Vec<f64> = again
+                .iter()
+                .map(|&i| {
+                    if self.r0_is_q0 {
+                        self.r0 + offsets[i]
+                    } else {
+                        self.r0
+                    }
+                })
+                .collect();
+            let models: Vec<&JointModel> = again.iter().map(|&i| &plans[i].raw).collect();
+            simulate_joints_from(
+                &models,
+                &starts,
+                &references,
+                &self.commands[..upto],
+                self.period,
+            )
+        }
+        .into_iter();
+        plans
+            .iter()
+            .zip(first)
+            .zip(offsets)
+            .map(|((p, sim), offset)| {
+                if p.invariant {
+                    sim[..upto]
+                        .iter()
+                        .map(|&x| quantize(x + offset, p.resolution))
+                        .collect()
+                } else {
+                    let sim = second.next().expect("a second run");
+                    sim.into_iter().map(|x| quantize(x, p.resolution)).collect()
+                }
+            })
+            .collect()
     }
 }
+
+/// How many models the twin simulates side by side.
+const SIMULATION_LANES: usize = twin::actuator::SIMULATION_LANES;
 
 /// The encoder resolution of a joint model, if it has one.
 pub(crate) fn resolution(model: &JointModel) -> Option<f64> {

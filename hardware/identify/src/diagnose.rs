@@ -96,11 +96,11 @@ pub(crate) fn add_and_fit(
     kind: EffectKind,
     joint: Joint,
 ) -> JointFit {
-    initial_guesses(kind, joint, data, base)
+    let starts = initial_guesses(kind, joint, data, base)
         .into_iter()
-        .map(|e| fit_joint_data(data, &base.clone().with_effect(e)))
-        .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
-        .expect("at least one start")
+        .map(|e| base.clone().with_effect(e))
+        .collect();
+    best_of_starts(data, starts)
 }
 
 /// Tries every (effect, joint) of the catalogue the model lacks, refits, and ranks them by
@@ -130,6 +130,13 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                     let mut out = Vec::new();
                     for kind in EffectKind::ALL {
                         if base.effect(kind).is_some() {
+                            continue;
+                        }
+                        // Load friction scales the joint's gravity load: with no gravity yet,
+                        // it is fitted only as gravity's companion (below).
+                        if kind == EffectKind::LoadFriction
+                            && base.effect(EffectKind::Gravity).is_none()
+                        {
                             continue;
                         }
                         let mut fit = add_and_fit(&jd, &base, kind, joint);
@@ -284,7 +291,7 @@ pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String,
     };
     let n = rate.len();
     match kind {
-        EffectKind::Coulomb | EffectKind::Stribeck => {
+        EffectKind::Coulomb | EffectKind::Stribeck | EffectKind::LoadFriction => {
             let vmax = d.velocity.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             let band = 0.15 * vmax;
             let above = mean(
@@ -443,9 +450,14 @@ pub fn workbench_loop(
     progress(&first);
     let mut steps = vec![first];
     for _ in 0..max_additions {
-        let current = &steps.last().expect("a first step").model;
-        let d = diagnose_data(current, data);
-        let Some(top) = d.candidates.iter().find(|c| c.significant) else {
+        let last = steps.last().expect("a first step");
+        let d = diagnose_data(&last.model, data);
+        // Significance is judged against the diagnosis' own refit of the current model; a
+        // step must also beat the model the loop already has, or it would go backwards.
+        let Some(top) = d.candidates.iter().find(|c| {
+            let j = c.joint.index();
+            c.significant && c.comparison.rmse[j] < last.comparison.rmse[j]
+        }) else {
             break;
         };
         let step = LoopStep {

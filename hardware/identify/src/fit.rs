@@ -28,10 +28,22 @@ impl JointData {
 
     /// Residuals on the estimation part.
     fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
+        self.estimation_residuals_many(&[model])
+            .pop()
+            .expect("one model")
+    }
+
+    /// The same for several models, simulated side by side.
+    fn estimation_residuals_many(&self, models: &[&JointModel]) -> Vec<Vec<f64>> {
         let r = &self.estimate_range;
-        let sim = self.estimate.aligned(model, r.end);
-        r.clone()
-            .map(|i| sim[i] - self.estimate.measured[i])
+        self.estimate
+            .aligned_many(models, r.end)
+            .into_iter()
+            .map(|sim| {
+                r.clone()
+                    .map(|i| sim[i] - self.estimate.measured[i])
+                    .collect()
+            })
             .collect()
     }
 
@@ -146,6 +158,9 @@ pub(crate) struct Problem<'b> {
     template: JointModel,
     slots: Vec<Slot>,
     theta: DVector<f64>,
+    /// The residuals at `theta`: LM asks for them and then for the Jacobian at the same
+    /// point, whose forward differences start from them (one free run saved per Jacobian).
+    at_theta: std::cell::RefCell<Option<DVector<f64>>>,
 }
 
 impl Problem<'_> {
@@ -162,6 +177,14 @@ impl Problem<'_> {
     fn residuals_at(&self, theta: &DVector<f64>) -> DVector<f64> {
         DVector::from_vec(self.data.estimation_residuals(&self.model_at(theta)))
     }
+
+    /// The residuals at `theta`, computed once per point.
+    fn residuals_here(&self) -> DVector<f64> {
+        self.at_theta
+            .borrow_mut()
+            .get_or_insert_with(|| self.residuals_at(&self.theta))
+            .clone()
+    }
 }
 
 impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
@@ -170,6 +193,9 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     type ParameterStorage = Owned<f64, Dyn>;
 
     fn set_params(&mut self, x: &DVector<f64>) {
+        if self.theta != *x {
+            self.at_theta.replace(None);
+        }
         self.theta.copy_from(x);
     }
 
@@ -178,20 +204,28 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
     }
 
     fn residuals(&self) -> Option<DVector<f64>> {
-        let r = self.residuals_at(&self.theta);
+        let r = self.residuals_here();
         r.iter().all(|v| v.is_finite()).then_some(r)
     }
 
     fn jacobian(&self) -> Option<DMatrix<f64>> {
         // Forward differences: the simulator has no derivatives of its own.
-        let r0 = self.residuals_at(&self.theta);
+        let r0 = self.residuals_here();
         let mut jac = DMatrix::zeros(r0.len(), self.theta.len());
-        for c in 0..self.theta.len() {
-            let h = 1e-5 * self.theta[c].abs().max(1.0);
-            let mut t = self.theta.clone();
-            t[c] += h;
-            let r = self.residuals_at(&t);
-            jac.set_column(c, &((r - &r0) / h));
+        // Every column's run at once: the twin simulates them side by side.
+        let steps: Vec<f64> = self.theta.iter().map(|t| 1e-5 * t.abs().max(1.0)).collect();
+        let models: Vec<JointModel> = (0..self.theta.len())
+            .map(|c| {
+                let mut t = self.theta.clone();
+                t[c] += steps[c];
+                self.model_at(&t)
+            })
+            .collect();
+        let refs: Vec<&JointModel> = models.iter().collect();
+        let runs = self.data.estimation_residuals_many(&refs);
+        for (c, r) in runs.into_iter().enumerate() {
+            let r = DVector::from_vec(r);
+            jac.set_column(c, &((r - &r0) / steps[c]));
         }
         jac.iter().all(|v| v.is_finite()).then_some(jac)
     }
@@ -232,8 +266,15 @@ pub(crate) fn sum_sq(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum()
 }
 
-/// LM from the template's current values; the template's searched effects stay as they are.
-pub(crate) fn least_squares(data: &JointData, template: &JointModel) -> JointFit {
+/// LM's budget: at most `patience·(n + 1)` free runs for `n` parameters.
+const PATIENCE: usize = 30;
+/// The budget of a start that competes with others; only the best one goes on (see
+/// [`best_of_starts`]).
+const SCREENING_PATIENCE: usize = 6;
+
+/// LM from the template's current values on a budget; the template's searched effects stay
+/// as they are.
+fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -> JointFit {
     let slots = slots(template);
     let theta = DVector::from_iterator(
         slots.len(),
@@ -244,9 +285,10 @@ pub(crate) fn least_squares(data: &JointData, template: &JointModel) -> JointFit
         template: template.clone(),
         slots: slots.clone(),
         theta,
+        at_theta: Default::default(),
     };
     let (problem, _report) = LevenbergMarquardt::new()
-        .with_patience(30)
+        .with_patience(patience)
         .minimize(problem);
     let model = problem.model_at(&problem.theta);
     let residuals = data.estimation_residuals(&model);
@@ -321,6 +363,11 @@ pub(crate) fn initial_guesses(
                 .map(|f| Effect::Saturation { v: f * peak })
                 .collect()
         }
+        // Friction from a fifth of the load to more than the load (a gear that holds it).
+        EffectKind::LoadFriction => vec![
+            Effect::LoadFriction { mu: 0.2 },
+            Effect::LoadFriction { mu: 1.0 },
+        ],
         EffectKind::Offset => vec![
             Effect::Offset { o: 0.05 * scale },
             Effect::Offset { o: -0.05 * scale },
@@ -449,11 +496,17 @@ fn cogging_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
 /// still together: fitted alone, each of the three does worse than the velocity servo it
 /// replaces (measured on the BAM pendulum runs, README), so adding one at a time never
 /// finds them. The loop is therefore also fitted with gravity, and with gravity and Coulomb
-/// friction, from a base with half its velocity feed-forward; the caller keeps the set the
-/// estimation data prefers.
-pub(crate) const POSITION_SERVO_COMPANIONS: [&[EffectKind]; 2] = [
+/// friction, and with gravity and both frictions (a geared servo's friction grows with the
+/// load it holds: BAM's extended models), from a base with half its velocity feed-forward;
+/// the caller keeps the set the estimation data prefers.
+pub(crate) const POSITION_SERVO_COMPANIONS: [&[EffectKind]; 3] = [
     &[EffectKind::Gravity],
     &[EffectKind::Gravity, EffectKind::Coulomb],
+    &[
+        EffectKind::Gravity,
+        EffectKind::Coulomb,
+        EffectKind::LoadFriction,
+    ],
 ];
 
 /// The position loop with `companions` (absent from `base`), best of a few starts.
@@ -481,12 +534,11 @@ pub(crate) fn fit_position_servo(
             })
             .collect();
     }
-    starts
+    let starts = starts
         .into_iter()
         .flat_map(|m| [100.0, 1000.0].map(|kp| m.clone().with_effect(Effect::PositionLoop { kp })))
-        .map(|m| fit_joint_data(data, &m))
-        .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
-        .expect("at least one start")
+        .collect();
+    best_of_starts(data, starts)
 }
 
 /// |mean of e^{2πix/r}|: 1 when every x is a multiple of r, near 0 when they ignore r.
@@ -543,6 +595,26 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
 
 /// Fits the template (its base and every effect it has) to one joint of the data.
 pub(crate) fn fit_joint_data(data: &JointData, template: &JointModel) -> JointFit {
+    fit_joint_data_for(data, template, PATIENCE)
+}
+
+/// Several starts of one model (the first of each effect's kind decides where LM begins):
+/// each is fitted on a small budget, and only the best goes on to a full fit. Starts in the
+/// wrong basin show it within a few steps, so this costs little accuracy and most of the time
+/// that full fits from every start took.
+pub(crate) fn best_of_starts(data: &JointData, starts: Vec<JointModel>) -> JointFit {
+    if starts.len() == 1 {
+        return fit_joint_data(data, &starts[0]);
+    }
+    let screened = starts
+        .iter()
+        .map(|m| fit_joint_data_for(data, m, SCREENING_PATIENCE))
+        .min_by(|a, b| a.estimation_rss.total_cmp(&b.estimation_rss))
+        .expect("at least one start");
+    fit_joint_data(data, &screened.model)
+}
+
+fn fit_joint_data_for(data: &JointData, template: &JointModel, patience: usize) -> JointFit {
     let mut template = template.clone();
     if template.effect(EffectKind::Quantization).is_some() {
         template.set_effect(Effect::Quantization {
@@ -550,17 +622,18 @@ pub(crate) fn fit_joint_data(data: &JointData, template: &JointModel) -> JointFi
         });
     }
     if template.effect(EffectKind::Delay).is_none() {
-        return least_squares(data, &template);
+        return least_squares_for(data, &template, patience);
     }
     // Delay on the 1 ms grid, each delay with the other parameters refitted (the base
     // absorbs part of a delay, so they cannot stay as they were): every 5 ms first, then
     // every 1 ms around the best.
     let fit_at = |d: usize| {
-        least_squares(
+        least_squares_for(
             data,
             &template
                 .clone()
                 .with_effect(Effect::Delay { d: d as f64 * STEP }),
+            patience,
         )
     };
     let best_of = |fits: Vec<(usize, JointFit)>| {

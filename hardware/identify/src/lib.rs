@@ -16,7 +16,8 @@ use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
 
 use twin::actuator::{
-    ActuatorModel, Domain, Effect, EffectKind, JointModel, STEP, simulate_from, simulate_joint_from,
+    ActuatorModel, Domain, Effect, EffectKind, JointModel, STEP, simulate_from,
+    simulate_joints_from,
 };
 use twin::custom_term::CustomTerm;
 use twin::joints::{Joint, JointVector, N_JOINTS};
@@ -71,10 +72,16 @@ mod tests {
     }
 
     fn check_found(effect: Effect, joint: Joint) {
-        let truth = hidden(effect, joint);
+        check_found_over(ActuatorModel::nominal(), effect, joint);
+    }
+
+    /// The effect hidden in a rig whose model already holds what `known` holds.
+    fn check_found_over(known: ActuatorModel, effect: Effect, joint: Joint) {
+        let mut truth = known.clone();
+        truth.joint_mut(joint).set_effect(effect);
         let m = measure(&truth, 30.0);
         let split = Split::default_for(m.len());
-        let d = diagnose(&ActuatorModel::nominal(), &m, &split);
+        let d = diagnose(&known, &m, &split);
         let top = &d.candidates[0];
         let listing: Vec<String> = d
             .candidates
@@ -136,6 +143,12 @@ mod tests {
     #[test]
     fn finds_a_hidden_gravity_load_with_its_angle_offset() {
         check_found(Effect::Gravity { g: 2.0, p: 0.3 }, Joint::Yaw);
+    }
+
+    #[test]
+    fn finds_a_hidden_load_friction_on_a_joint_with_gravity() {
+        let known = hidden(Effect::Gravity { g: 1.5, p: 0.0 }, Joint::Pitch);
+        check_found_over(known, Effect::LoadFriction { mu: 0.5 }, Joint::Pitch);
     }
 
     #[test]

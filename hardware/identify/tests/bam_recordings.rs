@@ -6,7 +6,10 @@
 //!   fitted at −0.126 rad (`q_offset`);
 //! - the firmware's P gain `kp` in the file names scales the loop's stiffness;
 //! - a base-only model (a velocity servo following the goal's rate) can only speed up: its
-//!   time constant falls as the gain rises.
+//!   time constant falls as the gain rises;
+//! - the authors' paper (extended friction models) finds that the friction of such a geared
+//!   servo grows with the load it carries: the arm stays put under gravity where the motor's
+//!   torque alone would let it sag, so the workbench must find load-dependent friction.
 
 use std::path::PathBuf;
 
@@ -69,7 +72,7 @@ fn a_base_model_speeds_up_as_the_firmware_gain_rises() {
 #[test]
 fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
     let mut stiffness = Vec::new();
-    for kp in [4, 8, 16] {
+    for kp in [4, 8, 16, 32] {
         let est = recording(&format!("m0.259_l0.07_kp{kp}_sin_sin"));
         let val = recording(&format!("m0.259_l0.07_kp{kp}_up_and_down"));
         let data = Data::two_files(&est, &val);
@@ -79,8 +82,12 @@ fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
             .find(|s| s.added.is_some())
             .expect("something found");
         assert_eq!(
-            (first.added, first.companions.contains(&EffectKind::Gravity)),
-            (Some((EffectKind::PositionLoop, Joint::Roll)), true),
+            (
+                first.added,
+                first.companions.contains(&EffectKind::Gravity),
+                first.companions.contains(&EffectKind::LoadFriction)
+            ),
+            (Some((EffectKind::PositionLoop, Joint::Roll)), true, true),
             "kp {kp}: found first {:?} with {:?}",
             first.added,
             first.companions
@@ -104,13 +111,15 @@ fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
         stiffness.push(stiff);
         let base = steps[0].comparison.rmse[ROLL];
         let after = steps.last().unwrap().comparison.rmse[ROLL];
+        // The bar: at most half of the base model's error, validated on the other
+        // trajectory.
         assert!(
-            after < 0.6 * base,
+            after <= 0.5 * base,
             "kp {kp}: validation error {base} → {after} rad"
         );
     }
     assert!(
         stiffness.windows(2).all(|w| w[1] > w[0]),
-        "loop stiffness by gain 4, 8, 16: {stiffness:?}"
+        "loop stiffness by gain 4, 8, 16, 32: {stiffness:?}"
     );
 }

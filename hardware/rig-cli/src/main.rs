@@ -118,8 +118,11 @@ enum Bench {
         #[arg(long)]
         custom: bool,
         /// Only these effects (comma-separated catalogue names), on every joint; all when absent.
-        #[arg(long, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', conflicts_with = "model")]
         effects: Vec<String>,
+        /// This model file instead (rig-model.md §5), e.g. the one a training run uses.
+        #[arg(long)]
+        model: Option<PathBuf>,
     },
     /// `calibrate diagnose` on a synthetic measurement with a hidden effect (default 60 s at 100 Hz).
     Diagnose {
@@ -217,6 +220,7 @@ fn run(cli: Cli) -> Result<()> {
             steps,
             custom,
             effects,
+            model,
         }) => {
             let kinds = effects
                 .iter()
@@ -224,7 +228,28 @@ fn run(cli: Cli) -> Result<()> {
                     EffectKind::from_name(e).ok_or_else(|| anyhow::anyhow!("unknown effect `{e}`"))
                 })
                 .collect::<Result<Vec<_>>>()?;
-            bench_twin(steps, custom, &kinds)
+            let (mut m, what) = match &model {
+                Some(path) => (
+                    twin::model_file::load_model(path)?,
+                    format!("the model of {}", path.display()),
+                ),
+                None => (
+                    all_effects_model(&kinds),
+                    if kinds.is_empty() {
+                        format!("all {} effects", EffectKind::ALL.len())
+                    } else {
+                        kinds
+                            .iter()
+                            .map(|k| k.name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    },
+                ),
+            };
+            if custom {
+                add_custom_terms(&mut m);
+            }
+            bench_twin(steps, &m, &what, custom)
         }
         Command::Bench(Bench::Diagnose { seconds }) => bench_diagnose(seconds),
         Command::Bench(Bench::Decoder { frames, seed }) => bench_decoder(frames, seed),
@@ -377,9 +402,8 @@ fn replay(port: &str, path: &Path, free: &[Joint], record: Option<&Path>) -> Res
     }
 }
 
-/// Every effect of the catalogue on every joint; with `custom`, one custom term per joint too
-/// (a cogging ripple written as an expression).
-fn all_effects_model(custom: bool, only: &[EffectKind]) -> ActuatorModel {
+/// Every effect of the catalogue (or those in `only`) on every joint.
+fn all_effects_model(only: &[EffectKind]) -> ActuatorModel {
     let mut m = ActuatorModel::nominal();
     for j in Joint::ALL {
         for kind in EffectKind::ALL {
@@ -392,6 +416,7 @@ fn all_effects_model(custom: bool, only: &[EffectKind]) -> ActuatorModel {
                 EffectKind::Coulomb => Effect::Coulomb { c: 0.3 },
                 EffectKind::Stribeck => Effect::Stribeck { s: 0.2, vs: 0.05 },
                 EffectKind::Gravity => Effect::Gravity { g: 0.8, p: 0.05 },
+                EffectKind::LoadFriction => Effect::LoadFriction { mu: 0.3 },
                 EffectKind::Offset => Effect::Offset { o: 0.01 },
                 EffectKind::Cogging => Effect::Cogging {
                     m: 0.05,
@@ -405,27 +430,30 @@ fn all_effects_model(custom: bool, only: &[EffectKind]) -> ActuatorModel {
             };
             m.joint_mut(j).set_effect(effect);
         }
-        if custom {
-            let term = twin::custom_term::CustomTerm::new(
-                "ripple",
-                "-m * sin(n * th + p) * (1 + e * tanh(w / 0.01))",
-                vec![
-                    twin::custom_term::TermParameter::free("m", 0.05),
-                    twin::custom_term::TermParameter::free("p", 0.0),
-                    twin::custom_term::TermParameter::free("e", 0.1),
-                    twin::custom_term::TermParameter::fixed("n", 36.0),
-                ],
-            )
-            .expect("a valid term");
-            m.joint_mut(j).set_custom_term(term);
-        }
     }
     m
 }
 
-fn bench_twin(steps: usize, custom: bool, only: &[EffectKind]) -> Result<()> {
-    let model = all_effects_model(custom, only);
-    let mut twin = Twin::new(&model, twin::board::HOME);
+/// One custom term per joint (a cogging ripple written as an expression).
+fn add_custom_terms(m: &mut ActuatorModel) {
+    for j in Joint::ALL {
+        let term = twin::custom_term::CustomTerm::new(
+            "ripple",
+            "-m * sin(n * th + p) * (1 + e * tanh(w / 0.01))",
+            vec![
+                twin::custom_term::TermParameter::free("m", 0.05),
+                twin::custom_term::TermParameter::free("p", 0.0),
+                twin::custom_term::TermParameter::free("e", 0.1),
+                twin::custom_term::TermParameter::fixed("n", 36.0),
+            ],
+        )
+        .expect("a valid term");
+        m.joint_mut(j).set_custom_term(term);
+    }
+}
+
+fn bench_twin(steps: usize, model: &ActuatorModel, what: &str, custom: bool) -> Result<()> {
+    let mut twin = Twin::new(model, twin::board::HOME);
     // An episode's commands change every step and reverse, so friction and backlash are busy;
     // they are computed beforehand so that only the twin is timed. A fresh twin every 40 steps,
     // as an environment resets each episode.
@@ -446,17 +474,12 @@ fn bench_twin(steps: usize, custom: bool, only: &[EffectKind]) -> Result<()> {
         twin.advance(&episode[i % 40], 50);
         checksum += twin.measure()[0];
         if i % 40 == 39 {
-            twin = Twin::new(&model, twin::board::HOME);
+            twin = Twin::new(model, twin::board::HOME);
         }
     }
     let secs = start.elapsed().as_secs_f64();
     println!(
-        "twin: {steps} env steps of 50 ms (4 joints, {}{}) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
-        if only.is_empty() {
-            format!("all {} effects", EffectKind::ALL.len())
-        } else {
-            only.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
-        },
+        "twin: {steps} env steps of 50 ms (4 joints, {what}{}) in {secs:.3} s = {:.0} steps/s on one core (checksum {checksum:.3})",
         if custom {
             " and one custom term each"
         } else {

@@ -5,7 +5,7 @@
 //! `k` and time constant `tau`; on top of it sits a catalogue of named effects, each with
 //! named parameters ([`EffectKind`]), and the engineer's own terms ([`CustomTerm`]). To add
 //! an effect: add a variant to [`Effect`] and [`EffectKind`], give it its parameter names and
-//! domains, and add its term in [`ServoParams`] and [`JointServo::step_1ms`]; files,
+//! domains, and add its term in [`LaneParams`] and [`ServoLanes::step_1ms`]; files,
 //! calibration and the CLI pick it up from the catalogue.
 
 use crate::custom_term::{CustomTerm, PreparedTerm};
@@ -31,6 +31,7 @@ pub enum EffectKind {
     Coulomb,
     Stribeck,
     Gravity,
+    LoadFriction,
     Offset,
     Cogging,
     PositionLoop,
@@ -51,12 +52,13 @@ pub enum Domain {
 }
 
 impl EffectKind {
-    pub const ALL: [EffectKind; 11] = [
+    pub const ALL: [EffectKind; 12] = [
         EffectKind::Delay,
         EffectKind::Saturation,
         EffectKind::Coulomb,
         EffectKind::Stribeck,
         EffectKind::Gravity,
+        EffectKind::LoadFriction,
         EffectKind::Offset,
         EffectKind::Cogging,
         EffectKind::PositionLoop,
@@ -72,6 +74,7 @@ impl EffectKind {
             EffectKind::Coulomb => "coulomb",
             EffectKind::Stribeck => "stribeck",
             EffectKind::Gravity => "gravity",
+            EffectKind::LoadFriction => "load_friction",
             EffectKind::Offset => "offset",
             EffectKind::Cogging => "cogging",
             EffectKind::PositionLoop => "position_loop",
@@ -93,6 +96,7 @@ impl EffectKind {
             EffectKind::Coulomb => &["c"],
             EffectKind::Stribeck => &["s", "vs"],
             EffectKind::Gravity => &["g", "p"],
+            EffectKind::LoadFriction => &["mu"],
             EffectKind::Offset => &["o"],
             EffectKind::Cogging => &["m", "n", "p"],
             EffectKind::PositionLoop => &["kp"],
@@ -113,6 +117,7 @@ impl EffectKind {
             EffectKind::Cogging => &[NonNegative, Positive, Any],
             EffectKind::Delay
             | EffectKind::Coulomb
+            | EffectKind::LoadFriction
             | EffectKind::PositionLoop
             | EffectKind::Backlash
             | EffectKind::Quantization => &[NonNegative],
@@ -135,6 +140,9 @@ impl EffectKind {
             EffectKind::Coulomb => "dry friction",
             EffectKind::Stribeck => "breakaway friction decaying with speed",
             EffectKind::Gravity => "load torque proportional to sin(angle + p)",
+            EffectKind::LoadFriction => {
+                "dry friction that grows with the gravity load the gears carry"
+            }
             EffectKind::Offset => "constant bias: drive offset or constant load",
             EffectKind::Cogging => "position-periodic torque ripple",
             EffectKind::PositionLoop => {
@@ -161,6 +169,7 @@ impl EffectKind {
             EffectKind::Coulomb => Effect::Coulomb { c: p[0] },
             EffectKind::Stribeck => Effect::Stribeck { s: p[0], vs: p[1] },
             EffectKind::Gravity => Effect::Gravity { g: p[0], p: p[1] },
+            EffectKind::LoadFriction => Effect::LoadFriction { mu: p[0] },
             EffectKind::Offset => Effect::Offset { o: p[0] },
             EffectKind::Cogging => Effect::Cogging {
                 m: p[0],
@@ -194,6 +203,8 @@ pub enum Effect {
     Stribeck { s: f64, vs: f64 },
     /// `- g·sin(th + p)`.
     Gravity { g: f64, p: f64 },
+    /// `- mu·|g·sin(th + p)|·tanh(w/eps)`, with the joint's gravity `g`, `p`.
+    LoadFriction { mu: f64 },
     /// `+ o`.
     Offset { o: f64 },
     /// `- m·sin(n·th + p)`.
@@ -216,6 +227,7 @@ impl Effect {
             Effect::Coulomb { .. } => EffectKind::Coulomb,
             Effect::Stribeck { .. } => EffectKind::Stribeck,
             Effect::Gravity { .. } => EffectKind::Gravity,
+            Effect::LoadFriction { .. } => EffectKind::LoadFriction,
             Effect::Offset { .. } => EffectKind::Offset,
             Effect::Cogging { .. } => EffectKind::Cogging,
             Effect::PositionLoop { .. } => EffectKind::PositionLoop,
@@ -233,6 +245,7 @@ impl Effect {
             Effect::Coulomb { c } => vec![c],
             Effect::Stribeck { s, vs } => vec![s, vs],
             Effect::Gravity { g, p } => vec![g, p],
+            Effect::LoadFriction { mu } => vec![mu],
             Effect::Offset { o } => vec![o],
             Effect::Cogging { m, n, p } => vec![m, n, p],
             Effect::PositionLoop { kp } => vec![kp],
@@ -380,6 +393,14 @@ impl JointModel {
             e.validate()
                 .map_err(|m| format!("effect {}: {m}", e.kind()))?;
         }
+        if self.effect(EffectKind::LoadFriction).is_some()
+            && self.effect(EffectKind::Gravity).is_none()
+        {
+            return Err(
+                "effect load_friction scales with the joint's gravity load: add gravity to the same joint"
+                    .into(),
+            );
+        }
         Ok(())
     }
 }
@@ -421,246 +442,379 @@ impl ActuatorModel {
     }
 }
 
-/// A joint model flattened for the inner loop: absent effects become neutral values.
+/// The number of servos one [`ServoLanes`] steps side by side: the rig's four joints.
+const LANES: usize = N_JOINTS;
+use fast_math::lanes::{Lanes, clamp_symmetric, gt, lt, select, splat};
+
+/// Joint models flattened for the inner loop, one lane each: absent effects become neutral
+/// values (0, or no limit), so every lane runs the same arithmetic.
 #[derive(Clone, Copy, Debug)]
-struct ServoParams {
-    k: f64,
-    inv_tau: f64,
-    delay_steps: usize,
-    saturation: f64,
-    /// Either friction effect is present: one test instead of two on the hot path.
-    friction: bool,
-    coulomb: f64,
-    stribeck: f64,
-    inv_vs: f64,
-    gravity: f64,
-    gravity_phase: f64,
-    offset: f64,
-    cogging: f64,
-    cogging_periods: f64,
-    cogging_phase: f64,
-    position_gain: f64,
-    /// Any of gravity, offset, cogging or the position loop is present (one test for the
-    /// four on the hot path; the nominal twin skips them all).
-    loads: bool,
-    half_backlash: f64,
-    accel_limit: f64,
-    resolution: f64,
+struct LaneParams {
+    k: Lanes,
+    inv_tau: Lanes,
+    delay_steps: [usize; LANES],
+    saturation: Lanes,
+    coulomb: Lanes,
+    stribeck: Lanes,
+    inv_vs: Lanes,
+    gravity: Lanes,
+    gravity_phase: Lanes,
+    load_friction: Lanes,
+    offset: Lanes,
+    cogging: Lanes,
+    cogging_periods: Lanes,
+    cogging_phase: Lanes,
+    position_gain: Lanes,
+    half_backlash: Lanes,
+    accel_limit: Lanes,
+    resolution: [f64; LANES],
+    /// Whether any lane has the effect: a term no lane has is skipped (the nominal twin
+    /// skips them all). These branches never change during a run, so they cost nothing.
+    any_delay: bool,
+    any_friction: bool,
+    any_stribeck: bool,
+    any_gravity: bool,
+    any_cogging: bool,
+    any_loads: bool,
 }
 
-impl ServoParams {
-    fn from_model(m: &JointModel) -> Self {
-        let mut p = ServoParams {
-            k: m.k,
-            inv_tau: 1.0 / m.tau,
-            delay_steps: 0,
-            saturation: f64::INFINITY,
-            friction: false,
-            coulomb: 0.0,
-            stribeck: 0.0,
-            inv_vs: 0.0,
-            gravity: 0.0,
-            gravity_phase: 0.0,
-            offset: 0.0,
-            cogging: 0.0,
-            cogging_periods: 0.0,
-            cogging_phase: 0.0,
-            position_gain: 0.0,
-            loads: false,
-            half_backlash: 0.0,
-            accel_limit: f64::INFINITY,
-            resolution: 0.0,
+/// Flat per-lane values while the models are read.
+#[derive(Default)]
+struct LaneValues {
+    k: [f64; LANES],
+    inv_tau: [f64; LANES],
+    saturation: [f64; LANES],
+    coulomb: [f64; LANES],
+    stribeck: [f64; LANES],
+    inv_vs: [f64; LANES],
+    gravity: [f64; LANES],
+    gravity_phase: [f64; LANES],
+    load_friction: [f64; LANES],
+    offset: [f64; LANES],
+    cogging: [f64; LANES],
+    cogging_periods: [f64; LANES],
+    cogging_phase: [f64; LANES],
+    position_gain: [f64; LANES],
+    half_backlash: [f64; LANES],
+    accel_limit: [f64; LANES],
+}
+
+impl LaneParams {
+    /// Lane `i` runs `models[i]`.
+    fn from_models(models: [&JointModel; LANES]) -> Self {
+        let mut v = LaneValues {
+            saturation: [f64::INFINITY; LANES],
+            accel_limit: [f64::INFINITY; LANES],
+            ..Default::default()
         };
-        for e in m.effects() {
-            match *e {
-                Effect::Delay { d } => p.delay_steps = (d / STEP).round() as usize,
-                Effect::Saturation { v } => p.saturation = v,
-                Effect::Coulomb { c } => p.coulomb = c,
-                Effect::Stribeck { s, vs } => {
-                    p.stribeck = s;
-                    p.inv_vs = 1.0 / vs;
+        let mut delay_steps = [0; LANES];
+        let mut resolution = [0.0; LANES];
+        for (i, m) in models.into_iter().enumerate() {
+            v.k[i] = m.k;
+            v.inv_tau[i] = 1.0 / m.tau;
+            for e in m.effects() {
+                match *e {
+                    Effect::Delay { d } => delay_steps[i] = (d / STEP).round() as usize,
+                    Effect::Saturation { v: s } => v.saturation[i] = s,
+                    Effect::Coulomb { c } => v.coulomb[i] = c,
+                    Effect::Stribeck { s, vs } => {
+                        v.stribeck[i] = s;
+                        v.inv_vs[i] = 1.0 / vs;
+                    }
+                    Effect::Gravity { g, p } => {
+                        v.gravity[i] = g;
+                        v.gravity_phase[i] = p;
+                    }
+                    Effect::LoadFriction { mu } => v.load_friction[i] = mu,
+                    Effect::Offset { o } => v.offset[i] = o,
+                    Effect::Cogging { m, n, p } => {
+                        v.cogging[i] = m;
+                        v.cogging_periods[i] = n;
+                        v.cogging_phase[i] = p;
+                    }
+                    Effect::PositionLoop { kp } => v.position_gain[i] = kp,
+                    Effect::Backlash { b } => v.half_backlash[i] = b / 2.0,
+                    Effect::AccelLimit { a } => v.accel_limit[i] = a,
+                    Effect::Quantization { r } => resolution[i] = r,
                 }
-                Effect::Gravity { g, p: phase } => {
-                    p.gravity = g;
-                    p.gravity_phase = phase;
-                }
-                Effect::Offset { o } => p.offset = o,
-                Effect::Cogging { m, n, p: phase } => {
-                    p.cogging = m;
-                    p.cogging_periods = n;
-                    p.cogging_phase = phase;
-                }
-                Effect::PositionLoop { kp } => p.position_gain = kp,
-                Effect::Backlash { b } => p.half_backlash = b / 2.0,
-                Effect::AccelLimit { a } => p.accel_limit = a,
-                Effect::Quantization { r } => p.resolution = r,
+            }
+            // Load friction without gravity has no load to scale (validation refuses it).
+            if v.gravity[i] == 0.0 {
+                v.load_friction[i] = 0.0;
             }
         }
-        p.friction = p.coulomb != 0.0 || p.stribeck != 0.0;
-        p.loads = p.gravity != 0.0 || p.offset != 0.0 || p.cogging != 0.0 || p.position_gain != 0.0;
-        p
+        let any = |xs: &[f64; LANES]| xs.iter().any(|&x| x != 0.0);
+        let any_stribeck = any(&v.stribeck);
+        let any_gravity = any(&v.gravity);
+        let any_cogging = any(&v.cogging);
+        let l = Lanes::new;
+        LaneParams {
+            k: l(v.k),
+            inv_tau: l(v.inv_tau),
+            delay_steps,
+            saturation: l(v.saturation),
+            coulomb: l(v.coulomb),
+            stribeck: l(v.stribeck),
+            inv_vs: l(v.inv_vs),
+            gravity: l(v.gravity),
+            gravity_phase: l(v.gravity_phase),
+            load_friction: l(v.load_friction),
+            offset: l(v.offset),
+            cogging: l(v.cogging),
+            cogging_periods: l(v.cogging_periods),
+            cogging_phase: l(v.cogging_phase),
+            position_gain: l(v.position_gain),
+            half_backlash: l(v.half_backlash),
+            accel_limit: l(v.accel_limit),
+            resolution,
+            any_delay: delay_steps.iter().any(|&d| d > 0),
+            any_friction: any(&v.coulomb) || any_stribeck || any(&v.load_friction),
+            any_stribeck,
+            any_gravity,
+            any_cogging,
+            any_loads: any_gravity || any_cogging || any(&v.offset) || any(&v.position_gain),
+        }
     }
 }
 
-/// The state of one joint's servo: motor velocity `w`, motor position `th`, output `q`, the
-/// reference `r` the commands integrate to, and the commands still in flight on the delayed
-/// link.
+/// Up to four servos stepped side by side, each in its own lane, by the one integrator of §3
+/// ([`ServoLanes::step_1ms`]). The lanes never mix: lane `i` gives the same bits it would
+/// alone. State per lane: motor velocity `w`, motor position `th`, output `q`, the reference
+/// `r` the commands integrate to, and the commands still in flight on the delayed link.
 #[derive(Clone, Debug)]
-pub struct JointServo {
-    params: ServoParams,
-    pub w: f64,
-    pub th: f64,
-    pub q: f64,
-    pub r: f64,
+struct ServoLanes {
+    params: LaneParams,
+    w: Lanes,
+    th: Lanes,
+    q: Lanes,
+    r: Lanes,
     /// Integration steps taken, counted only when there are custom terms (their `t` is
     /// `steps·h`).
     steps: u64,
-    /// Ring buffer of past commands (present when there is a delay): the command of step `n`
-    /// is at `n & DELAY_MASK`, so `u(t - d)` is `delay_steps` slots behind the head.
-    delay_line: Option<Box<[f64; DELAY_SLOTS]>>,
+    /// Ring buffer of past commands (present when a lane has a delay): the commands of step
+    /// `n` are at `n & DELAY_MASK`, so `u(t - d)` is `delay_steps` slots behind the head.
+    delay_line: Option<Box<[[f64; LANES]; DELAY_SLOTS]>>,
     delay_head: usize,
-    custom: Option<Box<[PreparedTerm]>>,
+    /// The engineer's terms, per lane.
+    custom: [Option<Box<[PreparedTerm]>>; LANES],
+    any_custom: bool,
+}
+
+impl ServoLanes {
+    /// Lane `i` runs `models[i]` from rest at `q0[i]`; the lanes in `custom_lanes` evaluate
+    /// their model's custom terms (a lane whose output nobody reads need not pay for them).
+    fn new(models: [&JointModel; LANES], q0: [f64; LANES], custom_lanes: [bool; LANES]) -> Self {
+        let params = LaneParams::from_models(models);
+        let custom: [Option<Box<[PreparedTerm]>>; LANES] = std::array::from_fn(|i| {
+            (custom_lanes[i] && !models[i].custom_terms().is_empty()).then(|| {
+                models[i]
+                    .custom_terms()
+                    .iter()
+                    .map(CustomTerm::prepare)
+                    .collect()
+            })
+        });
+        let q0 = Lanes::new(q0);
+        ServoLanes {
+            params,
+            w: splat(0.0),
+            th: q0,
+            q: q0,
+            r: q0,
+            steps: 0,
+            delay_line: params
+                .any_delay
+                .then(|| Box::new([[0.0; LANES]; DELAY_SLOTS])),
+            delay_head: 0,
+            any_custom: custom.iter().any(Option::is_some),
+            custom,
+        }
+    }
+
+    /// Stops the motors where they are and forgets commands in flight (a brake). The
+    /// references move to the motors, so a position loop holds the braked pose.
+    fn brake(&mut self) {
+        self.w = splat(0.0);
+        self.r = self.th;
+        if let Some(line) = &mut self.delay_line {
+            line.fill([0.0; LANES]);
+        }
+    }
+
+    /// One 1 ms step of semi-implicit Euler, in the order of §3, for every lane.
+    #[inline(always)]
+    fn step_1ms(&mut self, u: &[f64; LANES]) {
+        let p = &self.params;
+        // delay: u_d = u(t - d); 0 before the first sample (the line starts full of zeros).
+        let u_d = match &mut self.delay_line {
+            None => Lanes::new(*u),
+            Some(line) => {
+                let head = self.delay_head;
+                line[head & DELAY_MASK] = *u;
+                self.delay_head = head.wrapping_add(1);
+                Lanes::new(std::array::from_fn(|i| {
+                    line[head.wrapping_sub(p.delay_steps[i]) & DELAY_MASK][i]
+                }))
+            }
+        };
+        // saturation: the servo's speed ceiling.
+        let u_d = clamp_symmetric(u_d, p.saturation);
+        // The reference position the command integrates to.
+        self.r += splat(STEP) * u_d;
+        let (w, th) = (self.w, self.th);
+        // base: first-order velocity loop.
+        let mut a = (p.k * u_d - w) * p.inv_tau;
+        // The friction's direction, shared by the three friction effects: tanh(w/eps).
+        let sign = if p.any_friction {
+            fast_math::lanes::tanh(w * splat(1.0 / FRICTION_EPS))
+        } else {
+            splat(0.0)
+        };
+        if p.any_friction {
+            // coulomb: dry friction.
+            a -= p.coulomb * sign;
+            // stribeck: extra breakaway friction at low speed.
+            if p.any_stribeck {
+                let x = w * p.inv_vs;
+                a -= p.stribeck * fast_math::lanes::exp(-(x * x)) * sign;
+            }
+        }
+        if p.any_loads {
+            if p.any_gravity {
+                // gravity: load torque about the joint axis, offset angle p.
+                let load = p.gravity * fast_math::lanes::sin(th + p.gravity_phase);
+                a -= load;
+                // load_friction: gear friction in proportion to the load they carry.
+                a -= p.load_friction * load.abs() * sign;
+            }
+            // offset: constant bias.
+            a += p.offset;
+            // cogging: torque ripple with n periods per joint unit.
+            if p.any_cogging {
+                a -= p.cogging * fast_math::lanes::sin(p.cogging_periods * th + p.cogging_phase);
+            }
+            // position_loop: a servo that also pulls back to its reference.
+            a += p.position_gain * (self.r - th);
+        }
+        // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
+        if self.any_custom {
+            let t = self.steps as f64 * STEP;
+            let (th, w, u_d, r) = (
+                th.to_array(),
+                w.to_array(),
+                u_d.to_array(),
+                self.r.to_array(),
+            );
+            let mut sum = a.to_array();
+            for (i, terms) in self.custom.iter().enumerate() {
+                if let Some(terms) = terms {
+                    let vars = [th[i], w[i], u_d[i], r[i], t];
+                    for term in terms.iter() {
+                        sum[i] += term.eval(vars);
+                    }
+                }
+            }
+            a = Lanes::new(sum);
+            // Only the terms read the time.
+            self.steps += 1;
+        }
+        // accel_limit: torque saturation.
+        let a = clamp_symmetric(a, p.accel_limit);
+        self.w = w + splat(STEP) * a;
+        self.th = th + splat(STEP) * self.w;
+        // backlash: the output follows the motor with a dead band of width b.
+        let half = p.half_backlash;
+        let gap = self.th - self.q;
+        let q = select(lt(gap, -half), self.th + half, self.q);
+        self.q = select(gt(gap, half), self.th - half, q);
+    }
+
+    /// `ms` steps with the commands held.
+    #[inline]
+    fn advance(&mut self, u: &[f64; LANES], ms: usize) {
+        for _ in 0..ms {
+            self.step_1ms(u);
+        }
+    }
+
+    /// The measured position of lane `i`: quantised to the encoder resolution, without noise.
+    #[inline]
+    fn measure(&self, i: usize) -> f64 {
+        let r = self.params.resolution[i];
+        let q = self.q.to_array()[i];
+        if r > 0.0 { r * (q / r).round() } else { q }
+    }
+}
+
+/// One joint's servo on its own (the fits simulate joints one at a time): lane 0 of a
+/// [`ServoLanes`] whose other lanes rest.
+#[derive(Clone, Debug)]
+pub struct JointServo {
+    lanes: ServoLanes,
 }
 
 impl JointServo {
     /// At rest at position `q0` (`w = 0`, `th = q = r = q0`, no command in flight).
     pub fn new(model: &JointModel, q0: f64) -> Self {
-        let params = ServoParams::from_model(model);
-        let custom = (!model.custom_terms().is_empty()).then(|| {
-            model
-                .custom_terms()
-                .iter()
-                .map(CustomTerm::prepare)
-                .collect()
-        });
+        // The idle lanes run the base model alone with no command, so they stay at rest and
+        // never switch on a term lane 0 does not need.
+        let idle = JointModel::new(model.k, model.tau);
         JointServo {
-            params,
-            w: 0.0,
-            th: q0,
-            q: q0,
-            r: q0,
-            steps: 0,
-            delay_line: (params.delay_steps > 0).then(|| Box::new([0.0; DELAY_SLOTS])),
-            delay_head: 0,
-            custom,
+            lanes: ServoLanes::new(
+                [model, &idle, &idle, &idle],
+                [q0, 0.0, 0.0, 0.0],
+                [true, false, false, false],
+            ),
         }
     }
 
     /// The same, with the reference starting at `r0` (a position-commanded servo whose goal
     /// is not where it rests, §3–§4).
     pub fn with_reference(mut self, r0: f64) -> Self {
-        self.r = r0;
+        self.lanes.r = Lanes::new([r0, 0.0, 0.0, 0.0]);
         self
     }
 
     /// Stops the motor where it is and forgets commands in flight (a brake). The reference
     /// moves to the motor, so a position loop holds the braked pose.
     pub fn brake(&mut self) {
-        self.w = 0.0;
-        self.r = self.th;
-        if let Some(line) = &mut self.delay_line {
-            line.fill(0.0);
-        }
+        self.lanes.brake();
     }
 
-    /// One 1 ms step of semi-implicit Euler, in the order of §3.
-    #[inline(always)]
+    /// One 1 ms step of §3.
     pub fn step_1ms(&mut self, u: f64) {
-        let p = &self.params;
-        // delay: u_d = u(t - d); 0 before the first sample (the line starts full of zeros).
-        let u_d = match &mut self.delay_line {
-            None => u,
-            Some(line) => {
-                let head = self.delay_head;
-                line[head & DELAY_MASK] = u;
-                self.delay_head = head.wrapping_add(1);
-                line[head.wrapping_sub(p.delay_steps) & DELAY_MASK]
-            }
-        };
-        // saturation: the servo's speed ceiling (written out: `f64::clamp` checks its bounds).
-        let u_d = if u_d > p.saturation {
-            p.saturation
-        } else if u_d < -p.saturation {
-            -p.saturation
-        } else {
-            u_d
-        };
-        // The reference position the command integrates to.
-        self.r += STEP * u_d;
-        let w = self.w;
-        // base: first-order velocity loop.
-        let mut a = (p.k * u_d - w) * p.inv_tau;
-        if p.friction {
-            let sign = smooth_sign(w);
-            // coulomb: dry friction.
-            a -= p.coulomb * sign;
-            // stribeck: extra breakaway friction at low speed.
-            if p.stribeck != 0.0 {
-                let x2 = (w * p.inv_vs) * (w * p.inv_vs);
-                // Skipping the term is bit-identical when it is below half an ulp of `a`:
-                // x² > 51.3 gives exp(-x²) < 2^-74, and |a| ≥ s·2^-20 makes s·2^-74 < |a|·2^-54.
-                if !(x2 > 51.3 && a.abs() >= p.stribeck * (1.0 / 1_048_576.0)) {
-                    a -= p.stribeck * fast_math::exp(-x2) * sign;
-                }
-            }
-        }
-        if p.loads {
-            // gravity: load torque about the joint axis, offset angle p.
-            if p.gravity != 0.0 {
-                a -= p.gravity * fast_math::sin(self.th + p.gravity_phase);
-            }
-            // offset: constant bias.
-            a += p.offset;
-            // cogging: torque ripple with n periods per joint unit.
-            if p.cogging != 0.0 {
-                a -= p.cogging * fast_math::sin(p.cogging_periods * self.th + p.cogging_phase);
-            }
-            // position_loop: a servo that also pulls back to its reference.
-            a += p.position_gain * (self.r - self.th);
-        }
-        // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
-        if let Some(terms) = &self.custom {
-            let vars = [self.th, w, u_d, self.r, self.steps as f64 * STEP];
-            for term in terms.iter() {
-                a += term.eval(vars);
-            }
-            // Only the terms read the time.
-            self.steps += 1;
-        }
-        // accel_limit: torque saturation.
-        let a = if a > p.accel_limit { p.accel_limit } else { a };
-        let a = if a < -p.accel_limit {
-            -p.accel_limit
-        } else {
-            a
-        };
-        self.w = w + STEP * a;
-        self.th += STEP * self.w;
-        // backlash: the output follows the motor with a dead band of width b.
-        let gap = self.th - self.q;
-        if gap > p.half_backlash {
-            self.q = self.th - p.half_backlash;
-        } else if gap < -p.half_backlash {
-            self.q = self.th + p.half_backlash;
-        }
+        self.lanes.step_1ms(&[u, 0.0, 0.0, 0.0]);
+    }
+
+    /// `ms` steps of §3 with the command held.
+    pub fn advance(&mut self, u: f64, ms: usize) {
+        self.lanes.advance(&[u, 0.0, 0.0, 0.0], ms);
+    }
+
+    /// Motor velocity.
+    pub fn w(&self) -> f64 {
+        self.lanes.w.to_array()[0]
+    }
+
+    /// Motor position.
+    pub fn th(&self) -> f64 {
+        self.lanes.th.to_array()[0]
+    }
+
+    /// Output position (before quantisation).
+    pub fn q(&self) -> f64 {
+        self.lanes.q.to_array()[0]
+    }
+
+    /// The reference the commands integrate to.
+    pub fn r(&self) -> f64 {
+        self.lanes.r.to_array()[0]
     }
 
     /// The measured position: quantised to the encoder resolution, without noise.
-    #[inline]
     pub fn measure(&self) -> f64 {
-        let r = self.params.resolution;
-        if r > 0.0 {
-            r * (self.q / r).round()
-        } else {
-            self.q
-        }
+        self.lanes.measure(0)
     }
-}
-
-/// `tanh(w/eps)`. Beyond |x| = 20 tanh is ±1 to the last bit.
-#[inline]
-fn smooth_sign(w: f64) -> f64 {
-    fast_math::tanh(w * (1.0 / FRICTION_EPS))
 }
 
 /// Gaussian measurement noise per joint (standard deviations in joint units) with its seed.
@@ -671,28 +825,25 @@ pub struct MeasurementNoise {
     pub seed: u64,
 }
 
-/// The four joints of the rig, stepped together. This is the twin the environment, the
-/// simulated device and the calibration all run.
+/// The four joints of the rig, stepped together, one lane each. This is the twin the
+/// environment, the simulated device and the calibration all run.
 #[derive(Clone, Debug)]
 pub struct Twin {
-    pub servos: [JointServo; N_JOINTS],
+    lanes: ServoLanes,
     noise: Option<(JointVector, NoiseSource)>,
 }
 
 impl Twin {
     pub fn new(model: &ActuatorModel, q0: JointVector) -> Self {
-        let servos = std::array::from_fn(|i| JointServo::new(&model.joints[i], q0[i]));
         Twin {
-            servos,
+            lanes: ServoLanes::new(std::array::from_fn(|i| &model.joints[i]), q0, [true; LANES]),
             noise: None,
         }
     }
 
     /// The references start at `r0` instead of at `q0` (see [`JointServo::with_reference`]).
     pub fn with_reference(mut self, r0: JointVector) -> Self {
-        for (servo, r) in self.servos.iter_mut().zip(r0) {
-            servo.r = r;
-        }
+        self.lanes.r = Lanes::new(r0);
         self
     }
 
@@ -704,31 +855,22 @@ impl Twin {
     /// Applies the command `u` for `ms` integration steps.
     #[inline]
     pub fn advance(&mut self, u: &JointVector, ms: usize) {
-        // Joints are independent; stepping them side by side (time outer, joint inner) gives
-        // the CPU four independent dependency chains to overlap, about twice as fast as
-        // finishing one joint before the next.
-        let [s0, s1, s2, s3] = &mut self.servos;
-        for _ in 0..ms {
-            s0.step_1ms(u[0]);
-            s1.step_1ms(u[1]);
-            s2.step_1ms(u[2]);
-            s3.step_1ms(u[3]);
-        }
+        self.lanes.advance(u, ms);
     }
 
     /// True output positions (no quantisation, no noise).
     pub fn output(&self) -> JointVector {
-        std::array::from_fn(|i| self.servos[i].q)
+        self.lanes.q.to_array()
     }
 
     /// Motor velocities.
     pub fn velocity(&self) -> JointVector {
-        std::array::from_fn(|i| self.servos[i].w)
+        self.lanes.w.to_array()
     }
 
     /// What the encoders report now: quantised, plus noise if the twin has any.
     pub fn measure(&mut self) -> JointVector {
-        let mut m: JointVector = std::array::from_fn(|i| self.servos[i].measure());
+        let mut m: JointVector = std::array::from_fn(|i| self.lanes.measure(i));
         if let Some((std, rng)) = &mut self.noise {
             for (x, s) in m.iter_mut().zip(std.iter()) {
                 if *s > 0.0 {
@@ -740,7 +882,7 @@ impl Twin {
     }
 
     pub fn brake(&mut self) {
-        self.servos.iter_mut().for_each(JointServo::brake);
+        self.lanes.brake();
     }
 }
 
@@ -768,18 +910,47 @@ pub fn simulate_joint_from(
     commands: &[f64],
     period: f64,
 ) -> Vec<f64> {
+    simulate_joints_from(&[model], &[q0], &[r0], commands, period)
+        .pop()
+        .expect("one run")
+}
+
+/// How many joint models [`simulate_joints_from`] runs side by side at the cost of one.
+pub const SIMULATION_LANES: usize = LANES;
+
+/// [`simulate_joint_from`] for up to [`SIMULATION_LANES`] models of one joint side by side,
+/// on the same commands: model `i` from `q0[i]`, `r0[i]`. Each run is the same, bit for bit,
+/// as it would be alone (the fits compare parameter sets this way).
+pub fn simulate_joints_from(
+    models: &[&JointModel],
+    q0: &[f64],
+    r0: &[f64],
+    commands: &[f64],
+    period: f64,
+) -> Vec<Vec<f64>> {
+    let n = models.len();
+    assert!(
+        (1..=LANES).contains(&n) && q0.len() == n && r0.len() == n,
+        "1 to {LANES} models, each with its start"
+    );
     let steps = period_steps(period).expect("valid period");
-    let mut servo = JointServo::new(model, q0).with_reference(r0);
-    commands
-        .iter()
-        .map(|&u| {
-            let measured = servo.measure();
-            for _ in 0..steps {
-                servo.step_1ms(u);
-            }
-            measured
-        })
-        .collect()
+    // Unused lanes run the first model's base alone, at rest with no command.
+    let idle = JointModel::new(models[0].k, models[0].tau);
+    let lane_models: [&JointModel; LANES] =
+        std::array::from_fn(|i| models.get(i).copied().unwrap_or(&idle));
+    let start =
+        |xs: &[f64]| -> [f64; LANES] { std::array::from_fn(|i| xs.get(i).copied().unwrap_or(0.0)) };
+    let mut lanes = ServoLanes::new(lane_models, start(q0), std::array::from_fn(|i| i < n));
+    lanes.r = Lanes::new(start(r0));
+    let mut out: Vec<Vec<f64>> = (0..n).map(|_| Vec::with_capacity(commands.len())).collect();
+    for &u in commands {
+        for (i, run) in out.iter_mut().enumerate() {
+            run.push(lanes.measure(i));
+        }
+        let u: [f64; LANES] = std::array::from_fn(|i| if i < n { u } else { 0.0 });
+        lanes.advance(&u, steps);
+    }
+    out
 }
 
 /// Free-run simulation of all joints; see [`simulate_joint`]. Noise is added when given.
@@ -826,7 +997,7 @@ mod tests {
         for _ in 0..3000 {
             s.step_1ms(u);
         }
-        s.w
+        s.w()
     }
 
     #[test]
@@ -839,7 +1010,12 @@ mod tests {
             s.step_1ms(0.5);
         }
         let expected = 2.0 * 0.5 * (1.0 - 0.975f64.powi(40));
-        assert!((s.w - expected).abs() < 1e-12, "{} vs {}", s.w, expected);
+        assert!(
+            (s.w() - expected).abs() < 1e-12,
+            "{} vs {}",
+            s.w(),
+            expected
+        );
         assert!((steady_velocity(&m, 0.5) - 1.0).abs() < 1e-9);
     }
 
@@ -882,8 +1058,8 @@ mod tests {
         let m = JointModel::new(1.0, 0.040).with_effect(Effect::Gravity { g: 2.0, p: 0.0 });
         let mut s = JointServo::new(&m, 0.3);
         s.step_1ms(0.0);
-        assert!((s.w - STEP * (-2.0 * 0.3f64.sin())).abs() < 1e-15);
-        assert!(s.th < 0.3);
+        assert!((s.w() - STEP * (-2.0 * 0.3f64.sin())).abs() < 1e-15);
+        assert!(s.th() < 0.3);
     }
 
     #[test]
@@ -893,7 +1069,7 @@ mod tests {
         let mut s = JointServo::new(&m, 0.0);
         for n in 1..=10 {
             s.step_1ms(0.8); // demand (0.8 - w)/0.04 ≈ 20 > 5
-            assert!((s.w - n as f64 * 0.005).abs() < 1e-12);
+            assert!((s.w() - n as f64 * 0.005).abs() < 1e-12);
         }
     }
 
@@ -903,33 +1079,33 @@ mod tests {
         let m = JointModel::new(1.0, 0.020).with_effect(Effect::Backlash { b });
         let mut s = JointServo::new(&m, 0.0);
         // Forward: the output stays put for the first b/2 of motor travel, then trails by b/2.
-        while s.th < b / 2.0 - 1e-9 {
+        while s.th() < b / 2.0 - 1e-9 {
             s.step_1ms(0.2);
-            if s.th < b / 2.0 {
-                assert_eq!(s.q, 0.0);
+            if s.th() < b / 2.0 {
+                assert_eq!(s.q(), 0.0);
             }
         }
         for _ in 0..200 {
             s.step_1ms(0.2);
         }
-        assert!((s.th - s.q - b / 2.0).abs() < 1e-15);
+        assert!((s.th() - s.q() - b / 2.0).abs() < 1e-15);
         // Reverse: the motor decelerates past its peak, then the output holds until the motor
         // has come back from that peak by the full band b.
-        while s.w > 0.0 {
+        while s.w() > 0.0 {
             s.step_1ms(-0.2);
         }
         // At the peak the motor led the output by exactly b/2.
-        let q_hold = s.q;
+        let q_hold = s.q();
         let th_peak = q_hold + b / 2.0;
-        assert!(s.th <= th_peak);
+        assert!(s.th() <= th_peak);
         loop {
             s.step_1ms(-0.2);
-            if th_peak - s.th < b - 1e-9 {
+            if th_peak - s.th() < b - 1e-9 {
                 assert_eq!(
-                    s.q,
+                    s.q(),
                     q_hold,
                     "moved after {} of motor travel",
-                    th_peak - s.th
+                    th_peak - s.th()
                 );
             } else {
                 break;
@@ -938,8 +1114,8 @@ mod tests {
         for _ in 0..50 {
             s.step_1ms(-0.2);
         }
-        assert!(s.q < q_hold);
-        assert!((s.q - s.th - b / 2.0).abs() < 1e-15);
+        assert!(s.q() < q_hold);
+        assert!((s.q() - s.th() - b / 2.0).abs() < 1e-15);
     }
 
     #[test]
@@ -1008,7 +1184,7 @@ mod tests {
         for _ in 0..1000 {
             s.step_1ms(0.8);
         }
-        assert!((s.r - 0.3).abs() < 1e-12);
+        assert!((s.r() - 0.3).abs() < 1e-12);
     }
 
     #[test]
@@ -1018,11 +1194,106 @@ mod tests {
     }
 
     #[test]
+    fn load_friction_holds_a_load_that_coulomb_friction_of_the_same_size_at_rest_would_not() {
+        // A hanging arm held out at 60° by nothing but friction: gravity pulls with
+        // g·sin(60°) ≈ 8.7; friction in proportion to that load holds it (mu = 2), while the
+        // same friction as a constant (sized for the arm hanging at 10°) lets it fall. (The
+        // smooth sign lets a held load creep at about eps·atanh(1/mu).)
+        let gravity = Effect::Gravity { g: 10.0, p: 0.0 };
+        let start = std::f64::consts::FRAC_PI_3;
+        let after_2s = |m: &JointModel| {
+            let mut s = JointServo::new(m, start);
+            for _ in 0..2000 {
+                s.step_1ms(0.0);
+            }
+            s.th()
+        };
+        let held = JointModel::new(1.0, 0.040)
+            .with_effect(gravity)
+            .with_effect(Effect::LoadFriction { mu: 2.0 });
+        assert!(
+            (after_2s(&held) - start).abs() < 0.02,
+            "{}",
+            after_2s(&held)
+        );
+        let coulomb = JointModel::new(1.0, 0.040)
+            .with_effect(gravity)
+            .with_effect(Effect::Coulomb {
+                c: 2.0 * 10.0 * 10f64.to_radians().sin(),
+            });
+        assert!(after_2s(&coulomb) < start - 0.3, "{}", after_2s(&coulomb));
+        // Without gravity there is no load to scale: refused.
+        let err = JointModel::new(1.0, 0.040)
+            .with_effect(Effect::LoadFriction { mu: 1.0 })
+            .validate()
+            .unwrap_err();
+        assert!(err.contains("add gravity"), "{err}");
+    }
+
+    #[test]
+    fn side_by_side_runs_are_the_runs_alone_bit_for_bit() {
+        // Every effect on some lane, each lane different, a custom term on one: a term one
+        // lane switches on must leave the others' bits alone.
+        let ripple = CustomTerm::new(
+            "ripple",
+            "-m * sin(12 * th)",
+            vec![crate::custom_term::TermParameter::free("m", 0.2)],
+        )
+        .unwrap();
+        let models = [
+            JointModel::new(1.0, 0.040)
+                .with_effect(Effect::Coulomb { c: 0.3 })
+                .with_effect(Effect::Delay { d: 0.010 })
+                .with_custom_term(ripple),
+            JointModel::new(0.9, 0.030)
+                .with_effect(Effect::Gravity { g: 2.0, p: 0.1 })
+                .with_effect(Effect::LoadFriction { mu: 0.4 })
+                .with_effect(Effect::Stribeck { s: 0.2, vs: 0.05 }),
+            JointModel::new(1.1, 0.020)
+                .with_effect(Effect::Cogging {
+                    m: 1.0,
+                    n: 24.0,
+                    p: 0.3,
+                })
+                .with_effect(Effect::PositionLoop { kp: 30.0 })
+                .with_effect(Effect::Backlash { b: 0.002 }),
+            JointModel::new(1.0, 0.050)
+                .with_effect(Effect::Saturation { v: 0.5 })
+                .with_effect(Effect::AccelLimit { a: 5.0 })
+                .with_effect(Effect::Offset { o: 0.1 })
+                .with_effect(Effect::Quantization { r: 0.001 }),
+        ];
+        let commands: Vec<f64> = (0..800).map(|i| 0.8 * (i as f64 * 0.021).sin()).collect();
+        let (q0, r0) = ([0.1, 0.2, 0.3, 0.4], [0.1, 0.25, 0.3, 0.4]);
+        let refs: Vec<&JointModel> = models.iter().collect();
+        let together = simulate_joints_from(&refs, &q0, &r0, &commands, 0.01);
+        for i in 0..4 {
+            let alone = simulate_joint_from(&models[i], q0[i], r0[i], &commands, 0.01);
+            let bits = |xs: &[f64]| xs.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&together[i]), bits(&alone), "lane {i}");
+        }
+        // The twin's joints are the same lanes.
+        let rig = ActuatorModel {
+            joints: models.clone(),
+        };
+        let cmds: Vec<JointVector> = commands.iter().map(|&u| [u; 4]).collect();
+        let twin_run = simulate_from(&rig, q0, r0, &cmds, 0.01, None);
+        for (i, run) in together.iter().enumerate() {
+            assert!(
+                twin_run
+                    .iter()
+                    .zip(run)
+                    .all(|(t, x)| t[i].to_bits() == x.to_bits())
+            );
+        }
+    }
+
+    #[test]
     fn gravity_has_its_angle_offset() {
         let m = JointModel::new(1.0, 0.040).with_effect(Effect::Gravity { g: 2.0, p: 0.1 });
         let mut s = JointServo::new(&m, 0.3);
         s.step_1ms(0.0);
-        assert!((s.w - STEP * (-2.0 * 0.4f64.sin())).abs() < 1e-15);
+        assert!((s.w() - STEP * (-2.0 * 0.4f64.sin())).abs() < 1e-15);
     }
 
     #[test]
@@ -1035,7 +1306,7 @@ mod tests {
         let first_accel = |th0: f64| {
             let mut s = JointServo::new(&m, th0);
             s.step_1ms(0.0);
-            s.w / STEP
+            s.w() / STEP
         };
         let th = 0.2;
         assert!((first_accel(th) + 3.0 * (24.0 * th + 0.5f64).sin()).abs() < 1e-12);
@@ -1057,7 +1328,7 @@ mod tests {
             for _ in 0..5000 {
                 s.step_1ms(0.0);
             }
-            s.th
+            s.th()
         };
         assert!(run(&velocity_only) > 0.15);
         assert!((run(&with_loop) - 1.0 / 50.0).abs() < 1e-6);
@@ -1070,7 +1341,7 @@ mod tests {
         for _ in 0..5000 {
             s.step_1ms(0.0);
         }
-        assert!((s.th - 0.1).abs() < 1e-5, "{}", s.th);
+        assert!((s.th() - 0.1).abs() < 1e-5, "{}", s.th());
     }
 
     #[test]
@@ -1106,7 +1377,7 @@ mod tests {
         for _ in 0..1000 {
             s.step_1ms(0.0);
         }
-        assert!((s.w - 1.0).abs() < 0.01, "{}", s.w);
+        assert!((s.w() - 1.0).abs() < 0.01, "{}", s.w());
     }
 
     #[test]

@@ -102,10 +102,13 @@ fn exp_in_range(x: f64) -> f64 {
     let r = (x - k * (LN2_HI / 256.0)) - k * (LN2_LO / 256.0);
     // In the binade of SHIFTER one unit is one ulp, so the integer is in the low bits.
     let k = shifted.to_bits() as i64 - SHIFTER.to_bits() as i64;
-    let (n, j) = (k >> 8, (k & 255) as usize);
+    let j = (k & 255) as usize;
+    // 2^n with n = k >> 8, built as ((n + 1023) << 8) << 44 from k + 1023·256, which is
+    // positive over the whole range: logical operations only, which vector units have.
+    let scale = (((k + 1023 * 256) as u64) & !255) << 44;
     let r2 = r * r;
     let p = (1.0 + r) + r2 * ((0.5 + r * (1.0 / 6.0)) + r2 * (1.0 / 24.0));
-    p * f64::from_bits(EXP2_TABLE[j]) * f64::from_bits(((n + 1023) as u64) << 52)
+    p * f64::from_bits(EXP2_TABLE[j]) * f64::from_bits(scale)
 }
 
 /// `tanh(x)`.
@@ -189,6 +192,159 @@ fn cos_series(x: f64) -> f64 {
     1.0 + x2 * p
 }
 
+/// Four values at once for the servo lanes (the rig's four joints stepped side by side), in
+/// SIMD registers (`wide`: two SSE2 registers on any x86-64, one AVX register where the build
+/// enables it). Branch-free: every path is computed and the result selected, so no branch
+/// depends on the state (velocities cross zero all the time, and a mispredicted branch costs
+/// more than the arithmetic it skips). Each gives the same bits as its scalar form above,
+/// lane by lane (tested below): the same operations in the same order, and no fused
+/// multiply-add.
+pub(crate) mod lanes {
+    use super::{EXP2_TABLE, LN2_HI, LN2_LO};
+    use wide::f64x4;
+
+    pub(crate) type Lanes = f64x4;
+
+    #[inline(always)]
+    pub(crate) fn splat(x: f64) -> Lanes {
+        f64x4::splat(x)
+    }
+
+    /// `if mask { t } else { f }`, lane by lane.
+    #[inline(always)]
+    pub(crate) fn select(mask: Lanes, t: Lanes, f: Lanes) -> Lanes {
+        mask.bitselect(t, f)
+    }
+
+    #[inline(always)]
+    pub(crate) fn gt(a: Lanes, b: Lanes) -> Lanes {
+        a.simd_gt(b)
+    }
+
+    #[inline(always)]
+    pub(crate) fn lt(a: Lanes, b: Lanes) -> Lanes {
+        a.simd_lt(b)
+    }
+
+    /// `clamp(x, -limit, limit)` written as the scalar code writes it (limits may be ∞).
+    #[inline(always)]
+    pub(crate) fn clamp_symmetric(x: Lanes, limit: Lanes) -> Lanes {
+        let x = select(gt(x, limit), limit, x);
+        select(lt(x, -limit), -limit, x)
+    }
+
+    /// `|x|` with the sign of `sign`.
+    #[inline(always)]
+    fn copysign(x: Lanes, sign: Lanes) -> Lanes {
+        let sign_bit = splat(f64::from_bits(1 << 63));
+        (x.abs()) | (sign & sign_bit)
+    }
+
+    /// `e^x` for -707 ≤ x ≤ 709, unchecked; the scalar `exp_in_range` in four lanes (the
+    /// table lookup and the exponent bits lane by lane).
+    #[inline(always)]
+    fn exp_in_range(x: Lanes) -> Lanes {
+        const SHIFTER: f64 = 6_755_399_441_055_744.0;
+        let shifted = x * splat(256.0 * std::f64::consts::LOG2_E) + splat(SHIFTER);
+        let k = shifted - splat(SHIFTER);
+        let r = (x - k * splat(LN2_HI / 256.0)) - k * splat(LN2_LO / 256.0);
+        let bits = shifted.to_array().map(f64::to_bits);
+        let (mut table, mut scale) = ([0.0; 4], [0.0; 4]);
+        for i in 0..4 {
+            let k = bits[i] as i64 - SHIFTER.to_bits() as i64;
+            table[i] = f64::from_bits(EXP2_TABLE[(k & 255) as usize]);
+            scale[i] = f64::from_bits((((k + 1023 * 256) as u64) & !255) << 44);
+        }
+        let r2 = r * r;
+        let p =
+            (splat(1.0) + r) + r2 * ((splat(0.5) + r * splat(1.0 / 6.0)) + r2 * splat(1.0 / 24.0));
+        p * f64x4::new(table) * f64x4::new(scale)
+    }
+
+    #[inline(always)]
+    pub(crate) fn exp(x: Lanes) -> Lanes {
+        let e = exp_in_range(x.max(splat(-707.0)).min(splat(709.0)));
+        let e = select(lt(x, splat(-707.0)), splat(0.0), e);
+        select(gt(x, splat(709.0)), splat(f64::INFINITY), e)
+    }
+
+    #[inline(always)]
+    pub(crate) fn tanh(x: Lanes) -> Lanes {
+        let a = x.abs();
+        let a2 = a * a;
+        let mut p = splat(-1382.0 / 155_925.0);
+        p = p * a2 + splat(62.0 / 2835.0);
+        p = p * a2 - splat(17.0 / 315.0);
+        p = p * a2 + splat(2.0 / 15.0);
+        p = p * a2 - splat(1.0 / 3.0);
+        let small = a + a * a2 * p;
+        let e = exp_in_range(splat(-2.0) * a.min(splat(20.0)));
+        let middle = (splat(1.0) - e) / (splat(1.0) + e);
+        let t = select(lt(a, splat(0.05)), small, middle);
+        let t = select(gt(a, splat(20.0)), splat(1.0), t);
+        copysign(t, x)
+    }
+
+    #[inline(always)]
+    pub(crate) fn sin(x: Lanes) -> Lanes {
+        if !x.abs().simd_le(splat(1e5)).all() {
+            // Far outside anything a joint reaches: libm, lane by lane.
+            return f64x4::new(x.to_array().map(super::sin));
+        }
+        const P1: f64 = 1.570_796_326_734_125_614_17;
+        const P2: f64 = 6.077_100_506_303_965_976_60e-11;
+        const P3: f64 = 2.022_266_248_795_950_631_54e-21;
+        const SHIFTER: f64 = 6_755_399_441_055_744.0;
+        let shifted = x * splat(std::f64::consts::FRAC_2_PI) + splat(SHIFTER);
+        // Inside ±π/4 no reduction (k = 0 gives r = x exactly), as the scalar form.
+        let inside = x.abs().simd_le(splat(std::f64::consts::FRAC_PI_4));
+        let k = select(inside, splat(0.0), shifted - splat(SHIFTER));
+        let r = ((x - k * splat(P1)) - k * splat(P2)) - k * splat(P3);
+        let bits = shifted.to_array().map(f64::to_bits);
+        let inside = inside.to_array();
+        let (mut odd, mut negative) = ([0.0; 4], [0.0; 4]);
+        for i in 0..4 {
+            let quadrant = if inside[i].to_bits() != 0 {
+                0
+            } else {
+                (bits[i] as i64).wrapping_sub(SHIFTER.to_bits() as i64) & 3
+            };
+            // All-ones lanes are the masks `select` takes.
+            odd[i] = f64::from_bits(if quadrant & 1 == 1 { u64::MAX } else { 0 });
+            negative[i] = f64::from_bits(if quadrant & 2 == 2 { u64::MAX } else { 0 });
+        }
+        let v = select(f64x4::new(odd), cos_series(r), sin_series(r));
+        select(f64x4::new(negative), -v, v)
+    }
+
+    #[inline(always)]
+    fn sin_series(x: Lanes) -> Lanes {
+        let x2 = x * x;
+        let mut p = splat(-1.0 / 1_307_674_368_000.0);
+        p = p * x2 + splat(1.0 / 6_227_020_800.0);
+        p = p * x2 - splat(1.0 / 39_916_800.0);
+        p = p * x2 + splat(1.0 / 362_880.0);
+        p = p * x2 - splat(1.0 / 5_040.0);
+        p = p * x2 + splat(1.0 / 120.0);
+        p = p * x2 - splat(1.0 / 6.0);
+        x + x * x2 * p
+    }
+
+    #[inline(always)]
+    fn cos_series(x: Lanes) -> Lanes {
+        let x2 = x * x;
+        let mut p = splat(1.0 / 20_922_789_888_000.0);
+        p = p * x2 - splat(1.0 / 87_178_291_200.0);
+        p = p * x2 + splat(1.0 / 479_001_600.0);
+        p = p * x2 - splat(1.0 / 3_628_800.0);
+        p = p * x2 + splat(1.0 / 40_320.0);
+        p = p * x2 - splat(1.0 / 720.0);
+        p = p * x2 + splat(1.0 / 24.0);
+        p = p * x2 - splat(0.5);
+        splat(1.0) + x2 * p
+    }
+}
+
 #[cfg(test)]
 mod tests {
     fn ulps(a: f64, b: f64) -> f64 {
@@ -227,6 +383,48 @@ mod tests {
             worst_reduced = worst_reduced.max((super::sin(x) - x.sin()).abs());
         }
         assert!(worst_reduced <= 4e-16, "reduced sin off by {worst_reduced}");
+        // The servo lanes' branch-free forms: the same bits.
+        for i in 0..=100_000 {
+            let x = -3000.0 + 6000.0 * i as f64 / 100_000.0;
+            let xs = [x, x * 1e-3, x * 0.37, -x * 1e-5];
+            let v = wide::f64x4::new;
+            let (e, t, s) = (
+                super::lanes::exp(v(xs.map(|v| -v.abs() * 0.3))).to_array(),
+                super::lanes::tanh(v(xs)).to_array(),
+                super::lanes::sin(v(xs)).to_array(),
+            );
+            for k in 0..4 {
+                assert_eq!(e[k].to_bits(), super::exp(-xs[k].abs() * 0.3).to_bits());
+                assert_eq!(t[k].to_bits(), super::tanh(xs[k]).to_bits());
+                assert_eq!(
+                    s[k].to_bits(),
+                    super::sin(xs[k]).to_bits(),
+                    "sin({})",
+                    xs[k]
+                );
+            }
+        }
+        let edges = [
+            std::f64::consts::FRAC_PI_4,
+            -std::f64::consts::FRAC_PI_4,
+            0.05,
+            20.0,
+        ];
+        let edges_v = wide::f64x4::new(edges);
+        for (k, v) in super::lanes::sin(edges_v)
+            .to_array()
+            .into_iter()
+            .enumerate()
+        {
+            assert_eq!(v.to_bits(), super::sin(edges[k]).to_bits());
+        }
+        for (k, v) in super::lanes::tanh(edges_v)
+            .to_array()
+            .into_iter()
+            .enumerate()
+        {
+            assert_eq!(v.to_bits(), super::tanh(edges[k]).to_bits());
+        }
         assert_eq!(super::exp(-800.0), 0.0);
         assert_eq!(super::tanh(0.0), 0.0);
         assert_eq!(super::tanh(-30.0), -1.0);
