@@ -5,7 +5,7 @@
 //! `k` and time constant `tau`; on top of it sits a catalogue of named effects, each with
 //! named parameters ([`EffectKind`]), and the engineer's own terms ([`CustomTerm`]). To add
 //! an effect: add a variant to [`Effect`] and [`EffectKind`], give it its parameter names and
-//! domains, and add its term in [`LaneParams`] and [`ServoLanes::step_1ms`]; files,
+//! domains, and add its term in [`LaneParams`] and [`step_1ms`]; files,
 //! calibration and the CLI pick it up from the catalogue.
 
 use crate::custom_term::{CustomTerm, PreparedTerm};
@@ -444,29 +444,31 @@ impl ActuatorModel {
 
 /// The number of servos one [`ServoLanes`] steps side by side: the rig's four joints.
 const LANES: usize = N_JOINTS;
-use fast_math::lanes::{Lanes, clamp_symmetric, gt, lt, select, splat};
+use fast_math::lanes::{Lane, clamp_symmetric, splat};
+/// The lanes as they are kept between steps: portable SIMD.
+type Lanes = wide::f64x4;
 
 /// Joint models flattened for the inner loop, one lane each: absent effects become neutral
 /// values (0, or no limit), so every lane runs the same arithmetic.
 #[derive(Clone, Copy, Debug)]
-struct LaneParams {
-    k: Lanes,
-    inv_tau: Lanes,
+struct LaneParams<L> {
+    k: L,
+    inv_tau: L,
     delay_steps: [usize; LANES],
-    saturation: Lanes,
-    coulomb: Lanes,
-    stribeck: Lanes,
-    inv_vs: Lanes,
-    gravity: Lanes,
-    gravity_phase: Lanes,
-    load_friction: Lanes,
-    offset: Lanes,
-    cogging: Lanes,
-    cogging_periods: Lanes,
-    cogging_phase: Lanes,
-    position_gain: Lanes,
-    half_backlash: Lanes,
-    accel_limit: Lanes,
+    saturation: L,
+    coulomb: L,
+    stribeck: L,
+    inv_vs: L,
+    gravity: L,
+    gravity_phase: L,
+    load_friction: L,
+    offset: L,
+    cogging: L,
+    cogging_periods: L,
+    cogging_phase: L,
+    position_gain: L,
+    half_backlash: L,
+    accel_limit: L,
     resolution: [f64; LANES],
     /// Whether any lane has the effect: a term no lane has is skipped (the nominal twin
     /// skips them all). These branches never change during a run, so they cost nothing.
@@ -499,7 +501,41 @@ struct LaneValues {
     accel_limit: [f64; LANES],
 }
 
-impl LaneParams {
+impl<L: Lane> LaneParams<L> {
+    /// The same values in another lane type.
+    #[inline(always)]
+    fn to<M: Lane>(&self) -> LaneParams<M> {
+        let c = |x: L| M::new(x.to_array());
+        LaneParams {
+            k: c(self.k),
+            inv_tau: c(self.inv_tau),
+            delay_steps: self.delay_steps,
+            saturation: c(self.saturation),
+            coulomb: c(self.coulomb),
+            stribeck: c(self.stribeck),
+            inv_vs: c(self.inv_vs),
+            gravity: c(self.gravity),
+            gravity_phase: c(self.gravity_phase),
+            load_friction: c(self.load_friction),
+            offset: c(self.offset),
+            cogging: c(self.cogging),
+            cogging_periods: c(self.cogging_periods),
+            cogging_phase: c(self.cogging_phase),
+            position_gain: c(self.position_gain),
+            half_backlash: c(self.half_backlash),
+            accel_limit: c(self.accel_limit),
+            resolution: self.resolution,
+            any_delay: self.any_delay,
+            any_friction: self.any_friction,
+            any_stribeck: self.any_stribeck,
+            any_gravity: self.any_gravity,
+            any_cogging: self.any_cogging,
+            any_loads: self.any_loads,
+        }
+    }
+}
+
+impl LaneParams<Lanes> {
     /// Lane `i` runs `models[i]`.
     fn from_models(models: [&JointModel; LANES]) -> Self {
         let mut v = LaneValues {
@@ -547,7 +583,7 @@ impl LaneParams {
         let any_stribeck = any(&v.stribeck);
         let any_gravity = any(&v.gravity);
         let any_cogging = any(&v.cogging);
-        let l = Lanes::new;
+        let l = <Lanes as Lane>::new;
         LaneParams {
             k: l(v.k),
             inv_tau: l(v.inv_tau),
@@ -577,17 +613,32 @@ impl LaneParams {
     }
 }
 
-/// Up to four servos stepped side by side, each in its own lane, by the one integrator of §3
-/// ([`ServoLanes::step_1ms`]). The lanes never mix: lane `i` gives the same bits it would
-/// alone. State per lane: motor velocity `w`, motor position `th`, output `q`, the reference
-/// `r` the commands integrate to, and the commands still in flight on the delayed link.
+/// The motion of the lanes: motor velocity `w`, motor position `th`, output `q`, and the
+/// reference `r` the commands integrate to.
+#[derive(Clone, Copy, Debug)]
+struct Motion<L> {
+    w: L,
+    th: L,
+    q: L,
+    r: L,
+}
+
+impl<L: Lane> Motion<L> {
+    #[inline(always)]
+    fn to<M: Lane>(self) -> Motion<M> {
+        let c = |x: L| M::new(x.to_array());
+        Motion {
+            w: c(self.w),
+            th: c(self.th),
+            q: c(self.q),
+            r: c(self.r),
+        }
+    }
+}
+
+/// What a step keeps besides the motion: the commands in flight and the custom terms.
 #[derive(Clone, Debug)]
-struct ServoLanes {
-    params: LaneParams,
-    w: Lanes,
-    th: Lanes,
-    q: Lanes,
-    r: Lanes,
+struct Memory {
     /// Integration steps taken, counted only when there are custom terms (their `t` is
     /// `steps·h`).
     steps: u64,
@@ -598,6 +649,16 @@ struct ServoLanes {
     /// The engineer's terms, per lane.
     custom: [Option<Box<[PreparedTerm]>>; LANES],
     any_custom: bool,
+}
+
+/// Up to four servos stepped side by side, each in its own lane, by the one integrator of §3
+/// ([`step_1ms`]). The lanes never mix: lane `i` gives the same bits it would alone, and the
+/// same on every machine (AVX2 where the CPU has it, portable SIMD elsewhere: tested equal).
+#[derive(Clone, Debug)]
+struct ServoLanes {
+    params: LaneParams<Lanes>,
+    motion: Motion<Lanes>,
+    memory: Memory,
 }
 
 impl ServoLanes {
@@ -614,136 +675,160 @@ impl ServoLanes {
                     .collect()
             })
         });
-        let q0 = Lanes::new(q0);
+        let q0 = <Lanes as Lane>::new(q0);
         ServoLanes {
             params,
-            w: splat(0.0),
-            th: q0,
-            q: q0,
-            r: q0,
-            steps: 0,
-            delay_line: params
-                .any_delay
-                .then(|| Box::new([[0.0; LANES]; DELAY_SLOTS])),
-            delay_head: 0,
-            any_custom: custom.iter().any(Option::is_some),
-            custom,
+            motion: Motion {
+                w: splat(0.0),
+                th: q0,
+                q: q0,
+                r: q0,
+            },
+            memory: Memory {
+                steps: 0,
+                delay_line: params
+                    .any_delay
+                    .then(|| Box::new([[0.0; LANES]; DELAY_SLOTS])),
+                delay_head: 0,
+                any_custom: custom.iter().any(Option::is_some),
+                custom,
+            },
         }
     }
 
     /// Stops the motors where they are and forgets commands in flight (a brake). The
     /// references move to the motors, so a position loop holds the braked pose.
     fn brake(&mut self) {
-        self.w = splat(0.0);
-        self.r = self.th;
-        if let Some(line) = &mut self.delay_line {
+        self.motion.w = splat(0.0);
+        self.motion.r = self.motion.th;
+        if let Some(line) = &mut self.memory.delay_line {
             line.fill([0.0; LANES]);
         }
     }
 
-    /// One 1 ms step of semi-implicit Euler, in the order of §3, for every lane.
-    #[inline(always)]
+    /// One step of §3 for every lane.
     fn step_1ms(&mut self, u: &[f64; LANES]) {
-        let p = &self.params;
-        // delay: u_d = u(t - d); 0 before the first sample (the line starts full of zeros).
-        let u_d = match &mut self.delay_line {
-            None => Lanes::new(*u),
-            Some(line) => {
-                let head = self.delay_head;
-                line[head & DELAY_MASK] = *u;
-                self.delay_head = head.wrapping_add(1);
-                Lanes::new(std::array::from_fn(|i| {
-                    line[head.wrapping_sub(p.delay_steps[i]) & DELAY_MASK][i]
-                }))
-            }
-        };
-        // saturation: the servo's speed ceiling.
-        let u_d = clamp_symmetric(u_d, p.saturation);
-        // The reference position the command integrates to.
-        self.r += splat(STEP) * u_d;
-        let (w, th) = (self.w, self.th);
-        // base: first-order velocity loop.
-        let mut a = (p.k * u_d - w) * p.inv_tau;
-        // The friction's direction, shared by the three friction effects: tanh(w/eps).
-        let sign = if p.any_friction {
-            fast_math::lanes::tanh(w * splat(1.0 / FRICTION_EPS))
-        } else {
-            splat(0.0)
-        };
-        if p.any_friction {
-            // coulomb: dry friction.
-            a -= p.coulomb * sign;
-            // stribeck: extra breakaway friction at low speed.
-            if p.any_stribeck {
-                let x = w * p.inv_vs;
-                a -= p.stribeck * fast_math::lanes::exp(-(x * x)) * sign;
-            }
-        }
-        if p.any_loads {
-            if p.any_gravity {
-                // gravity: load torque about the joint axis, offset angle p.
-                let load = p.gravity * fast_math::lanes::sin(th + p.gravity_phase);
-                a -= load;
-                // load_friction: gear friction in proportion to the load they carry.
-                a -= p.load_friction * load.abs() * sign;
-            }
-            // offset: constant bias.
-            a += p.offset;
-            // cogging: torque ripple with n periods per joint unit.
-            if p.any_cogging {
-                a -= p.cogging * fast_math::lanes::sin(p.cogging_periods * th + p.cogging_phase);
-            }
-            // position_loop: a servo that also pulls back to its reference.
-            a += p.position_gain * (self.r - th);
-        }
-        // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
-        if self.any_custom {
-            let t = self.steps as f64 * STEP;
-            let (th, w, u_d, r) = (
-                th.to_array(),
-                w.to_array(),
-                u_d.to_array(),
-                self.r.to_array(),
-            );
-            let mut sum = a.to_array();
-            for (i, terms) in self.custom.iter().enumerate() {
-                if let Some(terms) = terms {
-                    let vars = [th[i], w[i], u_d[i], r[i], t];
-                    for term in terms.iter() {
-                        sum[i] += term.eval(vars);
-                    }
-                }
-            }
-            a = Lanes::new(sum);
-            // Only the terms read the time.
-            self.steps += 1;
-        }
-        // accel_limit: torque saturation.
-        let a = clamp_symmetric(a, p.accel_limit);
-        self.w = w + splat(STEP) * a;
-        self.th = th + splat(STEP) * self.w;
-        // backlash: the output follows the motor with a dead band of width b.
-        let half = p.half_backlash;
-        let gap = self.th - self.q;
-        let q = select(lt(gap, -half), self.th + half, self.q);
-        self.q = select(gt(gap, half), self.th - half, q);
+        step_1ms(&mut self.motion, &self.params, &mut self.memory, u);
     }
 
-    /// `ms` steps with the commands held.
+    /// `ms` steps with the commands held, on the best vector unit the CPU has.
     #[inline]
     fn advance(&mut self, u: &[f64; LANES], ms: usize) {
-        for _ in 0..ms {
-            self.step_1ms(u);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2.
+            unsafe { self.advance_avx2(u, ms) };
+            return;
         }
+        for _ in 0..ms {
+            step_1ms(&mut self.motion, &self.params, &mut self.memory, u);
+        }
+    }
+
+    /// The same loop in AVX registers, four lanes in one. No FMA: fused and unfused
+    /// arithmetic round differently, and the twin gives the same bits everywhere.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn advance_avx2(&mut self, u: &[f64; LANES], ms: usize) {
+        use fast_math::lanes::avx::Avx;
+        let params = self.params.to::<Avx>();
+        let mut motion = self.motion.to::<Avx>();
+        for _ in 0..ms {
+            step_1ms(&mut motion, &params, &mut self.memory, u);
+        }
+        self.motion = motion.to::<Lanes>();
     }
 
     /// The measured position of lane `i`: quantised to the encoder resolution, without noise.
     #[inline]
     fn measure(&self, i: usize) -> f64 {
         let r = self.params.resolution[i];
-        let q = self.q.to_array()[i];
+        let q = self.motion.q.to_array()[i];
         if r > 0.0 { r * (q / r).round() } else { q }
     }
+}
+
+/// One 1 ms step of semi-implicit Euler, in the order of §3, for every lane: the one
+/// integrator.
+#[inline(always)]
+fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, u: &[f64; LANES]) {
+    // delay: u_d = u(t - d); 0 before the first sample (the line starts full of zeros).
+    let u_d = match &mut memory.delay_line {
+        None => L::new(*u),
+        Some(line) => {
+            let head = memory.delay_head;
+            line[head & DELAY_MASK] = *u;
+            memory.delay_head = head.wrapping_add(1);
+            L::new(std::array::from_fn(|i| {
+                line[head.wrapping_sub(p.delay_steps[i]) & DELAY_MASK][i]
+            }))
+        }
+    };
+    // saturation: the servo's speed ceiling.
+    let u_d = clamp_symmetric(u_d, p.saturation);
+    // The reference position the command integrates to.
+    m.r += splat::<L>(STEP) * u_d;
+    let (w, th) = (m.w, m.th);
+    // base: first-order velocity loop.
+    let mut a = (p.k * u_d - w) * p.inv_tau;
+    // The friction's direction, shared by the three friction effects: tanh(w/eps).
+    let sign = if p.any_friction {
+        fast_math::lanes::tanh(w * splat(1.0 / FRICTION_EPS))
+    } else {
+        splat(0.0)
+    };
+    if p.any_friction {
+        // coulomb: dry friction.
+        a -= p.coulomb * sign;
+        // stribeck: extra breakaway friction at low speed.
+        if p.any_stribeck {
+            let x = w * p.inv_vs;
+            a -= p.stribeck * fast_math::lanes::exp(-(x * x)) * sign;
+        }
+    }
+    if p.any_loads {
+        if p.any_gravity {
+            // gravity: load torque about the joint axis, offset angle p.
+            let load = p.gravity * fast_math::lanes::sin(th + p.gravity_phase);
+            a -= load;
+            // load_friction: gear friction in proportion to the load they carry.
+            a -= p.load_friction * load.abs() * sign;
+        }
+        // offset: constant bias.
+        a += p.offset;
+        // cogging: torque ripple with n periods per joint unit.
+        if p.any_cogging {
+            a -= p.cogging * fast_math::lanes::sin(p.cogging_periods * th + p.cogging_phase);
+        }
+        // position_loop: a servo that also pulls back to its reference.
+        a += p.position_gain * (m.r - th);
+    }
+    // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
+    if memory.any_custom {
+        let t = memory.steps as f64 * STEP;
+        let (th, w, u_d, r) = (th.to_array(), w.to_array(), u_d.to_array(), m.r.to_array());
+        let mut sum = a.to_array();
+        for (i, terms) in memory.custom.iter().enumerate() {
+            if let Some(terms) = terms {
+                let vars = [th[i], w[i], u_d[i], r[i], t];
+                for term in terms.iter() {
+                    sum[i] += term.eval(vars);
+                }
+            }
+        }
+        a = L::new(sum);
+        // Only the terms read the time.
+        memory.steps += 1;
+    }
+    // accel_limit: torque saturation.
+    let a = clamp_symmetric(a, p.accel_limit);
+    m.w = w + splat::<L>(STEP) * a;
+    m.th = th + splat::<L>(STEP) * m.w;
+    // backlash: the output follows the motor with a dead band of width b.
+    let half = p.half_backlash;
+    let gap = m.th - m.q;
+    let q = L::select(gap.lt(-half), m.th + half, m.q);
+    m.q = L::select(gap.gt(half), m.th - half, q);
 }
 
 /// One joint's servo on its own (the fits simulate joints one at a time): lane 0 of a
@@ -771,7 +856,7 @@ impl JointServo {
     /// The same, with the reference starting at `r0` (a position-commanded servo whose goal
     /// is not where it rests, §3–§4).
     pub fn with_reference(mut self, r0: f64) -> Self {
-        self.lanes.r = Lanes::new([r0, 0.0, 0.0, 0.0]);
+        self.lanes.motion.r = <Lanes as Lane>::new([r0, 0.0, 0.0, 0.0]);
         self
     }
 
@@ -793,22 +878,22 @@ impl JointServo {
 
     /// Motor velocity.
     pub fn w(&self) -> f64 {
-        self.lanes.w.to_array()[0]
+        self.lanes.motion.w.to_array()[0]
     }
 
     /// Motor position.
     pub fn th(&self) -> f64 {
-        self.lanes.th.to_array()[0]
+        self.lanes.motion.th.to_array()[0]
     }
 
     /// Output position (before quantisation).
     pub fn q(&self) -> f64 {
-        self.lanes.q.to_array()[0]
+        self.lanes.motion.q.to_array()[0]
     }
 
     /// The reference the commands integrate to.
     pub fn r(&self) -> f64 {
-        self.lanes.r.to_array()[0]
+        self.lanes.motion.r.to_array()[0]
     }
 
     /// The measured position: quantised to the encoder resolution, without noise.
@@ -843,7 +928,7 @@ impl Twin {
 
     /// The references start at `r0` instead of at `q0` (see [`JointServo::with_reference`]).
     pub fn with_reference(mut self, r0: JointVector) -> Self {
-        self.lanes.r = Lanes::new(r0);
+        self.lanes.motion.r = <Lanes as Lane>::new(r0);
         self
     }
 
@@ -860,12 +945,12 @@ impl Twin {
 
     /// True output positions (no quantisation, no noise).
     pub fn output(&self) -> JointVector {
-        self.lanes.q.to_array()
+        self.lanes.motion.q.to_array()
     }
 
     /// Motor velocities.
     pub fn velocity(&self) -> JointVector {
-        self.lanes.w.to_array()
+        self.lanes.motion.w.to_array()
     }
 
     /// What the encoders report now: quantised, plus noise if the twin has any.
@@ -941,7 +1026,7 @@ pub fn simulate_joints_from(
     let start =
         |xs: &[f64]| -> [f64; LANES] { std::array::from_fn(|i| xs.get(i).copied().unwrap_or(0.0)) };
     let mut lanes = ServoLanes::new(lane_models, start(q0), std::array::from_fn(|i| i < n));
-    lanes.r = Lanes::new(start(r0));
+    lanes.motion.r = <Lanes as Lane>::new(start(r0));
     let mut out: Vec<Vec<f64>> = (0..n).map(|_| Vec::with_capacity(commands.len())).collect();
     for &u in commands {
         for (i, run) in out.iter_mut().enumerate() {

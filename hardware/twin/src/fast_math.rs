@@ -193,134 +193,349 @@ fn cos_series(x: f64) -> f64 {
 }
 
 /// Four values at once for the servo lanes (the rig's four joints stepped side by side), in
-/// SIMD registers (`wide`: two SSE2 registers on any x86-64, one AVX register where the build
-/// enables it). Branch-free: every path is computed and the result selected, so no branch
+/// SIMD registers. Branch-free: every path is computed and the result selected, so no branch
 /// depends on the state (velocities cross zero all the time, and a mispredicted branch costs
-/// more than the arithmetic it skips). Each gives the same bits as its scalar form above,
-/// lane by lane (tested below): the same operations in the same order, and no fused
-/// multiply-add.
+/// more than the arithmetic it skips). Each gives the same bits as its scalar form above, lane
+/// by lane, on every [`Lane`] type (tested below): the same operations in the same order, and
+/// no fused multiply-add.
 pub(crate) mod lanes {
     use super::{EXP2_TABLE, LN2_HI, LN2_LO};
-    use wide::f64x4;
+    use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, Neg, Sub, SubAssign};
 
-    pub(crate) type Lanes = f64x4;
+    /// Four `f64` lanes and what the servo needs of them.
+    pub(crate) trait Lane:
+        Copy
+        + Add<Output = Self>
+        + Sub<Output = Self>
+        + Mul<Output = Self>
+        + Div<Output = Self>
+        + Neg<Output = Self>
+        + AddAssign
+        + SubAssign
+        + BitAnd<Output = Self>
+        + BitOr<Output = Self>
+    {
+        fn splat(x: f64) -> Self;
+        fn new(lanes: [f64; 4]) -> Self;
+        fn to_array(self) -> [f64; 4];
+        /// `if mask { t } else { f }`, lane by lane; a mask lane is all ones or all zeros.
+        fn select(mask: Self, t: Self, f: Self) -> Self;
+        fn gt(self, other: Self) -> Self;
+        fn lt(self, other: Self) -> Self;
+        fn le(self, other: Self) -> Self;
+        /// Every lane of the mask is set.
+        fn all(self) -> bool;
+        fn abs(self) -> Self;
+        fn min(self, other: Self) -> Self;
+        fn max(self, other: Self) -> Self;
 
-    #[inline(always)]
-    pub(crate) fn splat(x: f64) -> Lanes {
-        f64x4::splat(x)
+        /// The integer half of `exp_in_range` from `shifted = x·256·log2(e) + 1.5·2^52`
+        /// (in that binade one unit is one ulp, so `k` is in the low bits): the table entry
+        /// `2^(j/256)` and the scale `2^n` for `k = 256·n + j`. Lane by lane; a vector unit
+        /// with 64-bit integers and gathers does it in registers.
+        #[inline(always)]
+        fn exp_parts(shifted: Self) -> (Self, Self) {
+            let bits = shifted.to_array().map(f64::to_bits);
+            let (mut table, mut scale) = ([0.0; 4], [0.0; 4]);
+            for i in 0..4 {
+                let k = (bits[i] as i64).wrapping_sub(EXP_SHIFTER.to_bits() as i64);
+                table[i] = f64::from_bits(EXP2_TABLE[(k & 255) as usize]);
+                // 2^n with n = k >> 8, built as ((n + 1023) << 8) << 44 from k + 1023·256,
+                // which is positive over the whole range: logical operations only.
+                scale[i] = f64::from_bits(((k.wrapping_add(1023 * 256) as u64) & !255) << 44);
+            }
+            (Self::new(table), Self::new(scale))
+        }
+
+        /// `sin`'s quadrant from `shifted = x·2/π + 1.5·2^52` as two masks: odd (use the
+        /// cosine series) and negative; quadrant 0 where `inside` is set.
+        #[inline(always)]
+        fn quadrant_masks(shifted: Self, inside: Self) -> (Self, Self) {
+            let bits = shifted.to_array().map(f64::to_bits);
+            let inside = inside.to_array();
+            let (mut odd, mut negative) = ([0.0; 4], [0.0; 4]);
+            for i in 0..4 {
+                let quadrant = if inside[i].to_bits() != 0 {
+                    0
+                } else {
+                    (bits[i] as i64).wrapping_sub(SIN_SHIFTER.to_bits() as i64) & 3
+                };
+                // All-ones lanes are the masks `select` takes.
+                odd[i] = f64::from_bits(if quadrant & 1 == 1 { u64::MAX } else { 0 });
+                negative[i] = f64::from_bits(if quadrant & 2 == 2 { u64::MAX } else { 0 });
+            }
+            (Self::new(odd), Self::new(negative))
+        }
     }
 
-    /// `if mask { t } else { f }`, lane by lane.
-    #[inline(always)]
-    pub(crate) fn select(mask: Lanes, t: Lanes, f: Lanes) -> Lanes {
-        mask.bitselect(t, f)
+    const EXP_SHIFTER: f64 = 6_755_399_441_055_744.0;
+    const SIN_SHIFTER: f64 = 6_755_399_441_055_744.0;
+
+    /// Portable: `wide` (two SSE2 registers on any x86-64).
+    impl Lane for wide::f64x4 {
+        #[inline(always)]
+        fn splat(x: f64) -> Self {
+            wide::f64x4::splat(x)
+        }
+        #[inline(always)]
+        fn new(lanes: [f64; 4]) -> Self {
+            wide::f64x4::new(lanes)
+        }
+        #[inline(always)]
+        fn to_array(self) -> [f64; 4] {
+            wide::f64x4::to_array(self)
+        }
+        #[inline(always)]
+        fn select(mask: Self, t: Self, f: Self) -> Self {
+            mask.bitselect(t, f)
+        }
+        #[inline(always)]
+        fn gt(self, other: Self) -> Self {
+            self.simd_gt(other)
+        }
+        #[inline(always)]
+        fn lt(self, other: Self) -> Self {
+            self.simd_lt(other)
+        }
+        #[inline(always)]
+        fn le(self, other: Self) -> Self {
+            self.simd_le(other)
+        }
+        #[inline(always)]
+        fn all(self) -> bool {
+            wide::f64x4::all(self)
+        }
+        #[inline(always)]
+        fn abs(self) -> Self {
+            wide::f64x4::abs(self)
+        }
+        #[inline(always)]
+        fn min(self, other: Self) -> Self {
+            wide::f64x4::min(self, other)
+        }
+        #[inline(always)]
+        fn max(self, other: Self) -> Self {
+            wide::f64x4::max(self, other)
+        }
+    }
+
+    /// One AVX register. Only ever built inside a function compiled for AVX2 on a CPU that
+    /// has it (`ServoLanes::advance`).
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) mod avx {
+        use std::arch::x86_64::*;
+        use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, Neg, Sub, SubAssign};
+
+        #[derive(Clone, Copy, Debug)]
+        pub(crate) struct Avx(__m256d);
+
+        // SAFETY (every `unsafe` below): AVX intrinsics, reached only from code that runs
+        // after `is_x86_feature_detected!("avx2")`.
+        macro_rules! binary {
+            ($trait:ident, $method:ident, $intrinsic:ident) => {
+                impl $trait for Avx {
+                    type Output = Avx;
+                    #[inline(always)]
+                    fn $method(self, o: Avx) -> Avx {
+                        Avx(unsafe { $intrinsic(self.0, o.0) })
+                    }
+                }
+            };
+        }
+        binary!(Add, add, _mm256_add_pd);
+        binary!(Sub, sub, _mm256_sub_pd);
+        binary!(Mul, mul, _mm256_mul_pd);
+        binary!(Div, div, _mm256_div_pd);
+        binary!(BitAnd, bitand, _mm256_and_pd);
+        binary!(BitOr, bitor, _mm256_or_pd);
+
+        impl Neg for Avx {
+            type Output = Avx;
+            #[inline(always)]
+            fn neg(self) -> Avx {
+                // Flips the sign bit, as `-x` does.
+                Avx(unsafe { _mm256_xor_pd(self.0, _mm256_set1_pd(-0.0)) })
+            }
+        }
+        impl AddAssign for Avx {
+            #[inline(always)]
+            fn add_assign(&mut self, o: Avx) {
+                *self = *self + o;
+            }
+        }
+        impl SubAssign for Avx {
+            #[inline(always)]
+            fn sub_assign(&mut self, o: Avx) {
+                *self = *self - o;
+            }
+        }
+
+        impl super::Lane for Avx {
+            #[inline(always)]
+            fn splat(x: f64) -> Self {
+                Avx(unsafe { _mm256_set1_pd(x) })
+            }
+            #[inline(always)]
+            fn new(lanes: [f64; 4]) -> Self {
+                Avx(unsafe { _mm256_loadu_pd(lanes.as_ptr()) })
+            }
+            #[inline(always)]
+            fn to_array(self) -> [f64; 4] {
+                let mut out = [0.0; 4];
+                unsafe { _mm256_storeu_pd(out.as_mut_ptr(), self.0) };
+                out
+            }
+            #[inline(always)]
+            fn select(mask: Self, t: Self, f: Self) -> Self {
+                Avx(unsafe { _mm256_blendv_pd(f.0, t.0, mask.0) })
+            }
+            #[inline(always)]
+            fn gt(self, o: Self) -> Self {
+                Avx(unsafe { _mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0) })
+            }
+            #[inline(always)]
+            fn lt(self, o: Self) -> Self {
+                Avx(unsafe { _mm256_cmp_pd::<_CMP_LT_OQ>(self.0, o.0) })
+            }
+            #[inline(always)]
+            fn le(self, o: Self) -> Self {
+                Avx(unsafe { _mm256_cmp_pd::<_CMP_LE_OQ>(self.0, o.0) })
+            }
+            #[inline(always)]
+            fn all(self) -> bool {
+                unsafe { _mm256_movemask_pd(self.0) == 0b1111 }
+            }
+            #[inline(always)]
+            fn abs(self) -> Self {
+                Avx(unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0) })
+            }
+            // Where neither is NaN, the same as `f64::min`/`max` and `wide`'s.
+            #[inline(always)]
+            fn min(self, o: Self) -> Self {
+                Avx(unsafe { _mm256_min_pd(self.0, o.0) })
+            }
+            #[inline(always)]
+            fn max(self, o: Self) -> Self {
+                Avx(unsafe { _mm256_max_pd(self.0, o.0) })
+            }
+            // The same integer arithmetic as the lane-by-lane forms, in AVX2 registers.
+            #[inline(always)]
+            fn exp_parts(shifted: Self) -> (Self, Self) {
+                unsafe {
+                    let bits = _mm256_castpd_si256(shifted.0);
+                    let k = _mm256_sub_epi64(
+                        bits,
+                        _mm256_set1_epi64x(super::EXP_SHIFTER.to_bits() as i64),
+                    );
+                    let j = _mm256_and_si256(k, _mm256_set1_epi64x(255));
+                    let table =
+                        _mm256_i64gather_pd::<8>(super::EXP2_TABLE.as_ptr() as *const f64, j);
+                    let biased = _mm256_add_epi64(k, _mm256_set1_epi64x(1023 * 256));
+                    let scale =
+                        _mm256_slli_epi64::<44>(_mm256_and_si256(biased, _mm256_set1_epi64x(!255)));
+                    (Avx(table), Avx(_mm256_castsi256_pd(scale)))
+                }
+            }
+            #[inline(always)]
+            fn quadrant_masks(shifted: Self, inside: Self) -> (Self, Self) {
+                unsafe {
+                    let k = _mm256_sub_epi64(
+                        _mm256_castpd_si256(shifted.0),
+                        _mm256_set1_epi64x(super::SIN_SHIFTER.to_bits() as i64),
+                    );
+                    let quadrant = _mm256_andnot_si256(
+                        _mm256_castpd_si256(inside.0),
+                        _mm256_and_si256(k, _mm256_set1_epi64x(3)),
+                    );
+                    let bit = |b: i64| {
+                        let b = _mm256_set1_epi64x(b);
+                        _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_and_si256(quadrant, b), b))
+                    };
+                    (Avx(bit(1)), Avx(bit(2)))
+                }
+            }
+        }
     }
 
     #[inline(always)]
-    pub(crate) fn gt(a: Lanes, b: Lanes) -> Lanes {
-        a.simd_gt(b)
-    }
-
-    #[inline(always)]
-    pub(crate) fn lt(a: Lanes, b: Lanes) -> Lanes {
-        a.simd_lt(b)
+    pub(crate) fn splat<L: Lane>(x: f64) -> L {
+        L::splat(x)
     }
 
     /// `clamp(x, -limit, limit)` written as the scalar code writes it (limits may be ∞).
     #[inline(always)]
-    pub(crate) fn clamp_symmetric(x: Lanes, limit: Lanes) -> Lanes {
-        let x = select(gt(x, limit), limit, x);
-        select(lt(x, -limit), -limit, x)
+    pub(crate) fn clamp_symmetric<L: Lane>(x: L, limit: L) -> L {
+        let x = L::select(x.gt(limit), limit, x);
+        L::select(x.lt(-limit), -limit, x)
     }
 
     /// `|x|` with the sign of `sign`.
     #[inline(always)]
-    fn copysign(x: Lanes, sign: Lanes) -> Lanes {
-        let sign_bit = splat(f64::from_bits(1 << 63));
-        (x.abs()) | (sign & sign_bit)
+    fn copysign<L: Lane>(x: L, sign: L) -> L {
+        x.abs() | (sign & L::splat(-0.0))
     }
 
     /// `e^x` for -707 ≤ x ≤ 709, unchecked; the scalar `exp_in_range` in four lanes (the
     /// table lookup and the exponent bits lane by lane).
     #[inline(always)]
-    fn exp_in_range(x: Lanes) -> Lanes {
-        const SHIFTER: f64 = 6_755_399_441_055_744.0;
-        let shifted = x * splat(256.0 * std::f64::consts::LOG2_E) + splat(SHIFTER);
-        let k = shifted - splat(SHIFTER);
+    fn exp_in_range<L: Lane>(x: L) -> L {
+        let shifted = x * splat(256.0 * std::f64::consts::LOG2_E) + splat(EXP_SHIFTER);
+        let k = shifted - splat(EXP_SHIFTER);
         let r = (x - k * splat(LN2_HI / 256.0)) - k * splat(LN2_LO / 256.0);
-        let bits = shifted.to_array().map(f64::to_bits);
-        let (mut table, mut scale) = ([0.0; 4], [0.0; 4]);
-        for i in 0..4 {
-            let k = bits[i] as i64 - SHIFTER.to_bits() as i64;
-            table[i] = f64::from_bits(EXP2_TABLE[(k & 255) as usize]);
-            scale[i] = f64::from_bits((((k + 1023 * 256) as u64) & !255) << 44);
-        }
+        let (table, scale) = L::exp_parts(shifted);
         let r2 = r * r;
-        let p =
-            (splat(1.0) + r) + r2 * ((splat(0.5) + r * splat(1.0 / 6.0)) + r2 * splat(1.0 / 24.0));
-        p * f64x4::new(table) * f64x4::new(scale)
+        let p = (splat::<L>(1.0) + r)
+            + r2 * ((splat::<L>(0.5) + r * splat(1.0 / 6.0)) + r2 * splat(1.0 / 24.0));
+        p * table * scale
     }
 
     #[inline(always)]
-    pub(crate) fn exp(x: Lanes) -> Lanes {
+    pub(crate) fn exp<L: Lane>(x: L) -> L {
         let e = exp_in_range(x.max(splat(-707.0)).min(splat(709.0)));
-        let e = select(lt(x, splat(-707.0)), splat(0.0), e);
-        select(gt(x, splat(709.0)), splat(f64::INFINITY), e)
+        let e = L::select(x.lt(splat(-707.0)), splat(0.0), e);
+        L::select(x.gt(splat(709.0)), splat(f64::INFINITY), e)
     }
 
     #[inline(always)]
-    pub(crate) fn tanh(x: Lanes) -> Lanes {
+    pub(crate) fn tanh<L: Lane>(x: L) -> L {
         let a = x.abs();
         let a2 = a * a;
-        let mut p = splat(-1382.0 / 155_925.0);
+        let mut p: L = splat(-1382.0 / 155_925.0);
         p = p * a2 + splat(62.0 / 2835.0);
         p = p * a2 - splat(17.0 / 315.0);
         p = p * a2 + splat(2.0 / 15.0);
         p = p * a2 - splat(1.0 / 3.0);
         let small = a + a * a2 * p;
-        let e = exp_in_range(splat(-2.0) * a.min(splat(20.0)));
-        let middle = (splat(1.0) - e) / (splat(1.0) + e);
-        let t = select(lt(a, splat(0.05)), small, middle);
-        let t = select(gt(a, splat(20.0)), splat(1.0), t);
+        let e = exp_in_range(splat::<L>(-2.0) * a.min(splat(20.0)));
+        let middle = (splat::<L>(1.0) - e) / (splat::<L>(1.0) + e);
+        let t = L::select(a.lt(splat(0.05)), small, middle);
+        let t = L::select(a.gt(splat(20.0)), splat(1.0), t);
         copysign(t, x)
     }
 
     #[inline(always)]
-    pub(crate) fn sin(x: Lanes) -> Lanes {
-        if !x.abs().simd_le(splat(1e5)).all() {
+    pub(crate) fn sin<L: Lane>(x: L) -> L {
+        if !x.abs().le(splat(1e5)).all() {
             // Far outside anything a joint reaches: libm, lane by lane.
-            return f64x4::new(x.to_array().map(super::sin));
+            return L::new(x.to_array().map(super::sin));
         }
         const P1: f64 = 1.570_796_326_734_125_614_17;
         const P2: f64 = 6.077_100_506_303_965_976_60e-11;
         const P3: f64 = 2.022_266_248_795_950_631_54e-21;
-        const SHIFTER: f64 = 6_755_399_441_055_744.0;
-        let shifted = x * splat(std::f64::consts::FRAC_2_PI) + splat(SHIFTER);
+        let shifted = x * splat(std::f64::consts::FRAC_2_PI) + splat(SIN_SHIFTER);
         // Inside ±π/4 no reduction (k = 0 gives r = x exactly), as the scalar form.
-        let inside = x.abs().simd_le(splat(std::f64::consts::FRAC_PI_4));
-        let k = select(inside, splat(0.0), shifted - splat(SHIFTER));
+        let inside = x.abs().le(splat(std::f64::consts::FRAC_PI_4));
+        let k = L::select(inside, splat(0.0), shifted - splat(SIN_SHIFTER));
         let r = ((x - k * splat(P1)) - k * splat(P2)) - k * splat(P3);
-        let bits = shifted.to_array().map(f64::to_bits);
-        let inside = inside.to_array();
-        let (mut odd, mut negative) = ([0.0; 4], [0.0; 4]);
-        for i in 0..4 {
-            let quadrant = if inside[i].to_bits() != 0 {
-                0
-            } else {
-                (bits[i] as i64).wrapping_sub(SHIFTER.to_bits() as i64) & 3
-            };
-            // All-ones lanes are the masks `select` takes.
-            odd[i] = f64::from_bits(if quadrant & 1 == 1 { u64::MAX } else { 0 });
-            negative[i] = f64::from_bits(if quadrant & 2 == 2 { u64::MAX } else { 0 });
-        }
-        let v = select(f64x4::new(odd), cos_series(r), sin_series(r));
-        select(f64x4::new(negative), -v, v)
+        let (odd, negative) = L::quadrant_masks(shifted, inside);
+        let v = L::select(odd, cos_series(r), sin_series(r));
+        L::select(negative, -v, v)
     }
 
     #[inline(always)]
-    fn sin_series(x: Lanes) -> Lanes {
+    fn sin_series<L: Lane>(x: L) -> L {
         let x2 = x * x;
-        let mut p = splat(-1.0 / 1_307_674_368_000.0);
+        let mut p: L = splat(-1.0 / 1_307_674_368_000.0);
         p = p * x2 + splat(1.0 / 6_227_020_800.0);
         p = p * x2 - splat(1.0 / 39_916_800.0);
         p = p * x2 + splat(1.0 / 362_880.0);
@@ -331,9 +546,9 @@ pub(crate) mod lanes {
     }
 
     #[inline(always)]
-    fn cos_series(x: Lanes) -> Lanes {
+    fn cos_series<L: Lane>(x: L) -> L {
         let x2 = x * x;
-        let mut p = splat(1.0 / 20_922_789_888_000.0);
+        let mut p: L = splat(1.0 / 20_922_789_888_000.0);
         p = p * x2 - splat(1.0 / 87_178_291_200.0);
         p = p * x2 + splat(1.0 / 479_001_600.0);
         p = p * x2 - splat(1.0 / 3_628_800.0);
@@ -341,7 +556,7 @@ pub(crate) mod lanes {
         p = p * x2 - splat(1.0 / 720.0);
         p = p * x2 + splat(1.0 / 24.0);
         p = p * x2 - splat(0.5);
-        splat(1.0) + x2 * p
+        splat::<L>(1.0) + x2 * p
     }
 }
 
@@ -352,6 +567,43 @@ mod tests {
             0.0
         } else {
             ((a - b) / b.abs().max(f64::MIN_POSITIVE)).abs() / f64::EPSILON
+        }
+    }
+
+    fn lanes_agree<L: super::lanes::Lane>() {
+        use super::lanes;
+        for i in 0..=100_000 {
+            let x = -3000.0 + 6000.0 * i as f64 / 100_000.0;
+            let xs = [x, x * 1e-3, x * 0.37, -x * 1e-5];
+            let (e, t, s) = (
+                lanes::exp(L::new(xs.map(|v| -v.abs() * 0.3))).to_array(),
+                lanes::tanh(L::new(xs)).to_array(),
+                lanes::sin(L::new(xs)).to_array(),
+            );
+            for k in 0..4 {
+                assert_eq!(e[k].to_bits(), super::exp(-xs[k].abs() * 0.3).to_bits());
+                assert_eq!(t[k].to_bits(), super::tanh(xs[k]).to_bits());
+                assert_eq!(
+                    s[k].to_bits(),
+                    super::sin(xs[k]).to_bits(),
+                    "sin({})",
+                    xs[k]
+                );
+            }
+        }
+        let edges = [
+            std::f64::consts::FRAC_PI_4,
+            -std::f64::consts::FRAC_PI_4,
+            0.05,
+            20.0,
+        ];
+        let (s, t) = (
+            lanes::sin(L::new(edges)).to_array(),
+            lanes::tanh(L::new(edges)).to_array(),
+        );
+        for k in 0..4 {
+            assert_eq!(s[k].to_bits(), super::sin(edges[k]).to_bits());
+            assert_eq!(t[k].to_bits(), super::tanh(edges[k]).to_bits());
         }
     }
 
@@ -383,47 +635,11 @@ mod tests {
             worst_reduced = worst_reduced.max((super::sin(x) - x.sin()).abs());
         }
         assert!(worst_reduced <= 4e-16, "reduced sin off by {worst_reduced}");
-        // The servo lanes' branch-free forms: the same bits.
-        for i in 0..=100_000 {
-            let x = -3000.0 + 6000.0 * i as f64 / 100_000.0;
-            let xs = [x, x * 1e-3, x * 0.37, -x * 1e-5];
-            let v = wide::f64x4::new;
-            let (e, t, s) = (
-                super::lanes::exp(v(xs.map(|v| -v.abs() * 0.3))).to_array(),
-                super::lanes::tanh(v(xs)).to_array(),
-                super::lanes::sin(v(xs)).to_array(),
-            );
-            for k in 0..4 {
-                assert_eq!(e[k].to_bits(), super::exp(-xs[k].abs() * 0.3).to_bits());
-                assert_eq!(t[k].to_bits(), super::tanh(xs[k]).to_bits());
-                assert_eq!(
-                    s[k].to_bits(),
-                    super::sin(xs[k]).to_bits(),
-                    "sin({})",
-                    xs[k]
-                );
-            }
-        }
-        let edges = [
-            std::f64::consts::FRAC_PI_4,
-            -std::f64::consts::FRAC_PI_4,
-            0.05,
-            20.0,
-        ];
-        let edges_v = wide::f64x4::new(edges);
-        for (k, v) in super::lanes::sin(edges_v)
-            .to_array()
-            .into_iter()
-            .enumerate()
-        {
-            assert_eq!(v.to_bits(), super::sin(edges[k]).to_bits());
-        }
-        for (k, v) in super::lanes::tanh(edges_v)
-            .to_array()
-            .into_iter()
-            .enumerate()
-        {
-            assert_eq!(v.to_bits(), super::tanh(edges[k]).to_bits());
+        // The servo lanes' branch-free forms: the same bits, portable and AVX2.
+        lanes_agree::<wide::f64x4>();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            lanes_agree::<super::lanes::avx::Avx>();
         }
         assert_eq!(super::exp(-800.0), 0.0);
         assert_eq!(super::tanh(0.0), 0.0);
