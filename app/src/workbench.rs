@@ -227,6 +227,12 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
         Job::Measured(name, Ok((m, c))) => bench.use_measurement(name, m, c),
         Job::Measured(_, Err(e)) => bench.message = Some(e),
         Job::Diagnosis(d) => {
+            let unexplained: Vec<String> = d
+                .verdicts
+                .iter()
+                .filter(|v| v.state == identify::VerdictState::Unexplained)
+                .map(|v| v.joint.to_string())
+                .collect();
             bench.message = Some(match d.candidates.first() {
                 Some(c) if c.significant => format!(
                     "most likely missing: {} on {} ({:.0} % of the error)",
@@ -234,7 +240,13 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
                     c.joint,
                     100.0 * c.improvement
                 ),
-                _ => "no significant effect is missing".into(),
+                _ if unexplained.is_empty() => {
+                    "nothing is missing: every joint is at its noise floor".into()
+                }
+                _ => format!(
+                    "no catalogue effect explains {}: see the residuals, or add a term of your own",
+                    unexplained.join(", ")
+                ),
             });
             bench.diagnosis = Some(d);
         }

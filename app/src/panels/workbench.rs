@@ -105,6 +105,17 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         send.workbench.write(WorkbenchAction::Diagnose);
     }
     if let Some(d) = &bench.diagnosis {
+        // The verdict per joint before the candidates: never "nothing missing" while a joint
+        // is unexplained.
+        for v in &d.verdicts {
+            let colour = match v.state {
+                identify::VerdictState::Explained => egui::Color32::from_rgb(60, 150, 60),
+                identify::VerdictState::Missing => egui::Color32::from_rgb(200, 120, 20),
+                identify::VerdictState::Unexplained => egui::Color32::from_rgb(200, 50, 50),
+            };
+            ui.colored_label(colour, format!("{}: {}", v.joint, v.state.name()))
+                .on_hover_text(&v.text);
+        }
         egui::Grid::new("candidates").striped(true).show(ui, |ui| {
             ui.strong("effect");
             ui.strong("joint");
@@ -117,7 +128,13 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                 ui.label(format!(
                     "{:.0} %{}",
                     100.0 * c.improvement,
-                    if c.significant { "" } else { " (n.s.)" }
+                    if c.significant {
+                        ""
+                    } else if !c.plausible() {
+                        " (implausible)"
+                    } else {
+                        " (n.s.)"
+                    }
                 ))
                 .on_hover_text(&c.evidence);
                 if ui.button("add").clicked() {

@@ -18,8 +18,14 @@ pub struct Candidate {
     pub improvement: f64,
     /// Change of the joint's validation AIC (negative is better).
     pub aic_change: f64,
+    /// Plausible, and removes enough error for its parameters (never without plausible).
     pub significant: bool,
+    /// Why the fit is not physically plausible (see [`implausibility`]); `None` when it is.
+    pub implausible: Option<String>,
     pub params: Vec<(String, f64)>,
+    /// The standard error of each of `params` (natural units; NaN where the fit's covariance
+    /// is singular).
+    pub std_errors: Vec<(String, f64)>,
     /// The whole joint's fitted parameters, with standard errors.
     pub parameters: Vec<FittedParameter>,
     pub evidence: String,
@@ -33,6 +39,14 @@ pub struct Diagnosis {
     pub baseline: Comparison,
     /// Best first.
     pub candidates: Vec<Candidate>,
+    /// Per joint present, what can be said of it under the model as given.
+    pub verdicts: Vec<Verdict>,
+}
+
+impl Candidate {
+    pub fn plausible(&self) -> bool {
+        self.implausible.is_none()
+    }
 }
 
 /// AIC of Gaussian residuals: n·ln(RSS/n) + 2p.
@@ -141,8 +155,10 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                         }
                         let mut fit = add_and_fit(&jd, &base, kind, joint);
                         let mut companions: Vec<EffectKind> = Vec::new();
+                        let mut implausible = implausibility(&fit, &added_names(kind, &[]), &jd);
                         if kind == EffectKind::PositionLoop && jd.estimate.goal_commanded() {
-                            // The set the estimation data prefers, by its AIC.
+                            // The set the estimation data prefers, by its AIC; a plausible
+                            // set before any implausible one.
                             let n_est = jd.estimate_range.len();
                             let est_aic = |f: &JointFit| {
                                 aic(f.estimation_rss, n_est, free_parameters(&f.model))
@@ -152,9 +168,16 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                                     continue;
                                 }
                                 let with = fit_position_servo(&jd, &base, joint, set);
-                                if est_aic(&with) < est_aic(&fit) {
+                                let why = implausibility(&with, &added_names(kind, set), &jd);
+                                let better = match (why.is_none(), implausible.is_none()) {
+                                    (true, false) => true,
+                                    (false, true) => false,
+                                    _ => est_aic(&with) < est_aic(&fit),
+                                };
+                                if better {
                                     fit = with;
                                     companions = set.to_vec();
+                                    implausible = why;
                                 }
                             }
                         }
@@ -170,8 +193,9 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                         let cand_rss = jd.validation_rss(&fit.model);
                         let aic_change =
                             aic(cand_rss, n_val, free_parameters(&fit.model)) - base_aic;
-                        let significant =
-                            improvement >= MIN_IMPROVEMENT && aic_change <= -MIN_AIC_DROP;
+                        let significant = implausible.is_none()
+                            && improvement >= MIN_IMPROVEMENT
+                            && aic_change <= -MIN_AIC_DROP;
                         let effect = fit.model.effect(kind).expect("added");
                         let mut params: Vec<(String, f64)> = kind
                             .parameter_names()
@@ -207,6 +231,24 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                                 names.join(" and ")
                             ));
                         }
+                        if let Some(why) = &implausible {
+                            evidence.push_str(&format!("; implausible: {why}"));
+                        }
+                        let std_errors = added_names(kind, &companions)
+                            .into_iter()
+                            .map(|n| {
+                                let se = fit
+                                    .parameters
+                                    .iter()
+                                    .find(|p| p.name == n)
+                                    .map_or(f64::NAN, |p| p.std_error);
+                                (n, se)
+                            })
+                            .filter(|(n, _)| {
+                                // Searched parameters (delay, resolution) have none.
+                                !n.starts_with("delay.") && !n.starts_with("quantization.")
+                            })
+                            .collect();
                         out.push(Candidate {
                             effect: kind,
                             companions,
@@ -216,7 +258,9 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                             improvement,
                             aic_change,
                             significant,
+                            implausible,
                             params,
+                            std_errors,
                             parameters: fit.parameters,
                             evidence,
                         });
@@ -234,11 +278,39 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
     // breakaway speed is Coulomb friction with a spare parameter).
     let rank = |c: &Candidate| c.improvement - PARSIMONY * (c.params.len() - 1) as f64;
     candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
+    let verdicts = diags
+        .iter()
+        .map(|d| {
+            let j = d.joint.index();
+            let range = data.validate_range.clone();
+            let measured: Vec<f64> = data.validate.positions.iter().map(|q| q[j]).collect();
+            verdict(
+                d.joint,
+                baseline.rmse[j],
+                &d.residual[range],
+                noise_floor(&measured),
+                &candidates,
+            )
+        })
+        .collect();
     Diagnosis {
         baseline_model,
         baseline,
         candidates,
+        verdicts,
     }
+}
+
+/// The parameter names (`effect.param`) a candidate adds: its effect's and its companions'.
+fn added_names(kind: EffectKind, companions: &[EffectKind]) -> Vec<String> {
+    std::iter::once(kind)
+        .chain(companions.iter().copied())
+        .flat_map(|k| {
+            k.parameter_names()
+                .iter()
+                .map(move |n| format!("{}.{n}", k.name()))
+        })
+        .collect()
 }
 
 pub(crate) fn evidence(
@@ -429,6 +501,9 @@ pub struct LoopStep {
     pub companions: Vec<EffectKind>,
     pub model: ActuatorModel,
     pub comparison: Comparison,
+    /// The verdict per joint on this step's model, from the diagnosis that looked for the
+    /// next step (empty on a last step the loop did not diagnose: `max_additions` reached).
+    pub verdicts: Vec<Verdict>,
 }
 
 /// The workbench's loop, as an engineer runs it by hand: diagnose, add the top significant
@@ -446,12 +521,15 @@ pub fn workbench_loop(
         companions: Vec::new(),
         comparison: compare_data(&start, data),
         model: start,
+        verdicts: Vec::new(),
     };
     progress(&first);
     let mut steps = vec![first];
     for _ in 0..max_additions {
-        let last = steps.last().expect("a first step");
+        let last = steps.last_mut().expect("a first step");
         let d = diagnose_data(&last.model, data);
+        last.verdicts = d.verdicts.clone();
+        let last = &*last;
         // Significance is judged against the diagnosis' own refit of the current model; a
         // step must also beat the model the loop already has, or it would go backwards.
         let Some(top) = d.candidates.iter().find(|c| {
@@ -465,6 +543,7 @@ pub fn workbench_loop(
             companions: top.companions.clone(),
             comparison: top.comparison.clone(),
             model: top.model.clone(),
+            verdicts: Vec::new(),
         };
         progress(&step);
         steps.push(step);

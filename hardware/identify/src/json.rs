@@ -84,12 +84,33 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
                 "tip_rmse_mm": c.comparison.tip_rmse_mm,
                 "improvement": c.improvement,
                 "significant": c.significant,
+                "plausible": c.plausible(),
                 "params": params,
+                "std_errors": c.std_errors.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<Map<String, Value>>(),
                 "evidence": c.evidence,
             })
         })
         .collect();
-    json!({"baseline": comparison(&d.baseline), "candidates": candidates})
+    json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates})
+}
+
+/// `{JOINT: {"state", "rmse", "noise_floor", "text"}}`.
+pub fn verdicts(verdicts: &[Verdict]) -> Value {
+    let map: Map<String, Value> = verdicts
+        .iter()
+        .map(|v| {
+            (
+                v.joint.name().to_string(),
+                json!({
+                    "state": v.state.name(),
+                    "rmse": v.rmse,
+                    "noise_floor": v.noise_floor,
+                    "text": v.text,
+                }),
+            )
+        })
+        .collect();
+    Value::Object(map)
 }
 
 pub fn fit_result(f: &FitResult) -> Value {

@@ -42,12 +42,14 @@ mod diagnostics;
 mod excitation;
 mod fit;
 pub mod json;
+mod verdict;
 
 pub use compare::*;
 pub use diagnose::*;
 pub use diagnostics::*;
 pub use excitation::*;
 pub use fit::*;
+pub use verdict::*;
 
 #[cfg(test)]
 mod tests {
@@ -100,6 +102,16 @@ mod tests {
             "ranking: {listing:?}"
         );
         assert!(top.significant, "{}", top.evidence);
+        // Significant implies plausible, with every standard error below its value.
+        for c in &d.candidates {
+            assert!(!c.significant || c.plausible(), "{}", c.evidence);
+        }
+        for (name, se) in top.std_errors.iter().filter(|(n, _)| !n.ends_with(".p")) {
+            let p = top.parameters.iter().find(|p| &p.name == name).unwrap();
+            assert!(*se <= p.value.abs(), "{name}: {} ± {se}", p.value);
+        }
+        let verdict = d.verdicts.iter().find(|v| v.joint == joint).unwrap();
+        assert_eq!(verdict.state, VerdictState::Missing, "{}", verdict.text);
         let true_rmse = compare(&truth, &m, &split).rmse[joint.index()];
         assert!(
             top.comparison.rmse[joint.index()] <= 1.5 * true_rmse.max(1e-12),
@@ -209,6 +221,100 @@ mod tests {
             .map(|c| c.evidence.clone())
             .collect();
         assert!(significant.is_empty(), "{significant:?}");
+        // And the verdict says so in its own words: at the noise floor, white.
+        assert_eq!(d.verdicts.len(), 4);
+        for v in &d.verdicts {
+            assert_eq!(v.state, VerdictState::Explained, "{}", v.text);
+            assert!(v.noise_floor > 0.0);
+        }
+    }
+
+    #[test]
+    fn a_force_the_catalogue_lacks_leaves_the_joint_unexplained() {
+        // Dry friction whose strength varies with the angle (6 periods per radian): Coulomb
+        // friction takes part of it, and the verdict after that must not be "explained".
+        let term = CustomTerm::new(
+            "angle_friction",
+            "-c * (1 + 0.8 * sin(6 * th)) * tanh(w / 0.01)",
+            vec![twin::custom_term::TermParameter::free("c", 0.4)],
+        )
+        .unwrap();
+        let mut truth = ActuatorModel::nominal();
+        truth.joint_mut(Joint::Yaw).set_custom_term(term);
+        let m = measure(&truth, 30.0);
+        let split = Split::default_for(m.len());
+        let data = Data::one_file(&m, &split);
+        let first = diagnose_data(&ActuatorModel::nominal(), &data);
+        let yaw = |d: &Diagnosis| {
+            d.verdicts
+                .iter()
+                .find(|v| v.joint == Joint::Yaw)
+                .expect("yaw present")
+                .clone()
+        };
+        assert_eq!(
+            yaw(&first).state,
+            VerdictState::Missing,
+            "{}",
+            yaw(&first).text
+        );
+        let top = first
+            .candidates
+            .iter()
+            .find(|c| c.significant)
+            .expect("a candidate");
+        let after = diagnose_data(&top.model, &data);
+        let v = yaw(&after);
+        assert_ne!(v.state, VerdictState::Explained, "{}", v.text);
+        assert!(v.rmse > EXPLAINED_FLOOR_FACTOR * v.noise_floor || !v.whiteness.is_white());
+        // The other joints have nothing hidden.
+        for v in after.verdicts.iter().filter(|v| v.joint != Joint::Yaw) {
+            assert_eq!(v.state, VerdictState::Explained, "{}", v.text);
+        }
+        // The JSON keys scripts read.
+        let j = json::diagnosis(&after);
+        assert_eq!(
+            j["verdict"]["yaw"]["state"],
+            v.state.name(),
+            "{}",
+            j["verdict"]
+        );
+        assert_eq!(j["verdict"]["pitch"]["state"], "explained");
+        assert!(j["verdict"]["yaw"]["noise_floor"].as_f64().unwrap() > 0.0);
+        assert_eq!(j["verdict"]["yaw"]["text"], v.text.as_str());
+        for c in j["candidates"].as_array().unwrap() {
+            assert!(c["plausible"].is_boolean());
+            assert!(c["std_errors"].is_object());
+            assert!(!c["significant"].as_bool().unwrap() || c["plausible"].as_bool().unwrap());
+        }
+    }
+
+    #[test]
+    fn the_noise_floor_is_read_off_the_measurement() {
+        // White noise of σ on a smooth motion: the floor is σ, the motion left out.
+        let noise = MeasurementNoise {
+            std: [3e-4, 3e-4, 3e-4, 3e-4],
+            seed: 11,
+        };
+        let m = Measurement::simulated(
+            &ActuatorModel::nominal(),
+            HOME,
+            standard_excitation(30.0, 0.01),
+            0.01,
+            Some(&noise),
+        );
+        let pitch: Vec<f64> = m.positions.iter().map(|q| q[0]).collect();
+        let floor = noise_floor(&pitch);
+        assert!((floor - 3e-4).abs() < 0.15 * 3e-4, "{floor}");
+        // An encoder's rounding alone: its step over √12.
+        let coarse = hidden(Effect::Quantization { r: 0.002 }, Joint::Roll);
+        let m = Measurement::simulated(&coarse, HOME, standard_excitation(30.0, 0.01), 0.01, None);
+        let rounded: Vec<f64> = m.positions.iter().map(|q| q[3]).collect();
+        let floor = noise_floor(&rounded);
+        assert!(
+            (floor - 0.002 / 12f64.sqrt()).abs() < 0.1 * 0.002 / 12f64.sqrt(),
+            "{floor}"
+        );
     }
 
     #[test]

@@ -250,6 +250,10 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     ),
                     &d.baseline,
                 );
+                println!("verdict per joint (the model as given):");
+                for v in &d.verdicts {
+                    println!("  {}", v.text);
+                }
                 println!("missing effects, best first:");
                 for c in d.candidates.iter().take(10) {
                     println!(
@@ -273,8 +277,17 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                         c.effect,
                         c.joint
                     ),
+                    None if d
+                        .verdicts
+                        .iter()
+                        .all(|v| v.state == identify::VerdictState::Explained) =>
+                    {
+                        println!(
+                            "nothing is missing: every joint's error is at its noise floor and what is left is white"
+                        )
+                    }
                     None => println!(
-                        "no effect of the catalogue is significant. That alone does not show the model explains this measurement: compare the errors above with the encoder's noise, and try a term of your own with --add-term"
+                        "no effect of the catalogue is significant, and not every joint is explained (above): look at the residual diagnostics (rig calibrate report) and try a term of your own with --add-term"
                     ),
                 }
             }
@@ -375,6 +388,18 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 }
             });
             let last = steps.last().expect("a first step");
+            if !common.json {
+                if last.verdicts.is_empty() {
+                    println!(
+                        "stopped after {max} additions (--max); diagnose the last model for its verdict"
+                    );
+                } else {
+                    println!("ends on:");
+                    for v in &last.verdicts {
+                        println!("  {}", v.text);
+                    }
+                }
+            }
             if let Some(out) = &out {
                 save_model(&last.model, out)?;
             }
@@ -386,6 +411,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             "added": s.added.map(|(e, j)| format!("{e}:{j}")),
                             "with": s.companions.iter().map(|c| c.name()).collect::<Vec<_>>(),
                             "validation": json::comparison(&s.comparison),
+                            "verdict": json::verdicts(&s.verdicts),
                         })
                     })
                     .collect();

@@ -390,6 +390,21 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
             );
         }
     }
+    // The verdicts first: per joint, whether the model as given explains it.
+    let _ = write!(h, "<h2>Verdict per joint</h2>");
+    for v in &d.verdicts {
+        let class = match v.state {
+            identify::VerdictState::Explained => "ok",
+            _ => "missing",
+        };
+        let _ = write!(
+            h,
+            "<p class=\"verdict {class}\"><b>{}</b>: {}.<br><small>{}</small></p>",
+            v.joint,
+            v.state.name(),
+            esc(&v.text)
+        );
+    }
     let significant: Vec<_> = d.candidates.iter().filter(|c| c.significant).collect();
     match significant.first() {
         Some(top) => {
@@ -424,7 +439,15 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
             // was tested and what remains.
             let _ = write!(
                 h,
-                "<p class=\"verdict ok\">No effect of the catalogue removes a significant share of the error. That alone does not show the model explains this measurement: compare the errors below with the encoder's noise, and look at the residual plots for structure no effect covers; a term of your own can be added with <code>--add-term</code>.</p>"
+                "<p>No effect of the catalogue removes a significant share of the error{}.</p>",
+                if d.verdicts
+                    .iter()
+                    .all(|v| v.state == identify::VerdictState::Explained)
+                {
+                    ", and none needs to: every joint is at its noise floor with a white residual"
+                } else {
+                    ". A joint marked unexplained above still has an error well above its noise floor or a structured residual: look at the residual plots below for what it lines up with, and add a term of your own with <code>--add-term</code>"
+                }
             );
         }
     }

@@ -1,0 +1,261 @@
+//! Whether a model explains a joint, judged against the measurement itself: the error a
+//! perfect model would still have (the noise floor), and whether what is left is white.
+//! And whether a fitted candidate is physically plausible: a candidate the data cannot pin
+//! down, or one that explains the data with an absurd parameter, is never significant.
+
+use super::*;
+
+/// A joint is explained when its validation error is at most this many noise floors...
+pub const EXPLAINED_FLOOR_FACTOR: f64 = 2.0;
+/// ...and at most this many of the residual's first [`WHITENESS_LAGS`] autocorrelations lie
+/// outside the 99 % band of white noise (one in a hundred would by chance).
+pub const WHITENESS_LAGS_ALLOWED: usize = 1;
+pub const WHITENESS_LAGS: usize = 20;
+/// A fitted parameter whose standard error exceeds this fraction of its value is not
+/// identified by the data.
+pub const MAX_RELATIVE_STD_ERROR: f64 = 1.0;
+/// An acceleration parameter larger than this many times the joint's largest measured
+/// acceleration is absurd for it.
+const ABSURD_ACCELERATION_FACTOR: f64 = 100.0;
+
+/// The measurement noise a perfect model would leave on one joint, joint units (an RMSE).
+/// Positions on an encoder's grid (every change a multiple of the step `r` read off the data)
+/// carry its rounding, `r/√12`. Otherwise the high-frequency part of the positions is the
+/// noise (and at least that rounding, where the data shows a step): the fourth difference `x[i-2] − 4x[i-1] + 6x[i] − 4x[i+1] + x[i+2]` cancels any
+/// motion up to a cubic in time (so the motion's own curvature stays out) and has variance
+/// 70σ² for white noise of σ; its median absolute value (robust to the kinks at command
+/// reversals) gives σ.
+pub fn noise_floor(measured: &[f64]) -> f64 {
+    let r = estimate_resolution(measured);
+    let changes: Vec<f64> = measured.windows(2).map(|w| w[1] - w[0]).collect();
+    let on_grid = r > 1e-9
+        && !changes.is_empty()
+        && changes
+            .iter()
+            .filter(|d| ((*d / r) - (*d / r).round()).abs() < 0.01)
+            .count()
+            >= changes.len() * 95 / 100;
+    if on_grid {
+        return r / 12f64.sqrt();
+    }
+    let mut d4: Vec<f64> = measured
+        .windows(5)
+        .map(|w| (w[0] - 4.0 * w[1] + 6.0 * w[2] - 4.0 * w[3] + w[4]).abs())
+        .collect();
+    if d4.is_empty() {
+        return r / 12f64.sqrt();
+    }
+    d4.sort_by(f64::total_cmp);
+    // For a Gaussian, σ = 1.4826·MAD. Resampled encoder data (a log interpolated onto a
+    // uniform grid) is smoothed by the interpolation but still carries the rounding of the
+    // step the data shows.
+    (1.4826 * d4[d4.len() / 2] / 70f64.sqrt()).max(r / 12f64.sqrt())
+}
+
+/// The residual's autocorrelation at lags 1..=[`WHITENESS_LAGS`] against the 99 % band of
+/// white noise, ±2.576/√N (MATLAB's `resid` draws the same band).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Whiteness {
+    /// `(lag in samples, autocorrelation)`.
+    pub autocorrelation: Vec<(usize, f64)>,
+    pub band: f64,
+    pub lags_outside: usize,
+}
+
+impl Whiteness {
+    pub fn of(residual: &[f64]) -> Self {
+        let n = residual.len();
+        let mean = residual.iter().sum::<f64>() / n.max(1) as f64;
+        let centred: Vec<f64> = residual.iter().map(|r| r - mean).collect();
+        let variance = centred.iter().map(|r| r * r).sum::<f64>();
+        let autocorrelation: Vec<(usize, f64)> = (1..=WHITENESS_LAGS.min(n.saturating_sub(1)))
+            .map(|lag| {
+                let c: f64 = centred[lag..]
+                    .iter()
+                    .zip(&centred)
+                    .map(|(a, b)| a * b)
+                    .sum();
+                (lag, if variance > 0.0 { c / variance } else { 0.0 })
+            })
+            .collect();
+        let band = 2.576 / (n.max(1) as f64).sqrt();
+        let lags_outside = autocorrelation
+            .iter()
+            .filter(|(_, r)| r.abs() > band)
+            .count();
+        Whiteness {
+            autocorrelation,
+            band,
+            lags_outside,
+        }
+    }
+
+    pub fn is_white(&self) -> bool {
+        self.lags_outside <= WHITENESS_LAGS_ALLOWED
+    }
+}
+
+/// What the workbench can say of a joint under the model as given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VerdictState {
+    /// The error is at the noise floor and what is left is white.
+    Explained,
+    /// A significant (and plausible) candidate names the missing effect.
+    Missing,
+    /// The error is well above the noise floor or structured, and no candidate explains it.
+    Unexplained,
+}
+
+impl VerdictState {
+    pub fn name(self) -> &'static str {
+        match self {
+            VerdictState::Explained => "explained",
+            VerdictState::Missing => "missing",
+            VerdictState::Unexplained => "unexplained",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Verdict {
+    pub joint: Joint,
+    pub state: VerdictState,
+    /// Validation RMSE of the model as given, joint units.
+    pub rmse: f64,
+    pub noise_floor: f64,
+    pub whiteness: Whiteness,
+    /// One sentence for the report's first lines.
+    pub text: String,
+}
+
+/// The verdict on `joint` from its validation residual, the noise floor of its measurement
+/// and the candidates of the diagnosis (best first).
+pub(crate) fn verdict(
+    joint: Joint,
+    rmse: f64,
+    residual: &[f64],
+    noise_floor: f64,
+    candidates: &[Candidate],
+) -> Verdict {
+    let whiteness = Whiteness::of(residual);
+    let unit = joint.unit();
+    let times = rmse / noise_floor.max(f64::MIN_POSITIVE);
+    let structure = format!(
+        "{} of {} autocorrelation lags outside the 99 % band",
+        whiteness.lags_outside,
+        whiteness.autocorrelation.len()
+    );
+    let error = format!(
+        "the error ({rmse:.3e} {unit}) is {times:.1} times the noise floor ({noise_floor:.3e} {unit})"
+    );
+    let missing = candidates
+        .iter()
+        .find(|c| c.joint == joint && c.significant);
+    let (state, text) = if let Some(c) = missing {
+        let with = if c.companions.is_empty() {
+            String::new()
+        } else {
+            let names: Vec<&str> = c.companions.iter().map(|k| k.name()).collect();
+            format!(" (with {})", names.join(", "))
+        };
+        (
+            VerdictState::Missing,
+            format!(
+                "{joint}: missing {}{with}: {error}; adding it removes {:.0} % of it",
+                c.effect,
+                100.0 * c.improvement
+            ),
+        )
+    } else if times <= EXPLAINED_FLOOR_FACTOR && whiteness.is_white() {
+        (
+            VerdictState::Explained,
+            format!("{joint}: explained: {error} and what is left is white ({structure})"),
+        )
+    } else {
+        let why = match (times > EXPLAINED_FLOOR_FACTOR, !whiteness.is_white()) {
+            (true, true) => format!("{error}, and the residual is structured ({structure})"),
+            (true, false) => error,
+            _ => format!("the residual is structured ({structure}) though {error}"),
+        };
+        (
+            VerdictState::Unexplained,
+            format!(
+                "{joint}: unexplained: {why}; no candidate of the catalogue explains it (see the residual diagnostics)"
+            ),
+        )
+    };
+    Verdict {
+        joint,
+        state,
+        rmse,
+        noise_floor,
+        whiteness,
+        text,
+    }
+}
+
+/// Why a fitted candidate is not physically plausible, if it is not: a parameter the data
+/// does not identify (standard error above its value, or a singular fit), one at the bound
+/// where the effect vanishes, or one absurd for the joint. `names` are the parameters the
+/// candidate added (`effect.param`).
+pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData) -> Option<String> {
+    // Delay and resolution are searched on their grids, not fitted: no standard errors.
+    let fitted: Vec<&String> = names
+        .iter()
+        .filter(|n| !n.starts_with("delay.") && !n.starts_with("quantization."))
+        .collect();
+    if fitted.is_empty() {
+        return None;
+    }
+    if fit.parameters.is_empty() {
+        return Some(
+            "the data cannot tell its parameters apart (the fit's covariance is singular)".into(),
+        );
+    }
+    let measured = data.estimation_measured();
+    let p2 = data.estimate.period * data.estimate.period;
+    let peak_acceleration = measured
+        .windows(3)
+        .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / p2).abs())
+        .fold(0.0, f64::max);
+    let (lo, hi) = measured
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    let span = (hi - lo).max(0.0);
+    for p in fit.parameters.iter().filter(|p| fitted.contains(&&p.name)) {
+        let (name, v, se) = (&p.name, p.value, p.std_error);
+        if v.abs() < 1e-9 && !name.ends_with(".p") && !name.ends_with(".o") {
+            return Some(format!(
+                "{name} = {v:.3e} sits at its bound 0, where the effect vanishes"
+            ));
+        }
+        if !(se.is_finite() && se <= MAX_RELATIVE_STD_ERROR * v.abs()) && !name.ends_with(".p") {
+            return Some(format!(
+                "{name} = {v:.4} ± {se:.2e} is not identified by this data (standard error above its value)"
+            ));
+        }
+        let acceleration = matches!(
+            name.as_str(),
+            "coulomb.c" | "stribeck.s" | "gravity.g" | "offset.o" | "cogging.m"
+        );
+        if acceleration && v.abs() > ABSURD_ACCELERATION_FACTOR * peak_acceleration.max(1e-9) {
+            return Some(format!(
+                "{name} = {v:.3e} is over {ABSURD_ACCELERATION_FACTOR:.0} times the largest acceleration the joint shows ({peak_acceleration:.3e}): absurd for it"
+            ));
+        }
+        if name == "stribeck.vs" && v < twin::actuator::FRICTION_EPS / 10.0 {
+            return Some(format!(
+                "stribeck.vs = {v:.2e} is below what the friction's smoothing (eps = {}) can resolve",
+                twin::actuator::FRICTION_EPS
+            ));
+        }
+        if name == "backlash.b" && v > 0.2 * span {
+            return Some(format!(
+                "backlash.b = {v:.3e} is over a fifth of the range the joint moved ({span:.3e})"
+            ));
+        }
+    }
+    None
+}
