@@ -116,6 +116,24 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             ui.colored_label(colour, format!("{}: {}", v.joint, v.state.name()))
                 .on_hover_text(&v.text);
         }
+        // Terms of the engineer's own where the catalogue falls short, one click to add.
+        for sg in &d.suggestions {
+            ui.horizontal(|ui| {
+                ui.label(format!("{}: {:.0} %", sg.joint, 100.0 * sg.improvement))
+                    .on_hover_text(format!("{}\n{}", sg.text, sg.expr));
+                if ui.button("add this term").clicked() {
+                    send.workbench.write(WorkbenchAction::AddTerm {
+                        spec: format!("{}:{}={}", sg.joint, sg.name, sg.expr),
+                        starts: sg
+                            .params
+                            .iter()
+                            .map(|(n, v)| format!("{n}={v:e}"))
+                            .collect::<Vec<_>>()
+                            .join(" "),
+                    });
+                }
+            });
+        }
         egui::Grid::new("candidates").striped(true).show(ui, |ui| {
             ui.strong("effect");
             ui.strong("joint");

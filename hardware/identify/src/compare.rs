@@ -162,6 +162,11 @@ impl Series {
         }
     }
 
+    /// Where the reference starts (§3): the first goal, or the first measured position.
+    pub(crate) fn reference_start(&self) -> f64 {
+        self.r0
+    }
+
     /// Commanded by goal positions (a position servo), not by velocities.
     pub(crate) fn goal_commanded(&self) -> bool {
         !self.r0_is_q0

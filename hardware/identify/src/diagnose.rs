@@ -41,6 +41,9 @@ pub struct Diagnosis {
     pub candidates: Vec<Candidate>,
     /// Per joint present, what can be said of it under the model as given.
     pub verdicts: Vec<Verdict>,
+    /// Terms of the engineer's own that would take error out of a joint the model does not
+    /// explain, best first.
+    pub suggestions: Vec<Suggestion>,
 }
 
 impl Candidate {
@@ -130,7 +133,8 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
     let diags = diagnostics_data(&baseline_model, data);
     let diags = &diags;
     let n_val = data.validate_range.len();
-    let mut candidates: Vec<Candidate> = std::thread::scope(|scope| {
+    // Per joint, on its own thread: the candidates, and the noise floor of its measurement.
+    let per_joint: Vec<(Vec<Candidate>, f64)> = std::thread::scope(|scope| {
         let handles: Vec<_> = data
             .joints()
             .map(|joint| {
@@ -265,15 +269,26 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                             evidence,
                         });
                     }
-                    out
+                    let measured: Vec<f64> = data
+                        .validate
+                        .positions
+                        .iter()
+                        .map(|q| q[joint.index()])
+                        .collect();
+                    (out, noise_floor(&measured))
                 })
             })
             .collect();
         handles
             .into_iter()
-            .flat_map(|h| h.join().expect("candidate thread"))
+            .map(|h| h.join().expect("candidate thread"))
             .collect()
     });
+    let floors: Vec<(Joint, f64)> = data
+        .joints()
+        .zip(per_joint.iter().map(|(_, f)| *f))
+        .collect();
+    let mut candidates: Vec<Candidate> = per_joint.into_iter().flat_map(|(c, _)| c).collect();
     // Best first; between near-equals the simpler effect wins (a Stribeck term with a large
     // breakaway speed is Coulomb friction with a spare parameter).
     let rank = |c: &Candidate| c.improvement - PARSIMONY * (c.params.len() - 1) as f64;
@@ -283,21 +298,40 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         .map(|d| {
             let j = d.joint.index();
             let range = data.validate_range.clone();
-            let measured: Vec<f64> = data.validate.positions.iter().map(|q| q[j]).collect();
+            let floor = floors
+                .iter()
+                .find(|(joint, _)| *joint == d.joint)
+                .map_or(0.0, |f| f.1);
             verdict(
                 d.joint,
                 baseline.rmse[j],
                 &d.residual[range],
-                noise_floor(&measured),
+                floor,
                 &candidates,
             )
         })
+        .collect::<Vec<Verdict>>();
+    let mut suggestions: Vec<Suggestion> = verdicts
+        .iter()
+        .filter(|v| v.state == VerdictState::Unexplained)
+        .flat_map(|v| {
+            let j = v.joint;
+            suggest_for_joint(
+                data,
+                &JointData::new(data, j),
+                baseline_model.joint(j),
+                j,
+                baseline.rmse[j.index()],
+            )
+        })
         .collect();
+    suggestions.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
     Diagnosis {
         baseline_model,
         baseline,
         candidates,
         verdicts,
+        suggestions,
     }
 }
 

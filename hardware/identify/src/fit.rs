@@ -558,9 +558,29 @@ pub(crate) fn grid_coherence(xs: &[f64], r: f64) -> f64 {
 /// Searched below a third of the changes' spread (above it every `r` looks coherent).
 /// Returns a tiny step when there is nothing to find.
 pub fn estimate_resolution(values: &[f64]) -> f64 {
+    let Some(coarse) = coarse_resolution(values) else {
+        return 1e-6;
+    };
+    // The model quantizes absolute positions, so r must be right to about r/|q|: refine on
+    // the values themselves, whose coherence peaks sharply at the true step.
+    let best_near = |centre: f64, half_width: i32, step: f64| {
+        (-half_width..=half_width)
+            .map(|k| centre * (1.0 + k as f64 * step))
+            .map(|r| (r, grid_coherence(values, r)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(centre, |(r, _)| r)
+    };
+    // The coarse step can be a few per cent high; the peak is about 1e-4 wide (relative).
+    let near = best_near(coarse, 1000, 4e-5);
+    best_near(near, 40, 2e-6)
+}
+
+/// The step the sample-to-sample changes lie on, to a few per cent (see
+/// [`estimate_resolution`]); `None` when there is nothing to find.
+fn coarse_resolution(values: &[f64]) -> Option<f64> {
     let diffs: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
     if diffs.is_empty() {
-        return 1e-6;
+        return None;
     }
     let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
     let spread =
@@ -576,21 +596,9 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
         r *= 0.995;
     }
     let top = scan.iter().map(|&(_, c)| c).fold(0.0, f64::max);
-    let Some(&(coarse, _)) = scan.iter().find(|&&(_, c)| c >= 0.8 * top) else {
-        return 1e-6;
-    };
-    // The model quantizes absolute positions, so r must be right to about r/|q|: refine on
-    // the values themselves, whose coherence peaks sharply at the true step.
-    let best_near = |centre: f64, half_width: i32, step: f64| {
-        (-half_width..=half_width)
-            .map(|k| centre * (1.0 + k as f64 * step))
-            .map(|r| (r, grid_coherence(values, r)))
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-            .map_or(centre, |(r, _)| r)
-    };
-    // The coarse step can be a few per cent high; the peak is about 1e-4 wide (relative).
-    let near = best_near(coarse, 1000, 4e-5);
-    best_near(near, 40, 2e-6)
+    scan.iter()
+        .find(|&&(_, c)| c >= 0.8 * top)
+        .map(|&(coarse, _)| coarse)
 }
 
 /// Fits the template (its base and every effect it has) to one joint of the data.

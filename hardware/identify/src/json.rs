@@ -91,7 +91,21 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
             })
         })
         .collect();
-    json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates})
+    let suggestions: Vec<Value> = d
+        .suggestions
+        .iter()
+        .map(|s| {
+            json!({
+                "joint": s.joint.name(),
+                "name": s.name,
+                "expr": s.expr,
+                "params": s.params.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<Map<String, Value>>(),
+                "improvement": s.improvement,
+                "text": s.text,
+            })
+        })
+        .collect();
+    json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates, "suggestions": suggestions})
 }
 
 /// `{JOINT: {"state", "rmse", "noise_floor", "text"}}`.

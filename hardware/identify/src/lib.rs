@@ -42,6 +42,7 @@ mod diagnostics;
 mod excitation;
 mod fit;
 pub mod json;
+mod suggest;
 mod verdict;
 
 pub use compare::*;
@@ -49,6 +50,7 @@ pub use diagnose::*;
 pub use diagnostics::*;
 pub use excitation::*;
 pub use fit::*;
+pub use suggest::*;
 pub use verdict::*;
 
 #[cfg(test)]
@@ -231,11 +233,13 @@ mod tests {
 
     #[test]
     fn a_force_the_catalogue_lacks_leaves_the_joint_unexplained() {
-        // Dry friction whose strength varies with the angle (6 periods per radian): Coulomb
-        // friction takes part of it, and the verdict after that must not be "explained".
+        // Dry friction whose strength varies with the angle (40 periods per radian, zero on
+        // average: a bearing with a fault, not a friction the catalogue has): the catalogue's
+        // best candidate cannot take it, and the verdict after adding it must be
+        // "unexplained", with the right term suggested.
         let term = CustomTerm::new(
             "angle_friction",
-            "-c * (1 + 0.8 * sin(6 * th)) * tanh(w / 0.01)",
+            "-c * sin(40 * th) * tanh(w / 0.01)",
             vec![twin::custom_term::TermParameter::free("c", 0.4)],
         )
         .unwrap();
@@ -252,25 +256,54 @@ mod tests {
                 .expect("yaw present")
                 .clone()
         };
-        assert_eq!(
+        assert_ne!(
             yaw(&first).state,
-            VerdictState::Missing,
+            VerdictState::Explained,
             "{}",
             yaw(&first).text
         );
-        let top = first
+        let best = first
             .candidates
             .iter()
-            .find(|c| c.significant)
-            .expect("a candidate");
-        let after = diagnose_data(&top.model, &data);
+            .find(|c| c.joint == Joint::Yaw)
+            .expect("a candidate on yaw");
+        let after = diagnose_data(&best.model, &data);
         let v = yaw(&after);
-        assert_ne!(v.state, VerdictState::Explained, "{}", v.text);
+        assert_eq!(v.state, VerdictState::Unexplained, "{}", v.text);
         assert!(v.rmse > EXPLAINED_FLOOR_FACTOR * v.noise_floor || !v.whiteness.is_white());
         // The other joints have nothing hidden.
         for v in after.verdicts.iter().filter(|v| v.joint != Joint::Yaw) {
             assert_eq!(v.state, VerdictState::Explained, "{}", v.text);
         }
+        // The top suggestion for yaw, added as a custom term and fitted, takes at least half
+        // of what is left.
+        let top_suggestion = after
+            .suggestions
+            .iter()
+            .find(|s| s.joint == Joint::Yaw)
+            .expect("a suggestion for yaw");
+        assert_eq!(
+            top_suggestion.name, "angle_friction",
+            "{:?}",
+            after.suggestions
+        );
+        assert!(top_suggestion.text.contains("varies with the angle"));
+        let fitted = fit_data(
+            &after.baseline_model,
+            &data,
+            &Additions {
+                effects: Vec::new(),
+                terms: vec![(Joint::Yaw, top_suggestion.term())],
+            },
+        )
+        .unwrap();
+        let left = fitted.after.rmse[Joint::Yaw.index()];
+        assert!(
+            left <= 0.5 * v.rmse,
+            "{} → {left} with {}",
+            v.rmse,
+            top_suggestion.expr
+        );
         // The JSON keys scripts read.
         let j = json::diagnosis(&after);
         assert_eq!(
@@ -282,6 +315,10 @@ mod tests {
         assert_eq!(j["verdict"]["pitch"]["state"], "explained");
         assert!(j["verdict"]["yaw"]["noise_floor"].as_f64().unwrap() > 0.0);
         assert_eq!(j["verdict"]["yaw"]["text"], v.text.as_str());
+        let s0 = &j["suggestions"][0];
+        assert_eq!(s0["joint"], "yaw");
+        assert!(s0["expr"].is_string() && s0["params"]["a"].is_f64());
+        assert!(s0["improvement"].as_f64().unwrap() > 0.0);
         for c in j["candidates"].as_array().unwrap() {
             assert!(c["plausible"].is_boolean());
             assert!(c["std_errors"].is_object());

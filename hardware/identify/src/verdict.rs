@@ -26,7 +26,8 @@ const ABSURD_ACCELERATION_FACTOR: f64 = 100.0;
 /// 70σ² for white noise of σ; its median absolute value (robust to the kinks at command
 /// reversals) gives σ.
 pub fn noise_floor(measured: &[f64]) -> f64 {
-    let r = estimate_resolution(measured);
+    // The first 2000 samples show the step as well as all of them (and cost a third).
+    let r = estimate_resolution(&measured[..measured.len().min(2000)]);
     let changes: Vec<f64> = measured.windows(2).map(|w| w[1] - w[0]).collect();
     let on_grid = r > 1e-9
         && !changes.is_empty()

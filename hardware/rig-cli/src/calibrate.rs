@@ -270,6 +270,20 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     .as_ref()
                     .map(|v| format!(" --validate {}", v.display()))
                     .unwrap_or_default();
+                if !d.suggestions.is_empty() {
+                    println!(
+                        "terms of your own that would take error out of an unexplained joint, best first:"
+                    );
+                    for s in &d.suggestions {
+                        println!(
+                            "  {} {:.0} %: {}\n    {}",
+                            s.joint,
+                            100.0 * s.improvement,
+                            s.text,
+                            s.command(&format!("{}{validate}", common.data.display()))
+                        );
+                    }
+                }
                 match d.candidates.iter().find(|c| c.significant) {
                     Some(c) => println!(
                         "next: rig calibrate fit --data {}{validate} --add {}:{} --out NEW.toml",

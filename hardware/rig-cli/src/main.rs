@@ -508,10 +508,21 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
     let d = diagnose(&ActuatorModel::nominal(), &m, &split);
     let secs = start.elapsed().as_secs_f64();
     println!(
-        "diagnose: {} samples ({seconds} s at 100 Hz), {} candidates of the whole catalogue, in {secs:.2} s",
+        "diagnose: {} samples ({seconds} s at 100 Hz), {} candidates of the whole catalogue, verdicts and suggestions, in {secs:.2} s",
         m.len(),
         d.candidates.len()
     );
+    for v in &d.verdicts {
+        println!("  {}", v.text);
+    }
+    for s in &d.suggestions {
+        println!(
+            "  suggested on {}: {} ({:.0} %)",
+            s.joint,
+            s.expr,
+            100.0 * s.improvement
+        );
+    }
     for c in d.candidates.iter().filter(|c| c.significant) {
         println!(
             "  significant: {} on {} ({:.0} % of its error)",

@@ -405,6 +405,24 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
             esc(&v.text)
         );
     }
+    if !d.suggestions.is_empty() {
+        let _ = write!(
+            h,
+            "<h2>What to add where the catalogue falls short</h2><p>The equation error (the measured acceleration minus the model's at the measured state) regressed on families of terms; each is fitted with the rest of its joint, and the error it leaves is the prediction.</p><table><tr><th>joint</th><th>error removed</th><th>what it means</th><th>the command</th></tr>"
+        );
+        let data_arg = data_path.display().to_string();
+        for s in &d.suggestions {
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{:.0} %</td><td>{}</td><td><code>{}</code></td></tr>",
+                s.joint,
+                100.0 * s.improvement,
+                esc(&s.text),
+                esc(&s.command(&data_arg))
+            );
+        }
+        let _ = write!(h, "</table>");
+    }
     let significant: Vec<_> = d.candidates.iter().filter(|c| c.significant).collect();
     match significant.first() {
         Some(top) => {

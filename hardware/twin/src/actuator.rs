@@ -769,6 +769,36 @@ fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, 
     // The reference position the command integrates to.
     m.r += splat::<L>(STEP) * u_d;
     let (w, th) = (m.w, m.th);
+    let custom_time = if memory.any_custom {
+        // Only the terms read the time.
+        let t = memory.steps as f64 * STEP;
+        memory.steps += 1;
+        [t; LANES]
+    } else {
+        [0.0; LANES]
+    };
+    let a = acceleration(p, u_d, w, th, m.r, memory, custom_time);
+    m.w = w + splat::<L>(STEP) * a;
+    m.th = th + splat::<L>(STEP) * m.w;
+    // backlash: the output follows the motor with a dead band of width b.
+    let half = p.half_backlash;
+    let gap = m.th - m.q;
+    let q = L::select(gap.lt(-half), m.th + half, m.q);
+    m.q = L::select(gap.gt(half), m.th - half, q);
+}
+
+/// The acceleration of §3 at a state, for every lane: the sum of the terms and its clamp.
+/// `u_d` is the command after delay and saturation, `t` each lane's time for custom terms.
+#[inline(always)]
+fn acceleration<L: Lane>(
+    p: &LaneParams<L>,
+    u_d: L,
+    w: L,
+    th: L,
+    r: L,
+    memory: &Memory,
+    t: [f64; LANES],
+) -> L {
     // base: first-order velocity loop.
     let mut a = (p.k * u_d - w) * p.inv_tau;
     // The friction's direction, shared by the three friction effects: tanh(w/eps).
@@ -801,34 +831,60 @@ fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, 
             a -= p.cogging * fast_math::lanes::sin(p.cogging_periods * th + p.cogging_phase);
         }
         // position_loop: a servo that also pulls back to its reference.
-        a += p.position_gain * (m.r - th);
+        a += p.position_gain * (r - th);
     }
     // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
     if memory.any_custom {
-        let t = memory.steps as f64 * STEP;
-        let (th, w, u_d, r) = (th.to_array(), w.to_array(), u_d.to_array(), m.r.to_array());
+        let (th, w, u_d, r) = (th.to_array(), w.to_array(), u_d.to_array(), r.to_array());
         let mut sum = a.to_array();
         for (i, terms) in memory.custom.iter().enumerate() {
             if let Some(terms) = terms {
-                let vars = [th[i], w[i], u_d[i], r[i], t];
+                let vars = [th[i], w[i], u_d[i], r[i], t[i]];
                 for term in terms.iter() {
                     sum[i] += term.eval(vars);
                 }
             }
         }
         a = L::new(sum);
-        // Only the terms read the time.
-        memory.steps += 1;
     }
     // accel_limit: torque saturation.
-    let a = clamp_symmetric(a, p.accel_limit);
-    m.w = w + splat::<L>(STEP) * a;
-    m.th = th + splat::<L>(STEP) * m.w;
-    // backlash: the output follows the motor with a dead band of width b.
-    let half = p.half_backlash;
-    let gap = m.th - m.q;
-    let q = L::select(gap.lt(-half), m.th + half, m.q);
-    m.q = L::select(gap.gt(half), m.th - half, q);
+    clamp_symmetric(a, p.accel_limit)
+}
+
+/// A state of one joint's servo: motor position, motor velocity, the command as it leaves the
+/// link (before the saturation; the caller applies the delay), the reference, the time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ServoState {
+    pub th: f64,
+    pub w: f64,
+    pub u: f64,
+    pub r: f64,
+    pub t: f64,
+}
+
+/// The model's acceleration at each state, by the integrator's own terms (for equation-error
+/// diagnostics: what the model says the servo does at a measured state).
+pub fn accelerations_at(model: &JointModel, states: &[ServoState]) -> Vec<f64> {
+    let lanes = ServoLanes::new([model; LANES], [0.0; LANES], [true; LANES]);
+    let mut out = Vec::with_capacity(states.len());
+    for group in states.chunks(LANES) {
+        let get = |f: fn(&ServoState) -> f64| -> Lanes {
+            <Lanes as Lane>::new(std::array::from_fn(|i| group.get(i).map_or(0.0, f)))
+        };
+        let u_d = clamp_symmetric(get(|s| s.u), lanes.params.saturation);
+        let t = std::array::from_fn(|i| group.get(i).map_or(0.0, |s| s.t));
+        let a = acceleration(
+            &lanes.params,
+            u_d,
+            get(|s| s.w),
+            get(|s| s.th),
+            get(|s| s.r),
+            &lanes.memory,
+            t,
+        );
+        out.extend(a.to_array().into_iter().take(group.len()));
+    }
+    out
 }
 
 /// One joint's servo on its own (the fits simulate joints one at a time): lane 0 of a
@@ -1371,6 +1427,25 @@ mod tests {
                     .all(|(t, x)| t[i].to_bits() == x.to_bits())
             );
         }
+    }
+
+    #[test]
+    fn the_acceleration_at_a_state_is_the_sum_of_the_terms() {
+        let m = JointModel::new(1.2, 0.040)
+            .with_effect(Effect::Coulomb { c: 0.3 })
+            .with_effect(Effect::Gravity { g: 2.0, p: 0.1 })
+            .with_effect(Effect::Saturation { v: 0.5 });
+        let s = ServoState {
+            th: 0.4,
+            w: 0.2,
+            u: 0.9,
+            r: 0.0,
+            t: 0.0,
+        };
+        let a = accelerations_at(&m, &[s, s, s, s, s])[4];
+        let want =
+            (1.2 * 0.5 - 0.2) / 0.040 - 0.3 * (0.2f64 / FRICTION_EPS).tanh() - 2.0 * 0.5f64.sin();
+        assert!((a - want).abs() < 1e-12, "{a} vs {want}");
     }
 
     #[test]
