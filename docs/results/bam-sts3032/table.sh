@@ -17,7 +17,7 @@ added=', '.join(x['added'].split(':')[0]+(' (+'+', '.join(x['with'])+')' if x['w
 kp=e.get('position_loop',{}).get('kp'); g=e.get('gravity')
 deg=180/math.pi
 v=s[-1].get('verdict',{}).get('roll')
-ends='%s (%.0f× the noise floor)'%(v['state'],v['rmse']/v['noise_floor']) if v else '–'
+ends='%s (%.0f× the noise floor)'%(v['state'],v['rmse']/v['noise_floor']) if v and v['rmse'] is not None and v['noise_floor'] else '–'
 print('| m %s kg, l %s m | %s | %.2f | %.2f | %.2f | %s | %s | %s | %s |'%('$m','$l','$kp',base*deg,after*deg,after/base,added,'%.0f'%kp if kp else '–','%.1f, %.3f'%(g['g'],g['p']) if g else '–',ends))
 "
 done; done; done

@@ -128,8 +128,22 @@ pub fn diagnose(model: &ActuatorModel, m: &Measurement, split: &Split) -> Diagno
 
 /// [`diagnose`] on any [`Data`]: candidates on the joints the data holds.
 pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
-    let baseline_model = refit_data(model, data);
-    let baseline = compare_data(&baseline_model, data);
+    let mut baseline_model = refit_data(model, data);
+    let mut baseline = compare_data(&baseline_model, data);
+    // A refit can land where the estimation data is fitted and the validation run is worse,
+    // or diverges; then the joint keeps the model as it was given.
+    let given = compare_data(model, data);
+    let mut kept = false;
+    for j in data.joints() {
+        let i = j.index();
+        if !(baseline.rmse[i] <= given.rmse[i]) && given.rmse[i].is_finite() {
+            baseline_model.joints[i] = model.joints[i].clone();
+            kept = true;
+        }
+    }
+    if kept {
+        baseline = compare_data(&baseline_model, data);
+    }
     let diags = diagnostics_data(&baseline_model, data);
     let diags = &diags;
     let n_val = data.validate_range.len();
