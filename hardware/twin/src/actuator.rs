@@ -5,7 +5,7 @@
 //! `k` and time constant `tau`; on top of it sits a catalogue of named effects, each with
 //! named parameters ([`EffectKind`]), and the engineer's own terms ([`CustomTerm`]). To add
 //! an effect: add a variant to [`Effect`] and [`EffectKind`], give it its parameter names and
-//! domains, and add its term in [`LaneParams`] and [`step_1ms`]; files,
+//! domains, and add its term in [`LaneParams`] and [`acceleration`]; files,
 //! calibration and the CLI pick it up from the catalogue.
 
 use crate::custom_term::{CustomTerm, PreparedTerm};

@@ -3,6 +3,10 @@
 //! (tested below), which is far inside any physical parameter's uncertainty, and they are as
 //! deterministic.
 
+/// 1.5·2^52: adding it rounds to the nearest integer, which then sits in the low bits (in
+/// that binade one unit is one ulp). `f64::round` is a library call on baseline x86-64.
+const SHIFTER: f64 = 6_755_399_441_055_744.0;
+
 const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
 const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 
@@ -94,9 +98,7 @@ pub fn exp(x: f64) -> f64 {
 /// is latency-bound, and this keeps the dependency chain short.
 #[inline]
 fn exp_in_range(x: f64) -> f64 {
-    // Round to nearest by the 1.5·2^52 trick: `f64::round` is a library call on baseline
-    // x86-64 (no SSE4.1) and cost more than the rest of this function.
-    const SHIFTER: f64 = 6_755_399_441_055_744.0;
+    // Round to nearest by the SHIFTER trick (cheaper than the rest of this function).
     let shifted = x * (256.0 * std::f64::consts::LOG2_E) + SHIFTER;
     let k = shifted - SHIFTER;
     let r = (x - k * (LN2_HI / 256.0)) - k * (LN2_LO / 256.0);
@@ -150,7 +152,6 @@ pub fn sin(x: f64) -> f64 {
     const P1: f64 = 1.570_796_326_734_125_614_17;
     const P2: f64 = 6.077_100_506_303_965_976_60e-11;
     const P3: f64 = 2.022_266_248_795_950_631_54e-21;
-    const SHIFTER: f64 = 6_755_399_441_055_744.0;
     let shifted = x * std::f64::consts::FRAC_2_PI + SHIFTER;
     let k = shifted - SHIFTER;
     let quadrant = (shifted.to_bits() as i64 - SHIFTER.to_bits() as i64) & 3;
@@ -199,7 +200,7 @@ fn cos_series(x: f64) -> f64 {
 /// by lane, on every [`Lane`] type (tested below): the same operations in the same order, and
 /// no fused multiply-add.
 pub(crate) mod lanes {
-    use super::{EXP2_TABLE, LN2_HI, LN2_LO};
+    use super::{EXP2_TABLE, LN2_HI, LN2_LO, SHIFTER};
     use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, Neg, Sub, SubAssign};
 
     /// Four `f64` lanes and what the servo needs of them.
@@ -238,7 +239,7 @@ pub(crate) mod lanes {
             let bits = shifted.to_array().map(f64::to_bits);
             let (mut table, mut scale) = ([0.0; 4], [0.0; 4]);
             for i in 0..4 {
-                let k = (bits[i] as i64).wrapping_sub(EXP_SHIFTER.to_bits() as i64);
+                let k = (bits[i] as i64).wrapping_sub(SHIFTER.to_bits() as i64);
                 table[i] = f64::from_bits(EXP2_TABLE[(k & 255) as usize]);
                 // 2^n with n = k >> 8, built as ((n + 1023) << 8) << 44 from k + 1023·256,
                 // which is positive over the whole range: logical operations only.
@@ -258,7 +259,7 @@ pub(crate) mod lanes {
                 let quadrant = if inside[i].to_bits() != 0 {
                     0
                 } else {
-                    (bits[i] as i64).wrapping_sub(SIN_SHIFTER.to_bits() as i64) & 3
+                    (bits[i] as i64).wrapping_sub(SHIFTER.to_bits() as i64) & 3
                 };
                 // All-ones lanes are the masks `select` takes.
                 odd[i] = f64::from_bits(if quadrant & 1 == 1 { u64::MAX } else { 0 });
@@ -267,9 +268,6 @@ pub(crate) mod lanes {
             (Self::new(odd), Self::new(negative))
         }
     }
-
-    const EXP_SHIFTER: f64 = 6_755_399_441_055_744.0;
-    const SIN_SHIFTER: f64 = 6_755_399_441_055_744.0;
 
     /// Portable: `wide` (two SSE2 registers on any x86-64).
     impl Lane for wide::f64x4 {
@@ -423,10 +421,8 @@ pub(crate) mod lanes {
             fn exp_parts(shifted: Self) -> (Self, Self) {
                 unsafe {
                     let bits = _mm256_castpd_si256(shifted.0);
-                    let k = _mm256_sub_epi64(
-                        bits,
-                        _mm256_set1_epi64x(super::EXP_SHIFTER.to_bits() as i64),
-                    );
+                    let k =
+                        _mm256_sub_epi64(bits, _mm256_set1_epi64x(super::SHIFTER.to_bits() as i64));
                     let j = _mm256_and_si256(k, _mm256_set1_epi64x(255));
                     let table =
                         _mm256_i64gather_pd::<8>(super::EXP2_TABLE.as_ptr() as *const f64, j);
@@ -441,7 +437,7 @@ pub(crate) mod lanes {
                 unsafe {
                     let k = _mm256_sub_epi64(
                         _mm256_castpd_si256(shifted.0),
-                        _mm256_set1_epi64x(super::SIN_SHIFTER.to_bits() as i64),
+                        _mm256_set1_epi64x(super::SHIFTER.to_bits() as i64),
                     );
                     let quadrant = _mm256_andnot_si256(
                         _mm256_castpd_si256(inside.0),
@@ -479,8 +475,8 @@ pub(crate) mod lanes {
     /// table lookup and the exponent bits lane by lane).
     #[inline(always)]
     fn exp_in_range<L: Lane>(x: L) -> L {
-        let shifted = x * splat(256.0 * std::f64::consts::LOG2_E) + splat(EXP_SHIFTER);
-        let k = shifted - splat(EXP_SHIFTER);
+        let shifted = x * splat(256.0 * std::f64::consts::LOG2_E) + splat(SHIFTER);
+        let k = shifted - splat(SHIFTER);
         let r = (x - k * splat(LN2_HI / 256.0)) - k * splat(LN2_LO / 256.0);
         let (table, scale) = L::exp_parts(shifted);
         let r2 = r * r;
@@ -522,10 +518,10 @@ pub(crate) mod lanes {
         const P1: f64 = 1.570_796_326_734_125_614_17;
         const P2: f64 = 6.077_100_506_303_965_976_60e-11;
         const P3: f64 = 2.022_266_248_795_950_631_54e-21;
-        let shifted = x * splat(std::f64::consts::FRAC_2_PI) + splat(SIN_SHIFTER);
+        let shifted = x * splat(std::f64::consts::FRAC_2_PI) + splat(SHIFTER);
         // Inside ±π/4 no reduction (k = 0 gives r = x exactly), as the scalar form.
         let inside = x.abs().le(splat(std::f64::consts::FRAC_PI_4));
-        let k = L::select(inside, splat(0.0), shifted - splat(SIN_SHIFTER));
+        let k = L::select(inside, splat(0.0), shifted - splat(SHIFTER));
         let r = ((x - k * splat(P1)) - k * splat(P2)) - k * splat(P3);
         let (odd, negative) = L::quadrant_masks(shifted, inside);
         let v = L::select(odd, cos_series(r), sin_series(r));
