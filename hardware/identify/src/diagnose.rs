@@ -298,10 +298,8 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
             .map(|h| h.join().expect("candidate thread"))
             .collect()
     });
-    let floors: Vec<(Joint, f64)> = data
-        .joints()
-        .zip(per_joint.iter().map(|(_, f)| *f))
-        .collect();
+    // In `data.joints()` order, as the diagnostics are.
+    let floors: Vec<f64> = per_joint.iter().map(|(_, f)| *f).collect();
     let mut candidates: Vec<Candidate> = per_joint.into_iter().flat_map(|(c, _)| c).collect();
     // Best first; between near-equals the simpler effect wins (a Stribeck term with a large
     // breakaway speed is Coulomb friction with a spare parameter).
@@ -309,13 +307,10 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
     candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
     let verdicts = diags
         .iter()
-        .map(|d| {
+        .zip(floors)
+        .map(|(d, floor)| {
             let j = d.joint.index();
             let range = data.validate_range.clone();
-            let floor = floors
-                .iter()
-                .find(|(joint, _)| *joint == d.joint)
-                .map_or(0.0, |f| f.1);
             verdict(
                 d.joint,
                 baseline.rmse[j],

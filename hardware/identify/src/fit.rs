@@ -26,6 +26,15 @@ impl JointData {
         &self.estimate.measured[self.estimate_range.clone()]
     }
 
+    /// The largest acceleration the estimation part shows (second difference), joint units/s².
+    pub(crate) fn peak_acceleration(&self) -> f64 {
+        let p2 = self.estimate.period * self.estimate.period;
+        self.estimation_measured()
+            .windows(3)
+            .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / p2).abs())
+            .fold(0.0, f64::max)
+    }
+
     /// Residuals on the estimation part.
     fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
         self.estimation_residuals_many(&[model])
@@ -384,12 +393,7 @@ pub(crate) fn initial_guesses(
         ],
         EffectKind::AccelLimit => {
             // From the largest acceleration the measurement shows.
-            let p2 = series.period * series.period;
-            let peak = data
-                .estimation_measured()
-                .windows(3)
-                .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / p2).abs())
-                .fold(0.0, f64::max);
+            let peak = data.peak_acceleration();
             let peak = if peak > 0.0 { peak } else { 10.0 * scale };
             vec![
                 Effect::AccelLimit { a: 0.5 * peak },

@@ -214,11 +214,7 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
         );
     }
     let measured = data.estimation_measured();
-    let p2 = data.estimate.period * data.estimate.period;
-    let peak_acceleration = measured
-        .windows(3)
-        .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / p2).abs())
-        .fold(0.0, f64::max);
+    let peak_acceleration = data.peak_acceleration();
     let (lo, hi) = measured
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
