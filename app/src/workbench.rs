@@ -30,6 +30,13 @@ pub enum WorkbenchAction {
     /// Add a custom term, `JOINT:NAME=EXPRESSION` (rig-model.md §3), with starting values
     /// `NAME=VALUE` separated by spaces or commas, and refit.
     AddTerm { spec: String, starts: String },
+    /// Take an effect out of the model (with `simpler`, put that one in its place), as a
+    /// diagnosis' re-examination offers, and refit.
+    Remove {
+        effect: EffectKind,
+        joint: Joint,
+        simpler: Option<EffectKind>,
+    },
     /// Write the current model.
     Save(PathBuf),
 }
@@ -181,6 +188,7 @@ fn act(
                         let add = identify::Additions {
                             effects: Vec::new(),
                             terms: vec![(joint, term)],
+                            removals: Vec::new(),
                         };
                         bench.start(&format!("fitting {label}"), move || {
                             let data = identify::Data::one_file(&m, &split);
@@ -191,6 +199,29 @@ fn act(
                     (_, Err(e)) => bench.message = Some(e),
                 }
             }
+            WorkbenchAction::Remove {
+                effect,
+                joint,
+                simpler,
+            } => match bench.split() {
+                Some((m, split)) => {
+                    let model = bench.model.clone();
+                    let label = match simpler {
+                        Some(k) => format!("{effect} -> {k} on {joint}"),
+                        None => format!("- {effect} on {joint}"),
+                    };
+                    let change = identify::Additions {
+                        effects: simpler.map(|k| (k, joint)).into_iter().collect(),
+                        terms: Vec::new(),
+                        removals: vec![(effect, joint)],
+                    };
+                    bench.start(&format!("fitting {label}"), move || {
+                        let data = identify::Data::one_file(&m, &split);
+                        Job::Fitted(label, identify::fit_data(&model, &data, &change))
+                    });
+                }
+                None => bench.message = Some("load or record a measurement first".into()),
+            },
             WorkbenchAction::Save(path) => {
                 bench.message = Some(match twin::model_file::save_model(&bench.model, &path) {
                     Ok(()) => format!(

@@ -221,6 +221,74 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
     assert!((c - 0.35).abs() < 0.05, "c = {c}");
 }
 
+/// An effect the re-examination offers to replace is taken out from the workbench and its
+/// simpler form fitted in its place; taking out one the model lacks is a message.
+#[test]
+fn the_workbench_replaces_an_effect_by_its_simpler_form() {
+    use station::workbench::{Revision, Workbench, WorkbenchAction};
+    use twin::actuator::EffectKind;
+    use twin::joints::Joint;
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let path = tmp.path().join("excitation.csv");
+    std::fs::write(&path, true_rig_excitation().to_csv()).unwrap();
+    let settle = |app: &mut bevy::app::App| {
+        let started = Instant::now();
+        app.update();
+        while app.world().resource::<Workbench>().busy.is_some() {
+            assert!(started.elapsed() < Duration::from_secs(120));
+            app.update();
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    app.world_mut().write_message(WorkbenchAction::Load(path));
+    settle(&mut app);
+    app.world_mut().write_message(WorkbenchAction::Remove {
+        effect: EffectKind::Stribeck,
+        joint: Joint::Yaw,
+        simpler: None,
+    });
+    settle(&mut app);
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.history.len(), 1);
+    assert!(
+        bench
+            .message
+            .as_deref()
+            .unwrap_or("")
+            .contains("no stribeck on yaw"),
+        "{:?}",
+        bench.message
+    );
+    app.world_mut()
+        .write_message(WorkbenchAction::Add(EffectKind::Stribeck, Joint::Yaw));
+    settle(&mut app);
+    app.world_mut().write_message(WorkbenchAction::Remove {
+        effect: EffectKind::Stribeck,
+        joint: Joint::Yaw,
+        simpler: Some(EffectKind::Coulomb),
+    });
+    settle(&mut app);
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.history.len(), 3, "{:?}", bench.message);
+    assert!(
+        bench.history[2].label.contains("stribeck -> coulomb"),
+        "{}",
+        bench.history[2].label
+    );
+    let yaw_model = bench.model.joint(Joint::Yaw);
+    assert!(yaw_model.effect(EffectKind::Stribeck).is_none());
+    assert!(yaw_model.effect(EffectKind::Coulomb).is_some());
+    // The simulated rig's yaw has dry friction: Coulomb does what Stribeck did.
+    let yaw = |r: &Revision| r.comparison.rmse[Joint::Yaw.index()];
+    assert!(
+        yaw(&bench.history[2]) <= 1.1 * yaw(&bench.history[1]),
+        "{} against {}",
+        yaw(&bench.history[2]),
+        yaw(&bench.history[1])
+    );
+}
+
 /// 20 s of the standard excitation at 100 Hz on the simulated rig's true dynamics.
 fn true_rig_excitation() -> twin::measurement::Measurement {
     twin::measurement::Measurement::simulated(

@@ -115,6 +115,30 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             };
             ui.colored_label(colour, format!("{}: {}", v.joint, v.state.name()))
                 .on_hover_text(&v.text);
+            // Where a failing joint's force error lines up: the first thing to look at.
+            if v.state != identify::VerdictState::Explained
+                && let Some(f) = d.forces.iter().find(|f| f.joint == v.joint)
+            {
+                ui.small(f.summary());
+            }
+        }
+        // Effects the model has that no longer earn their place, one click to take out.
+        for r in d.reexamined.iter().filter(|r| r.offered) {
+            ui.horizontal(|ui| {
+                ui.label(format!("{} on {}: not needed", r.effect, r.joint))
+                    .on_hover_text(&r.text);
+                let label = match r.simpler {
+                    Some(k) => format!("replace by {k}"),
+                    None => "take it out".to_string(),
+                };
+                if ui.button(label).clicked() {
+                    send.workbench.write(WorkbenchAction::Remove {
+                        effect: r.effect,
+                        joint: r.joint,
+                        simpler: r.simpler,
+                    });
+                }
+            });
         }
         // Terms of the engineer's own where the catalogue falls short, one click to add.
         for sg in &d.suggestions {

@@ -44,6 +44,10 @@ pub struct Diagnosis {
     /// Terms of the engineer's own that would take error out of a joint the model does not
     /// explain, best first.
     pub suggestions: Vec<Suggestion>,
+    /// Every effect the model already has, tested again (see [`reexamine_data`]).
+    pub reexamined: Vec<Reexamination>,
+    /// Per joint present, where the baseline's force error lines up (see [`ForceDiagnostics`]).
+    pub forces: Vec<ForceDiagnostics>,
 }
 
 impl Candidate {
@@ -305,10 +309,12 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
     // breakaway speed is Coulomb friction with a spare parameter).
     let rank = |c: &Candidate| c.improvement - PARSIMONY * (c.params.len() - 1) as f64;
     candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
+    let forces = force_diagnostics_data(&baseline_model, data);
     let verdicts = diags
         .iter()
         .zip(floors)
-        .map(|(d, floor)| {
+        .zip(&forces)
+        .map(|((d, floor), force)| {
             let j = d.joint.index();
             let range = data.validate_range.clone();
             verdict(
@@ -317,6 +323,7 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                 &d.residual[range],
                 floor,
                 &candidates,
+                force,
             )
         })
         .collect::<Vec<Verdict>>();
@@ -335,12 +342,15 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         })
         .collect();
     suggestions.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
+    let reexamined = reexamine_against(&baseline_model, &baseline, data);
     Diagnosis {
         baseline_model,
         baseline,
         candidates,
         verdicts,
         suggestions,
+        reexamined,
+        forces,
     }
 }
 
@@ -535,13 +545,17 @@ pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String,
     }
 }
 
-/// One revision of [`workbench_loop`]: what was added and the errors after it.
+/// One revision of [`workbench_loop`]: what was added or taken out, and the errors after it.
 #[derive(Clone, Debug)]
 pub struct LoopStep {
-    /// `None` for the starting model refitted as it is.
+    /// The effect added; `None` for the starting model refitted as it is, and for a step that
+    /// only removes one.
     pub added: Option<(EffectKind, Joint)>,
     /// What was fitted together with it (see [`Candidate::companions`]).
     pub companions: Vec<EffectKind>,
+    /// The effect taken out because it no longer earned its place (with `added`, the simpler
+    /// effect put in its place); see [`Reexamination`].
+    pub removed: Option<(EffectKind, Joint)>,
     pub model: ActuatorModel,
     pub comparison: Comparison,
     /// The verdict per joint on this step's model, from the diagnosis that looked for the
@@ -549,9 +563,10 @@ pub struct LoopStep {
     pub verdicts: Vec<Verdict>,
 }
 
-/// The workbench's loop, as an engineer runs it by hand: diagnose, add the top significant
-/// candidate, refit, and again, until nothing significant is left or `max_additions` is
-/// reached. Every step's errors are on the validation data.
+/// The workbench's loop, as an engineer runs it by hand: diagnose; if an effect the model has
+/// no longer earns its place, take it out (or put its simpler form in its place); otherwise
+/// add the top significant candidate; and again, until nothing significant is left or
+/// `max_additions` is reached. Every step's errors are on the validation data.
 pub fn workbench_loop(
     model: &ActuatorModel,
     data: &Data<'_>,
@@ -562,31 +577,76 @@ pub fn workbench_loop(
     let first = LoopStep {
         added: None,
         companions: Vec::new(),
+        removed: None,
         comparison: compare_data(&start, data),
         model: start,
         verdicts: Vec::new(),
     };
     progress(&first);
     let mut steps = vec![first];
-    for _ in 0..max_additions {
+    // What the loop took out is never put back: the thresholds to enter and to remove are
+    // apart (REMOVE_BELOW), and this makes sure of it across refits.
+    let mut retired: Vec<(EffectKind, Joint)> = Vec::new();
+    let mut additions = 0;
+    loop {
         let last = steps.last_mut().expect("a first step");
-        let d = diagnose_data(&last.model, data);
-        last.verdicts = d.verdicts.clone();
-        let last = &*last;
-        // Significance is judged against the diagnosis' own refit of the current model; a
-        // step must also beat the model the loop already has, or it would go backwards.
-        let Some(top) = d.candidates.iter().find(|c| {
-            let j = c.joint.index();
-            c.significant && c.comparison.rmse[j] < last.comparison.rmse[j]
-        }) else {
-            break;
+        let (reexamined, top) = if additions < max_additions {
+            let d = diagnose_data(&last.model, data);
+            last.verdicts = d.verdicts.clone();
+            let last = &*last;
+            // Significance is judged against the diagnosis' own refit of the current model;
+            // a step must also beat the model the loop already has, or it would go backwards.
+            let top = d
+                .candidates
+                .iter()
+                .find(|c| {
+                    let j = c.joint.index();
+                    c.significant
+                        && c.comparison.rmse[j] < last.comparison.rmse[j]
+                        && !std::iter::once(c.effect)
+                            .chain(c.companions.iter().copied())
+                            .any(|k| retired.contains(&(k, c.joint)))
+                })
+                .cloned();
+            (d.reexamined, top)
+        } else {
+            // No more additions: what the model has is still tested, so the loop does not
+            // end on an effect the later ones made redundant.
+            (reexamine_data(&last.model, data), None)
         };
-        let step = LoopStep {
-            added: Some((top.effect, top.joint)),
-            companions: top.companions.clone(),
-            comparison: top.comparison.clone(),
-            model: top.model.clone(),
-            verdicts: Vec::new(),
+        let last = steps.last().expect("a first step");
+        // The change that costs least, judged against the loop's own model.
+        let reexamination = reexamined
+            .into_iter()
+            .filter(|r| {
+                let j = r.joint.index();
+                r.offered
+                    && r.rmse_after < last.comparison.rmse[j] * (1.0 + REMOVE_BELOW)
+                    && !r.simpler.is_some_and(|k| retired.contains(&(k, r.joint)))
+            })
+            .min_by(|a, b| a.rmse_after.total_cmp(&b.rmse_after));
+        let step = if let Some(r) = reexamination {
+            retired.push((r.effect, r.joint));
+            LoopStep {
+                added: r.simpler.map(|k| (k, r.joint)),
+                companions: Vec::new(),
+                removed: Some((r.effect, r.joint)),
+                comparison: r.comparison,
+                model: r.model,
+                verdicts: Vec::new(),
+            }
+        } else if let Some(top) = top {
+            additions += 1;
+            LoopStep {
+                added: Some((top.effect, top.joint)),
+                companions: top.companions.clone(),
+                removed: None,
+                comparison: top.comparison.clone(),
+                model: top.model.clone(),
+                verdicts: Vec::new(),
+            }
+        } else {
+            break;
         };
         progress(&step);
         steps.push(step);

@@ -77,25 +77,11 @@ pub fn diagnostics_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<JointDiag
             let acceleration = (0..n as isize)
                 .map(|i| (at(i + 1) - 2.0 * at(i) + at(i - 1)) / (p * p))
                 .collect();
-            let mut last_reversal = 0.0;
-            let mut sign = 0.0;
-            let since_reversal = m
-                .commands
-                .iter()
-                .enumerate()
-                .map(|(i, u)| {
-                    let s = u[j].signum();
-                    if u[j] != 0.0 && s != sign {
-                        sign = s;
-                        last_reversal = i as f64 * p;
-                    }
-                    i as f64 * p - last_reversal
-                })
-                .collect();
+            let command: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
+            let since_reversal = force::since_reversal(&command, p);
             // The residual's rate against the command at each lag: a delay shows as a peak away
             // from zero.
             let rate: Vec<f64> = residual.windows(2).map(|w| (w[1] - w[0]) / p).collect();
-            let command: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
             let max_lag = ((MAX_FIT_DELAY_MS as f64 * STEP) / p).round() as usize;
             let command_correlation = (0..=max_lag.min(n / 4))
                 .map(|lag| {

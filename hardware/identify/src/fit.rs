@@ -8,7 +8,7 @@ pub(crate) struct JointData {
     pub(crate) estimate: Series,
     pub(crate) estimate_range: Range<usize>,
     pub(crate) validate: Series,
-    validate_range: Range<usize>,
+    pub(crate) validate_range: Range<usize>,
 }
 
 impl JointData {
@@ -679,18 +679,20 @@ pub struct FitResult {
     pub parameters: [Vec<FittedParameter>; N_JOINTS],
 }
 
-/// What an engineer asks a fit to add: catalogue effects and custom terms, per joint.
+/// What an engineer asks a fit to change: catalogue effects and custom terms to add, per
+/// joint, and effects of the model to take out first (a re-examination's offer).
 #[derive(Clone, Debug, Default)]
 pub struct Additions {
     pub effects: Vec<(EffectKind, Joint)>,
     pub terms: Vec<(Joint, CustomTerm)>,
+    pub removals: Vec<(EffectKind, Joint)>,
 }
 
 impl Additions {
     pub fn effects(effects: &[(EffectKind, Joint)]) -> Self {
         Additions {
             effects: effects.to_vec(),
-            terms: Vec::new(),
+            ..Additions::default()
         }
     }
 }
@@ -724,7 +726,16 @@ pub fn fit_data(
         ));
     }
     let before = compare_data(model, data);
-    let mut fits = refit_joints_data(model, data);
+    let mut reduced = model.clone();
+    for &(kind, joint) in &add.removals {
+        if reduced.joint_mut(joint).remove_effect(kind).is_none() {
+            return Err(format!(
+                "cannot remove {kind} from {joint}: the model has no {kind} on {joint}"
+            ));
+        }
+    }
+    reduced.validate()?;
+    let mut fits = refit_joints_data(&reduced, data);
     for &(kind, joint) in &add.effects {
         let jd = JointData::new(data, joint);
         let base = fits[joint.index()].model.clone();

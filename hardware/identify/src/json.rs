@@ -105,7 +105,23 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
             })
         })
         .collect();
-    json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates, "suggestions": suggestions})
+    let reexamined: Vec<Value> = d
+        .reexamined
+        .iter()
+        .map(|r| {
+            json!({
+                "joint": r.joint.name(),
+                "effect": r.effect.name(),
+                "action": if r.simpler.is_some() { "simplify" } else { "remove" },
+                "to": r.simpler.map(|k| k.name()),
+                "rmse_with": r.rmse_with,
+                "rmse_after": r.rmse_after,
+                "offered": r.offered,
+                "text": r.text,
+            })
+        })
+        .collect();
+    json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates, "suggestions": suggestions, "reexamined": reexamined})
 }
 
 /// `{JOINT: {"state", "rmse", "noise_floor", "text"}}`.

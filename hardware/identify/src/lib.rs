@@ -35,13 +35,20 @@ pub const MIN_IMPROVEMENT: f64 = 0.10;
 pub const MIN_AIC_DROP: f64 = 10.0;
 /// Ranking penalty per parameter beyond the first, in fractions of error removed.
 pub const PARSIMONY: f64 = 0.01;
+/// An effect the model already has is offered for removal, or for its simpler form, when the
+/// change raises its joint's validation RMSE by less than this fraction. It sits well below
+/// [`MIN_IMPROVEMENT`], as stepwise regression's threshold to remove sits apart from its
+/// threshold to enter: an effect between the two stays, so none is added and removed in turn.
+pub const REMOVE_BELOW: f64 = 0.02;
 
 mod compare;
 mod diagnose;
 mod diagnostics;
 mod excitation;
 mod fit;
+mod force;
 pub mod json;
+mod reexamine;
 mod suggest;
 mod verdict;
 
@@ -50,6 +57,8 @@ pub use diagnose::*;
 pub use diagnostics::*;
 pub use excitation::*;
 pub use fit::*;
+pub use force::*;
+pub use reexamine::*;
 pub use suggest::*;
 pub use verdict::*;
 
@@ -271,6 +280,20 @@ mod tests {
         let v = yaw(&after);
         assert_eq!(v.state, VerdictState::Unexplained, "{}", v.text);
         assert!(v.rmse > EXPLAINED_FLOOR_FACTOR * v.noise_floor || !v.whiteness.is_white());
+        // Its force error lines up with the angle once the direction of motion is taken out,
+        // and the verdict says so.
+        let force = after.forces.iter().find(|f| f.joint == Joint::Yaw).unwrap();
+        assert_eq!(
+            force.lined_up().first().map(|a| a.quantity),
+            Some(Quantity::AngleWithDirection),
+            "{}",
+            force.summary()
+        );
+        assert!(
+            v.text.contains("angle, with the direction of motion"),
+            "{}",
+            v.text
+        );
         // The other joints have nothing hidden.
         for v in after.verdicts.iter().filter(|v| v.joint != Joint::Yaw) {
             assert_eq!(v.state, VerdictState::Explained, "{}", v.text);
@@ -294,6 +317,7 @@ mod tests {
             &Additions {
                 effects: Vec::new(),
                 terms: vec![(Joint::Yaw, top_suggestion.term())],
+                removals: Vec::new(),
             },
         )
         .unwrap();
@@ -319,6 +343,12 @@ mod tests {
         assert_eq!(s0["joint"], "yaw");
         assert!(s0["expr"].is_string() && s0["params"]["a"].is_f64());
         assert!(s0["improvement"].as_f64().unwrap() > 0.0);
+        // The effect the model has is tested again.
+        let r0 = &j["reexamined"][0];
+        assert_eq!(r0["joint"], "yaw", "{}", j["reexamined"]);
+        assert_eq!(r0["effect"], best.effect.name());
+        assert!(r0["action"] == "remove" || r0["action"] == "simplify");
+        assert!(r0["offered"].is_boolean() && r0["rmse_after"].is_f64());
         for c in j["candidates"].as_array().unwrap() {
             assert!(c["plausible"].is_boolean());
             assert!(c["std_errors"].is_object());
@@ -401,6 +431,127 @@ mod tests {
     }
 
     #[test]
+    fn the_loop_replaces_a_stribeck_term_fitted_while_gravity_was_missing_by_coulomb() {
+        // The rig's pitch has gravity and dry friction. An engineer who added a Stribeck term
+        // before gravity was in the model has a term that did gravity's work in part.
+        let mut truth = hidden(Effect::Gravity { g: 1.5, p: 0.0 }, Joint::Pitch);
+        truth
+            .joint_mut(Joint::Pitch)
+            .set_effect(Effect::Coulomb { c: 0.3 });
+        let m = measure(&truth, 30.0);
+        let split = Split::default_for(m.len());
+        let data = Data::one_file(&m, &split);
+        let early = fit(
+            &ActuatorModel::nominal(),
+            &m,
+            &split,
+            &[(EffectKind::Stribeck, Joint::Pitch)],
+        )
+        .unwrap()
+        .model;
+        assert!(
+            early
+                .joint(Joint::Pitch)
+                .effect(EffectKind::Stribeck)
+                .is_some()
+        );
+        let steps = workbench_loop(&early, &data, 3, |_| {});
+        let changes: Vec<String> = steps
+            .iter()
+            .map(|s| format!("{:?} -{:?}", s.added, s.removed))
+            .collect();
+        let pitch = steps.last().unwrap().model.joint(Joint::Pitch).clone();
+        assert!(
+            pitch.effect(EffectKind::Gravity).is_some()
+                && pitch.effect(EffectKind::Coulomb).is_some()
+                && pitch.effect(EffectKind::Stribeck).is_none(),
+            "steps {changes:?}; ends on {:?}",
+            pitch.effects()
+        );
+        // Stribeck was replaced by Coulomb, not dropped and Coulomb found again.
+        assert!(
+            steps
+                .iter()
+                .any(|s| s.removed == Some((EffectKind::Stribeck, Joint::Pitch))
+                    && s.added == Some((EffectKind::Coulomb, Joint::Pitch))),
+            "{changes:?}"
+        );
+        // What the loop ends on is as good as the truth, and what it kept earns its place.
+        let last = steps.last().unwrap();
+        let true_rmse = compare(&truth, &m, &split).rmse[Joint::Pitch.index()];
+        assert!(
+            last.comparison.rmse[Joint::Pitch.index()] <= 1.5 * true_rmse,
+            "{} vs true {true_rmse}",
+            last.comparison.rmse[Joint::Pitch.index()]
+        );
+        let again = reexamine_data(&last.model, &data);
+        assert!(!again.is_empty());
+        for r in &again {
+            assert!(!r.offered, "{}", r.text);
+            assert!(r.cost() >= REMOVE_BELOW, "{}", r.text);
+        }
+    }
+
+    #[test]
+    fn a_missing_force_shows_against_the_quantity_it_depends_on() {
+        // Roll has a ripple in its angle, pitch a dry friction; yaw and insertion are as
+        // modelled.
+        let mut truth = hidden(
+            Effect::Cogging {
+                m: 3.0,
+                n: 24.0,
+                p: 1.0,
+            },
+            Joint::Roll,
+        );
+        truth
+            .joint_mut(Joint::Pitch)
+            .set_effect(Effect::Coulomb { c: 0.4 });
+        let m = measure(&truth, 30.0);
+        let split = Split::default_for(m.len());
+        let data = Data::one_file(&m, &split);
+        let forces = force_diagnostics_data(&ActuatorModel::nominal(), &data);
+        let of = |j: Joint| forces.iter().find(|f| f.joint == j).unwrap();
+        let strongest = |j: Joint| of(j).lined_up().first().map(|a| a.quantity);
+        assert_eq!(
+            strongest(Joint::Roll),
+            Some(Quantity::Angle),
+            "{}",
+            of(Joint::Roll).summary()
+        );
+        // A joint that tracks its velocity command shows a friction against the command as
+        // well; the velocity must be among what it lines up with, the angle not.
+        let pitch: Vec<Quantity> = of(Joint::Pitch)
+            .lined_up()
+            .iter()
+            .map(|a| a.quantity)
+            .collect();
+        assert!(
+            pitch.contains(&Quantity::Velocity) && !pitch.contains(&Quantity::Angle),
+            "{}",
+            of(Joint::Pitch).summary()
+        );
+        for j in [Joint::Yaw, Joint::Insertion] {
+            assert!(of(j).lined_up().is_empty(), "{j}: {}", of(j).summary());
+        }
+        // Under the true model nothing lines up anywhere, and the error is no longer
+        // correlated with the command beyond chance at most lags.
+        for f in force_diagnostics_data(&truth, &data) {
+            assert!(f.lined_up().is_empty(), "{}: {}", f.joint, f.summary());
+            let outside = f
+                .command_cross
+                .iter()
+                .filter(|(_, r)| r.abs() > f.band)
+                .count();
+            assert!(
+                outside <= f.command_cross.len() / 10,
+                "{}: {outside} lags outside",
+                f.joint
+            );
+        }
+    }
+
+    #[test]
     fn a_custom_term_written_as_coulomb_fits_like_coulomb() {
         use twin::custom_term::{CustomTerm, TermParameter};
         let truth = hidden(Effect::Coulomb { c: 0.35 }, Joint::Yaw);
@@ -425,6 +576,7 @@ mod tests {
             &Additions {
                 effects: Vec::new(),
                 terms: vec![(Joint::Yaw, term)],
+                removals: Vec::new(),
             },
         )
         .unwrap();

@@ -74,8 +74,15 @@ pub(crate) struct EquationError {
 }
 
 pub(crate) fn equation_error(data: &JointData, model: &JointModel) -> EquationError {
-    let series = &data.estimate;
-    let range = data.estimate_range.clone();
+    equation_error_on(&data.estimate, data.estimate_range.clone(), model)
+}
+
+/// [`equation_error`] on the samples `range` of any series of the joint.
+pub(crate) fn equation_error_on(
+    series: &Series,
+    range: std::ops::Range<usize>,
+    model: &JointModel,
+) -> EquationError {
     let q = &series.measured[range.clone()];
     let h = series.period;
     let m = SMOOTHING_HALF_WIDTH as isize;

@@ -25,17 +25,36 @@ const ABSURD_ACCELERATION_FACTOR: f64 = 100.0;
 /// motion up to a cubic in time (so the motion's own curvature stays out) and has variance
 /// 70σ² for white noise of σ; its median absolute value (robust to the kinks at command
 /// reversals) gives σ.
+/// The changes' coherence with a step (see `grid_coherence`) above which the step is real.
+const GRID_CREDIBLE: f64 = 0.3;
+
 pub fn noise_floor(measured: &[f64]) -> f64 {
     // The first 2000 samples show the step as well as all of them (and cost a third).
     let r = estimate_resolution(&measured[..measured.len().min(2000)]);
     let changes: Vec<f64> = measured.windows(2).map(|w| w[1] - w[0]).collect();
+    // On the grid, and moving across it: changes far below the step are multiples of any
+    // step (zero), so a joint that only jitters would otherwise seem to sit on a coarse grid.
     let on_grid = r > 1e-9
         && !changes.is_empty()
         && changes
             .iter()
             .filter(|d| ((*d / r) - (*d / r).round()).abs() < 0.01)
             .count()
-            >= changes.len() * 95 / 100;
+            >= changes.len() * 95 / 100
+        && changes.iter().filter(|d| d.abs() >= 0.5 * r).count() >= changes.len() / 10
+        // ...and the positions themselves on it: changes that are nearly constant (a joint
+        // at a steady speed) are near multiples of many steps; the positions they add up to
+        // drift off any grid but the true one.
+        && {
+            let head = &measured[..measured.len().min(2000)];
+            head.iter()
+                .filter(|q| {
+                    let k = (*q - head[0]) / r;
+                    (k - k.round()).abs() < 0.05
+                })
+                .count()
+                >= head.len() * 9 / 10
+        };
     if on_grid {
         return r / 12f64.sqrt();
     }
@@ -50,7 +69,14 @@ pub fn noise_floor(measured: &[f64]) -> f64 {
     // For a Gaussian, σ = 1.4826·MAD. Resampled encoder data (a log interpolated onto a
     // uniform grid) is smoothed by the interpolation but still carries the rounding of the
     // step the data shows.
-    (1.4826 * d4[d4.len() / 2] / 70f64.sqrt()).max(r / 12f64.sqrt())
+    // The step counts only where the changes do line up with it: on smooth data the search
+    // returns a step that means nothing.
+    let sigma = 1.4826 * d4[d4.len() / 2] / 70f64.sqrt();
+    if grid_coherence(&changes, r) >= GRID_CREDIBLE {
+        sigma.max(r / 12f64.sqrt())
+    } else {
+        sigma
+    }
 }
 
 /// The residual's autocorrelation at lags 1..=[`WHITENESS_LAGS`] against the 99 % band of
@@ -137,6 +163,7 @@ pub(crate) fn verdict(
     residual: &[f64],
     noise_floor: f64,
     candidates: &[Candidate],
+    force: &ForceDiagnostics,
 ) -> Verdict {
     let whiteness = Whiteness::of(residual);
     let unit = joint.unit();
@@ -181,7 +208,8 @@ pub(crate) fn verdict(
         (
             VerdictState::Unexplained,
             format!(
-                "{joint}: unexplained: {why}; no candidate of the catalogue explains it (see the residual diagnostics)"
+                "{joint}: unexplained: {why}; no candidate of the catalogue explains it; {}",
+                force.summary()
             ),
         )
     };

@@ -30,6 +30,10 @@ pub enum Calibrate {
         /// from 1 unless --param says otherwise (repeatable).
         #[arg(long = "add-term", value_parser = TermSpec::from_str)]
         add_term: Vec<TermSpec>,
+        /// An effect of the model to take out before fitting, e.g. `stribeck:pitch`, as a
+        /// diagnosis' re-examination offers (repeatable; with --add, replaces it).
+        #[arg(long = "remove", value_parser = parse_effect_joint)]
+        remove: Vec<(EffectKind, Joint)>,
         /// A custom parameter's starting value, `NAME=VALUE` (repeatable).
         #[arg(long = "param", value_parser = parse_assignment)]
         param: Vec<(String, f64)>,
@@ -254,6 +258,34 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 for v in &d.verdicts {
                     println!("  {}", v.text);
                 }
+                if !d.reexamined.is_empty() {
+                    println!("the effects the model has, tested again:");
+                    for r in &d.reexamined {
+                        println!("  {} {}", if r.offered { "!" } else { " " }, r.text);
+                    }
+                    for r in d.reexamined.iter().filter(|r| r.offered) {
+                        let with = r
+                            .simpler
+                            .map(|k| format!(" --add {k}:{}", r.joint))
+                            .unwrap_or_default();
+                        println!(
+                            "  offered: rig calibrate fit --data {}{}{} --remove {}:{}{with} --out NEW.toml",
+                            common.data.display(),
+                            common
+                                .validate
+                                .as_ref()
+                                .map(|v| format!(" --validate {}", v.display()))
+                                .unwrap_or_default(),
+                            common
+                                .model
+                                .as_ref()
+                                .map(|m| format!(" --model {}", m.display()))
+                                .unwrap_or_default(),
+                            r.effect,
+                            r.joint
+                        );
+                    }
+                }
                 println!("missing effects, best first:");
                 for c in d.candidates.iter().take(10) {
                     println!(
@@ -270,6 +302,11 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     .as_ref()
                     .map(|v| format!(" --validate {}", v.display()))
                     .unwrap_or_default();
+                let model = common
+                    .model
+                    .as_ref()
+                    .map(|m| format!(" --model {}", m.display()))
+                    .unwrap_or_default();
                 if !d.suggestions.is_empty() {
                     println!(
                         "terms of your own that would take error out of an unexplained joint, best first:"
@@ -280,13 +317,13 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             s.joint,
                             100.0 * s.improvement,
                             s.text,
-                            s.command(&format!("{}{validate}", common.data.display()))
+                            s.command(&format!("{}{validate}{model}", common.data.display()))
                         );
                     }
                 }
                 match d.candidates.iter().find(|c| c.significant) {
                     Some(c) => println!(
-                        "next: rig calibrate fit --data {}{validate} --add {}:{} --out NEW.toml",
+                        "next: rig calibrate fit --data {}{validate}{model} --add {}:{} --out NEW.toml",
                         common.data.display(),
                         c.effect,
                         c.joint
@@ -310,6 +347,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             common,
             add,
             add_term,
+            remove,
             param,
             hold,
             out,
@@ -319,6 +357,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             let additions = Additions {
                 effects: add.clone(),
                 terms: terms.clone(),
+                removals: remove.clone(),
             };
             let result = identify::fit_data(&loaded.model, &loaded.data(), &additions)
                 .map_err(anyhow::Error::msg)?;
@@ -333,7 +372,8 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             .map(|(j, t)| format!("{j}:{}={}", t.name, t.expression())),
                     )
                     .collect();
-                append_history(out, &common, &added, &result.after)?;
+                let removed: Vec<String> = remove.iter().map(|(e, j)| format!("{e}:{j}")).collect();
+                append_history(out, &common, &added, &removed, &result.after)?;
             }
             if common.json {
                 println!("{}", json::fit_result(&result));
@@ -382,10 +422,12 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             let joints: Vec<Joint> = data.joints().collect();
             let line = |s: &identify::LoopStep| {
                 let with: Vec<&str> = s.companions.iter().map(|c| c.name()).collect();
-                let what = match s.added {
-                    Some((e, j)) if with.is_empty() => format!("+ {e} on {j}"),
-                    Some((e, j)) => format!("+ {e} with {} on {j}", with.join(", ")),
-                    None => "refitted as given".to_string(),
+                let what = match (s.added, s.removed) {
+                    (Some((e, j)), Some((r, _))) => format!("{r} -> {e} on {j}"),
+                    (None, Some((r, j))) => format!("- {r} on {j}"),
+                    (Some((e, j)), None) if with.is_empty() => format!("+ {e} on {j}"),
+                    (Some((e, j)), None) => format!("+ {e} with {} on {j}", with.join(", ")),
+                    (None, None) => "refitted as given".to_string(),
                 };
                 let errors: Vec<String> = joints
                     .iter()
@@ -423,6 +465,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     .map(|s| {
                         serde_json::json!({
                             "added": s.added.map(|(e, j)| format!("{e}:{j}")),
+                            "removed": s.removed.map(|(e, j)| format!("{e}:{j}")),
                             "with": s.companions.iter().map(|c| c.name()).collect::<Vec<_>>(),
                             "validation": json::comparison(&s.comparison),
                             "verdict": json::verdicts(&s.verdicts),
@@ -483,6 +526,7 @@ fn append_history(
     model_file: &Path,
     common: &Common,
     added: &[String],
+    removed: &[String],
     after: &Comparison,
 ) -> Result<()> {
     use std::io::Write;
@@ -497,6 +541,7 @@ fn append_history(
         "data": common.data.display().to_string(),
         "validated_on": common.validate.as_ref().map(|v| v.display().to_string()),
         "added": added,
+        "removed": removed,
         "validation": json::comparison(after),
     });
     let mut f = std::fs::OpenOptions::new()

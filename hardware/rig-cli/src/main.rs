@@ -507,10 +507,28 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
     let start = Instant::now();
     let d = diagnose(&ActuatorModel::nominal(), &m, &split);
     let secs = start.elapsed().as_secs_f64();
+    // The parts a diagnosis adds on top of its fits, timed again alone.
+    let data = identify::Data::one_file(&m, &split);
+    let part = Instant::now();
+    let forces = identify::force_diagnostics_data(&d.baseline_model, &data);
+    let force_secs = part.elapsed().as_secs_f64();
+    let part = Instant::now();
+    let floors: Vec<f64> = data
+        .joints()
+        .map(|j| {
+            identify::noise_floor(&m.positions.iter().map(|q| q[j.index()]).collect::<Vec<_>>())
+        })
+        .collect();
+    let floor_secs = part.elapsed().as_secs_f64();
     println!(
         "diagnose: {} samples ({seconds} s at 100 Hz), {} candidates of the whole catalogue, verdicts and suggestions, in {secs:.2} s",
         m.len(),
         d.candidates.len()
+    );
+    println!(
+        "  of which (timed alone, one thread): force diagnostics of {} joints {force_secs:.2} s, noise floors of {} joints {floor_secs:.2} s",
+        forces.len(),
+        floors.len()
     );
     for v in &d.verdicts {
         println!("  {}", v.text);

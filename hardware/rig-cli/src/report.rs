@@ -54,14 +54,18 @@ fn draw_panels(path: &Path, columns: usize, panels: &[Panel]) -> Result<()> {
         for (name, colour, points, line) in &panel.series {
             let colour = *colour;
             if *line {
-                chart
+                let drawn = chart
                     .draw_series(LineSeries::new(
                         points.iter().copied(),
                         colour.stroke_width(1),
                     ))
-                    .map_err(plots::draw_error(path))?
-                    .label(name.as_str())
-                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
+                    .map_err(plots::draw_error(path))?;
+                // An unnamed series (the second edge of a band) stays out of the legend.
+                if !name.is_empty() {
+                    drawn
+                        .label(name.as_str())
+                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour));
+                }
             } else {
                 chart
                     .draw_series(
@@ -243,6 +247,9 @@ pub fn write(
         })
         .collect();
     draw_panels(&dir.join("command_correlation.png"), 2, &lags)?;
+    for f in &diagnosis.forces {
+        draw_forces(&dir.join(format!("force_{}.png", f.joint)), f, &diagnosis)?;
+    }
     draw_candidates(&dir.join("candidates.png"), &diagnosis)?;
     let history = read_history(model_path, data_path, dir);
     if history.len() > 1 {
@@ -251,6 +258,135 @@ pub fn write(
     let html = page(sources, data, &diagnosis, history.len() > 1);
     twin::error::write_text(&dir.join("index.html"), &html)?;
     Ok(())
+}
+
+/// One joint's force error against each quantity (points, and their binned mean as a line),
+/// the free-run residual's autocorrelation and the force error's correlation with the command
+/// at lags, each with its 99 % band.
+fn draw_forces(path: &Path, f: &identify::ForceDiagnostics, d: &Diagnosis) -> Result<()> {
+    let (scale, unit) = f.joint.display_unit();
+    let mut panels: Vec<Panel> = identify::Quantity::ALL
+        .iter()
+        .map(|&q| {
+            let (xs, xscale, x_label) = match q {
+                identify::Quantity::Angle => (f.quantity(q), scale, format!("angle ({unit})")),
+                identify::Quantity::AngleWithDirection => (
+                    f.quantity(q),
+                    scale,
+                    format!("angle ({unit}); error × direction of motion"),
+                ),
+                identify::Quantity::Velocity => {
+                    (f.quantity(q), scale, format!("velocity ({unit}/s)"))
+                }
+                identify::Quantity::Command => {
+                    (f.quantity(q), scale, format!("command ({unit}/s)"))
+                }
+                identify::Quantity::SinceReversal => (
+                    f.quantity(q),
+                    1000.0,
+                    "time since the command reversed (ms)".to_string(),
+                ),
+                identify::Quantity::Time => (f.quantity(q), 1.0, "time (s)".to_string()),
+            };
+            let a = f.alignment(q);
+            let clipped: Vec<f64> = if q == identify::Quantity::SinceReversal {
+                xs.iter().map(|t| t.min(1.0)).collect()
+            } else {
+                xs.to_vec()
+            };
+            let ys = if q == identify::Quantity::AngleWithDirection {
+                &f.error_with_direction
+            } else {
+                &f.error
+            };
+            let curve: Vec<(f64, f64)> = identify::binned_means(&clipped, ys)
+                .into_iter()
+                .map(|(x, y, _)| (x * xscale, y * scale))
+                .collect();
+            Panel {
+                title: format!(
+                    "{} {}: {:.0} %{}{}",
+                    f.joint,
+                    q.name(),
+                    100.0 * a.share,
+                    if a.chance > 0.0 {
+                        format!(" (chance {:.0} %)", 100.0 * a.chance)
+                    } else {
+                        String::new()
+                    },
+                    if a.lines_up { "  LINES UP" } else { "" }
+                ),
+                x_label,
+                y_label: format!("force error ({unit}/s²)"),
+                series: vec![
+                    (
+                        "force error".into(),
+                        if a.lines_up {
+                            RED
+                        } else {
+                            RGBColor(120, 120, 120)
+                        },
+                        scaled(&clipped, xscale, ys, scale),
+                        false,
+                    ),
+                    ("binned mean".into(), BLACK, curve, true),
+                ],
+                marker: None,
+            }
+        })
+        .collect();
+    let band = |lo: f64, hi: f64, b: f64| {
+        vec![
+            ("99 % band".to_string(), BLUE, vec![(lo, b), (hi, b)], true),
+            (String::new(), BLUE, vec![(lo, -b), (hi, -b)], true),
+        ]
+    };
+    if let Some(v) = d.verdicts.iter().find(|v| v.joint == f.joint) {
+        let w = &v.whiteness;
+        let last = w.autocorrelation.last().map_or(1.0, |a| a.0 as f64);
+        let mut series = vec![(
+            "autocorrelation".to_string(),
+            RED,
+            w.autocorrelation
+                .iter()
+                .map(|&(lag, r)| (lag as f64, r))
+                .collect(),
+            true,
+        )];
+        series.extend(band(1.0, last, w.band));
+        panels.push(Panel {
+            title: format!(
+                "{}: residual autocorrelation ({} lags outside)",
+                f.joint, w.lags_outside
+            ),
+            x_label: "lag (samples)".into(),
+            y_label: "autocorrelation".into(),
+            series,
+            marker: None,
+        });
+    }
+    let (lo, hi) = (
+        f.command_cross.first().map_or(0.0, |c| c.0 * 1000.0),
+        f.command_cross.last().map_or(0.0, |c| c.0 * 1000.0),
+    );
+    let mut series = vec![(
+        "residual vs earlier command".to_string(),
+        RED,
+        f.command_cross
+            .iter()
+            .map(|&(l, r)| (l * 1000.0, r))
+            .collect(),
+        true,
+    )];
+    series.extend(band(lo, hi, f.band));
+    panels.push(Panel {
+        title: format!("{}: cross-correlation with the command", f.joint),
+        x_label: "lag (ms)".into(),
+        y_label: "correlation".into(),
+        series,
+        marker: None,
+    });
+    draw_panels(path, 4, &panels)
 }
 
 fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
@@ -390,6 +526,20 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
             );
         }
     }
+    // The data, the validation file and the model the diagnosis ran on, so that the
+    // command fits the term onto this model.
+    let data_arg = format!(
+        "{}{}{}",
+        data_path.display(),
+        sources
+            .validate
+            .map(|v| format!(" --validate {}", v.display()))
+            .unwrap_or_default(),
+        sources
+            .model
+            .map(|m| format!(" --model {}", m.display()))
+            .unwrap_or_default()
+    );
     // The verdicts first: per joint, whether the model as given explains it.
     let _ = write!(h, "<h2>Verdict per joint</h2>");
     for v in &d.verdicts {
@@ -405,12 +555,35 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
             esc(&v.text)
         );
     }
+    // Where each joint's force error lines up: failing joints first.
+    let _ = write!(
+        h,
+        "<h2>Where the force error lines up</h2><p>The force error is the measured acceleration (a smoothing differentiator) minus the model's acceleration at the measured state. Unlike the position residual it does not pile up into drift, so a missing force shows against the quantity it depends on: red points and <b>LINES UP</b> mark a quantity whose binned mean (black) carries at least 10&nbsp;% of the error's variance, twice what chance gives. The last panels are the residual's autocorrelation and its correlation with the command at lags, with the 99&nbsp;% band of white noise (blue).</p>"
+    );
+    let mut order: Vec<&identify::ForceDiagnostics> = d.forces.iter().collect();
+    let failing = |j: Joint| {
+        d.verdicts
+            .iter()
+            .any(|v| v.joint == j && v.state != identify::VerdictState::Explained)
+    };
+    order.sort_by_key(|f| !failing(f.joint));
+    for f in order {
+        let class = if failing(f.joint) { "missing" } else { "ok" };
+        let _ = write!(
+            h,
+            "<p class=\"verdict {class}\"><b>{}</b>: {}.</p><figure><img src=\"force_{}.png\" alt=\"force error of {}\"></figure>",
+            f.joint,
+            esc(&f.summary()),
+            f.joint,
+            f.joint
+        );
+    }
     if !d.suggestions.is_empty() {
         let _ = write!(
             h,
             "<h2>What to add where the catalogue falls short</h2><p>The equation error (the measured acceleration minus the model's at the measured state) regressed on families of terms; each is fitted with the rest of its joint, and the error it leaves is the prediction.</p><table><tr><th>joint</th><th>error removed</th><th>what it means</th><th>the command</th></tr>"
         );
-        let data_arg = data_path.display().to_string();
+
         for s in &d.suggestions {
             let _ = write!(
                 h,
@@ -447,7 +620,7 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
             let _ = write!(
                 h,
                 "<p>Next step: <code>rig calibrate fit --data {} --add {}:{} --out NEW.toml</code></p>",
-                esc(&data_path.display().to_string()),
+                esc(&data_arg),
                 top.effect,
                 top.joint
             );
@@ -468,6 +641,35 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
                 }
             );
         }
+    }
+    if !d.reexamined.is_empty() {
+        let _ = write!(
+            h,
+            "<h2>The effects the model has, tested again</h2><p>Each effect taken out (or replaced by its simpler form) and the joint refitted. One whose removal costs less than {:.0}&nbsp;% of the error no longer earns its place.</p><ul>",
+            100.0 * identify::REMOVE_BELOW
+        );
+        for r in &d.reexamined {
+            let command = if r.offered {
+                format!(
+                    "<br><code>rig calibrate fit --data {} --remove {}:{}{} --out NEW.toml</code>",
+                    esc(&data_arg),
+                    r.effect,
+                    r.joint,
+                    r.simpler
+                        .map(|k| format!(" --add {k}:{}", r.joint))
+                        .unwrap_or_default()
+                )
+            } else {
+                String::new()
+            };
+            let _ = write!(
+                h,
+                "<li>{}{}{command}</li>",
+                if r.offered { "<b>offered:</b> " } else { "" },
+                esc(&r.text)
+            );
+        }
+        h.push_str("</ul>");
     }
     let _ = write!(
         h,
