@@ -545,6 +545,9 @@ pub(crate) fn fit_position_servo(
     best_of_starts(data, starts)
 }
 
+/// Values (and changes) the resolution search looks at, spread over the data.
+const RESOLUTION_SAMPLES: usize = 1000;
+
 /// |mean of e^{2πix/r}|: 1 when every x is a multiple of r, near 0 when they ignore r.
 pub(crate) fn grid_coherence(xs: &[f64], r: f64) -> f64 {
     let (mut c, mut s) = (0.0, 0.0);
@@ -565,6 +568,11 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
     let Some(coarse) = coarse_resolution(values) else {
         return 1e-6;
     };
+    // Every value is on the grid: a spread-out sample of them shows it as well as all of
+    // them, at a fraction of the cost (the search evaluates thousands of steps).
+    let stride = values.len().div_ceil(RESOLUTION_SAMPLES).max(1);
+    let values: Vec<f64> = values.iter().step_by(stride).copied().collect();
+    let values = values.as_slice();
     // The model quantizes absolute positions, so r must be right to about r/|q|: refine on
     // the values themselves, whose coherence peaks sharply at the true step.
     let best_near = |centre: f64, half_width: i32, step: f64| {
@@ -582,7 +590,9 @@ pub fn estimate_resolution(values: &[f64]) -> f64 {
 /// The step the sample-to-sample changes lie on, to a few per cent (see
 /// [`estimate_resolution`]); `None` when there is nothing to find.
 fn coarse_resolution(values: &[f64]) -> Option<f64> {
-    let diffs: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
+    let all: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
+    let stride = all.len().div_ceil(RESOLUTION_SAMPLES).max(1);
+    let diffs: Vec<f64> = all.iter().step_by(stride).copied().collect();
     if diffs.is_empty() {
         return None;
     }
