@@ -33,6 +33,10 @@ pub struct StationArgs {
     /// With --frames: write a screenshot of the last frame here (PNG).
     #[arg(long, requires = "frames")]
     pub screenshot: Option<PathBuf>,
+    /// With --frames: at exit, write how the station and the rig's control loop kept up
+    /// (`{"frames", "watchdog_trips", "faults", "control_period_ms": {"mean", "p99", "max"}}`).
+    #[arg(long, requires = "frames")]
+    pub report_json: Option<PathBuf>,
     /// Instructor tools that run without opening the station.
     #[command(subcommand)]
     pub command: Option<StationCommand>,

@@ -21,6 +21,7 @@ pub mod lookups;
 pub mod models;
 pub mod panels;
 pub mod practice;
+pub mod priority;
 pub mod records;
 pub mod rig_link;
 pub mod scene;

@@ -154,6 +154,7 @@ fn start_worker(
     std::thread::Builder::new()
         .name("panel lookups".into())
         .spawn(move || {
+            crate::priority::lower_worker_thread();
             for request in request_rx {
                 if answer_tx.send(answer(&context, request)).is_err() {
                     break;

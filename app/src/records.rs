@@ -130,6 +130,7 @@ fn start(mut commands: Commands, dirs: Res<Dirs>) {
     let spawned = std::thread::Builder::new()
         .name("records".into())
         .spawn(move || {
+            crate::priority::lower_worker_thread();
             let say = |why: String| *report.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
             let mut db = match Records::open(&path) {
                 Ok(db) => db,

@@ -11,6 +11,7 @@
 //! link's health. A lost link is reported at once and retried every second; nothing waits
 //! on the rig in the ECS.
 
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -29,6 +30,82 @@ const STALE_COMMAND: Duration = Duration::from_millis(100);
 const RECONNECT_EVERY: Duration = Duration::from_secs(1);
 /// A rig that has sent no telemetry for this long is treated as lost (it reports at 100 Hz).
 const SILENT_AFTER: Duration = Duration::from_millis(300);
+/// The status line warns when a recent control period exceeds this (2.5 periods), well
+/// before the device's 100 ms watchdog would trip...
+const LATE_PERIOD_MS: f64 = 25.0;
+/// ...or when the newest telemetry sample is older than this.
+const STALE_TELEMETRY_MS: f64 = 50.0;
+/// Periods the status line judges by (2 s).
+const RECENT_PERIODS: usize = 200;
+
+/// How well the control loop keeps its 10 ms period: every period since the link opened, as
+/// a histogram (0.1 ms bins to 200 ms, the last bin above), and the most recent ones.
+#[derive(Clone, Debug)]
+pub struct ControlTiming {
+    count: u64,
+    sum_ms: f64,
+    max_ms: f64,
+    histogram: Vec<u32>,
+    recent: VecDeque<f64>,
+}
+
+impl Default for ControlTiming {
+    fn default() -> Self {
+        ControlTiming {
+            count: 0,
+            sum_ms: 0.0,
+            max_ms: 0.0,
+            histogram: vec![0; 2001],
+            recent: VecDeque::with_capacity(RECENT_PERIODS),
+        }
+    }
+}
+
+impl ControlTiming {
+    fn record(&mut self, period: Duration) {
+        let ms = period.as_secs_f64() * 1000.0;
+        self.count += 1;
+        self.sum_ms += ms;
+        self.max_ms = self.max_ms.max(ms);
+        let bin = ((ms * 10.0) as usize).min(self.histogram.len() - 1);
+        self.histogram[bin] += 1;
+        if self.recent.len() == RECENT_PERIODS {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(ms);
+    }
+
+    /// Periods measured.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    pub fn mean_ms(&self) -> f64 {
+        self.sum_ms / self.count.max(1) as f64
+    }
+
+    /// The 99th percentile, to the histogram's 0.1 ms (the upper edge of its bin).
+    pub fn p99_ms(&self) -> f64 {
+        let want = (self.count as f64 * 0.99).ceil() as u64;
+        let mut seen = 0u64;
+        for (i, n) in self.histogram.iter().enumerate() {
+            seen += *n as u64;
+            if seen >= want.max(1) {
+                return ((i + 1) as f64 / 10.0).min(self.max_ms);
+            }
+        }
+        self.max_ms
+    }
+
+    pub fn max_ms(&self) -> f64 {
+        self.max_ms
+    }
+
+    /// The longest of the last 2 s of periods.
+    pub fn recent_max_ms(&self) -> f64 {
+        self.recent.iter().copied().fold(0.0, f64::max)
+    }
+}
 
 /// What the ECS asks of the rig besides the hand command.
 #[derive(Clone, Debug)]
@@ -47,7 +124,13 @@ pub enum RigRequest {
         commands: Vec<JointVector>,
         period: f64,
     },
+    /// The safety self-check: the control loop goes silent for [`WATCHDOG_CHECK_SILENCE`]; the
+    /// device's watchdog must stop the rig (a watchdog fault), which Clear faults lifts.
+    CheckWatchdog,
 }
+
+/// How long [`RigRequest::CheckWatchdog`] keeps the loop silent: past the device's 100 ms.
+pub const WATCHDOG_CHECK_SILENCE: Duration = Duration::from_millis(150);
 
 /// One sample as it arrived from the rig.
 #[derive(Clone, Copy, Debug)]
@@ -67,6 +150,9 @@ struct Mailbox {
     replaying: bool,
     recorded: Option<Result<twin::measurement::Measurement, String>>,
     stop: bool,
+    timing: ControlTiming,
+    /// What priority the control thread got, in words.
+    priority: String,
 }
 
 /// Opens a rig; called by the thread at start and on every reconnect.
@@ -112,6 +198,10 @@ fn run_requests(
                 rig.clear_faults().map_err(|e| e.to_string())?;
                 rig.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
             }
+            RigRequest::CheckWatchdog => {
+                std::thread::sleep(WATCHDOG_CHECK_SILENCE);
+                rig.poll().map_err(|e| e.to_string())?;
+            }
             RigRequest::Record { commands, period } => {
                 let cancel = std::sync::atomic::AtomicBool::new(false);
                 *recorded = Some(
@@ -138,6 +228,11 @@ impl RigLink {
                 let mut last_time_ms = None;
                 let mut last_heard = Instant::now();
                 let mut replaying = false;
+                let priority = crate::priority::raise_control_thread();
+                worker.lock().expect("rig link").priority = priority;
+                // The start of the last iteration whose period counts (none after a recording,
+                // which holds the loop on purpose, or a reconnect attempt).
+                let mut last_start: Option<Instant> = None;
                 loop {
                     let started = Instant::now();
                     let (command, requests) = {
@@ -145,8 +240,15 @@ impl RigLink {
                         if m.stop {
                             break;
                         }
+                        if let Some(prev) = last_start {
+                            m.timing.record(started - prev);
+                        }
                         (m.command, std::mem::take(&mut m.requests))
                     };
+                    let holds_the_loop = requests.iter().any(|r| {
+                        matches!(r, RigRequest::Record { .. } | RigRequest::CheckWatchdog)
+                    });
+                    last_start = (!holds_the_loop && rig.is_some()).then_some(started);
                     if rig.is_none() && last_attempt.is_none_or(|t| t.elapsed() >= RECONNECT_EVERY)
                     {
                         last_attempt = Some(Instant::now());
@@ -273,6 +375,12 @@ impl RigLink {
             m.replaying,
         )
     }
+
+    /// The control loop's periods so far, and what priority its thread got.
+    pub fn control(&self) -> (ControlTiming, String) {
+        let m = self.mailbox.lock().expect("rig link");
+        (m.timing.clone(), m.priority.clone())
+    }
 }
 
 impl Drop for RigLink {
@@ -294,6 +402,11 @@ pub struct RigStatus {
     /// The link's problem, if any (shown at once, in words).
     pub error: Option<String>,
     pub line: String,
+    /// Watchdog faults the rig reported, and every fault's description, since the start.
+    pub watchdog_trips: u32,
+    pub faults_seen: Vec<String>,
+    /// Age of the newest telemetry sample when the frame read the rig, ms.
+    pub telemetry_age_ms: f64,
 }
 
 impl Default for RigStatus {
@@ -305,6 +418,9 @@ impl Default for RigStatus {
             replaying: false,
             error: None,
             line: "rig: not connected".into(),
+            watchdog_trips: 0,
+            faults_seen: Vec::new(),
+            telemetry_age_ms: 0.0,
         }
     }
 }
@@ -368,6 +484,7 @@ fn connect(mut commands: Commands, config: Res<StationConfig>, existing: Option<
 }
 
 fn read_rig(
+    mut last_sample: Local<Option<Instant>>,
     link: Option<Res<RigLink>>,
     mut status: ResMut<RigStatus>,
     mut samples: MessageWriter<RigSample>,
@@ -381,14 +498,26 @@ fn read_rig(
             error.clone().unwrap_or_else(|| "link lost".into()),
         ));
     }
+    let newest = new.last().map(|s| s.arrived);
     for s in new {
         status.q = s.state.q;
         status.state = Some(s.state);
         samples.write(RigSample(s));
     }
     for e in events {
+        if let RigEvent::Fault { code, .. } = &e {
+            if *code == link::protocol::FaultCode::Watchdog {
+                status.watchdog_trips += 1;
+            }
+            status.faults_seen.push(code.describe().to_string());
+        }
         notices.write(RigNotice(e));
     }
+    if let Some(at) = newest {
+        *last_sample = Some(at);
+    }
+    status.telemetry_age_ms = last_sample.map_or(0.0, |at| at.elapsed().as_secs_f64() * 1000.0);
+    let (timing, _) = link.control();
     status.connected = connected;
     status.replaying = replaying;
     status.error = error.clone();
@@ -404,6 +533,23 @@ fn read_rig(
                 format!("{}: stopped ({})", link.description, why.join("; "))
             }
         }
+    };
+    // A loop that runs late is said before the watchdog trips.
+    let mut late = Vec::new();
+    if timing.recent_max_ms() > LATE_PERIOD_MS {
+        late.push(format!(
+            "control loop late (a period of {:.0} ms in the last 2 s, p99 {:.1} ms)",
+            timing.recent_max_ms(),
+            timing.p99_ms()
+        ));
+    }
+    if connected && status.telemetry_age_ms > STALE_TELEMETRY_MS {
+        late.push(format!("telemetry {:.0} ms old", status.telemetry_age_ms));
+    }
+    let line = if late.is_empty() {
+        line
+    } else {
+        format!("{line}; {}", late.join("; "))
     };
     if status.line != line {
         status.line = line;

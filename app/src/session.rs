@@ -62,6 +62,7 @@ impl Recorder {
         std::thread::Builder::new()
             .name("session-writer".into())
             .spawn(move || {
+                crate::priority::lower_worker_thread();
                 for job in rx {
                     if let Err(e) = job(&mut writer) {
                         *report.lock().expect("recorder") =

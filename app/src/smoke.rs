@@ -1,13 +1,33 @@
-//! Smoke mode (`--frames N [--screenshot F.png]`): render N frames in a real window, save a
-//! screenshot of the last one, exit. The test suite runs it under Xvfb.
+//! Smoke mode (`--frames N [--screenshot F.png] [--report-json F.json]`): render N frames in
+//! a real window, save a screenshot of the last one, write the health report, exit. The test
+//! suite runs it under Xvfb.
 
 use bevy::prelude::*;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured, save_to_disk};
 
 use crate::cli::StationArgs;
+use crate::rig_link::{RigLink, RigStatus};
 
+/// Frames the station has drawn (every mode counts them; smoke mode stops at its limit).
 #[derive(Resource, Default)]
-struct FramesRendered(u32);
+pub struct FramesRendered(pub u32);
+
+/// How the station and the rig's control loop kept up: the `--report-json` document.
+pub fn health_report(frames: u32, status: &RigStatus, link: Option<&RigLink>) -> serde_json::Value {
+    let (timing, priority) = link.map(|l| l.control()).unwrap_or_default();
+    serde_json::json!({
+        "frames": frames,
+        "watchdog_trips": status.watchdog_trips,
+        "faults": status.faults_seen,
+        "control_period_ms": {
+            "mean": timing.mean_ms(),
+            "p99": timing.p99_ms(),
+            "max": timing.max_ms(),
+        },
+        "control_periods": timing.count(),
+        "control_priority": priority,
+    })
+}
 
 pub(crate) fn plugin(app: &mut App) {
     app.init_resource::<FramesRendered>()
@@ -18,12 +38,20 @@ fn count_frames(
     mut commands: Commands,
     args: Res<StationArgs>,
     mut frames: ResMut<FramesRendered>,
+    status: Res<RigStatus>,
+    link: Option<Res<RigLink>>,
     mut exit: MessageWriter<AppExit>,
 ) {
-    let Some(limit) = args.frames else { return };
     frames.0 += 1;
+    let Some(limit) = args.frames else { return };
     if frames.0 != limit {
         return;
+    }
+    if let Some(path) = &args.report_json {
+        let report = health_report(frames.0, &status, link.as_deref());
+        if let Err(e) = twin::error::write_text(path, &format!("{report:#}\n")) {
+            error!("{e}");
+        }
     }
     match &args.screenshot {
         Some(path) => {

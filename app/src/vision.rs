@@ -137,7 +137,10 @@ fn start(config: Res<StationConfig>, dirs: Res<Dirs>, mut vision: ResMut<Vision>
     };
     let spawned = std::thread::Builder::new()
         .name("vision".into())
-        .spawn(move || job.run());
+        .spawn(move || {
+            crate::priority::lower_worker_thread();
+            job.run()
+        });
     if let Err(e) = spawned {
         vision.status = format!("vision off: cannot start its thread: {e}");
     }

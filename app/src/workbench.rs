@@ -92,6 +92,8 @@ impl Workbench {
     fn start(&mut self, what: &str, work: impl FnOnce() -> Job + Send + 'static) {
         let (tx, rx) = channel();
         std::thread::spawn(move || {
+            // The fits' own threads inherit the lowered priority.
+            crate::priority::lower_worker_thread();
             let _ = tx.send(work());
         });
         self.job = Some(Mutex::new(rx));
