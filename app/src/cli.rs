@@ -27,6 +27,12 @@ pub struct StationArgs {
     /// Open on the camera panel (the engineer checking vision).
     #[arg(long, conflicts_with = "practise")]
     pub camera: bool,
+    /// Open on the workbench with this measurement loaded (the engineer's way in).
+    #[arg(long, conflicts_with_all = ["practise", "camera"])]
+    pub workbench: Option<PathBuf>,
+    /// With --workbench: diagnose it as soon as it is read.
+    #[arg(long, requires = "workbench")]
+    pub diagnose: bool,
     /// Smoke mode: render this many frames, then exit.
     #[arg(long)]
     pub frames: Option<u32>,

@@ -8,14 +8,40 @@ use crate::scene::TargetMarker;
 #[derive(Component)]
 struct TargetLabel(TargetId);
 
+/// Set while a panel covers the scene (the workbench's plots): the text over it hides.
+#[derive(Resource, Default)]
+pub struct SceneCovered(pub bool);
+
+/// Text drawn over the scene.
+#[derive(Component)]
+struct OverScene;
+
 pub(crate) fn plugin(app: &mut App) {
-    app.add_systems(Startup, spawn_hud)
-        .add_systems(Update, place_target_labels);
+    app.init_resource::<SceneCovered>()
+        .add_systems(Startup, spawn_hud)
+        .add_systems(Update, (place_target_labels, hide_when_covered));
+}
+
+fn hide_when_covered(
+    covered: Res<SceneCovered>,
+    mut texts: Query<&mut Visibility, With<OverScene>>,
+) {
+    if !covered.is_changed() {
+        return;
+    }
+    for mut v in &mut texts {
+        *v = if covered.0 {
+            Visibility::Hidden
+        } else {
+            Visibility::Inherited
+        };
+    }
 }
 
 fn spawn_hud(mut commands: Commands) {
     for target in TargetId::all() {
         commands.spawn((
+            OverScene,
             TargetLabel(target),
             Text::new(target.to_string()),
             TextFont::from_font_size(15.0),
@@ -27,6 +53,7 @@ fn spawn_hud(mut commands: Commands) {
         ));
     }
     commands.spawn((
+        OverScene,
         Text::new("Reach a target and hold the tip on it for half a second.\nBlue: learn set   Orange: play set   Yellow: heading for   Green: done   Grey: not today\nSimulated rig: arrows tilt, W/S insert and withdraw, Q/E roll"),
         TextFont::from_font_size(14.0),
         TextColor(Color::srgb(0.85, 0.88, 0.92)),

@@ -69,7 +69,8 @@ pub enum Lookup {
     },
     /// Measured against the model's free run on one joint, at most 1500 points each.
     Overlay {
-        key: (usize, usize),
+        /// The revision the model is (the workbench's history length).
+        key: usize,
         model: ActuatorModel,
         measurement: Arc<Measurement>,
     },
@@ -77,12 +78,13 @@ pub enum Lookup {
     Cameras,
 }
 
-/// The measured and simulated series of one joint, for the revision and joint in `key`.
+/// The measured and simulated series of every joint the measurement holds, for the revision
+/// in `key`.
 #[derive(Clone, Debug)]
 pub struct Overlay {
-    pub key: (usize, usize),
-    pub measured: Vec<[f64; 2]>,
-    pub simulated: Vec<[f64; 2]>,
+    pub key: usize,
+    /// `(joint, measured, simulated)`, each `[t, position]`.
+    pub joints: Vec<(twin::joints::Joint, Vec<[f64; 2]>, Vec<[f64; 2]>)>,
 }
 
 /// The last answer to each kind of lookup, and what is still being worked on.
@@ -192,16 +194,20 @@ fn answer(context: &Context, request: Lookup) -> Answer {
         } => {
             let sim = identify::free_run(&model, &m);
             let stride = (m.len() / 1500).max(1);
-            let j = key.1;
+            let series = |of: &dyn Fn(usize) -> f64| -> Vec<[f64; 2]> {
+                (0..m.len().min(sim.len()))
+                    .step_by(stride)
+                    .map(|i| [i as f64 * m.period, of(i)])
+                    .collect()
+            };
             Answer::Overlay(Overlay {
                 key,
-                measured: (0..m.len())
-                    .step_by(stride)
-                    .map(|i| [i as f64 * m.period, m.positions[i][j]])
-                    .collect(),
-                simulated: (0..sim.len())
-                    .step_by(stride)
-                    .map(|i| [i as f64 * m.period, sim[i][j]])
+                joints: m
+                    .joints()
+                    .map(|j| {
+                        let i = j.index();
+                        (j, series(&|k| m.positions[k][i]), series(&|k| sim[k][i]))
+                    })
                     .collect(),
             })
         }

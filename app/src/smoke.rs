@@ -34,19 +34,28 @@ pub(crate) fn plugin(app: &mut App) {
         .add_systems(Last, count_frames);
 }
 
+#[allow(clippy::too_many_arguments)]
 fn count_frames(
     mut commands: Commands,
     args: Res<StationArgs>,
     mut frames: ResMut<FramesRendered>,
+    mut done: Local<bool>,
     status: Res<RigStatus>,
     link: Option<Res<RigLink>>,
+    bench: Res<crate::workbench::Workbench>,
+    answers: Res<crate::lookups::Answers>,
     mut exit: MessageWriter<AppExit>,
 ) {
     frames.0 += 1;
     let Some(limit) = args.frames else { return };
-    if frames.0 != limit {
+    // With --workbench the last frame waits for the workbench's work and the plots' lookups,
+    // so that the screenshot shows what they found.
+    let working = args.workbench.is_some()
+        && (bench.busy.is_some() || bench.diagnose_on_load || answers.pending > 0);
+    if *done || frames.0 < limit || working {
         return;
     }
+    *done = true;
     if let Some(path) = &args.report_json {
         let report = health_report(frames.0, &status, link.as_deref());
         if let Err(e) = twin::error::write_text(path, &format!("{report:#}\n")) {

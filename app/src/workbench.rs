@@ -50,8 +50,12 @@ pub struct Revision {
 
 enum Job {
     /// A measurement (read from a file or recorded on the rig) and the current model's
-    /// errors on it.
-    Measured(String, Result<(Measurement, Comparison), String>),
+    /// errors on it; for a file, the recent list with it at the front.
+    Measured(
+        String,
+        Result<(Measurement, Comparison), String>,
+        Option<Vec<PathBuf>>,
+    ),
     Diagnosis(Diagnosis),
     Fitted(String, Result<identify::FitResult, String>),
 }
@@ -65,6 +69,11 @@ pub struct Workbench {
     pub history: Vec<Revision>,
     pub busy: Option<String>,
     pub message: Option<String>,
+    /// The measurements loaded last, newest first (kept in the config directory).
+    pub recent: Vec<PathBuf>,
+    /// Diagnose as soon as the measurement being read arrives (`station --workbench F
+    /// --diagnose`).
+    pub diagnose_on_load: bool,
     job: Option<Mutex<Receiver<Job>>>,
 }
 
@@ -77,6 +86,8 @@ impl Default for Workbench {
             history: Vec::new(),
             busy: None,
             message: None,
+            recent: Vec::new(),
+            diagnose_on_load: false,
             job: None,
         }
     }
@@ -107,14 +118,34 @@ impl Workbench {
         what: &str,
         name: String,
         get: impl FnOnce() -> Result<Measurement, String> + Send + 'static,
+        recent: Option<(PathBuf, PathBuf)>,
     ) {
         let model = self.model.clone();
+        let known = self.recent.clone();
         self.start(what, move || {
             let compared = get().map(|m| {
                 let c = identify::compare(&model, &m, &Split::default_for(m.len()));
                 (m, c)
             });
-            Job::Measured(name, compared)
+            // A file that read well goes to the front of the recent list (written here, on
+            // the worker, not in a frame).
+            let recent = match (&compared, recent) {
+                (Ok(_), Some((file, list))) => {
+                    let mut paths = vec![file.clone()];
+                    paths.extend(known.into_iter().filter(|p| *p != file));
+                    paths.truncate(RECENT_FILES);
+                    let text: String = paths.iter().map(|p| format!("{}\n", p.display())).collect();
+                    if let Some(dir) = list.parent() {
+                        let _ = std::fs::create_dir_all(dir);
+                    }
+                    if let Err(e) = twin::error::write_text(&list, &text) {
+                        warn!("{e}");
+                    }
+                    Some(paths)
+                }
+                _ => None,
+            };
+            Job::Measured(name, compared, recent)
         });
     }
 
@@ -128,16 +159,50 @@ impl Workbench {
     }
 }
 
+/// Measurements the workbench remembers.
+const RECENT_FILES: usize = 5;
+
+/// The recent list's file in the config directory.
+fn recent_list(dirs: &crate::config::Dirs) -> PathBuf {
+    dirs.config.join("recent-measurements.txt")
+}
+
 pub(crate) fn plugin(app: &mut App) {
     app.init_resource::<Workbench>()
         .add_message::<WorkbenchAction>()
+        .add_systems(Startup, open_on_request)
         .add_systems(Update, (act, pick_up_results, pick_up_recording).chain());
+}
+
+/// The recent list, and `--workbench FILE [--diagnose]`.
+fn open_on_request(
+    dirs: Res<crate::config::Dirs>,
+    args: Option<Res<crate::cli::StationArgs>>,
+    mut bench: ResMut<Workbench>,
+    mut actions: MessageWriter<WorkbenchAction>,
+) {
+    // A short file written by the station itself: read once at start.
+    if let Ok(text) = std::fs::read_to_string(recent_list(&dirs)) {
+        bench.recent = text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(PathBuf::from)
+            .take(RECENT_FILES)
+            .collect();
+    }
+    if let Some(args) = args
+        && let Some(path) = &args.workbench
+    {
+        actions.write(WorkbenchAction::Load(path.clone()));
+        bench.diagnose_on_load = args.diagnose;
+    }
 }
 
 fn act(
     mut actions: MessageReader<WorkbenchAction>,
     mut bench: ResMut<Workbench>,
     link: Option<Res<RigLink>>,
+    dirs: Res<crate::config::Dirs>,
 ) {
     for a in actions.read() {
         if bench.busy.is_some() {
@@ -148,9 +213,13 @@ fn act(
         match a.clone() {
             WorkbenchAction::Load(path) => {
                 let name = path.display().to_string();
-                bench.measure("reading the measurement", name, move || {
-                    Measurement::load(&path).map_err(|e| e.to_string())
-                });
+                let recent = Some((path.clone(), recent_list(&dirs)));
+                bench.measure(
+                    "reading the measurement",
+                    name,
+                    move || Measurement::load(&path).map_err(|e| e.to_string()),
+                    recent,
+                );
             }
             WorkbenchAction::Record { seconds } => match &link {
                 Some(link) => {
@@ -257,8 +326,21 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
     bench.job = None;
     bench.busy = None;
     match job {
-        Job::Measured(name, Ok((m, c))) => bench.use_measurement(name, m, c),
-        Job::Measured(_, Err(e)) => bench.message = Some(e),
+        Job::Measured(name, Ok((m, c)), recent) => {
+            if let Some(recent) = recent {
+                bench.recent = recent;
+            }
+            bench.use_measurement(name, m, c);
+            if std::mem::take(&mut bench.diagnose_on_load)
+                && let Some((m, split)) = bench.split()
+            {
+                let model = bench.model.clone();
+                bench.start("ranking the missing effects", move || {
+                    Job::Diagnosis(identify::diagnose(&model, &m, &split))
+                });
+            }
+        }
+        Job::Measured(_, Err(e), _) => bench.message = Some(e),
         Job::Diagnosis(d) => {
             let unexplained: Vec<String> = d
                 .verdicts
@@ -304,6 +386,7 @@ fn pick_up_recording(mut bench: ResMut<Workbench>, link: Option<Res<RigLink>>) {
                 "comparing the twin with the recording",
                 "recording on the rig".into(),
                 move || Ok(m),
+                None,
             ),
             Err(e) => bench.message = Some(format!("recording failed: {e}")),
         }

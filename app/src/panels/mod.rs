@@ -47,7 +47,6 @@ struct PanelState {
     saved: Option<String>,
     measurement_path: String,
     model_path: String,
-    overlay_joint: usize,
     /// The workbench's custom term being typed, and its parameters' starting values.
     term_spec: String,
     term_starts: String,
@@ -59,8 +58,8 @@ struct PanelState {
     /// The trainee and the records' commit count the history was asked for.
     history_asked: Option<(String, usize)>,
     gates_asked: Option<crate::practice::Rules>,
-    /// (revisions seen, joint) of the overlay asked for.
-    overlay_asked: Option<(usize, usize)>,
+    /// The revision (history length) the overlay was asked for.
+    overlay_asked: Option<usize>,
 }
 
 /// What the panels read.
@@ -95,7 +94,23 @@ pub(crate) fn plugin(app: &mut App) {
     app.add_plugins(EguiPlugin::default())
         .init_resource::<PanelState>()
         .add_systems(Startup, open_on_request)
+        .add_systems(Update, load_dropped_files)
         .add_systems(EguiPrimaryContextPass, panels);
+}
+
+/// A measurement dropped on the window opens in the workbench.
+fn load_dropped_files(
+    mut drops: MessageReader<bevy::window::FileDragAndDrop>,
+    mut state: ResMut<PanelState>,
+    mut workbench: MessageWriter<WorkbenchAction>,
+) {
+    for drop in drops.read() {
+        if let bevy::window::FileDragAndDrop::DroppedFile { path_buf, .. } = drop {
+            state.tab = Tab::Workbench;
+            state.measurement_path = path_buf.display().to_string();
+            workbench.write(WorkbenchAction::Load(path_buf.clone()));
+        }
+    }
 }
 
 /// `--practise`: open on the practice page with a session started.
@@ -108,13 +123,18 @@ fn open_on_request(
         state.tab = Tab::Practise;
         start.write(StartPractice);
     }
-    if args.is_some_and(|a| a.camera) {
+    if args.as_ref().is_some_and(|a| a.camera) {
         state.tab = Tab::Camera;
+    }
+    if let Some(path) = args.as_ref().and_then(|a| a.workbench.as_ref()) {
+        state.tab = Tab::Workbench;
+        state.measurement_path = path.display().to_string();
     }
 }
 
 fn panels(
     mut contexts: EguiContexts,
+    mut covered: ResMut<crate::hud::SceneCovered>,
     mut state: ResMut<PanelState>,
     mut settings: ResMut<StationConfig>,
     shown: Shown,
@@ -153,6 +173,16 @@ fn panels(
             Tab::Camera => camera::show(ui, &mut state, &shown.vision),
             Tab::Workbench => workbench::show(ui, &mut state, &shown, &mut send),
         });
+    // The workbench's plots take the central area: the engineer needs them, not the board.
+    let cover = state.tab == Tab::Workbench;
+    if covered.0 != cover {
+        covered.0 = cover;
+    }
+    if cover {
+        egui::CentralPanel::default_margins().show(&mut root, |ui| {
+            workbench::show_plots(ui, &mut state, &shown, &mut send)
+        });
+    }
     Ok(())
 }
 

@@ -1,10 +1,11 @@
 //! Workbench (engineer): load or record a measurement, compare the twin with it, rank the
-//! missing effects, add one, watch the error history, save the model.
+//! missing effects, add one, watch the error history, save the model. The controls sit in the
+//! side panel; [`show_plots`] fills the central area with the plots, large.
 
 use std::sync::Arc;
 
 use bevy_egui::egui;
-use egui_plot::{Legend, Line, Plot, PlotPoints, Points};
+use egui_plot::{Bar, BarChart, Legend, Line, Plot, PlotPoint, PlotPoints, Points, Text};
 use twin::joints::Joint;
 
 use super::{PanelState, Requests, Shown};
@@ -25,6 +26,21 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                 .write(WorkbenchAction::Load(state.measurement_path.clone().into()));
         }
     });
+    // The measurements loaded last, one click each.
+    for path in bench.recent.iter().take(5) {
+        let label = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        if ui
+            .small_button(format!("open {label}"))
+            .on_hover_text(path.display().to_string())
+            .clicked()
+        {
+            state.measurement_path = path.display().to_string();
+            send.workbench.write(WorkbenchAction::Load(path.clone()));
+        }
+    }
     if ui
         .button("record 30 s of standard excitation on the rig")
         .clicked()
@@ -57,49 +73,6 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             .collect();
         let (value, label) = c.headline();
         ui.label(format!("{label} {value:.3}; fit {}", fits.join(", ")));
-    }
-    // Overlay: measured against the model's free run, one joint the recording holds.
-    if !m.has(Joint::ALL[state.overlay_joint]) {
-        state.overlay_joint = m.joints().next().map_or(0, |j| j.index());
-    }
-    egui::ComboBox::from_label("joint")
-        .selected_text(Joint::ALL[state.overlay_joint].to_string())
-        .show_ui(ui, |ui| {
-            for j in m.joints() {
-                ui.selectable_value(&mut state.overlay_joint, j.index(), j.to_string());
-            }
-        });
-    let key = (bench.history.len(), state.overlay_joint);
-    if state.overlay_asked != Some(key) {
-        send.lookup.write(Lookup::Overlay {
-            key,
-            model: bench.model.clone(),
-            measurement: Arc::new(m.clone()),
-        });
-        state.overlay_asked = Some(key);
-    }
-    match &shown.answers.overlay {
-        Some(overlay) if overlay.key == key => {
-            Plot::new("overlay")
-                .height(160.0)
-                .legend(Legend::default())
-                .show(ui, |plot| {
-                    plot.line(Line::new(
-                        "measured",
-                        PlotPoints::from(overlay.measured.clone()),
-                    ));
-                    plot.line(Line::new(
-                        "twin",
-                        PlotPoints::from(overlay.simulated.clone()),
-                    ));
-                });
-        }
-        _ => {
-            ui.horizontal(|ui| {
-                ui.spinner();
-                ui.label("simulating the twin on the measured commands…");
-            });
-        }
     }
     if ui.button("find what is missing").clicked() {
         send.workbench.write(WorkbenchAction::Diagnose);
@@ -188,18 +161,6 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         });
     }
     if bench.history.len() > 1 {
-        let pts: Vec<[f64; 2]> = bench
-            .history
-            .iter()
-            .enumerate()
-            .map(|(i, r)| [i as f64, r.comparison.headline().0])
-            .collect();
-        let label = bench.history[0].comparison.headline().1;
-        ui.label(format!("{label} per revision"));
-        Plot::new("error history").height(120.0).show(ui, |plot| {
-            plot.line(Line::new("error", PlotPoints::from(pts.clone())));
-            plot.points(Points::new("revisions", PlotPoints::from(pts)).radius(3.0));
-        });
         for r in &bench.history {
             let (value, label) = r.comparison.headline();
             ui.label(format!("{}: {label} {value:.3}", r.label));
@@ -207,10 +168,11 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     }
     // A term of the engineer's own (rig-model.md §3), fitted like a catalogue effect.
     ui.horizontal(|ui| {
-        ui.text_edit_singleline(&mut state.term_spec).on_hover_text(
-            "JOINT:NAME=EXPRESSION over th, w, u, r, t, e.g. yaw:ripple=-m*sin(24*th+p)",
-        );
-        ui.text_edit_singleline(&mut state.term_starts)
+        ui.add(egui::TextEdit::singleline(&mut state.term_spec).desired_width(170.0))
+            .on_hover_text(
+                "JOINT:NAME=EXPRESSION over th, w, u, r, t, e.g. yaw:ripple=-m*sin(24*th+p)",
+            );
+        ui.add(egui::TextEdit::singleline(&mut state.term_starts).desired_width(80.0))
             .on_hover_text("starting values, e.g. m=1 p=0 (every other parameter starts at 1)");
         if ui.button("add term").clicked() {
             send.workbench.write(WorkbenchAction::AddTerm {
@@ -224,6 +186,221 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         if ui.button("save model").clicked() {
             send.workbench
                 .write(WorkbenchAction::Save(state.model_path.clone().into()));
+        }
+    });
+}
+
+fn verdict_colour(state: identify::VerdictState) -> egui::Color32 {
+    match state {
+        identify::VerdictState::Explained => egui::Color32::from_rgb(60, 150, 60),
+        identify::VerdictState::Missing => egui::Color32::from_rgb(200, 120, 20),
+        identify::VerdictState::Unexplained => egui::Color32::from_rgb(200, 50, 50),
+    }
+}
+
+/// The central area while the workbench is open: the verdict per joint on top; measured
+/// against the twin for every joint the recording holds (time axes linked); beside each, its
+/// force error against the quantity it lines up with best; the candidates as bars and the
+/// error by revision below.
+pub(super) fn show_plots(
+    ui: &mut egui::Ui,
+    state: &mut PanelState,
+    shown: &Shown,
+    send: &mut Requests,
+) {
+    let bench = &*shown.bench;
+    let Some((name, m)) = &bench.measurement else {
+        ui.centered_and_justified(|ui| {
+            ui.heading(
+                "Load a measurement (type its path on the left, or drop the CSV on the window) to compare the twin with it.",
+            );
+        });
+        return;
+    };
+    let key = bench.history.len();
+    if state.overlay_asked != Some(key) {
+        send.lookup.write(Lookup::Overlay {
+            key,
+            model: bench.model.clone(),
+            measurement: Arc::new(m.clone()),
+        });
+        state.overlay_asked = Some(key);
+    }
+    let diagnosis = bench.diagnosis.as_ref();
+    ui.horizontal_wrapped(|ui| {
+        ui.strong(name);
+        if let Some(d) = diagnosis {
+            for v in &d.verdicts {
+                ui.separator();
+                ui.label(
+                    egui::RichText::new(format!("{}: {}", v.joint, v.state.name()))
+                        .size(18.0)
+                        .strong()
+                        .color(verdict_colour(v.state)),
+                )
+                .on_hover_text(&v.text);
+            }
+        } else {
+            ui.label("(press \"find what is missing\" for the verdict per joint)");
+        }
+    });
+    let joints: Vec<Joint> = m.joints().collect();
+    let rows = joints.len() as f32 + 1.0;
+    let height = ((ui.available_height() - 24.0) / rows - 8.0).clamp(80.0, 260.0);
+    let overlay = shown.answers.overlay.as_ref().filter(|o| o.key == key);
+    ui.columns(2, |columns| {
+        // Left: measured against the twin, every joint, time axes linked; the error by revision.
+        let ui = &mut columns[0];
+        for &j in &joints {
+            let (scale, unit) = j.display_unit();
+            Plot::new(("measured and twin", j.index()))
+                .height(height)
+                .legend(Legend::default())
+                .link_axis("workbench time", [true, false])
+                .y_axis_label(format!("{j} ({unit})"))
+                .show(ui, |plot| {
+                    if let Some((_, measured, simulated)) =
+                        overlay.and_then(|o| o.joints.iter().find(|(k, _, _)| *k == j))
+                    {
+                        let scaled = |pts: &[[f64; 2]]| -> Vec<[f64; 2]> {
+                            pts.iter().map(|p| [p[0], p[1] * scale]).collect()
+                        };
+                        plot.line(Line::new("measured", PlotPoints::from(scaled(measured))));
+                        plot.line(Line::new("twin", PlotPoints::from(scaled(simulated))));
+                    }
+                });
+        }
+        let (_, label) = bench.history[0].comparison.headline();
+        let pts: Vec<[f64; 2]> = bench
+            .history
+            .iter()
+            .enumerate()
+            .map(|(i, r)| [i as f64, r.comparison.headline().0])
+            .collect();
+        Plot::new("error history")
+            .height(height)
+            .x_axis_label(format!("revision ({label})"))
+            .include_y(0.0)
+            .show(ui, |plot| {
+                plot.line(Line::new("error", PlotPoints::from(pts.clone())));
+                plot.points(Points::new("revisions", PlotPoints::from(pts)).radius(4.0));
+            });
+        // Right: each joint's force error against what it lines up with; the candidates.
+        let ui = &mut columns[1];
+        for &j in &joints {
+            let (scale, unit) = j.display_unit();
+            let Some(f) = diagnosis.and_then(|d| d.forces.iter().find(|f| f.joint == j)) else {
+                ui.allocate_ui(egui::vec2(ui.available_width(), height), |ui| {
+                    ui.label(format!("{j}: the force error comes with the diagnosis"));
+                });
+                continue;
+            };
+            // The quantity that lines up best (or the largest share when none does).
+            let best = f
+                .lined_up()
+                .first()
+                .map(|a| a.quantity)
+                .or_else(|| {
+                    f.alignments
+                        .iter()
+                        .max_by(|a, b| a.share.total_cmp(&b.share))
+                        .map(|a| a.quantity)
+                })
+                .unwrap_or(identify::Quantity::Angle);
+            let a = f.alignment(best);
+            let ys = if best == identify::Quantity::AngleWithDirection {
+                &f.error_with_direction
+            } else {
+                &f.error
+            };
+            let xs = f.quantity(best);
+            let x_scale = match best {
+                identify::Quantity::SinceReversal | identify::Quantity::Time => 1.0,
+                _ => scale,
+            };
+            let stride = (xs.len() / 2000).max(1);
+            let points: Vec<[f64; 2]> = xs
+                .iter()
+                .zip(ys)
+                .step_by(stride)
+                .map(|(x, y)| [x * x_scale, y * scale])
+                .collect();
+            let curve: Vec<[f64; 2]> = identify::binned_means(xs, ys)
+                .into_iter()
+                .map(|(x, y, _)| [x * x_scale, y * scale])
+                .collect();
+            let colour = if a.lines_up {
+                egui::Color32::from_rgb(220, 60, 60)
+            } else {
+                egui::Color32::GRAY
+            };
+            Plot::new(("force error", j.index()))
+                .height(height)
+                .legend(Legend::default())
+                .x_axis_label(format!(
+                    "{j}: force error ({unit}/s²) against {}, {:.0} %{}",
+                    best.name(),
+                    100.0 * a.share,
+                    if a.lines_up { ": lines up" } else { "" }
+                ))
+                .show(ui, |plot| {
+                    plot.points(
+                        Points::new("force error", PlotPoints::from(points))
+                            .radius(1.0)
+                            .color(colour),
+                    );
+                    plot.line(Line::new("binned mean", PlotPoints::from(curve)));
+                });
+        }
+        match diagnosis {
+            Some(d) => {
+                let top: Vec<_> = d.candidates.iter().take(8).collect();
+                let n = top.len();
+                let bars: Vec<Bar> = top
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| {
+                        Bar::new((n - k) as f64, 100.0 * c.improvement.max(0.0))
+                            .name(format!("{} on {}", c.effect, c.joint))
+                            .fill(if c.significant {
+                                egui::Color32::from_rgb(220, 60, 60)
+                            } else {
+                                egui::Color32::GRAY
+                            })
+                    })
+                    .collect();
+                Plot::new("candidates")
+                    .height(height)
+                    .x_axis_label(
+                        "% of the joint's error each candidate removes (red: significant)",
+                    )
+                    .show_axes([true, false])
+                    .include_x(130.0)
+                    .show(ui, |plot| {
+                        plot.bar_chart(BarChart::new("candidates", bars).horizontal());
+                        for (k, c) in top.iter().enumerate() {
+                            plot.text(
+                                Text::new(
+                                    "names",
+                                    PlotPoint::new(
+                                        (100.0 * c.improvement).clamp(0.0, 100.0) + 1.5,
+                                        (n - k) as f64,
+                                    ),
+                                    format!(
+                                        "{} on {}: {:.0} %",
+                                        c.effect,
+                                        c.joint,
+                                        100.0 * c.improvement
+                                    ),
+                                )
+                                .anchor(egui::Align2::LEFT_CENTER),
+                            );
+                        }
+                    });
+            }
+            None => {
+                ui.label("the ranked candidates come with the diagnosis");
+            }
         }
     });
 }
