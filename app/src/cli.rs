@@ -27,8 +27,11 @@ pub struct StationArgs {
     /// Open on the camera panel (the engineer checking vision).
     #[arg(long, conflicts_with = "practise")]
     pub camera: bool,
-    /// Open on the workbench with this measurement loaded (the engineer's way in).
+    /// Open on the review page (the instructor's way in).
     #[arg(long, conflicts_with_all = ["practise", "camera"])]
+    pub review: bool,
+    /// Open on the workbench with this measurement loaded (the engineer's way in).
+    #[arg(long, conflicts_with_all = ["practise", "camera", "review"])]
     pub workbench: Option<PathBuf>,
     /// With --workbench: diagnose it as soon as it is read.
     #[arg(long, requires = "workbench")]
@@ -96,6 +99,14 @@ pub enum StudyCommand {
         trainees: usize,
         #[arg(long)]
         json: bool,
+    },
+    /// Sessions of a synthetic trainee whose skill rises session by session, written to the
+    /// records (marked synthetic), to see the review page before there are trainees.
+    Demo {
+        #[arg(long, default_value = "demo trainee (synthetic)")]
+        trainee: String,
+        #[arg(long, default_value_t = 4)]
+        sessions: usize,
     },
     /// The study report from the records: eq. (7) test scores, improvements, the group
     /// t-tests and plots (index.html, improvement.png, curves.png, study.json).
@@ -221,6 +232,34 @@ fn run_study(command: StationCommand, dirs: &crate::config::Dirs) -> Result<(), 
                     "Spearman rho (skill, score) = {rho:.3}; (skill, D_w alone) = {rho_d_w:.3}"
                 );
             }
+        }
+        StudyCommand::Demo { trainee, sessions } => {
+            if sessions == 0 {
+                return Err("--sessions must be at least 1".into());
+            }
+            let (config, _) = crate::config::load(&dirs.config_file());
+            let models = crate::models::load(&config);
+            let scorer = models
+                .scorer
+                .ok_or_else(|| models.problem.unwrap_or_default())?;
+            let written: Vec<(String, Vec<crate::practice::TrialResult>)> = (0..sessions)
+                .map(|k| {
+                    // From a novice towards the experts, one step a session.
+                    let skill = 0.15 + 0.7 * k as f64 / (sessions.max(2) - 1) as f64;
+                    (
+                        format!("2026-01-{:02}T09:00:00Z", k + 1),
+                        crate::synthetic_trainees::session(
+                            skill,
+                            &config.rules,
+                            &scorer,
+                            k as u64 + 1,
+                        ),
+                    )
+                })
+                .collect();
+            let mut db = open()?;
+            let added = crate::records::store_synthetic_sessions(&mut db, &trainee, &written)?;
+            println!("wrote {added} trials in {sessions} sessions for {trainee:?}");
         }
         StudyCommand::Report { out, c7, c8, json } => {
             let db = open()?;

@@ -78,6 +78,36 @@ fn store(db: &mut Records, job: &Job) -> Result<bool, records::db::RecordsError>
     db.add_trial(session, &row_of(&job.result))
 }
 
+/// Sessions of a synthetic trainee into the database, marked as such (their recording is
+/// `synthetic: …`), for showing the review page before there are real trainees; the count of
+/// trials added.
+pub fn store_synthetic_sessions(
+    db: &mut Records,
+    trainee: &str,
+    sessions: &[(String, Vec<TrialResult>)],
+) -> Result<usize, String> {
+    let mut added = 0;
+    for (started, results) in sessions {
+        for (ordinal, result) in results.iter().enumerate() {
+            // A session is known by its recording, and a trial by its ordinal in it.
+            let job = Job {
+                trainee: trainee.to_string(),
+                started: started.clone(),
+                tasks: String::new(),
+                phase: Phase::Practice,
+                group: String::new(),
+                recording: format!("synthetic: station study demo, {trainee}, {started}"),
+                result: TrialResult {
+                    index: ordinal,
+                    ..result.clone()
+                },
+            };
+            added += store(db, &job).map_err(|e| e.to_string())? as usize;
+        }
+    }
+    Ok(added)
+}
+
 /// Every trial of the session files under `sessions` into the database; the count added.
 pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, String> {
     let mut files: Vec<PathBuf> = Vec::new();

@@ -48,10 +48,10 @@ fn count_frames(
 ) {
     frames.0 += 1;
     let Some(limit) = args.frames else { return };
-    // With --workbench the last frame waits for the workbench's work and the plots' lookups,
-    // so that the screenshot shows what they found.
-    let working = args.workbench.is_some()
-        && (bench.busy.is_some() || bench.diagnose_on_load || answers.pending > 0);
+    // The last frame waits for the panels' lookups and, with --workbench, for the workbench's
+    // work, so that the screenshot shows what they found.
+    let working = answers.pending > 0
+        || (args.workbench.is_some() && (bench.busy.is_some() || bench.diagnose_on_load));
     if *done || frames.0 < limit || working {
         return;
     }

@@ -169,22 +169,13 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     let path = tmp.path().join("excitation.csv");
     std::fs::write(&path, true_rig_excitation().to_csv()).unwrap();
-    let settle = |app: &mut bevy::app::App| {
-        let started = Instant::now();
-        app.update();
-        while app.world().resource::<Workbench>().busy.is_some() {
-            assert!(started.elapsed() < Duration::from_secs(120));
-            app.update();
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    };
     app.world_mut().write_message(WorkbenchAction::Load(path));
-    settle(&mut app);
+    settle_workbench(&mut app);
     app.world_mut().write_message(WorkbenchAction::AddTerm {
         spec: "yaw:dry=-c*tanh(w/0.01".into(),
         starts: String::new(),
     });
-    settle(&mut app);
+    settle_workbench(&mut app);
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 1);
     assert!(
@@ -201,7 +192,7 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
         spec: "yaw:dry=-c*tanh(w/0.01)".into(),
         starts: "c=0.1".into(),
     });
-    settle(&mut app);
+    settle_workbench(&mut app);
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 2, "{:?}", bench.message);
     assert!(
@@ -232,23 +223,14 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     let path = tmp.path().join("excitation.csv");
     std::fs::write(&path, true_rig_excitation().to_csv()).unwrap();
-    let settle = |app: &mut bevy::app::App| {
-        let started = Instant::now();
-        app.update();
-        while app.world().resource::<Workbench>().busy.is_some() {
-            assert!(started.elapsed() < Duration::from_secs(120));
-            app.update();
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    };
     app.world_mut().write_message(WorkbenchAction::Load(path));
-    settle(&mut app);
+    settle_workbench(&mut app);
     app.world_mut().write_message(WorkbenchAction::Remove {
         effect: EffectKind::Stribeck,
         joint: Joint::Yaw,
         simpler: None,
     });
-    settle(&mut app);
+    settle_workbench(&mut app);
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 1);
     assert!(
@@ -262,13 +244,13 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
     );
     app.world_mut()
         .write_message(WorkbenchAction::Add(EffectKind::Stribeck, Joint::Yaw));
-    settle(&mut app);
+    settle_workbench(&mut app);
     app.world_mut().write_message(WorkbenchAction::Remove {
         effect: EffectKind::Stribeck,
         joint: Joint::Yaw,
         simpler: Some(EffectKind::Coulomb),
     });
-    settle(&mut app);
+    settle_workbench(&mut app);
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 3, "{:?}", bench.message);
     assert!(
@@ -287,6 +269,97 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
         yaw(&bench.history[2]),
         yaw(&bench.history[1])
     );
+}
+
+/// Review with several sessions: the trainee's trials from the records database, every
+/// session, in order, as the review page's learning curves draw them.
+#[test]
+fn the_review_reads_every_session_of_a_trainee() {
+    use station::practice::{Outcome, TrialResult};
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let dirs = app.world().resource::<Dirs>().clone();
+    let trial = |i: usize, time_s: f64| TrialResult {
+        index: i,
+        target: Some(format!("T{i}")),
+        outcome: if time_s < 30.0 {
+            Outcome::Reached
+        } else {
+            Outcome::TimedOut
+        },
+        time_s,
+        d_w: Some(1.0 / time_s),
+        score: -time_s,
+        path_length_m: 0.1,
+        contacts: 0,
+        note: None,
+    };
+    // Three sessions, five trials each, faster each time.
+    let sessions: Vec<(String, Vec<TrialResult>)> = (0..3)
+        .map(|k| {
+            (
+                format!("2026-02-0{}T10:00:00Z", k + 1),
+                (0..5)
+                    .map(|i| trial(i, 30.0 / (k + 1) as f64 - i as f64 * 0.1))
+                    .collect(),
+            )
+        })
+        .collect();
+    {
+        let mut db = records::db::Records::open(&station::records::database_path(&dirs)).unwrap();
+        let added =
+            station::records::store_synthetic_sessions(&mut db, "scripted trainee", &sessions)
+                .unwrap();
+        assert_eq!(added, 15);
+        // Written twice, stored once.
+        let again =
+            station::records::store_synthetic_sessions(&mut db, "scripted trainee", &sessions)
+                .unwrap();
+        assert_eq!(again, 0);
+    }
+    app.update();
+    app.world_mut().write_message(Lookup::History {
+        trainee: "scripted trainee".into(),
+    });
+    let started = Instant::now();
+    let history = loop {
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "no answer in 20 s"
+        );
+        app.update();
+        if let Some(Ok(h)) = app
+            .world()
+            .resource::<Answers>()
+            .history_of("scripted trainee")
+        {
+            break h.clone();
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(history.len(), 15);
+    let distinct: std::collections::BTreeSet<&String> = history.iter().map(|(s, _)| s).collect();
+    assert_eq!(distinct.len(), 3);
+    // In the order they happened: the first session's trials first, the times falling.
+    let firsts: Vec<f64> = history.iter().step_by(5).map(|(_, r)| r.time_s).collect();
+    assert!(firsts.windows(2).all(|w| w[1] < w[0]), "{firsts:?}");
+    assert_eq!(history[0].1.outcome, Outcome::TimedOut);
+}
+
+/// Runs frames until the workbench's worker is done (at most two minutes).
+fn settle_workbench(app: &mut bevy::app::App) {
+    let started = Instant::now();
+    app.update();
+    while app
+        .world()
+        .resource::<station::workbench::Workbench>()
+        .busy
+        .is_some()
+    {
+        assert!(started.elapsed() < Duration::from_secs(120));
+        app.update();
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// 20 s of the standard excitation at 100 Hz on the simulated rig's true dynamics.

@@ -126,6 +126,9 @@ fn open_on_request(
     if args.as_ref().is_some_and(|a| a.camera) {
         state.tab = Tab::Camera;
     }
+    if args.as_ref().is_some_and(|a| a.review) {
+        state.tab = Tab::Review;
+    }
     if let Some(path) = args.as_ref().and_then(|a| a.workbench.as_ref()) {
         state.tab = Tab::Workbench;
         state.measurement_path = path.display().to_string();
@@ -173,15 +176,23 @@ fn panels(
             Tab::Camera => camera::show(ui, &mut state, &shown.vision),
             Tab::Workbench => workbench::show(ui, &mut state, &shown, &mut send),
         });
-    // The workbench's plots take the central area: the engineer needs them, not the board.
-    let cover = state.tab == Tab::Workbench;
+    // The workbench's and the review's plots take the central area: the engineer and the
+    // instructor need them, not the board.
+    let cover = matches!(state.tab, Tab::Workbench | Tab::Review);
     if covered.0 != cover {
         covered.0 = cover;
     }
-    if cover {
-        egui::CentralPanel::default_margins().show(&mut root, |ui| {
-            workbench::show_plots(ui, &mut state, &shown, &mut send)
-        });
+    match state.tab {
+        Tab::Workbench => {
+            egui::CentralPanel::default_margins().show(&mut root, |ui| {
+                workbench::show_plots(ui, &mut state, &shown, &mut send)
+            });
+        }
+        Tab::Review => {
+            egui::CentralPanel::default_margins()
+                .show(&mut root, |ui| review::show_plots(ui, &settings, &shown));
+        }
+        _ => {}
     }
     Ok(())
 }

@@ -1,8 +1,10 @@
 //! 4 Review: every session of this trainee from the records database, their scores as a
-//! chart, and each task's proficiency gate with the trainee's progress towards it.
+//! chart, and each task's proficiency gate with the trainee's progress towards it. The side
+//! panel has the gates and the trials; [`show_plots`] fills the central area with the learning
+//! curves.
 
 use bevy_egui::egui;
-use egui_plot::{Legend, Line, Plot, PlotPoints, Points};
+use egui_plot::{Legend, Line, Plot, PlotPoints, Points, VLine};
 
 use super::{PanelState, Requests, Shown, palette};
 use crate::config::StationConfig;
@@ -51,38 +53,13 @@ pub(super) fn show(
         ui.label("no recorded trials yet");
         return;
     }
-    let reached: Vec<[f64; 2]> = history
-        .iter()
-        .enumerate()
-        .filter(|(_, (_, r))| r.outcome == Outcome::Reached)
-        .map(|(i, (_, r))| [i as f64 + 1.0, r.score])
-        .collect();
-    let failed: Vec<[f64; 2]> = history
-        .iter()
-        .enumerate()
-        .filter(|(_, (_, r))| r.outcome != Outcome::Reached)
-        .map(|(i, (_, r))| [i as f64 + 1.0, r.score])
-        .collect();
     let sessions = history
         .iter()
         .map(|(s, _)| s)
         .collect::<std::collections::BTreeSet<_>>()
         .len();
+    // The learning curves are in the central area (show_plots); here the trials themselves.
     ui.label(format!("{} trials in {sessions} sessions", history.len()));
-    Plot::new("history")
-        .height(220.0)
-        .legend(Legend::default())
-        .x_axis_label("trial")
-        .y_axis_label("score")
-        .show(ui, |plot| {
-            plot.line(Line::new("score", PlotPoints::from(reached.clone())));
-            plot.points(Points::new("reached", PlotPoints::from(reached)).radius(3.0));
-            plot.points(
-                Points::new("failed / interrupted", PlotPoints::from(failed))
-                    .radius(4.0)
-                    .color(palette::FAILED),
-            );
-        });
     egui::ScrollArea::vertical().show(ui, |ui| {
         super::trials_table(ui, history.iter().map(|(_, r)| r))
     });
@@ -142,4 +119,80 @@ fn gates_table(
             ui.end_row();
         }
     });
+}
+
+/// The central area while review is open: the trainee's learning curves across sessions
+/// (time, D_w and score per trial, their x axes linked, a line where each session starts).
+pub(super) fn show_plots(ui: &mut egui::Ui, settings: &StationConfig, shown: &Shown) {
+    let history = match shown.answers.history_of(&settings.trainee) {
+        Some(Ok(h)) if !h.is_empty() => h,
+        _ => {
+            ui.centered_and_justified(|ui| {
+                ui.heading(format!(
+                    "{}'s learning curves appear here once trials are recorded.",
+                    settings.trainee
+                ));
+            });
+            return;
+        }
+    };
+    let mut starts = Vec::new();
+    let mut sessions = 0;
+    for (i, (session, _)) in history.iter().enumerate() {
+        if i == 0 || history[i - 1].0 != *session {
+            starts.push(i as f64 + 0.5);
+            sessions += 1;
+        }
+    }
+    ui.horizontal(|ui| {
+        ui.heading(format!(
+            "{}: {} trials in {sessions} sessions",
+            settings.trainee,
+            history.len()
+        ));
+        ui.label("(a vertical line marks each session's first trial; hollow marks: not reached)");
+    });
+    let height = ((ui.available_height() - 20.0) / 3.0 - 8.0).clamp(100.0, 320.0);
+    let series = |value: &dyn Fn(&crate::practice::TrialResult) -> Option<f64>, reached: bool| {
+        history
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, r))| (r.outcome == Outcome::Reached) == reached)
+            .filter_map(|(i, (_, r))| value(r).map(|v| [i as f64 + 1.0, v]))
+            .collect::<Vec<[f64; 2]>>()
+    };
+    let curves: [(
+        &str,
+        &str,
+        &dyn Fn(&crate::practice::TrialResult) -> Option<f64>,
+    ); 3] = [
+        ("review time", "time (s)", &|r| Some(r.time_s)),
+        ("review d_w", "D_w (the discriminator's expertness)", &|r| {
+            r.d_w
+        }),
+        ("review score", "score (eq. 6)", &|r| Some(r.score)),
+    ];
+    for (id, label, value) in curves {
+        let reached = series(value, true);
+        let failed = series(value, false);
+        Plot::new(id)
+            .height(height)
+            .legend(Legend::default())
+            .link_axis("review trials", [true, false])
+            .x_axis_label("trial, across sessions")
+            .y_axis_label(label)
+            .show(ui, |plot| {
+                for x in &starts {
+                    plot.vline(VLine::new("session", *x).color(egui::Color32::DARK_GRAY));
+                }
+                plot.line(Line::new(label, PlotPoints::from(reached.clone())));
+                plot.points(Points::new("reached", PlotPoints::from(reached)).radius(3.0));
+                plot.points(
+                    Points::new("not reached", PlotPoints::from(failed))
+                        .radius(4.0)
+                        .filled(false)
+                        .color(palette::FAILED),
+                );
+            });
+    }
 }
