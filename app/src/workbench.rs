@@ -39,6 +39,9 @@ pub enum WorkbenchAction {
     },
     /// Write the current model.
     Save(PathBuf),
+    /// Write the HTML report of the current model on the measurement (with `rig calibrate
+    /// report`) under the data directory, and open it in the browser.
+    OpenReport,
 }
 
 /// One step of the error history.
@@ -58,6 +61,8 @@ enum Job {
     ),
     Diagnosis(Diagnosis),
     Fitted(String, Result<identify::FitResult, String>),
+    /// The report's page, and whether a browser was started on it.
+    Report(Result<(PathBuf, bool), String>),
 }
 
 #[derive(Resource)]
@@ -293,6 +298,17 @@ fn act(
                 }
                 None => bench.message = Some("load or record a measurement first".into()),
             },
+            WorkbenchAction::OpenReport => match &bench.measurement {
+                Some((_, m)) => {
+                    let (m, model) = (m.clone(), bench.model.clone());
+                    let stamp = twin::clock::now_rfc3339_utc().replace(':', "-");
+                    let dir = dirs.data.join("reports").join(stamp);
+                    bench.start("writing the report", move || {
+                        Job::Report(write_report(&m, &model, &dir))
+                    });
+                }
+                None => bench.message = Some("load or record a measurement first".into()),
+            },
             WorkbenchAction::Save(path) => {
                 bench.message = Some(match twin::model_file::save_model(&bench.model, &path) {
                     Ok(()) => format!(
@@ -374,6 +390,20 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
             bench.diagnosis = None;
         }
         Job::Fitted(_, Err(e)) => bench.message = Some(e),
+        Job::Report(Ok((page, opened))) => {
+            bench.message = Some(if opened {
+                format!(
+                    "report written to {} and opened in the browser",
+                    page.display()
+                )
+            } else {
+                format!(
+                    "report written to {} (no browser could be started: open it yourself)",
+                    page.display()
+                )
+            });
+        }
+        Job::Report(Err(e)) => bench.message = Some(e),
     }
 }
 
@@ -391,4 +421,61 @@ fn pick_up_recording(mut bench: ResMut<Workbench>, link: Option<Res<RigLink>>) {
             Err(e) => bench.message = Some(format!("recording failed: {e}")),
         }
     }
+}
+
+/// The calibration tools' `rig` program: `LAPSIM_RIG`, else beside the station's own
+/// program (as the package installs them), else on the PATH.
+fn rig_program() -> PathBuf {
+    if let Some(path) = std::env::var_os("LAPSIM_RIG") {
+        return PathBuf::from(path);
+    }
+    std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(|dir| dir.join("rig")))
+        .filter(|rig| rig.is_file())
+        .unwrap_or_else(|| PathBuf::from("rig"))
+}
+
+/// The report of `model` on `m` in `dir` (the measurement and the model written beside it,
+/// so that it can be regenerated), by the same `rig calibrate report` an engineer runs; then
+/// a browser on it.
+fn write_report(
+    m: &Measurement,
+    model: &ActuatorModel,
+    dir: &std::path::Path,
+) -> Result<(PathBuf, bool), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: cannot create: {e}", dir.display()))?;
+    let data = dir.join("measurement.csv");
+    twin::error::write_text(&data, &m.to_csv()).map_err(|e| e.to_string())?;
+    let model_file = dir.join("model.toml");
+    twin::model_file::save_model(model, &model_file).map_err(|e| e.to_string())?;
+    let rig = rig_program();
+    let out = std::process::Command::new(&rig)
+        .args(["calibrate", "report", "--data"])
+        .arg(&data)
+        .arg("--model")
+        .arg(&model_file)
+        .arg("--out")
+        .arg(dir)
+        .output()
+        .map_err(|e| {
+            format!(
+                "cannot run {} for the report: {e} (the rig tools are installed beside the station; LAPSIM_RIG names another)",
+                rig.display()
+            )
+        })?;
+    if !out.status.success() {
+        return Err(format!(
+            "the report failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let page = dir.join("index.html");
+    let opened = std::process::Command::new("xdg-open")
+        .arg(&page)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .is_ok();
+    Ok((page, opened))
 }

@@ -74,9 +74,18 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         let (value, label) = c.headline();
         ui.label(format!("{label} {value:.3}; fit {}", fits.join(", ")));
     }
-    if ui.button("find what is missing").clicked() {
-        send.workbench.write(WorkbenchAction::Diagnose);
-    }
+    ui.horizontal(|ui| {
+        if ui.button("find what is missing").clicked() {
+            send.workbench.write(WorkbenchAction::Diagnose);
+        }
+        if ui
+            .button("open the report")
+            .on_hover_text("the HTML report of this model on this measurement, in the browser")
+            .clicked()
+        {
+            send.workbench.write(WorkbenchAction::OpenReport);
+        }
+    });
     if let Some(d) = &bench.diagnosis {
         // The verdict per joint before the candidates: never "nothing missing" while a joint
         // is unexplained.
