@@ -40,6 +40,7 @@ fn count_frames(
     args: Res<StationArgs>,
     mut frames: ResMut<FramesRendered>,
     mut done: Local<bool>,
+    mut idle_frames: Local<u32>,
     status: Res<RigStatus>,
     link: Option<Res<RigLink>>,
     bench: Res<crate::workbench::Workbench>,
@@ -52,7 +53,9 @@ fn count_frames(
     // work, so that the screenshot shows what they found.
     let working = answers.pending > 0
         || (args.workbench.is_some() && (bench.busy.is_some() || bench.diagnose_on_load));
-    if *done || frames.0 < limit || working {
+    // A plot sizes its axes from the frame before: a few idle frames let new plots settle.
+    *idle_frames = if working { 0 } else { *idle_frames + 1 };
+    if *done || frames.0 < limit || *idle_frames < 4 {
         return;
     }
     *done = true;

@@ -50,6 +50,10 @@ struct PanelState {
     /// The workbench's custom term being typed, and its parameters' starting values.
     term_spec: String,
     term_starts: String,
+    /// What the workbench's force-error plots are against: `None` is, per joint, the quantity
+    /// its force error lines up with best; `Some(None)` the residual's correlation with the
+    /// command at lags.
+    force_view: Option<Option<identify::Quantity>>,
     /// The camera panel's image and the frame it shows.
     camera_texture: Option<(u64, egui::TextureHandle)>,
     // What has been asked of the lookup worker, so that a frame asks once, not every frame.

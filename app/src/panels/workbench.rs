@@ -253,9 +253,23 @@ pub(super) fn show_plots(
             ui.label("(press \"find what is missing\" for the verdict per joint)");
         }
     });
+    // What the right column's plots are against.
+    ui.horizontal_wrapped(|ui| {
+        ui.label("force error against:");
+        ui.selectable_value(&mut state.force_view, None, "what it lines up with");
+        for q in identify::Quantity::ALL {
+            ui.selectable_value(&mut state.force_view, Some(Some(q)), q.name());
+        }
+        ui.selectable_value(
+            &mut state.force_view,
+            Some(None),
+            "command at lags (residual)",
+        );
+    });
     let joints: Vec<Joint> = m.joints().collect();
     let rows = joints.len() as f32 + 1.0;
-    let height = ((ui.available_height() - 24.0) / rows - 8.0).clamp(80.0, 260.0);
+    // Room for each plot's axis labels and the spacing between plots.
+    let height = ((ui.available_height() - 30.0) / rows - 18.0).clamp(80.0, 260.0);
     let overlay = shown.answers.overlay.as_ref().filter(|o| o.key == key);
     ui.columns(2, |columns| {
         // Left: measured against the twin, every joint, time axes linked; the error by revision.
@@ -304,11 +318,34 @@ pub(super) fn show_plots(
                 });
                 continue;
             };
-            // The quantity that lines up best (or the largest share when none does).
-            let best = f
-                .lined_up()
-                .first()
-                .map(|a| a.quantity)
+            if state.force_view == Some(None) {
+                // As MATLAB's `resid`: the residual against the command `lag` earlier.
+                let cross: Vec<[f64; 2]> = f
+                    .command_cross
+                    .iter()
+                    .map(|&(lag, r)| [lag * 1000.0, r])
+                    .collect();
+                let outside = f.command_cross.iter().filter(|(_, r)| r.abs() > f.band).count();
+                Plot::new(("command lags", j.index()))
+                    .height(height)
+                    .legend(Legend::default())
+                    .x_axis_label(format!(
+                        "{j}: residual vs the command, lag (ms); {outside} of {} lags outside the 99 % band",
+                        f.command_cross.len()
+                    ))
+                    .show(ui, |plot| {
+                        plot.line(Line::new("correlation", PlotPoints::from(cross)));
+                        plot.hline(egui_plot::HLine::new("99 % band", f.band));
+                        plot.hline(egui_plot::HLine::new("99 % band", -f.band));
+                    });
+                continue;
+            }
+            // The quantity chosen, or the one that lines up best (the largest share when none
+            // does).
+            let best = state
+                .force_view
+                .flatten()
+                .or_else(|| f.lined_up().first().map(|a| a.quantity))
                 .or_else(|| {
                     f.alignments
                         .iter()
