@@ -21,8 +21,6 @@ use crate::rig_link::{RigLink, RigRequest};
 pub enum WorkbenchAction {
     /// Read a measurement file.
     Load(PathBuf),
-    /// Choose a measurement file in the desktop's file dialog, then read it.
-    Browse,
     /// Record the standard excitation of this length on the rig.
     Record { seconds: f64 },
     /// Rank the missing effects on the current measurement.
@@ -82,8 +80,6 @@ pub struct Workbench {
     /// --diagnose`).
     pub diagnose_on_load: bool,
     job: Option<Mutex<Receiver<Job>>>,
-    /// The file dialog open on its own thread (it blocks until the engineer chooses).
-    dialog: Option<Mutex<Receiver<Option<PathBuf>>>>,
 }
 
 impl Default for Workbench {
@@ -98,7 +94,6 @@ impl Default for Workbench {
             recent: Vec::new(),
             diagnose_on_load: false,
             job: None,
-            dialog: None,
         }
     }
 }
@@ -181,30 +176,7 @@ pub(crate) fn plugin(app: &mut App) {
     app.init_resource::<Workbench>()
         .add_message::<WorkbenchAction>()
         .add_systems(Startup, open_on_request)
-        .add_systems(
-            Update,
-            (act, pick_up_results, pick_up_recording, pick_up_dialog).chain(),
-        );
-}
-
-/// The file the dialog returned, read as if its path had been typed.
-fn pick_up_dialog(mut bench: ResMut<Workbench>, mut actions: MessageWriter<WorkbenchAction>) {
-    let Some(rx) = &bench.dialog else { return };
-    let Ok(chosen) = rx.lock().expect("file dialog").try_recv() else {
-        return;
-    };
-    bench.dialog = None;
-    match chosen {
-        Some(path) => {
-            actions.write(WorkbenchAction::Load(path));
-        }
-        None => {
-            bench.message = Some(
-                "no file chosen (a desktop without a file portal shows no dialog: type the path, or drop the file on the window)"
-                    .into(),
-            );
-        }
-    }
+        .add_systems(Update, (act, pick_up_results, pick_up_recording).chain());
 }
 
 /// The recent list, and `--workbench FILE [--diagnose]`.
@@ -244,27 +216,6 @@ fn act(
         }
         bench.message = None;
         match a.clone() {
-            WorkbenchAction::Browse => {
-                if bench.dialog.is_some() {
-                    continue;
-                }
-                let (tx, rx) = channel();
-                let start = bench
-                    .recent
-                    .first()
-                    .and_then(|p| p.parent())
-                    .map(PathBuf::from);
-                std::thread::spawn(move || {
-                    let mut dialog = rfd::FileDialog::new()
-                        .set_title("Open a measurement")
-                        .add_filter("measurement (CSV)", &["csv"]);
-                    if let Some(dir) = start {
-                        dialog = dialog.set_directory(dir);
-                    }
-                    let _ = tx.send(dialog.pick_file());
-                });
-                bench.dialog = Some(Mutex::new(rx));
-            }
             WorkbenchAction::Load(path) => {
                 let name = path.display().to_string();
                 let recent = Some((path.clone(), recent_list(&dirs)));

@@ -25,13 +25,6 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             send.workbench
                 .write(WorkbenchAction::Load(state.measurement_path.clone().into()));
         }
-        if ui
-            .button("browse…")
-            .on_hover_text("choose the file in the desktop's file dialog")
-            .clicked()
-        {
-            send.workbench.write(WorkbenchAction::Browse);
-        }
     });
     // The measurements loaded last, one click each.
     for path in bench.recent.iter().take(5) {
