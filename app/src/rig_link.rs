@@ -376,6 +376,12 @@ impl RigLink {
         )
     }
 
+    /// The longest control period of the last 2 s and the p99 so far, ms.
+    pub fn lateness(&self) -> (f64, f64) {
+        let m = self.mailbox.lock().expect("rig link");
+        (m.timing.recent_max_ms(), m.timing.p99_ms())
+    }
+
     /// The control loop's periods so far, and what priority its thread got.
     pub fn control(&self) -> (ControlTiming, String) {
         let m = self.mailbox.lock().expect("rig link");
@@ -517,7 +523,8 @@ fn read_rig(
         *last_sample = Some(at);
     }
     status.telemetry_age_ms = last_sample.map_or(0.0, |at| at.elapsed().as_secs_f64() * 1000.0);
-    let (timing, _) = link.control();
+    // Every frame: the two numbers the status line needs, not a copy of the histogram.
+    let (recent_max_ms, p99_ms) = link.lateness();
     status.connected = connected;
     status.replaying = replaying;
     status.error = error.clone();
@@ -536,11 +543,10 @@ fn read_rig(
     };
     // A loop that runs late is said before the watchdog trips.
     let mut late = Vec::new();
-    if timing.recent_max_ms() > LATE_PERIOD_MS {
+    if recent_max_ms > LATE_PERIOD_MS {
         late.push(format!(
             "control loop late (a period of {:.0} ms in the last 2 s, p99 {:.1} ms)",
-            timing.recent_max_ms(),
-            timing.p99_ms()
+            recent_max_ms, p99_ms
         ));
     }
     if connected && status.telemetry_age_ms > STALE_TELEMETRY_MS {

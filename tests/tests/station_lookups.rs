@@ -14,7 +14,7 @@ use station::config::{Dirs, RigChoice};
 use station::lookups::{Answers, History, HistoryFrom, HistorySource, Lookup, RecordsDatabase};
 use station::rig_link::RigStatus;
 
-use common::headless_station;
+use common::{headless_station, settle_workbench, true_rig_excitation};
 
 /// The real records database behind a 200 ms wait per query, as a loaded server would be.
 struct SlowDatabase {
@@ -129,7 +129,7 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
     assert!(message.contains("not-a-measurement.csv"), "{message}");
 
     // 20 s of the standard excitation on the simulated rig's true dynamics.
-    let m = true_rig_excitation();
+    let m = true_rig_excitation(20.0);
     let good = tmp.path().join("excitation.csv");
     std::fs::write(&good, m.to_csv()).unwrap();
     app.world_mut().write_message(WorkbenchAction::Load(good));
@@ -168,14 +168,14 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     let path = tmp.path().join("excitation.csv");
-    std::fs::write(&path, true_rig_excitation().to_csv()).unwrap();
+    std::fs::write(&path, true_rig_excitation(20.0).to_csv()).unwrap();
     app.world_mut().write_message(WorkbenchAction::Load(path));
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     app.world_mut().write_message(WorkbenchAction::AddTerm {
         spec: "yaw:dry=-c*tanh(w/0.01".into(),
         starts: String::new(),
     });
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 1);
     assert!(
@@ -192,7 +192,7 @@ fn the_workbench_fits_a_custom_term_typed_by_the_engineer() {
         spec: "yaw:dry=-c*tanh(w/0.01)".into(),
         starts: "c=0.1".into(),
     });
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 2, "{:?}", bench.message);
     assert!(
@@ -222,15 +222,15 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     let path = tmp.path().join("excitation.csv");
-    std::fs::write(&path, true_rig_excitation().to_csv()).unwrap();
+    std::fs::write(&path, true_rig_excitation(20.0).to_csv()).unwrap();
     app.world_mut().write_message(WorkbenchAction::Load(path));
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     app.world_mut().write_message(WorkbenchAction::Remove {
         effect: EffectKind::Stribeck,
         joint: Joint::Yaw,
         simpler: None,
     });
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 1);
     assert!(
@@ -244,13 +244,13 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
     );
     app.world_mut()
         .write_message(WorkbenchAction::Add(EffectKind::Stribeck, Joint::Yaw));
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     app.world_mut().write_message(WorkbenchAction::Remove {
         effect: EffectKind::Stribeck,
         joint: Joint::Yaw,
         simpler: Some(EffectKind::Coulomb),
     });
-    settle_workbench(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(120));
     let bench = app.world().resource::<Workbench>();
     assert_eq!(bench.history.len(), 3, "{:?}", bench.message);
     assert!(
@@ -344,31 +344,4 @@ fn the_review_reads_every_session_of_a_trainee() {
     let firsts: Vec<f64> = history.iter().step_by(5).map(|(_, r)| r.time_s).collect();
     assert!(firsts.windows(2).all(|w| w[1] < w[0]), "{firsts:?}");
     assert_eq!(history[0].1.outcome, Outcome::TimedOut);
-}
-
-/// Runs frames until the workbench's worker is done (at most two minutes).
-fn settle_workbench(app: &mut bevy::app::App) {
-    let started = Instant::now();
-    app.update();
-    while app
-        .world()
-        .resource::<station::workbench::Workbench>()
-        .busy
-        .is_some()
-    {
-        assert!(started.elapsed() < Duration::from_secs(120));
-        app.update();
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-/// 20 s of the standard excitation at 100 Hz on the simulated rig's true dynamics.
-fn true_rig_excitation() -> twin::measurement::Measurement {
-    twin::measurement::Measurement::simulated(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        identify::standard_excitation(20.0, 0.01),
-        0.01,
-        None,
-    )
 }

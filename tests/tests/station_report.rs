@@ -4,9 +4,9 @@
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use common::headless_station;
+use common::{headless_station, settle_workbench};
 use station::config::{Dirs, RigChoice};
 use station::workbench::{Workbench, WorkbenchAction};
 
@@ -23,28 +23,12 @@ fn the_workbench_writes_the_report_with_the_rig_tools() {
     unsafe { std::env::set_var("LAPSIM_RIG", &rig) };
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
-    let m = twin::measurement::Measurement::simulated(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        identify::standard_excitation(10.0, 0.01),
-        0.01,
-        None,
-    );
     let path = tmp.path().join("excitation.csv");
-    std::fs::write(&path, m.to_csv()).unwrap();
-    let settle = |app: &mut bevy::app::App| {
-        let started = Instant::now();
-        app.update();
-        while app.world().resource::<Workbench>().busy.is_some() {
-            assert!(started.elapsed() < Duration::from_secs(300));
-            app.update();
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    };
+    std::fs::write(&path, common::true_rig_excitation(10.0).to_csv()).unwrap();
     app.world_mut().write_message(WorkbenchAction::Load(path));
-    settle(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(300));
     app.world_mut().write_message(WorkbenchAction::OpenReport);
-    settle(&mut app);
+    settle_workbench(&mut app, Duration::from_secs(300));
     let message = app
         .world()
         .resource::<Workbench>()

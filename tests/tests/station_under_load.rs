@@ -42,15 +42,8 @@ impl Drop for BusyCores {
 }
 
 fn excitation_file(dir: &std::path::Path) -> std::path::PathBuf {
-    let m = twin::measurement::Measurement::simulated(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        identify::standard_excitation(20.0, 0.01),
-        0.01,
-        None,
-    );
     let path = dir.join("excitation.csv");
-    std::fs::write(&path, m.to_csv()).unwrap();
+    std::fs::write(&path, common::true_rig_excitation(20.0).to_csv()).unwrap();
     path
 }
 

@@ -309,7 +309,7 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
     // breakaway speed is Coulomb friction with a spare parameter).
     let rank = |c: &Candidate| c.improvement - PARSIMONY * (c.params.len() - 1) as f64;
     candidates.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
-    let forces = force_diagnostics_data(&baseline_model, data);
+    let forces = force_diagnostics_with(&baseline_model, data, diags);
     let verdicts = diags
         .iter()
         .zip(floors)

@@ -370,9 +370,19 @@ pub(crate) fn force_diagnostics(
 
 /// [`ForceDiagnostics`] of every joint the data holds, under `model`.
 pub fn force_diagnostics_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<ForceDiagnostics> {
+    force_diagnostics_with(model, data, &diagnostics_data(model, data))
+}
+
+/// [`force_diagnostics_data`] from the residual diagnostics of `model` already computed (a
+/// diagnosis has them: its free run is not run again).
+pub(crate) fn force_diagnostics_with(
+    model: &ActuatorModel,
+    data: &Data<'_>,
+    diags: &[JointDiagnostics],
+) -> Vec<ForceDiagnostics> {
     let range = data.validate_range.clone();
-    diagnostics_data(model, data)
-        .into_iter()
+    diags
+        .iter()
         .map(|d| {
             let j = d.joint;
             force_diagnostics(

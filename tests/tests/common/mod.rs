@@ -50,3 +50,32 @@ pub fn headless_station(dirs: &Path, tasks: &[&str], rig: RigChoice) -> App {
     .add_plugins(station::core);
     app
 }
+
+#[allow(dead_code)]
+/// `seconds` of the standard excitation at 100 Hz on the simulated rig's true dynamics.
+pub fn true_rig_excitation(seconds: f64) -> twin::measurement::Measurement {
+    twin::measurement::Measurement::simulated(
+        &twin::true_model::default_true_model(),
+        twin::board::HOME,
+        identify::standard_excitation(seconds, 0.01),
+        0.01,
+        None,
+    )
+}
+
+#[allow(dead_code)]
+/// Runs frames until the workbench's worker is done, for at most `limit`.
+pub fn settle_workbench(app: &mut App, limit: std::time::Duration) {
+    let started = std::time::Instant::now();
+    app.update();
+    while app
+        .world()
+        .resource::<station::workbench::Workbench>()
+        .busy
+        .is_some()
+    {
+        assert!(started.elapsed() < limit);
+        app.update();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+}
