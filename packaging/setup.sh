@@ -25,6 +25,7 @@ packages=(
   xvfb xauth
   fonts-dejavu-core
   libclang-dev
+  libgtk-3-dev xdotool
 )
 
 missing=()

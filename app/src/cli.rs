@@ -11,6 +11,7 @@ use clap::Parser;
     version,
     about = "Laparoscopy training station (simulated rig by default)"
 )]
+#[command(group(clap::ArgGroup::new("opened").args(["workbench", "browse"])))]
 pub struct StationArgs {
     /// Serial port of a real rig (or of `rig sim-device`); overrides the saved choice.
     #[arg(long)]
@@ -33,8 +34,11 @@ pub struct StationArgs {
     /// Open on the workbench with this measurement loaded (the engineer's way in).
     #[arg(long, conflicts_with_all = ["practise", "camera", "review"])]
     pub workbench: Option<PathBuf>,
-    /// With --workbench: diagnose it as soon as it is read.
-    #[arg(long, requires = "workbench")]
+    /// Open on the workbench with the desktop's file dialog, to choose the measurement there.
+    #[arg(long, conflicts_with_all = ["practise", "camera", "review", "workbench"])]
+    pub browse: bool,
+    /// With --workbench or --browse: diagnose the measurement as soon as it is read.
+    #[arg(long, requires = "opened")]
     pub diagnose: bool,
     /// Smoke mode: render this many frames, then exit.
     #[arg(long)]

@@ -21,6 +21,8 @@ use crate::rig_link::{RigLink, RigRequest};
 pub enum WorkbenchAction {
     /// Read a measurement file.
     Load(PathBuf),
+    /// Choose a measurement file in the desktop's file dialog, then read it.
+    Browse,
     /// Record the standard excitation of this length on the rig.
     Record { seconds: f64 },
     /// Rank the missing effects on the current measurement.
@@ -80,6 +82,8 @@ pub struct Workbench {
     /// --diagnose`).
     pub diagnose_on_load: bool,
     job: Option<Mutex<Receiver<Job>>>,
+    /// The file dialog open on its own thread (it blocks until the engineer chooses).
+    dialog: Option<Mutex<Receiver<Option<PathBuf>>>>,
 }
 
 impl Default for Workbench {
@@ -94,11 +98,17 @@ impl Default for Workbench {
             recent: Vec::new(),
             diagnose_on_load: false,
             job: None,
+            dialog: None,
         }
     }
 }
 
 impl Workbench {
+    /// Whether the file dialog is open, waiting for the engineer.
+    pub fn dialog_open(&self) -> bool {
+        self.dialog.is_some()
+    }
+
     fn split(&self) -> Option<(Measurement, Split)> {
         self.measurement
             .as_ref()
@@ -176,7 +186,33 @@ pub(crate) fn plugin(app: &mut App) {
     app.init_resource::<Workbench>()
         .add_message::<WorkbenchAction>()
         .add_systems(Startup, open_on_request)
-        .add_systems(Update, (act, pick_up_results, pick_up_recording).chain());
+        .add_systems(
+            Update,
+            (act, pick_up_results, pick_up_recording, pick_up_dialog).chain(),
+        );
+}
+
+/// The file the dialog returned, read as if its path had been typed.
+fn pick_up_dialog(mut bench: ResMut<Workbench>, mut actions: MessageWriter<WorkbenchAction>) {
+    let Some(rx) = &bench.dialog else { return };
+    let chosen = match rx.lock().expect("file dialog").try_recv() {
+        Err(std::sync::mpsc::TryRecvError::Empty) => return,
+        Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+            Err("the file dialog failed: type the path, or drop the file on the window")
+        }
+        Ok(None) => Err("no file chosen"),
+        Ok(Some(path)) => Ok(path),
+    };
+    bench.dialog = None;
+    match chosen {
+        Ok(path) => {
+            actions.write(WorkbenchAction::Load(path));
+        }
+        Err(why) => {
+            bench.diagnose_on_load = false;
+            bench.message = Some(why.into());
+        }
+    }
 }
 
 /// The recent list, and `--workbench FILE [--diagnose]`.
@@ -195,10 +231,16 @@ fn open_on_request(
             .take(RECENT_FILES)
             .collect();
     }
-    if let Some(args) = args
+    if let Some(args) = &args
         && let Some(path) = &args.workbench
     {
         actions.write(WorkbenchAction::Load(path.clone()));
+        bench.diagnose_on_load = args.diagnose;
+    }
+    if let Some(args) = args
+        && args.browse
+    {
+        actions.write(WorkbenchAction::Browse);
         bench.diagnose_on_load = args.diagnose;
     }
 }
@@ -216,6 +258,39 @@ fn act(
         }
         bench.message = None;
         match a.clone() {
+            WorkbenchAction::Browse => {
+                if bench.dialog.is_some() {
+                    continue;
+                }
+                // GTK needs a display; without one its thread never starts and the dialog
+                // would wait for ever.
+                if std::env::var_os("DISPLAY").is_none()
+                    && std::env::var_os("WAYLAND_DISPLAY").is_none()
+                {
+                    bench.message = Some(
+                        "no display for the file dialog: type the path, or drop the file on the window"
+                            .into(),
+                    );
+                    bench.diagnose_on_load = false;
+                    continue;
+                }
+                let (tx, rx) = channel();
+                let start = bench
+                    .recent
+                    .first()
+                    .and_then(|p| p.parent())
+                    .map(PathBuf::from);
+                std::thread::spawn(move || {
+                    let mut dialog = rfd::FileDialog::new()
+                        .set_title("Open a measurement")
+                        .add_filter("measurement (CSV)", &["csv"]);
+                    if let Some(dir) = start {
+                        dialog = dialog.set_directory(dir);
+                    }
+                    let _ = tx.send(dialog.pick_file());
+                });
+                bench.dialog = Some(Mutex::new(rx));
+            }
             WorkbenchAction::Load(path) => {
                 let name = path.display().to_string();
                 let recent = Some((path.clone(), recent_list(&dirs)));

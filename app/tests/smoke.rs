@@ -90,3 +90,83 @@ fn the_workbench_shows_a_diagnosed_recording_in_a_real_window() {
         std::fs::read_to_string(dir.path().join("config/recent-measurements.txt")).unwrap();
     assert_eq!(recent.trim(), data.display().to_string());
 }
+
+/// `station --browse`: the desktop's file dialog opens over the running station (GTK, on its
+/// own thread); the path typed into it, as an engineer would, is read and diagnosed, and the
+/// rig's loop kept its period while the dialog waited.
+#[test]
+fn the_file_dialog_opens_a_measurement_in_a_real_window() {
+    let have = |tool: &str| {
+        Command::new("which")
+            .arg(tool)
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if !have("xvfb-run") || !have("xdotool") {
+        eprintln!(
+            "skipped: xvfb-run or xdotool is not installed (packaging/setup.sh installs both)"
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("chosen.csv");
+    let m = twin::measurement::Measurement::simulated(
+        &twin::true_model::default_true_model(),
+        twin::board::HOME,
+        identify::standard_excitation(10.0, 0.01),
+        0.01,
+        None,
+    );
+    std::fs::write(&data, m.to_csv()).unwrap();
+    let report = dir.path().join("health.json");
+    // The station in the background; xdotool waits for the dialog, opens its location entry
+    // (Ctrl+L), types the path and presses Return.
+    let script = dir.path().join("choose.sh");
+    std::fs::write(
+        &script,
+        r#"set -u
+"$STATION" --config-dir "$DIR/config" --data-dir "$DIR/data" --browse --diagnose --frames 5 --report-json "$DIR/health.json" &
+station=$!
+win=$(timeout 120 xdotool search --sync --onlyvisible --name "Open a measurement" | head -1)
+[ -n "$win" ] || { echo "no dialog appeared" >&2; kill $station; exit 3; }
+sleep 1
+xdotool windowfocus --sync "$win"
+xdotool key ctrl+l
+sleep 0.5
+xdotool type --delay 20 "$CHOSEN"
+sleep 0.5
+xdotool key Return
+wait $station
+"#,
+    )
+    .unwrap();
+    let out = Command::new("timeout")
+        .args([
+            "300",
+            "xvfb-run",
+            "-a",
+            "-s",
+            "-screen 0 1280x800x24",
+            "bash",
+        ])
+        .arg(&script)
+        .env("STATION", env!("CARGO_BIN_EXE_station"))
+        .env("DIR", dir.path())
+        .env("CHOSEN", &data)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "station or dialog failed: {log}");
+    // What the dialog returned was opened, and is remembered for the next start.
+    let recent =
+        std::fs::read_to_string(dir.path().join("config/recent-measurements.txt")).unwrap();
+    assert_eq!(recent.trim(), data.display().to_string(), "{log}");
+    let health: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(health["watchdog_trips"], 0, "{health:#}");
+    assert!(
+        health["control_periods"].as_u64().unwrap() > 100,
+        "{health:#}"
+    );
+    assert!(!log.contains("panicked"), "{log}");
+}

@@ -50,10 +50,8 @@ struct PanelState {
     /// The workbench's custom term being typed, and its parameters' starting values.
     term_spec: String,
     term_starts: String,
-    /// What the workbench's force-error plots are against: `None` is, per joint, the quantity
-    /// its force error lines up with best; `Some(None)` the residual's correlation with the
-    /// command at lags.
-    force_view: Option<Option<identify::Quantity>>,
+    /// What the workbench's right column shows for each joint.
+    force_view: ForceView,
     /// The camera panel's image and the frame it shows.
     camera_texture: Option<(u64, egui::TextureHandle)>,
     // What has been asked of the lookup worker, so that a frame asks once, not every frame.
@@ -102,6 +100,20 @@ pub(crate) fn plugin(app: &mut App) {
         .add_systems(EguiPrimaryContextPass, panels);
 }
 
+/// What the workbench's right column plots for each joint.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+enum ForceView {
+    /// The force error against the quantity it lines up with best.
+    #[default]
+    BestAligned,
+    /// The force error against this quantity.
+    Against(identify::Quantity),
+    /// The free-run residual's correlation with the command at lags.
+    CommandLags,
+    /// The free-run residual's autocorrelation (its whiteness test).
+    Autocorrelation,
+}
+
 /// A measurement dropped on the window opens in the workbench.
 fn load_dropped_files(
     mut drops: MessageReader<bevy::window::FileDragAndDrop>,
@@ -132,6 +144,9 @@ fn open_on_request(
     }
     if args.as_ref().is_some_and(|a| a.review) {
         state.tab = Tab::Review;
+    }
+    if args.as_ref().is_some_and(|a| a.browse) {
+        state.tab = Tab::Workbench;
     }
     if let Some(path) = args.as_ref().and_then(|a| a.workbench.as_ref()) {
         state.tab = Tab::Workbench;

@@ -8,7 +8,7 @@ use bevy_egui::egui;
 use egui_plot::{Bar, BarChart, Legend, Line, Plot, PlotPoint, PlotPoints, Points, Text};
 use twin::joints::Joint;
 
-use super::{PanelState, Requests, Shown};
+use super::{ForceView, PanelState, Requests, Shown};
 use crate::lookups::Lookup;
 use crate::workbench::WorkbenchAction;
 
@@ -24,6 +24,13 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         if ui.button("load").clicked() {
             send.workbench
                 .write(WorkbenchAction::Load(state.measurement_path.clone().into()));
+        }
+        if ui
+            .button("browse…")
+            .on_hover_text("choose the file in the desktop's file dialog")
+            .clicked()
+        {
+            send.workbench.write(WorkbenchAction::Browse);
         }
     });
     // The measurements loaded last, one click each.
@@ -221,7 +228,7 @@ pub(super) fn show_plots(
     let Some((name, m)) = &bench.measurement else {
         ui.centered_and_justified(|ui| {
             ui.heading(
-                "Load a measurement (type its path on the left, or drop the CSV on the window) to compare the twin with it.",
+                "Load a measurement (type its path on the left, press browse…, or drop the CSV on the window) to compare the twin with it.",
             );
         });
         return;
@@ -256,14 +263,23 @@ pub(super) fn show_plots(
     // What the right column's plots are against.
     ui.horizontal_wrapped(|ui| {
         ui.label("force error against:");
-        ui.selectable_value(&mut state.force_view, None, "what it lines up with");
+        ui.selectable_value(
+            &mut state.force_view,
+            ForceView::BestAligned,
+            "what it lines up with",
+        );
         for q in identify::Quantity::ALL {
-            ui.selectable_value(&mut state.force_view, Some(Some(q)), q.name());
+            ui.selectable_value(&mut state.force_view, ForceView::Against(q), q.name());
         }
         ui.selectable_value(
             &mut state.force_view,
-            Some(None),
+            ForceView::CommandLags,
             "command at lags (residual)",
+        );
+        ui.selectable_value(
+            &mut state.force_view,
+            ForceView::Autocorrelation,
+            "residual autocorrelation",
         );
     });
     let joints: Vec<Joint> = m.joints().collect();
@@ -318,7 +334,42 @@ pub(super) fn show_plots(
                 });
                 continue;
             };
-            if state.force_view == Some(None) {
+            if state.force_view == ForceView::Autocorrelation {
+                let Some(w) = diagnosis
+                    .and_then(|d| d.verdicts.iter().find(|v| v.joint == j))
+                    .map(|v| &v.whiteness)
+                else {
+                    continue;
+                };
+                let bars: Vec<Bar> = w
+                    .autocorrelation
+                    .iter()
+                    .map(|&(lag, r)| {
+                        Bar::new(lag as f64, r).width(0.7).fill(if r.abs() > w.band {
+                            egui::Color32::from_rgb(220, 60, 60)
+                        } else {
+                            egui::Color32::GRAY
+                        })
+                    })
+                    .collect();
+                Plot::new(("autocorrelation", j.index()))
+                    .height(height)
+                    .x_axis_label(format!(
+                        "{j}: residual autocorrelation by lag (samples), {}/{} outside the 99 % band{}",
+                        w.lags_outside,
+                        w.autocorrelation.len(),
+                        if w.is_white() { " (white)" } else { "" }
+                    ))
+                    .include_y(1.0)
+                    .include_y(-0.2)
+                    .show(ui, |plot| {
+                        plot.bar_chart(BarChart::new("autocorrelation", bars));
+                        plot.hline(egui_plot::HLine::new("99 % band", w.band));
+                        plot.hline(egui_plot::HLine::new("99 % band", -w.band));
+                    });
+                continue;
+            }
+            if state.force_view == ForceView::CommandLags {
                 // As MATLAB's `resid`: the residual against the command `lag` earlier.
                 let cross: Vec<[f64; 2]> = f
                     .command_cross
@@ -342,9 +393,11 @@ pub(super) fn show_plots(
             }
             // The quantity chosen, or the one that lines up best (the largest share when none
             // does).
-            let best = state
-                .force_view
-                .flatten()
+            let chosen = match state.force_view {
+                ForceView::Against(q) => Some(q),
+                _ => None,
+            };
+            let best = chosen
                 .or_else(|| f.lined_up().first().map(|a| a.quantity))
                 .or_else(|| {
                     f.alignments

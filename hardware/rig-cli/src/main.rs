@@ -279,6 +279,14 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
         "rig: simulated rig serving on {} (Ctrl-C to stop)",
         pty.path().display()
     );
+    // The device's 100 Hz loop asks for the highest priority, as the station's control
+    // thread does, so a busy computer delays it as little as the host it talks to.
+    match thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Max) {
+        Ok(()) => eprintln!("rig: device loop at raised priority (nice -20)"),
+        Err(e) => eprintln!(
+            "rig: device loop at normal priority: raising it was refused ({e:?}; grant CAP_SYS_NICE or an RLIMIT_NICE to raise it)"
+        ),
+    }
     let stop = interrupt_flag();
     let stats = link::pty::serve(&pty, DeviceCore::new(config), &stop)?;
     eprintln!("rig: stopped; {stats:?}");
