@@ -2,6 +2,12 @@
 //! layer of 256 ReLU units for the actor and the critic), the same γ, Adam and learning rate
 //! as PPO, and the same environment and test protocol.
 //!
+//! How often it learns, named because it decides whether DDPG learns at all here: four
+//! gradient steps on minibatches of 64 (the DDPG paper's size) after every step of the 16
+//! environments, one step per four transitions. One step per 64 transitions on minibatches of
+//! 256 (this module's first setting, ≈ 900 steps in 1500 episodes) left the T0 test return
+//! where it started (−1600); one per 16 rose it to −180, one per 4 to +3900.
+//!
 //! Deviation, named: the target networks are refreshed by a hard copy every
 //! `target_every` gradient steps (as in DQN) instead of Polyak averaging; with burn a copy is
 //! one `valid()` call and the 40-step task is short enough that the difference does not show.
@@ -28,8 +34,8 @@ pub struct DdpgConfig {
     pub learning_rate: f64,
     pub envs: usize,
     pub batch: usize,
-    /// One gradient step per this many environment steps of all envs together.
-    pub update_every: usize,
+    /// Gradient steps after each step of all envs together (`envs` transitions).
+    pub gradient_steps: usize,
     pub target_every: usize,
     /// Gaussian exploration noise on the actor's action.
     pub exploration_std: f64,
@@ -46,8 +52,8 @@ impl Default for DdpgConfig {
             gamma: 0.99,
             learning_rate: 1e-3,
             envs: 16,
-            batch: 256,
-            update_every: 4,
+            batch: 64,
+            gradient_steps: 4,
             target_every: 50,
             exploration_std: 0.2,
             warmup_episodes: 32,
@@ -144,10 +150,20 @@ pub fn train(
     let mut buffer: Vec<Transition> =
         Vec::with_capacity(episodes * EPISODE_STEPS + config.envs * EPISODE_STEPS);
     let (mut train_curve, mut test_curve) = (Curve::new(), Curve::new());
-    let (mut done, mut next_test, mut env_steps, mut grad_steps) =
-        (0usize, config.test_every, 0usize, 0usize);
+    let (mut done, mut next_test, mut grad_steps) = (0usize, config.test_every, 0usize);
     let rounds = episodes.div_ceil(config.envs);
     let mut order: Vec<usize> = Vec::new();
+    // Where it starts: the untrained actor's test return, so a curve shows what it learned.
+    test_curve.push((
+        0,
+        test_return(
+            &DdpgAgent {
+                actor: actor.clone(),
+                normalizer: normalizer.clone(),
+            },
+            env_config,
+        ),
+    ));
 
     for _round in 0..rounds {
         if interrupt.is_set() {
@@ -184,46 +200,47 @@ pub fn train(
                 });
                 obs[e] = step.observation;
             }
-            env_steps += 1;
-            if random || env_steps % config.update_every != 0 || buffer.len() < config.batch {
+            if random || buffer.len() < config.batch {
                 continue;
             }
-            // ---- One gradient step on a random minibatch (raw observations, normalised now) ----
-            if order.len() != buffer.len() {
-                order = (0..buffer.len()).collect();
-            }
-            shuffle(&mut order, &mut rng);
-            let batch: Vec<&Transition> =
-                order[..config.batch].iter().map(|&i| &buffer[i]).collect();
-            let s: Vec<Vec<f32>> = batch.iter().map(|b| normalizer.normalize(&b.obs)).collect();
-            let s2: Vec<Vec<f32>> = batch
-                .iter()
-                .map(|b| normalizer.normalize(&b.next_obs))
-                .collect();
-            let a: Vec<&[f32]> = batch.iter().map(|b| b.action.as_slice()).collect();
-            let plain = actor_target.net.log_std.val().device();
-            let next_q = {
-                let s2 = matrix(&s2, OBS_DIM, &plain);
-                to_vec(critic_target.forward(s2.clone(), actor_target.forward(s2)))
-            };
-            // Every transition bootstraps: the 2 s limit is a truncation.
-            let y: Vec<f32> = batch
-                .iter()
-                .zip(&next_q)
-                .map(|(b, q)| b.reward + config.gamma as f32 * q)
-                .collect();
-            let s = matrix(&s, OBS_DIM, &device);
-            let q = critic.forward(s.clone(), matrix(&a, ACT_DIM, &device));
-            let critic_loss = (q - vector(&y, &device)).square().mean();
-            let grads = GradientsParams::from_grads(critic_loss.backward(), &critic);
-            critic = critic_opt.step(config.learning_rate, critic, grads);
-            let actor_loss = critic.forward(s.clone(), actor.forward(s)).mean().neg();
-            let grads = GradientsParams::from_grads(actor_loss.backward(), &actor);
-            actor = actor_opt.step(config.learning_rate, actor, grads);
-            grad_steps += 1;
-            if grad_steps % config.target_every == 0 {
-                actor_target = actor.valid();
-                critic_target = critic.valid();
+            for _ in 0..config.gradient_steps {
+                // ---- One gradient step on a random minibatch (raw observations, normalised now) ----
+                if order.len() != buffer.len() {
+                    order = (0..buffer.len()).collect();
+                }
+                shuffle(&mut order, &mut rng);
+                let batch: Vec<&Transition> =
+                    order[..config.batch].iter().map(|&i| &buffer[i]).collect();
+                let s: Vec<Vec<f32>> = batch.iter().map(|b| normalizer.normalize(&b.obs)).collect();
+                let s2: Vec<Vec<f32>> = batch
+                    .iter()
+                    .map(|b| normalizer.normalize(&b.next_obs))
+                    .collect();
+                let a: Vec<&[f32]> = batch.iter().map(|b| b.action.as_slice()).collect();
+                let plain = actor_target.net.log_std.val().device();
+                let next_q = {
+                    let s2 = matrix(&s2, OBS_DIM, &plain);
+                    to_vec(critic_target.forward(s2.clone(), actor_target.forward(s2)))
+                };
+                // Every transition bootstraps: the 2 s limit is a truncation.
+                let y: Vec<f32> = batch
+                    .iter()
+                    .zip(&next_q)
+                    .map(|(b, q)| b.reward + config.gamma as f32 * q)
+                    .collect();
+                let s = matrix(&s, OBS_DIM, &device);
+                let q = critic.forward(s.clone(), matrix(&a, ACT_DIM, &device));
+                let critic_loss = (q - vector(&y, &device)).square().mean();
+                let grads = GradientsParams::from_grads(critic_loss.backward(), &critic);
+                critic = critic_opt.step(config.learning_rate, critic, grads);
+                let actor_loss = critic.forward(s.clone(), actor.forward(s)).mean().neg();
+                let grads = GradientsParams::from_grads(actor_loss.backward(), &actor);
+                actor = actor_opt.step(config.learning_rate, actor, grads);
+                grad_steps += 1;
+                if grad_steps % config.target_every == 0 {
+                    actor_target = actor.valid();
+                    critic_target = critic.valid();
+                }
             }
         }
         done = (done + config.envs).min(episodes);
@@ -246,4 +263,35 @@ pub fn train(
         test_curve,
         episodes: done,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A seeded short run on T0 rises well above where it started (its untrained actor).
+    #[test]
+    fn a_seeded_short_run_rises_above_its_start() {
+        let env = EnvConfig::nominal(
+            twin::true_model::default_true_model(),
+            twin::board::TargetId::new(0).unwrap(),
+        );
+        let run = train(
+            &DdpgConfig::default(),
+            &env,
+            400,
+            0,
+            &Interrupt::new(),
+            |_, _| {},
+        )
+        .unwrap();
+        let (start, end) = (run.test_curve[0], *run.test_curve.last().unwrap());
+        assert_eq!(start.0, 0);
+        assert_eq!(end.0, 400);
+        assert!(
+            end.1 > start.1 + 1000.0,
+            "DDPG did not learn: {:?}",
+            run.test_curve
+        );
+    }
 }

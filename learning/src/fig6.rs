@@ -306,15 +306,24 @@ pub fn markdown(results: &ProtocolResults, summaries: &[SetSummary]) -> String {
             s.paper_rrt
         );
     }
-    md += "\n## Per task\n\n| task | PPO | DDPG | RRT | experts | optimum | PPO / optimum |\n|---|---|---|---|---|---|---|\n";
+    md += "\n## Per task\n\nDDPG start: the untrained actor's test return (episode 0), which DDPG's final \
+           return is to rise above.\n\n\
+           | task | PPO | DDPG | DDPG start | RRT | experts | optimum | PPO / optimum |\n\
+           |---|---|---|---|---|---|---|---|\n";
     for (task, r) in &results.tasks {
         let ppo: Vec<f64> = r.ppo_test.iter().filter_map(last).collect();
         let ddpg: Vec<f64> = r.ddpg_test.iter().filter_map(last).collect();
+        let ddpg_start: Vec<f64> = r
+            .ddpg_test
+            .iter()
+            .filter_map(|c| c.first().filter(|p| p.0 == 0).map(|p| p.1))
+            .collect();
         let o = r.optimum_return.unwrap_or(f64::NAN);
         md += &format!(
-            "| {task} | {} | {} | {} | {} | {o:.0} | {:.2} |\n",
+            "| {task} | {} | {} | {} | {} | {} | {o:.0} | {:.2} |\n",
             pm(mean_std(&ppo)),
             pm(mean_std(&ddpg)),
+            pm(mean_std(&ddpg_start)),
             pm(mean_std(&r.rrt_returns)),
             pm(mean_std(&r.expert_returns)),
             mean_std(&ppo).0 / o
