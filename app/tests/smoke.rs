@@ -3,6 +3,18 @@
 
 use std::process::Command;
 
+/// The simulated rig's true model through the standard excitation, as a measurement file.
+fn write_recording(path: &std::path::Path, seconds: f64) {
+    let m = twin::measurement::Measurement::simulated(
+        &twin::true_model::default_true_model(),
+        twin::board::HOME,
+        identify::standard_excitation(seconds, 0.01),
+        0.01,
+        None,
+    );
+    std::fs::write(path, m.to_csv()).unwrap();
+}
+
 #[test]
 fn the_station_renders_the_board_in_a_real_window() {
     if Command::new("xvfb-run").arg("--help").output().is_err() {
@@ -43,14 +55,7 @@ fn the_workbench_shows_a_diagnosed_recording_in_a_real_window() {
     }
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("excitation.csv");
-    let m = twin::measurement::Measurement::simulated(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        identify::standard_excitation(20.0, 0.01),
-        0.01,
-        None,
-    );
-    std::fs::write(&data, m.to_csv()).unwrap();
+    write_recording(&data, 20.0);
     let (shot, report) = (
         dir.path().join("workbench.png"),
         dir.path().join("health.json"),
@@ -110,14 +115,7 @@ fn the_file_dialog_opens_a_measurement_in_a_real_window() {
     }
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("chosen.csv");
-    let m = twin::measurement::Measurement::simulated(
-        &twin::true_model::default_true_model(),
-        twin::board::HOME,
-        identify::standard_excitation(10.0, 0.01),
-        0.01,
-        None,
-    );
-    std::fs::write(&data, m.to_csv()).unwrap();
+    write_recording(&data, 10.0);
     let report = dir.path().join("health.json");
     // The station in the background; xdotool waits for the dialog, opens its location entry
     // (Ctrl+L), types the path and presses Return.
