@@ -10,6 +10,7 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::time::Instant;
 use twin::board::EPISODE_STEPS;
 use twin::noise::NoiseSource;
 
@@ -214,6 +215,20 @@ pub struct PpoRun {
     pub test_curve: Curve,
     /// Episodes actually run (fewer than asked when interrupted).
     pub episodes: usize,
+    /// Where the run's time went (`train bench --ppo` prints it).
+    pub timings: PpoTimings,
+}
+
+/// Wall time per phase of a run, and the gradient steps the learning phase took.
+#[derive(Clone, Debug, Default)]
+pub struct PpoTimings {
+    /// Rollouts: the environments and the policy's batched forward passes.
+    pub collect_s: f64,
+    /// Advantages and the minibatch gradient steps.
+    pub learn_s: f64,
+    /// The mean-action tests.
+    pub test_s: f64,
+    pub minibatches: usize,
 }
 
 /// Test return: one episode with the mean action on the unperturbed dynamics.
@@ -242,19 +257,27 @@ pub fn train(
     let mut test_curve = Curve::new();
     let mut done = 0;
     let mut next_test = config.test_every;
+    let mut timings = PpoTimings::default();
     for update in 0..updates {
         if interrupt.is_set() {
             break;
         }
+        let started = Instant::now();
         let rollout = learner.collect();
+        timings.collect_s += started.elapsed().as_secs_f64();
         let rewards = rollout.task_rewards.clone();
+        let started = Instant::now();
         learner.learn(&rollout, rewards);
+        timings.learn_s += started.elapsed().as_secs_f64();
+        timings.minibatches += config.epochs * rollout.pairs.len().div_ceil(config.minibatch);
 
         done = (done + config.envs).min(episodes);
         train_curve.push((done, rollout.mean_task_return()));
         // Every update adds episodes, so a test is never taken twice at one count.
         if done >= next_test || update + 1 == updates {
+            let started = Instant::now();
             test_curve.push((done, test_return(&learner.agent, env_config)));
+            timings.test_s += started.elapsed().as_secs_f64();
             while next_test <= done {
                 next_test += config.test_every;
             }
@@ -266,6 +289,7 @@ pub fn train(
         train_curve,
         test_curve,
         episodes: done,
+        timings,
     })
 }
 

@@ -161,9 +161,16 @@ struct BenchArgs {
     /// A model bundle whose discriminator to time.
     #[arg(long)]
     bundle: Option<PathBuf>,
+    /// Also time a whole PPO run (`--episodes`, `--task`, seed 0) by phase, with the
+    /// arithmetic of one minibatch step against the core's peak.
+    #[arg(long)]
+    ppo: bool,
+    #[arg(long, default_value_t = 1500, requires = "ppo")]
+    episodes: usize,
+    #[arg(long, default_value = "T3", requires = "ppo")]
+    task: TargetId,
 }
 
-/// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
 /// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
 fn bench_scoring(dir: &Path) -> Result<()> {
     use learning::gail::transitions;
@@ -635,10 +642,96 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
     Ok(())
 }
 
+/// A whole PPO run timed by phase. The arithmetic of one minibatch step is counted from the
+/// nets' shapes (a multiply-add is 2 FLOP): the forward passes of the policy and the value
+/// net, the backward passes (the weight gradients of every layer and the input gradient of
+/// every layer but the first), and Adam's dozen operations per parameter.
+fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
+    use learning::env::{ACT_DIM, OBS_DIM};
+    use learning::nets::HIDDEN;
+    let config = ppo::PpoConfig::default();
+    let env = EnvConfig::nominal(twin::true_model::default_true_model(), task);
+    let started = Instant::now();
+    let run = ppo::train(&config, &env, episodes, 0, &Interrupt::new(), |_, _, _| {})?;
+    let total = started.elapsed().as_secs_f64();
+    let t = &run.timings;
+    let steps = (run.episodes * EPISODE_STEPS) as f64;
+    println!(
+        "ppo: {} episodes on {task} (seed 0, final test return {:.0}) in {total:.2} s: rollouts {:.2} s ({:.0} env steps/s with the policy), learning {:.2} s, tests {:.2} s",
+        run.episodes,
+        run.test_curve.last().map_or(f64::NAN, |p| p.1),
+        t.collect_s,
+        steps / t.collect_s,
+        t.learn_s,
+        t.test_s
+    );
+    let (b, i, h) = (config.minibatch as f64, OBS_DIM as f64, HIDDEN as f64);
+    let (a, layers) = (
+        ACT_DIM as f64,
+        [(i, h), (h, ACT_DIM as f64), (i, h), (h, 1.0)],
+    );
+    let forward: f64 = layers.iter().map(|(n, m)| 2.0 * b * n * m).sum();
+    // Weight gradients of all four layers, input gradients of the two second layers.
+    let backward = forward + 2.0 * b * h * (a + 1.0);
+    let params: f64 = layers.iter().map(|(n, m)| n * m + m).sum::<f64>() + a;
+    let adam = 12.0 * params;
+    let flop = forward + backward + adam;
+    let per_minibatch = t.learn_s / t.minibatches.max(1) as f64;
+    println!(
+        "  {} minibatch steps of {} samples: {:.0} µs each; arithmetic {:.2} MFLOP each (forward {:.2}, backward {:.2}, Adam {:.2} over {params:.0} parameters)",
+        t.minibatches,
+        config.minibatch,
+        per_minibatch * 1e6,
+        flop / 1e6,
+        forward / 1e6,
+        backward / 1e6,
+        adam / 1e6
+    );
+    match core_clock_ghz() {
+        Some(ghz) => {
+            // AVX2 with two FMA units: 2 × 8 f32 lanes × 2 FLOP per cycle.
+            let peak = 32.0 * ghz * 1e9;
+            println!(
+                "  at this core's AVX2 peak (32 FLOP/cycle × {ghz:.2} GHz = {:.0} GFLOP/s) a step needs {:.0} µs: measured is {:.0}× that, {:.1} GFLOP/s",
+                peak / 1e9,
+                flop / peak * 1e6,
+                per_minibatch / (flop / peak),
+                flop / per_minibatch / 1e9
+            );
+        }
+        None => {
+            println!("  (no clock rate in /proc/cpuinfo: the distance to the peak is not shown)")
+        }
+    }
+    println!(
+        "  goal (issue 18): the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core"
+    );
+    Ok(())
+}
+
+/// The first core's clock from /proc/cpuinfo, where the OS gives one.
+fn core_clock_ghz() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    text.lines()
+        .find(|l| l.starts_with("cpu MHz"))
+        .and_then(|l| l.split(':').nth(1))
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .map(|mhz| mhz / 1000.0)
+}
+
 fn run_bench(args: BenchArgs) -> Result<()> {
-    let BenchArgs { steps, bundle } = args;
+    let BenchArgs {
+        steps,
+        bundle,
+        ppo,
+        episodes,
+        task,
+    } = args;
     if let Some(dir) = bundle {
         bench_scoring(&dir)?;
+    }
+    if ppo {
+        bench_ppo(episodes, task)?;
     }
     let env_cfg = EnvConfig {
         model: twin::true_model::default_true_model(),
