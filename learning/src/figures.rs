@@ -80,10 +80,12 @@ pub fn separates(row: &BTreeMap<String, MeanStd>) -> bool {
 pub fn fig8_markdown(f: &Fig8) -> String {
     let mut s = String::from(
         "# Fig. 8: discriminator score D_w (mean ± std of 5 held-out trajectories)\n\n\
-         Experts are synthetic (`synthetic-expert-steady`, `synthetic-expert-brisk`).\n\n\
-         | task | expert | PPO corrected | PPO uncorrected | GAIL | BC | expert, corrected > uncorrected |\n\
-         |---|---|---|---|---|---|---|\n",
+         Experts are synthetic (`synthetic-expert-steady`, `synthetic-expert-brisk`).\n\n",
     );
+    s += crate::imitation::D_W_TRAINED_ON;
+    s += "\n\n\
+         | task | expert | PPO corrected | PPO uncorrected | GAIL | BC | expert, corrected > uncorrected |\n\
+         |---|---|---|---|---|---|---|\n";
     for task in task_order(f.keys().cloned()) {
         let row = &f[&task];
         s += &format!("| {task} |");

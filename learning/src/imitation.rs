@@ -32,6 +32,14 @@ use crate::{Interrupt, TrainError};
 /// Evaluation trajectories per kind per task (Fig. 8 averages 5).
 pub const EVALUATION_RUNS: usize = 5;
 
+/// What D_w is trained on, in one sentence an instructor can read (the station's review page
+/// and Fig. 8's table show it). It describes [`run`]'s data: change the two together.
+pub const D_W_TRAINED_ON: &str = "D_w is the discriminator's probability (0 to 1) that a reach \
+    is one of its demonstrations: reaches by two synthetic expert styles and PPO reaches with an \
+    expert's wrist roll put in, on all 12 tasks, told apart from the GAIL generators' reaches, \
+    PPO's uncorrected reaches and a hand left still. It measures how much a reach resembles \
+    those demonstrations, not skill rated by an instructor.";
+
 /// The trajectory kinds Fig. 8 scores, in its order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Kind {

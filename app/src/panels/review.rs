@@ -152,6 +152,7 @@ pub(super) fn show_plots(ui: &mut egui::Ui, settings: &StationConfig, shown: &Sh
         ));
         ui.label("(a vertical line marks each session's first trial; hollow marks: not reached)");
     });
+    ui.label(learning::imitation::D_W_TRAINED_ON);
     let height = ((ui.available_height() - 20.0) / 3.0 - 8.0).clamp(100.0, 320.0);
     let series = |value: &dyn Fn(&crate::practice::TrialResult) -> Option<f64>, reached: bool| {
         history
