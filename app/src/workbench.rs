@@ -231,18 +231,14 @@ fn open_on_request(
             .take(RECENT_FILES)
             .collect();
     }
-    if let Some(args) = &args
-        && let Some(path) = &args.workbench
-    {
-        actions.write(WorkbenchAction::Load(path.clone()));
-        bench.diagnose_on_load = args.diagnose;
-    }
-    if let Some(args) = args
-        && args.browse
-    {
-        actions.write(WorkbenchAction::Browse);
-        bench.diagnose_on_load = args.diagnose;
-    }
+    let Some(args) = args else { return };
+    let opened = match &args.workbench {
+        Some(path) => WorkbenchAction::Load(path.clone()),
+        None if args.browse => WorkbenchAction::Browse,
+        None => return,
+    };
+    actions.write(opened);
+    bench.diagnose_on_load = args.diagnose;
 }
 
 fn act(

@@ -153,17 +153,15 @@ pub fn train(
     let (mut done, mut next_test, mut grad_steps) = (0usize, config.test_every, 0usize);
     let rounds = episodes.div_ceil(config.envs);
     let mut order: Vec<usize> = Vec::new();
+    let test_now = |actor: &Actor, normalizer: &RunningNormalizer| {
+        let agent = DdpgAgent {
+            actor: actor.clone(),
+            normalizer: normalizer.clone(),
+        };
+        test_return(&agent, env_config)
+    };
     // Where it starts: the untrained actor's test return, so a curve shows what it learned.
-    test_curve.push((
-        0,
-        test_return(
-            &DdpgAgent {
-                actor: actor.clone(),
-                normalizer: normalizer.clone(),
-            },
-            env_config,
-        ),
-    ));
+    test_curve.push((0, test_now(&actor, &normalizer)));
 
     for _round in 0..rounds {
         if interrupt.is_set() {
@@ -245,12 +243,8 @@ pub fn train(
         }
         done = (done + config.envs).min(episodes);
         train_curve.push((done, returns.iter().sum::<f64>() / returns.len() as f64));
-        let agent = DdpgAgent {
-            actor: actor.clone(),
-            normalizer: normalizer.clone(),
-        };
         if done >= next_test || done == episodes {
-            test_curve.push((done, test_return(&agent, &env_config)));
+            test_curve.push((done, test_now(&actor, &normalizer)));
             while next_test <= done {
                 next_test += config.test_every;
             }

@@ -218,6 +218,12 @@ fn verdict_colour(state: identify::VerdictState) -> egui::Color32 {
 /// against the twin for every joint the recording holds (time axes linked); beside each, its
 /// force error against the quantity it lines up with best; the candidates as bars and the
 /// error by revision below.
+/// The ±band of white noise (99 %) over a correlation plot.
+fn band_lines(plot: &mut egui_plot::PlotUi, band: f64) {
+    plot.hline(egui_plot::HLine::new("99 % band", band));
+    plot.hline(egui_plot::HLine::new("99 % band", -band));
+}
+
 pub(super) fn show_plots(
     ui: &mut egui::Ui,
     state: &mut PanelState,
@@ -364,8 +370,7 @@ pub(super) fn show_plots(
                     .include_y(-0.2)
                     .show(ui, |plot| {
                         plot.bar_chart(BarChart::new("autocorrelation", bars));
-                        plot.hline(egui_plot::HLine::new("99 % band", w.band));
-                        plot.hline(egui_plot::HLine::new("99 % band", -w.band));
+                        band_lines(plot, w.band);
                     });
                 continue;
             }
@@ -386,8 +391,7 @@ pub(super) fn show_plots(
                     ))
                     .show(ui, |plot| {
                         plot.line(Line::new("correlation", PlotPoints::from(cross)));
-                        plot.hline(egui_plot::HLine::new("99 % band", f.band));
-                        plot.hline(egui_plot::HLine::new("99 % band", -f.band));
+                        band_lines(plot, f.band);
                     });
                 continue;
             }

@@ -7,6 +7,7 @@
 //! but nothing of calibration, cameras, plots, Bevy or learning.
 
 pub mod device;
+pub mod priority;
 pub mod protocol;
 pub mod pty;
 pub mod rig;

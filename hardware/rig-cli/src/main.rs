@@ -280,12 +280,10 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
         pty.path().display()
     );
     // The device's 100 Hz loop asks for the highest priority, as the station's control
-    // thread does, so a busy computer delays it as little as the host it talks to.
-    match thread_priority::set_current_thread_priority(thread_priority::ThreadPriority::Max) {
+    // thread does.
+    match link::priority::raise_loop_thread() {
         Ok(()) => eprintln!("rig: device loop at raised priority (nice -20)"),
-        Err(e) => eprintln!(
-            "rig: device loop at normal priority: raising it was refused ({e:?}; grant CAP_SYS_NICE or an RLIMIT_NICE to raise it)"
-        ),
+        Err(why) => eprintln!("rig: device loop at normal priority: {why}"),
     }
     let stop = interrupt_flag();
     let stats = link::pty::serve(&pty, DeviceCore::new(config), &stop)?;

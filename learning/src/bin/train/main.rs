@@ -680,11 +680,14 @@ fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
         t.learn_s,
         t.test_s
     );
-    let (b, i, h) = (config.minibatch as f64, OBS_DIM as f64, HIDDEN as f64);
-    let (a, layers) = (
+    let (b, i, h, a) = (
+        config.minibatch as f64,
+        OBS_DIM as f64,
+        HIDDEN as f64,
         ACT_DIM as f64,
-        [(i, h), (h, ACT_DIM as f64), (i, h), (h, 1.0)],
     );
+    // (inputs, outputs) of the policy's two layers, then the value net's.
+    let layers = [(i, h), (h, a), (i, h), (h, 1.0)];
     let forward: f64 = layers.iter().map(|(n, m)| 2.0 * b * n * m).sum();
     // Weight gradients of all four layers, input gradients of the two second layers.
     let backward = forward + 2.0 * b * h * (a + 1.0);
