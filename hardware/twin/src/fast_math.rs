@@ -524,36 +524,32 @@ pub(crate) mod lanes {
         let k = L::select(inside, splat(0.0), shifted - splat(SHIFTER));
         let r = ((x - k * splat(P1)) - k * splat(P2)) - k * splat(P3);
         let (odd, negative) = L::quadrant_masks(shifted, inside);
-        let v = L::select(odd, cos_series(r), sin_series(r));
+        let v = sin_or_cos_series(r, odd);
         L::select(negative, -v, v)
     }
 
+    /// `cos_series(x)` in the lanes of `odd`, `sin_series(x)` in the others, in one chain of
+    /// multiplies and adds instead of both series in full (half the arithmetic of a sine).
+    /// The bits are each series' own: the coefficients are chosen lane by lane, and the
+    /// sine's chain, one step shorter, starts from 0 (`0·x² + c` is `c` exactly); the last
+    /// step is `x + (x·x²)·p` for the sine and `1 + x²·p` for the cosine, as they write it.
     #[inline(always)]
-    fn sin_series<L: Lane>(x: L) -> L {
+    fn sin_or_cos_series<L: Lane>(x: L, odd: L) -> L {
         let x2 = x * x;
-        let mut p: L = splat(-1.0 / 1_307_674_368_000.0);
-        p = p * x2 + splat(1.0 / 6_227_020_800.0);
-        p = p * x2 - splat(1.0 / 39_916_800.0);
-        p = p * x2 + splat(1.0 / 362_880.0);
-        p = p * x2 - splat(1.0 / 5_040.0);
-        p = p * x2 + splat(1.0 / 120.0);
-        p = p * x2 - splat(1.0 / 6.0);
-        x + x * x2 * p
+        let c = |cos: f64, sin: f64| L::select(odd, splat(cos), splat(sin));
+        let mut p: L = c(1.0 / 20_922_789_888_000.0, 0.0);
+        p = p * x2 + c(-1.0 / 87_178_291_200.0, -1.0 / 1_307_674_368_000.0);
+        p = p * x2 + c(1.0 / 479_001_600.0, 1.0 / 6_227_020_800.0);
+        p = p * x2 + c(-1.0 / 3_628_800.0, -1.0 / 39_916_800.0);
+        p = p * x2 + c(1.0 / 40_320.0, 1.0 / 362_880.0);
+        p = p * x2 + c(-1.0 / 720.0, -1.0 / 5_040.0);
+        p = p * x2 + c(1.0 / 24.0, 1.0 / 120.0);
+        p = p * x2 + c(-0.5, -1.0 / 6.0);
+        let scale = L::select(odd, x2, x * x2);
+        let lead = L::select(odd, splat(1.0), x);
+        lead + scale * p
     }
 
-    #[inline(always)]
-    fn cos_series<L: Lane>(x: L) -> L {
-        let x2 = x * x;
-        let mut p: L = splat(1.0 / 20_922_789_888_000.0);
-        p = p * x2 - splat(1.0 / 87_178_291_200.0);
-        p = p * x2 + splat(1.0 / 479_001_600.0);
-        p = p * x2 - splat(1.0 / 3_628_800.0);
-        p = p * x2 + splat(1.0 / 40_320.0);
-        p = p * x2 - splat(1.0 / 720.0);
-        p = p * x2 + splat(1.0 / 24.0);
-        p = p * x2 - splat(0.5);
-        splat::<L>(1.0) + x2 * p
-    }
 }
 
 #[cfg(test)]
