@@ -1,53 +1,78 @@
-//! The records database: SQLite (bundled), WAL, full sync, versioned migrations.
+//! The records database: one schema and one set of migrations on two backends.
 //!
-//! One trial is one transaction, committed as the trial ends: a station killed at any moment
-//! loses no committed trial, and SQLite's journal keeps the file readable.
+//! - **SQLite** (bundled; WAL, full sync): the station's own file, always written first. One
+//!   trial is one transaction, committed as the trial ends: a station killed at any moment
+//!   loses no committed trial, and SQLite's journal keeps the file readable.
+//! - **PostgreSQL** (through libpq, [`crate::pg`]): a lab's server that every station pushes to
+//!   ([`crate::sync`]) and the instructor reads across stations. Opened with
+//!   [`Records::open_url`].
+//!
+//! Every method is written once in SQL both understand (`?N` parameters, `ON CONFLICT`,
+//! `RETURNING`); the migrations name their column types through three placeholders that each
+//! backend spells its own way. Migrations are numbered; each runs in one transaction with
+//! its version bump, and a database of a newer schema is refused.
 
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
-use rusqlite::{Connection, OptionalExtension, params};
+use rusqlite::Connection;
 use serde::{Deserialize, Serialize};
 
-/// Each entry moves the schema one version up; `PRAGMA user_version` says where a file is.
+use crate::pg::{PgConnection, PgValue, redact};
+
+/// Each entry moves the schema one version up. `{id}` is an integer primary key the database
+/// numbers, `{int}` a 64-bit integer, `{real}` a double.
 const MIGRATIONS: &[&str] = &[
     // 1: trainees, sessions, trials.
     "CREATE TABLE trainees (
-        id INTEGER PRIMARY KEY,
+        id {id},
         name TEXT NOT NULL UNIQUE,
         study_group TEXT,
         created TEXT NOT NULL
     );
     CREATE TABLE sessions (
-        id INTEGER PRIMARY KEY,
-        trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+        id {id},
+        trainee_id {int} NOT NULL REFERENCES trainees(id),
         started TEXT NOT NULL,
         phase TEXT NOT NULL,
         tasks TEXT NOT NULL,
         recording TEXT UNIQUE
     );
     CREATE TABLE trials (
-        id INTEGER PRIMARY KEY,
-        session_id INTEGER NOT NULL REFERENCES sessions(id),
-        ordinal INTEGER NOT NULL,
+        id {id},
+        session_id {int} NOT NULL REFERENCES sessions(id),
+        ordinal {int} NOT NULL,
         target TEXT,
         outcome TEXT NOT NULL,
-        time_s REAL NOT NULL,
-        d_w REAL,
-        score REAL NOT NULL,
-        path_length_m REAL NOT NULL,
-        contacts INTEGER NOT NULL,
+        time_s {real} NOT NULL,
+        d_w {real},
+        score {real} NOT NULL,
+        path_length_m {real} NOT NULL,
+        contacts {int} NOT NULL,
         detail TEXT NOT NULL,
         UNIQUE (session_id, ordinal)
     );
     CREATE INDEX trials_by_session ON trials(session_id);",
     // 2: study scores entered by hand (the box-trainer group has no station sessions).
     "CREATE TABLE manual_scores (
-        id INTEGER PRIMARY KEY,
-        trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+        id {id},
+        trainee_id {int} NOT NULL REFERENCES trainees(id),
         phase TEXT NOT NULL,
-        score REAL NOT NULL,
+        score {real} NOT NULL,
         entered TEXT NOT NULL,
         UNIQUE (trainee_id, phase)
+    );",
+    // 3: a lab of stations. On a server a session is known by the station that recorded it
+    // and that station's own key for it, so a push repeated after a failure finds the
+    // session it already made; a station's own sessions leave both empty. `sync_state` is how
+    // far a station's trials have reached each server it pushes to.
+    "ALTER TABLE sessions ADD COLUMN station TEXT;
+    ALTER TABLE sessions ADD COLUMN station_session TEXT;
+    CREATE UNIQUE INDEX sessions_by_station ON sessions(station, station_session);
+    CREATE TABLE sync_state (
+        server TEXT PRIMARY KEY,
+        last_trial {int} NOT NULL
     );",
 ];
 
@@ -55,11 +80,12 @@ pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordsError {
-    #[error("{path}: {message}")]
-    Database { path: PathBuf, message: String },
-    #[error("{path}: written by a newer station (schema {found}, this one knows up to {known})")]
+    /// `place` is the database file, or the server's address without its password.
+    #[error("{place}: {message}")]
+    Database { place: String, message: String },
+    #[error("{place}: written by a newer station (schema {found}, this one knows up to {known})")]
     TooNew {
-        path: PathBuf,
+        place: String,
         found: i64,
         known: i64,
     },
@@ -114,99 +140,379 @@ pub struct SessionRow {
     pub phase: Phase,
     pub tasks: String,
     pub recording: Option<String>,
+    /// The station that recorded it, on a lab's server; `None` in a station's own file.
+    pub station: Option<String>,
+}
+
+/// A value bound to a statement or read from a row.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum Value {
+    Null,
+    Int(i64),
+    Real(f64),
+    Text(String),
+}
+
+impl From<i64> for Value {
+    fn from(v: i64) -> Value {
+        Value::Int(v)
+    }
+}
+impl From<f64> for Value {
+    fn from(v: f64) -> Value {
+        Value::Real(v)
+    }
+}
+impl From<&str> for Value {
+    fn from(v: &str) -> Value {
+        Value::Text(v.to_string())
+    }
+}
+impl From<&String> for Value {
+    fn from(v: &String) -> Value {
+        Value::Text(v.clone())
+    }
+}
+impl<T: Into<Value>> From<Option<T>> for Value {
+    fn from(v: Option<T>) -> Value {
+        v.map_or(Value::Null, Into::into)
+    }
+}
+
+/// One row of a result; the getters say which column they expected when it is something else.
+pub(crate) struct Row(Vec<Value>);
+
+impl Row {
+    fn get(&self, i: usize) -> &Value {
+        self.0.get(i).unwrap_or(&Value::Null)
+    }
+    pub(crate) fn int(&self, i: usize) -> Result<i64, String> {
+        match self.get(i) {
+            Value::Int(v) => Ok(*v),
+            other => Err(format!("column {i}: expected an integer, found {other:?}")),
+        }
+    }
+    pub(crate) fn real(&self, i: usize) -> Result<f64, String> {
+        match self.get(i) {
+            Value::Real(v) => Ok(*v),
+            Value::Int(v) => Ok(*v as f64),
+            other => Err(format!("column {i}: expected a number, found {other:?}")),
+        }
+    }
+    pub(crate) fn opt_real(&self, i: usize) -> Result<Option<f64>, String> {
+        match self.get(i) {
+            Value::Null => Ok(None),
+            _ => self.real(i).map(Some),
+        }
+    }
+    pub(crate) fn text(&self, i: usize) -> Result<String, String> {
+        match self.get(i) {
+            Value::Text(v) => Ok(v.clone()),
+            other => Err(format!("column {i}: expected text, found {other:?}")),
+        }
+    }
+    pub(crate) fn opt_text(&self, i: usize) -> Result<Option<String>, String> {
+        match self.get(i) {
+            Value::Null => Ok(None),
+            _ => self.text(i).map(Some),
+        }
+    }
+}
+
+enum Backend {
+    Sqlite(Connection),
+    /// libpq's calls need `&mut`; a `Records` is used by one thread at a time.
+    Postgres(RefCell<PgConnection>),
 }
 
 pub struct Records {
-    connection: Connection,
-    path: PathBuf,
+    backend: Backend,
+    /// The file, or the server's address without its password.
+    place: String,
+    path: Option<PathBuf>,
 }
+
+/// How long opening a server may take before the station says it is unreachable.
+pub const SERVER_TIMEOUT: Duration = Duration::from_secs(3);
 
 impl Records {
     /// Opens (creating if need be) and migrates the database at `path`.
     pub fn open(path: &Path) -> Result<Records, RecordsError> {
+        let place = path.display().to_string();
+        let fail = |message: String| RecordsError::Database {
+            place: place.clone(),
+            message,
+        };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| RecordsError::Database {
-                path: dir.to_path_buf(),
+                place: dir.display().to_string(),
                 message: format!("cannot create: {e}"),
             })?;
         }
-        let connection = Connection::open(path).map_err(|e| err(path, e))?;
-        let records = Records {
-            connection,
-            path: path.to_path_buf(),
-        };
-        records
-            .connection
+        let connection = Connection::open(path).map_err(|e| fail(e.to_string()))?;
+        connection
             .execute_batch(
                 "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON;",
             )
-            .map_err(|e| records.err(e))?;
-        records
-            .connection
-            .busy_timeout(std::time::Duration::from_secs(5))
-            .map_err(|e| records.err(e))?;
+            .map_err(|e| fail(e.to_string()))?;
+        connection
+            .busy_timeout(Duration::from_secs(5))
+            .map_err(|e| fail(e.to_string()))?;
+        let records = Records {
+            backend: Backend::Sqlite(connection),
+            place: place.clone(),
+            path: Some(path.to_path_buf()),
+        };
         records.migrate()?;
         Ok(records)
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
+    /// Opens and migrates a lab's PostgreSQL server (`postgres://user:password@host/db`).
+    /// Wrong addresses, passwords and newer schemas are errors that name the server, never
+    /// its password.
+    pub fn open_url(url: &str) -> Result<Records, RecordsError> {
+        let place = redact(url);
+        let connection =
+            PgConnection::connect(url, SERVER_TIMEOUT).map_err(|e| RecordsError::Database {
+                place: place.clone(),
+                message: format!("cannot reach the records server: {e}"),
+            })?;
+        let records = Records {
+            backend: Backend::Postgres(RefCell::new(connection)),
+            place,
+            path: None,
+        };
+        records.migrate()?;
+        Ok(records)
     }
 
-    fn err(&self, e: rusqlite::Error) -> RecordsError {
-        err(&self.path, e)
+    /// Whether `location` names a server rather than a file.
+    pub fn is_server_address(location: &str) -> bool {
+        location.starts_with("postgres://") || location.starts_with("postgresql://")
+    }
+
+    /// The database file (`None` for a server).
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
+    }
+
+    /// The file, or the server without its password: how messages name this database.
+    pub fn place(&self) -> &str {
+        &self.place
+    }
+
+    pub fn is_server(&self) -> bool {
+        matches!(self.backend, Backend::Postgres(_))
+    }
+
+    /// A connection that failed a statement may be gone (the server restarted); the owner
+    /// opens a new one.
+    pub fn is_broken(&self) -> bool {
+        match &self.backend {
+            Backend::Sqlite(_) => false,
+            Backend::Postgres(c) => !c.borrow().is_ok(),
+        }
+    }
+
+    fn fail(&self, message: impl std::fmt::Display) -> RecordsError {
+        RecordsError::Database {
+            place: self.place.clone(),
+            message: message.to_string(),
+        }
+    }
+
+    /// Runs one statement; its rows. `?N` parameters on both backends.
+    pub(crate) fn rows(&self, sql: &str, params: &[Value]) -> Result<Vec<Row>, RecordsError> {
+        match &self.backend {
+            Backend::Sqlite(c) => {
+                let mut stmt = c.prepare_cached(sql).map_err(|e| self.fail(e))?;
+                let columns = stmt.column_count();
+                let mut rows = stmt
+                    .query(rusqlite::params_from_iter(sqlite_parameters(params)))
+                    .map_err(|e| self.fail(e))?;
+                let mut out = Vec::new();
+                while let Some(r) = rows.next().map_err(|e| self.fail(e))? {
+                    let mut row = Vec::with_capacity(columns);
+                    for i in 0..columns {
+                        use rusqlite::types::ValueRef;
+                        row.push(match r.get_ref(i).map_err(|e| self.fail(e))? {
+                            ValueRef::Null => Value::Null,
+                            ValueRef::Integer(v) => Value::Int(v),
+                            ValueRef::Real(v) => Value::Real(v),
+                            ValueRef::Text(t) => Value::Text(String::from_utf8_lossy(t).into()),
+                            ValueRef::Blob(b) => Value::Text(String::from_utf8_lossy(b).into()),
+                        });
+                    }
+                    out.push(Row(row));
+                }
+                Ok(out)
+            }
+            Backend::Postgres(c) => {
+                let (rows, _) = c
+                    .borrow_mut()
+                    .execute(&dollar_parameters(sql), &text_parameters(params))
+                    .map_err(|e| self.fail(e))?;
+                Ok(rows
+                    .into_iter()
+                    .map(|r| {
+                        Row(r
+                            .into_iter()
+                            .map(|v| match v {
+                                PgValue::Null => Value::Null,
+                                PgValue::Int(i) => Value::Int(i),
+                                PgValue::Real(r) => Value::Real(r),
+                                PgValue::Text(t) => Value::Text(t),
+                            })
+                            .collect())
+                    })
+                    .collect())
+            }
+        }
+    }
+
+    /// Runs one statement; the count of rows it changed.
+    pub(crate) fn exec(&self, sql: &str, params: &[Value]) -> Result<u64, RecordsError> {
+        match &self.backend {
+            Backend::Sqlite(c) => {
+                let mut stmt = c.prepare_cached(sql).map_err(|e| self.fail(e))?;
+                stmt.execute(rusqlite::params_from_iter(sqlite_parameters(params)))
+                    .map(|n| n as u64)
+                    .map_err(|e| self.fail(e))
+            }
+            Backend::Postgres(c) => c
+                .borrow_mut()
+                .execute(&dollar_parameters(sql), &text_parameters(params))
+                .map(|(_, n)| n)
+                .map_err(|e| self.fail(e)),
+        }
+    }
+
+    /// Runs `work` in one transaction: all of it is committed, or none.
+    pub(crate) fn transaction<T>(
+        &self,
+        work: impl FnOnce(&Records) -> Result<T, RecordsError>,
+    ) -> Result<T, RecordsError> {
+        self.exec("BEGIN", &[])?;
+        match work(self).and_then(|t| self.exec("COMMIT", &[]).map(|_| t)) {
+            Ok(t) => Ok(t),
+            Err(e) => {
+                // A connection that is gone has nothing to roll back.
+                let _ = self.exec("ROLLBACK", &[]);
+                Err(e)
+            }
+        }
     }
 
     fn migrate(&self) -> Result<(), RecordsError> {
-        let version: i64 = self
-            .connection
-            .query_row("PRAGMA user_version", [], |r| r.get(0))
-            .map_err(|e| self.err(e))?;
-        if version > SCHEMA_VERSION {
-            return Err(RecordsError::TooNew {
-                path: self.path.clone(),
-                found: version,
-                known: SCHEMA_VERSION,
-            });
+        match &self.backend {
+            Backend::Sqlite(c) => {
+                let version = self.schema_version()?;
+                if version > SCHEMA_VERSION {
+                    return Err(self.too_new(version));
+                }
+                for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
+                    // Each step and its version number in one transaction: never half a
+                    // migration.
+                    let step = format!(
+                        "BEGIN; {}; PRAGMA user_version = {}; COMMIT;",
+                        spell(sql, Dialect::Sqlite),
+                        i + 1
+                    );
+                    c.execute_batch(&step).map_err(|e| self.fail(e))?;
+                }
+                Ok(())
+            }
+            Backend::Postgres(c) => {
+                // Stations of a lab start together: an advisory lock makes one of them
+                // migrate while the others wait, then find the work done.
+                let batch = |sql: &str| {
+                    c.borrow_mut()
+                        .execute(sql, &[])
+                        .map(|_| ())
+                        .map_err(|e| self.fail(e))
+                };
+                batch("BEGIN")?;
+                let prepared = (|| {
+                    batch("SELECT pg_advisory_xact_lock(7215019)")?;
+                    batch("CREATE TABLE IF NOT EXISTS lapsim_schema (version BIGINT NOT NULL)")?;
+                    batch(
+                        "INSERT INTO lapsim_schema (version) SELECT 0
+                         WHERE NOT EXISTS (SELECT 1 FROM lapsim_schema)",
+                    )?;
+                    let version = self.schema_version()?;
+                    if version > SCHEMA_VERSION {
+                        return Err(self.too_new(version));
+                    }
+                    for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
+                        for statement in spell(sql, Dialect::Postgres).split(';') {
+                            if !statement.trim().is_empty() {
+                                batch(statement)?;
+                            }
+                        }
+                        batch(&format!("UPDATE lapsim_schema SET version = {}", i + 1))?;
+                    }
+                    Ok(())
+                })();
+                match prepared {
+                    // Every step in one transaction (PostgreSQL's DDL is transactional).
+                    Ok(()) => batch("COMMIT"),
+                    Err(e) => {
+                        let _ = batch("ROLLBACK");
+                        Err(e)
+                    }
+                }
+            }
         }
-        for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
-            // Each step and its version number in one transaction: never half a migration.
-            let step = format!("BEGIN; {sql}; PRAGMA user_version = {}; COMMIT;", i + 1);
-            self.connection
-                .execute_batch(&step)
-                .map_err(|e| self.err(e))?;
+    }
+
+    fn too_new(&self, found: i64) -> RecordsError {
+        RecordsError::TooNew {
+            place: self.place.clone(),
+            found,
+            known: SCHEMA_VERSION,
         }
-        Ok(())
     }
 
     pub fn schema_version(&self) -> Result<i64, RecordsError> {
-        self.connection
-            .query_row("PRAGMA user_version", [], |r| r.get(0))
-            .map_err(|e| self.err(e))
+        let sql = match self.backend {
+            Backend::Sqlite(_) => "PRAGMA user_version",
+            Backend::Postgres(_) => "SELECT version FROM lapsim_schema",
+        };
+        let rows = self.rows(sql, &[])?;
+        rows.first()
+            .map_or(Ok(0), |r| r.int(0))
+            .map_err(|e| self.fail(e))
     }
 
-    /// SQLite's own consistency check ("ok" when the file is sound).
+    /// The database's own consistency check ("ok" when sound; a server checks itself).
     pub fn integrity(&self) -> Result<String, RecordsError> {
-        self.connection
-            .query_row("PRAGMA integrity_check", [], |r| r.get(0))
-            .map_err(|e| self.err(e))
+        match self.backend {
+            Backend::Sqlite(_) => {
+                let rows = self.rows("PRAGMA integrity_check", &[])?;
+                rows.first()
+                    .map_or(Ok(String::new()), |r| r.text(0))
+                    .map_err(|e| self.fail(e))
+            }
+            Backend::Postgres(_) => Ok("ok".into()),
+        }
+    }
+
+    fn one_int(&self, sql: &str, params: &[Value]) -> Result<Option<i64>, RecordsError> {
+        let rows = self.rows(sql, params)?;
+        rows.first()
+            .map(|r| r.int(0))
+            .transpose()
+            .map_err(|e| self.fail(e))
     }
 
     /// The trainee's id, created on first use.
     pub fn trainee(&self, name: &str, now: &str) -> Result<i64, RecordsError> {
-        self.connection
-            .execute(
-                "INSERT OR IGNORE INTO trainees (name, created) VALUES (?1, ?2)",
-                params![name, now],
-            )
-            .map_err(|e| self.err(e))?;
-        self.connection
-            .query_row(
-                "SELECT id FROM trainees WHERE name = ?1",
-                params![name],
-                |r| r.get(0),
-            )
-            .map_err(|e| self.err(e))
+        self.exec(
+            "INSERT INTO trainees (name, created) VALUES (?1, ?2) ON CONFLICT (name) DO NOTHING",
+            &[name.into(), now.into()],
+        )?;
+        self.one_int("SELECT id FROM trainees WHERE name = ?1", &[name.into()])?
+            .ok_or_else(|| self.fail(format!("trainee {name:?} vanished")))
     }
 
     pub fn set_group(
@@ -216,25 +522,23 @@ impl Records {
         now: &str,
     ) -> Result<(), RecordsError> {
         let id = self.trainee(trainee, now)?;
-        self.connection
-            .execute(
-                "UPDATE trainees SET study_group = ?1 WHERE id = ?2",
-                params![group, id],
-            )
-            .map_err(|e| self.err(e))?;
+        self.exec(
+            "UPDATE trainees SET study_group = ?1 WHERE id = ?2",
+            &[group.into(), id.into()],
+        )?;
         Ok(())
     }
 
     pub fn group_of(&self, trainee: &str) -> Result<Option<String>, RecordsError> {
-        self.connection
-            .query_row(
-                "SELECT study_group FROM trainees WHERE name = ?1",
-                params![trainee],
-                |r| r.get(0),
-            )
-            .optional()
-            .map(|g| g.flatten())
-            .map_err(|e| self.err(e))
+        let rows = self.rows(
+            "SELECT study_group FROM trainees WHERE name = ?1",
+            &[trainee.into()],
+        )?;
+        rows.first()
+            .map(|r| r.opt_text(0))
+            .transpose()
+            .map(Option::flatten)
+            .map_err(|e| self.fail(e))
     }
 
     /// A new session; with a `recording` already imported, that session's id instead.
@@ -247,91 +551,91 @@ impl Records {
         recording: Option<&str>,
     ) -> Result<i64, RecordsError> {
         if let Some(r) = recording
-            && let Some(id) = self
-                .connection
-                .query_row(
-                    "SELECT id FROM sessions WHERE recording = ?1",
-                    params![r],
-                    |row| row.get(0),
-                )
-                .optional()
-                .map_err(|e| self.err(e))?
+            && let Some(id) =
+                self.one_int("SELECT id FROM sessions WHERE recording = ?1", &[r.into()])?
         {
             return Ok(id);
         }
         let trainee_id = self.trainee(trainee, started)?;
-        self.connection
-            .execute(
-                "INSERT INTO sessions (trainee_id, started, phase, tasks, recording) VALUES (?1, ?2, ?3, ?4, ?5)",
-                params![trainee_id, started, phase.as_str(), tasks, recording],
-            )
-            .map_err(|e| self.err(e))?;
-        Ok(self.connection.last_insert_rowid())
+        self.one_int(
+            "INSERT INTO sessions (trainee_id, started, phase, tasks, recording)
+             VALUES (?1, ?2, ?3, ?4, ?5) RETURNING id",
+            &[
+                trainee_id.into(),
+                started.into(),
+                phase.as_str().into(),
+                tasks.into(),
+                recording.into(),
+            ],
+        )?
+        .ok_or_else(|| self.fail("a new session has no id"))
     }
 
     /// Stores one finished trial in one transaction. A trial already stored (same session
     /// and ordinal) is left as it is, so importing twice changes nothing.
     pub fn add_trial(&mut self, session: i64, trial: &TrialRow) -> Result<bool, RecordsError> {
-        let path = self.path.clone();
-        let tx = self.connection.transaction().map_err(|e| err(&path, e))?;
-        let added = tx
-            .execute(
-                "INSERT OR IGNORE INTO trials
-                 (session_id, ordinal, target, outcome, time_s, d_w, score, path_length_m, contacts, detail)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
-                params![
-                    session,
-                    trial.ordinal,
-                    trial.target,
-                    trial.outcome,
-                    trial.time_s,
-                    trial.d_w,
-                    trial.score,
-                    trial.path_length_m,
-                    trial.contacts,
-                    trial.detail
-                ],
-            )
-            .map_err(|e| err(&path, e))?;
-        tx.commit().map_err(|e| err(&path, e))?;
+        self.transaction(|db| db.insert_trial(session, trial))
+    }
+
+    /// The insert of [`Records::add_trial`], inside a caller's transaction.
+    pub(crate) fn insert_trial(
+        &self,
+        session: i64,
+        trial: &TrialRow,
+    ) -> Result<bool, RecordsError> {
+        let added = self.exec(
+            "INSERT INTO trials
+             (session_id, ordinal, target, outcome, time_s, d_w, score, path_length_m, contacts, detail)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)
+             ON CONFLICT (session_id, ordinal) DO NOTHING",
+            &[
+                session.into(),
+                trial.ordinal.into(),
+                trial.target.as_ref().into(),
+                (&trial.outcome).into(),
+                trial.time_s.into(),
+                trial.d_w.into(),
+                trial.score.into(),
+                trial.path_length_m.into(),
+                trial.contacts.into(),
+                (&trial.detail).into(),
+            ],
+        )?;
         Ok(added == 1)
     }
 
     pub fn trainees(&self) -> Result<Vec<(String, Option<String>)>, RecordsError> {
-        let mut stmt = self
-            .connection
-            .prepare("SELECT name, study_group FROM trainees ORDER BY name")
-            .map_err(|e| self.err(e))?;
-        let rows = stmt
-            .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        self.rows("SELECT name, study_group FROM trainees ORDER BY name", &[])?
+            .iter()
+            .map(|r| Ok((r.text(0)?, r.opt_text(1)?)))
+            .collect::<Result<_, String>>()
+            .map_err(|e| self.fail(e))
     }
 
-    /// Every session of `trainee`, oldest first, with its trials in order.
+    /// Every session of `trainee`, oldest first, with its trials in order (on a server: from
+    /// every station).
     pub fn history(&self, trainee: &str) -> Result<Vec<(SessionRow, Vec<TrialRow>)>, RecordsError> {
-        let mut stmt = self
-            .connection
-            .prepare(
-                "SELECT s.id, t.name, s.started, s.phase, s.tasks, s.recording FROM sessions s
-                 JOIN trainees t ON t.id = s.trainee_id WHERE t.name = ?1 ORDER BY s.started, s.id",
-            )
-            .map_err(|e| self.err(e))?;
-        let sessions: Vec<SessionRow> = stmt
-            .query_map(params![trainee], |r| {
-                let phase: String = r.get(3)?;
+        let sessions: Vec<SessionRow> = self
+            .rows(
+                "SELECT s.id, t.name, s.started, s.phase, s.tasks, s.recording, s.station
+                 FROM sessions s JOIN trainees t ON t.id = s.trainee_id
+                 WHERE t.name = ?1 ORDER BY s.started, s.id",
+                &[trainee.into()],
+            )?
+            .iter()
+            .map(|r| {
                 Ok(SessionRow {
-                    id: r.get(0)?,
-                    trainee: r.get(1)?,
-                    started: r.get(2)?,
-                    phase: Phase::parse(&phase).unwrap_or(Phase::Practice),
-                    tasks: r.get(4)?,
-                    recording: r.get(5)?,
+                    id: r.int(0)?,
+                    trainee: r.text(1)?,
+                    started: r.text(2)?,
+                    phase: Phase::parse(&r.text(3)?).unwrap_or(Phase::Practice),
+                    tasks: r.text(4)?,
+                    recording: r.opt_text(5)?,
+                    station: r.opt_text(6)?,
                 })
             })
-            .map_err(|e| self.err(e))?
-            .collect::<Result<_, _>>()
-            .map_err(|e| self.err(e))?;
+            .collect::<Result<_, String>>()
+            .map_err(|e| self.fail(e))?;
         sessions
             .into_iter()
             .map(|s| {
@@ -342,29 +646,15 @@ impl Records {
     }
 
     pub fn trials(&self, session: i64) -> Result<Vec<TrialRow>, RecordsError> {
-        let mut stmt = self
-            .connection
-            .prepare(
-                "SELECT ordinal, target, outcome, time_s, d_w, score, path_length_m, contacts, detail
-                 FROM trials WHERE session_id = ?1 ORDER BY ordinal",
-            )
-            .map_err(|e| self.err(e))?;
-        let rows = stmt
-            .query_map(params![session], |r| {
-                Ok(TrialRow {
-                    ordinal: r.get(0)?,
-                    target: r.get(1)?,
-                    outcome: r.get(2)?,
-                    time_s: r.get(3)?,
-                    d_w: r.get(4)?,
-                    score: r.get(5)?,
-                    path_length_m: r.get(6)?,
-                    contacts: r.get(7)?,
-                    detail: r.get(8)?,
-                })
-            })
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        self.rows(
+            "SELECT ordinal, target, outcome, time_s, d_w, score, path_length_m, contacts, detail
+             FROM trials WHERE session_id = ?1 ORDER BY ordinal",
+            &[session.into()],
+        )?
+        .iter()
+        .map(trial_of)
+        .collect::<Result<_, String>>()
+        .map_err(|e| self.fail(e))
     }
 
     /// A study score entered by hand (pre- or post-test), replacing an earlier entry.
@@ -376,40 +666,98 @@ impl Records {
         now: &str,
     ) -> Result<(), RecordsError> {
         let id = self.trainee(trainee, now)?;
-        self.connection
-            .execute(
-                "INSERT INTO manual_scores (trainee_id, phase, score, entered) VALUES (?1, ?2, ?3, ?4)
-                 ON CONFLICT (trainee_id, phase) DO UPDATE SET score = excluded.score, entered = excluded.entered",
-                params![id, phase.as_str(), score, now],
-            )
-            .map_err(|e| self.err(e))?;
+        self.exec(
+            "INSERT INTO manual_scores (trainee_id, phase, score, entered) VALUES (?1, ?2, ?3, ?4)
+             ON CONFLICT (trainee_id, phase) DO UPDATE SET score = excluded.score, entered = excluded.entered",
+            &[id.into(), phase.as_str().into(), score.into(), now.into()],
+        )?;
         Ok(())
     }
 
     pub fn manual_score(&self, trainee: &str, phase: Phase) -> Result<Option<f64>, RecordsError> {
-        self.connection
-            .query_row(
-                "SELECT m.score FROM manual_scores m JOIN trainees t ON t.id = m.trainee_id
-                 WHERE t.name = ?1 AND m.phase = ?2",
-                params![trainee, phase.as_str()],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(|e| self.err(e))
+        let rows = self.rows(
+            "SELECT m.score FROM manual_scores m JOIN trainees t ON t.id = m.trainee_id
+             WHERE t.name = ?1 AND m.phase = ?2",
+            &[trainee.into(), phase.as_str().into()],
+        )?;
+        rows.first()
+            .map(|r| r.real(0))
+            .transpose()
+            .map_err(|e| self.fail(e))
     }
 
     pub fn trial_count(&self) -> Result<i64, RecordsError> {
-        self.connection
-            .query_row("SELECT COUNT(*) FROM trials", [], |r| r.get(0))
-            .map_err(|e| self.err(e))
+        Ok(self
+            .one_int("SELECT COUNT(*) FROM trials", &[])?
+            .unwrap_or(0))
     }
 }
 
-fn err(path: &Path, e: rusqlite::Error) -> RecordsError {
-    RecordsError::Database {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
+pub(crate) fn trial_of(r: &Row) -> Result<TrialRow, String> {
+    Ok(TrialRow {
+        ordinal: r.int(0)?,
+        target: r.opt_text(1)?,
+        outcome: r.text(2)?,
+        time_s: r.real(3)?,
+        d_w: r.opt_real(4)?,
+        score: r.real(5)?,
+        path_length_m: r.real(6)?,
+        contacts: r.int(7)?,
+        detail: r.text(8)?,
+    })
+}
+
+#[derive(Clone, Copy)]
+enum Dialect {
+    Sqlite,
+    Postgres,
+}
+
+/// A migration in the backend's own words for its column types.
+fn spell(sql: &str, dialect: Dialect) -> String {
+    let (id, int, real) = match dialect {
+        Dialect::Sqlite => ("INTEGER PRIMARY KEY", "INTEGER", "REAL"),
+        Dialect::Postgres => (
+            "BIGINT GENERATED BY DEFAULT AS IDENTITY PRIMARY KEY",
+            "BIGINT",
+            "DOUBLE PRECISION",
+        ),
+    };
+    sql.replace("{id}", id)
+        .replace("{int}", int)
+        .replace("{real}", real)
+}
+
+fn sqlite_parameters(params: &[Value]) -> Vec<rusqlite::types::Value> {
+    use rusqlite::types::Value as V;
+    params
+        .iter()
+        .map(|v| match v {
+            Value::Null => V::Null,
+            Value::Int(i) => V::Integer(*i),
+            Value::Real(r) => V::Real(*r),
+            Value::Text(t) => V::Text(t.clone()),
+        })
+        .collect()
+}
+
+/// Parameters in PostgreSQL's text form.
+fn text_parameters(params: &[Value]) -> Vec<Option<String>> {
+    params
+        .iter()
+        .map(|v| match v {
+            Value::Null => None,
+            Value::Int(i) => Some(i.to_string()),
+            // Rust prints the shortest text that reads back to the same double.
+            Value::Real(r) => Some(format!("{r:?}")),
+            Value::Text(t) => Some(t.clone()),
+        })
+        .collect()
+}
+
+/// `?N` parameters as PostgreSQL writes them (`$N`); our statements hold no `?` elsewhere.
+fn dollar_parameters(sql: &str) -> String {
+    sql.replace('?', "$")
 }
 
 #[cfg(test)]

@@ -4,5 +4,8 @@
 //! No Bevy, no burn: the station and the command line build on it.
 
 pub mod db;
+pub mod lab;
+pub mod pg;
 pub mod stats;
 pub mod study;
+pub mod sync;

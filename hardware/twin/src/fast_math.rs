@@ -549,7 +549,6 @@ pub(crate) mod lanes {
         let lead = L::select(odd, splat(1.0), x);
         lead + scale * p
     }
-
 }
 
 #[cfg(test)]

@@ -1,0 +1,326 @@
+//! A PostgreSQL connection through libpq, PostgreSQL's own client library (the `pq-sys`
+//! bindings, maintained with Diesel). Only what the records need: connect with a timeout,
+//! run a statement with text parameters, read text results. The one place in `records` with
+//! `unsafe`: every pointer libpq hands out is owned by a value here and freed on drop.
+//!
+//! Why libpq and not the pure-Rust `postgres` crate: that crate's async stack (tokio,
+//! futures-util with `sink`, rand with `default`) changes features that Bevy's dependency tree
+//! shares, which rebuilds the whole engine; libpq adds no Rust dependency at all.
+
+use std::ffi::{CStr, CString, c_char, c_int};
+use std::time::Duration;
+
+use pq_sys as ffi;
+
+/// A value as PostgreSQL returns it in text form, typed by its column.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PgValue {
+    Null,
+    Int(i64),
+    Real(f64),
+    Text(String),
+}
+
+/// An open connection; closed on drop.
+pub struct PgConnection {
+    conn: *mut ffi::PGconn,
+}
+
+// SAFETY: a PGconn may move between threads as long as one thread uses it at a time, which
+// `&mut self` on every call guarantees (libpq's documentation: "thread-safe ... as long as no
+// two threads attempt to manipulate the same PGconn object at the same time").
+unsafe impl Send for PgConnection {}
+
+/// An error from the server or the connection, with the SQLSTATE code when the server sent one.
+#[derive(Clone, Debug)]
+pub struct PgError {
+    pub message: String,
+    pub sqlstate: Option<String>,
+}
+
+impl std::fmt::Display for PgError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+fn text(p: *const c_char) -> String {
+    if p.is_null() {
+        return String::new();
+    }
+    // SAFETY: libpq returns NUL-terminated strings that live as long as their owner, and we
+    // copy before the owner goes.
+    unsafe { CStr::from_ptr(p) }
+        .to_string_lossy()
+        .trim_end()
+        .to_string()
+}
+
+impl PgConnection {
+    /// Connects to `url` (a `postgres://` URL or a `key=value` string), giving up after
+    /// `timeout`; a connection whose server stops answering fails its statement within about
+    /// the same time instead of hanging (TCP user timeout and keepalives).
+    pub fn connect(url: &str, timeout: Duration) -> Result<PgConnection, PgError> {
+        let secs = timeout.as_secs().max(1).to_string();
+        let millis = (timeout.as_millis().max(1000)).to_string();
+        let pairs = [
+            ("dbname", url),
+            ("connect_timeout", secs.as_str()),
+            ("tcp_user_timeout", millis.as_str()),
+            ("keepalives", "1"),
+            ("keepalives_idle", "5"),
+            ("keepalives_interval", "2"),
+            ("keepalives_count", "3"),
+            ("application_name", "lapsim station"),
+            // The server's notices ("already exists, skipping") are not the station's news.
+            ("options", "-c client_min_messages=warning"),
+        ];
+        let owned: Vec<(CString, CString)> = pairs
+            .iter()
+            .map(|(k, v)| {
+                Ok((
+                    CString::new(*k).expect("no NUL in keywords"),
+                    CString::new(*v).map_err(|_| PgError {
+                        message: "the address holds a NUL character".into(),
+                        sqlstate: None,
+                    })?,
+                ))
+            })
+            .collect::<Result<_, PgError>>()?;
+        let mut keys: Vec<*const c_char> = owned.iter().map(|(k, _)| k.as_ptr()).collect();
+        let mut values: Vec<*const c_char> = owned.iter().map(|(_, v)| v.as_ptr()).collect();
+        keys.push(std::ptr::null());
+        values.push(std::ptr::null());
+        // SAFETY: both arrays are NUL-terminated and outlive the call; expand_dbname = 1 lets
+        // the first value be a whole URL, whose parts the later keywords do not override.
+        let conn = unsafe { ffi::PQconnectdbParams(keys.as_ptr(), values.as_ptr(), 1) };
+        if conn.is_null() {
+            return Err(PgError {
+                message: "libpq could not allocate a connection".into(),
+                sqlstate: None,
+            });
+        }
+        let connection = PgConnection { conn };
+        // SAFETY: conn is a valid PGconn until drop.
+        if unsafe { ffi::PQstatus(conn) } != ffi::ConnStatusType::CONNECTION_OK {
+            return Err(connection.connection_error());
+        }
+        Ok(connection)
+    }
+
+    fn connection_error(&self) -> PgError {
+        // SAFETY: valid PGconn; the message is copied.
+        PgError {
+            message: text(unsafe { ffi::PQerrorMessage(self.conn) }),
+            sqlstate: None,
+        }
+    }
+
+    /// Whether the connection is still good (after a failed statement it may not be).
+    pub fn is_ok(&self) -> bool {
+        // SAFETY: valid PGconn.
+        unsafe { ffi::PQstatus(self.conn) == ffi::ConnStatusType::CONNECTION_OK }
+    }
+
+    /// Runs one statement with `$1…` parameters (text, `None` for NULL); the rows it returns
+    /// and the count of rows it changed.
+    pub fn execute(
+        &mut self,
+        sql: &str,
+        params: &[Option<String>],
+    ) -> Result<(Vec<Vec<PgValue>>, u64), PgError> {
+        let command = CString::new(sql).map_err(|_| PgError {
+            message: "a statement holds a NUL character".into(),
+            sqlstate: None,
+        })?;
+        let owned: Vec<Option<CString>> = params
+            .iter()
+            .map(|p| {
+                p.as_ref()
+                    .map(|s| {
+                        CString::new(s.as_str()).map_err(|_| PgError {
+                            message: "a value holds a NUL character".into(),
+                            sqlstate: None,
+                        })
+                    })
+                    .transpose()
+            })
+            .collect::<Result<_, _>>()?;
+        let pointers: Vec<*const c_char> = owned
+            .iter()
+            .map(|p| p.as_ref().map_or(std::ptr::null(), |c| c.as_ptr()))
+            .collect();
+        // SAFETY: valid PGconn; the parameter arrays hold `params.len()` entries that outlive
+        // the call; text format for parameters and results (null lengths and formats).
+        let res = unsafe {
+            ffi::PQexecParams(
+                self.conn,
+                command.as_ptr(),
+                pointers.len() as c_int,
+                std::ptr::null(),
+                pointers.as_ptr(),
+                std::ptr::null(),
+                std::ptr::null(),
+                0,
+            )
+        };
+        let result = PgResult(res);
+        if res.is_null() {
+            return Err(self.connection_error());
+        }
+        // SAFETY: res is a valid PGresult until `result` drops.
+        let status = unsafe { ffi::PQresultStatus(res) };
+        match status {
+            ffi::ExecStatusType::PGRES_COMMAND_OK | ffi::ExecStatusType::PGRES_TUPLES_OK => {}
+            _ => {
+                // SAFETY: as above; the strings are copied.
+                let message = text(unsafe { ffi::PQresultErrorMessage(res) });
+                let code = unsafe { ffi::PQresultErrorField(res, ffi::PG_DIAG_SQLSTATE as c_int) };
+                return Err(PgError {
+                    message: if message.is_empty() {
+                        self.connection_error().message
+                    } else {
+                        message
+                    },
+                    sqlstate: (!code.is_null()).then(|| text(code)),
+                });
+            }
+        }
+        Ok((result.rows(), result.changed()))
+    }
+}
+
+impl Drop for PgConnection {
+    fn drop(&mut self) {
+        // SAFETY: conn came from PQconnectdbParams and is freed once.
+        unsafe { ffi::PQfinish(self.conn) };
+    }
+}
+
+struct PgResult(*mut ffi::PGresult);
+
+impl PgResult {
+    fn rows(&self) -> Vec<Vec<PgValue>> {
+        // SAFETY (this function): self.0 is a valid PGresult; indices stay within
+        // PQntuples × PQnfields; values are copied out.
+        let (n, fields) = unsafe { (ffi::PQntuples(self.0), ffi::PQnfields(self.0)) };
+        let types: Vec<u32> = (0..fields)
+            .map(|f| unsafe { ffi::PQftype(self.0, f) })
+            .collect();
+        (0..n)
+            .map(|row| {
+                (0..fields)
+                    .map(|f| {
+                        if unsafe { ffi::PQgetisnull(self.0, row, f) } == 1 {
+                            return PgValue::Null;
+                        }
+                        let v = text(unsafe { ffi::PQgetvalue(self.0, row, f) });
+                        // Type OIDs from the server's pg_type: int2, int4, int8, bool; float4,
+                        // float8, numeric; everything else as text.
+                        match types[f as usize] {
+                            20 | 21 | 23 => v.parse().map(PgValue::Int).unwrap_or(PgValue::Text(v)),
+                            16 => PgValue::Int((v == "t") as i64),
+                            700 | 701 | 1700 => {
+                                v.parse().map(PgValue::Real).unwrap_or(PgValue::Text(v))
+                            }
+                            _ => PgValue::Text(v),
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn changed(&self) -> u64 {
+        // SAFETY: valid PGresult; the string is copied.
+        text(unsafe { ffi::PQcmdTuples(self.0) })
+            .parse()
+            .unwrap_or(0)
+    }
+}
+
+impl Drop for PgResult {
+    fn drop(&mut self) {
+        if !self.0.is_null() {
+            // SAFETY: freed once.
+            unsafe { ffi::PQclear(self.0) };
+        }
+    }
+}
+
+/// The address with its password replaced by `***`, for messages and status lines.
+pub fn redact(url: &str) -> String {
+    // URL form: scheme://user:password@host…
+    if let Some(scheme_end) = url.find("://") {
+        let rest = &url[scheme_end + 3..];
+        let authority_end = rest.find('/').unwrap_or(rest.len());
+        if let Some(at) = rest[..authority_end].rfind('@')
+            && let Some(colon) = rest[..at].find(':')
+        {
+            return format!(
+                "{}{}:***{}",
+                &url[..scheme_end + 3],
+                &rest[..colon],
+                &rest[at..]
+            );
+        }
+        // A password in the query string.
+        if let Some(q) = url.find("password=") {
+            let end = url[q..].find('&').map_or(url.len(), |e| q + e);
+            return format!("{}password=***{}", &url[..q], &url[end..]);
+        }
+        return url.to_string();
+    }
+    // key=value form.
+    url.split_whitespace()
+        .map(|kv| {
+            if kv.starts_with("password=") {
+                "password=***".to_string()
+            } else {
+                kv.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn passwords_never_reach_a_message() {
+        assert_eq!(
+            super::redact("postgres://lab:s3cret@db.local:5432/records"),
+            "postgres://lab:***@db.local:5432/records"
+        );
+        assert_eq!(
+            super::redact("postgresql://db.local/records?user=lab&password=s3cret&sslmode=require"),
+            "postgresql://db.local/records?user=lab&password=***&sslmode=require"
+        );
+        assert_eq!(
+            super::redact("host=db user=lab password=s3cret dbname=records"),
+            "host=db user=lab password=*** dbname=records"
+        );
+        assert_eq!(
+            super::redact("postgres://lab@db.local/records"),
+            "postgres://lab@db.local/records"
+        );
+    }
+
+    #[test]
+    fn a_server_that_is_not_there_is_an_error_within_the_timeout() {
+        let start = std::time::Instant::now();
+        // Port 1 on the loopback: nothing listens, the refusal is immediate.
+        let e = super::PgConnection::connect(
+            "postgres://nobody:pw@127.0.0.1:1/none",
+            std::time::Duration::from_secs(2),
+        )
+        .err()
+        .expect("no server there");
+        assert!(
+            e.message.contains("127.0.0.1") || e.message.contains("refused"),
+            "{}",
+            e.message
+        );
+        assert!(start.elapsed() < std::time::Duration::from_secs(5));
+    }
+}
