@@ -71,7 +71,7 @@ Version: $version
 Architecture: amd64
 Maintainer: lapsim team <lapsim@example.org>
 Installed-Size: $size
-Depends: libc6, libasound2, libudev1, libx11-6, libxcursor1, libxrandr2, libxi6, libxkbcommon-x11-0, libvulkan1, libgtk-3-0
+Depends: libc6, libasound2, libudev1, libx11-6, libxcursor1, libxrandr2, libxi6, libxkbcommon-x11-0, libvulkan1, libgtk-3-0, libpq5
 Recommends: mesa-vulkan-drivers, fonts-dejavu-core
 Section: science
 Priority: optional

@@ -5,7 +5,10 @@
 #   - Debian packages: compiler tools, ALSA/udev/X11/Wayland headers for Bevy and serialport,
 #     the Vulkan loader with Mesa's software driver (lavapipe) so a window renders without a
 #     GPU, Xvfb for the screenshot tests, DejaVu fonts for the calibration report's plots, and
-#     libclang for the V4L2 (USB camera) bindings that nokhwa generates at build time.
+#     libclang for the V4L2 (USB camera) bindings that nokhwa generates at build time,
+#     libpq (PostgreSQL's client library: a lab's records server) and a PostgreSQL server
+#     for the lab tests (`packaging/test-postgres.sh` runs one of their own; the package's
+#     own cluster is not used).
 #   - The ONNX Runtime shared library, unpacked from the PyPI `onnxruntime` wheel into
 #     /usr/local/lib, which the dynamic loader searches by default, so `ort` (load-dynamic)
 #     finds it without any environment variable.
@@ -26,6 +29,7 @@ packages=(
   fonts-dejavu-core
   libclang-dev
   libgtk-3-dev xdotool
+  libpq-dev postgresql
 )
 
 missing=()

@@ -50,6 +50,11 @@ pub struct StationArgs {
     /// (`{"frames", "watchdog_trips", "faults", "control_period_ms": {"mean", "p99", "max"}}`).
     #[arg(long, requires = "frames")]
     pub report_json: Option<PathBuf>,
+    /// The records to use: a lab's server (`postgres://user:password@host/db`) or a SQLite
+    /// file. For the station this replaces the saved `records_server` (it still writes its
+    /// own file first); for the instructor tools it is where they read and write.
+    #[arg(long, global = true, value_name = "URL|FILE")]
+    pub records: Option<String>,
     /// Instructor tools that run without opening the station.
     #[command(subcommand)]
     pub command: Option<StationCommand>,
@@ -60,6 +65,45 @@ pub enum StationCommand {
     /// The study mode's statistics.
     #[command(subcommand)]
     Study(StudyCommand),
+    /// A lab's records server.
+    #[command(subcommand)]
+    Records(RecordsCommand),
+}
+
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum RecordsCommand {
+    /// N station processes write M trials each at once, each into its own file with its sync
+    /// pushing to the server at --url; then the server is read back and every trial counted.
+    Bench {
+        #[arg(long)]
+        url: String,
+        #[arg(long, default_value_t = 8)]
+        stations: usize,
+        #[arg(long, default_value_t = 200)]
+        trials: usize,
+        /// Pause between one station's trials, ms (0: as fast as the files commit).
+        #[arg(long, default_value_t = 0)]
+        pace_ms: u64,
+        /// Print {"written", "read_back", "duplicates", "lost", "commit_ms": {"p50", "p99"}, …}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// One station of the benchmark (started by `records bench`).
+    #[command(hide = true)]
+    BenchStation {
+        #[arg(long)]
+        dir: PathBuf,
+        #[arg(long)]
+        url: String,
+        #[arg(long)]
+        station: String,
+        #[arg(long)]
+        trials: usize,
+        #[arg(long, default_value_t = 0)]
+        pace_ms: u64,
+    },
+    /// Where this station's trials stand on the server: connected, and how many wait.
+    Status,
 }
 
 #[derive(clap::Subcommand, Debug, Clone)]
@@ -152,8 +196,16 @@ fn parse_summary(text: &str) -> Result<records::stats::Summary, String> {
 }
 
 /// Runs an instructor tool; the exit code.
-pub fn run_command(command: StationCommand, dirs: &crate::config::Dirs) -> i32 {
-    match run_study(command, dirs) {
+pub fn run_command(
+    command: StationCommand,
+    records: Option<&str>,
+    dirs: &crate::config::Dirs,
+) -> i32 {
+    let done = match command {
+        StationCommand::Study(c) => run_study(c, records, dirs),
+        StationCommand::Records(c) => run_records(c, dirs),
+    };
+    match done {
         Ok(()) => 0,
         Err(e) => {
             eprintln!("station: {e}");
@@ -162,10 +214,28 @@ pub fn run_command(command: StationCommand, dirs: &crate::config::Dirs) -> i32 {
     }
 }
 
-fn run_study(command: StationCommand, dirs: &crate::config::Dirs) -> Result<(), String> {
-    use records::db::{Phase, Records};
-    let StationCommand::Study(command) = command;
-    let open = || Records::open(&crate::records::database_path(dirs)).map_err(|e| e.to_string());
+/// The records the instructor tools use: `--records` (a server or a file), else this
+/// station's own file.
+fn open_records(
+    records: Option<&str>,
+    dirs: &crate::config::Dirs,
+) -> Result<records::db::Records, String> {
+    use records::db::Records;
+    match records {
+        Some(url) if Records::is_server_address(url) => Records::open_url(url),
+        Some(file) => Records::open(std::path::Path::new(file)),
+        None => Records::open(&crate::records::database_path(dirs)),
+    }
+    .map_err(|e| e.to_string())
+}
+
+fn run_study(
+    command: StudyCommand,
+    records: Option<&str>,
+    dirs: &crate::config::Dirs,
+) -> Result<(), String> {
+    use records::db::Phase;
+    let open = || open_records(records, dirs);
     let now = twin::clock::now_rfc3339_utc();
     match command {
         StudyCommand::Ttest { a, b, welch, json } => {
@@ -275,6 +345,102 @@ fn run_study(command: StationCommand, dirs: &crate::config::Dirs) -> Result<(), 
             }
             for w in written {
                 eprintln!("station: wrote {}", w.display());
+            }
+        }
+    }
+    Ok(())
+}
+
+fn run_records(command: RecordsCommand, dirs: &crate::config::Dirs) -> Result<(), String> {
+    match command {
+        RecordsCommand::Bench {
+            url,
+            stations,
+            trials,
+            pace_ms,
+            json,
+        } => {
+            if stations == 0 || trials == 0 {
+                return Err("--stations and --trials must be at least 1".into());
+            }
+            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+            let work = dirs.data.join("records-bench");
+            // Each run starts from empty station files.
+            let _ = std::fs::remove_dir_all(&work);
+            let result = records::lab::run_bench(&url, stations, trials, &work, |_, dir, id| {
+                let mut c = std::process::Command::new(&exe);
+                c.args(["records", "bench-station", "--url", &url, "--station", id])
+                    .arg("--dir")
+                    .arg(dir)
+                    .args(["--trials", &trials.to_string()])
+                    .args(["--pace-ms", &pace_ms.to_string()]);
+                c
+            })?;
+            let _ = std::fs::remove_dir_all(&work);
+            if json {
+                println!("{}", serde_json::to_string(&result).expect("serialises"));
+            } else {
+                println!(
+                    "{} stations × {} trials in {:.1} s: written {}, read back {}, duplicates {}, lost {}",
+                    result.stations,
+                    result.trials_per_station,
+                    result.seconds,
+                    result.written,
+                    result.read_back,
+                    result.duplicates,
+                    result.lost
+                );
+                println!(
+                    "commit of one trial: on the server p50 {:.2} ms, p99 {:.2} ms; in the station's own SQLite file p50 {:.2} ms, p99 {:.2} ms",
+                    result.commit_ms.p50,
+                    result.commit_ms.p99,
+                    result.local_commit_ms.p50,
+                    result.local_commit_ms.p99
+                );
+            }
+            if result.lost > 0 || result.duplicates > 0 {
+                return Err(format!(
+                    "{} trials lost and {} duplicated",
+                    result.lost, result.duplicates
+                ));
+            }
+        }
+        RecordsCommand::BenchStation {
+            dir,
+            url,
+            station,
+            trials,
+            pace_ms,
+        } => {
+            let report = records::lab::run_station(
+                &dir,
+                &url,
+                &station,
+                trials,
+                std::time::Duration::from_millis(pace_ms),
+                std::time::Duration::from_secs(120),
+            )
+            .map_err(|e| e.to_string())?;
+            println!("{}", serde_json::to_string(&report).expect("serialises"));
+        }
+        RecordsCommand::Status => {
+            let (config, _) = crate::config::load(&dirs.config_file());
+            let Some(url) = config.records_server.clone() else {
+                println!("no records server set: this station keeps its records alone");
+                return Ok(());
+            };
+            let local = records::db::Records::open(&crate::records::database_path(dirs))
+                .map_err(|e| e.to_string())?;
+            let waiting = records::sync::backlog(&local, &records::pg::redact(&url))
+                .map_err(|e| e.to_string())?;
+            match records::db::Records::open_url(&url) {
+                Ok(server) => println!(
+                    "records server {} reached as station {:?}: {} trials there from every station; {waiting} of this station's trials not yet sent",
+                    server.place(),
+                    config.station_name(),
+                    server.trial_count().map_err(|e| e.to_string())?
+                ),
+                Err(e) => println!("{e}\n{waiting} of this station's trials wait on this station"),
             }
         }
     }

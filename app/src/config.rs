@@ -85,6 +85,12 @@ pub struct StationConfig {
     pub vision_model: Option<PathBuf>,
     /// The ONNX Runtime library (default: ORT_DYLIB_PATH, then /usr/local/lib).
     pub onnx_runtime: Option<PathBuf>,
+    /// A lab's records server (`postgres://user:password@host/db`): every trial is still
+    /// committed to this station's own file first, then pushed there in the background, and
+    /// the review page reads every station's trials from it. `None`: this station alone.
+    pub records_server: Option<String>,
+    /// This station's name on the records server (default: the computer's host name).
+    pub station_id: Option<String>,
 }
 
 impl Default for StationConfig {
@@ -102,7 +108,25 @@ impl Default for StationConfig {
             vision: true,
             vision_model: None,
             onnx_runtime: None,
+            records_server: None,
+            station_id: None,
         }
+    }
+}
+
+impl StationConfig {
+    /// This station's name on a records server: the setting, else the host name.
+    pub fn station_name(&self) -> String {
+        self.station_id
+            .clone()
+            .filter(|s| !s.trim().is_empty())
+            .or_else(|| {
+                std::fs::read_to_string("/proc/sys/kernel/hostname")
+                    .ok()
+                    .map(|h| h.trim().to_string())
+                    .filter(|h| !h.is_empty())
+            })
+            .unwrap_or_else(|| "station".into())
     }
 }
 

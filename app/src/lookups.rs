@@ -28,27 +28,46 @@ pub trait HistorySource: Send + Sync + 'static {
     fn history(&self, trainee: &str) -> Result<History, String>;
 }
 
-/// The records database in the data directory.
-pub struct RecordsDatabase(pub Dirs);
+/// The records: the lab's server when one is set (every station's trials), else, or while
+/// the server is away, the records database in the data directory.
+pub struct RecordsDatabase {
+    pub dirs: Dirs,
+    pub server: Option<String>,
+}
 
 impl HistorySource for RecordsDatabase {
     fn history(&self, trainee: &str) -> Result<History, String> {
-        history(&self.0, trainee)
+        if let Some(url) = &self.server
+            && let Ok(server) = records::db::Records::open_url(url)
+        {
+            return history_in(&server, trainee);
+        }
+        history(&self.dirs, trainee)
     }
 }
 
-/// Every finished trial of `trainee` in the records database, oldest session first.
+/// Every finished trial of `trainee` in the station's own records database, oldest session
+/// first.
 pub fn history(dirs: &Dirs, trainee: &str) -> Result<History, String> {
     let db = records::db::Records::open(&crate::records::database_path(dirs))
         .map_err(|e| e.to_string())?;
+    history_in(&db, trainee)
+}
+
+/// Every finished trial of `trainee` in `db`; on a server each session says its station.
+pub fn history_in(db: &records::db::Records, trainee: &str) -> Result<History, String> {
     let sessions = db.history(trainee).map_err(|e| e.to_string())?;
     Ok(sessions
         .into_iter()
         .flat_map(|(session, trials)| {
+            let label = match &session.station {
+                Some(station) => format!("{} · {station}", session.started),
+                None => session.started.clone(),
+            };
             trials.into_iter().filter_map(move |t| {
                 serde_json::from_str(&t.detail)
                     .ok()
-                    .map(|r| (session.started.clone(), r))
+                    .map(|r| (label.clone(), r))
             })
         })
         .collect())
@@ -141,13 +160,17 @@ pub(crate) fn plugin(app: &mut App) {
 fn start_worker(
     mut commands: Commands,
     dirs: Res<Dirs>,
+    settings: Res<crate::config::StationConfig>,
     models: Res<crate::models::Models>,
     source: Option<Res<HistoryFrom>>,
 ) {
     let context = Context {
-        history: source
-            .map(|s| s.0.clone())
-            .unwrap_or_else(|| Arc::new(RecordsDatabase(dirs.clone()))),
+        history: source.map(|s| s.0.clone()).unwrap_or_else(|| {
+            Arc::new(RecordsDatabase {
+                dirs: dirs.clone(),
+                server: settings.records_server.clone(),
+            })
+        }),
         bundle: models.bundle.clone(),
         scorer: models.scorer.clone(),
     };

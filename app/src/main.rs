@@ -9,7 +9,7 @@ fn main() -> AppExit {
     let mut args = StationArgs::parse();
     let dirs = Dirs::resolve(args.config_dir.clone(), args.data_dir.clone());
     if let Some(command) = args.command.take() {
-        return match station::cli::run_command(command, &dirs) {
+        return match station::cli::run_command(command, args.records.as_deref(), &dirs) {
             0 => AppExit::Success,
             code => AppExit::from_code(code as u8),
         };
@@ -20,6 +20,16 @@ fn main() -> AppExit {
     }
     if let Some(port) = &args.port {
         settings.rig = RigChoice::Serial { port: port.clone() };
+    }
+    if let Some(records) = &args.records {
+        if !records::db::Records::is_server_address(records) {
+            eprintln!(
+                "station: --records takes a lab's server (postgres://user:password@host/db); this station's own file is always {}",
+                station::records::database_path(&dirs).display()
+            );
+            return AppExit::from_code(2);
+        }
+        settings.records_server = Some(records.clone());
     }
     let mut app = App::new();
     app.add_plugins(DefaultPlugins.set(WindowPlugin {

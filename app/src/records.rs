@@ -2,6 +2,11 @@
 //! a thread of their own: each finished trial is one transaction, committed as it ends. At
 //! start the sessions recorded as files before the database existed are imported (again
 //! harmlessly: a recording and its trials are stored once).
+//!
+//! With a lab's records server set (`records_server`, or `--records postgres://…`), a second
+//! thread pushes every committed trial there ([`records::sync::Syncer`]); the station's own
+//! file stays the first place each trial is committed, so a server that is away costs a status
+//! line and a backlog, never a trial.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Sender, channel};
@@ -38,6 +43,10 @@ pub struct RecordsLink {
     pub problem: Arc<Mutex<Option<String>>>,
     /// Trials committed since the station started (imports included).
     pub committed: Arc<Mutex<usize>>,
+    /// The push to the lab's server, when one is set; dropped (one last push) at exit.
+    sync: Mutex<Option<Arc<records::sync::Syncer>>>,
+    /// What the push reports (the status bar shows its line).
+    pub sync_status: Option<Arc<Mutex<records::sync::SyncStatus>>>,
 }
 
 pub(crate) fn plugin(app: &mut App) {
@@ -150,13 +159,30 @@ pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, 
     Ok(added)
 }
 
-fn start(mut commands: Commands, dirs: Res<Dirs>) {
+fn start(mut commands: Commands, dirs: Res<Dirs>, settings: Res<crate::config::StationConfig>) {
     let (tx, rx) = channel::<Job>();
     let problem = Arc::new(Mutex::new(None));
     let committed = Arc::new(Mutex::new(0usize));
     let (report, count) = (problem.clone(), committed.clone());
     let path = database_path(&dirs);
     let sessions = dirs.sessions();
+    let sync = settings.records_server.clone().and_then(|url| {
+        match records::sync::Syncer::start(
+            path.clone(),
+            url,
+            settings.station_name(),
+            crate::priority::lower_worker_thread,
+        ) {
+            Ok(s) => Some(Arc::new(s)),
+            Err(e) => {
+                *problem.lock().unwrap_or_else(|p| p.into_inner()) =
+                    Some(format!("records server not used: {e}"));
+                None
+            }
+        }
+    });
+    let sync_status = sync.as_ref().map(|s| s.status_handle());
+    let wake = sync.clone();
     let spawned = std::thread::Builder::new()
         .name("records".into())
         .spawn(move || {
@@ -170,9 +196,18 @@ fn start(mut commands: Commands, dirs: Res<Dirs>) {
                 Ok(n) => *count.lock().unwrap_or_else(|p| p.into_inner()) += n,
                 Err(e) => say(format!("importing earlier sessions: {e}")),
             }
+            // Whatever an earlier run left unsent goes now.
+            if let Some(s) = &wake {
+                s.wake();
+            }
             for job in rx {
                 match store(&mut db, &job) {
-                    Ok(_) => *count.lock().unwrap_or_else(|p| p.into_inner()) += 1,
+                    Ok(_) => {
+                        *count.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+                        if let Some(s) = &wake {
+                            s.wake();
+                        }
+                    }
                     Err(e) => say(format!(
                         "trial not stored in the records (it is in {}): {e}",
                         job.recording
@@ -193,6 +228,8 @@ fn start(mut commands: Commands, dirs: Res<Dirs>) {
         thread: Mutex::new(thread),
         problem,
         committed,
+        sync: Mutex::new(sync),
+        sync_status,
     });
 }
 
@@ -207,6 +244,8 @@ fn finish_on_exit(mut exits: MessageReader<AppExit>, link: Option<Res<RecordsLin
     if let Some(handle) = link.thread.lock().unwrap_or_else(|p| p.into_inner()).take() {
         let _ = handle.join();
     }
+    // The records thread held the other handle; this drop makes the last push and waits.
+    drop(link.sync.lock().unwrap_or_else(|p| p.into_inner()).take());
 }
 
 /// Hands every newly finished trial to the database thread, in the frame it finished.

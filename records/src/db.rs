@@ -412,13 +412,29 @@ impl Records {
                 }
                 for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
                     // Each step and its version number in one transaction: never half a
-                    // migration.
-                    let step = format!(
-                        "BEGIN; {}; PRAGMA user_version = {}; COMMIT;",
-                        spell(sql, Dialect::Sqlite),
-                        i + 1
-                    );
-                    c.execute_batch(&step).map_err(|e| self.fail(e))?;
+                    // migration. IMMEDIATE takes the write lock first (waiting for it), so a
+                    // second connection opening the file at the same moment (the station's
+                    // sync) waits, then finds the step done.
+                    c.execute_batch("BEGIN IMMEDIATE")
+                        .map_err(|e| self.fail(e))?;
+                    let step = (|| {
+                        if self.schema_version()? > i as i64 {
+                            return Ok(());
+                        }
+                        c.execute_batch(&format!(
+                            "{}; PRAGMA user_version = {};",
+                            spell(sql, Dialect::Sqlite),
+                            i + 1
+                        ))
+                        .map_err(|e| self.fail(e))
+                    })();
+                    match step {
+                        Ok(()) => c.execute_batch("COMMIT").map_err(|e| self.fail(e))?,
+                        Err(e) => {
+                            let _ = c.execute_batch("ROLLBACK");
+                            return Err(e);
+                        }
+                    }
                 }
                 Ok(())
             }

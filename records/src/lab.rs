@@ -129,6 +129,8 @@ pub fn run_bench(
     work: &Path,
     spawn: impl Fn(usize, &Path, &str) -> Command,
 ) -> Result<BenchResult, String> {
+    // A wrong address or password is said now, not after every station has waited for it.
+    drop(Records::open_url(url).map_err(|e| e.to_string())?);
     let run = format!(
         "bench-{}-{}",
         std::process::id(),

@@ -211,6 +211,7 @@ fn push_manual_scores(local: &Records, server: &Records) -> Result<(), RecordsEr
 /// and the server. Wake it after a commit; it also retries on its own while the server is
 /// away (every second, then every 10 s).
 pub struct Syncer {
+    local: PathBuf,
     status: Arc<Mutex<SyncStatus>>,
     wake: Option<Sender<()>>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -233,13 +234,15 @@ impl Syncer {
         let commits = Arc::new(Mutex::new(Vec::new()));
         let (tx, rx) = channel();
         let (s, c) = (status.clone(), commits.clone());
+        let thread_local = local.clone();
         let thread = std::thread::Builder::new()
             .name("records sync".into())
             .spawn(move || {
                 on_start();
-                run(&local, &url, &station, &rx, &s, &c);
+                run(&thread_local, &url, &station, &rx, &s, &c);
             })?;
         Ok(Syncer {
+            local,
             status,
             wake: Some(tx),
             thread: Some(thread),
@@ -274,13 +277,17 @@ impl Syncer {
             .clone()
     }
 
-    /// Waits until nothing is left to push, or `deadline` passes; whether it got there.
+    /// Waits until nothing is left to push, or `deadline` passes; whether it got there. Asks
+    /// the station's file itself (the status may be a round behind).
     pub fn settle(&self, deadline: Duration) -> bool {
         let until = Instant::now() + deadline;
+        self.wake();
+        let Ok(local) = Records::open(&self.local) else {
+            return false;
+        };
+        let server = self.status().server;
         while Instant::now() < until {
-            self.wake();
-            let s = self.status();
-            if s.connected && s.backlog == 0 && s.problem.is_none() {
+            if backlog(&local, &server).is_ok_and(|n| n == 0) && self.status().connected {
                 return true;
             }
             std::thread::sleep(Duration::from_millis(50));
@@ -319,11 +326,14 @@ fn run(
     };
     let mut server: Option<Records> = None;
     let mut retry = Duration::from_secs(1);
+    // A server that refused is asked again only after the back-off, however many trials
+    // are committed meanwhile (each would otherwise be a new login attempt).
+    let mut next_connect = Instant::now();
     loop {
         if server.as_ref().is_some_and(Records::is_broken) {
             server = None;
         }
-        if server.is_none() {
+        if server.is_none() && Instant::now() >= next_connect {
             match Records::open_url(url) {
                 Ok(s) => {
                     server = Some(s);
@@ -335,6 +345,8 @@ fn run(
                         s.connected = false;
                         s.problem = Some(why.clone());
                     });
+                    next_connect = Instant::now() + retry;
+                    retry = (retry * 2).min(Duration::from_secs(10));
                 }
             }
         }
@@ -365,9 +377,7 @@ fn run(
         let wait = if server.is_some() {
             Duration::from_secs(2)
         } else {
-            let w = retry;
-            retry = (retry * 2).min(Duration::from_secs(10));
-            w
+            next_connect.saturating_duration_since(Instant::now()) + Duration::from_millis(10)
         };
         match wake.recv_timeout(wait) {
             Ok(()) => {

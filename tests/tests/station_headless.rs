@@ -16,49 +16,7 @@ use station::session::{EmergencyStop, HandCommand, PracticeRun, StartPractice};
 use twin::board::TargetId;
 use twin::session::SessionRecording;
 
-use common::{headless_station, steer};
-
-/// Updates until `done` or `timeout`, pacing at about 100 Hz like a display would; returns the
-/// mean duration of one update.
-fn run_until(app: &mut App, timeout: Duration, mut done: impl FnMut(&mut App) -> bool) -> Duration {
-    let started = Instant::now();
-    let (mut total, mut n) = (Duration::ZERO, 0u32);
-    while !done(app) {
-        assert!(started.elapsed() < timeout, "timed out");
-        let t = Instant::now();
-        app.update();
-        total += t.elapsed();
-        n += 1;
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    total / n.max(1)
-}
-
-/// The scripted trainee: a hand that steers the tool to the nearest target still to do with a
-/// saturating joint-space P-controller, as a steady resident would.
-fn scripted_hand(
-    link: Option<Res<RigLink>>,
-    status: Res<RigStatus>,
-    run: Option<Res<PracticeRun>>,
-    mut hand: ResMut<HandCommand>,
-) {
-    let (Some(link), Some(run)) = (link, run) else {
-        return;
-    };
-    let q = status.q;
-    let tip = twin::kinematics::forward(&q);
-    let Some(target) = run.practice.remaining().iter().min_by(|a, b| {
-        (a.position() - tip)
-            .norm()
-            .total_cmp(&(b.position() - tip).norm())
-    }) else {
-        link.command([0.0; 4]);
-        return;
-    };
-    let u = steer(q, &target.position());
-    link.command(u);
-    hand.0 = u;
-}
+use common::{headless_station, run_until, scripted_hand, steer};
 
 /// Trials the records thread has committed since the station started.
 fn committed(app: &mut App) -> usize {

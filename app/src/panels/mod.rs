@@ -251,6 +251,19 @@ fn status_bar(ui: &mut egui::Ui, shown: &Shown, send: &mut Requests) {
             ui.separator();
             ui.colored_label(palette::WARNING, why);
         }
+        if let Some(sync) = shown
+            .records
+            .as_ref()
+            .and_then(|r| Some(r.sync_status.as_ref()?.lock().ok()?.clone()))
+        {
+            ui.separator();
+            let colour = if sync.problem.is_some() {
+                palette::WARNING
+            } else {
+                palette::GOOD
+            };
+            ui.colored_label(colour, sync.line());
+        }
     });
 }
 

@@ -1,9 +1,12 @@
 //! What the headless station tests share.
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
 use station::config::{Dirs, RigChoice, StationConfig, TaskChoice};
+use station::rig_link::{RigLink, RigStatus};
+use station::session::{HandCommand, PracticeRun};
 use twin::joints::JointVector;
 use twin::kinematics::inverse;
 
@@ -78,4 +81,52 @@ pub fn settle_workbench(app: &mut App, limit: std::time::Duration) {
         app.update();
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
+}
+
+#[allow(dead_code)]
+/// Updates until `done` or `timeout`, pacing at about 100 Hz like a display would; returns the
+/// mean duration of one update.
+pub fn run_until(
+    app: &mut App,
+    timeout: Duration,
+    mut done: impl FnMut(&mut App) -> bool,
+) -> Duration {
+    let started = Instant::now();
+    let (mut total, mut n) = (Duration::ZERO, 0u32);
+    while !done(app) {
+        assert!(started.elapsed() < timeout, "timed out");
+        let t = Instant::now();
+        app.update();
+        total += t.elapsed();
+        n += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    total / n.max(1)
+}
+
+#[allow(dead_code)]
+/// The scripted trainee: a hand that steers the tool to the nearest target still to do with a
+/// saturating joint-space P-controller, as a steady resident would.
+pub fn scripted_hand(
+    link: Option<Res<RigLink>>,
+    status: Res<RigStatus>,
+    run: Option<Res<PracticeRun>>,
+    mut hand: ResMut<HandCommand>,
+) {
+    let (Some(link), Some(run)) = (link, run) else {
+        return;
+    };
+    let q = status.q;
+    let tip = twin::kinematics::forward(&q);
+    let Some(target) = run.practice.remaining().iter().min_by(|a, b| {
+        (a.position() - tip)
+            .norm()
+            .total_cmp(&(b.position() - tip).norm())
+    }) else {
+        link.command([0.0; 4]);
+        return;
+    };
+    let u = steer(q, &target.position());
+    link.command(u);
+    hand.0 = u;
 }

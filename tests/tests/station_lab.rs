@@ -1,0 +1,198 @@
+//! The station in a lab: its real plugins, headless, with a records server set. A scripted
+//! trainee's trials reach the server under the station's name and the review page reads them
+//! back from there; with a server that refuses it, the trials stay on the station and the
+//! status says so. Needs the tests' PostgreSQL server (`packaging/test-postgres.sh`, started by
+//! `.ci/run`).
+
+mod common;
+
+use std::process::Command;
+use std::time::Duration;
+
+use bevy::prelude::*;
+use station::config::{RigChoice, StationConfig};
+use station::lookups::{HistorySource, RecordsDatabase};
+use station::records::RecordsLink;
+use station::session::{PracticeRun, StartPractice};
+
+use common::{headless_station, run_until, scripted_hand};
+
+fn server_url() -> Option<String> {
+    match std::env::var("LAPSIM_TEST_POSTGRES") {
+        Ok(url) if !url.is_empty() => Some(url),
+        _ => {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI must start the test server and set LAPSIM_TEST_POSTGRES"
+            );
+            eprintln!("skipped: no PostgreSQL server (packaging/test-postgres.sh start)");
+            None
+        }
+    }
+}
+
+fn fresh_database(admin: &str, name: &str) -> String {
+    for sql in [
+        format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"),
+        format!("CREATE DATABASE {name}"),
+    ] {
+        let ok = Command::new("psql")
+            .args([admin, "-q", "-v", "ON_ERROR_STOP=1", "-c", &sql])
+            .status()
+            .unwrap();
+        assert!(ok.success(), "{sql}");
+    }
+    format!("{}/{name}", admin.rsplit_once('/').unwrap().0)
+}
+
+fn practise(app: &mut App) -> usize {
+    app.add_systems(Update, scripted_hand);
+    run_until(app, Duration::from_secs(10), |app| {
+        app.world()
+            .resource::<station::rig_link::RigStatus>()
+            .connected
+    });
+    app.world_mut().write_message(StartPractice);
+    run_until(app, Duration::from_secs(60), |app| {
+        app.world()
+            .get_resource::<PracticeRun>()
+            .is_some_and(|r| r.ended)
+    });
+    let n = app.world().resource::<PracticeRun>().practice.results.len();
+    run_until(app, Duration::from_secs(10), |app| {
+        *app.world()
+            .resource::<RecordsLink>()
+            .committed
+            .lock()
+            .unwrap()
+            >= n
+    });
+    n
+}
+
+fn sync_status(app: &App) -> records::sync::SyncStatus {
+    // Before the first update the records have not started.
+    app.world()
+        .get_resource::<RecordsLink>()
+        .map(|l| {
+            l.sync_status
+                .as_ref()
+                .expect("a server is set")
+                .lock()
+                .unwrap()
+                .clone()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn a_stations_trials_reach_the_lab_server_and_the_review_reads_them_there() {
+    let Some(admin) = server_url() else { return };
+    let url = fresh_database(&admin, "station_lab_review");
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T1", "T9"], RigChoice::Simulated);
+    {
+        let mut settings = app.world_mut().resource_mut::<StationConfig>();
+        settings.records_server = Some(url.clone());
+        settings.station_id = Some("room-2-station-a".into());
+    }
+    let n = practise(&mut app);
+    assert_eq!(n, 2);
+    run_until(&mut app, Duration::from_secs(20), |app| {
+        let s = sync_status(app);
+        s.connected && s.backlog == 0 && s.pushed as usize >= n
+    });
+    assert!(sync_status(&app).line().contains("up to date"));
+    let server = records::db::Records::open_url(&url).unwrap();
+    let h = server.history("scripted trainee").unwrap();
+    assert_eq!(h.len(), 1);
+    assert_eq!(h[0].0.station.as_deref(), Some("room-2-station-a"));
+    assert_eq!(h[0].1.len(), 2);
+    assert_eq!(
+        server.group_of("scripted trainee").unwrap().as_deref(),
+        Some("station")
+    );
+    // The review page's source reads the server: the session says which station it was.
+    let dirs = app.world().resource::<station::config::Dirs>().clone();
+    let review = RecordsDatabase {
+        dirs,
+        server: Some(url.clone()),
+    };
+    let history = review.history("scripted trainee").unwrap();
+    assert_eq!(history.len(), 2);
+    assert!(
+        history[0].0.ends_with(" · room-2-station-a"),
+        "{:?}",
+        history[0].0
+    );
+    // The instructor's report across stations, from the server.
+    let out = tmp.path().join("report");
+    use station::cli::{StationCommand, StudyCommand};
+    let code = station::cli::run_command(
+        StationCommand::Study(StudyCommand::Report {
+            out: out.clone(),
+            c7: 300.0,
+            c8: 100.0,
+            json: false,
+        }),
+        Some(&url),
+        &review.dirs,
+    );
+    assert_eq!(code, 0);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let trainees = json["trainees"].as_array().unwrap();
+    assert!(
+        trainees.iter().any(|t| t["trainee"] == "scripted trainee"),
+        "{json}"
+    );
+    assert!(out.join("index.html").exists());
+}
+
+#[test]
+fn a_server_that_refuses_the_station_costs_a_status_line_not_a_trial() {
+    let Some(admin) = server_url() else { return };
+    let url = fresh_database(&admin, "station_lab_refused");
+    let wrong = url.replace(":lapsim-test@", ":wrong-password@");
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
+    app.world_mut()
+        .resource_mut::<StationConfig>()
+        .records_server = Some(wrong.clone());
+    let n = practise(&mut app);
+    assert_eq!(n, 1);
+    run_until(&mut app, Duration::from_secs(10), |app| {
+        let s = sync_status(app);
+        s.problem.is_some() && s.backlog == 1
+    });
+    let line = sync_status(&app).line();
+    assert!(
+        line.contains("unreachable") && line.contains("1 trials kept on this station"),
+        "{line}"
+    );
+    assert!(line.contains("password authentication failed"), "{line}");
+    assert!(
+        !line.contains("wrong-password"),
+        "a password on the screen: {line}"
+    );
+    // The trial is in the station's own file.
+    let dirs = app.world().resource::<station::config::Dirs>().clone();
+    assert_eq!(
+        station::lookups::history(&dirs, "scripted trainee")
+            .unwrap()
+            .len(),
+        1
+    );
+    // Put right, the next start sends it.
+    drop(app);
+    let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
+    app.world_mut()
+        .resource_mut::<StationConfig>()
+        .records_server = Some(url.clone());
+    run_until(&mut app, Duration::from_secs(20), |app| {
+        let s = sync_status(app);
+        s.connected && s.backlog == 0
+    });
+    let server = records::db::Records::open_url(&url).unwrap();
+    assert_eq!(server.trial_count().unwrap(), 1);
+}
