@@ -5,8 +5,10 @@
 //! `.ci/run`).
 
 mod common;
+// The records crate's own helpers for the tests' server.
+#[path = "../../records/tests/support/mod.rs"]
+mod support;
 
-use std::process::Command;
 use std::time::Duration;
 
 use bevy::prelude::*;
@@ -16,34 +18,6 @@ use station::records::RecordsLink;
 use station::session::{PracticeRun, StartPractice};
 
 use common::{headless_station, run_until, scripted_hand};
-
-fn server_url() -> Option<String> {
-    match std::env::var("LAPSIM_TEST_POSTGRES") {
-        Ok(url) if !url.is_empty() => Some(url),
-        _ => {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "CI must start the test server and set LAPSIM_TEST_POSTGRES"
-            );
-            eprintln!("skipped: no PostgreSQL server (packaging/test-postgres.sh start)");
-            None
-        }
-    }
-}
-
-fn fresh_database(admin: &str, name: &str) -> String {
-    for sql in [
-        format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"),
-        format!("CREATE DATABASE {name}"),
-    ] {
-        let ok = Command::new("psql")
-            .args([admin, "-q", "-v", "ON_ERROR_STOP=1", "-c", &sql])
-            .status()
-            .unwrap();
-        assert!(ok.success(), "{sql}");
-    }
-    format!("{}/{name}", admin.rsplit_once('/').unwrap().0)
-}
 
 fn practise(app: &mut App) -> usize {
     app.add_systems(Update, scripted_hand);
@@ -87,8 +61,10 @@ fn sync_status(app: &App) -> records::sync::SyncStatus {
 
 #[test]
 fn a_stations_trials_reach_the_lab_server_and_the_review_reads_them_there() {
-    let Some(admin) = server_url() else { return };
-    let url = fresh_database(&admin, "station_lab_review");
+    let Some(admin) = support::admin_url() else {
+        return;
+    };
+    let url = support::fresh_database(&admin, "station_lab_review");
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T1", "T9"], RigChoice::Simulated);
     {
@@ -151,8 +127,10 @@ fn a_stations_trials_reach_the_lab_server_and_the_review_reads_them_there() {
 
 #[test]
 fn a_server_that_refuses_the_station_costs_a_status_line_not_a_trial() {
-    let Some(admin) = server_url() else { return };
-    let url = fresh_database(&admin, "station_lab_refused");
+    let Some(admin) = support::admin_url() else {
+        return;
+    };
+    let url = support::fresh_database(&admin, "station_lab_refused");
     let wrong = url.replace(":lapsim-test@", ":wrong-password@");
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
