@@ -289,12 +289,19 @@ fn run_study(
                 .ok_or_else(|| models.problem.unwrap_or_default())?;
             let (rows, rho, rho_d_w) =
                 crate::synthetic_trainees::validity(&config.rules, &scorer, trainees);
+            let independent = crate::independent_trainees::validity(&config.rules, &scorer);
             if json {
                 println!(
                     "{}",
-                    serde_json::json!({"trainees": rows, "spearman_score": rho, "spearman_d_w": rho_d_w})
+                    serde_json::json!({
+                        "trainees": rows,
+                        "spearman_score": rho,
+                        "spearman_d_w": rho_d_w,
+                        "independent": independent,
+                    })
                 );
             } else {
+                println!("The station's own synthetic trainees (the experts' motion model):");
                 println!("skill  mean score  mean D_w  mean time (s)");
                 for r in &rows {
                     println!(
@@ -304,6 +311,32 @@ fn run_study(
                 }
                 println!(
                     "Spearman rho (skill, score) = {rho:.3}; (skill, D_w alone) = {rho_d_w:.3}"
+                );
+                let v = &independent;
+                println!();
+                println!(
+                    "The independent generator (submovements with bell-shaped speed, band-limited tremor; {} levels x 2 wrists x {} per task):",
+                    crate::independent_trainees::LEVELS.len(),
+                    crate::independent_trainees::SEEDS
+                );
+                println!("task   rho(D_w)  rho(score)");
+                for (task, r) in &v.per_task {
+                    println!("{task:5}  {:8.3}  {:10.3}", r.d_w, r.score);
+                }
+                println!("all    {:8.3}  {:10.3}", v.overall.d_w, v.overall.score);
+                println!(
+                    "still wrist {:.3} / {:.3}; turning wrist {:.3} / {:.3}; every time fixed (D_w alone) {:.3}",
+                    v.still_wrist.d_w,
+                    v.still_wrist.score,
+                    v.turning_wrist.d_w,
+                    v.turning_wrist.score,
+                    v.time_matched.d_w
+                );
+                println!(
+                    "experts (both wrists) above every intermediate trainee: {} (smallest margin {:+.3} in D_w, on {})",
+                    if v.expert_margin > 0.0 { "yes" } else { "NO" },
+                    v.expert_margin,
+                    v.expert_margin_task
                 );
             }
         }

@@ -17,6 +17,7 @@ pub mod demonstration;
 pub mod gates;
 pub mod hand;
 pub mod hud;
+pub mod independent_trainees;
 pub mod lookups;
 pub mod models;
 pub mod panels;

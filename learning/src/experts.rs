@@ -43,25 +43,25 @@ impl ExpertStyle {
 
 /// Parameters of one demonstration, drawn per demo around the style's means.
 #[derive(Clone, Debug)]
-struct Gesture {
-    reaction_s: f64,
-    duration_s: f64,
+pub(crate) struct Gesture {
+    pub(crate) reaction_s: f64,
+    pub(crate) duration_s: f64,
     /// Sideways bow of the path at mid-reach, metres (signed).
-    bow: f64,
+    pub(crate) bow: f64,
     /// Overshoot past the target along the reach direction, fraction of the distance.
-    overshoot: f64,
+    pub(crate) overshoot: f64,
     /// Where the hand settles relative to the target centre (it never lands exactly).
-    landing_offset: Vector3<f64>,
-    tremor_amplitude: f64,
-    tremor_hz: f64,
-    tremor_phase: [f64; 3],
-    roll_amplitude: f64,
+    pub(crate) landing_offset: Vector3<f64>,
+    pub(crate) tremor_amplitude: f64,
+    pub(crate) tremor_hz: f64,
+    pub(crate) tremor_phase: [f64; 3],
+    pub(crate) roll_amplitude: f64,
     /// Proportional correction of the hand towards its intention per period (0..1].
-    hand_gain: f64,
+    pub(crate) hand_gain: f64,
 }
 
 impl Gesture {
-    fn draw(style: ExpertStyle, rng: &mut NoiseSource) -> Gesture {
+    pub(crate) fn draw(style: ExpertStyle, rng: &mut NoiseSource) -> Gesture {
         let mut n = |mean: f64, sd: f64| mean + sd * rng.gaussian();
         let (reaction, duration, bow, overshoot, landing, roll) = match style {
             ExpertStyle::Steady => (
@@ -108,7 +108,7 @@ fn min_jerk(s: f64) -> f64 {
 }
 
 /// The hand's intended joints at time `t`.
-fn intention(style: ExpertStyle, g: &Gesture, target: TargetId, t: f64) -> JointVector {
+pub(crate) fn intention(style: ExpertStyle, g: &Gesture, target: TargetId, t: f64) -> JointVector {
     let start = forward(&HOME);
     let goal = target.position() + g.landing_offset;
     let reach = goal - start;

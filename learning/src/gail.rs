@@ -109,7 +109,7 @@ impl Discriminator {
         }
     }
 
-    fn inputs(&self, pairs: &[Pair]) -> Vec<Vec<f32>> {
+    pub(crate) fn inputs(&self, pairs: &[Pair]) -> Vec<Vec<f32>> {
         pairs
             .iter()
             .map(|(o, a)| {

@@ -34,11 +34,12 @@ pub const EVALUATION_RUNS: usize = 5;
 
 /// What D_w is trained on, in one sentence an instructor can read (the station's review page
 /// and Fig. 8's table show it). It describes [`run`]'s data: change the two together.
-pub const D_W_TRAINED_ON: &str = "D_w is the discriminator's probability (0 to 1) that a reach \
-    is one of its demonstrations: reaches by two synthetic expert styles and PPO reaches with an \
-    expert's wrist roll put in, on all 12 tasks, told apart from the GAIL generators' reaches, \
-    PPO's uncorrected reaches and a hand left still. It measures how much a reach resembles \
-    those demonstrations, not skill rated by an instructor.";
+pub const D_W_TRAINED_ON: &str = "D_w (0 to 1) is a network trained to grade reaches on all 12 \
+    tasks: 1 for synthetic experts of two styles (the wrist held still, turned either way or in \
+    their own pattern) and for PPO's reaches with an expert's wrist put in; less for the same \
+    expert reaches made later, slower, overshooting, landing off and correcting, or shaking, in \
+    proportion to how much; 0 for PPO's uncorrected reaches and a hand left still. It grades \
+    motion against synthetic experts, not an instructor's rating of a person.";
 
 /// The trajectory kinds Fig. 8 scores, in its order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -205,6 +206,8 @@ pub struct ImitationConfig {
     pub bc_learning_rate: f64,
     /// What the generators start from (both are the PPO actor network).
     pub generator_start: GeneratorStart,
+    /// The live score's discriminator, trained after GAIL ([`crate::skill`]).
+    pub skill: crate::skill::SkillConfig,
 }
 
 /// Trick: GAIL's generator starts from behaviour cloning of the demonstrations (the usual warm
@@ -229,6 +232,7 @@ impl Default for ImitationConfig {
             bc_minibatch: bc.minibatch,
             bc_learning_rate: bc.learning_rate,
             generator_start: GeneratorStart::Bc,
+            skill: crate::skill::SkillConfig::default(),
         }
     }
 }
@@ -443,6 +447,21 @@ pub fn run(
     )?;
     stage_done("gail");
 
+    // ---- 4b. The live score's discriminator: skill, not resemblance (crate::skill) ----
+    // GAIL's discriminator did its job (the generators' reward); the station scores trainees
+    // with one trained on graded expert trials, the demonstrations (label 1) and what GAIL
+    // already refused, PPO's uncorrected reaches and the idle hand (label 0).
+    let skill_reaches = crate::skill::training_reaches(tasks, &config.skill, seed);
+    let scoring = crate::skill::train_skill_discriminator(
+        &skill_reaches,
+        &demo_pairs,
+        &reference_negatives,
+        &config.skill,
+        seed,
+    );
+    progress("skill", 1, 1);
+    stage_done("skill");
+
     // ---- 5. Evaluation ----
     let evaluated = parallel_map(&(0..tasks.len()).collect::<Vec<_>>(), threads, |&i| {
         let env = &envs[i];
@@ -521,7 +540,7 @@ pub fn run(
         .collect();
     Ok(Imitation {
         tasks: tasks.to_vec(),
-        discriminator: gail.discriminator,
+        discriminator: scoring,
         generators: gail.generators,
         bc_policies,
         demonstrations,

@@ -36,6 +36,7 @@ pub mod ppo;
 pub mod rrt;
 pub mod scoring;
 pub mod segmentation;
+pub mod skill;
 
 /// `(episode, return)` points of a learning curve.
 pub type Curve = Vec<(usize, f64)>;
