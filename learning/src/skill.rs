@@ -497,7 +497,10 @@ mod tests {
         );
         let idle = score(&vec![HOME; 60]);
         eprintln!("expert {expert:.3}, mild {mild:.3}, severe {severe:.3}, idle {idle:.3}");
-        assert!(expert > mild && mild > severe, "the grades are out of order");
+        assert!(
+            expert > mild && mild > severe,
+            "the grades are out of order"
+        );
         // Both near 0; which of the two is lower means nothing.
         assert!(severe < 0.2 && idle < 0.2);
     }
