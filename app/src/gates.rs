@@ -153,9 +153,7 @@ mod tests {
 
     #[test]
     fn the_shipped_experts_define_a_gate_for_every_task_and_meet_it() {
-        let dir =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle");
-        let bundle = learning::bundle::load(&dir).unwrap();
+        let bundle = crate::models::shipped_bundle();
         let scorer = Scorer::new(&bundle.discriminator);
         let rules = Rules::default();
         let gates = expert_gates(&bundle, &scorer, &rules);

@@ -387,10 +387,7 @@ mod tests {
     /// task, overall and per wrist; experts of both wrists above every intermediate trainee.
     #[test]
     fn the_shipped_discriminator_ranks_trainees_it_never_saw_by_skill() {
-        let dir =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle");
-        let bundle = learning::bundle::load(&dir).unwrap();
-        let scorer = Scorer::new(&bundle.discriminator);
+        let scorer = crate::models::shipped_scorer();
         let v = validity(&Rules::default(), &scorer);
         for (task, r) in &v.per_task {
             eprintln!("{task}: rho D_w {:.3}, score {:.3}", r.d_w, r.score);

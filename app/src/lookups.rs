@@ -31,16 +31,42 @@ pub trait HistorySource: Send + Sync + 'static {
 /// The records: the lab's server when one is set (every station's trials), else, or while
 /// the server is away, the records database in the data directory.
 pub struct RecordsDatabase {
-    pub dirs: Dirs,
-    pub server: Option<String>,
+    dirs: Dirs,
+    server: Option<String>,
+    /// The server's connection, kept between lookups (opening one logs in and checks the
+    /// schema); dropped when it breaks.
+    connection: Mutex<Option<records::db::Records>>,
+}
+
+impl RecordsDatabase {
+    pub fn new(dirs: Dirs, server: Option<String>) -> Self {
+        RecordsDatabase {
+            dirs,
+            server,
+            connection: Mutex::new(None),
+        }
+    }
+
+    pub fn dirs(&self) -> &Dirs {
+        &self.dirs
+    }
 }
 
 impl HistorySource for RecordsDatabase {
     fn history(&self, trainee: &str) -> Result<History, String> {
-        if let Some(url) = &self.server
-            && let Ok(server) = records::db::Records::open_url(url)
-        {
-            return history_in(&server, trainee);
+        if let Some(url) = &self.server {
+            let mut connection = self.connection.lock().unwrap_or_else(|p| p.into_inner());
+            if connection
+                .as_ref()
+                .is_none_or(records::db::Records::is_broken)
+            {
+                *connection = records::db::Records::open_url(url).ok();
+            }
+            if let Some(server) = connection.as_ref()
+                && let Ok(h) = history_in(server, trainee)
+            {
+                return Ok(h);
+            }
         }
         history(&self.dirs, trainee)
     }
@@ -166,10 +192,10 @@ fn start_worker(
 ) {
     let context = Context {
         history: source.map(|s| s.0.clone()).unwrap_or_else(|| {
-            Arc::new(RecordsDatabase {
-                dirs: dirs.clone(),
-                server: settings.records_server.clone(),
-            })
+            Arc::new(RecordsDatabase::new(
+                dirs.clone(),
+                settings.records_server.clone(),
+            ))
         }),
         bundle: models.bundle.clone(),
         scorer: models.scorer.clone(),

@@ -53,6 +53,18 @@ pub fn shipped(relative: &str) -> PathBuf {
         .unwrap_or(here)
 }
 
+/// The shipped bundle, for the tests that check what it finds.
+#[cfg(test)]
+pub(crate) fn shipped_bundle() -> Bundle {
+    bundle::load(&shipped(DEFAULT_BUNDLE)).expect("the shipped bundle loads")
+}
+
+/// The shipped bundle's scorer (see [`shipped_bundle`]).
+#[cfg(test)]
+pub(crate) fn shipped_scorer() -> Scorer {
+    Scorer::new(&shipped_bundle().discriminator)
+}
+
 pub fn load(config: &StationConfig) -> Models {
     let path = bundle_path(config);
     match bundle::load(&path) {

@@ -149,10 +149,7 @@ mod tests {
 
     #[test]
     fn the_score_ranks_synthetic_trainees_by_skill() {
-        let dir =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle");
-        let bundle = learning::bundle::load(&dir).unwrap();
-        let scorer = Scorer::new(&bundle.discriminator);
+        let scorer = crate::models::shipped_scorer();
         let (rows, rho, rho_d_w) = validity(&Rules::default(), &scorer, 10);
         for r in &rows {
             eprintln!(

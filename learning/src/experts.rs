@@ -102,7 +102,7 @@ impl Gesture {
 }
 
 /// Minimum-jerk progress 0 → 1 over `s ∈ [0, 1]`.
-fn min_jerk(s: f64) -> f64 {
+pub(crate) fn min_jerk(s: f64) -> f64 {
     let s = s.clamp(0.0, 1.0);
     s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 }

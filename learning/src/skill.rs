@@ -34,7 +34,7 @@ use twin::kinematics::{forward, inverse};
 use twin::noise::NoiseSource;
 
 use crate::env::{ACT_DIM, OBS_DIM, Pair};
-use crate::experts::{ExpertStyle, Gesture, intention};
+use crate::experts::{ExpertStyle, Gesture, intention, min_jerk};
 use crate::gail::{Discriminator, transitions_of};
 use crate::nets::{matrix, training_device};
 
@@ -102,20 +102,8 @@ pub enum Wrist {
     Style,
     /// Held still at the home roll.
     Still,
-    /// Turning smoothly by `amount` radians, from `start` of the way through the reach
-    /// (may be before it begins) over `span` of its duration.
-    Turning { amount: f64, start: f64, span: f64 },
-}
-
-impl Wrist {
-    /// A turn through the whole reach.
-    pub fn turning(amount: f64) -> Wrist {
-        Wrist::Turning {
-            amount,
-            start: 0.0,
-            span: 1.0,
-        }
-    }
+    /// Turning smoothly by this many radians through the reach.
+    Turning(f64),
 }
 
 /// How long a trial may last here at most (a trainee who never holds still on the target).
@@ -151,10 +139,6 @@ pub fn expert_trial(
     let arrive_s = g.reaction_s + g.duration_s;
     let pause_s = 0.15 + 0.5 * d.off_target;
     let correct_s = 0.3 + 0.9 * d.off_target;
-    let smooth = |x: f64| {
-        let x = x.clamp(0.0, 1.0);
-        x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
-    };
     let hold_samples = (HOLD_S / CONTROL_PERIOD).round() as usize;
     let mut positions = Vec::new();
     let mut inside = 0usize;
@@ -165,18 +149,11 @@ pub fn expert_trial(
         // Past the target along the reach and back, peaking at mid-reach's end.
         let overshoot = reach * (0.35 * d.overshoot) * (std::f64::consts::PI * s).sin().powi(2);
         // The first landing misses by `miss`; a corrective movement removes it after a pause.
-        let off = miss * smooth(s) * (1.0 - smooth((t - arrive_s - pause_s) / correct_s));
+        let off = miss * min_jerk(s) * (1.0 - min_jerk((t - arrive_s - pause_s) / correct_s));
         let roll = match wrist {
             Wrist::Style => q[3],
             Wrist::Still => HOME[3],
-            Wrist::Turning {
-                amount,
-                start,
-                span,
-            } => {
-                let u = (t - g.reaction_s) / g.duration_s;
-                HOME[3] + amount * smooth((u - start) / span.max(0.05))
-            }
+            Wrist::Turning(amount) => HOME[3] + amount * min_jerk(s),
         };
         let tip = forward(&q) + overshoot + off;
         let q = inverse(&tip, roll).unwrap_or(q);
@@ -241,7 +218,7 @@ pub fn training_reaches(tasks: &[TargetId], config: &SkillConfig, seed: u64) -> 
     // A turn of 0.15–0.8 rad either way, through the reach.
     let turn = |rng: &mut NoiseSource| {
         let a = 0.15 + 0.65 * rng.uniform();
-        Wrist::turning(if rng.uniform() < 0.5 { a } else { -a })
+        Wrist::Turning(if rng.uniform() < 0.5 { a } else { -a })
     };
     let pace = |rng: &mut NoiseSource| 0.65 + 0.5 * rng.uniform();
     for &target in tasks {
@@ -427,7 +404,7 @@ mod tests {
             7,
             1.0,
             &Degradation::NONE,
-            Wrist::turning(-0.5),
+            Wrist::Turning(-0.5),
         );
         assert!((turning.last().unwrap()[3] - (HOME[3] - 0.5)).abs() < 1e-6);
     }
@@ -477,7 +454,7 @@ mod tests {
                 .sum::<f64>()
                 / 4.0
         };
-        let expert = of(Degradation::NONE, Wrist::turning(0.4));
+        let expert = of(Degradation::NONE, Wrist::Turning(0.4));
         let mild = of(
             Degradation {
                 tremor: 0.3,

@@ -13,13 +13,13 @@
 //! its version bump, and a database of a newer schema is refused.
 
 use std::cell::RefCell;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use rusqlite::Connection;
 use serde::{Deserialize, Serialize};
 
-use crate::pg::{PgConnection, PgValue, redact};
+use crate::pg::{PgConnection, redact};
 
 /// Each entry moves the schema one version up. `{id}` is an integer primary key the database
 /// numbers, `{int}` a 64-bit integer, `{real}` a double.
@@ -229,7 +229,6 @@ pub struct Records {
     backend: Backend,
     /// The file, or the server's address without its password.
     place: String,
-    path: Option<PathBuf>,
 }
 
 /// How long opening a server may take before the station says it is unreachable.
@@ -261,7 +260,6 @@ impl Records {
         let records = Records {
             backend: Backend::Sqlite(connection),
             place: place.clone(),
-            path: Some(path.to_path_buf()),
         };
         records.migrate()?;
         Ok(records)
@@ -280,7 +278,6 @@ impl Records {
         let records = Records {
             backend: Backend::Postgres(RefCell::new(connection)),
             place,
-            path: None,
         };
         records.migrate()?;
         Ok(records)
@@ -291,18 +288,9 @@ impl Records {
         location.starts_with("postgres://") || location.starts_with("postgresql://")
     }
 
-    /// The database file (`None` for a server).
-    pub fn path(&self) -> Option<&Path> {
-        self.path.as_deref()
-    }
-
     /// The file, or the server without its password: how messages name this database.
     pub fn place(&self) -> &str {
         &self.place
-    }
-
-    pub fn is_server(&self) -> bool {
-        matches!(self.backend, Backend::Postgres(_))
     }
 
     /// A connection that failed a statement may be gone (the server restarted); the owner
@@ -314,7 +302,8 @@ impl Records {
         }
     }
 
-    fn fail(&self, message: impl std::fmt::Display) -> RecordsError {
+    /// An error naming this database.
+    pub(crate) fn fail(&self, message: impl std::fmt::Display) -> RecordsError {
         RecordsError::Database {
             place: self.place.clone(),
             message: message.to_string(),
@@ -347,26 +336,11 @@ impl Records {
                 }
                 Ok(out)
             }
-            Backend::Postgres(c) => {
-                let (rows, _) = c
-                    .borrow_mut()
-                    .execute(&dollar_parameters(sql), &text_parameters(params))
-                    .map_err(|e| self.fail(e))?;
-                Ok(rows
-                    .into_iter()
-                    .map(|r| {
-                        Row(r
-                            .into_iter()
-                            .map(|v| match v {
-                                PgValue::Null => Value::Null,
-                                PgValue::Int(i) => Value::Int(i),
-                                PgValue::Real(r) => Value::Real(r),
-                                PgValue::Text(t) => Value::Text(t),
-                            })
-                            .collect())
-                    })
-                    .collect())
-            }
+            Backend::Postgres(c) => c
+                .borrow_mut()
+                .execute(&dollar_parameters(sql), &text_parameters(params))
+                .map(|(rows, _)| rows.into_iter().map(Row).collect())
+                .map_err(|e| self.fail(e)),
         }
     }
 
@@ -387,12 +361,17 @@ impl Records {
         }
     }
 
-    /// Runs `work` in one transaction: all of it is committed, or none.
+    /// Runs `work` in one transaction: all of it is committed, or none. On SQLite it takes
+    /// the write lock as it begins (IMMEDIATE), so the station and its sync writing the same
+    /// file at once wait for each other instead of failing half-way.
     pub(crate) fn transaction<T>(
         &self,
         work: impl FnOnce(&Records) -> Result<T, RecordsError>,
     ) -> Result<T, RecordsError> {
-        self.exec("BEGIN", &[])?;
+        match self.backend {
+            Backend::Sqlite(_) => self.batch("BEGIN IMMEDIATE")?,
+            Backend::Postgres(_) => self.batch("BEGIN")?,
+        }
         match work(self).and_then(|t| self.exec("COMMIT", &[]).map(|_| t)) {
             Ok(t) => Ok(t),
             Err(e) => {
@@ -403,82 +382,69 @@ impl Records {
         }
     }
 
-    fn migrate(&self) -> Result<(), RecordsError> {
+    /// Several statements at once (a migration step).
+    fn batch(&self, sql: &str) -> Result<(), RecordsError> {
         match &self.backend {
-            Backend::Sqlite(c) => {
-                let version = self.schema_version()?;
-                if version > SCHEMA_VERSION {
-                    return Err(self.too_new(version));
-                }
-                for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
-                    // Each step and its version number in one transaction: never half a
-                    // migration. IMMEDIATE takes the write lock first (waiting for it), so a
-                    // second connection opening the file at the same moment (the station's
-                    // sync) waits, then finds the step done.
-                    c.execute_batch("BEGIN IMMEDIATE")
-                        .map_err(|e| self.fail(e))?;
-                    let step = (|| {
-                        if self.schema_version()? > i as i64 {
-                            return Ok(());
-                        }
-                        c.execute_batch(&format!(
-                            "{}; PRAGMA user_version = {};",
-                            spell(sql, Dialect::Sqlite),
-                            i + 1
-                        ))
-                        .map_err(|e| self.fail(e))
-                    })();
-                    match step {
-                        Ok(()) => c.execute_batch("COMMIT").map_err(|e| self.fail(e))?,
-                        Err(e) => {
-                            let _ = c.execute_batch("ROLLBACK");
-                            return Err(e);
-                        }
-                    }
-                }
-                Ok(())
-            }
-            Backend::Postgres(c) => {
-                // Stations of a lab start together: an advisory lock makes one of them
-                // migrate while the others wait, then find the work done.
-                let batch = |sql: &str| {
-                    c.borrow_mut()
-                        .execute(sql, &[])
-                        .map(|_| ())
-                        .map_err(|e| self.fail(e))
-                };
-                batch("BEGIN")?;
-                let prepared = (|| {
-                    batch("SELECT pg_advisory_xact_lock(7215019)")?;
-                    batch("CREATE TABLE IF NOT EXISTS lapsim_schema (version BIGINT NOT NULL)")?;
-                    batch(
-                        "INSERT INTO lapsim_schema (version) SELECT 0
-                         WHERE NOT EXISTS (SELECT 1 FROM lapsim_schema)",
-                    )?;
-                    let version = self.schema_version()?;
-                    if version > SCHEMA_VERSION {
-                        return Err(self.too_new(version));
-                    }
-                    for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
-                        for statement in spell(sql, Dialect::Postgres).split(';') {
-                            if !statement.trim().is_empty() {
-                                batch(statement)?;
-                            }
-                        }
-                        batch(&format!("UPDATE lapsim_schema SET version = {}", i + 1))?;
-                    }
-                    Ok(())
-                })();
-                match prepared {
-                    // Every step in one transaction (PostgreSQL's DDL is transactional).
-                    Ok(()) => batch("COMMIT"),
-                    Err(e) => {
-                        let _ = batch("ROLLBACK");
-                        Err(e)
-                    }
-                }
-            }
+            Backend::Sqlite(c) => c.execute_batch(sql).map_err(|e| self.fail(e)),
+            // PostgreSQL takes one statement per call with parameters; ours hold no `;`
+            // inside a statement.
+            Backend::Postgres(_) => sql
+                .split(';')
+                .filter(|statement| !statement.trim().is_empty())
+                .try_for_each(|statement| self.exec(statement, &[]).map(|_| ())),
         }
+    }
+
+    /// Inside a transaction: only one connection changes the schema at a time (on SQLite the
+    /// transaction's write lock already is that).
+    fn lock_schema(&self) -> Result<(), RecordsError> {
+        match self.backend {
+            Backend::Sqlite(_) => Ok(()),
+            Backend::Postgres(_) => self.batch("SELECT pg_advisory_xact_lock(7215019)"),
+        }
+    }
+
+    fn dialect(&self) -> Dialect {
+        match self.backend {
+            Backend::Sqlite(_) => Dialect::Sqlite,
+            Backend::Postgres(_) => Dialect::Postgres,
+        }
+    }
+
+    /// The migrations from the database's version on, each step and its version number in
+    /// one transaction. Stations of a lab start together (and a station's sync opens its file
+    /// beside the station): the transaction's lock makes one of them migrate while the others
+    /// wait, then find the step done.
+    fn migrate(&self) -> Result<(), RecordsError> {
+        if let Backend::Postgres(_) = self.backend {
+            // A server keeps its version in a table (SQLite has `user_version`).
+            self.transaction(|db| {
+                db.lock_schema()?;
+                db.batch(
+                    "CREATE TABLE IF NOT EXISTS lapsim_schema (version BIGINT NOT NULL);
+                     INSERT INTO lapsim_schema (version) SELECT 0
+                     WHERE NOT EXISTS (SELECT 1 FROM lapsim_schema)",
+                )
+            })?;
+        }
+        let version = self.schema_version()?;
+        if version > SCHEMA_VERSION {
+            return Err(self.too_new(version));
+        }
+        for (i, sql) in MIGRATIONS.iter().enumerate().skip(version as usize) {
+            self.transaction(|db| {
+                db.lock_schema()?;
+                if db.schema_version()? > i as i64 {
+                    return Ok(());
+                }
+                db.batch(&spell(sql, db.dialect()))?;
+                db.batch(&match db.dialect() {
+                    Dialect::Sqlite => format!("PRAGMA user_version = {}", i + 1),
+                    Dialect::Postgres => format!("UPDATE lapsim_schema SET version = {}", i + 1),
+                })
+            })?;
+        }
+        Ok(())
     }
 
     fn too_new(&self, found: i64) -> RecordsError {

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::db::{Phase, Records, RecordsError, TrialRow};
-use crate::sync::{Syncer, percentiles_ms};
+use crate::sync::Syncer;
 
 /// What one station process reports when it is done (one JSON line on its stdout).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -31,6 +31,24 @@ pub struct StationReport {
 pub struct Percentiles {
     pub p50: f64,
     pub p99: f64,
+}
+
+impl Percentiles {
+    /// The median and 99th percentile of `xs` (nearest rank; NaN when empty).
+    fn of(mut xs: Vec<f64>) -> Percentiles {
+        if xs.is_empty() {
+            return Percentiles {
+                p50: f64::NAN,
+                p99: f64::NAN,
+            };
+        }
+        xs.sort_by(f64::total_cmp);
+        let at = |q: f64| xs[((xs.len() - 1) as f64 * q).round() as usize];
+        Percentiles {
+            p50: at(0.5),
+            p99: at(0.99),
+        }
+    }
 }
 
 /// The benchmark's answer, as `station records bench --json` prints it.
@@ -193,27 +211,23 @@ pub fn run_bench(
         .iter()
         .flat_map(|r| (0..r.written as u64).map(move |n| (r.station.clone(), n)));
     let lost = expected.filter(|k| !seen.contains_key(k)).count();
-    let pct = |xs: Vec<f64>| {
-        let times: Vec<Duration> = xs
-            .iter()
-            .map(|ms| Duration::from_secs_f64(ms / 1000.0))
-            .collect();
-        let (p50, p99) = percentiles_ms(&times);
-        Percentiles { p50, p99 }
-    };
     Ok(BenchResult {
         written,
         read_back: seen.len(),
         duplicates,
         lost,
-        commit_ms: pct(reports
-            .iter()
-            .flat_map(|r| r.server_commit_ms.clone())
-            .collect()),
-        local_commit_ms: pct(reports
-            .iter()
-            .flat_map(|r| r.local_commit_ms.clone())
-            .collect()),
+        commit_ms: Percentiles::of(
+            reports
+                .iter()
+                .flat_map(|r| r.server_commit_ms.clone())
+                .collect(),
+        ),
+        local_commit_ms: Percentiles::of(
+            reports
+                .iter()
+                .flat_map(|r| r.local_commit_ms.clone())
+                .collect(),
+        ),
         stations,
         trials_per_station: trials,
         seconds: begun.elapsed().as_secs_f64(),

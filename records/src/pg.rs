@@ -12,17 +12,10 @@ use std::time::Duration;
 
 use pq_sys as ffi;
 
-/// A value as PostgreSQL returns it in text form, typed by its column.
-#[derive(Clone, Debug, PartialEq)]
-pub enum PgValue {
-    Null,
-    Int(i64),
-    Real(f64),
-    Text(String),
-}
+use crate::db::Value;
 
 /// An open connection; closed on drop.
-pub struct PgConnection {
+pub(crate) struct PgConnection {
     conn: *mut ffi::PGconn,
 }
 
@@ -31,16 +24,13 @@ pub struct PgConnection {
 // two threads attempt to manipulate the same PGconn object at the same time").
 unsafe impl Send for PgConnection {}
 
-/// An error from the server or the connection, with the SQLSTATE code when the server sent one.
+/// An error from the server or the connection, in libpq's words.
 #[derive(Clone, Debug)]
-pub struct PgError {
-    pub message: String,
-    pub sqlstate: Option<String>,
-}
+pub(crate) struct PgError(pub(crate) String);
 
 impl std::fmt::Display for PgError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.message)
+        f.write_str(&self.0)
     }
 }
 
@@ -60,7 +50,7 @@ impl PgConnection {
     /// Connects to `url` (a `postgres://` URL or a `key=value` string), giving up after
     /// `timeout`; a connection whose server stops answering fails its statement within about
     /// the same time instead of hanging (TCP user timeout and keepalives).
-    pub fn connect(url: &str, timeout: Duration) -> Result<PgConnection, PgError> {
+    pub(crate) fn connect(url: &str, timeout: Duration) -> Result<PgConnection, PgError> {
         let secs = timeout.as_secs().max(1).to_string();
         let millis = (timeout.as_millis().max(1000)).to_string();
         let pairs = [
@@ -80,10 +70,8 @@ impl PgConnection {
             .map(|(k, v)| {
                 Ok((
                     CString::new(*k).expect("no NUL in keywords"),
-                    CString::new(*v).map_err(|_| PgError {
-                        message: "the address holds a NUL character".into(),
-                        sqlstate: None,
-                    })?,
+                    CString::new(*v)
+                        .map_err(|_| PgError("the address holds a NUL character".into()))?,
                 ))
             })
             .collect::<Result<_, PgError>>()?;
@@ -95,10 +83,7 @@ impl PgConnection {
         // the first value be a whole URL, whose parts the later keywords do not override.
         let conn = unsafe { ffi::PQconnectdbParams(keys.as_ptr(), values.as_ptr(), 1) };
         if conn.is_null() {
-            return Err(PgError {
-                message: "libpq could not allocate a connection".into(),
-                sqlstate: None,
-            });
+            return Err(PgError("libpq could not allocate a connection".into()));
         }
         let connection = PgConnection { conn };
         // SAFETY: conn is a valid PGconn until drop.
@@ -110,38 +95,31 @@ impl PgConnection {
 
     fn connection_error(&self) -> PgError {
         // SAFETY: valid PGconn; the message is copied.
-        PgError {
-            message: text(unsafe { ffi::PQerrorMessage(self.conn) }),
-            sqlstate: None,
-        }
+        PgError(text(unsafe { ffi::PQerrorMessage(self.conn) }))
     }
 
     /// Whether the connection is still good (after a failed statement it may not be).
-    pub fn is_ok(&self) -> bool {
+    pub(crate) fn is_ok(&self) -> bool {
         // SAFETY: valid PGconn.
         unsafe { ffi::PQstatus(self.conn) == ffi::ConnStatusType::CONNECTION_OK }
     }
 
     /// Runs one statement with `$1…` parameters (text, `None` for NULL); the rows it returns
     /// and the count of rows it changed.
-    pub fn execute(
+    pub(crate) fn execute(
         &mut self,
         sql: &str,
         params: &[Option<String>],
-    ) -> Result<(Vec<Vec<PgValue>>, u64), PgError> {
-        let command = CString::new(sql).map_err(|_| PgError {
-            message: "a statement holds a NUL character".into(),
-            sqlstate: None,
-        })?;
+    ) -> Result<(Vec<Vec<Value>>, u64), PgError> {
+        let command =
+            CString::new(sql).map_err(|_| PgError("a statement holds a NUL character".into()))?;
         let owned: Vec<Option<CString>> = params
             .iter()
             .map(|p| {
                 p.as_ref()
                     .map(|s| {
-                        CString::new(s.as_str()).map_err(|_| PgError {
-                            message: "a value holds a NUL character".into(),
-                            sqlstate: None,
-                        })
+                        CString::new(s.as_str())
+                            .map_err(|_| PgError("a value holds a NUL character".into()))
                     })
                     .transpose()
             })
@@ -173,16 +151,12 @@ impl PgConnection {
         match status {
             ffi::ExecStatusType::PGRES_COMMAND_OK | ffi::ExecStatusType::PGRES_TUPLES_OK => {}
             _ => {
-                // SAFETY: as above; the strings are copied.
+                // SAFETY: as above; the string is copied.
                 let message = text(unsafe { ffi::PQresultErrorMessage(res) });
-                let code = unsafe { ffi::PQresultErrorField(res, ffi::PG_DIAG_SQLSTATE as c_int) };
-                return Err(PgError {
-                    message: if message.is_empty() {
-                        self.connection_error().message
-                    } else {
-                        message
-                    },
-                    sqlstate: (!code.is_null()).then(|| text(code)),
+                return Err(if message.is_empty() {
+                    self.connection_error()
+                } else {
+                    PgError(message)
                 });
             }
         }
@@ -200,7 +174,7 @@ impl Drop for PgConnection {
 struct PgResult(*mut ffi::PGresult);
 
 impl PgResult {
-    fn rows(&self) -> Vec<Vec<PgValue>> {
+    fn rows(&self) -> Vec<Vec<Value>> {
         // SAFETY (this function): self.0 is a valid PGresult; indices stay within
         // PQntuples × PQnfields; values are copied out.
         let (n, fields) = unsafe { (ffi::PQntuples(self.0), ffi::PQnfields(self.0)) };
@@ -212,18 +186,18 @@ impl PgResult {
                 (0..fields)
                     .map(|f| {
                         if unsafe { ffi::PQgetisnull(self.0, row, f) } == 1 {
-                            return PgValue::Null;
+                            return Value::Null;
                         }
                         let v = text(unsafe { ffi::PQgetvalue(self.0, row, f) });
                         // Type OIDs from the server's pg_type: int2, int4, int8, bool; float4,
                         // float8, numeric; everything else as text.
                         match types[f as usize] {
-                            20 | 21 | 23 => v.parse().map(PgValue::Int).unwrap_or(PgValue::Text(v)),
-                            16 => PgValue::Int((v == "t") as i64),
+                            20 | 21 | 23 => v.parse().map(Value::Int).unwrap_or(Value::Text(v)),
+                            16 => Value::Int((v == "t") as i64),
                             700 | 701 | 1700 => {
-                                v.parse().map(PgValue::Real).unwrap_or(PgValue::Text(v))
+                                v.parse().map(Value::Real).unwrap_or(Value::Text(v))
                             }
-                            _ => PgValue::Text(v),
+                            _ => Value::Text(v),
                         }
                     })
                     .collect()
@@ -317,9 +291,9 @@ mod tests {
         .err()
         .expect("no server there");
         assert!(
-            e.message.contains("127.0.0.1") || e.message.contains("refused"),
+            e.0.contains("127.0.0.1") || e.0.contains("refused"),
             "{}",
-            e.message
+            e.0
         );
         assert!(start.elapsed() < std::time::Duration::from_secs(5));
     }

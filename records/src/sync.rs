@@ -102,10 +102,7 @@ pub fn push_backlog(
             break;
         }
         for row in &batch {
-            let bad = |e: String| RecordsError::Database {
-                place: local.place().to_string(),
-                message: e,
-            };
+            let bad = |e: String| local.fail(e);
             let trial = trial_of(row).map_err(bad)?;
             let id = row.int(9).map_err(bad)?;
             let session_id = row.int(10).map_err(bad)?;
@@ -180,10 +177,7 @@ fn push_manual_scores(local: &Records, server: &Records) -> Result<(), RecordsEr
         &[],
     )?;
     for r in &scores {
-        let bad = |e: String| RecordsError::Database {
-            place: local.place().to_string(),
-            message: e,
-        };
+        let bad = |e: String| local.fail(e);
         let (name, created, phase, score, entered) = (
             r.text(0).map_err(bad)?,
             r.text(1).map_err(bad)?,
@@ -394,15 +388,4 @@ fn run(
             }
         }
     }
-}
-
-/// The commit times' median and 99th percentile, in milliseconds.
-pub fn percentiles_ms(times: &[Duration]) -> (f64, f64) {
-    if times.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let mut ms: Vec<f64> = times.iter().map(|t| t.as_secs_f64() * 1000.0).collect();
-    ms.sort_by(f64::total_cmp);
-    let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
-    (at(0.5), at(0.99))
 }

@@ -90,10 +90,7 @@ fn a_stations_trials_reach_the_lab_server_and_the_review_reads_them_there() {
     );
     // The review page's source reads the server: the session says which station it was.
     let dirs = app.world().resource::<station::config::Dirs>().clone();
-    let review = RecordsDatabase {
-        dirs,
-        server: Some(url.clone()),
-    };
+    let review = RecordsDatabase::new(dirs, Some(url.clone()));
     let history = review.history("scripted trainee").unwrap();
     assert_eq!(history.len(), 2);
     assert!(
@@ -112,7 +109,7 @@ fn a_stations_trials_reach_the_lab_server_and_the_review_reads_them_there() {
             json: false,
         }),
         Some(&url),
-        &review.dirs,
+        review.dirs(),
     );
     assert_eq!(code, 0);
     let json: serde_json::Value =

@@ -42,7 +42,7 @@ fn a_slow_records_database_does_not_slow_the_frame() {
     let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
     let dirs = app.world().resource::<Dirs>().clone();
     let slow = Arc::new(SlowDatabase {
-        inner: RecordsDatabase { dirs, server: None },
+        inner: RecordsDatabase::new(dirs, None),
         in_query: AtomicBool::new(false),
         queries: AtomicUsize::new(0),
         thread: Mutex::new(None),
