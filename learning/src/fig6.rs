@@ -3,6 +3,11 @@
 //! trajectory-optimisation reference; then learning-curve plots per task set and a table of
 //! final returns next to the paper's.
 //!
+//! Beside the paper's per-task PPO runs, the shared protocol trains one target-conditioned
+//! policy per seed on every task at once, with the same `episodes` of each task
+//! ([`ppo::train_shared`]); both are reported side by side, with how many seeds reach each
+//! target (final distance ≤ [`REACHED_MM`]).
+//!
 //! Jobs run on a small pool of threads (one per core); each job is deterministic from its task
 //! and seed, so the result does not depend on the number of threads.
 
@@ -24,6 +29,9 @@ use crate::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};
 pub const PAPER_EXPERT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 5197.0), (TaskSet::Play, 3116.0)];
 pub const PAPER_RRT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 8505.0), (TaskSet::Play, 4735.0)];
 
+/// A run reaches its target when its mean-action test ends within this distance, mm.
+pub const REACHED_MM: f64 = 3.0;
+
 #[derive(Clone, Debug)]
 pub struct ProtocolConfig {
     pub model: ActuatorModel,
@@ -33,6 +41,9 @@ pub struct ProtocolConfig {
     pub rrt_runs: u64,
     pub threads: usize,
     pub ppo: ppo::PpoConfig,
+    /// The shared protocol's settings (`envs` a multiple of the task count); `None` leaves
+    /// it out.
+    pub ppo_shared: Option<ppo::PpoConfig>,
     pub ddpg: ddpg::DdpgConfig,
     pub optimum: optimum::OptimumConfig,
 }
@@ -41,6 +52,8 @@ pub struct ProtocolConfig {
 #[derive(Clone, Copy, Debug)]
 enum Job {
     Ppo(TargetId, u64),
+    /// One shared policy on every task, for one seed.
+    PpoShared(u64),
     Ddpg(TargetId, u64),
     Baselines(TargetId),
 }
@@ -49,6 +62,13 @@ enum Job {
 pub struct TaskResults {
     pub ppo_train: Vec<Curve>,
     pub ppo_test: Vec<Curve>,
+    /// Per seed, the final mean-action test's tip–target distance, mm.
+    pub ppo_final_distance_mm: Vec<f64>,
+    /// The shared protocol's test curves on this task, one per seed.
+    #[serde(default)]
+    pub ppo_shared_test: Vec<Curve>,
+    #[serde(default)]
+    pub ppo_shared_final_distance_mm: Vec<f64>,
     pub ddpg_test: Vec<Curve>,
     pub rrt_returns: Vec<f64>,
     pub expert_returns: Vec<f64>,
@@ -75,6 +95,10 @@ pub fn run(
     }
     let started = std::time::Instant::now();
     let mut jobs = Vec::new();
+    // The shared runs are the longest jobs: first, so the pool ends evenly.
+    if config.ppo_shared.is_some() {
+        jobs.extend((0..config.seeds).map(Job::PpoShared));
+    }
     for &t in &config.tasks {
         jobs.push(Job::Baselines(t));
         for s in 0..config.seeds {
@@ -96,10 +120,7 @@ pub fn run(
                     }
                     let job = jobs[i];
                     match run_job(config, job, interrupt) {
-                        Ok(update) => {
-                            let mut r = results.lock().unwrap();
-                            update(r.entry(job_target(job)).or_default());
-                        }
+                        Ok(update) => update(&mut results.lock().unwrap()),
                         Err(e) => {
                             *failure.lock().unwrap() = Some(e);
                             interrupt.set();
@@ -127,26 +148,28 @@ pub fn run(
     })
 }
 
-fn job_target(job: Job) -> TargetId {
-    match job {
-        Job::Ppo(t, _) | Job::Ddpg(t, _) | Job::Baselines(t) => t,
-    }
-}
-
 fn describe(job: Job) -> String {
     match job {
         Job::Ppo(t, s) => format!("ppo {t} seed {s}"),
+        Job::PpoShared(s) => format!("ppo shared seed {s}"),
         Job::Ddpg(t, s) => format!("ddpg {t} seed {s}"),
         Job::Baselines(t) => format!("rrt, experts, optimum {t}"),
     }
 }
 
-type Update = Box<dyn FnOnce(&mut TaskResults) + Send>;
+/// What a finished job adds to the results, per task.
+type Update = Box<dyn FnOnce(&mut BTreeMap<TargetId, TaskResults>) + Send>;
+
+/// `update` applied to `task`'s results.
+fn on_task(task: TargetId, update: impl FnOnce(&mut TaskResults) + Send + 'static) -> Update {
+    Box::new(move |all| update(all.entry(task).or_default()))
+}
 
 fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<Update, TrainError> {
-    let env = EnvConfig::nominal(config.model.clone(), job_target(job));
+    let env_of = |t: TargetId| EnvConfig::nominal(config.model.clone(), t);
     Ok(match job {
-        Job::Ppo(_, seed) => {
+        Job::Ppo(task, seed) => {
+            let env = env_of(task);
             let run = ppo::train(
                 &config.ppo,
                 &env,
@@ -155,12 +178,34 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _, _| {},
             )?;
-            Box::new(move |r| {
+            let distance = ppo::test_episode(&run.agent, &env).final_distance * 1e3;
+            on_task(task, move |r| {
                 r.ppo_train.push(run.train_curve);
                 r.ppo_test.push(run.test_curve);
+                r.ppo_final_distance_mm.push(distance);
             })
         }
-        Job::Ddpg(_, seed) => {
+        Job::PpoShared(seed) => {
+            let shared = config
+                .ppo_shared
+                .as_ref()
+                .expect("only queued when configured");
+            let envs: Vec<EnvConfig> = config.tasks.iter().map(|&t| env_of(t)).collect();
+            let run =
+                ppo::train_shared(shared, &envs, config.episodes, seed, interrupt, |_, _| {})?;
+            let tasks = config.tasks.clone();
+            Box::new(move |all| {
+                let per_task = run.test_curves.into_iter().zip(&run.final_tests);
+                for (task, (curve, test)) in tasks.into_iter().zip(per_task) {
+                    let r = all.entry(task).or_default();
+                    r.ppo_shared_test.push(curve);
+                    r.ppo_shared_final_distance_mm
+                        .push(test.final_distance * 1e3);
+                }
+            })
+        }
+        Job::Ddpg(task, seed) => {
+            let env = env_of(task);
             let run = ddpg::train(
                 &config.ddpg,
                 &env,
@@ -169,9 +214,10 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _| {},
             )?;
-            Box::new(move |r| r.ddpg_test.push(run.test_curve))
+            on_task(task, move |r| r.ddpg_test.push(run.test_curve))
         }
-        Job::Baselines(_) => {
+        Job::Baselines(task) => {
+            let env = env_of(task);
             let mut rrt_returns = Vec::new();
             for seed in 0..config.rrt_runs {
                 let (_, e) = rrt::run(&env, &rrt::RrtConfig::default(), seed)
@@ -184,7 +230,7 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 .collect();
             let best = optimum::optimise(&env, &config.optimum, interrupt, |_, _| {});
             let optimum_return = Some(best.episode.episode_return());
-            Box::new(move |r| {
+            on_task(task, move |r| {
                 r.rrt_returns = rrt_returns;
                 r.expert_returns = expert_returns;
                 r.optimum_return = optimum_return;
@@ -222,12 +268,18 @@ pub struct SetSummary {
     pub set: String,
     pub tasks: usize,
     pub ppo_final: (f64, f64),
+    /// The shared protocol's final test returns (NaN when it was not run).
+    pub ppo_shared_final: (f64, f64),
     pub ddpg_final: (f64, f64),
     pub rrt: (f64, f64),
     pub experts: (f64, f64),
     pub optimum: (f64, f64),
     /// Mean over tasks of (PPO mean final return / optimum return).
     pub ppo_over_optimum: f64,
+    pub ppo_shared_over_optimum: f64,
+    /// The fewest seeds that reached the target on any one task of the set, and the seeds run.
+    pub ppo_fewest_reached: (usize, usize),
+    pub ppo_shared_fewest_reached: (usize, usize),
     pub paper_experts: f64,
     pub paper_rrt: f64,
 }
@@ -245,27 +297,53 @@ pub fn summarise(results: &ProtocolResults, set: TaskSet) -> SetSummary {
     let collect = |f: &dyn Fn(&TaskResults) -> Vec<f64>| -> Vec<f64> {
         tasks.iter().flat_map(|t| f(t)).collect()
     };
-    let ratios: Vec<f64> = tasks
-        .iter()
-        .filter_map(|t| {
-            let ppo: Vec<f64> = t.ppo_test.iter().filter_map(last).collect();
-            let (m, _) = mean_std(&ppo);
-            t.optimum_return.map(|o| m / o)
-        })
-        .collect();
+    let ratio = |curves: &dyn Fn(&TaskResults) -> &Vec<Curve>| -> f64 {
+        let per_task: Vec<f64> = tasks
+            .iter()
+            .filter_map(|t| {
+                let finals: Vec<f64> = curves(t).iter().filter_map(last).collect();
+                let (m, _) = mean_std(&finals);
+                t.optimum_return.map(|o| m / o)
+            })
+            .collect();
+        mean_std(&per_task).0
+    };
+    let fewest = |distances: &dyn Fn(&TaskResults) -> &Vec<f64>| -> (usize, usize) {
+        let reached = tasks
+            .iter()
+            .map(|t| reached(distances(t)))
+            .min()
+            .unwrap_or(0);
+        let runs = tasks.iter().map(|t| distances(t).len()).max().unwrap_or(0);
+        (reached, runs)
+    };
     let pick = |table: &[(TaskSet, f64); 2]| table.iter().find(|(s, _)| *s == set).unwrap().1;
     SetSummary {
         set: set_name(set).into(),
         tasks: tasks.len(),
         ppo_final: mean_std(&collect(&|t| t.ppo_test.iter().filter_map(last).collect())),
+        ppo_shared_final: mean_std(&collect(&|t| {
+            t.ppo_shared_test.iter().filter_map(last).collect()
+        })),
         ddpg_final: mean_std(&collect(&|t| t.ddpg_test.iter().filter_map(last).collect())),
         rrt: mean_std(&collect(&|t| t.rrt_returns.clone())),
         experts: mean_std(&collect(&|t| t.expert_returns.clone())),
         optimum: mean_std(&collect(&|t| t.optimum_return.into_iter().collect())),
-        ppo_over_optimum: mean_std(&ratios).0,
+        ppo_over_optimum: ratio(&|t| &t.ppo_test),
+        ppo_shared_over_optimum: ratio(&|t| &t.ppo_shared_test),
+        ppo_fewest_reached: fewest(&|t| &t.ppo_final_distance_mm),
+        ppo_shared_fewest_reached: fewest(&|t| &t.ppo_shared_final_distance_mm),
         paper_experts: pick(&PAPER_EXPERT),
         paper_rrt: pick(&PAPER_RRT),
     }
+}
+
+/// How many runs ended within [`REACHED_MM`] of the target.
+fn reached(final_distances_mm: &[f64]) -> usize {
+    final_distances_mm
+        .iter()
+        .filter(|d| **d <= REACHED_MM)
+        .count()
 }
 
 pub fn set_name(set: TaskSet) -> &'static str {
@@ -289,29 +367,40 @@ pub fn markdown(results: &ProtocolResults, summaries: &[SetSummary]) -> String {
         "# Fig. 6 protocol on the twin: final test returns\n\n\
          Mean ± sample std over tasks × seeds (PPO, DDPG), tasks × 10 runs (RRT), tasks × 10 \
          synthetic demonstrations (experts), tasks (optimum). Experts are **synthetic**.\n\n\
-         | set | PPO | DDPG | RRT | experts (synthetic) | optimum | PPO / optimum | paper experts | paper RRT |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
+         PPO: the paper's protocol, one policy per task and seed. PPO shared: one \
+         target-conditioned policy per seed trained on every task at once, with the same \
+         episodes of each task. / optimum: the mean over the set's tasks of (mean final return / \
+         optimum). Reached: the fewest seeds, over the set's tasks, whose final test ends within \
+         3 mm of the target.\n\n\
+         | set | PPO | PPO shared | DDPG | RRT | experts (synthetic) | optimum | PPO / optimum | shared / optimum | reached: PPO, shared | paper experts | paper RRT |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
+    let of = |(n, runs): (usize, usize)| format!("{n}/{runs}");
     for s in summaries {
         md += &format!(
-            "| {} | {} | {} | {} | {} | {} | {:.2} | {:.0} | {:.0} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {}, {} | {:.0} | {:.0} |\n",
             s.set,
             pm(s.ppo_final),
+            pm(s.ppo_shared_final),
             pm(s.ddpg_final),
             pm(s.rrt),
             pm(s.experts),
             pm(s.optimum),
             s.ppo_over_optimum,
+            s.ppo_shared_over_optimum,
+            of(s.ppo_fewest_reached),
+            of(s.ppo_shared_fewest_reached),
             s.paper_experts,
             s.paper_rrt
         );
     }
     md += "\n## Per task\n\nDDPG start: the untrained actor's test return (episode 0), which DDPG's final \
            return is to rise above.\n\n\
-           | task | PPO | DDPG | DDPG start | RRT | experts | optimum | PPO / optimum |\n\
-           |---|---|---|---|---|---|---|---|\n";
+           | task | PPO | PPO shared | DDPG | DDPG start | RRT | experts | optimum | PPO / optimum | shared / optimum | reached: PPO, shared |\n\
+           |---|---|---|---|---|---|---|---|---|---|---|\n";
     for (task, r) in &results.tasks {
         let ppo: Vec<f64> = r.ppo_test.iter().filter_map(last).collect();
+        let shared: Vec<f64> = r.ppo_shared_test.iter().filter_map(last).collect();
         let ddpg: Vec<f64> = r.ddpg_test.iter().filter_map(last).collect();
         let ddpg_start: Vec<f64> = r
             .ddpg_test
@@ -320,13 +409,19 @@ pub fn markdown(results: &ProtocolResults, summaries: &[SetSummary]) -> String {
             .collect();
         let o = r.optimum_return.unwrap_or(f64::NAN);
         md += &format!(
-            "| {task} | {} | {} | {} | {} | {} | {o:.0} | {:.2} |\n",
+            "| {task} | {} | {} | {} | {} | {} | {} | {o:.0} | {:.2} | {:.2} | {}/{}, {}/{} |\n",
             pm(mean_std(&ppo)),
+            pm(mean_std(&shared)),
             pm(mean_std(&ddpg)),
             pm(mean_std(&ddpg_start)),
             pm(mean_std(&r.rrt_returns)),
             pm(mean_std(&r.expert_returns)),
-            mean_std(&ppo).0 / o
+            mean_std(&ppo).0 / o,
+            mean_std(&shared).0 / o,
+            reached(&r.ppo_final_distance_mm),
+            r.ppo_final_distance_mm.len(),
+            reached(&r.ppo_shared_final_distance_mm),
+            r.ppo_shared_final_distance_mm.len(),
         );
     }
     md += &format!(
@@ -343,14 +438,16 @@ pub fn markdown(results: &ProtocolResults, summaries: &[SetSummary]) -> String {
 
 pub fn csv(summaries: &[SetSummary]) -> String {
     let mut out = String::from(
-        "set,ppo_mean,ppo_std,ddpg_mean,ddpg_std,rrt_mean,rrt_std,experts_mean,experts_std,optimum_mean,ppo_over_optimum,paper_experts,paper_rrt\n",
+        "set,ppo_mean,ppo_std,ppo_shared_mean,ppo_shared_std,ddpg_mean,ddpg_std,rrt_mean,rrt_std,experts_mean,experts_std,optimum_mean,ppo_over_optimum,ppo_shared_over_optimum,ppo_fewest_reached,ppo_shared_fewest_reached,seeds,paper_experts,paper_rrt\n",
     );
     for s in summaries {
         out += &format!(
-            "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.4},{},{}\n",
+            "{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{},{},{}\n",
             s.set,
             s.ppo_final.0,
             s.ppo_final.1,
+            s.ppo_shared_final.0,
+            s.ppo_shared_final.1,
             s.ddpg_final.0,
             s.ddpg_final.1,
             s.rrt.0,
@@ -359,6 +456,10 @@ pub fn csv(summaries: &[SetSummary]) -> String {
             s.experts.1,
             s.optimum.0,
             s.ppo_over_optimum,
+            s.ppo_shared_over_optimum,
+            s.ppo_fewest_reached.0,
+            s.ppo_shared_fewest_reached.0,
+            s.ppo_fewest_reached.1,
             s.paper_experts,
             s.paper_rrt
         );
@@ -385,6 +486,7 @@ pub fn plot_set(
     };
     let train = gather(&|t| &t.ppo_train);
     let test = gather(&|t| &t.ppo_test);
+    let shared = gather(&|t| &t.ppo_shared_test);
     let ddpg = gather(&|t| &t.ddpg_test);
     let x_max = train.last().map(|p| p.0).unwrap_or(1.0).max(1.0);
     let levels = [
@@ -399,6 +501,7 @@ pub fn plot_set(
     let ys: Vec<f64> = train
         .iter()
         .chain(&test)
+        .chain(&shared)
         .chain(&ddpg)
         .flat_map(|(_, m, s)| [m - s, m + s])
         .chain(levels.iter().map(|l| l.1))
@@ -435,15 +538,20 @@ pub fn plot_set(
     let blue = RGBColor(40, 90, 200);
     let green = RGBColor(30, 150, 60);
     let yellow = RGBColor(220, 170, 0);
+    let teal = RGBColor(0, 140, 150);
     chart
         .draw_series(std::iter::once(band(&train, blue)))
         .map_err(&err)?;
     chart
         .draw_series(std::iter::once(band(&test, green)))
         .map_err(&err)?;
+    chart
+        .draw_series(std::iter::once(band(&shared, teal)))
+        .map_err(&err)?;
     for (name, c, colour) in [
         ("PPO train", &train, blue),
         ("PPO test", &test, green),
+        ("PPO shared test", &shared, teal),
         ("DDPG test", &ddpg, yellow),
     ] {
         chart
@@ -518,4 +626,68 @@ pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBu
         written.push(p);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn task(
+        finals: &[f64],
+        distances: &[f64],
+        shared: &[f64],
+        shared_distances: &[f64],
+        optimum: f64,
+    ) -> TaskResults {
+        let curves = |f: &[f64]| f.iter().map(|r| vec![(0, -2000.0), (1500, *r)]).collect();
+        TaskResults {
+            ppo_test: curves(finals),
+            ppo_final_distance_mm: distances.to_vec(),
+            ppo_shared_test: curves(shared),
+            ppo_shared_final_distance_mm: shared_distances.to_vec(),
+            optimum_return: Some(optimum),
+            ..TaskResults::default()
+        }
+    }
+
+    #[test]
+    fn the_summary_counts_reaching_seeds_on_the_weakest_task_of_each_protocol() {
+        let mut tasks = BTreeMap::new();
+        tasks.insert(
+            "T8".to_string(),
+            task(
+                &[1000.0, 3000.0],
+                &[2.0, 8.0],
+                &[20000.0, 22000.0],
+                &[0.2, 0.3],
+                24000.0,
+            ),
+        );
+        tasks.insert(
+            "T9".to_string(),
+            task(
+                &[500.0, 700.0],
+                &[10.0, 12.0],
+                &[18000.0, 20000.0],
+                &[0.4, 3.5],
+                21000.0,
+            ),
+        );
+        let results = ProtocolResults {
+            tasks,
+            wall_seconds: 1.0,
+            completed: true,
+        };
+        let s = summarise(&results, TaskSet::Play);
+        assert_eq!(s.tasks, 2);
+        // T9 has no reaching per-task seed; its shared seed at 3.5 mm misses.
+        assert_eq!(s.ppo_fewest_reached, (0, 2));
+        assert_eq!(s.ppo_shared_fewest_reached, (1, 2));
+        let ratio = (21000.0 / 24000.0 + 19000.0 / 21000.0) / 2.0;
+        assert!((s.ppo_shared_over_optimum - ratio).abs() < 1e-12);
+        assert!((s.ppo_shared_final.0 - 20000.0).abs() < 1e-9);
+        let md = markdown(&results, &[s]);
+        assert!(md.contains("0/2, 1/2"), "{md}");
+        assert!(md.contains("| T8 |") && md.contains("1/2, 2/2 |"), "{md}");
+    }
 }

@@ -81,6 +81,20 @@ impl Default for PpoConfig {
     }
 }
 
+/// Episodes of each task rolled out per update of a shared run.
+pub const SHARED_ENVS_PER_TASK: usize = 4;
+
+impl PpoConfig {
+    /// The shared (target-conditioned) protocol's settings for `tasks` tasks: the per-task
+    /// defaults with four envs of each task per update.
+    pub fn shared(tasks: usize) -> Self {
+        PpoConfig {
+            envs: SHARED_ENVS_PER_TASK * tasks.max(1),
+            ..PpoConfig::default()
+        }
+    }
+}
+
 /// Policy and value nets, trained together by one optimiser on the combined loss (1).
 #[derive(Module, Debug)]
 pub struct ActorCritic {
@@ -233,7 +247,12 @@ pub struct PpoTimings {
 
 /// Test return: one episode with the mean action on the unperturbed dynamics.
 pub fn test_return(agent: &PpoAgent, env_config: &EnvConfig) -> f64 {
-    evaluate(env_config, |o, _| agent.mean_action(o)).episode_return()
+    test_episode(agent, env_config).episode_return()
+}
+
+/// The test episode itself (where it ended, what it earned).
+pub fn test_episode(agent: &PpoAgent, env_config: &EnvConfig) -> crate::env::Episode {
+    evaluate(env_config, |o, _| agent.mean_action(o))
 }
 
 /// Trains a PPO agent for `episodes` episodes. `on_update(episodes_done, agent)` is called
@@ -289,6 +308,92 @@ pub fn train(
         train_curve,
         test_curve,
         episodes: done,
+        timings,
+    })
+}
+
+/// What a shared (target-conditioned) run produced: one agent, a test curve per task.
+pub struct SharedPpoRun {
+    pub agent: PpoAgent,
+    /// Mean training return over every env per update, at the per-task episode count.
+    pub train_curve: Curve,
+    /// Per task (in the order given), the test return every `test_every` episodes of that task.
+    pub test_curves: Vec<Curve>,
+    /// Per task, the mean-action test episode of the final agent.
+    pub final_tests: Vec<crate::env::Episode>,
+    /// Episodes per task actually run.
+    pub episodes_per_task: usize,
+    pub timings: PpoTimings,
+}
+
+/// Trains one policy on every task of `env_configs` at once, `episodes_per_task` episodes of
+/// each (so the per-task budget is the per-task protocol's). `config.envs` must be a multiple
+/// of the task count so each update sees every task equally often.
+pub fn train_shared(
+    config: &PpoConfig,
+    env_configs: &[EnvConfig],
+    episodes_per_task: usize,
+    seed: u64,
+    interrupt: &Interrupt,
+    mut on_update: impl FnMut(usize, &PpoAgent),
+) -> Result<SharedPpoRun, TrainError> {
+    let n = env_configs.len();
+    if n == 0 || episodes_per_task == 0 {
+        return Err(TrainError::Input(
+            "a shared run needs at least one task and one episode".into(),
+        ));
+    }
+    if config.envs % n != 0 {
+        return Err(TrainError::Input(format!(
+            "envs = {} is not a multiple of the {n} tasks: each update must see every task equally",
+            config.envs
+        )));
+    }
+    let per_update = config.envs / n;
+    let updates = episodes_per_task.div_ceil(per_update);
+    let agent = PpoAgent::new(seed, config.initial_log_std);
+    let mut learner = PpoLearner::new_shared(config, env_configs, seed, agent, updates);
+    let mut train_curve = Curve::new();
+    let mut test_curves = vec![Curve::new(); n];
+    let mut done = 0;
+    let mut next_test = config.test_every;
+    let mut timings = PpoTimings::default();
+    for update in 0..updates {
+        if interrupt.is_set() {
+            break;
+        }
+        let started = Instant::now();
+        let rollout = learner.collect();
+        timings.collect_s += started.elapsed().as_secs_f64();
+        let rewards = rollout.task_rewards.clone();
+        let started = Instant::now();
+        learner.learn(&rollout, rewards);
+        timings.learn_s += started.elapsed().as_secs_f64();
+        timings.minibatches += config.epochs * rollout.pairs.len().div_ceil(config.minibatch);
+        done = (done + per_update).min(episodes_per_task);
+        train_curve.push((done, rollout.mean_task_return()));
+        if done >= next_test || update + 1 == updates {
+            let started = Instant::now();
+            for (curve, env_config) in test_curves.iter_mut().zip(env_configs) {
+                curve.push((done, test_return(&learner.agent, env_config)));
+            }
+            timings.test_s += started.elapsed().as_secs_f64();
+            while next_test <= done {
+                next_test += config.test_every;
+            }
+        }
+        on_update(done, &learner.agent);
+    }
+    let final_tests = env_configs
+        .iter()
+        .map(|c| test_episode(&learner.agent, c))
+        .collect();
+    Ok(SharedPpoRun {
+        agent: learner.agent,
+        train_curve,
+        test_curves,
+        final_tests,
+        episodes_per_task: done,
         timings,
     })
 }
@@ -359,17 +464,28 @@ impl PpoLearner {
                 .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm))) // Trick: gradient clipping.
                 .init(),
             rng: NoiseSource::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0xA5),
-            envs: ReachEnv::batch(
-                env_config,
-                config.perturbation,
-                config.envs,
-                seed.wrapping_mul(1000),
-            ),
+            envs: shared_envs(config, std::slice::from_ref(env_config), seed),
             return_stats: RunningNormalizer::new(vec![1e-8]),
             update: 0,
             total_updates: total_updates.max(1),
             normalizer_frozen: false,
         }
+    }
+
+    /// A learner whose envs take the tasks of `env_configs` in turn (env `i` runs task
+    /// `i mod n`): one target-conditioned policy for all of them. The observation holds the
+    /// tip→target vector and the joint error to the target's pose, so one controller serves
+    /// every target and each update learns from all of them.
+    pub fn new_shared(
+        config: &PpoConfig,
+        env_configs: &[EnvConfig],
+        seed: u64,
+        agent: PpoAgent,
+        total_updates: usize,
+    ) -> Self {
+        let mut learner = Self::new(config, &env_configs[0], seed, agent, total_updates);
+        learner.envs = shared_envs(config, env_configs, seed);
+        learner
     }
 
     /// Trick (fine-tuning): keep the starting agent's observation statistics. The policy's
@@ -530,6 +646,20 @@ impl PpoLearner {
     }
 }
 
+/// `config.envs` environments, env `i` on task `i mod n`, seeded `seed·1000 + i`.
+fn shared_envs(config: &PpoConfig, env_configs: &[EnvConfig], seed: u64) -> Vec<ReachEnv> {
+    assert!(!env_configs.is_empty(), "at least one task");
+    (0..config.envs)
+        .map(|i| {
+            let task = EnvConfig {
+                perturbation: config.perturbation,
+                ..env_configs[i % env_configs.len()].clone()
+            };
+            ReachEnv::new(task, seed.wrapping_mul(1000).wrapping_add(i as u64))
+        })
+        .collect()
+}
+
 /// Fisher–Yates with our generator.
 pub(crate) fn shuffle(order: &mut [usize], rng: &mut NoiseSource) {
     for i in (1..order.len()).rev() {
@@ -552,6 +682,9 @@ fn normalize_in_place(x: &mut [f32]) {
 mod tests {
     use super::*;
     use crate::nets::default_device;
+
+    /// Episodes of each play-set task in the short shared run.
+    const SHORT_SHARED_EPISODES: usize = 400;
 
     fn close(a: f32, b: f64, tol: f64) {
         assert!((a as f64 - b).abs() < tol, "{a} vs {b}");
@@ -638,6 +771,80 @@ mod tests {
         assert!(last - first > 1500.0, "{curve:?}");
         // Deterministic from the seed.
         assert_eq!(run(32), run(32));
+    }
+
+    #[test]
+    fn a_short_shared_run_reaches_every_outer_ring_target() {
+        // The play set's targets (15 cm out) are where one policy per task mostly parks
+        // millimetres off at 1500 episodes; one policy learning all four reaches each of them
+        // with a fraction of that budget.
+        let model = twin::true_model::default_true_model();
+        let tasks: Vec<EnvConfig> = twin::board::TaskSet::Play
+            .targets()
+            .into_iter()
+            .map(|t| EnvConfig::nominal(model.clone(), t))
+            .collect();
+        let config = PpoConfig::shared(tasks.len());
+        let run = train_shared(
+            &config,
+            &tasks,
+            SHORT_SHARED_EPISODES,
+            0,
+            &Interrupt::new(),
+            |_, _| {},
+        )
+        .unwrap();
+        assert_eq!(run.episodes_per_task, SHORT_SHARED_EPISODES);
+        for (task, test) in tasks.iter().zip(&run.final_tests) {
+            assert!(
+                test.final_distance <= 3e-3,
+                "{}: ends {:.2} mm off, test curve {:?}",
+                task.target,
+                test.final_distance * 1e3,
+                run.test_curves
+            );
+        }
+    }
+
+    #[test]
+    fn a_shared_run_on_one_task_is_the_per_task_run() {
+        let config = EnvConfig::nominal(
+            twin::true_model::default_true_model(),
+            twin::board::TargetId::new(9).unwrap(),
+        );
+        let ppo = PpoConfig {
+            test_every: 16,
+            ..PpoConfig::default()
+        };
+        let alone = train(&ppo, &config, 48, 3, &Interrupt::new(), |_, _, _| {}).unwrap();
+        let shared = train_shared(&ppo, &[config], 48, 3, &Interrupt::new(), |_, _| {}).unwrap();
+        assert_eq!(alone.test_curve.len(), 3);
+        assert_eq!(alone.test_curve, shared.test_curves[0]);
+    }
+
+    #[test]
+    fn a_shared_run_refuses_envs_that_favour_a_task() {
+        let tasks: Vec<EnvConfig> = (0..3)
+            .map(|i| {
+                EnvConfig::nominal(
+                    twin::true_model::default_true_model(),
+                    twin::board::TargetId::new(i).unwrap(),
+                )
+            })
+            .collect();
+        let ppo = PpoConfig {
+            envs: 16,
+            ..PpoConfig::default()
+        };
+        let Err(TrainError::Input(message)) =
+            train_shared(&ppo, &tasks, 10, 0, &Interrupt::new(), |_, _| {})
+        else {
+            panic!("16 envs over 3 tasks accepted");
+        };
+        assert!(
+            message.contains("envs = 16") && message.contains("3 tasks"),
+            "{message}"
+        );
     }
 
     #[test]

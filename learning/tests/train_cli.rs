@@ -61,6 +61,68 @@ fn each_command_prints_the_documented_json() {
 }
 
 #[test]
+fn a_shared_policy_is_trained_on_several_tasks_and_tested_on_one_of_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("shared");
+    let run = json(&train(&[
+        "ppo-shared",
+        "--tasks",
+        "T8,T9",
+        "--episodes",
+        "8",
+        "--json",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+    ]));
+    assert_eq!(run["episodes_per_task"], 8);
+    let tasks = run["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 2);
+    assert_eq!(tasks[1]["task"], "T9");
+    assert!(tasks[1]["final_distance_mm"].as_f64().unwrap() > 0.0);
+    let eval = json(&train(&[
+        "eval",
+        "--checkpoint",
+        ck.to_str().unwrap(),
+        "--task",
+        "T9",
+        "--json",
+    ]));
+    assert_eq!(eval["final_test_return"], tasks[1]["final_test_return"]);
+
+    let out = train(&["eval", "--checkpoint", ck.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("one policy for T8,T9: name the task"),
+        "{}",
+        stderr(&out)
+    );
+    let out = train(&["eval", "--checkpoint", ck.to_str().unwrap(), "--task", "T3"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("trained on T8,T9, not on T3"),
+        "{}",
+        stderr(&out)
+    );
+
+    // Its settings file may leave out any field; envs must share out evenly.
+    let config = dir.path().join("shared.json");
+    std::fs::write(&config, "{\"envs\": 7}").unwrap();
+    let out = train(&[
+        "ppo-shared",
+        "--tasks",
+        "T8,T9",
+        "--config",
+        config.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("envs = 7 is not a multiple of the 2 tasks"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[test]
 fn bad_input_is_refused_with_the_place_named() {
     let out = train(&["ppo", "--task", "T12", "--json"]);
     assert!(!out.status.success());

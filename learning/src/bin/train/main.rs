@@ -43,6 +43,9 @@ struct Common {
 enum Command {
     /// PPO on one task.
     Ppo(PpoArgs),
+    /// One target-conditioned PPO policy trained on several tasks at once (default all 12),
+    /// `--episodes` of each.
+    PpoShared(PpoSharedArgs),
     /// DDPG on one task, same nets and protocol.
     Ddpg(DdpgArgs),
     /// RRT (2 mm step, ≤ 2000 vertices), `--runs` runs from `--seed` on.
@@ -75,6 +78,27 @@ struct PpoArgs {
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(clap::Args)]
+struct PpoSharedArgs {
+    /// Tasks (default all twelve), comma separated.
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<TargetId>,
+    /// Episodes of each task (the per-task protocol's budget).
+    #[arg(long, default_value_t = 1500)]
+    episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Checkpoint directory, written at the end (default: runs/ppo-shared-sSEED).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`); default: the shared
+    /// protocol's (`PpoConfig::shared`).
     #[arg(long)]
     config: Option<PathBuf>,
     #[command(flatten)]
@@ -129,6 +153,9 @@ struct OptimumArgs {
 struct EvalArgs {
     #[arg(long)]
     checkpoint: PathBuf,
+    /// The task to test on: required for a shared policy (`train ppo-shared`), one of its tasks.
+    #[arg(long)]
+    task: Option<TargetId>,
     /// Print every step: tip distance, action and joints.
     #[arg(long)]
     trace: bool,
@@ -321,6 +348,7 @@ fn keep_freed_memory() {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Ppo(args) => run_ppo(args)?,
+        Command::PpoShared(args) => run_ppo_shared(args)?,
         Command::Ddpg(args) => run_ddpg(args)?,
         Command::Rrt(args) => run_rrt(args)?,
         Command::Experts(args) => run_experts(args)?,
@@ -345,14 +373,7 @@ fn run_ppo(args: PpoArgs) -> Result<()> {
     } = args;
     let env = env_config(&common, task)?;
     let dir = checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-{task}-s{seed}")));
-    let config = match config {
-        None => ppo::PpoConfig::default(),
-        Some(p) => {
-            let text = twin::error::read_text(&p)?;
-            serde_json::from_str(&text)
-                .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column()))?
-        }
-    };
+    let config = ppo_config(config.as_deref(), ppo::PpoConfig::default())?;
     let interrupt = interrupt_on_ctrl_c();
     let pb = bar(episodes as u64, &format!("ppo {task} seed {seed}"));
     let mut meta = checkpoint::meta(
@@ -421,6 +442,90 @@ fn run_ppo(args: PpoArgs) -> Result<()> {
         common.json,
         json!({"episodes": run.episodes, "checkpoint": dir}),
     );
+    Ok(())
+}
+
+/// PPO hyper-parameters from a JSON file of any subset of `PpoConfig`'s fields; the fields it
+/// leaves out keep `default`'s values.
+fn ppo_config(path: Option<&Path>, default: ppo::PpoConfig) -> Result<ppo::PpoConfig> {
+    let Some(p) = path else { return Ok(default) };
+    let text = twin::error::read_text(p)?;
+    let at =
+        |e: serde_json::Error| anyhow::anyhow!("{}:{}:{}: {e}", p.display(), e.line(), e.column());
+    // Parsed as a whole first, so an unknown field or a wrong type is named with its line.
+    serde_json::from_str::<ppo::PpoConfig>(&text).map_err(at)?;
+    let given: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(&text).map_err(at)?;
+    let mut value = serde_json::to_value(&default)?;
+    for (k, v) in given {
+        value[k] = v;
+    }
+    Ok(serde_json::from_value(value)?)
+}
+
+fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
+    let PpoSharedArgs {
+        tasks,
+        episodes,
+        seed,
+        checkpoint,
+        config,
+        common,
+    } = args;
+    let model = load_model(common.model.as_deref())?;
+    let tasks: Vec<EnvConfig> = if tasks.is_empty() {
+        TargetId::all().collect()
+    } else {
+        tasks
+    }
+    .into_iter()
+    .map(|t| EnvConfig::nominal(model.clone(), t))
+    .collect();
+    let config = ppo_config(config.as_deref(), ppo::PpoConfig::shared(tasks.len()))?;
+    let dir = checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-shared-s{seed}")));
+    let interrupt = interrupt_on_ctrl_c();
+    let pb = bar(episodes as u64, &format!("ppo shared seed {seed}"));
+    let run = ppo::train_shared(&config, &tasks, episodes, seed, &interrupt, |done, _| {
+        pb.set_position(done as u64)
+    })?;
+    pb.finish_and_clear();
+    let names: Vec<String> = tasks.iter().map(|t| t.target.to_string()).collect();
+    let mut meta = checkpoint::meta(
+        "ppo",
+        &names.join(","),
+        seed,
+        run.episodes_per_task,
+        serde_json::to_value(&config)?,
+    );
+    meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
+    meta.train_curve = run.train_curve.clone();
+    checkpoint::save_ppo(&dir, &run.agent, meta)?;
+    let per_task: Vec<serde_json::Value> = tasks
+        .iter()
+        .zip(&run.final_tests)
+        .zip(&run.test_curves)
+        .map(|((t, e), c)| {
+            json!({"task": t.target.to_string(), "final_test_return": e.episode_return(),
+                   "final_distance_mm": e.final_distance * 1e3, "test_curve": c})
+        })
+        .collect();
+    if common.json {
+        println!(
+            "{}",
+            json!({"episodes_per_task": run.episodes_per_task, "seed": seed, "checkpoint": dir,
+                   "tasks": per_task, "wall_s": run.timings.collect_s + run.timings.learn_s + run.timings.test_s})
+        );
+    } else {
+        for ((t, e), _) in tasks.iter().zip(&run.final_tests).zip(&run.test_curves) {
+            println!(
+                "{}: final test return {:.1}, final distance {:.2} mm",
+                t.target,
+                e.episode_return(),
+                e.final_distance * 1e3
+            );
+        }
+        eprintln!("checkpoint in {}", dir.display());
+    }
     Ok(())
 }
 
@@ -557,14 +662,29 @@ fn run_optimum(args: OptimumArgs) -> Result<()> {
 fn run_eval(args: EvalArgs) -> Result<()> {
     let EvalArgs {
         checkpoint: dir,
+        task: asked,
         trace,
         common,
     } = args;
     let (agent, meta) = checkpoint::load_ppo(&dir)?;
-    let task: TargetId = meta
+    let meta_path = checkpoint::meta_path(&dir);
+    // A per-task checkpoint names its task; a shared one lists them, comma separated.
+    let trained_on: Vec<TargetId> = meta
         .task
-        .parse()
-        .map_err(|m: String| anyhow::anyhow!("{}: {m}", checkpoint::meta_path(&dir).display()))?;
+        .split(',')
+        .map(str::parse)
+        .collect::<std::result::Result<_, String>>()
+        .map_err(|m| anyhow::anyhow!("{}: task: {m}", meta_path.display()))?;
+    let task = match (asked, trained_on.as_slice()) {
+        (None, [only]) => *only,
+        (None, _) => bail!(
+            "{} is one policy for {}: name the task to test with --task",
+            dir.display(),
+            meta.task
+        ),
+        (Some(t), _) if trained_on.contains(&t) => t,
+        (Some(t), _) => bail!("{} was trained on {}, not on {t}", dir.display(), meta.task),
+    };
     let env = env_config(&common, task)?;
     let r = ppo::test_return(&agent, &env);
     if trace {
@@ -614,6 +734,7 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
             .map(|n| n.get())
             .unwrap_or(1)
     });
+    let ppo_shared = Some(ppo::PpoConfig::shared(tasks.len()));
     let config = fig6::ProtocolConfig {
         model,
         tasks,
@@ -622,11 +743,12 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
         rrt_runs: 10,
         threads,
         ppo: ppo::PpoConfig::default(),
+        ppo_shared,
         ddpg: ddpg::DdpgConfig::default(),
         optimum: optimum::OptimumConfig::default(),
     };
     let interrupt = interrupt_on_ctrl_c();
-    let jobs = config.tasks.len() * (1 + 2 * seeds as usize);
+    let jobs = config.tasks.len() * (1 + 2 * seeds as usize) + seeds as usize;
     let pb = bar(jobs as u64, "fig6");
     let results = fig6::run(&config, &interrupt, |done, _, what| {
         pb.set_position(done as u64);
