@@ -191,8 +191,14 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 .as_ref()
                 .expect("only queued when configured");
             let envs: Vec<EnvConfig> = config.tasks.iter().map(|&t| env_of(t)).collect();
-            let run =
-                ppo::train_shared(shared, &envs, config.episodes, seed, interrupt, |_, _| {})?;
+            let run = ppo::train_shared(
+                shared,
+                &envs,
+                config.episodes,
+                seed,
+                interrupt,
+                |_, _, _| {},
+            )?;
             let tasks = config.tasks.clone();
             Box::new(move |all| {
                 let per_task = run.test_curves.into_iter().zip(&run.final_tests);

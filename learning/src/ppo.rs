@@ -255,9 +255,9 @@ pub fn test_episode(agent: &PpoAgent, env_config: &EnvConfig) -> crate::env::Epi
     evaluate(env_config, |o, _| agent.mean_action(o))
 }
 
-/// Trains a PPO agent for `episodes` episodes. `on_update(episodes_done, agent)` is called
-/// after every update (for progress and checkpoints); `interrupt` stops it cleanly between
-/// updates.
+/// Trains a PPO agent for `episodes` episodes on one task (the paper's protocol).
+/// `on_update(episodes_done, agent, test_curve)` is called after every update (for progress
+/// and checkpoints); `interrupt` stops it cleanly between updates.
 pub fn train(
     config: &PpoConfig,
     env_config: &EnvConfig,
@@ -266,48 +266,27 @@ pub fn train(
     interrupt: &Interrupt,
     mut on_update: impl FnMut(usize, &PpoAgent, &Curve),
 ) -> Result<PpoRun, TrainError> {
-    if episodes == 0 {
-        return Err(TrainError::Input("--episodes must be at least 1".into()));
-    }
-    let updates = episodes.div_ceil(config.envs);
-    let agent = PpoAgent::new(seed, config.initial_log_std);
-    let mut learner = PpoLearner::new(config, env_config, seed, agent, updates);
-    let mut train_curve = Curve::new();
-    let mut test_curve = Curve::new();
-    let mut done = 0;
-    let mut next_test = config.test_every;
-    let mut timings = PpoTimings::default();
-    for update in 0..updates {
-        if interrupt.is_set() {
-            break;
-        }
-        let started = Instant::now();
-        let rollout = learner.collect();
-        timings.collect_s += started.elapsed().as_secs_f64();
-        let rewards = rollout.task_rewards.clone();
-        let started = Instant::now();
-        learner.learn(&rollout, rewards);
-        timings.learn_s += started.elapsed().as_secs_f64();
-        timings.minibatches += config.epochs * rollout.pairs.len().div_ceil(config.minibatch);
-
-        done = (done + config.envs).min(episodes);
-        train_curve.push((done, rollout.mean_task_return()));
-        // Every update adds episodes, so a test is never taken twice at one count.
-        if done >= next_test || update + 1 == updates {
-            let started = Instant::now();
-            test_curve.push((done, test_return(&learner.agent, env_config)));
-            timings.test_s += started.elapsed().as_secs_f64();
-            while next_test <= done {
-                next_test += config.test_every;
-            }
-        }
-        on_update(done, &learner.agent, &test_curve);
-    }
-    Ok(PpoRun {
-        agent: learner.agent,
+    let run = train_shared(
+        config,
+        std::slice::from_ref(env_config),
+        episodes,
+        seed,
+        interrupt,
+        |done, agent, tests| on_update(done, agent, &tests[0]),
+    )?;
+    let SharedPpoRun {
+        agent,
         train_curve,
-        test_curve,
-        episodes: done,
+        mut test_curves,
+        episodes_per_task,
+        timings,
+        ..
+    } = run;
+    Ok(PpoRun {
+        agent,
+        train_curve,
+        test_curve: test_curves.remove(0),
+        episodes: episodes_per_task,
         timings,
     })
 }
@@ -327,21 +306,23 @@ pub struct SharedPpoRun {
 }
 
 /// Trains one policy on every task of `env_configs` at once, `episodes_per_task` episodes of
-/// each (so the per-task budget is the per-task protocol's). `config.envs` must be a multiple
-/// of the task count so each update sees every task equally often.
+/// each (so the per-task budget is the per-task protocol's; one task is [`train`]).
+/// `config.envs` must be a multiple of the task count so each update sees every task equally
+/// often. `on_update(episodes_done, agent, test_curves)` is called after every update.
 pub fn train_shared(
     config: &PpoConfig,
     env_configs: &[EnvConfig],
     episodes_per_task: usize,
     seed: u64,
     interrupt: &Interrupt,
-    mut on_update: impl FnMut(usize, &PpoAgent),
+    mut on_update: impl FnMut(usize, &PpoAgent, &[Curve]),
 ) -> Result<SharedPpoRun, TrainError> {
     let n = env_configs.len();
-    if n == 0 || episodes_per_task == 0 {
-        return Err(TrainError::Input(
-            "a shared run needs at least one task and one episode".into(),
-        ));
+    if n == 0 {
+        return Err(TrainError::Input("a run needs at least one task".into()));
+    }
+    if episodes_per_task == 0 {
+        return Err(TrainError::Input("--episodes must be at least 1".into()));
     }
     if config.envs % n != 0 {
         return Err(TrainError::Input(format!(
@@ -372,6 +353,7 @@ pub fn train_shared(
         timings.minibatches += config.epochs * rollout.pairs.len().div_ceil(config.minibatch);
         done = (done + per_update).min(episodes_per_task);
         train_curve.push((done, rollout.mean_task_return()));
+        // Every update adds episodes, so a test is never taken twice at one count.
         if done >= next_test || update + 1 == updates {
             let started = Instant::now();
             for (curve, env_config) in test_curves.iter_mut().zip(env_configs) {
@@ -382,7 +364,7 @@ pub fn train_shared(
                 next_test += config.test_every;
             }
         }
-        on_update(done, &learner.agent);
+        on_update(done, &learner.agent, &test_curves);
     }
     let final_tests = env_configs
         .iter()
@@ -791,7 +773,7 @@ mod tests {
             SHORT_SHARED_EPISODES,
             0,
             &Interrupt::new(),
-            |_, _| {},
+            |_, _, _| {},
         )
         .unwrap();
         assert_eq!(run.episodes_per_task, SHORT_SHARED_EPISODES);
@@ -804,22 +786,6 @@ mod tests {
                 run.test_curves
             );
         }
-    }
-
-    #[test]
-    fn a_shared_run_on_one_task_is_the_per_task_run() {
-        let config = EnvConfig::nominal(
-            twin::true_model::default_true_model(),
-            twin::board::TargetId::new(9).unwrap(),
-        );
-        let ppo = PpoConfig {
-            test_every: 16,
-            ..PpoConfig::default()
-        };
-        let alone = train(&ppo, &config, 48, 3, &Interrupt::new(), |_, _, _| {}).unwrap();
-        let shared = train_shared(&ppo, &[config], 48, 3, &Interrupt::new(), |_, _| {}).unwrap();
-        assert_eq!(alone.test_curve.len(), 3);
-        assert_eq!(alone.test_curve, shared.test_curves[0]);
     }
 
     #[test]
@@ -837,7 +803,7 @@ mod tests {
             ..PpoConfig::default()
         };
         let Err(TrainError::Input(message)) =
-            train_shared(&ppo, &tasks, 10, 0, &Interrupt::new(), |_, _| {})
+            train_shared(&ppo, &tasks, 10, 0, &Interrupt::new(), |_, _, _| {})
         else {
             panic!("16 envs over 3 tasks accepted");
         };

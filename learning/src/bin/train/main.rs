@@ -485,7 +485,7 @@ fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
     let dir = checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-shared-s{seed}")));
     let interrupt = interrupt_on_ctrl_c();
     let pb = bar(episodes as u64, &format!("ppo shared seed {seed}"));
-    let run = ppo::train_shared(&config, &tasks, episodes, seed, &interrupt, |done, _| {
+    let run = ppo::train_shared(&config, &tasks, episodes, seed, &interrupt, |done, _, _| {
         pb.set_position(done as u64)
     })?;
     pb.finish_and_clear();
