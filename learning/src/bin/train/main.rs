@@ -66,20 +66,30 @@ enum Command {
     Vision(vision::VisionCommand),
 }
 
+/// What both PPO commands take.
 #[derive(clap::Args)]
-struct PpoArgs {
-    #[arg(long)]
-    task: TargetId,
+struct PpoRunArgs {
+    /// Episodes (of each task, for a shared policy).
     #[arg(long, default_value_t = 1500)]
     episodes: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Checkpoint directory, rewritten after every test (default: runs/ppo-TASK-sSEED).
+    /// Checkpoint directory (default: runs/ppo-TASK-sSEED, or runs/ppo-shared-sSEED). A
+    /// per-task run rewrites it after every test; a shared one writes it at the end.
     #[arg(long)]
     checkpoint: Option<PathBuf>,
-    /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`).
+    /// Hyper-parameters as JSON: any subset of the fields of `PpoConfig`, the others keep the
+    /// protocol's defaults (`PpoConfig::default`, or `PpoConfig::shared`).
     #[arg(long)]
     config: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct PpoArgs {
+    #[arg(long)]
+    task: TargetId,
+    #[command(flatten)]
+    run: PpoRunArgs,
     #[command(flatten)]
     common: Common,
 }
@@ -89,18 +99,8 @@ struct PpoSharedArgs {
     /// Tasks (default all twelve), comma separated.
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<TargetId>,
-    /// Episodes of each task (the per-task protocol's budget).
-    #[arg(long, default_value_t = 1500)]
-    episodes: usize,
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Checkpoint directory, written at the end (default: runs/ppo-shared-sSEED).
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
-    /// Hyper-parameters as JSON (any subset of the fields of `PpoConfig`); default: the shared
-    /// protocol's (`PpoConfig::shared`).
-    #[arg(long)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    run: PpoRunArgs,
     #[command(flatten)]
     common: Common,
 }
@@ -365,10 +365,13 @@ fn run(cli: Cli) -> Result<()> {
 fn run_ppo(args: PpoArgs) -> Result<()> {
     let PpoArgs {
         task,
-        episodes,
-        seed,
-        checkpoint,
-        config,
+        run:
+            PpoRunArgs {
+                episodes,
+                seed,
+                checkpoint,
+                config,
+            },
         common,
     } = args;
     let env = env_config(&common, task)?;
@@ -466,10 +469,13 @@ fn ppo_config(path: Option<&Path>, default: ppo::PpoConfig) -> Result<ppo::PpoCo
 fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
     let PpoSharedArgs {
         tasks,
-        episodes,
-        seed,
-        checkpoint,
-        config,
+        run:
+            PpoRunArgs {
+                episodes,
+                seed,
+                checkpoint,
+                config,
+            },
         common,
     } = args;
     let model = load_model(common.model.as_deref())?;
