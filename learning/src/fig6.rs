@@ -65,9 +65,7 @@ pub struct TaskResults {
     /// Per seed, the final mean-action test's tip–target distance, mm.
     pub ppo_final_distance_mm: Vec<f64>,
     /// The shared protocol's test curves on this task, one per seed.
-    #[serde(default)]
     pub ppo_shared_test: Vec<Curve>,
-    #[serde(default)]
     pub ppo_shared_final_distance_mm: Vec<f64>,
     pub ddpg_test: Vec<Curve>,
     pub rrt_returns: Vec<f64>,
@@ -178,11 +176,11 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _, _| {},
             )?;
-            let distance = ppo::test_episode(&run.agent, &env).final_distance * 1e3;
             on_task(task, move |r| {
                 r.ppo_train.push(run.train_curve);
                 r.ppo_test.push(run.test_curve);
-                r.ppo_final_distance_mm.push(distance);
+                r.ppo_final_distance_mm
+                    .push(run.final_test.final_distance * 1e3);
             })
         }
         Job::PpoShared(seed) => {

@@ -227,6 +227,8 @@ pub struct PpoRun {
     pub train_curve: Curve,
     /// Test return (mean action, no perturbation) every `test_every` episodes.
     pub test_curve: Curve,
+    /// The last of those test episodes (where it ended, what it earned).
+    pub final_test: crate::env::Episode,
     /// Episodes actually run (fewer than asked when interrupted).
     pub episodes: usize,
     /// Where the run's time went (`train bench --ppo` prints it).
@@ -278,14 +280,15 @@ pub fn train(
         agent,
         train_curve,
         mut test_curves,
+        mut final_tests,
         episodes_per_task,
         timings,
-        ..
     } = run;
     Ok(PpoRun {
         agent,
         train_curve,
         test_curve: test_curves.remove(0),
+        final_test: final_tests.remove(0),
         episodes: episodes_per_task,
         timings,
     })
@@ -298,7 +301,8 @@ pub struct SharedPpoRun {
     pub train_curve: Curve,
     /// Per task (in the order given), the test return every `test_every` episodes of that task.
     pub test_curves: Vec<Curve>,
-    /// Per task, the mean-action test episode of the final agent.
+    /// Per task, the last test episode: the final agent's, unless the run was interrupted
+    /// (then the last point of `test_curves`, or the final agent's when none was taken).
     pub final_tests: Vec<crate::env::Episode>,
     /// Episodes per task actually run.
     pub episodes_per_task: usize,
@@ -336,6 +340,7 @@ pub fn train_shared(
     let mut learner = PpoLearner::new_shared(config, env_configs, seed, agent, updates);
     let mut train_curve = Curve::new();
     let mut test_curves = vec![Curve::new(); n];
+    let mut final_tests = Vec::new();
     let mut done = 0;
     let mut next_test = config.test_every;
     let mut timings = PpoTimings::default();
@@ -356,8 +361,12 @@ pub fn train_shared(
         // Every update adds episodes, so a test is never taken twice at one count.
         if done >= next_test || update + 1 == updates {
             let started = Instant::now();
-            for (curve, env_config) in test_curves.iter_mut().zip(env_configs) {
-                curve.push((done, test_return(&learner.agent, env_config)));
+            final_tests = env_configs
+                .iter()
+                .map(|c| test_episode(&learner.agent, c))
+                .collect();
+            for (curve, test) in test_curves.iter_mut().zip(&final_tests) {
+                curve.push((done, test.episode_return()));
             }
             timings.test_s += started.elapsed().as_secs_f64();
             while next_test <= done {
@@ -366,10 +375,13 @@ pub fn train_shared(
         }
         on_update(done, &learner.agent, &test_curves);
     }
-    let final_tests = env_configs
-        .iter()
-        .map(|c| test_episode(&learner.agent, c))
-        .collect();
+    if final_tests.is_empty() {
+        // Interrupted before the first test.
+        final_tests = env_configs
+            .iter()
+            .map(|c| test_episode(&learner.agent, c))
+            .collect();
+    }
     Ok(SharedPpoRun {
         agent: learner.agent,
         train_curve,
@@ -429,11 +441,31 @@ pub struct PpoLearner {
 }
 
 impl PpoLearner {
-    /// A learner that starts from `agent` (fresh, or a trained one to fine-tune) and anneals
-    /// its learning rate to zero over `total_updates`.
+    /// A learner on one task that starts from `agent` (fresh, or a trained one to fine-tune)
+    /// and anneals its learning rate to zero over `total_updates`.
     pub fn new(
         config: &PpoConfig,
         env_config: &EnvConfig,
+        seed: u64,
+        agent: PpoAgent,
+        total_updates: usize,
+    ) -> Self {
+        Self::new_shared(
+            config,
+            std::slice::from_ref(env_config),
+            seed,
+            agent,
+            total_updates,
+        )
+    }
+
+    /// [`PpoLearner::new`] with envs that take the tasks of `env_configs` in turn (env `i`
+    /// runs task `i mod n`): one target-conditioned policy for all of them. The observation
+    /// holds the tip→target vector and the joint error to the target's pose, so one controller
+    /// serves every target and each update learns from all of them.
+    pub fn new_shared(
+        config: &PpoConfig,
+        env_configs: &[EnvConfig],
         seed: u64,
         agent: PpoAgent,
         total_updates: usize,
@@ -446,28 +478,12 @@ impl PpoLearner {
                 .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm))) // Trick: gradient clipping.
                 .init(),
             rng: NoiseSource::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ 0xA5),
-            envs: shared_envs(config, std::slice::from_ref(env_config), seed),
+            envs: shared_envs(config, env_configs, seed),
             return_stats: RunningNormalizer::new(vec![1e-8]),
             update: 0,
             total_updates: total_updates.max(1),
             normalizer_frozen: false,
         }
-    }
-
-    /// A learner whose envs take the tasks of `env_configs` in turn (env `i` runs task
-    /// `i mod n`): one target-conditioned policy for all of them. The observation holds the
-    /// tip→target vector and the joint error to the target's pose, so one controller serves
-    /// every target and each update learns from all of them.
-    pub fn new_shared(
-        config: &PpoConfig,
-        env_configs: &[EnvConfig],
-        seed: u64,
-        agent: PpoAgent,
-        total_updates: usize,
-    ) -> Self {
-        let mut learner = Self::new(config, &env_configs[0], seed, agent, total_updates);
-        learner.envs = shared_envs(config, env_configs, seed);
-        learner
     }
 
     /// Trick (fine-tuning): keep the starting agent's observation statistics. The policy's

@@ -266,6 +266,28 @@ fn env_config(common: &Common, task: TargetId) -> Result<EnvConfig> {
     ))
 }
 
+/// The tasks a `--tasks` list names, or all twelve when it names none.
+fn tasks_or_all(tasks: Vec<TargetId>) -> Vec<TargetId> {
+    if tasks.is_empty() {
+        TargetId::all().collect()
+    } else {
+        tasks
+    }
+}
+
+/// A PPO checkpoint's metadata, with the model file the run trained on.
+fn ppo_meta(
+    tasks: &str,
+    seed: u64,
+    episodes: usize,
+    config: &ppo::PpoConfig,
+    common: &Common,
+) -> Result<checkpoint::CheckpointMeta> {
+    let mut meta = checkpoint::meta("ppo", tasks, seed, episodes, serde_json::to_value(config)?);
+    meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
+    Ok(meta)
+}
+
 fn interrupt_on_ctrl_c() -> Interrupt {
     let interrupt = Interrupt::new();
     let flag = interrupt.clone();
@@ -379,14 +401,7 @@ fn run_ppo(args: PpoArgs) -> Result<()> {
     let config = ppo_config(config.as_deref(), ppo::PpoConfig::default())?;
     let interrupt = interrupt_on_ctrl_c();
     let pb = bar(episodes as u64, &format!("ppo {task} seed {seed}"));
-    let mut meta = checkpoint::meta(
-        "ppo",
-        &task.to_string(),
-        seed,
-        0,
-        serde_json::to_value(&config)?,
-    );
-    meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
+    let meta = ppo_meta(&task.to_string(), seed, 0, &config, &common)?;
     let mut last_saved = None;
     let mut save_error = None;
     let run = ppo::train(
@@ -479,14 +494,10 @@ fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
         common,
     } = args;
     let model = load_model(common.model.as_deref())?;
-    let tasks: Vec<EnvConfig> = if tasks.is_empty() {
-        TargetId::all().collect()
-    } else {
-        tasks
-    }
-    .into_iter()
-    .map(|t| EnvConfig::nominal(model.clone(), t))
-    .collect();
+    let tasks: Vec<EnvConfig> = tasks_or_all(tasks)
+        .into_iter()
+        .map(|t| EnvConfig::nominal(model.clone(), t))
+        .collect();
     let config = ppo_config(config.as_deref(), ppo::PpoConfig::shared(tasks.len()))?;
     let dir = checkpoint.unwrap_or_else(|| PathBuf::from(format!("runs/ppo-shared-s{seed}")));
     let interrupt = interrupt_on_ctrl_c();
@@ -496,14 +507,13 @@ fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let names: Vec<String> = tasks.iter().map(|t| t.target.to_string()).collect();
-    let mut meta = checkpoint::meta(
-        "ppo",
+    let mut meta = ppo_meta(
         &names.join(","),
         seed,
         run.episodes_per_task,
-        serde_json::to_value(&config)?,
-    );
-    meta.model_file = common.model.as_ref().map(|p| p.display().to_string());
+        &config,
+        &common,
+    )?;
     meta.train_curve = run.train_curve.clone();
     checkpoint::save_ppo(&dir, &run.agent, meta)?;
     let per_task: Vec<serde_json::Value> = tasks
@@ -522,7 +532,7 @@ fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
                    "tasks": per_task, "wall_s": run.timings.collect_s + run.timings.learn_s + run.timings.test_s})
         );
     } else {
-        for ((t, e), _) in tasks.iter().zip(&run.final_tests).zip(&run.test_curves) {
+        for (t, e) in tasks.iter().zip(&run.final_tests) {
             println!(
                 "{}: final test return {:.1}, final distance {:.2} mm",
                 t.target,
@@ -692,9 +702,9 @@ fn run_eval(args: EvalArgs) -> Result<()> {
         (Some(t), _) => bail!("{} was trained on {}, not on {t}", dir.display(), meta.task),
     };
     let env = env_config(&common, task)?;
-    let r = ppo::test_return(&agent, &env);
+    let episode = ppo::test_episode(&agent, &env);
+    let r = episode.episode_return();
     if trace {
-        let episode = learning::env::evaluate(&env, |o, _| agent.mean_action(o));
         for (t, a) in episode.actions.iter().enumerate() {
             let q = episode.positions[t + 1];
             let d = (twin::kinematics::forward(&q) - task.position()).norm();
@@ -730,11 +740,7 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
         bail!("--episodes and --seeds must be at least 1");
     }
     let model = load_model(common.model.as_deref())?;
-    let tasks = if tasks.is_empty() {
-        TargetId::all().collect()
-    } else {
-        tasks
-    };
+    let tasks = tasks_or_all(tasks);
     let threads = threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
