@@ -17,7 +17,7 @@ const WORKER_PRIORITY: u8 = 35;
 /// What the control thread got, in words (for the log and the health report).
 pub fn raise_control_thread() -> String {
     match link::priority::raise_loop_thread() {
-        Ok(()) => "raised (nice -20)".to_string(),
+        Ok(got) => got,
         Err(why) => format!("normal: {why}; the heavy workers run lowered"),
     }
 }

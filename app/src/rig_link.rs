@@ -12,7 +12,7 @@
 //! on the rig in the ECS.
 
 use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, TryLockError};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
@@ -40,11 +40,18 @@ const RECENT_PERIODS: usize = 200;
 
 /// How well the control loop keeps its 10 ms period: every period since the link opened, as
 /// a histogram (0.1 ms bins to 200 ms, the last bin above), and the most recent ones.
-#[derive(Clone, Debug)]
+///
+/// A period is the loop's own work, then a sleep to the period's end, then however late the
+/// OS woke the thread. The longest work and the latest wake-up are kept apart, because they
+/// have different cures: slow work is the loop's own (a lock, a blocking call), a late
+/// wake-up is the computer's (the thread was not scheduled, or the whole machine paused).
+#[derive(Debug)]
 pub struct ControlTiming {
     count: u64,
     sum_ms: f64,
     max_ms: f64,
+    max_work_ms: f64,
+    max_late_wake_ms: f64,
     histogram: Vec<u32>,
     recent: VecDeque<f64>,
 }
@@ -55,15 +62,40 @@ impl Default for ControlTiming {
             count: 0,
             sum_ms: 0.0,
             max_ms: 0.0,
+            max_work_ms: 0.0,
+            max_late_wake_ms: 0.0,
             histogram: vec![0; 2001],
             recent: VecDeque::with_capacity(RECENT_PERIODS),
         }
     }
 }
 
+impl Clone for ControlTiming {
+    fn clone(&self) -> Self {
+        let mut copy = ControlTiming::default();
+        copy.clone_from(self);
+        copy
+    }
+
+    /// Into the buffers already there: the control loop hands its timing over every period
+    /// and allocates nothing to do so.
+    fn clone_from(&mut self, source: &Self) {
+        self.count = source.count;
+        self.sum_ms = source.sum_ms;
+        self.max_ms = source.max_ms;
+        self.max_work_ms = source.max_work_ms;
+        self.max_late_wake_ms = source.max_late_wake_ms;
+        self.histogram.clone_from(&source.histogram);
+        self.recent.clone_from(&source.recent);
+    }
+}
+
 impl ControlTiming {
-    fn record(&mut self, period: Duration) {
+    /// One period, the work done in it and how late the sleep that ended it returned.
+    fn record(&mut self, period: Duration, work: Duration, late_wake: Duration) {
         let ms = period.as_secs_f64() * 1000.0;
+        self.max_work_ms = self.max_work_ms.max(work.as_secs_f64() * 1000.0);
+        self.max_late_wake_ms = self.max_late_wake_ms.max(late_wake.as_secs_f64() * 1000.0);
         self.count += 1;
         self.sum_ms += ms;
         self.max_ms = self.max_ms.max(ms);
@@ -99,6 +131,16 @@ impl ControlTiming {
 
     pub fn max_ms(&self) -> f64 {
         self.max_ms
+    }
+
+    /// The longest the loop's own work took in one period (its requests, the rig's I/O).
+    pub fn max_work_ms(&self) -> f64 {
+        self.max_work_ms
+    }
+
+    /// The latest the thread woke after its sleep: the time the OS did not run it.
+    pub fn max_late_wake_ms(&self) -> f64 {
+        self.max_late_wake_ms
     }
 
     /// The longest of the last 2 s of periods.
@@ -217,132 +259,12 @@ fn run_requests(
 
 impl RigLink {
     /// Starts the control thread; `open` is called again after a lost link.
-    pub fn start(mut open: Opener, description: String) -> Self {
+    pub fn start(open: Opener, description: String) -> Self {
         let mailbox = Arc::new(Mutex::new(Mailbox::default()));
         let worker = mailbox.clone();
         std::thread::Builder::new()
             .name("rig-control".into())
-            .spawn(move || {
-                let mut rig: Option<Box<dyn Rig>> = None;
-                let mut last_attempt: Option<Instant> = None;
-                let mut last_time_ms = None;
-                let mut last_heard = Instant::now();
-                let mut replaying = false;
-                let priority = crate::priority::raise_control_thread();
-                worker.lock().expect("rig link").priority = priority;
-                // The start of the last iteration whose period counts (none after a recording,
-                // which holds the loop on purpose, or a reconnect attempt).
-                let mut last_start: Option<Instant> = None;
-                loop {
-                    let started = Instant::now();
-                    let (command, requests) = {
-                        let mut m = worker.lock().expect("rig link");
-                        if m.stop {
-                            break;
-                        }
-                        if let Some(prev) = last_start {
-                            m.timing.record(started - prev);
-                        }
-                        (m.command, std::mem::take(&mut m.requests))
-                    };
-                    let holds_the_loop = requests.iter().any(|r| {
-                        matches!(r, RigRequest::Record { .. } | RigRequest::CheckWatchdog)
-                    });
-                    last_start = (!holds_the_loop && rig.is_some()).then_some(started);
-                    if rig.is_none() && last_attempt.is_none_or(|t| t.elapsed() >= RECONNECT_EVERY)
-                    {
-                        last_attempt = Some(Instant::now());
-                        match open().and_then(|mut r| {
-                            r.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
-                            Ok(r)
-                        }) {
-                            Ok(r) => {
-                                rig = Some(r);
-                                last_heard = Instant::now();
-                                // A new link's clock starts anew.
-                                last_time_ms = None;
-                                let mut m = worker.lock().expect("rig link");
-                                m.error = None;
-                                m.connected = true;
-                            }
-                            Err(e) => {
-                                let mut m = worker.lock().expect("rig link");
-                                m.error = Some(e);
-                                m.connected = false;
-                            }
-                        }
-                    }
-                    if let Some(r) = rig.as_mut() {
-                        let mut recorded = None;
-                        let result =
-                            run_requests(r.as_mut(), requests, &mut replaying, &mut recorded)
-                                .and_then(|_| {
-                                    // A recording holds the loop for its whole length.
-                                    if recorded.is_none() && last_heard.elapsed() > SILENT_AFTER {
-                                        return Err(format!(
-                                            "the rig has sent nothing for {} ms (unplugged or switched off?)",
-                                            last_heard.elapsed().as_millis()
-                                        ));
-                                    }
-                                    if replaying {
-                                        r.heartbeat().map_err(|e| e.to_string())?;
-                                    } else {
-                                        let u = match command {
-                                            Some((u, at)) if at.elapsed() < STALE_COMMAND => u,
-                                            _ => [0.0; 4],
-                                        };
-                                        r.command_velocity(u).map_err(|e| e.to_string())?;
-                                    }
-                                    r.poll().map_err(|e| e.to_string())
-                                });
-                        let events = r.take_events();
-                        for e in &events {
-                            if let RigEvent::Replay {
-                                event: ReplayEventKind::Finished | ReplayEventKind::Stopped,
-                                ..
-                            } = e
-                            {
-                                replaying = false;
-                                let _ = r.set_mode(Mode::Follow);
-                            }
-                        }
-                        let mut m = worker.lock().expect("rig link");
-                        if recorded.is_some() {
-                            m.recorded = recorded;
-                        }
-                        m.events.extend(events);
-                        m.replaying = replaying;
-                        match result {
-                            Ok(_) => {
-                                let arrived = Instant::now();
-                                let telemetry = r.take_telemetry();
-                                if !telemetry.is_empty() {
-                                    last_heard = arrived;
-                                }
-                                for state in telemetry {
-                                    if last_time_ms.is_none_or(|t| state.time_ms > t) {
-                                        last_time_ms = Some(state.time_ms);
-                                        m.samples.push(Sample { state, arrived });
-                                    }
-                                }
-                                m.error = None;
-                            }
-                            Err(e) => {
-                                // The link is gone: say so now, reconnect in a second.
-                                m.error = Some(e);
-                                m.connected = false;
-                                drop(m);
-                                rig = None;
-                                replaying = false;
-                            }
-                        }
-                    }
-                    std::thread::sleep(CONTROL_PERIOD.saturating_sub(started.elapsed()));
-                }
-                if let Some(mut r) = rig {
-                    let _ = r.set_mode(Mode::Idle);
-                }
-            })
+            .spawn(move || control_loop(open, &worker))
             .expect("spawning the rig control thread");
         RigLink {
             mailbox,
@@ -386,6 +308,176 @@ impl RigLink {
     pub fn control(&self) -> (ControlTiming, String) {
         let m = self.mailbox.lock().expect("rig link");
         (m.timing.clone(), m.priority.clone())
+    }
+}
+
+/// What the control thread found for the ECS, kept on the thread until it can hand it over.
+#[derive(Default)]
+struct Findings {
+    samples: Vec<Sample>,
+    events: Vec<RigEvent>,
+    recorded: Option<Result<twin::measurement::Measurement, String>>,
+    error: Option<String>,
+    connected: bool,
+    replaying: bool,
+    timing: ControlTiming,
+}
+
+impl Findings {
+    /// Moves what is new into the mailbox; the link's state and the timing overwrite.
+    fn hand_over(&mut self, m: &mut Mailbox) {
+        m.samples.append(&mut self.samples);
+        m.events.append(&mut self.events);
+        if let Some(r) = self.recorded.take() {
+            m.recorded = Some(r);
+        }
+        m.error.clone_from(&self.error);
+        m.connected = self.connected;
+        m.replaying = self.replaying;
+        m.timing.clone_from(&self.timing);
+    }
+}
+
+/// The control thread: 100 Hz, the rig's I/O, the UI's requests.
+///
+/// The loop never waits for the mailbox: the ECS's threads run at normal priority on a
+/// computer that may be saturated, and one of them preempted while it holds the lock would
+/// hold the loop too (a priority inversion). So the loop only takes the lock when it is free
+/// (`try_lock`); when it is not, the last command stays in force (it carries its own age, see
+/// [`STALE_COMMAND`]), requests wait one period, and what the loop found waits on the thread.
+fn control_loop(mut open: Opener, mailbox: &Mutex<Mailbox>) {
+    let priority = crate::priority::raise_control_thread();
+    if let Ok(mut m) = mailbox.lock() {
+        m.priority = priority;
+    }
+    let mut rig: Option<Box<dyn Rig>> = None;
+    let mut found = Findings::default();
+    let mut command: Option<(JointVector, Instant)> = None;
+    let mut last_attempt: Option<Instant> = None;
+    let mut last_time_ms = None;
+    let mut last_heard = Instant::now();
+    // The start of the last iteration whose period counts (none after a recording, which
+    // holds the loop on purpose, or a reconnect attempt).
+    let mut last_start: Option<Instant> = None;
+    // The last period's work and how late its sleep returned.
+    let (mut last_work, mut last_late_wake) = (Duration::ZERO, Duration::ZERO);
+    loop {
+        let started = Instant::now();
+        if let Some(prev) = last_start {
+            found
+                .timing
+                .record(started - prev, last_work, last_late_wake);
+        }
+        let mut requests = Vec::new();
+        match mailbox.try_lock() {
+            Ok(mut m) => {
+                if m.stop {
+                    break;
+                }
+                command = m.command;
+                requests = std::mem::take(&mut m.requests);
+                found.hand_over(&mut m);
+            }
+            Err(TryLockError::WouldBlock) => {}
+            // The ECS panicked while holding the mailbox: the station is going down.
+            Err(TryLockError::Poisoned(_)) => break,
+        }
+        let holds_the_loop = requests
+            .iter()
+            .any(|r| matches!(r, RigRequest::Record { .. } | RigRequest::CheckWatchdog));
+        last_start = (!holds_the_loop && rig.is_some()).then_some(started);
+        if rig.is_none() && last_attempt.is_none_or(|t| t.elapsed() >= RECONNECT_EVERY) {
+            last_attempt = Some(Instant::now());
+            match open().and_then(|mut r| {
+                r.set_mode(Mode::Follow).map_err(|e| e.to_string())?;
+                Ok(r)
+            }) {
+                Ok(r) => {
+                    rig = Some(r);
+                    last_heard = Instant::now();
+                    // A new link's clock starts anew.
+                    last_time_ms = None;
+                    found.error = None;
+                    found.connected = true;
+                }
+                Err(e) => {
+                    found.error = Some(e);
+                    found.connected = false;
+                }
+            }
+        }
+        if let Some(r) = rig.as_mut() {
+            let mut recorded = None;
+            let result = run_requests(r.as_mut(), requests, &mut found.replaying, &mut recorded)
+                .and_then(|_| {
+                    // A recording holds the loop for its whole length.
+                    if recorded.is_none() && last_heard.elapsed() > SILENT_AFTER {
+                        return Err(format!(
+                            "the rig has sent nothing for {} ms (unplugged or switched off?)",
+                            last_heard.elapsed().as_millis()
+                        ));
+                    }
+                    if found.replaying {
+                        r.heartbeat().map_err(|e| e.to_string())?;
+                    } else {
+                        let u = match command {
+                            Some((u, at)) if at.elapsed() < STALE_COMMAND => u,
+                            _ => [0.0; 4],
+                        };
+                        r.command_velocity(u).map_err(|e| e.to_string())?;
+                    }
+                    r.poll().map_err(|e| e.to_string())
+                });
+            let events = r.take_events();
+            for e in &events {
+                if let RigEvent::Replay {
+                    event: ReplayEventKind::Finished | ReplayEventKind::Stopped,
+                    ..
+                } = e
+                {
+                    found.replaying = false;
+                    let _ = r.set_mode(Mode::Follow);
+                }
+            }
+            found.events.extend(events);
+            if recorded.is_some() {
+                found.recorded = recorded;
+            }
+            match result {
+                Ok(_) => {
+                    let arrived = Instant::now();
+                    let telemetry = r.take_telemetry();
+                    if !telemetry.is_empty() {
+                        last_heard = arrived;
+                    }
+                    for state in telemetry {
+                        if last_time_ms.is_none_or(|t| state.time_ms > t) {
+                            last_time_ms = Some(state.time_ms);
+                            found.samples.push(Sample { state, arrived });
+                        }
+                    }
+                    found.error = None;
+                }
+                Err(e) => {
+                    // The link is gone: say so now, reconnect in a second.
+                    found.error = Some(e);
+                    found.connected = false;
+                    rig = None;
+                    found.replaying = false;
+                }
+            }
+        }
+        // Hand over at once what this period found, if the mailbox is free.
+        if let Ok(mut m) = mailbox.try_lock() {
+            found.hand_over(&mut m);
+        }
+        last_work = started.elapsed();
+        let wake_at = started + CONTROL_PERIOD.max(last_work);
+        std::thread::sleep(wake_at.saturating_duration_since(Instant::now()));
+        last_late_wake = Instant::now().saturating_duration_since(wake_at);
+    }
+    if let Some(mut r) = rig {
+        let _ = r.set_mode(Mode::Idle);
     }
 }
 
@@ -559,5 +651,47 @@ fn read_rig(
     };
     if status.line != line {
         status.line = line;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An ECS thread that holds the mailbox (on a busy computer, one preempted in the middle
+    /// of a frame's read) does not hold the control loop: it keeps its period, the device
+    /// keeps hearing the host, and what it measured meanwhile arrives afterwards.
+    #[test]
+    fn the_loop_keeps_its_period_while_the_ecs_holds_the_mailbox() {
+        let (open, description) = opener(&RigChoice::Simulated);
+        let link = RigLink::start(open, description);
+        let settled = Instant::now() + Duration::from_millis(400);
+        while Instant::now() < settled {
+            let _ = link.drain();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let hold = Duration::from_millis(250);
+        let held = link.mailbox.lock().unwrap();
+        std::thread::sleep(hold);
+        drop(held);
+        std::thread::sleep(Duration::from_millis(100));
+        let (samples, events, error, connected, _) = link.drain();
+        assert!(connected, "{error:?}");
+        let watchdog = events.iter().any(|e| {
+            matches!(e, RigEvent::Fault { code, .. } if *code == link::protocol::FaultCode::Watchdog)
+        });
+        assert!(!watchdog, "the device stopped hearing the host: {events:?}");
+        // Telemetry kept coming at 100 Hz through the hold, in the device's own clock.
+        let times: Vec<u32> = samples.iter().map(|s| s.state.time_ms).collect();
+        let span = times.last().unwrap() - times.first().unwrap();
+        assert!(span as u128 >= hold.as_millis(), "{times:?}");
+        let largest_gap = times.windows(2).map(|w| w[1] - w[0]).max().unwrap();
+        assert!(largest_gap < 100, "{times:?}");
+        let (timing, _) = link.control();
+        assert!(
+            timing.max_ms() < hold.as_secs_f64() * 1000.0,
+            "{}",
+            timing.max_ms()
+        );
     }
 }

@@ -23,6 +23,8 @@ pub fn health_report(frames: u32, status: &RigStatus, link: Option<&RigLink>) ->
             "mean": timing.mean_ms(),
             "p99": timing.p99_ms(),
             "max": timing.max_ms(),
+            "max_work": timing.max_work_ms(),
+            "max_late_wake": timing.max_late_wake_ms(),
         },
         "control_periods": timing.count(),
         "control_priority": priority,

@@ -85,6 +85,7 @@ fn the_workbench_shows_a_diagnosed_recording_in_a_real_window() {
     );
     let health: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    println!("while diagnosing: {health}");
     assert_eq!(health["watchdog_trips"], 0, "{health:#}");
     assert!(
         health["control_period_ms"]["p99"].as_f64().unwrap() > 0.0,
@@ -161,6 +162,7 @@ wait $station
     assert_eq!(recent.trim(), data.display().to_string(), "{log}");
     let health: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    println!("with the dialog open: {health}");
     assert_eq!(health["watchdog_trips"], 0, "{health:#}");
     assert!(
         health["control_periods"].as_u64().unwrap() > 100,

@@ -282,7 +282,7 @@ fn sim_device(model: Option<&Path>, noise_scale: f64, seed: u64) -> Result<()> {
     // The device's 100 Hz loop asks for the highest priority, as the station's control
     // thread does.
     match link::priority::raise_loop_thread() {
-        Ok(()) => eprintln!("rig: device loop at raised priority (nice -20)"),
+        Ok(got) => eprintln!("rig: device loop at raised priority: {got}"),
         Err(why) => eprintln!("rig: device loop at normal priority: {why}"),
     }
     let stop = interrupt_flag();
