@@ -33,6 +33,7 @@ pub mod nets;
 pub mod normalizer;
 pub mod optimum;
 pub mod ppo;
+pub mod ppo_pass;
 pub mod rrt;
 pub mod scoring;
 pub mod segmentation;

@@ -855,10 +855,59 @@ fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
             println!("  (no clock rate in /proc/cpuinfo: the distance to the peak is not shown)")
         }
     }
+    // The same step written out by hand (learning::ppo_pass), on a minibatch of the same
+    // shape: how much of burn's time is the arithmetic.
+    let hand = bench_hand_pass(config.minibatch, t.minibatches.max(1));
+    println!(
+        "  the same step by hand (ppo_pass, same loss, gradients and Adam as burn's to rounding): {:.0} µs each, {:.1} GFLOP/s, {:.1}× faster than burn's; {} steps would take {:.2} s",
+        hand * 1e6,
+        flop / hand / 1e9,
+        per_minibatch / hand,
+        t.minibatches,
+        hand * t.minibatches as f64
+    );
     println!(
         "  goal (issue 18): the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core"
     );
     Ok(())
+}
+
+/// Seconds per minibatch step of [`learning::ppo_pass`]: loss, gradient, clipping and Adam.
+fn bench_hand_pass(minibatch: usize, steps: usize) -> f64 {
+    use learning::env::{ACT_DIM, OBS_DIM};
+    use learning::ppo_pass::{Adam, LossWeights, Minibatch, Scratch, Weights, loss_and_gradient};
+    let config = ppo::PpoConfig::default();
+    let agent = ppo::PpoAgent::new(0, config.initial_log_std);
+    let mut weights = Weights::of(&agent.nets);
+    let mut rng = twin::noise::NoiseSource::new(1);
+    let mut column = |n: usize, scale: f64| -> Vec<f32> {
+        (0..n).map(|_| (scale * rng.gaussian()) as f32).collect()
+    };
+    let observations = column(minibatch * OBS_DIM, 1.0);
+    let actions = column(minibatch * ACT_DIM, 0.4);
+    let old_log_probs = column(minibatch, 1.0);
+    let advantages = column(minibatch, 1.0);
+    let targets = column(minibatch, 2.0);
+    let batch = Minibatch {
+        observations: &observations,
+        actions: &actions,
+        old_log_probs: &old_log_probs,
+        advantages: &advantages,
+        targets: &targets,
+    };
+    let loss = LossWeights {
+        clip_epsilon: config.clip_epsilon,
+        value_coef: config.value_coef,
+        entropy_coef: config.entropy_coef,
+    };
+    let mut adam = Adam::new(1e-5, config.max_grad_norm);
+    let (mut scratch, mut grads) = (Scratch::default(), Weights::zeros());
+    let started = Instant::now();
+    for _ in 0..steps {
+        loss_and_gradient(&weights, &batch, loss, &mut scratch, &mut grads);
+        adam.step(config.learning_rate, &mut weights, &mut grads);
+    }
+    started.elapsed().as_secs_f64() / steps as f64
 }
 
 /// The first core's clock from /proc/cpuinfo, where the OS gives one.

@@ -1,0 +1,663 @@
+//! PPO's minibatch step written out for the Fig. 2 nets, without a tensor library: the
+//! forward pass of the policy (21→256 ReLU→4, a state-independent log σ) and the value net
+//! (21→256 ReLU→1), the gradient of loss (1) by hand, per-tensor gradient-norm clipping and
+//! Adam, each exactly as [`crate::ppo`] asks burn for them.
+//!
+//! Why: at these sizes burn spends most of a step outside the arithmetic (issue 18's profile:
+//! an aligned copy of every fresh tensor, allocation, graph bookkeeping). This file is the same
+//! step as plain loops over flat buffers, measured by `train bench --ppo` beside burn's and
+//! checked against it by the tests below (same loss, gradients and Adam step to rounding).
+//!
+//! Every loop over a hidden layer runs along its 256 units, contiguous in memory, so that the
+//! compiler vectorises it; no sum is reordered by the vector width, so the bits do not depend
+//! on the CPU's lanes.
+
+use burn::module::Param;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+
+use crate::env::{ACT_DIM, OBS_DIM};
+use crate::nets::{HIDDEN, to_vec};
+use crate::ppo::ActorCritic;
+
+/// `ln(2π)`, as [`crate::ppo`] uses it.
+const LN_2PI: f32 = 1.837_877_1;
+
+/// The nine parameter tensors of [`ActorCritic`], flat, in burn's layouts (a linear layer's
+/// weight is `[d_in][d_out]`, row-major).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Weights {
+    pub policy_hidden_w: Vec<f32>,
+    pub policy_hidden_b: Vec<f32>,
+    pub mean_w: Vec<f32>,
+    pub mean_b: Vec<f32>,
+    pub log_std: Vec<f32>,
+    pub value_hidden_w: Vec<f32>,
+    pub value_hidden_b: Vec<f32>,
+    pub value_w: Vec<f32>,
+    pub value_b: Vec<f32>,
+}
+
+impl Weights {
+    /// Zeros in every tensor's shape (gradients, Adam's moments).
+    pub fn zeros() -> Self {
+        Weights {
+            policy_hidden_w: vec![0.0; OBS_DIM * HIDDEN],
+            policy_hidden_b: vec![0.0; HIDDEN],
+            mean_w: vec![0.0; HIDDEN * ACT_DIM],
+            mean_b: vec![0.0; ACT_DIM],
+            log_std: vec![0.0; ACT_DIM],
+            value_hidden_w: vec![0.0; OBS_DIM * HIDDEN],
+            value_hidden_b: vec![0.0; HIDDEN],
+            value_w: vec![0.0; HIDDEN],
+            value_b: vec![0.0; 1],
+        }
+    }
+
+    pub fn of(nets: &ActorCritic) -> Self {
+        let bias = |l: &burn::nn::Linear| to_vec(l.bias.as_ref().expect("a bias").val());
+        Weights {
+            policy_hidden_w: to_vec(nets.policy.hidden.weight.val()),
+            policy_hidden_b: bias(&nets.policy.hidden),
+            mean_w: to_vec(nets.policy.mean.weight.val()),
+            mean_b: bias(&nets.policy.mean),
+            log_std: to_vec(nets.policy.log_std.val()),
+            value_hidden_w: to_vec(nets.value.hidden.weight.val()),
+            value_hidden_b: bias(&nets.value.hidden),
+            value_w: to_vec(nets.value.out.weight.val()),
+            value_b: bias(&nets.value.out),
+        }
+    }
+
+    /// `nets` with these weights (on the nets' device).
+    pub fn write_to(&self, nets: &mut ActorCritic) {
+        let device = nets.policy.log_std.val().device();
+        let matrix = |v: &[f32], rows: usize| -> Tensor<2> {
+            Tensor::from_data(TensorData::new(v.to_vec(), [rows, v.len() / rows]), &device)
+        };
+        let vector = |v: &[f32]| -> Tensor<1> {
+            Tensor::from_data(TensorData::new(v.to_vec(), [v.len()]), &device)
+        };
+        let set = |l: &mut burn::nn::Linear, w: &[f32], b: &[f32], rows: usize| {
+            l.weight = Param::from_tensor(matrix(w, rows));
+            l.bias = Some(Param::from_tensor(vector(b)));
+        };
+        set(
+            &mut nets.policy.hidden,
+            &self.policy_hidden_w,
+            &self.policy_hidden_b,
+            OBS_DIM,
+        );
+        set(&mut nets.policy.mean, &self.mean_w, &self.mean_b, HIDDEN);
+        nets.policy.log_std = Param::from_tensor(vector(&self.log_std));
+        set(
+            &mut nets.value.hidden,
+            &self.value_hidden_w,
+            &self.value_hidden_b,
+            OBS_DIM,
+        );
+        set(&mut nets.value.out, &self.value_w, &self.value_b, HIDDEN);
+    }
+
+    /// Every tensor, in one order, for the loops that treat them alike (clipping, Adam).
+    fn tensors_mut(&mut self) -> [&mut Vec<f32>; 9] {
+        [
+            &mut self.policy_hidden_w,
+            &mut self.policy_hidden_b,
+            &mut self.mean_w,
+            &mut self.mean_b,
+            &mut self.log_std,
+            &mut self.value_hidden_w,
+            &mut self.value_hidden_b,
+            &mut self.value_w,
+            &mut self.value_b,
+        ]
+    }
+
+    fn tensors(&self) -> [&Vec<f32>; 9] {
+        [
+            &self.policy_hidden_w,
+            &self.policy_hidden_b,
+            &self.mean_w,
+            &self.mean_b,
+            &self.log_std,
+            &self.value_hidden_w,
+            &self.value_hidden_b,
+            &self.value_w,
+            &self.value_b,
+        ]
+    }
+}
+
+/// One minibatch: normalised observations and the actions taken (row-major, one row per
+/// sample), the rollout's log-probabilities, the (normalised) advantages and value targets.
+pub struct Minibatch<'a> {
+    pub observations: &'a [f32],
+    pub actions: &'a [f32],
+    pub old_log_probs: &'a [f32],
+    pub advantages: &'a [f32],
+    pub targets: &'a [f32],
+}
+
+/// The coefficients of loss (1).
+#[derive(Clone, Copy, Debug)]
+pub struct LossWeights {
+    pub clip_epsilon: f32,
+    pub value_coef: f32,
+    pub entropy_coef: f32,
+}
+
+/// Units of a hidden layer held in registers at once (eight 8-lane vectors).
+const BLOCK: usize = 64;
+
+/// `relu(x·W + b)` for every row of `x` (`[n][OBS_DIM]`) into `out` (`[n][HIDDEN]`). Each
+/// block of units is summed in registers over all inputs, in input order: the same sums, in
+/// the same order, as one pass per input.
+#[inline(always)]
+fn hidden_layer(x: &[f32], w: &[f32], b: &[f32], out: &mut [f32]) {
+    for (row, h) in x.chunks_exact(OBS_DIM).zip(out.chunks_exact_mut(HIDDEN)) {
+        for start in (0..HIDDEN).step_by(BLOCK) {
+            let mut acc: [f32; BLOCK] = b[start..start + BLOCK].try_into().unwrap();
+            for (i, xi) in row.iter().enumerate() {
+                let w = &w[i * HIDDEN + start..i * HIDDEN + start + BLOCK];
+                for k in 0..BLOCK {
+                    acc[k] += xi * w[k];
+                }
+            }
+            for k in 0..BLOCK {
+                h[start + k] = acc[k].max(0.0);
+            }
+        }
+    }
+}
+
+/// `Σ a·b` over a hidden layer, in eight running sums (one vector) combined at the end: a
+/// fixed order, so the same bits on every lane count.
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let (a, b): (&[f32; HIDDEN], &[f32; HIDDEN]) = (a.try_into().unwrap(), b.try_into().unwrap());
+    let mut acc = [0f32; 8];
+    for i in (0..HIDDEN).step_by(8) {
+        for k in 0..8 {
+            acc[k] += a[i + k] * b[i + k];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+/// The output layer's `[HIDDEN][OUTS]` weight as `OUTS` rows of `HIDDEN`, so that the loops
+/// over the hidden units run along contiguous memory.
+#[inline(always)]
+fn transposed<const OUTS: usize>(w: &[f32]) -> [[f32; HIDDEN]; OUTS] {
+    let mut t = [[0f32; HIDDEN]; OUTS];
+    for o in 0..HIDDEN {
+        for j in 0..OUTS {
+            t[j][o] = w[o * OUTS + j];
+        }
+    }
+    t
+}
+
+/// Scratch space for one minibatch, kept between steps so a step allocates nothing.
+#[derive(Default)]
+pub struct Scratch {
+    policy_h: Vec<f32>,
+    value_h: Vec<f32>,
+    d_hidden: Vec<f32>,
+    d_mean: Vec<f32>,
+    d_value: Vec<f32>,
+}
+
+/// The loss (1) of `batch` under `weights`, and its gradient into `grads` (overwritten).
+///
+/// Compiled twice, for AVX2 and for any x86-64 (SSE2), and chosen at run time. Both give the
+/// same bits: no multiply–add is fused and no sum reassociated, so only the lane count differs.
+pub fn loss_and_gradient(
+    weights: &Weights,
+    batch: &Minibatch,
+    loss: LossWeights,
+    scratch: &mut Scratch,
+    grads: &mut Weights,
+) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked on the line above.
+        return unsafe { loss_and_gradient_avx2(weights, batch, loss, scratch, grads) };
+    }
+    loss_and_gradient_in(weights, batch, loss, scratch, grads)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn loss_and_gradient_avx2(
+    weights: &Weights,
+    batch: &Minibatch,
+    loss: LossWeights,
+    scratch: &mut Scratch,
+    grads: &mut Weights,
+) -> f32 {
+    loss_and_gradient_in(weights, batch, loss, scratch, grads)
+}
+
+#[inline(always)]
+fn loss_and_gradient_in(
+    weights: &Weights,
+    batch: &Minibatch,
+    loss: LossWeights,
+    scratch: &mut Scratch,
+    grads: &mut Weights,
+) -> f32 {
+    let n = batch.old_log_probs.len();
+    assert_eq!(batch.observations.len(), n * OBS_DIM, "observation rows");
+    assert_eq!(batch.actions.len(), n * ACT_DIM, "action rows");
+    let inv_n = 1.0 / n as f32;
+    scratch.policy_h.resize(n * HIDDEN, 0.0);
+    scratch.value_h.resize(n * HIDDEN, 0.0);
+    scratch.d_hidden.resize(n * HIDDEN, 0.0);
+    scratch.d_mean.resize(n * ACT_DIM, 0.0);
+    scratch.d_value.resize(n, 0.0);
+
+    // ---- Forward: both hidden layers, the Gaussian's mean and the value ----
+    hidden_layer(
+        batch.observations,
+        &weights.policy_hidden_w,
+        &weights.policy_hidden_b,
+        &mut scratch.policy_h,
+    );
+    hidden_layer(
+        batch.observations,
+        &weights.value_hidden_w,
+        &weights.value_hidden_b,
+        &mut scratch.value_h,
+    );
+    let std: [f32; ACT_DIM] = std::array::from_fn(|j| weights.log_std[j].exp());
+    let mut d_log_std = [0f32; ACT_DIM];
+    let (mut surrogate_sum, mut value_sq_sum) = (0f32, 0f32);
+    let mean_w = transposed::<ACT_DIM>(&weights.mean_w);
+    for s in 0..n {
+        let h = &scratch.policy_h[s * HIDDEN..(s + 1) * HIDDEN];
+        let mean: [f32; ACT_DIM] = std::array::from_fn(|j| weights.mean_b[j] + dot(h, &mean_w[j]));
+        let hv = &scratch.value_h[s * HIDDEN..(s + 1) * HIDDEN];
+        let value = weights.value_b[0] + dot(hv, &weights.value_w);
+
+        // ---- Loss (1) of this sample and its gradient, by hand ----
+        let a = &batch.actions[s * ACT_DIM..(s + 1) * ACT_DIM];
+        let mut log_prob = 0f32;
+        let mut z = [0f32; ACT_DIM];
+        for j in 0..ACT_DIM {
+            z[j] = (a[j] - mean[j]) / std[j];
+            log_prob += -0.5 * z[j] * z[j] - weights.log_std[j] - 0.5 * LN_2PI;
+        }
+        let ratio = (log_prob - batch.old_log_probs[s]).exp();
+        let adv = batch.advantages[s];
+        let unclipped = ratio * adv;
+        let clipped = ratio.clamp(1.0 - loss.clip_epsilon, 1.0 + loss.clip_epsilon) * adv;
+        surrogate_sum += unclipped.min(clipped);
+        // The minimum's gradient flows through the term it took; the clipped one has none
+        // (where the two differ the ratio is outside the clip range).
+        let d_ratio = if unclipped <= clipped {
+            -adv * inv_n
+        } else {
+            0.0
+        };
+        let d_log_prob = d_ratio * ratio;
+        for j in 0..ACT_DIM {
+            scratch.d_mean[s * ACT_DIM + j] = d_log_prob * z[j] / std[j];
+            d_log_std[j] += d_log_prob * (z[j] * z[j] - 1.0);
+        }
+        let err = value - batch.targets[s];
+        value_sq_sum += err * err;
+        scratch.d_value[s] = loss.value_coef * 2.0 * err * inv_n;
+    }
+    let entropy: f32 = weights.log_std.iter().map(|l| l + 0.5 + 0.5 * LN_2PI).sum();
+    for j in 0..ACT_DIM {
+        grads.log_std[j] = d_log_std[j] - loss.entropy_coef;
+    }
+
+    // ---- Backward through the policy's output layer and hidden layer ----
+    backward_layers::<ACT_DIM>(
+        batch.observations,
+        &scratch.policy_h,
+        &scratch.d_mean,
+        &weights.mean_w,
+        &mut scratch.d_hidden,
+        OutputGradients {
+            w: &mut grads.mean_w,
+            b: &mut grads.mean_b,
+            hidden_w: &mut grads.policy_hidden_w,
+            hidden_b: &mut grads.policy_hidden_b,
+        },
+    );
+    // ---- ... and the value net's ----
+    backward_layers::<1>(
+        batch.observations,
+        &scratch.value_h,
+        &scratch.d_value,
+        &weights.value_w,
+        &mut scratch.d_hidden,
+        OutputGradients {
+            w: &mut grads.value_w,
+            b: &mut grads.value_b,
+            hidden_w: &mut grads.value_hidden_w,
+            hidden_b: &mut grads.value_hidden_b,
+        },
+    );
+    -surrogate_sum * inv_n + loss.value_coef * value_sq_sum * inv_n - loss.entropy_coef * entropy
+}
+
+/// Where [`backward_layers`] writes one net's four gradients.
+struct OutputGradients<'a> {
+    w: &'a mut [f32],
+    b: &'a mut [f32],
+    hidden_w: &'a mut [f32],
+    hidden_b: &'a mut [f32],
+}
+
+/// Gradients of a hidden ReLU layer and an output layer of width `OUTS` (weight
+/// `[HIDDEN][OUTS]`) from the loss's gradient `d_out` (`[n][OUTS]`) at the output.
+#[inline(always)]
+fn backward_layers<const OUTS: usize>(
+    x: &[f32],
+    h: &[f32],
+    d_out: &[f32],
+    out_w: &[f32],
+    d_hidden: &mut [f32],
+    grads: OutputGradients,
+) {
+    let n = d_out.len() / OUTS;
+    let out_w = transposed::<OUTS>(out_w);
+    let mut grad_w = [[0f32; HIDDEN]; OUTS];
+    grads.b.fill(0.0);
+    grads.hidden_b.fill(0.0);
+    // The output layer, and the gradient at every hidden unit.
+    for s in 0..n {
+        let d: &[f32; OUTS] = d_out[s * OUTS..(s + 1) * OUTS].try_into().unwrap();
+        let h: &[f32; HIDDEN] = h[s * HIDDEN..(s + 1) * HIDDEN].try_into().unwrap();
+        let dh: &mut [f32; HIDDEN] = (&mut d_hidden[s * HIDDEN..(s + 1) * HIDDEN])
+            .try_into()
+            .unwrap();
+        dh.fill(0.0);
+        for j in 0..OUTS {
+            grads.b[j] += d[j];
+            for o in 0..HIDDEN {
+                grad_w[j][o] += h[o] * d[j];
+                dh[o] += d[j] * out_w[j][o];
+            }
+        }
+        // ReLU: the gradient passes where the unit was active.
+        for o in 0..HIDDEN {
+            dh[o] = if h[o] > 0.0 { dh[o] } else { 0.0 };
+        }
+        for (b, dh) in grads.hidden_b.iter_mut().zip(dh.iter()) {
+            *b += dh;
+        }
+    }
+    for o in 0..HIDDEN {
+        for j in 0..OUTS {
+            grads.w[o * OUTS + j] = grad_w[j][o];
+        }
+    }
+    // The hidden layer's weights: each block of units summed in registers over the samples,
+    // in sample order.
+    for i in 0..OBS_DIM {
+        for start in (0..HIDDEN).step_by(BLOCK) {
+            let mut acc = [0f32; BLOCK];
+            for s in 0..n {
+                let xi = x[s * OBS_DIM + i];
+                let dh = &d_hidden[s * HIDDEN + start..s * HIDDEN + start + BLOCK];
+                for k in 0..BLOCK {
+                    acc[k] += xi * dh[k];
+                }
+            }
+            grads.hidden_w[i * HIDDEN + start..i * HIDDEN + start + BLOCK].copy_from_slice(&acc);
+        }
+    }
+}
+
+/// Adam (β1 0.9, β2 0.999, ε as given, burn's form of the bias correction) after per-tensor
+/// gradient-norm clipping, as `AdamConfig::with_grad_clipping(Norm(max))` does in burn.
+pub struct Adam {
+    epsilon: f32,
+    max_grad_norm: f32,
+    time: i32,
+    moment_1: Weights,
+    moment_2: Weights,
+}
+
+const BETA_1: f32 = 0.9;
+const BETA_2: f32 = 0.999;
+
+impl Adam {
+    pub fn new(epsilon: f32, max_grad_norm: f32) -> Self {
+        Adam {
+            epsilon,
+            max_grad_norm,
+            time: 0,
+            moment_1: Weights::zeros(),
+            moment_2: Weights::zeros(),
+        }
+    }
+
+    /// One step of `lr` on `weights` along `grads` (clipped in place); compiled and chosen
+    /// as [`loss_and_gradient`] is, with the same bits either way.
+    pub fn step(&mut self, lr: f64, weights: &mut Weights, grads: &mut Weights) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked on the line above.
+            return unsafe { self.step_avx2(lr, weights, grads) };
+        }
+        self.step_in(lr, weights, grads)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn step_avx2(&mut self, lr: f64, weights: &mut Weights, grads: &mut Weights) {
+        self.step_in(lr, weights, grads)
+    }
+
+    #[inline(always)]
+    fn step_in(&mut self, lr: f64, weights: &mut Weights, grads: &mut Weights) {
+        self.time += 1;
+        let bias_correction2_sqrt = (1.0 - BETA_2.powi(self.time)).sqrt();
+        let combined = bias_correction2_sqrt / (1.0 - BETA_1.powi(self.time));
+        let eps = self.epsilon * bias_correction2_sqrt;
+        let lr = lr as f32;
+        let tensors = weights
+            .tensors_mut()
+            .into_iter()
+            .zip(grads.tensors_mut())
+            .zip(
+                self.moment_1
+                    .tensors_mut()
+                    .into_iter()
+                    .zip(self.moment_2.tensors_mut()),
+            );
+        for ((w, g), (m1, m2)) in tensors {
+            // Trick: gradient clipping, per tensor.
+            let norm = g.iter().map(|g| g * g).sum::<f32>().sqrt();
+            let coef = (self.max_grad_norm / (norm + f32::MIN_POSITIVE)).min(1.0);
+            for (((w, g), m1), m2) in w.iter_mut().zip(g.iter_mut()).zip(m1.iter_mut()).zip(m2) {
+                *g *= coef;
+                *m1 = *m1 * BETA_1 + *g * (1.0 - BETA_1);
+                *m2 = *m2 * BETA_2 + *g * *g * (1.0 - BETA_2);
+                *w -= (*m1 * combined) / (m2.sqrt() + eps) * lr;
+            }
+        }
+    }
+
+    /// Steps taken.
+    pub fn time(&self) -> i32 {
+        self.time
+    }
+}
+
+impl Weights {
+    /// The largest difference from `other` in any tensor, relative to that tensor's largest
+    /// magnitude (for comparing two implementations of the same step).
+    pub fn max_relative_difference(&self, other: &Weights) -> f32 {
+        self.tensors()
+            .into_iter()
+            .zip(other.tensors())
+            .map(|(a, b)| {
+                let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
+                a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
+            })
+            .fold(0.0, f32::max)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::{matrix, training_device, vector};
+    use crate::ppo::{clipped_surrogate, gaussian_entropy, gaussian_log_prob, value_loss};
+    use burn::grad_clipping::GradientClippingConfig;
+    use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+    use twin::noise::NoiseSource;
+
+    const LOSS: LossWeights = LossWeights {
+        clip_epsilon: 0.2,
+        value_coef: 0.5,
+        entropy_coef: 1e-3,
+    };
+
+    struct Batch {
+        obs: Vec<f32>,
+        acts: Vec<f32>,
+        old: Vec<f32>,
+        adv: Vec<f32>,
+        targets: Vec<f32>,
+    }
+
+    /// A minibatch of 160 whose old log-probabilities are the current ones ±0.5, so that the
+    /// ratio falls inside the clip range for some samples and outside it for others.
+    fn batch(nets: &ActorCritic, seed: u64) -> Batch {
+        let device = training_device();
+        let mut rng = NoiseSource::new(seed);
+        let n = 160;
+        let obs: Vec<f32> = (0..n * OBS_DIM).map(|_| rng.gaussian() as f32).collect();
+        let x = matrix(&obs.chunks(OBS_DIM).collect::<Vec<_>>(), OBS_DIM, &device);
+        let mean = nets.policy.forward(x);
+        let acts: Vec<f32> = to_vec(mean.clone())
+            .iter()
+            .map(|m| m + 0.3 * rng.gaussian() as f32)
+            .collect();
+        let a = matrix(&acts.chunks(ACT_DIM).collect::<Vec<_>>(), ACT_DIM, &device);
+        let logp = to_vec(gaussian_log_prob(mean, nets.policy.log_std(), a));
+        let old: Vec<f32> = logp
+            .iter()
+            .map(|l| l + (rng.uniform() as f32 - 0.5))
+            .collect();
+        let clipped = |l: &f32, o: &f32| ((l - o).exp() - 1.0).abs() > LOSS.clip_epsilon;
+        let outside = logp.iter().zip(&old).filter(|(l, o)| clipped(l, o)).count();
+        assert!(outside > 10 && outside < n - 10, "{outside} of {n} clipped");
+        let adv: Vec<f32> = (0..n).map(|_| rng.gaussian() as f32).collect();
+        let targets: Vec<f32> = (0..n).map(|_| 2.0 * rng.gaussian() as f32).collect();
+        Batch {
+            obs,
+            acts,
+            old,
+            adv,
+            targets,
+        }
+    }
+
+    /// Burn's loss (1) on the same batch, as `PpoLearner::learn` builds it.
+    fn burn_loss(nets: &ActorCritic, b: &Batch) -> Tensor<1> {
+        let device = training_device();
+        let x = matrix(&b.obs.chunks(OBS_DIM).collect::<Vec<_>>(), OBS_DIM, &device);
+        let acts = matrix(
+            &b.acts.chunks(ACT_DIM).collect::<Vec<_>>(),
+            ACT_DIM,
+            &device,
+        );
+        let log_std = nets.policy.log_std();
+        let logp = gaussian_log_prob(nets.policy.forward(x.clone()), log_std.clone(), acts);
+        let ratio = (logp - vector(&b.old, &device)).exp();
+        let l_clip = clipped_surrogate(ratio, vector(&b.adv, &device), LOSS.clip_epsilon);
+        let l_vf = value_loss(nets.value.forward(x), vector(&b.targets, &device));
+        l_clip.neg() + l_vf.mul_scalar(LOSS.value_coef)
+            - gaussian_entropy(log_std).mul_scalar(LOSS.entropy_coef)
+    }
+
+    fn ours(weights: &Weights, b: &Batch, grads: &mut Weights) -> f32 {
+        let minibatch = Minibatch {
+            observations: &b.obs,
+            actions: &b.acts,
+            old_log_probs: &b.old,
+            advantages: &b.adv,
+            targets: &b.targets,
+        };
+        loss_and_gradient(weights, &minibatch, LOSS, &mut Scratch::default(), grads)
+    }
+
+    #[test]
+    fn the_weights_go_out_and_back_unchanged() {
+        let nets = ActorCritic::new(3, -1.0, &training_device());
+        let weights = Weights::of(&nets);
+        let mut copy = ActorCritic::new(4, -0.5, &training_device());
+        weights.write_to(&mut copy);
+        assert_eq!(Weights::of(&copy), weights);
+    }
+
+    /// The loss and all nine gradients equal burn's autodiff on the same minibatch.
+    #[test]
+    fn the_loss_and_gradient_are_burns() {
+        let nets = ActorCritic::new(7, -1.0, &training_device());
+        let b = batch(&nets, 11);
+        let loss = burn_loss(&nets, &b);
+        let burn_value = to_vec(loss.clone())[0];
+        let grads = loss.backward();
+        let g = |t: &Tensor<2>| to_vec(t.grad(&grads).expect("a gradient"));
+        let g1 = |t: &Tensor<1>| to_vec(t.grad(&grads).expect("a gradient"));
+        let bias = |l: &burn::nn::Linear| g1(&l.bias.as_ref().unwrap().val());
+        let theirs = Weights {
+            policy_hidden_w: g(&nets.policy.hidden.weight.val()),
+            policy_hidden_b: bias(&nets.policy.hidden),
+            mean_w: g(&nets.policy.mean.weight.val()),
+            mean_b: bias(&nets.policy.mean),
+            log_std: g1(&nets.policy.log_std.val()),
+            value_hidden_w: g(&nets.value.hidden.weight.val()),
+            value_hidden_b: bias(&nets.value.hidden),
+            value_w: g(&nets.value.out.weight.val()),
+            value_b: bias(&nets.value.out),
+        };
+        let mut mine = Weights::zeros();
+        let our_value = ours(&Weights::of(&nets), &b, &mut mine);
+        assert!(
+            (our_value - burn_value).abs() <= 1e-5 * burn_value.abs().max(1.0),
+            "{our_value} vs {burn_value}"
+        );
+        let difference = mine.max_relative_difference(&theirs);
+        assert!(difference < 1e-4, "gradients differ by {difference}");
+    }
+
+    /// Five Adam steps with clipping from the same start land where burn's do.
+    #[test]
+    fn adam_with_clipping_steps_as_burns() {
+        let device = training_device();
+        let mut nets = ActorCritic::new(9, -1.0, &device);
+        let mut weights = Weights::of(&nets);
+        let mut optimizer: ModuleOptimizer = AdamConfig::new()
+            .with_epsilon(1e-5)
+            .with_grad_clipping(Some(GradientClippingConfig::Norm(0.5)))
+            .init();
+        let mut adam = Adam::new(1e-5, 0.5);
+        let mut grads = Weights::zeros();
+        for step in 0..5 {
+            let b = batch(&nets, 20 + step);
+            let lr = 1e-3 * (1.0 - step as f64 / 5.0);
+            let loss = burn_loss(&nets, &b);
+            let g = GradientsParams::from_grads(loss.backward(), &nets);
+            nets = optimizer.step(lr, nets, g);
+            ours(&weights, &b, &mut grads);
+            adam.step(lr, &mut weights, &mut grads);
+            let difference = weights.max_relative_difference(&Weights::of(&nets));
+            assert!(
+                difference < 1e-4,
+                "step {step}: weights differ by {difference}"
+            );
+        }
+        assert_eq!(adam.time(), 5);
+    }
+}
