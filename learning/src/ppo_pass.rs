@@ -632,6 +632,52 @@ mod tests {
         assert!(difference < 1e-4, "gradients differ by {difference}");
     }
 
+    /// The AVX2 build of the step and the portable one give the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn both_builds_give_the_same_bits() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("skipped: this CPU has no AVX2, so only the portable build runs");
+            return;
+        }
+        let nets = ActorCritic::new(5, -1.0, &training_device());
+        let b = batch(&nets, 13);
+        let minibatch = Minibatch {
+            observations: &b.obs,
+            actions: &b.acts,
+            old_log_probs: &b.old,
+            advantages: &b.adv,
+            targets: &b.targets,
+        };
+        let weights = Weights::of(&nets);
+        let (mut portable, mut wide) = (Weights::zeros(), Weights::zeros());
+        let l1 = loss_and_gradient_in(
+            &weights,
+            &minibatch,
+            LOSS,
+            &mut Scratch::default(),
+            &mut portable,
+        );
+        // SAFETY: AVX2 is there (checked above).
+        let l2 = unsafe {
+            loss_and_gradient_avx2(
+                &weights,
+                &minibatch,
+                LOSS,
+                &mut Scratch::default(),
+                &mut wide,
+            )
+        };
+        assert_eq!(l1.to_bits(), l2.to_bits());
+        assert_eq!(portable, wide);
+        let (mut w1, mut w2) = (weights.clone(), weights);
+        let (mut a1, mut a2) = (Adam::new(1e-5, 0.5), Adam::new(1e-5, 0.5));
+        a1.step_in(1e-3, &mut w1, &mut portable);
+        // SAFETY: as above.
+        unsafe { a2.step_avx2(1e-3, &mut w2, &mut wide) };
+        assert_eq!(w1, w2);
+    }
+
     /// Five Adam steps with clipping from the same start land where burn's do.
     #[test]
     fn adam_with_clipping_steps_as_burns() {
