@@ -580,15 +580,26 @@ mod tests {
             - gaussian_entropy(log_std).mul_scalar(LOSS.entropy_coef)
     }
 
+    impl Batch {
+        fn minibatch(&self) -> Minibatch<'_> {
+            Minibatch {
+                observations: &self.obs,
+                actions: &self.acts,
+                old_log_probs: &self.old,
+                advantages: &self.adv,
+                targets: &self.targets,
+            }
+        }
+    }
+
     fn ours(weights: &Weights, b: &Batch, grads: &mut Weights) -> f32 {
-        let minibatch = Minibatch {
-            observations: &b.obs,
-            actions: &b.acts,
-            old_log_probs: &b.old,
-            advantages: &b.adv,
-            targets: &b.targets,
-        };
-        loss_and_gradient(weights, &minibatch, LOSS, &mut Scratch::default(), grads)
+        loss_and_gradient(
+            weights,
+            &b.minibatch(),
+            LOSS,
+            &mut Scratch::default(),
+            grads,
+        )
     }
 
     #[test]
@@ -642,13 +653,7 @@ mod tests {
         }
         let nets = ActorCritic::new(5, -1.0, &training_device());
         let b = batch(&nets, 13);
-        let minibatch = Minibatch {
-            observations: &b.obs,
-            actions: &b.acts,
-            old_log_probs: &b.old,
-            advantages: &b.adv,
-            targets: &b.targets,
-        };
+        let minibatch = b.minibatch();
         let weights = Weights::of(&nets);
         let (mut portable, mut wide) = (Weights::zeros(), Weights::zeros());
         let l1 = loss_and_gradient_in(
