@@ -22,7 +22,7 @@ use crate::normalizer::RunningNormalizer;
 use crate::{Curve, Interrupt, TrainError};
 
 /// `ln(2π)`.
-const LN_2PI: f32 = 1.837_877_1;
+pub(crate) const LN_2PI: f32 = 1.837_877_1;
 
 /// Hyper-parameters. The defaults are the paper's where it gives them (ε, c1, c2, γ, λ) and
 /// otherwise chosen by a small sweep on the twin (learning rate, batch; the sweep is

@@ -13,15 +13,10 @@
 //! on the CPU's lanes.
 
 use burn::module::Param;
-use burn::prelude::*;
-use burn::tensor::TensorData;
 
 use crate::env::{ACT_DIM, OBS_DIM};
-use crate::nets::{HIDDEN, to_vec};
-use crate::ppo::ActorCritic;
-
-/// `ln(2π)`, as [`crate::ppo`] uses it.
-const LN_2PI: f32 = 1.837_877_1;
+use crate::nets::{HIDDEN, to_vec, vector};
+use crate::ppo::{ActorCritic, LN_2PI};
 
 /// The nine parameter tensors of [`ActorCritic`], flat, in burn's layouts (a linear layer's
 /// weight is `[d_in][d_out]`, row-major).
@@ -72,12 +67,8 @@ impl Weights {
     /// `nets` with these weights (on the nets' device).
     pub fn write_to(&self, nets: &mut ActorCritic) {
         let device = nets.policy.log_std.val().device();
-        let matrix = |v: &[f32], rows: usize| -> Tensor<2> {
-            Tensor::from_data(TensorData::new(v.to_vec(), [rows, v.len() / rows]), &device)
-        };
-        let vector = |v: &[f32]| -> Tensor<1> {
-            Tensor::from_data(TensorData::new(v.to_vec(), [v.len()]), &device)
-        };
+        let matrix = |v: &[f32], rows: usize| vector(v, &device).reshape([rows, v.len() / rows]);
+        let vector = |v: &[f32]| vector(v, &device);
         let set = |l: &mut burn::nn::Linear, w: &[f32], b: &[f32], rows: usize| {
             l.weight = Param::from_tensor(matrix(w, rows));
             l.bias = Some(Param::from_tensor(vector(b)));
@@ -114,6 +105,7 @@ impl Weights {
         ]
     }
 
+    #[cfg(test)]
     fn tensors(&self) -> [&Vec<f32>; 9] {
         [
             &self.policy_hidden_w,
@@ -491,21 +483,6 @@ impl Adam {
     }
 }
 
-impl Weights {
-    /// The largest difference from `other` in any tensor, relative to that tensor's largest
-    /// magnitude (for comparing two implementations of the same step).
-    pub fn max_relative_difference(&self, other: &Weights) -> f32 {
-        self.tensors()
-            .into_iter()
-            .zip(other.tensors())
-            .map(|(a, b)| {
-                let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
-                a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
-            })
-            .fold(0.0, f32::max)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -513,7 +490,23 @@ mod tests {
     use crate::ppo::{clipped_surrogate, gaussian_entropy, gaussian_log_prob, value_loss};
     use burn::grad_clipping::GradientClippingConfig;
     use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+    use burn::prelude::*;
     use twin::noise::NoiseSource;
+
+    impl Weights {
+        /// The largest difference from `other` in any tensor, relative to that tensor's largest
+        /// magnitude (for comparing two implementations of the same step).
+        fn max_relative_difference(&self, other: &Weights) -> f32 {
+            self.tensors()
+                .into_iter()
+                .zip(other.tensors())
+                .map(|(a, b)| {
+                    let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
+                    a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
+                })
+                .fold(0.0, f32::max)
+        }
+    }
 
     const LOSS: LossWeights = LossWeights {
         clip_epsilon: 0.2,
