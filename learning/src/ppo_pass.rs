@@ -139,41 +139,118 @@ pub struct LossWeights {
     pub entropy_coef: f32,
 }
 
-/// Units of a hidden layer held in registers at once (eight 8-lane vectors).
-const BLOCK: usize = 64;
+/// Hidden units per tile: two 8-lane vectors. A hidden layer is stored tile by tile
+/// (`[HIDDEN / TILE][n][TILE]`), so the backward pass walks one tile's samples through
+/// contiguous memory that stays in the L1 cache.
+const TILE: usize = 16;
+const TILES: usize = HIDDEN / TILE;
+const LANES: usize = 8;
+/// Samples (forward) or inputs (weight gradient) sharing one load of a tile of weights or
+/// gradients: six rows of two vectors of sums, the tile's two vectors and a broadcast fill
+/// fifteen of the sixteen AVX registers, so that no operand is reloaded.
+const ROWS: usize = 6;
+const _: () = assert!(HIDDEN % TILE == 0);
 
-/// `relu(x·W + b)` for every row of `x` (`[n][OBS_DIM]`) into `out` (`[n][HIDDEN]`). Each
-/// block of units is summed in registers over all inputs, in input order: the same sums, in
-/// the same order, as one pass per input.
+/// Where sample `s`'s part of tile `t` lies in a tile-major hidden layer of `n` samples.
+#[inline(always)]
+fn tile_at(t: usize, s: usize, n: usize) -> usize {
+    (t * n + s) * TILE
+}
+
+/// `relu(x·W + b)` for every row of `x` (`[n][OBS_DIM]`) into `out`, tile-major. Each unit's
+/// sum starts from its bias and adds the inputs in input order, whatever the tiling.
 #[inline(always)]
 fn hidden_layer(x: &[f32], w: &[f32], b: &[f32], out: &mut [f32]) {
-    for (row, h) in x.chunks_exact(OBS_DIM).zip(out.chunks_exact_mut(HIDDEN)) {
-        for start in (0..HIDDEN).step_by(BLOCK) {
-            let mut acc: [f32; BLOCK] = b[start..start + BLOCK].try_into().unwrap();
-            for (i, xi) in row.iter().enumerate() {
-                let w = &w[i * HIDDEN + start..i * HIDDEN + start + BLOCK];
-                for k in 0..BLOCK {
-                    acc[k] += xi * w[k];
-                }
-            }
-            for k in 0..BLOCK {
-                h[start + k] = acc[k].max(0.0);
-            }
+    let n = x.len() / OBS_DIM;
+    for t in 0..TILES {
+        let mut s = 0;
+        while s + ROWS <= n {
+            hidden_tile::<ROWS>(x, w, b, t, s, n, out);
+            s += ROWS;
+        }
+        while s + ROWS / 2 <= n {
+            hidden_tile::<{ ROWS / 2 }>(x, w, b, t, s, n, out);
+            s += ROWS / 2;
+        }
+        while s < n {
+            hidden_tile::<1>(x, w, b, t, s, n, out);
+            s += 1;
         }
     }
 }
 
-/// `Σ a·b` over a hidden layer, in eight running sums (one vector) combined at the end: a
-/// fixed order, so the same bits on every lane count.
+/// Tile `t` of samples `s..s + R` of [`hidden_layer`], summed in registers.
 #[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let (a, b): (&[f32; HIDDEN], &[f32; HIDDEN]) = (a.try_into().unwrap(), b.try_into().unwrap());
-    let mut acc = [0f32; 8];
-    for i in (0..HIDDEN).step_by(8) {
-        for k in 0..8 {
-            acc[k] += a[i + k] * b[i + k];
+fn hidden_tile<const R: usize>(
+    x: &[f32],
+    w: &[f32],
+    b: &[f32],
+    t: usize,
+    s: usize,
+    n: usize,
+    out: &mut [f32],
+) {
+    let bias: &[f32; TILE] = b[t * TILE..(t + 1) * TILE].try_into().unwrap();
+    let mut acc = [*bias; R];
+    // The rows sliced once, so that the loop below needs no bounds checks.
+    let rows: [&[f32; OBS_DIM]; R] = std::array::from_fn(|r| {
+        x[(s + r) * OBS_DIM..(s + r + 1) * OBS_DIM]
+            .try_into()
+            .unwrap()
+    });
+    for i in 0..OBS_DIM {
+        let w: [f32; TILE] = w[i * HIDDEN + t * TILE..i * HIDDEN + (t + 1) * TILE]
+            .try_into()
+            .unwrap();
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let xi = rows[r][i];
+            for k in 0..TILE {
+                acc[k] += xi * w[k];
+            }
         }
     }
+    for (r, acc) in acc.iter().enumerate() {
+        let h = &mut out[tile_at(t, s + r, n)..tile_at(t, s + r, n) + TILE];
+        for k in 0..TILE {
+            h[k] = acc[k].max(0.0);
+        }
+    }
+}
+
+/// The output layer `b + h·W` for sample `s` of a tile-major `h` (`w` transposed, one row
+/// of `HIDDEN` per output). Each output sums in eight running sums (one vector) combined at
+/// the end: a fixed order, so the same bits on every lane count.
+#[inline(always)]
+fn output_layer<const OUTS: usize>(
+    h: &[f32],
+    s: usize,
+    n: usize,
+    w: &[[f32; HIDDEN]; OUTS],
+    b: &[f32],
+) -> [f32; OUTS] {
+    let mut acc = [[0f32; LANES]; OUTS];
+    for t in 0..TILES {
+        let h: &[f32; TILE] = h[tile_at(t, s, n)..tile_at(t, s, n) + TILE]
+            .try_into()
+            .unwrap();
+        for v in (0..TILE).step_by(LANES) {
+            for j in 0..OUTS {
+                for k in 0..LANES {
+                    acc[j][k] += h[v + k] * w[j][t * TILE + v + k];
+                }
+            }
+        }
+    }
+    let mut out = [0f32; OUTS];
+    for j in 0..OUTS {
+        out[j] = b[j] + lane_sum(acc[j]);
+    }
+    out
+}
+
+/// The eight lanes of a running sum, combined in one fixed order.
+#[inline(always)]
+fn lane_sum(acc: [f32; LANES]) -> f32 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
@@ -198,6 +275,63 @@ pub struct Scratch {
     d_hidden: Vec<f32>,
     d_mean: Vec<f32>,
     d_value: Vec<f32>,
+    means: Vec<f32>,
+    values: Vec<f32>,
+}
+
+/// The policy's mean action (`[n][ACT_DIM]`) and the value (`[n]`) of every row of the
+/// normalised `observations` (`[n][OBS_DIM]`): the forward pass a rollout needs, without the
+/// tensors' overhead. Compiled and chosen as [`loss_and_gradient`] is, with the same bits
+/// either way.
+pub fn policy_and_value<'s>(
+    weights: &Weights,
+    observations: &[f32],
+    scratch: &'s mut Scratch,
+) -> (&'s [f32], &'s [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked on the line above.
+        unsafe { policy_and_value_avx2(weights, observations, scratch) };
+        return (&scratch.means, &scratch.values);
+    }
+    policy_and_value_in(weights, observations, scratch);
+    (&scratch.means, &scratch.values)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn policy_and_value_avx2(weights: &Weights, observations: &[f32], scratch: &mut Scratch) {
+    policy_and_value_in(weights, observations, scratch)
+}
+
+#[inline(always)]
+fn policy_and_value_in(weights: &Weights, observations: &[f32], scratch: &mut Scratch) {
+    let n = observations.len() / OBS_DIM;
+    assert_eq!(observations.len(), n * OBS_DIM, "observation rows");
+    scratch.policy_h.resize(n * HIDDEN, 0.0);
+    scratch.value_h.resize(n * HIDDEN, 0.0);
+    scratch.means.resize(n * ACT_DIM, 0.0);
+    scratch.values.resize(n, 0.0);
+    hidden_layer(
+        observations,
+        &weights.policy_hidden_w,
+        &weights.policy_hidden_b,
+        &mut scratch.policy_h,
+    );
+    hidden_layer(
+        observations,
+        &weights.value_hidden_w,
+        &weights.value_hidden_b,
+        &mut scratch.value_h,
+    );
+    let mean_w = transposed::<ACT_DIM>(&weights.mean_w);
+    let value_w = transposed::<1>(&weights.value_w);
+    for s in 0..n {
+        let mean = output_layer(&scratch.policy_h, s, n, &mean_w, &weights.mean_b);
+        scratch.means[s * ACT_DIM..(s + 1) * ACT_DIM].copy_from_slice(&mean);
+        let [value] = output_layer(&scratch.value_h, s, n, &value_w, &weights.value_b);
+        scratch.values[s] = value;
+    }
 }
 
 /// The loss (1) of `batch` under `weights`, and its gradient into `grads` (overwritten).
@@ -243,34 +377,21 @@ fn loss_and_gradient_in(
     assert_eq!(batch.observations.len(), n * OBS_DIM, "observation rows");
     assert_eq!(batch.actions.len(), n * ACT_DIM, "action rows");
     let inv_n = 1.0 / n as f32;
-    scratch.policy_h.resize(n * HIDDEN, 0.0);
-    scratch.value_h.resize(n * HIDDEN, 0.0);
-    scratch.d_hidden.resize(n * HIDDEN, 0.0);
+    scratch.d_hidden.resize(n * TILE, 0.0);
     scratch.d_mean.resize(n * ACT_DIM, 0.0);
     scratch.d_value.resize(n, 0.0);
 
     // ---- Forward: both hidden layers, the Gaussian's mean and the value ----
-    hidden_layer(
-        batch.observations,
-        &weights.policy_hidden_w,
-        &weights.policy_hidden_b,
-        &mut scratch.policy_h,
-    );
-    hidden_layer(
-        batch.observations,
-        &weights.value_hidden_w,
-        &weights.value_hidden_b,
-        &mut scratch.value_h,
-    );
-    let std: [f32; ACT_DIM] = std::array::from_fn(|j| weights.log_std[j].exp());
+    policy_and_value_in(weights, batch.observations, scratch);
+    let mut std = [0f32; ACT_DIM];
+    for j in 0..ACT_DIM {
+        std[j] = weights.log_std[j].exp();
+    }
     let mut d_log_std = [0f32; ACT_DIM];
     let (mut surrogate_sum, mut value_sq_sum) = (0f32, 0f32);
-    let mean_w = transposed::<ACT_DIM>(&weights.mean_w);
     for s in 0..n {
-        let h = &scratch.policy_h[s * HIDDEN..(s + 1) * HIDDEN];
-        let mean: [f32; ACT_DIM] = std::array::from_fn(|j| weights.mean_b[j] + dot(h, &mean_w[j]));
-        let hv = &scratch.value_h[s * HIDDEN..(s + 1) * HIDDEN];
-        let value = weights.value_b[0] + dot(hv, &weights.value_w);
+        let mean = &scratch.means[s * ACT_DIM..(s + 1) * ACT_DIM];
+        let value = scratch.values[s];
 
         // ---- Loss (1) of this sample and its gradient, by hand ----
         let a = &batch.actions[s * ACT_DIM..(s + 1) * ACT_DIM];
@@ -345,8 +466,10 @@ struct OutputGradients<'a> {
     hidden_b: &'a mut [f32],
 }
 
-/// Gradients of a hidden ReLU layer and an output layer of width `OUTS` (weight
-/// `[HIDDEN][OUTS]`) from the loss's gradient `d_out` (`[n][OUTS]`) at the output.
+/// Gradients of a hidden ReLU layer (tile-major `h`) and an output layer of width `OUTS`
+/// (weight `[HIDDEN][OUTS]`) from the loss's gradient `d_out` (`[n][OUTS]`) at the output.
+/// `d_hidden` holds one tile's gradient at the hidden units (`[n][TILE]`) at a time. Every sum
+/// runs over the samples in sample order, so the tiling does not change a bit.
 #[inline(always)]
 fn backward_layers<const OUTS: usize>(
     x: &[f32],
@@ -358,52 +481,110 @@ fn backward_layers<const OUTS: usize>(
 ) {
     let n = d_out.len() / OUTS;
     let out_w = transposed::<OUTS>(out_w);
-    let mut grad_w = [[0f32; HIDDEN]; OUTS];
-    grads.b.fill(0.0);
-    grads.hidden_b.fill(0.0);
-    // The output layer, and the gradient at every hidden unit.
+    let mut b = [0f32; OUTS];
     for s in 0..n {
-        let d: &[f32; OUTS] = d_out[s * OUTS..(s + 1) * OUTS].try_into().unwrap();
-        let h: &[f32; HIDDEN] = h[s * HIDDEN..(s + 1) * HIDDEN].try_into().unwrap();
-        let dh: &mut [f32; HIDDEN] = (&mut d_hidden[s * HIDDEN..(s + 1) * HIDDEN])
-            .try_into()
-            .unwrap();
-        dh.fill(0.0);
         for j in 0..OUTS {
-            grads.b[j] += d[j];
-            for o in 0..HIDDEN {
-                grad_w[j][o] += h[o] * d[j];
-                dh[o] += d[j] * out_w[j][o];
+            b[j] += d_out[s * OUTS + j];
+        }
+    }
+    grads.b.copy_from_slice(&b);
+    for t in 0..TILES {
+        // The output layer's weight gradient and the gradient at this tile's hidden units,
+        // one vector of units at a time so that its sums stay in registers.
+        for v in (0..TILE).step_by(LANES) {
+            let unit = t * TILE + v;
+            let mut w = [[0f32; LANES]; OUTS];
+            for j in 0..OUTS {
+                w[j].copy_from_slice(&out_w[j][unit..unit + LANES]);
             }
-        }
-        // ReLU: the gradient passes where the unit was active.
-        for o in 0..HIDDEN {
-            dh[o] = if h[o] > 0.0 { dh[o] } else { 0.0 };
-        }
-        for (b, dh) in grads.hidden_b.iter_mut().zip(dh.iter()) {
-            *b += dh;
-        }
-    }
-    for o in 0..HIDDEN {
-        for j in 0..OUTS {
-            grads.w[o * OUTS + j] = grad_w[j][o];
-        }
-    }
-    // The hidden layer's weights: each block of units summed in registers over the samples,
-    // in sample order.
-    for i in 0..OBS_DIM {
-        for start in (0..HIDDEN).step_by(BLOCK) {
-            let mut acc = [0f32; BLOCK];
+            let mut grad_w = [[0f32; LANES]; OUTS];
+            let mut grad_b = [0f32; LANES];
             for s in 0..n {
-                let xi = x[s * OBS_DIM + i];
-                let dh = &d_hidden[s * HIDDEN + start..s * HIDDEN + start + BLOCK];
-                for k in 0..BLOCK {
-                    acc[k] += xi * dh[k];
+                let d: &[f32; OUTS] = d_out[s * OUTS..(s + 1) * OUTS].try_into().unwrap();
+                let h: &[f32; LANES] = h[tile_at(t, s, n) + v..tile_at(t, s, n) + v + LANES]
+                    .try_into()
+                    .unwrap();
+                let mut dh = [0f32; LANES];
+                for j in 0..OUTS {
+                    for k in 0..LANES {
+                        grad_w[j][k] += h[k] * d[j];
+                        dh[k] += d[j] * w[j][k];
+                    }
+                }
+                // ReLU: the gradient passes where the unit was active.
+                for k in 0..LANES {
+                    dh[k] = if h[k] > 0.0 { dh[k] } else { 0.0 };
+                    grad_b[k] += dh[k];
+                }
+                d_hidden[s * TILE + v..s * TILE + v + LANES].copy_from_slice(&dh);
+            }
+            for k in 0..LANES {
+                for j in 0..OUTS {
+                    grads.w[(unit + k) * OUTS + j] = grad_w[j][k];
                 }
             }
-            grads.hidden_w[i * HIDDEN + start..i * HIDDEN + start + BLOCK].copy_from_slice(&acc);
+            grads.hidden_b[unit..unit + LANES].copy_from_slice(&grad_b);
+        }
+        // The hidden layer's weights for this tile: `ROWS` inputs at a time share each load
+        // of the tile's gradient.
+        let mut i = 0;
+        while i + ROWS <= OBS_DIM {
+            hidden_weight_gradient::<ROWS>(x, d_hidden, t, i, n, grads.hidden_w);
+            i += ROWS;
+        }
+        while i + ROWS / 2 <= OBS_DIM {
+            hidden_weight_gradient::<{ ROWS / 2 }>(x, d_hidden, t, i, n, grads.hidden_w);
+            i += ROWS / 2;
+        }
+        while i < OBS_DIM {
+            hidden_weight_gradient::<1>(x, d_hidden, t, i, n, grads.hidden_w);
+            i += 1;
         }
     }
+}
+
+/// `Σ_s x[s][i..i + R] · d_hidden[s]` for tile `t` of the hidden weight's gradient.
+#[inline(always)]
+fn hidden_weight_gradient<const R: usize>(
+    x: &[f32],
+    d_hidden: &[f32],
+    t: usize,
+    i: usize,
+    n: usize,
+    hidden_w: &mut [f32],
+) {
+    let mut acc = [[0f32; TILE]; R];
+    for s in 0..n {
+        let dh: [f32; TILE] = d_hidden[s * TILE..(s + 1) * TILE].try_into().unwrap();
+        let xs: &[f32; R] = x[s * OBS_DIM + i..s * OBS_DIM + i + R].try_into().unwrap();
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let xi = xs[r];
+            for k in 0..TILE {
+                acc[k] += xi * dh[k];
+            }
+        }
+    }
+    for (r, acc) in acc.iter().enumerate() {
+        let row = (i + r) * HIDDEN + t * TILE;
+        hidden_w[row..row + TILE].copy_from_slice(acc);
+    }
+}
+
+/// `Σ g²` in eight running sums combined in a fixed order (one dependent add per element
+/// would leave the adder waiting on itself).
+#[inline(always)]
+fn squared_norm(g: &[f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    let mut chunks = g.chunks_exact(LANES);
+    for c in &mut chunks {
+        for k in 0..LANES {
+            acc[k] += c[k] * c[k];
+        }
+    }
+    for (k, g) in chunks.remainder().iter().enumerate() {
+        acc[k] += g * g;
+    }
+    lane_sum(acc)
 }
 
 /// Adam (β1 0.9, β2 0.999, ε as given, burn's form of the bias correction) after per-tensor
@@ -466,7 +647,7 @@ impl Adam {
             );
         for ((w, g), (m1, m2)) in tensors {
             // Trick: gradient clipping, per tensor.
-            let norm = g.iter().map(|g| g * g).sum::<f32>().sqrt();
+            let norm = squared_norm(g).sqrt();
             let coef = (self.max_grad_norm / (norm + f32::MIN_POSITIVE)).min(1.0);
             for (((w, g), m1), m2) in w.iter_mut().zip(g.iter_mut()).zip(m1.iter_mut()).zip(m2) {
                 *g *= coef;

@@ -196,6 +196,9 @@ struct BenchArgs {
     episodes: usize,
     #[arg(long, default_value = "T3", requires = "ppo")]
     task: TargetId,
+    /// Whole PPO runs to time (the fastest, median and slowest are shown).
+    #[arg(long, default_value_t = 5, requires = "ppo")]
+    runs: usize,
 }
 
 /// Scoring latency: one pair through the plain-Rust scorer, a live tick, and the burn batch.
@@ -791,24 +794,44 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
     Ok(())
 }
 
-/// A whole PPO run timed by phase. The arithmetic of one minibatch step is counted from the
-/// nets' shapes (a multiply-add is 2 FLOP): the forward passes of the policy and the value
-/// net, the backward passes (the weight gradients of every layer and the input gradient of
-/// every layer but the first), and Adam's dozen operations per parameter.
-fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
+/// A whole PPO run timed by phase, `runs` times (the VM this runs on varies from run to run,
+/// so the fastest, the median and the slowest are shown). The arithmetic of one minibatch step
+/// is counted from the nets' shapes (a multiply-add is 2 FLOP): the forward passes of the
+/// policy and the value net, the backward passes (the weight gradients of every layer and the
+/// input gradient of every layer but the first), and Adam's dozen operations per parameter.
+fn bench_ppo(episodes: usize, task: TargetId, runs: usize) -> Result<()> {
     use learning::env::{ACT_DIM, OBS_DIM};
     use learning::nets::HIDDEN;
     let config = ppo::PpoConfig::default();
     let env = EnvConfig::nominal(twin::true_model::default_true_model(), task);
-    let started = Instant::now();
-    let run = ppo::train(&config, &env, episodes, 0, &Interrupt::new(), |_, _, _| {})?;
-    let total = started.elapsed().as_secs_f64();
+    let mut timed = Vec::new();
+    for _ in 0..runs.max(1) {
+        let started = Instant::now();
+        let run = ppo::train(&config, &env, episodes, 0, &Interrupt::new(), |_, _, _| {})?;
+        timed.push((started.elapsed().as_secs_f64(), run));
+    }
+    let final_return = |run: &ppo::PpoRun| run.test_curve.last().map_or(f64::NAN, |p| p.1);
+    let returns: Vec<u64> = timed
+        .iter()
+        .map(|(_, r)| final_return(r).to_bits())
+        .collect();
+    if returns.iter().any(|r| *r != returns[0]) {
+        bail!("the runs of one seed ended differently: training is not deterministic");
+    }
+    timed.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (total, run) = &timed[0];
     let t = &run.timings;
     let steps = (run.episodes * EPISODE_STEPS) as f64;
     println!(
-        "ppo: {} episodes on {task} (seed 0, final test return {:.0}) in {total:.2} s: rollouts {:.2} s ({:.0} env steps/s with the policy), learning {:.2} s, tests {:.2} s",
+        "ppo: {} episodes on {task} (seed 0, final test return {:.0}, the same in all {} runs): fastest {total:.2} s, median {:.2} s, slowest {:.2} s",
         run.episodes,
-        run.test_curve.last().map_or(f64::NAN, |p| p.1),
+        final_return(run),
+        timed.len(),
+        timed[timed.len() / 2].0,
+        timed[timed.len() - 1].0,
+    );
+    println!(
+        "  fastest run: rollouts {:.2} s ({:.0} env steps/s with the policy), learning {:.2} s, tests {:.2} s",
         t.collect_s,
         steps / t.collect_s,
         t.learn_s,
@@ -830,7 +853,7 @@ fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
     let flop = forward + backward + adam;
     let per_minibatch = t.learn_s / t.minibatches.max(1) as f64;
     println!(
-        "  {} minibatch steps of {} samples: {:.0} µs each; arithmetic {:.2} MFLOP each (forward {:.2}, backward {:.2}, Adam {:.2} over {params:.0} parameters)",
+        "  {} minibatch steps of {} samples (learning::ppo_pass): {:.0} µs each with their share of the update; arithmetic {:.2} MFLOP each (forward {:.2}, backward {:.2}, Adam {:.2} over {params:.0} parameters)",
         t.minibatches,
         config.minibatch,
         per_minibatch * 1e6,
@@ -841,10 +864,10 @@ fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
     );
     match core_clock_ghz() {
         Some(ghz) => {
-            // AVX2 with two FMA units: 2 × 8 f32 lanes × 2 FLOP per cycle.
+            // AVX2: two 8-lane multiplies and two 8-lane adds (or two FMAs) per cycle.
             let peak = 32.0 * ghz * 1e9;
             println!(
-                "  at this core's AVX2 peak (32 FLOP/cycle × {ghz:.2} GHz = {:.0} GFLOP/s) a step needs {:.0} µs: measured is {:.0}× that, {:.1} GFLOP/s",
+                "  at this core's AVX2 peak (32 FLOP/cycle × {ghz:.2} GHz = {:.0} GFLOP/s) a step needs {:.0} µs: measured is {:.1}× that, {:.1} GFLOP/s",
                 peak / 1e9,
                 flop / peak * 1e6,
                 per_minibatch / (flop / peak),
@@ -855,16 +878,13 @@ fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
             println!("  (no clock rate in /proc/cpuinfo: the distance to the peak is not shown)")
         }
     }
-    // The same step written out by hand (learning::ppo_pass), on a minibatch of the same
-    // shape: how much of burn's time is the arithmetic.
-    let hand = bench_hand_pass(config.minibatch, t.minibatches.max(1));
+    // The same step through burn's autodiff and optimiser, as the learner took it before
+    // `ppo_pass`, on a minibatch of the same shape.
+    let burn_step = bench_burn_step(config.minibatch, 200);
     println!(
-        "  the same step by hand (ppo_pass, same loss, gradients and Adam as burn's to rounding): {:.0} µs each, {:.1} GFLOP/s, {:.1}× faster than burn's; {} steps would take {:.2} s",
-        hand * 1e6,
-        flop / hand / 1e9,
-        per_minibatch / hand,
-        t.minibatches,
-        hand * t.minibatches as f64
+        "  the same step through burn (autodiff, Adam): {:.0} µs each, {:.1}× the hand-written step's time",
+        burn_step * 1e6,
+        burn_step / per_minibatch
     );
     println!(
         "  goal (issue 18): the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core"
@@ -872,40 +892,50 @@ fn bench_ppo(episodes: usize, task: TargetId) -> Result<()> {
     Ok(())
 }
 
-/// Seconds per minibatch step of [`learning::ppo_pass`]: loss, gradient, clipping and Adam.
-fn bench_hand_pass(minibatch: usize, steps: usize) -> f64 {
+/// Seconds per minibatch step of loss (1) through burn: forward, autodiff, clipped Adam.
+fn bench_burn_step(minibatch: usize, steps: usize) -> f64 {
+    use burn::grad_clipping::GradientClippingConfig;
+    use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
     use learning::env::{ACT_DIM, OBS_DIM};
-    use learning::ppo_pass::{Adam, LossWeights, Minibatch, Scratch, Weights, loss_and_gradient};
+    use learning::nets::{matrix, training_device, vector};
     let config = ppo::PpoConfig::default();
-    let agent = ppo::PpoAgent::new(0, config.initial_log_std);
-    let mut weights = Weights::of(&agent.nets);
+    let device = training_device();
+    let mut nets = ppo::ActorCritic::new(0, config.initial_log_std, &device);
+    let mut optimizer: ModuleOptimizer = AdamConfig::new()
+        .with_epsilon(1e-5)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm)))
+        .init();
     let mut rng = twin::noise::NoiseSource::new(1);
-    let mut column = |n: usize, scale: f64| -> Vec<f32> {
-        (0..n).map(|_| (scale * rng.gaussian()) as f32).collect()
+    let mut rows = |n: usize, width: usize, scale: f64| -> Vec<Vec<f32>> {
+        (0..n)
+            .map(|_| {
+                (0..width)
+                    .map(|_| (scale * rng.gaussian()) as f32)
+                    .collect()
+            })
+            .collect()
     };
-    let observations = column(minibatch * OBS_DIM, 1.0);
-    let actions = column(minibatch * ACT_DIM, 0.4);
-    let old_log_probs = column(minibatch, 1.0);
-    let advantages = column(minibatch, 1.0);
-    let targets = column(minibatch, 2.0);
-    let batch = Minibatch {
-        observations: &observations,
-        actions: &actions,
-        old_log_probs: &old_log_probs,
-        advantages: &advantages,
-        targets: &targets,
-    };
-    let loss = LossWeights {
-        clip_epsilon: config.clip_epsilon,
-        value_coef: config.value_coef,
-        entropy_coef: config.entropy_coef,
-    };
-    let mut adam = Adam::new(1e-5, config.max_grad_norm);
-    let (mut scratch, mut grads) = (Scratch::default(), Weights::zeros());
+    let observations = rows(minibatch, OBS_DIM, 1.0);
+    let actions = rows(minibatch, ACT_DIM, 0.4);
+    let column = |rows: Vec<Vec<f32>>| rows.into_iter().flatten().collect::<Vec<f32>>();
+    let old_log_probs = column(rows(minibatch, 1, 1.0));
+    let advantages = column(rows(minibatch, 1, 1.0));
+    let targets = column(rows(minibatch, 1, 2.0));
     let started = Instant::now();
     for _ in 0..steps {
-        loss_and_gradient(&weights, &batch, loss, &mut scratch, &mut grads);
-        adam.step(config.learning_rate, &mut weights, &mut grads);
+        let x = matrix(&observations, OBS_DIM, &device);
+        let mean = nets.policy.forward(x.clone());
+        let log_std = nets.policy.log_std();
+        let logp =
+            ppo::gaussian_log_prob(mean, log_std.clone(), matrix(&actions, ACT_DIM, &device));
+        let ratio = (logp - vector(&old_log_probs, &device)).exp();
+        let l_clip =
+            ppo::clipped_surrogate(ratio, vector(&advantages, &device), config.clip_epsilon);
+        let l_vf = ppo::value_loss(nets.value.forward(x), vector(&targets, &device));
+        let loss = l_clip.neg() + l_vf.mul_scalar(config.value_coef)
+            - ppo::gaussian_entropy(log_std).mul_scalar(config.entropy_coef);
+        let grads = GradientsParams::from_grads(loss.backward(), &nets);
+        nets = optimizer.step(config.learning_rate, nets, grads);
     }
     started.elapsed().as_secs_f64() / steps as f64
 }
@@ -927,12 +957,13 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         ppo,
         episodes,
         task,
+        runs,
     } = args;
     if let Some(dir) = bundle {
         bench_scoring(&dir)?;
     }
     if ppo {
-        bench_ppo(episodes, task)?;
+        bench_ppo(episodes, task, runs)?;
     }
     let env_cfg = EnvConfig {
         model: twin::true_model::default_true_model(),
