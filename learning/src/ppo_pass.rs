@@ -1,16 +1,21 @@
-//! PPO's minibatch step written out for the Fig. 2 nets, without a tensor library: the
-//! forward pass of the policy (21→256 ReLU→4, a state-independent log σ) and the value net
+//! PPO's arithmetic written out for the Fig. 2 nets, without a tensor library: the forward
+//! pass of the policy (21→256 ReLU→4, a state-independent log σ) and the value net
 //! (21→256 ReLU→1), the gradient of loss (1) by hand, per-tensor gradient-norm clipping and
-//! Adam, each exactly as [`crate::ppo`] asks burn for them.
+//! Adam, each exactly as the tensor form in [`crate::ppo`] asks burn for them.
+//! `PpoLearner` runs its rollouts and minibatch steps on these.
 //!
 //! Why: at these sizes burn spends most of a step outside the arithmetic (issue 18's profile:
 //! an aligned copy of every fresh tensor, allocation, graph bookkeeping). This file is the same
-//! step as plain loops over flat buffers, measured by `train bench --ppo` beside burn's and
-//! checked against it by the tests below (same loss, gradients and Adam step to rounding).
+//! step as plain loops over flat buffers, checked against burn by the tests below (same
+//! forward, loss, gradients and Adam step to rounding); `train bench --ppo` times both.
 //!
-//! Every loop over a hidden layer runs along its 256 units, contiguous in memory, so that the
-//! compiler vectorises it; no sum is reordered by the vector width, so the bits do not depend
-//! on the CPU's lanes.
+//! How it is fast: the two matrix products that carry most of the work (the hidden layers'
+//! forward pass and their weight gradients) keep a tile of six rows × sixteen units of sums in
+//! registers while they stream the inputs, and the hidden layers are stored tile by tile so
+//! that the backward pass reads contiguous memory. How it stays exact: no tiling changes the
+//! order of any sum (each runs over inputs or samples in their order), no multiply–add is
+//! fused, so the bits do not depend on the CPU's lane count (AVX2 and SSE2 builds are tested
+//! equal).
 
 use burn::module::Param;
 
@@ -499,11 +504,14 @@ fn backward_layers<const OUTS: usize>(
             }
             let mut grad_w = [[0f32; LANES]; OUTS];
             let mut grad_b = [0f32; LANES];
-            for s in 0..n {
-                let d: &[f32; OUTS] = d_out[s * OUTS..(s + 1) * OUTS].try_into().unwrap();
-                let h: &[f32; LANES] = h[tile_at(t, s, n) + v..tile_at(t, s, n) + v + LANES]
-                    .try_into()
-                    .unwrap();
+            // Zipped rows, so that the loop carries no bounds checks.
+            let rows = d_out
+                .chunks_exact(OUTS)
+                .zip(h[tile_at(t, 0, n)..tile_at(t, n, n)].chunks_exact(TILE))
+                .zip(d_hidden.chunks_exact_mut(TILE));
+            for ((d, h), d_hidden) in rows {
+                let d: &[f32; OUTS] = d.try_into().unwrap();
+                let h: &[f32; LANES] = h[v..v + LANES].try_into().unwrap();
                 let mut dh = [0f32; LANES];
                 for j in 0..OUTS {
                     for k in 0..LANES {
@@ -516,7 +524,7 @@ fn backward_layers<const OUTS: usize>(
                     dh[k] = if h[k] > 0.0 { dh[k] } else { 0.0 };
                     grad_b[k] += dh[k];
                 }
-                d_hidden[s * TILE + v..s * TILE + v + LANES].copy_from_slice(&dh);
+                d_hidden[v..v + LANES].copy_from_slice(&dh);
             }
             for k in 0..LANES {
                 for j in 0..OUTS {
@@ -553,12 +561,14 @@ fn hidden_weight_gradient<const R: usize>(
     n: usize,
     hidden_w: &mut [f32],
 ) {
+    assert!(i + R <= OBS_DIM && x.len() == n * OBS_DIM && d_hidden.len() >= n * TILE);
     let mut acc = [[0f32; TILE]; R];
-    for s in 0..n {
-        let dh: [f32; TILE] = d_hidden[s * TILE..(s + 1) * TILE].try_into().unwrap();
-        let xs: &[f32; R] = x[s * OBS_DIM + i..s * OBS_DIM + i + R].try_into().unwrap();
+    // Zipped rows, so that the loop carries no bounds checks.
+    for (dh, row) in d_hidden.chunks_exact(TILE).zip(x.chunks_exact(OBS_DIM)) {
+        let dh: [f32; TILE] = dh.try_into().unwrap();
+        let row: &[f32; OBS_DIM] = row.try_into().unwrap();
         for (r, acc) in acc.iter_mut().enumerate() {
-            let xi = xs[r];
+            let xi = row[i + r];
             for k in 0..TILE {
                 acc[k] += xi * dh[k];
             }
@@ -783,6 +793,35 @@ mod tests {
         let mut copy = ActorCritic::new(4, -0.5, &training_device());
         weights.write_to(&mut copy);
         assert_eq!(Weights::of(&copy), weights);
+    }
+
+    /// The rollout's forward pass gives burn's mean actions and values, on a row count that
+    /// takes every remainder path of the tiling (17 = 2·6 + 3 + 2·1).
+    #[test]
+    fn the_forward_pass_is_burns() {
+        let device = training_device();
+        let nets = ActorCritic::new(2, -1.0, &device);
+        let mut rng = NoiseSource::new(4);
+        let n = 17;
+        let obs: Vec<f32> = (0..n * OBS_DIM).map(|_| rng.gaussian() as f32).collect();
+        let x = matrix(&obs.chunks(OBS_DIM).collect::<Vec<_>>(), OBS_DIM, &device);
+        let burn_means = to_vec(nets.policy.forward(x.clone()));
+        let burn_values = to_vec(nets.value.forward(x));
+        let mut scratch = Scratch::default();
+        let (means, values) = policy_and_value(&Weights::of(&nets), &obs, &mut scratch);
+        let differs = |a: &[f32], b: &[f32]| {
+            let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
+            a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
+        };
+        assert_eq!((means.len(), values.len()), (n * ACT_DIM, n));
+        assert!(
+            differs(means, &burn_means) < 1e-5,
+            "{means:?} vs {burn_means:?}"
+        );
+        assert!(
+            differs(values, &burn_values) < 1e-5,
+            "{values:?} vs {burn_values:?}"
+        );
     }
 
     /// The loss and all nine gradients equal burn's autodiff on the same minibatch.

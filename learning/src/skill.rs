@@ -36,7 +36,9 @@ use twin::noise::NoiseSource;
 use crate::env::{ACT_DIM, OBS_DIM, Pair};
 use crate::experts::{ExpertStyle, Gesture, intention, min_jerk};
 use crate::gail::{Discriminator, transitions_of};
-use crate::nets::{matrix, training_device};
+use crate::nets::{DiscriminatorNet, matrix, training_device};
+use burn::module::Param;
+use burn::nn::Linear;
 
 /// How much worse than the expert's gesture a reach is, per kind, each 0 (not) … 1 (badly).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -196,7 +198,9 @@ pub struct SkillConfig {
 impl Default for SkillConfig {
     fn default() -> Self {
         SkillConfig {
-            gestures_per_style: 8,
+            // 8 left a turning-wrist expert below a skill-0.75 trainee on one task when
+            // PPO's reaches (label 0) changed; 16 (with weight averaging) cleared every task.
+            gestures_per_style: 16,
             degraded_per_task: 120,
             steps: 8000,
             batch: 512,
@@ -296,7 +300,14 @@ pub fn train_skill_discriminator(
     let device = training_device();
     let mut optimizer: ModuleOptimizer = AdamConfig::new().init();
     let mut rng = NoiseSource::new(seed ^ 0x5C_0B5);
-    for _ in 0..config.steps {
+    // Trick: weight averaging (SWA). Adam's last iterate at a constant learning rate wanders
+    // from step to step, and with it the order of trials whose scores lie close together
+    // (issue 21's gate moved by a few hundredths between trainings). The net kept is the
+    // uniform average of the iterates taken every `AVERAGE_EVERY` steps over the last
+    // quarter of the training.
+    let average_from = config.steps - config.steps / 4;
+    let mut average: Option<(DiscriminatorNet, usize)> = None;
+    for step in 0..config.steps {
         let batch: Vec<&(Pair, f32)> = (0..config.batch)
             .map(|_| &labelled[(rng.next_u64() % labelled.len() as u64) as usize])
             .collect();
@@ -311,13 +322,76 @@ pub fn train_skill_discriminator(
             .neg();
         let grads = GradientsParams::from_grads(loss.backward(), &d.net);
         d.net = optimizer.step(config.lr, d.net.clone(), grads);
+        if step + 1 >= average_from && (step + 1 - average_from) % AVERAGE_EVERY == 0 {
+            average = Some(match average.take() {
+                None => (d.net.clone(), 1),
+                Some((mean, taken)) => (running_mean(mean, &d.net, taken), taken + 1),
+            });
+        }
+    }
+    if let Some((mean, _)) = average {
+        d.net = mean;
     }
     d
+}
+
+/// Steps between the iterates weight averaging takes.
+const AVERAGE_EVERY: usize = 20;
+
+/// The mean of `taken` nets (`mean`) and one more, layer by layer.
+fn running_mean(mean: DiscriminatorNet, next: &DiscriminatorNet, taken: usize) -> DiscriminatorNet {
+    let weight = 1.0 / (taken + 1) as f64;
+    let blend = |m: Linear, n: &Linear| -> Linear {
+        let step2 = |m: Tensor<2>, n: Tensor<2>| (m.clone() + (n - m).mul_scalar(weight)).detach();
+        let step1 = |m: Tensor<1>, n: Tensor<1>| (m.clone() + (n - m).mul_scalar(weight)).detach();
+        let bias = match (&m.bias, &n.bias) {
+            (Some(mb), Some(nb)) => Some(Param::from_tensor(step1(mb.val(), nb.val()))),
+            _ => None,
+        };
+        Linear {
+            weight: Param::from_tensor(step2(m.weight.val(), n.weight.val())),
+            bias,
+            ..m
+        }
+    };
+    DiscriminatorNet {
+        first: blend(mean.first, &next.first),
+        second: blend(mean.second, &next.second),
+        out: blend(mean.out, &next.out),
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Weight averaging keeps the uniform mean of the nets it was given, layer by layer.
+    #[test]
+    fn the_running_mean_of_three_nets_is_their_average() {
+        let device = training_device();
+        let net =
+            |seed| DiscriminatorNet::new(OBS_DIM + ACT_DIM, &mut NoiseSource::new(seed), &device);
+        let (a, b, c) = (net(1), net(2), net(3));
+        let mean = running_mean(running_mean(a.clone(), &b, 1), &c, 2);
+        let flat = |l: &Linear| crate::nets::to_vec(l.weight.val());
+        let (fa, fb, fc, fm) = (
+            flat(&a.second),
+            flat(&b.second),
+            flat(&c.second),
+            flat(&mean.second),
+        );
+        assert!(fa != fb, "the nets differ");
+        for i in 0..fm.len() {
+            let expected = (fa[i] + fb[i] + fc[i]) / 3.0;
+            assert!(
+                (fm[i] - expected).abs() < 1e-6,
+                "{i}: {} vs {expected}",
+                fm[i]
+            );
+        }
+        let bias = |l: &Linear| crate::nets::to_vec(l.bias.as_ref().unwrap().val());
+        assert_eq!(bias(&mean.out).len(), 1);
+    }
 
     fn tip_path(q: &[JointVector]) -> Vec<Vector3<f64>> {
         q.iter().map(forward).collect()
