@@ -60,13 +60,20 @@ enum Job {
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct TaskResults {
+    /// The seeds of the per-task PPO runs, in order; `ppo_train`, `ppo_test` and
+    /// `ppo_final_distance_mm` follow it (jobs finish in any order, the lists do not).
+    pub ppo_seeds: Vec<u64>,
     pub ppo_train: Vec<Curve>,
     pub ppo_test: Vec<Curve>,
     /// Per seed, the final mean-action test's tip–target distance, mm.
     pub ppo_final_distance_mm: Vec<f64>,
+    /// The seeds of the shared runs, in order, which the next two lists follow.
+    pub ppo_shared_seeds: Vec<u64>,
     /// The shared protocol's test curves on this task, one per seed.
     pub ppo_shared_test: Vec<Curve>,
     pub ppo_shared_final_distance_mm: Vec<f64>,
+    /// The seeds of the DDPG runs, in order, which `ddpg_test` follows.
+    pub ddpg_seeds: Vec<u64>,
     pub ddpg_test: Vec<Curve>,
     pub rrt_returns: Vec<f64>,
     pub expert_returns: Vec<f64>,
@@ -155,6 +162,14 @@ fn describe(job: Job) -> String {
     }
 }
 
+/// Where `seed` goes among `seeds` (kept in increasing order), which it then joins: the
+/// index at which its run's entries are inserted in the lists that follow those seeds.
+fn seat(seeds: &mut Vec<u64>, seed: u64) -> usize {
+    let at = seeds.partition_point(|&s| s < seed);
+    seeds.insert(at, seed);
+    at
+}
+
 /// What a finished job adds to the results, per task.
 type Update = Box<dyn FnOnce(&mut BTreeMap<TargetId, TaskResults>) + Send>;
 
@@ -177,10 +192,11 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 |_, _, _| {},
             )?;
             on_task(task, move |r| {
-                r.ppo_train.push(run.train_curve);
-                r.ppo_test.push(run.test_curve);
+                let at = seat(&mut r.ppo_seeds, seed);
+                r.ppo_train.insert(at, run.train_curve);
+                r.ppo_test.insert(at, run.test_curve);
                 r.ppo_final_distance_mm
-                    .push(run.final_test.final_distance * 1e3);
+                    .insert(at, run.final_test.final_distance * 1e3);
             })
         }
         Job::PpoShared(seed) => {
@@ -202,9 +218,10 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 let per_task = run.test_curves.into_iter().zip(&run.final_tests);
                 for (task, (curve, test)) in tasks.into_iter().zip(per_task) {
                     let r = all.entry(task).or_default();
-                    r.ppo_shared_test.push(curve);
+                    let at = seat(&mut r.ppo_shared_seeds, seed);
+                    r.ppo_shared_test.insert(at, curve);
                     r.ppo_shared_final_distance_mm
-                        .push(test.final_distance * 1e3);
+                        .insert(at, test.final_distance * 1e3);
                 }
             })
         }
@@ -218,7 +235,10 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _| {},
             )?;
-            on_task(task, move |r| r.ddpg_test.push(run.test_curve))
+            on_task(task, move |r| {
+                let at = seat(&mut r.ddpg_seeds, seed);
+                r.ddpg_test.insert(at, run.test_curve);
+            })
         }
         Job::Baselines(task) => {
             let env = env_of(task);
@@ -652,6 +672,18 @@ mod tests {
             optimum_return: Some(optimum),
             ..TaskResults::default()
         }
+    }
+
+    /// Runs that finish out of order still land in seed order, with their seeds beside them.
+    #[test]
+    fn results_follow_the_seeds_whatever_order_the_jobs_finish_in() {
+        let (mut seeds, mut finals) = (Vec::new(), Vec::new());
+        for seed in [3u64, 0, 2, 1] {
+            let at = seat(&mut seeds, seed);
+            finals.insert(at, seed as f64 * 10.0);
+        }
+        assert_eq!(seeds, [0, 1, 2, 3]);
+        assert_eq!(finals, [0.0, 10.0, 20.0, 30.0]);
     }
 
     #[test]

@@ -4,6 +4,12 @@
 //! advantages of eq. (4) in plain Rust, then run `epochs` passes of minibatch gradient steps on
 //! `L = -L^CLIP + c1·L^VF - c2·E` (eq. 1's objective, negated for a minimiser). The tricks that
 //! decide whether PPO works are marked `Trick:` where they happen.
+//!
+//! The loss is written here as tensors (`clipped_surrogate`, `value_loss`,
+//! `gaussian_log_prob`, `gaussian_entropy`): that is its definition, which burn's autodiff
+//! differentiates in the tests. The learner runs the same forward pass, gradient and Adam
+//! step written out by hand in [`crate::ppo_pass`], several times faster at these sizes and
+//! tested equal to the tensor form.
 
 use burn::module::Module;
 use burn::prelude::*;
