@@ -21,7 +21,7 @@ use twin::noise::NoiseSource;
 use crate::env::{
     ACT_DIM, EnvConfig, OBS_DIM, Pair, Perturbation, ReachEnv, evaluate, observation_min_std,
 };
-use crate::nets::{PolicyNet, ValueNet, matrix, to_vec, training_device};
+use crate::nets::{PolicyNet, ValueNet, matrix, to_vec, training_device, vector};
 use crate::normalizer::RunningNormalizer;
 use crate::ppo_pass::{self, Adam, LossWeights, Minibatch, Scratch, Weights};
 use crate::{Curve, Interrupt, TrainError};
@@ -196,6 +196,30 @@ pub fn clipped_surrogate(ratio: Tensor<1>, advantages: Tensor<1>, epsilon: f32) 
 /// `L^VF` of eq. (3): the mean squared error of the value against its target.
 pub fn value_loss(values: Tensor<1>, targets: Tensor<1>) -> Tensor<1> {
     (values - targets).square().mean()
+}
+
+/// Loss (1) of a minibatch as tensors, `-L^CLIP + c1·L^VF - c2·E`, on `nets`' device: the
+/// definition. The learner runs its hand-written form ([`crate::ppo_pass`]), which is tested
+/// against burn's autodiff of this; `train bench --ppo` times burn on it.
+pub fn tensor_loss(nets: &ActorCritic, batch: &Minibatch, loss: LossWeights) -> Tensor<1> {
+    let device = nets.policy.log_std.val().device();
+    let x = matrix(
+        &batch.observations.chunks(OBS_DIM).collect::<Vec<_>>(),
+        OBS_DIM,
+        &device,
+    );
+    let actions = matrix(
+        &batch.actions.chunks(ACT_DIM).collect::<Vec<_>>(),
+        ACT_DIM,
+        &device,
+    );
+    let log_std = nets.policy.log_std();
+    let logp = gaussian_log_prob(nets.policy.forward(x.clone()), log_std.clone(), actions);
+    let ratio = (logp - vector(batch.old_log_probs, &device)).exp();
+    let l_clip = clipped_surrogate(ratio, vector(batch.advantages, &device), loss.clip_epsilon);
+    let l_vf = value_loss(nets.value.forward(x), vector(batch.targets, &device));
+    l_clip.neg() + l_vf.mul_scalar(loss.value_coef)
+        - gaussian_entropy(log_std).mul_scalar(loss.entropy_coef)
 }
 
 /// Advantages of eq. (4) for one episode (GAE; λ = 1 gives the truncated discounted sum of
@@ -693,7 +717,7 @@ fn normalize_in_place(x: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::{default_device, vector};
+    use crate::nets::default_device;
 
     /// Episodes of each play-set task in the short shared run.
     const SHORT_SHARED_EPISODES: usize = 400;

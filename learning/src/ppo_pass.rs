@@ -677,8 +677,8 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::{matrix, training_device, vector};
-    use crate::ppo::{clipped_surrogate, gaussian_entropy, gaussian_log_prob, value_loss};
+    use crate::nets::{matrix, training_device};
+    use crate::ppo::gaussian_log_prob;
     use burn::grad_clipping::GradientClippingConfig;
     use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
     use burn::prelude::*;
@@ -746,22 +746,9 @@ mod tests {
         }
     }
 
-    /// Burn's loss (1) on the same batch, as `PpoLearner::learn` builds it.
+    /// Burn's loss (1) on the same batch: the tensor definition.
     fn burn_loss(nets: &ActorCritic, b: &Batch) -> Tensor<1> {
-        let device = training_device();
-        let x = matrix(&b.obs.chunks(OBS_DIM).collect::<Vec<_>>(), OBS_DIM, &device);
-        let acts = matrix(
-            &b.acts.chunks(ACT_DIM).collect::<Vec<_>>(),
-            ACT_DIM,
-            &device,
-        );
-        let log_std = nets.policy.log_std();
-        let logp = gaussian_log_prob(nets.policy.forward(x.clone()), log_std.clone(), acts);
-        let ratio = (logp - vector(&b.old, &device)).exp();
-        let l_clip = clipped_surrogate(ratio, vector(&b.adv, &device), LOSS.clip_epsilon);
-        let l_vf = value_loss(nets.value.forward(x), vector(&b.targets, &device));
-        l_clip.neg() + l_vf.mul_scalar(LOSS.value_coef)
-            - gaussian_entropy(log_std).mul_scalar(LOSS.entropy_coef)
+        crate::ppo::tensor_loss(nets, &b.minibatch(), LOSS)
     }
 
     impl Batch {

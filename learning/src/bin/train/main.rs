@@ -897,44 +897,42 @@ fn bench_burn_step(minibatch: usize, steps: usize) -> f64 {
     use burn::grad_clipping::GradientClippingConfig;
     use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
     use learning::env::{ACT_DIM, OBS_DIM};
-    use learning::nets::{matrix, training_device, vector};
+    use learning::ppo_pass::{LossWeights, Minibatch};
     let config = ppo::PpoConfig::default();
-    let device = training_device();
-    let mut nets = ppo::ActorCritic::new(0, config.initial_log_std, &device);
+    let mut nets = ppo::ActorCritic::new(
+        0,
+        config.initial_log_std,
+        &learning::nets::training_device(),
+    );
     let mut optimizer: ModuleOptimizer = AdamConfig::new()
         .with_epsilon(1e-5)
         .with_grad_clipping(Some(GradientClippingConfig::Norm(config.max_grad_norm)))
         .init();
     let mut rng = twin::noise::NoiseSource::new(1);
-    let mut rows = |n: usize, width: usize, scale: f64| -> Vec<Vec<f32>> {
-        (0..n)
-            .map(|_| {
-                (0..width)
-                    .map(|_| (scale * rng.gaussian()) as f32)
-                    .collect()
-            })
-            .collect()
+    let mut column = |n: usize, scale: f64| -> Vec<f32> {
+        (0..n).map(|_| (scale * rng.gaussian()) as f32).collect()
     };
-    let observations = rows(minibatch, OBS_DIM, 1.0);
-    let actions = rows(minibatch, ACT_DIM, 0.4);
-    let column = |rows: Vec<Vec<f32>>| rows.into_iter().flatten().collect::<Vec<f32>>();
-    let old_log_probs = column(rows(minibatch, 1, 1.0));
-    let advantages = column(rows(minibatch, 1, 1.0));
-    let targets = column(rows(minibatch, 1, 2.0));
+    let observations = column(minibatch * OBS_DIM, 1.0);
+    let actions = column(minibatch * ACT_DIM, 0.4);
+    let old_log_probs = column(minibatch, 1.0);
+    let advantages = column(minibatch, 1.0);
+    let targets = column(minibatch, 2.0);
+    let batch = Minibatch {
+        observations: &observations,
+        actions: &actions,
+        old_log_probs: &old_log_probs,
+        advantages: &advantages,
+        targets: &targets,
+    };
+    let loss = LossWeights {
+        clip_epsilon: config.clip_epsilon,
+        value_coef: config.value_coef,
+        entropy_coef: config.entropy_coef,
+    };
     let started = Instant::now();
     for _ in 0..steps {
-        let x = matrix(&observations, OBS_DIM, &device);
-        let mean = nets.policy.forward(x.clone());
-        let log_std = nets.policy.log_std();
-        let logp =
-            ppo::gaussian_log_prob(mean, log_std.clone(), matrix(&actions, ACT_DIM, &device));
-        let ratio = (logp - vector(&old_log_probs, &device)).exp();
-        let l_clip =
-            ppo::clipped_surrogate(ratio, vector(&advantages, &device), config.clip_epsilon);
-        let l_vf = ppo::value_loss(nets.value.forward(x), vector(&targets, &device));
-        let loss = l_clip.neg() + l_vf.mul_scalar(config.value_coef)
-            - ppo::gaussian_entropy(log_std).mul_scalar(config.entropy_coef);
-        let grads = GradientsParams::from_grads(loss.backward(), &nets);
+        let grads = ppo::tensor_loss(&nets, &batch, loss).backward();
+        let grads = GradientsParams::from_grads(grads, &nets);
         nets = optimizer.step(config.learning_rate, nets, grads);
     }
     started.elapsed().as_secs_f64() / steps as f64
