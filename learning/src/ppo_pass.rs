@@ -669,7 +669,8 @@ impl Adam {
     }
 
     /// Steps taken.
-    pub fn time(&self) -> i32 {
+    #[cfg(test)]
+    fn time(&self) -> i32 {
         self.time
     }
 }
@@ -691,12 +692,15 @@ mod tests {
             self.tensors()
                 .into_iter()
                 .zip(other.tensors())
-                .map(|(a, b)| {
-                    let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
-                    a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
-                })
+                .map(|(a, b)| relative_difference(a, b))
                 .fold(0.0, f32::max)
         }
+    }
+
+    /// The largest difference between `a` and `b`, relative to `a`'s largest magnitude.
+    fn relative_difference(a: &[f32], b: &[f32]) -> f32 {
+        let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
+        a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
     }
 
     const LOSS: LossWeights = LossWeights {
@@ -796,17 +800,13 @@ mod tests {
         let burn_values = to_vec(nets.value.forward(x));
         let mut scratch = Scratch::default();
         let (means, values) = policy_and_value(&Weights::of(&nets), &obs, &mut scratch);
-        let differs = |a: &[f32], b: &[f32]| {
-            let scale = b.iter().fold(0f32, |m, v| m.max(v.abs()));
-            a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
-        };
         assert_eq!((means.len(), values.len()), (n * ACT_DIM, n));
         assert!(
-            differs(means, &burn_means) < 1e-5,
+            relative_difference(&burn_means, means) < 1e-5,
             "{means:?} vs {burn_means:?}"
         );
         assert!(
-            differs(values, &burn_values) < 1e-5,
+            relative_difference(&burn_values, values) < 1e-5,
             "{values:?} vs {burn_values:?}"
         );
     }
