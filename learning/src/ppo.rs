@@ -89,12 +89,24 @@ impl Default for PpoConfig {
 /// Episodes of each task rolled out per update of a shared run.
 pub const SHARED_ENVS_PER_TASK: usize = 4;
 
+/// Minibatches per epoch of a shared update, whatever the task count (see [`PpoConfig::shared`]).
+pub const SHARED_MINIBATCHES: usize = 6;
+
 impl PpoConfig {
-    /// The shared (target-conditioned) protocol's settings for `tasks` tasks: the per-task
-    /// defaults with four envs of each task per update.
+    /// The shared (target-conditioned) protocol's settings for `tasks` tasks: four envs of
+    /// each task per update, and a fixed count of gradient steps on each update's data.
     pub fn shared(tasks: usize) -> Self {
+        let envs = SHARED_ENVS_PER_TASK * tasks.max(1);
         PpoConfig {
-            envs: SHARED_ENVS_PER_TASK * tasks.max(1),
+            envs,
+            // Trick: a bounded step per update. Twelve tasks' update holds 1920 samples; the
+            // per-task defaults (10 epochs of 160) would take 120 Adam steps on it, where a
+            // per-task update takes 40, and move the policy several times as far from the one
+            // that collected the data (`mean_policy_shift`), ending lower. Too few steps are
+            // as bad (10 per update on four tasks' 640 samples). So: 5 epochs of 6
+            // minibatches, 30 steps, for any task count (docs/results/ppo-shared).
+            epochs: 5,
+            minibatch: (envs * EPISODE_STEPS).div_ceil(SHARED_MINIBATCHES),
             ..PpoConfig::default()
         }
     }
@@ -262,6 +274,9 @@ pub struct PpoRun {
     pub episodes: usize,
     /// Where the run's time went (`train bench --ppo` prints it).
     pub timings: PpoTimings,
+    /// How far an update moves the policy: the mean of [`PpoLearner::policy_shift`] over the
+    /// updates that were followed by a test.
+    pub mean_policy_shift: f64,
 }
 
 /// Wall time per phase of a run, and the gradient steps the learning phase took.
@@ -312,6 +327,7 @@ pub fn train(
         mut final_tests,
         episodes_per_task,
         timings,
+        mean_policy_shift,
     } = run;
     Ok(PpoRun {
         agent,
@@ -320,6 +336,7 @@ pub fn train(
         final_test: final_tests.remove(0),
         episodes: episodes_per_task,
         timings,
+        mean_policy_shift,
     })
 }
 
@@ -336,6 +353,8 @@ pub struct SharedPpoRun {
     /// Episodes per task actually run.
     pub episodes_per_task: usize,
     pub timings: PpoTimings,
+    /// As [`PpoRun::mean_policy_shift`].
+    pub mean_policy_shift: f64,
 }
 
 /// Trains one policy on every task of `env_configs` at once, `episodes_per_task` episodes of
@@ -373,6 +392,7 @@ pub fn train_shared(
     let mut done = 0;
     let mut next_test = config.test_every;
     let mut timings = PpoTimings::default();
+    let mut shifts = Vec::new();
     for update in 0..updates {
         if interrupt.is_set() {
             break;
@@ -389,6 +409,8 @@ pub fn train_shared(
         train_curve.push((done, rollout.mean_task_return()));
         // Every update adds episodes, so a test is never taken twice at one count.
         if done >= next_test || update + 1 == updates {
+            // Measured only here: a pass over the whole rollout costs several minibatch steps.
+            shifts.push(learner.policy_shift(&rollout));
             let started = Instant::now();
             final_tests = env_configs
                 .iter()
@@ -418,6 +440,7 @@ pub fn train_shared(
         final_tests,
         episodes_per_task: done,
         timings,
+        mean_policy_shift: shifts.iter().sum::<f64>() / shifts.len().max(1) as f64,
     })
 }
 
@@ -680,6 +703,30 @@ impl PpoLearner {
         }
         weights.write_to(&mut self.agent.nets);
     }
+
+    /// How far the agent's policy now is from the one that collected `rollout`: the mean over
+    /// its samples of `(ρ − 1) − ln ρ`, ρ the ratio of the two policies' probabilities of the
+    /// sampled action (an unbiased, never negative estimate of KL(old ‖ new), as CleanRL's
+    /// `approx_kl`). The observations are taken as the rollout normalised them.
+    pub fn policy_shift(&mut self, rollout: &Rollout) -> f64 {
+        let weights = Weights::of(&self.agent.nets);
+        let observations = rollout.observations.concat();
+        let (means, _) = ppo_pass::policy_and_value(&weights, &observations, &mut self.scratch);
+        let log_std: Vec<f64> = weights.log_std.iter().map(|&l| f64::from(l)).collect();
+        let mut sum = 0.0;
+        for (i, (_, action)) in rollout.pairs.iter().enumerate() {
+            let z: Vec<f64> = (0..ACT_DIM)
+                .map(|j| {
+                    let mean = f64::from(means[i * ACT_DIM + j]);
+                    (f64::from(action[j]) - mean) / log_std[j].exp()
+                })
+                .collect();
+            let log_ratio =
+                gaussian_log_prob_of_noise(&z, &weights.log_std) - f64::from(rollout.log_probs[i]);
+            sum += log_ratio.exp_m1() - log_ratio;
+        }
+        sum / rollout.pairs.len().max(1) as f64
+    }
 }
 
 /// `config.envs` environments, env `i` on task `i mod n`, seeded `seed·1000 + i`.
@@ -851,6 +898,50 @@ mod tests {
                 run.test_curves
             );
         }
+    }
+
+    #[test]
+    fn a_shared_update_takes_thirty_steps_whatever_the_task_count() {
+        for tasks in [1, 4, 8, 12] {
+            let config = PpoConfig::shared(tasks);
+            let samples = config.envs * EPISODE_STEPS;
+            let steps = config.epochs * samples.div_ceil(config.minibatch);
+            assert_eq!(steps, 30, "{tasks} tasks: minibatch {}", config.minibatch);
+        }
+        assert_eq!(PpoConfig::shared(12).minibatch, 320);
+    }
+
+    #[test]
+    fn the_policy_shift_is_zero_before_an_update_and_the_kl_of_a_known_change() {
+        let env = EnvConfig::nominal(
+            twin::true_model::default_true_model(),
+            twin::board::TargetId::new(3).unwrap(),
+        );
+        // 64 episodes, 2560 samples: the estimate's own spread is then 5 % of this KL.
+        let config = PpoConfig {
+            envs: 64,
+            ..PpoConfig::default()
+        };
+        let mut learner = PpoLearner::new(&config, &env, 5, PpoAgent::new(5, -0.5), 10);
+        let rollout = learner.collect();
+        let unchanged = learner.policy_shift(&rollout);
+        assert!(
+            unchanged.abs() < 1e-9,
+            "the collecting policy itself: {unchanged}"
+        );
+        // Widen every action dimension's σ by e^0.1, means unchanged: KL(old ‖ new) is
+        // Σ_j [0.1 + e^-0.2 / 2 − 1/2] exactly, which the estimate's mean is.
+        let mut weights = Weights::of(&learner.agent.nets);
+        for l in &mut weights.log_std {
+            *l += 0.1;
+        }
+        weights.write_to(&mut learner.agent.nets);
+        let shift = learner.policy_shift(&rollout);
+        let kl = ACT_DIM as f64 * (0.1 + (-0.2f64).exp() / 2.0 - 0.5);
+        assert!(
+            (shift - kl).abs() < 0.15 * kl,
+            "estimate {shift} against KL {kl}"
+        );
     }
 
     #[test]

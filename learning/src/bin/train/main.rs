@@ -461,7 +461,9 @@ fn run_ppo(args: PpoArgs) -> Result<()> {
         final_return,
         &run.test_curve,
         common.json,
-        json!({"episodes": run.episodes, "checkpoint": dir}),
+        json!({"episodes": run.episodes, "checkpoint": dir,
+               "final_distance_mm": run.final_test.final_distance * 1e3,
+               "mean_policy_shift": run.mean_policy_shift}),
     );
     Ok(())
 }
@@ -532,7 +534,8 @@ fn run_ppo_shared(args: PpoSharedArgs) -> Result<()> {
         println!(
             "{}",
             json!({"episodes_per_task": run.episodes_per_task, "seed": seed, "checkpoint": dir,
-                   "tasks": per_task, "wall_s": run.timings.collect_s + run.timings.learn_s + run.timings.test_s})
+                   "tasks": per_task, "wall_s": run.timings.collect_s + run.timings.learn_s + run.timings.test_s,
+                   "mean_policy_shift": run.mean_policy_shift})
         );
     } else {
         for (t, e) in tasks.iter().zip(&run.final_tests) {
