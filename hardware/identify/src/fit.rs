@@ -246,14 +246,23 @@ pub struct FittedParameter {
     /// `k`, `tau`, or `effect.parameter` (`coulomb.c`).
     pub name: String,
     pub value: f64,
+    /// Infinite where the fit's covariance is singular ([`FittedParameter::is_determined`]).
     pub std_error: f64,
+}
+
+impl FittedParameter {
+    /// Whether the data determined the parameter at all (a singular fit's are not).
+    pub fn is_determined(&self) -> bool {
+        self.std_error.is_finite()
+    }
 }
 
 /// A fitted joint model and what the fit knows about its parameters.
 #[derive(Clone, Debug)]
 pub struct JointFit {
     pub model: JointModel,
-    /// Every parameter LM moved (delay and resolution are searched, so not among them).
+    /// Every parameter LM moved (delay and resolution are searched, so not among them), in
+    /// the order of the model's slots, also when the fit is singular.
     pub parameters: Vec<FittedParameter>,
     /// Sum of squared residuals on the estimation part.
     pub estimation_rss: f64,
@@ -303,25 +312,23 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
     let residuals = data.estimation_residuals(&model);
     let rss = sum_sq(&residuals);
     // Standard errors: σ²(JᵀJ)⁻¹ in θ, carried to natural units by the transform's slope.
+    // Where JᵀJ is singular the data does not tell the parameters apart: every value is
+    // still reported, each with an infinite standard error.
     let dof = (residuals.len().saturating_sub(slots.len())).max(1) as f64;
-    let parameters = problem
+    let covariance = problem
         .jacobian()
-        .and_then(|j| (j.transpose() * &j).try_inverse())
-        .map(|cov| {
-            slots
-                .iter()
-                .enumerate()
-                .map(|(i, &s)| {
-                    let slope = slope(s, problem.theta[i]);
-                    FittedParameter {
-                        name: slot_name(&model, s),
-                        value: get(&model, s),
-                        std_error: (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope,
-                    }
-                })
-                .collect()
+        .and_then(|j| (j.transpose() * &j).try_inverse());
+    let parameters = slots
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| FittedParameter {
+            name: slot_name(&model, s),
+            value: get(&model, s),
+            std_error: covariance.as_ref().map_or(f64::INFINITY, |cov| {
+                (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope(s, problem.theta[i])
+            }),
         })
-        .unwrap_or_default();
+        .collect();
     JointFit {
         model,
         parameters,

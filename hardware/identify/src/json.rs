@@ -143,6 +143,27 @@ pub fn verdicts(verdicts: &[Verdict]) -> Value {
     Value::Object(map)
 }
 
+/// `parameters` holds, per joint the fit moved, each fitted parameter with its standard error
+/// (`null` where the data did not determine it).
 pub fn fit_result(f: &FitResult) -> Value {
-    json!({"before": comparison(&f.before), "after": comparison(&f.after), "model": model(&f.model)})
+    let parameters: Map<String, Value> = Joint::ALL
+        .iter()
+        .filter(|j| !f.parameters[j.index()].is_empty())
+        .map(|j| {
+            let list: Vec<Value> = f.parameters[j.index()]
+                .iter()
+                .map(|p| {
+                    let se = if p.is_determined() {
+                        json!(p.std_error)
+                    } else {
+                        Value::Null
+                    };
+                    json!({"name": p.name, "value": p.value, "std_error": se})
+                })
+                .collect();
+            (j.name().to_string(), Value::Array(list))
+        })
+        .collect();
+    json!({"before": comparison(&f.before), "after": comparison(&f.after), "model": model(&f.model),
+           "parameters": parameters})
 }

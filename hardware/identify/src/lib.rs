@@ -621,6 +621,45 @@ mod tests {
     }
 
     #[test]
+    fn a_parameter_the_data_cannot_determine_is_reported_as_such() {
+        use twin::custom_term::{CustomTerm, TermParameter};
+        // A limit the motion never reaches: the data says nothing about D, so the fit's
+        // covariance is singular. The fitted values are still reported, none with a number
+        // for its uncertainty.
+        let truth = hidden(Effect::Coulomb { c: 0.35 }, Joint::Yaw);
+        let m = measure(&truth, 10.0);
+        let split = Split::default_for(m.len());
+        let term = CustomTerm::new(
+            "limit",
+            "max(min(D, 0.001 * (r - th)), -D)",
+            vec![TermParameter::free("D", 1000.0)],
+        )
+        .unwrap();
+        let f = fit_data(
+            &ActuatorModel::nominal(),
+            &Data::one_file(&m, &split),
+            &Additions {
+                effects: vec![(EffectKind::Coulomb, Joint::Yaw)],
+                terms: vec![(Joint::Yaw, term)],
+                removals: Vec::new(),
+            },
+        )
+        .unwrap();
+        let yaw = &f.parameters[Joint::Yaw.index()];
+        let names: Vec<&str> = yaw.iter().map(|p| p.name.as_str()).collect();
+        assert!(
+            names.contains(&"coulomb.c") && names.contains(&"custom.limit.D"),
+            "{names:?}"
+        );
+        assert!(yaw.iter().all(|p| !p.is_determined()), "{yaw:?}");
+        let d = yaw.iter().find(|p| p.name == "custom.limit.D").unwrap();
+        assert_eq!(d.value, 1000.0);
+        let v = json::fit_result(&f);
+        assert!(v["parameters"]["yaw"][0]["std_error"].is_null(), "{v}");
+        assert!(v["parameters"]["yaw"][0]["value"].is_f64());
+    }
+
+    #[test]
     fn json_has_the_documented_shape() {
         let truth = hidden(Effect::Coulomb { c: 0.3 }, Joint::Yaw);
         let m = measure(&truth, 10.0);

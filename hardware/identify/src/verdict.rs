@@ -236,7 +236,7 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
     if fitted.is_empty() {
         return None;
     }
-    if fit.parameters.is_empty() {
+    if !fit.parameters.iter().any(FittedParameter::is_determined) {
         return Some(
             "the data cannot tell its parameters apart (the fit's covariance is singular)".into(),
         );

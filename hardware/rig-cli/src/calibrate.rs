@@ -384,9 +384,25 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 for j in result.after.joints() {
                     let parts: Vec<String> = result.parameters[j.index()]
                         .iter()
-                        .map(|p| format!("{} = {:.5} ± {:.1e}", p.name, p.value, p.std_error))
+                        .map(|p| {
+                            if p.is_determined() {
+                                format!("{} = {:.5} ± {:.1e}", p.name, p.value, p.std_error)
+                            } else {
+                                format!("{} = {:.5} (not determined)", p.name, p.value)
+                            }
+                        })
                         .collect();
                     println!("  {:<10} {}", j.name(), parts.join(", "));
+                }
+                if result
+                    .parameters
+                    .iter()
+                    .flatten()
+                    .any(|p| !p.is_determined())
+                {
+                    println!(
+                        "  not determined: this data does not tell the parameters apart (the fit's covariance is singular), e.g. a limit the motion never reaches; only the error above is measured"
+                    );
                 }
                 if let Some(out) = &out {
                     println!("wrote {}", out.display());

@@ -109,10 +109,27 @@ ops_factory!(
     Operator::make_unary("sign", sign)
 );
 
+/// The error for an expression exmex refuses. exmex reads a two-argument function nested as
+/// the first argument of another but not as the second, and says only "parentheses
+/// mismatch" then: the message names the way round that works.
+fn cannot_read(expression: &str, e: impl std::fmt::Display) -> String {
+    let nested_second = ["min(", "max(", "pow("].iter().any(|f| {
+        expression
+            .match_indices(f)
+            .any(|(i, _)| expression[..i].trim_end().ends_with(','))
+    });
+    let hint = if nested_second {
+        "; a two-argument function (min, max, pow) cannot be the second argument of another: \
+         write `max(min(s, x), -s)`, not `max(-s, min(s, x))`"
+    } else {
+        ""
+    };
+    format!("cannot read the expression `{expression}`: {e}{hint}")
+}
+
 /// The names in `expression` that are not variables: what its parameters must be called.
 pub fn parameter_names(expression: &str) -> Result<Vec<String>, String> {
-    let flat = FlatEx::<f64, TermOps>::parse(expression)
-        .map_err(|e| format!("cannot read the expression `{expression}`: {e}"))?;
+    let flat = FlatEx::<f64, TermOps>::parse(expression).map_err(|e| cannot_read(expression, e))?;
     Ok(flat
         .var_names()
         .iter()
@@ -292,8 +309,8 @@ impl CustomTerm {
                 ));
             }
         }
-        let flat = FlatEx::<f64, TermOps>::parse(expression)
-            .map_err(|e| format!("cannot read the expression `{expression}`: {e}"))?;
+        let flat =
+            FlatEx::<f64, TermOps>::parse(expression).map_err(|e| cannot_read(expression, e))?;
         let mut sources = Vec::new();
         for var in flat.var_names() {
             let source = if let Some(k) = VARIABLES.iter().position(|v| v == var) {
@@ -486,14 +503,17 @@ mod tests {
         .unwrap();
         let at = |th: f64| t.eval([th, 0.0, 0.0, 0.0, 0.0]);
         assert_eq!((at(1.0), at(-1.0), at(0.1)), (-0.4, 0.4, -0.1));
-        assert!(
-            CustomTerm::new(
-                "duty",
-                "max(-s, min(s, r - th))",
-                vec![TermParameter::free("s", 0.4)]
-            )
-            .is_err()
-        );
+        let refused = CustomTerm::new(
+            "duty",
+            "max(-s, min(s, r - th))",
+            vec![TermParameter::free("s", 0.4)],
+        )
+        .unwrap_err();
+        assert!(refused.contains("write `max(min(s, x), -s)`"), "{refused}");
+        // Other mistakes get no such advice.
+        let other = CustomTerm::new("duty", "max(s, r - th", vec![TermParameter::free("s", 0.4)])
+            .unwrap_err();
+        assert!(!other.contains("write `max"), "{other}");
     }
 
     #[test]
