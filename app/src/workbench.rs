@@ -10,7 +10,7 @@ use std::sync::Mutex;
 use std::sync::mpsc::{Receiver, channel};
 
 use bevy::prelude::*;
-use identify::{self, Comparison, Diagnosis, Split};
+use identify::{self, Comparison, Diagnosis, FittedParameter, Split};
 use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 use twin::measurement::Measurement;
@@ -51,6 +51,9 @@ pub enum WorkbenchAction {
 pub struct Revision {
     pub label: String,
     pub comparison: Comparison,
+    /// What the fit behind this revision gave, per joint it refitted, each parameter with its
+    /// standard error; empty for the model as loaded.
+    pub parameters: Vec<(Joint, Vec<FittedParameter>)>,
 }
 
 enum Job {
@@ -168,6 +171,7 @@ impl Workbench {
         self.history = vec![Revision {
             label: format!("{name}: current model"),
             comparison: c,
+            parameters: Vec::new(),
         }];
         self.diagnosis = None;
         self.measurement = Some((name, m));
@@ -454,9 +458,15 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
         }
         Job::Fitted(label, Ok(fit)) => {
             bench.model = fit.model;
+            let parameters = Joint::ALL
+                .into_iter()
+                .zip(fit.parameters)
+                .filter(|(_, p)| !p.is_empty())
+                .collect();
             bench.history.push(Revision {
                 label,
                 comparison: fit.after,
+                parameters,
             });
             bench.diagnosis = None;
         }

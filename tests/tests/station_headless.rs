@@ -243,6 +243,19 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
         after < 0.8 * before,
         "tip error {before:.3} → {after:.3} mm"
     );
+    // The panel has the added effect's parameters with their uncertainty to show.
+    let (_, fitted) = bench.history[1]
+        .parameters
+        .iter()
+        .find(|(j, _)| *j == top.joint)
+        .expect("the fitted joint's parameters");
+    let added = format!("{}.", top.effect.name());
+    assert!(
+        fitted
+            .iter()
+            .any(|p| p.name.starts_with(&added) && p.is_determined() && p.std_error > 0.0),
+        "{fitted:?}"
+    );
     let saved = tmp.path().join("rev1.toml");
     app.world_mut()
         .write_message(WorkbenchAction::Save(saved.clone()));

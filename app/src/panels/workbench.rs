@@ -10,7 +10,7 @@ use twin::joints::Joint;
 
 use super::{ForceView, PanelState, Requests, Shown};
 use crate::lookups::Lookup;
-use crate::workbench::WorkbenchAction;
+use crate::workbench::{Revision, WorkbenchAction};
 
 pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, send: &mut Requests) {
     let bench = &*shown.bench;
@@ -181,6 +181,9 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             let (value, label) = r.comparison.headline();
             ui.label(format!("{}: {label} {value:.3}", r.label));
         }
+    }
+    if let Some(last) = bench.history.last().filter(|r| !r.parameters.is_empty()) {
+        fitted_parameters(ui, last);
     }
     // A term of the engineer's own (rig-model.md §3), fitted like a catalogue effect.
     ui.horizontal(|ui| {
@@ -506,4 +509,40 @@ pub(super) fn show_plots(
             }
         }
     });
+}
+
+/// The last fit's parameters with their standard errors; a fit the data could not resolve
+/// says so instead of printing numbers it does not have.
+fn fitted_parameters(ui: &mut egui::Ui, revision: &Revision) {
+    egui::CollapsingHeader::new("fitted parameters (± standard error)")
+        .default_open(true)
+        .show(ui, |ui| {
+            egui::Grid::new("fitted parameters").show(ui, |ui| {
+                for (joint, parameters) in &revision.parameters {
+                    ui.label(joint.name());
+                    let text: Vec<String> = parameters.iter().map(parameter_text).collect();
+                    ui.label(text.join(", "));
+                    ui.end_row();
+                }
+            });
+            if revision
+                .parameters
+                .iter()
+                .flat_map(|(_, p)| p)
+                .any(|p| !p.is_determined())
+            {
+                ui.label(
+                    "not determined: this recording does not tell the parameters apart (the fit's covariance is singular); only the error is measured",
+                );
+            }
+        });
+}
+
+/// `name = value ± error`, or `(not determined)` in place of the error.
+fn parameter_text(p: &identify::FittedParameter) -> String {
+    if p.is_determined() {
+        format!("{} = {:.4} ± {:.1e}", p.name, p.value, p.std_error)
+    } else {
+        format!("{} = {:.4} (not determined)", p.name, p.value)
+    }
 }
