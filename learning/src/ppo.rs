@@ -93,6 +93,15 @@ pub const SHARED_ENVS_PER_TASK: usize = 4;
 pub const SHARED_MINIBATCHES: usize = 6;
 
 impl PpoConfig {
+    /// The weights of loss (1) these settings give.
+    pub fn loss_weights(&self) -> LossWeights {
+        LossWeights {
+            clip_epsilon: self.clip_epsilon,
+            value_coef: self.value_coef,
+            entropy_coef: self.entropy_coef,
+        }
+    }
+
     /// The shared (target-conditioned) protocol's settings for `tasks` tasks: four envs of
     /// each task per update, and a fixed count of gradient steps on each update's data.
     pub fn shared(tasks: usize) -> Self {
@@ -662,11 +671,7 @@ impl PpoLearner {
         // The minibatch step is written out by hand in `ppo_pass` (forward, the gradient of
         // loss (1), per-tensor clipping, Adam), tested there against burn's autodiff of the
         // tensor loss built from the functions above.
-        let loss = LossWeights {
-            clip_epsilon: config.clip_epsilon,
-            value_coef: config.value_coef,
-            entropy_coef: config.entropy_coef,
-        };
+        let loss = config.loss_weights();
         let mut weights = Weights::of(&self.agent.nets);
         let mut order: Vec<usize> = (0..n_samples).collect();
         let (mut obs, mut acts) = (Vec::new(), Vec::new());
@@ -712,15 +717,12 @@ impl PpoLearner {
         let weights = Weights::of(&self.agent.nets);
         let observations = rollout.observations.concat();
         let (means, _) = ppo_pass::policy_and_value(&weights, &observations, &mut self.scratch);
-        let log_std: Vec<f64> = weights.log_std.iter().map(|&l| f64::from(l)).collect();
+        let sigma: [f64; ACT_DIM] = std::array::from_fn(|j| f64::from(weights.log_std[j]).exp());
         let mut sum = 0.0;
         for (i, (_, action)) in rollout.pairs.iter().enumerate() {
-            let z: Vec<f64> = (0..ACT_DIM)
-                .map(|j| {
-                    let mean = f64::from(means[i * ACT_DIM + j]);
-                    (f64::from(action[j]) - mean) / log_std[j].exp()
-                })
-                .collect();
+            let z: [f64; ACT_DIM] = std::array::from_fn(|j| {
+                (f64::from(action[j]) - f64::from(means[i * ACT_DIM + j])) / sigma[j]
+            });
             let log_ratio =
                 gaussian_log_prob_of_noise(&z, &weights.log_std) - f64::from(rollout.log_probs[i]);
             sum += log_ratio.exp_m1() - log_ratio;

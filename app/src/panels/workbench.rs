@@ -520,7 +520,7 @@ fn fitted_parameters(ui: &mut egui::Ui, revision: &Revision) {
             egui::Grid::new("fitted parameters").show(ui, |ui| {
                 for (joint, parameters) in &revision.parameters {
                     ui.label(joint.name());
-                    let text: Vec<String> = parameters.iter().map(parameter_text).collect();
+                    let text: Vec<String> = parameters.iter().map(ToString::to_string).collect();
                     ui.label(text.join(", "));
                     ui.end_row();
                 }
@@ -531,18 +531,7 @@ fn fitted_parameters(ui: &mut egui::Ui, revision: &Revision) {
                 .flat_map(|(_, p)| p)
                 .any(|p| !p.is_determined())
             {
-                ui.label(
-                    "not determined: this recording does not tell the parameters apart (the fit's covariance is singular); only the error is measured",
-                );
+                ui.label(identify::NOT_DETERMINED_NOTE);
             }
         });
-}
-
-/// `name = value ± error`, or `(not determined)` in place of the error.
-fn parameter_text(p: &identify::FittedParameter) -> String {
-    if p.is_determined() {
-        format!("{} = {:.4} ± {:.1e}", p.name, p.value, p.std_error)
-    } else {
-        format!("{} = {:.4} (not determined)", p.name, p.value)
-    }
 }

@@ -257,6 +257,24 @@ impl FittedParameter {
     }
 }
 
+/// What to say beside a fit with parameters that are not [`FittedParameter::is_determined`].
+pub const NOT_DETERMINED_NOTE: &str = "not determined: this data does not tell the parameters apart (the fit's covariance is singular), e.g. a limit the motion never reaches; only the error is measured";
+
+/// `name = value ± error`, or `(not determined)` in place of the error.
+impl std::fmt::Display for FittedParameter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.is_determined() {
+            write!(
+                f,
+                "{} = {:.5} ± {:.1e}",
+                self.name, self.value, self.std_error
+            )
+        } else {
+            write!(f, "{} = {:.5} (not determined)", self.name, self.value)
+        }
+    }
+}
+
 /// A fitted joint model and what the fit knows about its parameters.
 #[derive(Clone, Debug)]
 pub struct JointFit {

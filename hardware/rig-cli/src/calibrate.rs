@@ -384,13 +384,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 for j in result.after.joints() {
                     let parts: Vec<String> = result.parameters[j.index()]
                         .iter()
-                        .map(|p| {
-                            if p.is_determined() {
-                                format!("{} = {:.5} ± {:.1e}", p.name, p.value, p.std_error)
-                            } else {
-                                format!("{} = {:.5} (not determined)", p.name, p.value)
-                            }
-                        })
+                        .map(ToString::to_string)
                         .collect();
                     println!("  {:<10} {}", j.name(), parts.join(", "));
                 }
@@ -400,9 +394,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     .flatten()
                     .any(|p| !p.is_determined())
                 {
-                    println!(
-                        "  not determined: this data does not tell the parameters apart (the fit's covariance is singular), e.g. a limit the motion never reaches; only the error above is measured"
-                    );
+                    println!("  {}", identify::NOT_DETERMINED_NOTE);
                 }
                 if let Some(out) = &out {
                     println!("wrote {}", out.display());

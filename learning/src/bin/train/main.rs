@@ -900,7 +900,7 @@ fn bench_burn_step(minibatch: usize, steps: usize) -> f64 {
     use burn::grad_clipping::GradientClippingConfig;
     use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
     use learning::env::{ACT_DIM, OBS_DIM};
-    use learning::ppo_pass::{LossWeights, Minibatch};
+    use learning::ppo_pass::Minibatch;
     let config = ppo::PpoConfig::default();
     let mut nets = ppo::ActorCritic::new(
         0,
@@ -927,11 +927,7 @@ fn bench_burn_step(minibatch: usize, steps: usize) -> f64 {
         advantages: &advantages,
         targets: &targets,
     };
-    let loss = LossWeights {
-        clip_epsilon: config.clip_epsilon,
-        value_coef: config.value_coef,
-        entropy_coef: config.entropy_coef,
-    };
+    let loss = config.loss_weights();
     let started = Instant::now();
     for _ in 0..steps {
         let grads = ppo::tensor_loss(&nets, &batch, loss).backward();
