@@ -8,9 +8,9 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::module::Module;
+use burn::module::{Module, ModuleMapper, Param, ParamId};
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use burn::tensor::Bytes;
+use burn::tensor::{Bool, Bytes, Int, Tensor};
 use serde::{Deserialize, Serialize};
 use twin::error::{FileError, read_text, write_atomically};
 
@@ -55,10 +55,59 @@ pub fn fnv1a(bytes: &[u8]) -> String {
     format!("{h:016x}")
 }
 
-/// The module's weights as burnpack bytes.
+/// Gives the parameters the ids 0, 1, 2, … in the order the module visits them, or fresh
+/// random ones.
+///
+/// Why: burn draws a random id for every parameter when a net is built, and burnpack stores
+/// it, so the same weights would give other bytes (and another `weights_hash`) on every run.
+/// A file holds the numbered ids, so a seeded run writes the same bytes; a loaded module gets
+/// fresh random ids again, so that two modules loaded from two files never share one (an
+/// optimizer keys its state by id).
+struct RenumberParameters {
+    next: Option<u64>,
+}
+
+impl RenumberParameters {
+    fn id(&mut self) -> ParamId {
+        match &mut self.next {
+            Some(n) => {
+                *n += 1;
+                ParamId::from(*n - 1)
+            }
+            None => ParamId::new(),
+        }
+    }
+}
+
+impl ModuleMapper for RenumberParameters {
+    fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        param.id = self.id();
+        param
+    }
+    fn map_int<const D: usize>(
+        &mut self,
+        mut param: Param<Tensor<D, Int>>,
+    ) -> Param<Tensor<D, Int>> {
+        param.id = self.id();
+        param
+    }
+    fn map_bool<const D: usize>(
+        &mut self,
+        mut param: Param<Tensor<D, Bool>>,
+    ) -> Param<Tensor<D, Bool>> {
+        param.id = self.id();
+        param
+    }
+}
+
+/// The module's weights as burnpack bytes: the same weights give the same bytes (the
+/// parameters' ids are numbered, [`RenumberParameters`]).
 pub fn module_bytes<M: Module + ModuleSnapshot>(module: &M) -> Result<Vec<u8>, TrainError> {
+    let numbered = module
+        .clone()
+        .map(&mut RenumberParameters { next: Some(0) });
     let mut store = BurnpackStore::from_bytes(None);
-    module
+    numbered
         .save_into(&mut store)
         .map_err(|e| TrainError::Checkpoint(format!("cannot serialise the weights: {e}")))?;
     let bytes = store
@@ -89,6 +138,9 @@ pub fn load_module_bytes<M: Module + ModuleSnapshot>(
         )
         .into());
     }
+    // The file's numbered ids would be the same in every module loaded (see
+    // `RenumberParameters`).
+    *module = module.clone().map(&mut RenumberParameters { next: None });
     Ok(())
 }
 
@@ -258,6 +310,48 @@ mod tests {
         train(&ppo, &config, 8, 3, &crate::Interrupt::new(), |_, _, _| {})
             .unwrap()
             .agent
+    }
+
+    fn parameter_ids<M: Module>(module: &M) -> Vec<ParamId> {
+        struct Ids(Vec<ParamId>);
+        impl burn::module::ModuleVisitor for Ids {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                self.0.push(param.id);
+            }
+        }
+        let mut ids = Ids(Vec::new());
+        module.visit(&mut ids);
+        ids.0
+    }
+
+    #[test]
+    fn the_same_weights_give_the_same_bytes_and_loaded_modules_fresh_ids() {
+        let device = training_device();
+        let a = ActorCritic::new(5, crate::nets::INITIAL_LOG_STD, &device);
+        let b = ActorCritic::new(5, crate::nets::INITIAL_LOG_STD, &device);
+        // Burn drew other ids for the same weights...
+        assert_ne!(parameter_ids(&a), parameter_ids(&b));
+        // ...which the files do not hold.
+        let bytes = module_bytes(&a).unwrap();
+        assert_eq!(bytes, module_bytes(&b).unwrap());
+        assert_ne!(
+            bytes,
+            module_bytes(&ActorCritic::new(6, crate::nets::INITIAL_LOG_STD, &device)).unwrap()
+        );
+        // Two modules loaded from those bytes hold the same weights under ids of their own.
+        let path = Path::new("weights.bpk");
+        let load = || {
+            let mut m = ActorCritic::new(0, crate::nets::INITIAL_LOG_STD, &device);
+            load_module_bytes(&mut m, bytes.clone(), path).unwrap();
+            m
+        };
+        let (c, d) = (load(), load());
+        assert_eq!(module_bytes(&c).unwrap(), bytes);
+        let (ids_c, ids_d) = (parameter_ids(&c), parameter_ids(&d));
+        assert_eq!(ids_c.len(), ids_d.len());
+        assert!(ids_c.iter().all(|id| !ids_d.contains(id)));
+        let numbered: Vec<ParamId> = (0..ids_c.len() as u64).map(ParamId::from).collect();
+        assert_ne!(ids_c, numbered);
     }
 
     #[test]
