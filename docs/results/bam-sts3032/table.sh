@@ -39,6 +39,8 @@ def verdict(x, long=False):
     out='%s (%.0f× the noise floor)'%(v['state'],v['rmse']/v['noise_floor'])
     m=re.search(r'lines up with the (.+?) \(', v['text'])
     if m: out+='; the force error lines up with the '+m.group(1)
+    g=v.get('gave_way')
+    if g: out+='; the drive gave way at %.2f s (%.2f rad off its goal after)'%(g['start_s'],g['gap_after'])
     return out
 print('| m %s kg, l %s m | %s | %.2f | %.2f | %.2f | %s | %s | %s | %s |'%('$m','$l','$kp',base*deg,after*deg,after/base,changes,'%.0f'%kp if kp else '–','%.1f, %.3f'%(g['g'],g['p']) if g else '–',verdict(s[-1])))
 with open(os.environ['STEPS'],'a') as f:

@@ -317,6 +317,16 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         .map(|((d, floor), force)| {
             let j = d.joint.index();
             let range = data.validate_range.clone();
+            let gave = data.validate.goals[j].as_ref().and_then(|goals| {
+                let measured: Vec<f64> = data.validate.positions[range.clone()]
+                    .iter()
+                    .map(|q| q[j])
+                    .collect();
+                gave_way(&measured, &goals[range.clone()], data.validate.period).map(|mut g| {
+                    g.start += range.start as f64 * data.validate.period;
+                    g
+                })
+            });
             verdict(
                 d.joint,
                 baseline.rmse[j],
@@ -324,6 +334,7 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                 floor,
                 &candidates,
                 force,
+                gave.as_ref(),
             )
         })
         .collect::<Vec<Verdict>>();

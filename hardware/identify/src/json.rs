@@ -124,7 +124,8 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
     json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates, "suggestions": suggestions, "reexamined": reexamined})
 }
 
-/// `{JOINT: {"state", "rmse", "noise_floor", "text"}}`.
+/// `{JOINT: {"state", "rmse", "noise_floor", "gave_way", "text"}}`; `gave_way` is `null`
+/// unless the joint ran away from its goal ([`GaveWay`]).
 pub fn verdicts(verdicts: &[Verdict]) -> Value {
     let map: Map<String, Value> = verdicts
         .iter()
@@ -135,6 +136,15 @@ pub fn verdicts(verdicts: &[Verdict]) -> Value {
                     "state": v.state.name(),
                     "rmse": v.rmse,
                     "noise_floor": v.noise_floor,
+                    "gave_way": v.gave_way.as_ref().map(|g| json!({
+                        "start_s": g.start,
+                        "duration_s": g.duration,
+                        "moved": g.moved,
+                        "goal_moved": g.goal_moved,
+                        "gap_after": g.gap_after,
+                        "held_for_s": g.held_for,
+                        "until_the_end": g.until_the_end,
+                    })),
                     "text": v.text,
                 }),
             )

@@ -122,6 +122,103 @@ impl Whiteness {
     }
 }
 
+/// A joint commanded by goal positions that ran away from its goal while the goal held: the
+/// drive gave way. A position servo that is still pushing closes a gap to a goal that stands
+/// still; one that cuts its torque (overload or thermal protection) or slips (a clutch, a
+/// gear) opens it instead, and no term of §3 does that while the command holds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaveWay {
+    /// When the run-away began, s from the start of the recording.
+    pub start: f64,
+    /// How long it took to reach its largest gap, s.
+    pub duration: f64,
+    /// How far the joint moved meanwhile, and the goal (joint units, signed).
+    pub moved: f64,
+    pub goal_moved: f64,
+    /// The mean gap to the goal from then on, and over how long (until the joint comes back
+    /// within half of it, or the recording ends).
+    pub gap_after: f64,
+    pub held_for: f64,
+    pub until_the_end: bool,
+}
+
+/// The window over which a run-away is judged, s.
+const GAVE_WAY_WINDOW: f64 = 0.3;
+/// How far the joint must move away from its goal within the window, as a fraction of the
+/// range its goals span.
+const GAVE_WAY_FRACTION: f64 = 0.15;
+
+/// The first place where `positions` ran away from `goals` (sampled every `period` s): within
+/// [`GAVE_WAY_WINDOW`] the joint moves away from its goal by [`GAVE_WAY_FRACTION`] of the
+/// goals' range, the goal meanwhile moving at most a quarter as far, and the gap does not
+/// close again within the next window.
+pub fn gave_way(positions: &[f64], goals: &[f64], period: f64) -> Option<GaveWay> {
+    let n = (GAVE_WAY_WINDOW / period).round().max(1.0) as usize;
+    let len = positions.len().min(goals.len());
+    if len <= n {
+        return None;
+    }
+    let (lo, hi) = goals[..len]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &g| {
+            (a.min(g), b.max(g))
+        });
+    let threshold = GAVE_WAY_FRACTION * (hi - lo);
+    if !(threshold > 0.0) {
+        return None;
+    }
+    let gap = |k: usize| goals[k] - positions[k];
+    let start = (0..len - n).find(|&i| {
+        let j = i + n;
+        let moved = positions[j] - positions[i];
+        let widened = gap(j).abs() - gap(i).abs();
+        let after: Vec<f64> = (j..len.min(j + n)).map(|k| gap(k).abs()).collect();
+        moved.abs() >= threshold
+            && widened >= threshold
+            && (goals[j] - goals[i]).abs() <= moved.abs() / 4.0
+            // Away from the goal, not towards it.
+            && moved * gap(j) < 0.0
+            && after.iter().sum::<f64>() / after.len() as f64 >= 0.75 * gap(j).abs()
+    })?;
+    // The largest gap within three windows of the start.
+    let widest = (start..len.min(start + 3 * n))
+        .max_by(|&a, &b| gap(a).abs().total_cmp(&gap(b).abs()))
+        .expect("a window");
+    let held = (widest..len)
+        .position(|k| gap(k).abs() < 0.5 * gap(widest).abs())
+        .unwrap_or(len - widest);
+    let gap_after = (widest..widest + held).map(|k| gap(k).abs()).sum::<f64>() / held as f64;
+    Some(GaveWay {
+        start: start as f64 * period,
+        duration: (widest - start) as f64 * period,
+        moved: positions[widest] - positions[start],
+        goal_moved: goals[widest] - goals[start],
+        gap_after,
+        held_for: held as f64 * period,
+        until_the_end: widest + held == len,
+    })
+}
+
+impl GaveWay {
+    /// One sentence for a verdict.
+    pub fn describe(&self, joint: Joint) -> String {
+        let unit = joint.unit();
+        format!(
+            "at t = {:.2} s the {joint} ran {:.3} {unit} away from its goal in {:.2} s while the goal moved {:.3} {unit}, and stayed {:.3} {unit} off it {}: the drive gave way (a servo cutting its torque under overload or heat, or a slipping clutch), which no effect of the catalogue does while the goal holds",
+            self.start,
+            self.moved.abs(),
+            self.duration,
+            self.goal_moved.abs(),
+            self.gap_after,
+            if self.until_the_end {
+                format!("to the end of the recording ({:.2} s)", self.held_for)
+            } else {
+                format!("for {:.2} s", self.held_for)
+            }
+        )
+    }
+}
+
 /// What the workbench can say of a joint under the model as given.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VerdictState {
@@ -151,6 +248,8 @@ pub struct Verdict {
     pub rmse: f64,
     pub noise_floor: f64,
     pub whiteness: Whiteness,
+    /// Where a goal-commanded joint ran away from its goal in the validation data.
+    pub gave_way: Option<GaveWay>,
     /// One sentence for the report's first lines.
     pub text: String,
 }
@@ -164,6 +263,7 @@ pub(crate) fn verdict(
     noise_floor: f64,
     candidates: &[Candidate],
     force: &ForceDiagnostics,
+    gave_way: Option<&GaveWay>,
 ) -> Verdict {
     let whiteness = Whiteness::of(residual);
     let unit = joint.unit();
@@ -208,8 +308,11 @@ pub(crate) fn verdict(
         (
             VerdictState::Unexplained,
             format!(
-                "{joint}: unexplained: {why}; no candidate of the catalogue explains it; {}",
-                force.summary()
+                "{joint}: unexplained: {why}; no candidate of the catalogue explains it; {}{}",
+                gave_way
+                    .map(|g| format!("{}; ", g.describe(joint)))
+                    .unwrap_or_default(),
+                force.summary(),
             ),
         )
     };
@@ -219,6 +322,7 @@ pub(crate) fn verdict(
         rmse,
         noise_floor,
         whiteness,
+        gave_way: gave_way.cloned(),
         text,
     }
 }
@@ -283,4 +387,76 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
         }
     }
     None
+}
+
+#[cfg(test)]
+mod gave_way_tests {
+    use super::gave_way;
+
+    const PERIOD: f64 = 0.01;
+
+    /// A goal that rises to 1.5 over 3 s and then holds, and a joint that follows it with a
+    /// first-order lag of `lag` s; from `drop_at` on (if any) the joint falls 0.6 towards 0.9
+    /// within 0.3 s and stays there.
+    fn run(lag: f64, drop_at: Option<f64>) -> (Vec<f64>, Vec<f64>) {
+        let n = 600;
+        let goals: Vec<f64> = (0..n)
+            .map(|i| 1.5 * (i as f64 * PERIOD / 3.0).min(1.0))
+            .collect();
+        let mut q = 0.0;
+        let positions = goals
+            .iter()
+            .enumerate()
+            .map(|(i, g)| {
+                let t = i as f64 * PERIOD;
+                q += (g - q) * PERIOD / lag;
+                match drop_at {
+                    Some(at) if t >= at => q - 0.6 * ((t - at) / 0.3).min(1.0),
+                    _ => q,
+                }
+            })
+            .collect();
+        (positions, goals)
+    }
+
+    #[test]
+    fn a_joint_that_follows_its_goal_never_gave_way() {
+        for lag in [0.05, 0.3, 1.0] {
+            let (q, g) = run(lag, None);
+            assert_eq!(gave_way(&q, &g, PERIOD), None, "lag {lag}");
+        }
+        // A step of the goal: the gap opens because the goal moved, and closes again.
+        let g: Vec<f64> = (0..600).map(|i| if i < 300 { 0.0 } else { 1.0 }).collect();
+        let mut x = 0.0;
+        let q: Vec<f64> = g
+            .iter()
+            .map(|g| {
+                x += (g - x) * PERIOD / 0.2;
+                x
+            })
+            .collect();
+        assert_eq!(gave_way(&q, &g, PERIOD), None);
+    }
+
+    #[test]
+    fn a_joint_that_falls_away_from_a_held_goal_gave_way_and_says_when() {
+        let (q, g) = run(0.1, Some(4.5));
+        let found = gave_way(&q, &g, PERIOD).expect("the fall");
+        assert!((4.2..=4.5).contains(&found.start), "{found:?}");
+        assert!((found.moved + 0.6).abs() < 0.05, "{found:?}");
+        assert!(found.goal_moved.abs() < 1e-9, "{found:?}");
+        assert!((found.gap_after - 0.6).abs() < 0.05, "{found:?}");
+        assert!(found.until_the_end, "{found:?}");
+        // ...and a fall the joint recovers from is timed up to where it is back.
+        let mut q = q;
+        for (i, x) in q.iter_mut().enumerate().skip(520) {
+            *x = 1.5 - 0.6 * (1.0 - ((i - 520) as f64 / 20.0).min(1.0));
+        }
+        let found = gave_way(&q, &g, PERIOD).expect("the fall");
+        // Widest at 4.8 s, back within half the gap by 5.3 s.
+        assert!(
+            !found.until_the_end && (0.4..0.6).contains(&found.held_for),
+            "{found:?}"
+        );
+    }
 }

@@ -125,3 +125,74 @@ fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
         "loop stiffness by gain 4, 8, 16, 32: {stiffness:?}"
     );
 }
+
+/// The heaviest pendulum at the two highest gains: on `up_and_down` the arm holds short of
+/// the goal, then falls about 0.6 rad away from it while the goal stands still, and stays
+/// there with the firmware asking for its full duty (README: the servo's overload protection).
+/// The workbench must say so, where no effect of the catalogue can follow it, and must not say
+/// it of any other recording.
+#[test]
+fn the_drive_giving_way_is_named_on_the_runs_where_the_arm_falls_from_its_goal() {
+    let dir =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bam-sts3032/csv");
+    let mut found = Vec::new();
+    let mut files = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        let Some(stem) = name.strip_suffix(".csv") else {
+            continue;
+        };
+        if !stem.starts_with('m') || stem.ends_with("_u") {
+            continue;
+        }
+        files += 1;
+        let m = recording(stem);
+        let goals = m.goals[ROLL].as_ref().expect("goal positions");
+        let measured: Vec<f64> = m.positions.iter().map(|q| q[ROLL]).collect();
+        if let Some(g) = identify::gave_way(&measured, goals, m.period) {
+            found.push((stem.to_string(), g));
+        }
+    }
+    assert_eq!(files, 72);
+    let names: Vec<&str> = found.iter().map(|(s, _)| s.as_str()).collect();
+    assert_eq!(
+        names.len(),
+        2,
+        "found on {names:?}, expected only the heaviest load at kp 16 and 32"
+    );
+    for (stem, g) in &found {
+        assert!(
+            stem == "m0.457_l0.1_kp16_up_and_down" || stem == "m0.457_l0.1_kp32_up_and_down",
+            "{stem}: {g:?}"
+        );
+        // It falls after the goal's peak at 3 s, away from a goal that moves far less.
+        assert!((4.0..5.0).contains(&g.start), "{stem}: {g:?}");
+        assert!(
+            g.moved < -0.4 && g.goal_moved.abs() < 0.25 * g.moved.abs(),
+            "{stem}: {g:?}"
+        );
+        assert!(g.gap_after > 0.4 && g.until_the_end, "{stem}: {g:?}");
+    }
+    // The diagnosis says it in its verdict (and so the loop, the report and the panel).
+    let est = recording("m0.457_l0.1_kp16_sin_sin");
+    let val = recording("m0.457_l0.1_kp16_up_and_down");
+    let d = identify::diagnose_data(&ActuatorModel::nominal(), &Data::two_files(&est, &val));
+    let v = d.verdicts.iter().find(|v| v.joint == Joint::Roll).unwrap();
+    assert!(v.gave_way.is_some(), "{}", v.text);
+    assert!(v.text.contains("the drive gave way"), "{}", v.text);
+    let j = identify::json::verdicts(&d.verdicts);
+    assert!(
+        j["roll"]["gave_way"]["start_s"].as_f64().unwrap() > 4.0,
+        "{j}"
+    );
+    // The same load at kp 8 sags short of its goal but never falls away from it.
+    let est = recording("m0.457_l0.1_kp8_sin_sin");
+    let val = recording("m0.457_l0.1_kp8_up_and_down");
+    let d = identify::diagnose_data(&ActuatorModel::nominal(), &Data::two_files(&est, &val));
+    let v = d.verdicts.iter().find(|v| v.joint == Joint::Roll).unwrap();
+    assert!(
+        v.gave_way.is_none() && !v.text.contains("gave way"),
+        "{}",
+        v.text
+    );
+}
