@@ -104,6 +104,10 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             };
             ui.colored_label(colour, format!("{}: {}", v.joint, v.state.name()))
                 .on_hover_text(&v.text);
+            // A drive that gave way comes before any force: no term of the model can follow it.
+            if let Some(g) = &v.gave_way {
+                ui.small(g.describe(v.joint));
+            }
             // Where a failing joint's force error lines up: the first thing to look at.
             if v.state != identify::VerdictState::Explained
                 && let Some(f) = d.forces.iter().find(|f| f.joint == v.joint)
