@@ -345,3 +345,29 @@ fn the_review_reads_every_session_of_a_trainee() {
     assert!(firsts.windows(2).all(|w| w[1] < w[0]), "{firsts:?}");
     assert_eq!(history[0].1.outcome, Outcome::TimedOut);
 }
+
+/// A recording from elsewhere in which the drive gave way (the heaviest BAM pendulum at kp 16:
+/// the arm falls 0.5 rad from a goal that holds): the workbench's diagnosis, which its panel
+/// shows, says where, from the one file the station has.
+#[test]
+fn the_workbench_says_where_a_recorded_drive_gave_way() {
+    use station::workbench::{Workbench, WorkbenchAction};
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data/bam-sts3032/csv/m0.457_l0.1_kp16_up_and_down.csv");
+    app.world_mut().write_message(WorkbenchAction::Load(path));
+    settle_workbench(&mut app, Duration::from_secs(120));
+    app.world_mut().write_message(WorkbenchAction::Diagnose);
+    settle_workbench(&mut app, Duration::from_secs(300));
+    let bench = app.world().resource::<Workbench>();
+    let d = bench.diagnosis.as_ref().expect("a diagnosis");
+    let roll = d
+        .verdicts
+        .iter()
+        .find(|v| v.joint == twin::joints::Joint::Roll)
+        .expect("the recording's one joint");
+    let g = roll.gave_way.as_ref().expect("the fall");
+    assert!((4.4..5.0).contains(&g.start), "{g:?}");
+    assert!(g.describe(roll.joint).contains("the drive gave way"));
+}

@@ -317,15 +317,12 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         .map(|((d, floor), force)| {
             let j = d.joint.index();
             let range = data.validate_range.clone();
+            // Over the whole recording the validation part is in: the goals' full range sets
+            // the scale, and a drive that gave way while the model was estimated on the same
+            // file is as much the engineer's business.
             let gave = data.validate.goals[j].as_ref().and_then(|goals| {
-                let measured: Vec<f64> = data.validate.positions[range.clone()]
-                    .iter()
-                    .map(|q| q[j])
-                    .collect();
-                gave_way(&measured, &goals[range.clone()], data.validate.period).map(|mut g| {
-                    g.start += range.start as f64 * data.validate.period;
-                    g
-                })
+                let measured: Vec<f64> = data.validate.positions.iter().map(|q| q[j]).collect();
+                gave_way(&measured, goals, data.validate.period)
             });
             verdict(
                 d.joint,

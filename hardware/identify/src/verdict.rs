@@ -248,7 +248,8 @@ pub struct Verdict {
     pub rmse: f64,
     pub noise_floor: f64,
     pub whiteness: Whiteness,
-    /// Where a goal-commanded joint ran away from its goal in the validation data.
+    /// Where a goal-commanded joint ran away from its goal in the recording the validation
+    /// part is taken from.
     pub gave_way: Option<GaveWay>,
     /// One sentence for the report's first lines.
     pub text: String,
