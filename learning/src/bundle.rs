@@ -65,6 +65,12 @@ pub struct Manifest {
     pub completed: bool,
     /// The command that produced it.
     pub command: String,
+    /// How long the pipeline took, and each stage. Kept here with the date, so that every
+    /// other file of a seeded run is the same bytes each time.
+    #[serde(default)]
+    pub wall_seconds: f64,
+    #[serde(default)]
+    pub stage_seconds: BTreeMap<String, f64>,
     /// Every other file, relative to the bundle, with its size and hash.
     pub files: BTreeMap<String, FileEntry>,
 }
@@ -74,8 +80,6 @@ pub struct Manifest {
 pub struct BundleResults {
     pub outcomes: Vec<TaskOutcome>,
     pub discriminator_loss: Vec<f64>,
-    pub wall_seconds: f64,
-    pub stage_seconds: BTreeMap<String, f64>,
 }
 
 /// A loaded bundle.
@@ -233,8 +237,6 @@ fn write_into(dir: &Path, im: &Imitation, provenance: Provenance) -> Result<Mani
         &BundleResults {
             outcomes: im.outcomes.clone(),
             discriminator_loss: im.discriminator_loss.clone(),
-            wall_seconds: im.wall_seconds,
-            stage_seconds: im.stage_seconds.clone(),
         },
     )?;
     let mut files = BTreeMap::new();
@@ -261,6 +263,8 @@ fn write_into(dir: &Path, im: &Imitation, provenance: Provenance) -> Result<Mani
         gail_rounds: im.rounds,
         completed: im.completed,
         command: provenance.command,
+        wall_seconds: im.wall_seconds,
+        stage_seconds: im.stage_seconds.clone(),
         files,
     };
     let text = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
@@ -425,6 +429,43 @@ mod tests {
         )
         .unwrap();
         im
+    }
+
+    /// Every file but the manifest (its date and timings), as bytes, by path.
+    fn files_but_the_manifest(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+        list_files(dir)
+            .unwrap()
+            .into_iter()
+            .filter(|rel| rel != MANIFEST)
+            .map(|rel| (rel.clone(), std::fs::read(dir.join(&rel)).unwrap()))
+            .collect()
+    }
+
+    #[test]
+    fn a_seeded_pipeline_writes_the_same_bytes_twice() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+        tiny(&a);
+        tiny(&b);
+        let (files_a, files_b) = (files_but_the_manifest(&a), files_but_the_manifest(&b));
+        assert!(
+            files_a.keys().any(|k| k.ends_with("weights.bpk")),
+            "{:?}",
+            files_a.keys()
+        );
+        assert_eq!(
+            files_a.keys().collect::<Vec<_>>(),
+            files_b.keys().collect::<Vec<_>>()
+        );
+        for (rel, bytes) in &files_a {
+            assert!(
+                bytes == &files_b[rel],
+                "{rel} differs between two runs of one seed"
+            );
+        }
+        let (ma, mb) = (load(&a).unwrap().manifest, load(&b).unwrap().manifest);
+        assert_eq!(ma.files, mb.files);
+        assert!(ma.wall_seconds > 0.0 && ma.stage_seconds.contains_key("gail"));
     }
 
     #[test]
