@@ -142,6 +142,16 @@ pub struct GaveWay {
     pub until_the_end: bool,
 }
 
+/// How far the values spread, largest minus smallest (0 for none).
+fn span(xs: &[f64]) -> f64 {
+    let (lo, hi) = xs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    (hi - lo).max(0.0)
+}
+
 /// The window over which a run-away is judged, s.
 const GAVE_WAY_WINDOW: f64 = 0.3;
 /// How far the joint must move away from its goal within the window, as a fraction of the
@@ -158,12 +168,7 @@ pub fn gave_way(positions: &[f64], goals: &[f64], period: f64) -> Option<GaveWay
     if len <= n {
         return None;
     }
-    let (lo, hi) = goals[..len]
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &g| {
-            (a.min(g), b.max(g))
-        });
-    let threshold = GAVE_WAY_FRACTION * (hi - lo);
+    let threshold = GAVE_WAY_FRACTION * span(&goals[..len]);
     if !(threshold > 0.0) {
         return None;
     }
@@ -172,13 +177,14 @@ pub fn gave_way(positions: &[f64], goals: &[f64], period: f64) -> Option<GaveWay
         let j = i + n;
         let moved = positions[j] - positions[i];
         let widened = gap(j).abs() - gap(i).abs();
-        let after: Vec<f64> = (j..len.min(j + n)).map(|k| gap(k).abs()).collect();
+        let after = j..len.min(j + n);
+        let mean_gap_after = after.clone().map(|k| gap(k).abs()).sum::<f64>() / after.len() as f64;
         moved.abs() >= threshold
             && widened >= threshold
             && (goals[j] - goals[i]).abs() <= moved.abs() / 4.0
             // Away from the goal, not towards it.
             && moved * gap(j) < 0.0
-            && after.iter().sum::<f64>() / after.len() as f64 >= 0.75 * gap(j).abs()
+            && mean_gap_after >= 0.75 * gap(j).abs()
     })?;
     // The largest gap within three windows of the start.
     let widest = (start..len.min(start + 3 * n))
@@ -348,12 +354,7 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
     }
     let measured = data.estimation_measured();
     let peak_acceleration = data.peak_acceleration();
-    let (lo, hi) = measured
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-            (a.min(x), b.max(x))
-        });
-    let span = (hi - lo).max(0.0);
+    let span = span(measured);
     for p in fit.parameters.iter().filter(|p| fitted.contains(&&p.name)) {
         let (name, v, se) = (&p.name, p.value, p.std_error);
         if v.abs() < 1e-9 && !name.ends_with(".p") && !name.ends_with(".o") {

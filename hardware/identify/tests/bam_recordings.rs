@@ -18,10 +18,12 @@ use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 use twin::measurement::Measurement;
 
+fn recordings_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bam-sts3032/csv")
+}
+
 fn recording(stem: &str) -> Measurement {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/data/bam-sts3032/csv")
-        .join(format!("{stem}.csv"));
+    let path = recordings_dir().join(format!("{stem}.csv"));
     Measurement::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
@@ -133,11 +135,9 @@ fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
 /// it of any other recording.
 #[test]
 fn the_drive_giving_way_is_named_on_the_runs_where_the_arm_falls_from_its_goal() {
-    let dir =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bam-sts3032/csv");
     let mut found = Vec::new();
     let mut files = 0;
-    for entry in std::fs::read_dir(&dir).unwrap() {
+    for entry in std::fs::read_dir(recordings_dir()).unwrap() {
         let name = entry.unwrap().file_name().to_string_lossy().into_owned();
         let Some(stem) = name.strip_suffix(".csv") else {
             continue;
