@@ -1,4 +1,4 @@
-//! A second, independent trainee generator for the validity check (issue 21): nothing here is
+//! A second, independent trainee generator for the validity check (`station study validity`): nothing here is
 //! shared with the experts the discriminator learned from or with the degradations it was
 //! trained on. The experts move by one minimum-jerk reach with sinusoidal tremor; these
 //! trainees move by **submovements with bell-shaped (Gaussian) speed profiles**: a primary
@@ -383,7 +383,7 @@ mod tests {
         }
     }
 
-    /// Issue 21's gate, on the shipped bundle: ρ ≥ 0.9 for D_w and the eq. (6) score on every
+    /// The validity gate, on the shipped bundle: ρ ≥ 0.9 for D_w and the eq. (6) score on every
     /// task, overall and per wrist; experts of both wrists above every intermediate trainee.
     #[test]
     fn the_shipped_discriminator_ranks_trainees_it_never_saw_by_skill() {

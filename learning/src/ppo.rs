@@ -850,7 +850,7 @@ mod tests {
             .unwrap()
             .test_curve
         };
-        // Per-task PPO at this budget is seed-dependent (issue 18: some seeds find the bonus,
+        // Per-task PPO at this budget is seed-dependent (some seeds find the bonus,
         // others park off it), so the rise is judged over three seeds against each seed's
         // untrained agent, which stands still at home for about -1550 on T7.
         let rises: Vec<f64> = (0..3)

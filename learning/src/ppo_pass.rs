@@ -4,7 +4,7 @@
 //! Adam, each exactly as the tensor form in [`crate::ppo`] asks burn for them.
 //! `PpoLearner` runs its rollouts and minibatch steps on these.
 //!
-//! Why: at these sizes burn spends most of a step outside the arithmetic (issue 18's profile:
+//! Why: at these sizes burn spends most of a step outside the arithmetic (a `perf` profile of a whole run:
 //! an aligned copy of every fresh tensor, allocation, graph bookkeeping). This file is the same
 //! step as plain loops over flat buffers, checked against burn by the tests below (same
 //! forward, loss, gradients and Adam step to rounding); `train bench --ppo` times both.

@@ -1,4 +1,4 @@
-//! The live score's discriminator, trained to mean *skill* (issue 21).
+//! The live score's discriminator, trained to mean *skill*.
 //!
 //! GAIL's own discriminator ([`crate::gail`]) learns to tell the demonstrations from the
 //! generators; as a trainee's score it measured resemblance to one generator's style: an
@@ -302,7 +302,7 @@ pub fn train_skill_discriminator(
     let mut rng = NoiseSource::new(seed ^ 0x5C_0B5);
     // Trick: weight averaging (SWA). Adam's last iterate at a constant learning rate wanders
     // from step to step, and with it the order of trials whose scores lie close together
-    // (issue 21's gate moved by a few hundredths between trainings). The net kept is the
+    // (the validity gate moved by a few hundredths between trainings). The net kept is the
     // uniform average of the iterates taken every `AVERAGE_EVERY` steps over the last
     // quarter of the training.
     let average_from = config.steps - config.steps / 4;

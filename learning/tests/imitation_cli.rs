@@ -252,7 +252,7 @@ fn ctrl_c_during_gail_writes_a_bundle_that_says_it_is_incomplete() {
     assert!(f8["T5"]["expert"]["mean"].as_f64().is_some());
 }
 
-/// The shipped default bundle (assets/models/reach-bundle, made by `train gail` as the README
+/// The shipped default bundle (assets/models/reach-bundle, made by `train gail` as assets/models/README.md
 /// says) must show Fig. 8's finding on every task; GAIL must reach at least like the experts on
 /// every task and move the handle more like them than PPO does on each task set; an idle hand
 /// must not score like a demonstration.

@@ -355,7 +355,7 @@ fn the_workbench_says_where_a_recorded_drive_gave_way() {
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data/bam-sts3032/csv/m0.457_l0.1_kp16_up_and_down.csv");
+        .join("../assets/data/bam-sts3032/csv/m0.457_l0.1_kp16_up_and_down.csv");
     app.world_mut().write_message(WorkbenchAction::Load(path));
     settle_workbench(&mut app, Duration::from_secs(120));
     app.world_mut().write_message(WorkbenchAction::Diagnose);

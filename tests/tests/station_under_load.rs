@@ -75,7 +75,7 @@ fn the_control_loop_keeps_its_period_with_every_core_busy_and_a_diagnosis_runnin
         app.world().resource::<RigStatus>(),
         app.world().get_resource::<RigLink>(),
     );
-    // The numbers the README quotes come from this line.
+    // The numbers docs/results/benchmarks.md quotes come from this line.
     println!("under load: {report}, {diagnoses} diagnoses");
     assert_eq!(report["watchdog_trips"], 0, "{report:#}");
     assert!(

@@ -1,6 +1,6 @@
 # The data authors' published model (BAM M1, m1.json values as quoted in the data's README),
 # simulated in free run on every up_and_down run: roll RMSE in degrees, whole run / last 30 %.
-# The closing note of issue 15 compares these with the twin's base model. Run from the
+# docs/engineer.md compares these with the twin's base model. Run from the
 # repository root: python3 docs/results/bam-sts3032/bam_m1_free_run.py
 import csv, math, sys
 kt=0.493361113420458; R=4.091639039952612; arm=0.001013109857077197
@@ -29,7 +29,7 @@ def sim(f,m,l,kp,dt=0.001):
     return out,q
 def rmse(a,b,lo=0): 
     return math.sqrt(sum((x-y)**2 for x,y in zip(a[lo:],b[lo:]))/len(a[lo:]))
-B=sys.argv[1] if len(sys.argv)>1 else '../shared/data/bam-sts3032/csv'
+B=sys.argv[1] if len(sys.argv)>1 else 'assets/data/bam-sts3032/csv'
 for m in ['0.259','0.3247','0.457']:
   for l in ['0.05','0.07','0.1']:
     row=[]

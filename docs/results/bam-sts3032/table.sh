@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The README's BAM table: for every load and gain, the base model and the workbench's loop,
+# The BAM table (docs/results/bam-sts3032/README.md): for every load and gain, the base model and the workbench's loop,
 # estimated on sin_sin and validated on up_and_down of the same load and gain.
 # Run from the repository root after `cargo build -p rig-cli`; prints the Markdown table and
 # writes every run's steps (change, error, verdict) to $STEPS.
 set -euo pipefail
-B=${B:-../shared/data/bam-sts3032/csv}; R=${R:-${CARGO_TARGET_DIR:-target}/debug/rig}
+B=${B:-assets/data/bam-sts3032/csv}; R=${R:-${CARGO_TARGET_DIR:-target}/debug/rig}
 STEPS=${STEPS:-docs/results/bam-sts3032/steps.md}
 {
   echo "# The workbench's loop on every BAM run, step by step"

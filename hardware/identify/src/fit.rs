@@ -543,7 +543,7 @@ fn cogging_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
 ///
 /// A position servo under a load needs its loop, the load and the friction that lets it hold
 /// still together: fitted alone, each of the three does worse than the velocity servo it
-/// replaces (measured on the BAM pendulum runs, README), so adding one at a time never
+/// replaces (measured on the BAM pendulum runs, docs/results/bam-sts3032), so adding one at a time never
 /// finds them. The loop is therefore also fitted with gravity, and with gravity and Coulomb
 /// friction, and with gravity and both frictions (a geared servo's friction grows with the
 /// load it holds: BAM's extended models), from a base with half its velocity feed-forward;

@@ -1,6 +1,6 @@
 //! The workbench on recordings made on real hardware by others: a Feetech STS3032 hobby servo
 //! under its own firmware position loop, swinging a pendulum (BAM identification logs,
-//! `../shared/data/bam-sts3032`, Apache-2.0). What the data's authors found and what a
+//! `assets/data/bam-sts3032`, Apache-2.0). What the data's authors found and what a
 //! physical reading of the servo predicts is what these tests hold the workbench to:
 //! - the runs are of a position servo with a gravity load whose angle offset the authors
 //!   fitted at −0.126 rad (`q_offset`);
@@ -19,7 +19,7 @@ use twin::joints::Joint;
 use twin::measurement::Measurement;
 
 fn recordings_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/bam-sts3032/csv")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/data/bam-sts3032/csv")
 }
 
 fn recording(stem: &str) -> Measurement {
@@ -130,7 +130,7 @@ fn the_loop_finds_a_loaded_position_servo_whose_stiffness_follows_the_gain() {
 
 /// The heaviest pendulum at the two highest gains: on `up_and_down` the arm holds short of
 /// the goal, then falls about 0.6 rad away from it while the goal stands still, and stays
-/// there with the firmware asking for its full duty (README: the servo's overload protection).
+/// there with the firmware asking for its full duty (docs/results/bam-sts3032: the servo's overload protection).
 /// The workbench must say so, where no effect of the catalogue can follow it, and must not say
 /// it of any other recording.
 #[test]

@@ -450,7 +450,7 @@ fn a_fit_never_hands_back_a_model_worse_than_its_start() {
     .unwrap();
     let bam = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/bam-sts3032/csv"
+        "/../../assets/data/bam-sts3032/csv"
     );
     let j = ok_json(&[
         "calibrate",

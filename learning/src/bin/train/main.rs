@@ -890,7 +890,7 @@ fn bench_ppo(episodes: usize, task: TargetId, runs: usize) -> Result<()> {
         burn_step / per_minibatch
     );
     println!(
-        "  goal (issue 18): the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core"
+        "  goal: the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core"
     );
     Ok(())
 }
