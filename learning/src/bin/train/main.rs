@@ -889,9 +889,7 @@ fn bench_ppo(episodes: usize, task: TargetId, runs: usize) -> Result<()> {
         burn_step * 1e6,
         burn_step / per_minibatch
     );
-    println!(
-        "  goal: the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core"
-    );
+    println!("  goal: the whole run ≤ 1 s on one core; run under `taskset -c 0` for one core");
     Ok(())
 }
 
