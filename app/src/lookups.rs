@@ -202,17 +202,14 @@ fn start_worker(
     };
     let (request_tx, request_rx) = channel::<Lookup>();
     let (answer_tx, answer_rx) = channel();
-    std::thread::Builder::new()
-        .name("panel lookups".into())
-        .spawn(move || {
-            crate::priority::lower_worker_thread();
-            for request in request_rx {
-                if answer_tx.send(answer(&context, request)).is_err() {
-                    break;
-                }
+    crate::priority::spawn_worker("panel lookups", move || {
+        for request in request_rx {
+            if answer_tx.send(answer(&context, request)).is_err() {
+                break;
             }
-        })
-        .expect("spawning the lookup thread");
+        }
+    })
+    .expect("spawning the lookup thread");
     commands.insert_resource(Worker {
         requests: Mutex::new(request_tx),
         answers: Mutex::new(answer_rx),

@@ -183,38 +183,35 @@ fn start(mut commands: Commands, dirs: Res<Dirs>, settings: Res<crate::config::S
     });
     let sync_status = sync.as_ref().map(|s| s.status_handle());
     let wake = sync.clone();
-    let spawned = std::thread::Builder::new()
-        .name("records".into())
-        .spawn(move || {
-            crate::priority::lower_worker_thread();
-            let say = |why: String| *report.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
-            let mut db = match Records::open(&path) {
-                Ok(db) => db,
-                Err(e) => return say(format!("records not kept: {e}")),
-            };
-            match import_session_files(&mut db, &sessions) {
-                Ok(n) => *count.lock().unwrap_or_else(|p| p.into_inner()) += n,
-                Err(e) => say(format!("importing earlier sessions: {e}")),
-            }
-            // Whatever an earlier run left unsent goes now.
-            if let Some(s) = &wake {
-                s.wake();
-            }
-            for job in rx {
-                match store(&mut db, &job) {
-                    Ok(_) => {
-                        *count.lock().unwrap_or_else(|p| p.into_inner()) += 1;
-                        if let Some(s) = &wake {
-                            s.wake();
-                        }
+    let spawned = crate::priority::spawn_worker("records", move || {
+        let say = |why: String| *report.lock().unwrap_or_else(|p| p.into_inner()) = Some(why);
+        let mut db = match Records::open(&path) {
+            Ok(db) => db,
+            Err(e) => return say(format!("records not kept: {e}")),
+        };
+        match import_session_files(&mut db, &sessions) {
+            Ok(n) => *count.lock().unwrap_or_else(|p| p.into_inner()) += n,
+            Err(e) => say(format!("importing earlier sessions: {e}")),
+        }
+        // Whatever an earlier run left unsent goes now.
+        if let Some(s) = &wake {
+            s.wake();
+        }
+        for job in rx {
+            match store(&mut db, &job) {
+                Ok(_) => {
+                    *count.lock().unwrap_or_else(|p| p.into_inner()) += 1;
+                    if let Some(s) = &wake {
+                        s.wake();
                     }
-                    Err(e) => say(format!(
-                        "trial not stored in the records (it is in {}): {e}",
-                        job.recording
-                    )),
                 }
+                Err(e) => say(format!(
+                    "trial not stored in the records (it is in {}): {e}",
+                    job.recording
+                )),
             }
-        });
+        }
+    });
     let thread = match spawned {
         Ok(handle) => Some(handle),
         Err(e) => {

@@ -59,20 +59,17 @@ impl Recorder {
         let (jobs, rx) = std::sync::mpsc::channel::<WriteJob>();
         let failed = std::sync::Arc::new(std::sync::Mutex::new(None));
         let report = failed.clone();
-        std::thread::Builder::new()
-            .name("session-writer".into())
-            .spawn(move || {
-                crate::priority::lower_worker_thread();
-                for job in rx {
-                    if let Err(e) = job(&mut writer) {
-                        *report.lock().expect("recorder") =
-                            Some(format!("{}: recording stopped: {e}", path.display()));
-                        break;
-                    }
+        crate::priority::spawn_worker("session-writer", move || {
+            for job in rx {
+                if let Err(e) = job(&mut writer) {
+                    *report.lock().expect("recorder") =
+                        Some(format!("{}: recording stopped: {e}", path.display()));
+                    break;
                 }
-                let _ = writer.sync();
-            })
-            .expect("spawning the session writer");
+            }
+            let _ = writer.sync();
+        })
+        .expect("spawning the session writer");
         Recorder { jobs, failed }
     }
 }

@@ -14,12 +14,12 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use bevy::prelude::*;
-use learning::segmentation::runtime::Segmenter;
-use learning::segmentation::{
-    Heading, TipEstimate, locate_tip, mask_distances, overlay, world_distances,
-};
 use twin::board::TargetId;
 use twin::kinematics::forward;
+use vision::segmentation::{
+    Heading, TipEstimate, locate_tip, mask_distances, overlay, world_distances,
+};
+use vision::segmenter::Segmenter;
 use vision::{
     CameraCalibration, CameraError, CameraSource, PoseFeed, Randomisation, SyntheticCamera,
     SyntheticCameraSource,
@@ -135,12 +135,7 @@ fn start(config: Res<StationConfig>, dirs: Res<Dirs>, mut vision: ResMut<Vision>
         stop: vision.stop.clone(),
         tx,
     };
-    let spawned = std::thread::Builder::new()
-        .name("vision".into())
-        .spawn(move || {
-            crate::priority::lower_worker_thread();
-            job.run()
-        });
+    let spawned = crate::priority::spawn_worker("vision", move || job.run());
     if let Err(e) = spawned {
         vision.status = format!("vision off: cannot start its thread: {e}");
     }

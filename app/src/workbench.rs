@@ -41,8 +41,8 @@ pub enum WorkbenchAction {
     },
     /// Write the current model.
     Save(PathBuf),
-    /// Write the HTML report of the current model on the measurement (with `rig calibrate
-    /// report`) under the data directory, and open it in the browser.
+    /// Write the HTML report of the current model on the measurement (the report `rig
+    /// calibrate report` writes) under the data directory, and open it in the browser.
     OpenReport,
 }
 
@@ -120,13 +120,17 @@ impl Workbench {
 
     fn start(&mut self, what: &str, work: impl FnOnce() -> Job + Send + 'static) {
         let (tx, rx) = channel();
-        std::thread::spawn(move || {
-            // The fits' own threads inherit the lowered priority.
-            crate::priority::lower_worker_thread();
+        // The fits' own threads inherit the worker's lowered priority.
+        let spawned = crate::priority::spawn_worker("workbench", move || {
             let _ = tx.send(work());
         });
-        self.job = Some(Mutex::new(rx));
-        self.busy = Some(what.to_string());
+        match spawned {
+            Ok(_) => {
+                self.job = Some(Mutex::new(rx));
+                self.busy = Some(what.to_string());
+            }
+            Err(e) => self.message = Some(format!("{what}: cannot start the worker: {e}")),
+        }
     }
 
     /// Gets a measurement and compares the current model with it (a free run of the whole
@@ -280,7 +284,7 @@ fn act(
                     .first()
                     .and_then(|p| p.parent())
                     .map(PathBuf::from);
-                std::thread::spawn(move || {
+                let spawned = crate::priority::spawn_worker("file dialog", move || {
                     let mut dialog = rfd::FileDialog::new()
                         .set_title("Open a measurement")
                         .add_filter("measurement (CSV)", &["csv"]);
@@ -289,7 +293,14 @@ fn act(
                     }
                     let _ = tx.send(dialog.pick_file());
                 });
-                bench.dialog = Some(Mutex::new(rx));
+                match spawned {
+                    Ok(_) => bench.dialog = Some(Mutex::new(rx)),
+                    Err(e) => {
+                        bench.message = Some(format!(
+                            "the file dialog cannot start ({e}): type the path, or drop the file on the window"
+                        ))
+                    }
+                }
             }
             WorkbenchAction::Load(path) => {
                 let name = path.display().to_string();
@@ -373,13 +384,13 @@ fn act(
                 }
                 None => bench.message = Some("load or record a measurement first".into()),
             },
-            WorkbenchAction::OpenReport => match &bench.measurement {
-                Some((_, m)) => {
-                    let (m, model) = (m.clone(), bench.model.clone());
+            WorkbenchAction::OpenReport => match bench.split() {
+                Some((m, split)) => {
+                    let model = bench.model.clone();
                     let stamp = twin::clock::now_rfc3339_utc().replace(':', "-");
                     let dir = dirs.data.join("reports").join(stamp);
                     bench.start("writing the report", move || {
-                        Job::Report(write_report(&m, &model, &dir))
+                        Job::Report(write_report(&m, &split, &model, &dir))
                     });
                 }
                 None => bench.message = Some("load or record a measurement first".into()),
@@ -411,8 +422,17 @@ fn custom_term(spec: &str, starts: &str) -> Result<(Joint, twin::custom_term::Cu
 
 fn pick_up_results(mut bench: ResMut<Workbench>) {
     let Some(rx) = &bench.job else { return };
-    let Ok(job) = rx.lock().expect("workbench job").try_recv() else {
-        return;
+    let received = rx.lock().expect("workbench job").try_recv();
+    let job = match received {
+        Ok(job) => job,
+        Err(std::sync::mpsc::TryRecvError::Empty) => return,
+        // The worker ended without an answer (it panicked): say so instead of staying busy.
+        Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+            let what = bench.busy.take().unwrap_or_default();
+            bench.job = None;
+            bench.message = Some(format!("{what}: the worker stopped without a result"));
+            return;
+        }
     };
     bench.job = None;
     bench.busy = None;
@@ -504,24 +524,12 @@ fn pick_up_recording(mut bench: ResMut<Workbench>, link: Option<Res<RigLink>>) {
     }
 }
 
-/// The calibration tools' `rig` program: `LAPSIM_RIG`, else beside the station's own
-/// program (as the package installs them), else on the PATH.
-fn rig_program() -> PathBuf {
-    if let Some(path) = std::env::var_os("LAPSIM_RIG") {
-        return PathBuf::from(path);
-    }
-    std::env::current_exe()
-        .ok()
-        .and_then(|exe| exe.parent().map(|dir| dir.join("rig")))
-        .filter(|rig| rig.is_file())
-        .unwrap_or_else(|| PathBuf::from("rig"))
-}
-
-/// The report of `model` on `m` in `dir` (the measurement and the model written beside it,
-/// so that it can be regenerated), by the same `rig calibrate report` an engineer runs; then
+/// The report of `model` on `m` in `dir`, by the same library `rig calibrate report` calls,
+/// with the measurement and the model written beside it so that it can be regenerated; then
 /// a browser on it.
 fn write_report(
     m: &Measurement,
+    split: &Split,
     model: &ActuatorModel,
     dir: &std::path::Path,
 ) -> Result<(PathBuf, bool), String> {
@@ -530,27 +538,13 @@ fn write_report(
     twin::error::write_text(&data, &m.to_csv()).map_err(|e| e.to_string())?;
     let model_file = dir.join("model.toml");
     twin::model_file::save_model(model, &model_file).map_err(|e| e.to_string())?;
-    let rig = rig_program();
-    let out = std::process::Command::new(&rig)
-        .args(["calibrate", "report", "--data"])
-        .arg(&data)
-        .arg("--model")
-        .arg(&model_file)
-        .arg("--out")
-        .arg(dir)
-        .output()
-        .map_err(|e| {
-            format!(
-                "cannot run {} for the report: {e} (the rig tools are installed beside the station; LAPSIM_RIG names another)",
-                rig.display()
-            )
-        })?;
-    if !out.status.success() {
-        return Err(format!(
-            "the report failed: {}",
-            String::from_utf8_lossy(&out.stderr).trim()
-        ));
-    }
+    let sources = report::Sources {
+        data: &data,
+        validate: None,
+        model: Some(&model_file),
+    };
+    report::write(dir, &sources, &identify::Data::one_file(m, split), model)
+        .map_err(|e| format!("the report failed: {e:#}"))?;
     let page = dir.join("index.html");
     let opened = std::process::Command::new("xdg-open")
         .arg(&page)
@@ -559,4 +553,43 @@ fn write_report(
         .spawn()
         .is_ok();
     Ok((page, opened))
+}
+
+#[cfg(test)]
+mod tests {
+    use bevy::ecs::system::RunSystemOnce;
+
+    use super::*;
+
+    /// A worker that dies (a panic in a fit) must end the busy state with a message: the
+    /// workbench never waits forever on a thread that is gone.
+    #[test]
+    fn a_worker_that_dies_is_a_message_not_a_workbench_busy_forever() {
+        let mut bench = Workbench::default();
+        bench.start("ranking the missing effects", || -> Job {
+            panic!("a fit that fails")
+        });
+        assert!(bench.busy.is_some());
+        let mut world = World::new();
+        world.insert_resource(bench);
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        while world.resource::<Workbench>().busy.is_some() {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "still busy after 30 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            world.run_system_once(pick_up_results).unwrap();
+        }
+        let message = world
+            .resource::<Workbench>()
+            .message
+            .clone()
+            .unwrap_or_default();
+        assert!(
+            message.contains("ranking the missing effects") && message.contains("stopped"),
+            "{message}"
+        );
+        assert!(world.resource::<Workbench>().job.is_none());
+    }
 }

@@ -14,7 +14,7 @@ fn the_deb_builds_unpacks_and_its_station_runs() {
     if !(bin_dir.join("rig").exists() && bin_dir.join("train").exists()) {
         // `cargo test -p station` alone builds only the station: build the other two.
         let status = Command::new(env!("CARGO"))
-            .args(["build", "-p", "rig-cli", "-p", "learning", "--bins"])
+            .args(["build", "-p", "rig-cli", "-p", "train", "--bins"])
             .current_dir(&repo)
             .status()
             .unwrap();

@@ -1,6 +1,7 @@
 //! The offline half of the paper: the reaching environment on the hardware twin, PPO and its
 //! baselines (DDPG, RRT, synthetic experts, a trajectory-optimisation upper bound), and the
-//! Fig. 6 protocol. Networks are burn modules; per-sample work (the twin, advantages) stays in
+//! algorithms the Fig. 6 protocol runs (the protocol, its figures and the `train` command are
+//! the `train` crate, `learning/train`). Networks are burn modules; per-sample work (the twin, advantages) stays in
 //! plain Rust arrays. This crate knows nothing of Bevy.
 //!
 //! - [`env`]: the task, its observation and reward, perturbation, scoring of any controller.
@@ -10,10 +11,8 @@
 //!   cloning, GAIL with its discriminator, and the imitation pipeline that trains them.
 //! - [`bundle`], [`scoring`]: the model bundle the station loads, and the discriminator as a
 //!   plain-Rust scorer of a trainee's motion.
-//! - [`figures`]: Fig. 7 and Fig. 8 from a bundle. [`segmentation`]: the camera's segmenter.
+//! - [`segmentation`]: training the camera's segmenter and exporting it to ONNX.
 //! - [`checkpoint`]: burnpack weights plus JSON metadata, atomically written.
-//! - [`fig6`]: the Fig. 6 experiment (PPO, DDPG and the baselines on every task), its plots
-//!   and its table.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -25,8 +24,6 @@ pub mod correction;
 pub mod ddpg;
 pub mod env;
 pub mod experts;
-pub mod fig6;
-pub mod figures;
 pub mod gail;
 pub mod imitation;
 pub mod nets;

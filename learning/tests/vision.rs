@@ -2,12 +2,11 @@
 //! Mask R-CNN export is read, and wrong or broken files are refused with a clear error.
 
 use learning::segmentation::net::SegNet;
-use learning::segmentation::onnx::{
-    self, Dim, FLOAT, GraphProto, INT64, float_tensor, int64_tensor, node, value_info,
-};
-use learning::segmentation::runtime::{Segmenter, Signature, VisionError};
+use learning::segmentation::onnx::{self, Dim, float_tensor, int64_tensor, node, value_info};
 use learning::segmentation::train::{burn_logits, onnx_vs_burn};
 use prost::Message;
+use vision::onnx::{FLOAT, GraphProto, INT64};
+use vision::segmenter::{Segmenter, Signature, VisionError};
 use vision::{CameraCalibration, Class, Frame, Randomisation, SyntheticCamera};
 
 fn write(dir: &tempfile::TempDir, name: &str, bytes: &[u8]) -> std::path::PathBuf {

@@ -25,7 +25,21 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
             "burn",
         ],
     ),
-    ("learning", &["serialport", "nix", "bevy"]),
+    // The command line's own dependencies live in `train`, so the station never builds them.
+    (
+        "learning",
+        &[
+            "serialport",
+            "nix",
+            "bevy",
+            "clap",
+            "indicatif",
+            "signal-hook",
+            "plotters",
+        ],
+    ),
+    ("train", &["serialport", "bevy"]),
+    ("station", &["indicatif", "signal-hook"]),
     (
         "twin",
         &[
@@ -58,6 +72,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
             "burn",
         ],
     ),
+    ("report", &["serialport", "nix", "nokhwa", "bevy", "burn"]),
     ("rig-cli", &["bevy", "burn"]),
 ];
 

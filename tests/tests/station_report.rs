@@ -1,6 +1,6 @@
-//! "Open the report" from the station's workbench: the report written by the rig tools'
-//! `rig calibrate report` under the data directory, the measurement and model beside it.
-//! Alone in its binary, because it names the `rig` program in the environment.
+//! "Open the report" from the station's workbench: the calibration report (the `report`
+//! library, the same `rig calibrate report` calls) written under the data directory, with the
+//! measurement and the model beside it.
 
 mod common;
 
@@ -11,16 +11,7 @@ use station::config::{Dirs, RigChoice};
 use station::workbench::{Workbench, WorkbenchAction};
 
 #[test]
-fn the_workbench_writes_the_report_with_the_rig_tools() {
-    // `cargo test --workspace` builds `rig` beside the test binaries' folder.
-    let exe = std::env::current_exe().unwrap();
-    let rig = exe
-        .parent()
-        .and_then(|deps| deps.parent())
-        .unwrap()
-        .join("rig");
-    // SAFETY: set before the station starts its threads; no other test runs in this binary.
-    unsafe { std::env::set_var("LAPSIM_RIG", &rig) };
+fn the_workbench_writes_the_calibration_report() {
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
     let path = tmp.path().join("excitation.csv");
@@ -35,26 +26,31 @@ fn the_workbench_writes_the_report_with_the_rig_tools() {
         .message
         .clone()
         .unwrap_or_default();
+    assert!(message.contains("report written to"), "{message}");
     let reports = app.world().resource::<Dirs>().data.join("reports");
-    if rig.is_file() {
-        assert!(message.contains("report written to"), "{message}");
-        let dir = std::fs::read_dir(&reports)
-            .unwrap()
-            .next()
-            .unwrap()
-            .unwrap()
-            .path();
-        for file in ["index.html", "overlay.png", "measurement.csv", "model.toml"] {
-            assert!(
-                dir.join(file).is_file(),
-                "{file} missing in {}",
-                dir.display()
-            );
-        }
-    } else {
-        // Built alone (`cargo test -p integration-tests`), there is no rig program: the
-        // workbench says which program it could not run and how to name another.
-        assert!(message.contains("cannot run"), "{message}");
-        assert!(message.contains("LAPSIM_RIG"), "{message}");
+    let dir = std::fs::read_dir(&reports)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    for file in [
+        "index.html",
+        "overlay.png",
+        "candidates.png",
+        "measurement.csv",
+        "model.toml",
+    ] {
+        assert!(
+            dir.join(file).is_file(),
+            "{file} missing in {}",
+            dir.display()
+        );
     }
+    // The page names the recording it is about, which the station wrote beside it.
+    let page = std::fs::read_to_string(dir.join("index.html")).unwrap();
+    assert!(
+        page.contains("measurement.csv"),
+        "the page does not name its recording"
+    );
 }

@@ -222,7 +222,7 @@ fn status_bar(ui: &mut egui::Ui, shown: &Shown, send: &mut Requests) {
         let stop = egui::Button::new(
             egui::RichText::new(" STOP ")
                 .strong()
-                .color(egui::Color32::WHITE),
+                .color(palette::STOP_LABEL),
         )
         .fill(palette::STOP);
         if ui

@@ -184,7 +184,7 @@ pub(super) fn show_plots(ui: &mut egui::Ui, settings: &StationConfig, shown: &Sh
             .y_axis_label(label)
             .show(ui, |plot| {
                 for x in &starts {
-                    plot.vline(VLine::new("session", *x).color(egui::Color32::DARK_GRAY));
+                    plot.vline(VLine::new("session", *x).color(palette::SESSION_START));
                 }
                 plot.line(Line::new(label, PlotPoints::from(reached.clone())));
                 plot.points(Points::new("reached", PlotPoints::from(reached)).radius(3.0));

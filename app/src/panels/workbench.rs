@@ -8,7 +8,7 @@ use bevy_egui::egui;
 use egui_plot::{Bar, BarChart, Legend, Line, Plot, PlotPoint, PlotPoints, Points, Text};
 use twin::joints::Joint;
 
-use super::{ForceView, PanelState, Requests, Shown};
+use super::{ForceView, PanelState, Requests, Shown, palette};
 use crate::lookups::Lookup;
 use crate::workbench::{Revision, WorkbenchAction};
 
@@ -97,13 +97,11 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
         // The verdict per joint before the candidates: never "nothing missing" while a joint
         // is unexplained.
         for v in &d.verdicts {
-            let colour = match v.state {
-                identify::VerdictState::Explained => egui::Color32::from_rgb(60, 150, 60),
-                identify::VerdictState::Missing => egui::Color32::from_rgb(200, 120, 20),
-                identify::VerdictState::Unexplained => egui::Color32::from_rgb(200, 50, 50),
-            };
-            ui.colored_label(colour, format!("{}: {}", v.joint, v.state.name()))
-                .on_hover_text(&v.text);
+            ui.colored_label(
+                verdict_colour(v.state),
+                format!("{}: {}", v.joint, v.state.name()),
+            )
+            .on_hover_text(&v.text);
             // A drive that gave way comes before any force: no term of the model can follow it.
             if let Some(g) = &v.gave_way {
                 ui.small(g.describe(v.joint));
@@ -215,9 +213,9 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
 
 fn verdict_colour(state: identify::VerdictState) -> egui::Color32 {
     match state {
-        identify::VerdictState::Explained => egui::Color32::from_rgb(60, 150, 60),
-        identify::VerdictState::Missing => egui::Color32::from_rgb(200, 120, 20),
-        identify::VerdictState::Unexplained => egui::Color32::from_rgb(200, 50, 50),
+        identify::VerdictState::Explained => palette::EXPLAINED,
+        identify::VerdictState::Missing => palette::MISSING,
+        identify::VerdictState::Unexplained => palette::UNEXPLAINED,
     }
 }
 
@@ -359,9 +357,9 @@ pub(super) fn show_plots(
                     .iter()
                     .map(|&(lag, r)| {
                         Bar::new(lag as f64, r).width(0.7).fill(if r.abs() > w.band {
-                            egui::Color32::from_rgb(220, 60, 60)
+                            palette::STANDS_OUT
                         } else {
-                            egui::Color32::GRAY
+                            palette::BACKGROUND
                         })
                     })
                     .collect();
@@ -440,9 +438,9 @@ pub(super) fn show_plots(
                 .map(|(x, y, _)| [x * x_scale, y * scale])
                 .collect();
             let colour = if a.lines_up {
-                egui::Color32::from_rgb(220, 60, 60)
+                palette::STANDS_OUT
             } else {
-                egui::Color32::GRAY
+                palette::BACKGROUND
             };
             Plot::new(("force error", j.index()))
                 .height(height)
@@ -473,9 +471,9 @@ pub(super) fn show_plots(
                         Bar::new((n - k) as f64, 100.0 * c.improvement.max(0.0))
                             .name(format!("{} on {}", c.effect, c.joint))
                             .fill(if c.significant {
-                                egui::Color32::from_rgb(220, 60, 60)
+                                palette::STANDS_OUT
                             } else {
-                                egui::Color32::GRAY
+                                palette::BACKGROUND
                             })
                     })
                     .collect();

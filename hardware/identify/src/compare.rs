@@ -1,7 +1,14 @@
 //! Measured against twin: the free run of a model on the measured commands, and its errors on
 //! the validation part of the file.
 
-use super::*;
+use crate::ESTIMATE_FRACTION;
+use std::ops::Range;
+use twin::actuator::{
+    ActuatorModel, Effect, EffectKind, JointModel, simulate_from, simulate_joints_from,
+};
+use twin::joints::{Joint, JointVector, N_JOINTS};
+use twin::kinematics::forward;
+use twin::measurement::Measurement;
 
 /// Which samples estimate and which validate.
 #[derive(Clone, Debug, PartialEq)]

@@ -1,35 +1,21 @@
 //! Which effect of the catalogue is missing: every candidate fitted on every joint, ranked by
 //! the validation error it removes, with its evidence.
 
-use super::*;
-
-/// One candidate of [`diagnose`]: the model with one more effect on one joint.
-#[derive(Clone, Debug)]
-pub struct Candidate {
-    pub effect: EffectKind,
-    /// Effects fitted together with `effect` because neither helps without the other (see
-    /// [`POSITION_SERVO_COMPANIONS`]); usually none.
-    pub companions: Vec<EffectKind>,
-    pub joint: Joint,
-    /// The whole model with the candidate added and fitted.
-    pub model: ActuatorModel,
-    pub comparison: Comparison,
-    /// Fraction of the joint's baseline validation RMSE removed (may be negative).
-    pub improvement: f64,
-    /// Change of the joint's validation AIC (negative is better).
-    pub aic_change: f64,
-    /// Plausible, and removes enough error for its parameters (never without plausible).
-    pub significant: bool,
-    /// Why the fit is not physically plausible (see [`implausibility`]); `None` when it is.
-    pub implausible: Option<String>,
-    pub params: Vec<(String, f64)>,
-    /// The standard error of each of `params` (natural units; NaN where the fit's covariance
-    /// is singular).
-    pub std_errors: Vec<(String, f64)>,
-    /// The whole joint's fitted parameters, with standard errors.
-    pub parameters: Vec<FittedParameter>,
-    pub evidence: String,
-}
+use crate::candidate::Candidate;
+use crate::compare::{Comparison, Data, Split, compare_data};
+use crate::diagnostics::{JointDiagnostics, correlation, diagnostics_data};
+use crate::fit::{
+    JointData, JointFit, POSITION_SERVO_COMPANIONS, add_and_fit, aic, angle_periodogram,
+    fit_position_servo, free_parameters, refit_data,
+};
+use crate::force::{ForceDiagnostics, force_diagnostics_with};
+use crate::reexamine::{Reexamination, reexamine_against, reexamine_data};
+use crate::suggest::{Suggestion, suggest_for_joint};
+use crate::verdict::{Verdict, VerdictState, gave_way, implausibility, noise_floor, verdict};
+use crate::{MIN_AIC_DROP, MIN_IMPROVEMENT, PARSIMONY, REMOVE_BELOW};
+use twin::actuator::{ActuatorModel, EffectKind};
+use twin::joints::Joint;
+use twin::measurement::Measurement;
 
 #[derive(Clone, Debug)]
 pub struct Diagnosis {
@@ -48,80 +34,6 @@ pub struct Diagnosis {
     pub reexamined: Vec<Reexamination>,
     /// Per joint present, where the baseline's force error lines up (see [`ForceDiagnostics`]).
     pub forces: Vec<ForceDiagnostics>,
-}
-
-impl Candidate {
-    pub fn plausible(&self) -> bool {
-        self.implausible.is_none()
-    }
-}
-
-/// AIC of Gaussian residuals: n·ln(RSS/n) + 2p.
-pub(crate) fn aic(rss: f64, n: usize, params: usize) -> f64 {
-    let n = n.max(1) as f64;
-    n * (rss.max(1e-300) / n).ln() + 2.0 * params as f64
-}
-
-pub(crate) fn free_parameters(model: &JointModel) -> usize {
-    2 + model
-        .effects()
-        .iter()
-        .map(|e| e.kind().parameter_names().len())
-        .sum::<usize>()
-        + model
-            .custom_terms()
-            .iter()
-            .flat_map(|t| &t.parameters)
-            .filter(|p| !p.fixed)
-            .count()
-}
-
-/// Refits the model as it is, every joint.
-pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorModel {
-    refit_data(model, &Data::one_file(m, split))
-}
-
-/// [`refit`] on any [`Data`].
-pub fn refit_data(model: &ActuatorModel, data: &Data<'_>) -> ActuatorModel {
-    ActuatorModel {
-        joints: refit_joints_data(model, data).map(|f| f.model),
-    }
-}
-
-/// Refits every joint the data holds, one thread per joint; an absent joint keeps its model.
-pub(crate) fn refit_joints_data(model: &ActuatorModel, data: &Data<'_>) -> [JointFit; N_JOINTS] {
-    std::thread::scope(|scope| {
-        let handles = Joint::ALL.map(|j| {
-            let jm = model.joint(j).clone();
-            let present = data.has(j);
-            scope.spawn(move || {
-                if present {
-                    fit_joint_data(&JointData::new(data, j), &jm)
-                } else {
-                    JointFit {
-                        model: jm,
-                        parameters: Vec::new(),
-                        estimation_rss: 0.0,
-                    }
-                }
-            })
-        });
-        handles.map(|h| h.join().expect("fit thread"))
-    })
-}
-
-/// Adds `kind` to `base` and fits it from each starting value; the best fit wins.
-pub(crate) fn add_and_fit(
-    data: &JointData,
-    base: &JointModel,
-    kind: EffectKind,
-    joint: Joint,
-) -> JointFit {
-    let starts = initial_guesses(kind, joint, data, base)
-        .into_iter()
-        .map(|e| base.clone().with_effect(e))
-        .collect();
-    best_of_starts(data, starts)
 }
 
 /// Tries every (effect, joint) of the catalogue the model lacks, refits, and ranks them by

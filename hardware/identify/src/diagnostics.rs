@@ -1,7 +1,11 @@
 //! Residual diagnostics per joint: the force error against angle, velocity, time since a
 //! reversal, and its correlation with lagged commands.
 
-use super::*;
+use crate::MAX_FIT_DELAY_MS;
+use crate::compare::{Data, Split, aligned_free_run};
+use twin::actuator::{ActuatorModel, STEP};
+use twin::joints::Joint;
+use twin::measurement::Measurement;
 
 /// What the residual of one joint looks like against the quantities each effect depends on:
 /// the data behind the workbench's plots and the evidence sentences.
@@ -78,7 +82,7 @@ pub fn diagnostics_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<JointDiag
                 .map(|i| (at(i + 1) - 2.0 * at(i) + at(i - 1)) / (p * p))
                 .collect();
             let command: Vec<f64> = m.commands.iter().map(|u| u[j]).collect();
-            let since_reversal = force::since_reversal(&command, p);
+            let since_reversal = since_reversal(&command, p);
             // The residual's rate against the command at each lag: a delay shows as a peak away
             // from zero.
             let rate: Vec<f64> = residual.windows(2).map(|w| (w[1] - w[0]) / p).collect();
@@ -103,6 +107,24 @@ pub fn diagnostics_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<JointDiag
                 commands: command,
                 command_correlation,
             }
+        })
+        .collect()
+}
+
+/// Seconds since the command last changed sign, per sample.
+pub(crate) fn since_reversal(commands: &[f64], period: f64) -> Vec<f64> {
+    let mut last = 0.0;
+    let mut sign = 0.0;
+    commands
+        .iter()
+        .enumerate()
+        .map(|(i, u)| {
+            let s = u.signum();
+            if *u != 0.0 && s != sign {
+                sign = s;
+                last = i as f64 * period;
+            }
+            i as f64 * period - last
         })
         .collect()
 }

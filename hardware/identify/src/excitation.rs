@@ -1,6 +1,6 @@
 //! The standard excitation: the command sequence `rig calibrate record` sends to the rig.
 
-use super::*;
+use twin::joints::{JointVector, N_JOINTS};
 
 /// The workbench's standard excitation, as velocity commands: two sines per joint whose
 /// positions stay centred on the start pose (so from home the tool stays well inside the
@@ -34,6 +34,8 @@ pub fn standard_excitation(seconds: f64, period: f64) -> Vec<JointVector> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use twin::actuator::ActuatorModel;
+    use twin::joints::N_JOINTS;
 
     #[test]
     pub(crate) fn the_standard_excitation_stays_in_the_workspace() {

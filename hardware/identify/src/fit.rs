@@ -1,7 +1,15 @@
 //! Fitting a joint's parameters: Levenberg–Marquardt in a bounded, transformed space, the delay
 //! on the 1 ms grid, the encoder resolution read off the data.
 
-use super::*;
+use crate::MAX_FIT_DELAY_MS;
+use crate::compare::{Comparison, Data, Series, Split, compare_data};
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
+use std::ops::Range;
+use twin::actuator::{ActuatorModel, Domain, Effect, EffectKind, JointModel, STEP};
+use twin::custom_term::CustomTerm;
+use twin::joints::{Joint, N_JOINTS};
+use twin::measurement::Measurement;
 
 /// One joint's data, as the fits see it: what it estimates on and what validates.
 pub(crate) struct JointData {
@@ -814,4 +822,72 @@ pub fn fit_data(
         model: fitted,
         parameters: fits.map(|f| f.parameters),
     })
+}
+
+/// AIC of Gaussian residuals: n·ln(RSS/n) + 2p.
+pub(crate) fn aic(rss: f64, n: usize, params: usize) -> f64 {
+    let n = n.max(1) as f64;
+    n * (rss.max(1e-300) / n).ln() + 2.0 * params as f64
+}
+
+pub(crate) fn free_parameters(model: &JointModel) -> usize {
+    2 + model
+        .effects()
+        .iter()
+        .map(|e| e.kind().parameter_names().len())
+        .sum::<usize>()
+        + model
+            .custom_terms()
+            .iter()
+            .flat_map(|t| &t.parameters)
+            .filter(|p| !p.fixed)
+            .count()
+}
+
+/// Refits the model as it is, every joint.
+pub fn refit(model: &ActuatorModel, m: &Measurement, split: &Split) -> ActuatorModel {
+    refit_data(model, &Data::one_file(m, split))
+}
+
+/// [`refit`] on any [`Data`].
+pub fn refit_data(model: &ActuatorModel, data: &Data<'_>) -> ActuatorModel {
+    ActuatorModel {
+        joints: refit_joints_data(model, data).map(|f| f.model),
+    }
+}
+
+/// Refits every joint the data holds, one thread per joint; an absent joint keeps its model.
+pub(crate) fn refit_joints_data(model: &ActuatorModel, data: &Data<'_>) -> [JointFit; N_JOINTS] {
+    std::thread::scope(|scope| {
+        let handles = Joint::ALL.map(|j| {
+            let jm = model.joint(j).clone();
+            let present = data.has(j);
+            scope.spawn(move || {
+                if present {
+                    fit_joint_data(&JointData::new(data, j), &jm)
+                } else {
+                    JointFit {
+                        model: jm,
+                        parameters: Vec::new(),
+                        estimation_rss: 0.0,
+                    }
+                }
+            })
+        });
+        handles.map(|h| h.join().expect("fit thread"))
+    })
+}
+
+/// Adds `kind` to `base` and fits it from each starting value; the best fit wins.
+pub(crate) fn add_and_fit(
+    data: &JointData,
+    base: &JointModel,
+    kind: EffectKind,
+    joint: Joint,
+) -> JointFit {
+    let starts = initial_guesses(kind, joint, data, base)
+        .into_iter()
+        .map(|e| base.clone().with_effect(e))
+        .collect();
+    best_of_starts(data, starts)
 }

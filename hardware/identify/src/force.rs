@@ -6,7 +6,12 @@
 //! draws them: the free-run residual's autocorrelation and the equation error's
 //! cross-correlation with the command at lags, each against the 99 % band of white noise.
 
-use super::*;
+use crate::compare::Data;
+use crate::diagnostics::{JointDiagnostics, correlation, diagnostics_data, since_reversal};
+use crate::fit::{JointData, angle_periodogram};
+use crate::suggest::equation_error_on;
+use twin::actuator::{ActuatorModel, JointModel};
+use twin::joints::Joint;
 
 /// Quantile bins of a quantity for the share of the error its binned mean explains.
 const BINS: usize = 24;
@@ -244,24 +249,6 @@ fn angle_share(angle: &[f64], y: &[f64]) -> f64 {
     binned_share(angle, y, BINS).0.max(periodic)
 }
 
-/// Seconds since the command last changed sign, per sample.
-pub(crate) fn since_reversal(commands: &[f64], period: f64) -> Vec<f64> {
-    let mut last = 0.0;
-    let mut sign = 0.0;
-    commands
-        .iter()
-        .enumerate()
-        .map(|(i, u)| {
-            let s = u.signum();
-            if *u != 0.0 && s != sign {
-                sign = s;
-                last = i as f64 * period;
-            }
-            i as f64 * period - last
-        })
-        .collect()
-}
-
 /// The force diagnostics of one joint under `model`, on its validation samples.
 /// `residual` and `commands` are the joint's free-run residual and commands on the same
 /// validation samples.
@@ -350,7 +337,7 @@ pub(crate) fn force_diagnostics(
             } else {
                 (&residual[..m - l], &commands[l..m])
             };
-            (lag as f64 * period, diagnostics::correlation(e, u))
+            (lag as f64 * period, correlation(e, u))
         })
         .collect();
     ForceDiagnostics {

@@ -1,8 +1,13 @@
 //! JSON forms of the results, as `rig calibrate --json` prints them.
 
-use serde_json::{Map, Value, json};
+use crate::compare::Comparison;
+use crate::diagnose::Diagnosis;
+use crate::fit::FitResult;
+use crate::verdict::Verdict;
+use twin::actuator::ActuatorModel;
+use twin::joints::{Joint, JointVector, N_JOINTS};
 
-use crate::*;
+use serde_json::{Map, Value, json};
 
 /// Joint → value for the joints the recording holds; absent joints are left out.
 fn per_joint(v: &JointVector, present: &[bool; N_JOINTS]) -> Value {

@@ -10,20 +10,6 @@
 //!   is searched on the 1 ms grid; the encoder resolution is read off the data, because the
 //!   error is a step function of it.
 
-use std::ops::Range;
-
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
-
-use twin::actuator::{
-    ActuatorModel, Domain, Effect, EffectKind, JointModel, STEP, simulate_from,
-    simulate_joints_from,
-};
-use twin::custom_term::CustomTerm;
-use twin::joints::{Joint, JointVector, N_JOINTS};
-use twin::kinematics::forward;
-use twin::measurement::Measurement;
-
 /// Fraction of the samples used to estimate parameters; the rest validates.
 pub const ESTIMATE_FRACTION: f64 = 0.7;
 /// Longest delay the grid search tries.
@@ -41,6 +27,7 @@ pub const PARSIMONY: f64 = 0.01;
 /// threshold to enter: an effect between the two stays, so none is added and removed in turn.
 pub const REMOVE_BELOW: f64 = 0.02;
 
+mod candidate;
 mod compare;
 mod diagnose;
 mod diagnostics;
@@ -52,21 +39,38 @@ mod reexamine;
 mod suggest;
 mod verdict;
 
-pub use compare::*;
-pub use diagnose::*;
-pub use diagnostics::*;
-pub use excitation::*;
-pub use fit::*;
-pub use force::*;
-pub use reexamine::*;
-pub use suggest::*;
-pub use verdict::*;
+// The public API, named. Each module imports its siblings by name, and the imports run one
+// way: compare; fit and diagnostics on compare; candidate, suggest and reexamine on fit;
+// force on diagnostics and suggest; verdict on candidate and force; diagnose on all of them.
+// Nothing reaches a sibling through these re-exports.
+pub use candidate::Candidate;
+pub use compare::{Comparison, Data, Split, compare, compare_data, free_run};
+pub use diagnose::{Diagnosis, LoopStep, diagnose, diagnose_data, workbench_loop};
+pub use diagnostics::{JointDiagnostics, diagnostics, diagnostics_data};
+pub use excitation::standard_excitation;
+pub use fit::{
+    Additions, FitResult, FittedParameter, JointFit, NOT_DETERMINED_NOTE, angle_periodogram,
+    estimate_resolution, fit, fit_data, fit_joint, refit, refit_data,
+};
+pub use force::{
+    Alignment, ForceDiagnostics, LINES_UP_SHARE, Quantity, binned_means, force_diagnostics_data,
+};
+pub use reexamine::{Reexamination, reexamine_data, simpler_form};
+pub use suggest::Suggestion;
+pub use verdict::{
+    EXPLAINED_FLOOR_FACTOR, GaveWay, MAX_RELATIVE_STD_ERROR, Verdict, VerdictState, WHITENESS_LAGS,
+    WHITENESS_LAGS_ALLOWED, Whiteness, gave_way, noise_floor,
+};
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use twin::actuator::MeasurementNoise;
+    use twin::actuator::{ActuatorModel, Effect, EffectKind};
     use twin::board::HOME;
+    use twin::custom_term::CustomTerm;
+    use twin::joints::Joint;
+    use twin::measurement::Measurement;
 
     fn measure(truth: &ActuatorModel, seconds: f64) -> Measurement {
         let period = 0.01;

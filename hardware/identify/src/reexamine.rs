@@ -4,7 +4,11 @@
 //! form in its place, and refitting. So the workbench's loop ends on the physics, not on the
 //! order in which it found them.
 
-use super::*;
+use crate::REMOVE_BELOW;
+use crate::compare::{Comparison, Data, compare_data};
+use crate::fit::{JointData, add_and_fit, fit_joint_data};
+use twin::actuator::{ActuatorModel, EffectKind};
+use twin::joints::Joint;
 
 /// One effect of the model tested again.
 #[derive(Clone, Debug)]

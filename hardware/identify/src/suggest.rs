@@ -9,7 +9,13 @@
 //! ranked by the error their term takes out of a free run (the measure every other error here
 //! is in), not by the regression's own fit.
 
-use super::*;
+use crate::compare::{Data, Series};
+use crate::fit::{JointData, angle_periodogram, fit_joint_data};
+use nalgebra_lm::{DMatrix, DVector};
+use twin::actuator::{EffectKind, JointModel};
+use twin::custom_term::CustomTerm;
+use twin::joints::Joint;
+
 use twin::actuator::{ServoState, accelerations_at};
 
 /// Half-width of the smoothing differentiator, samples: a quadratic fitted over 2·M + 1

@@ -3,7 +3,10 @@
 //! And whether a fitted candidate is physically plausible: a candidate the data cannot pin
 //! down, or one that explains the data with an absurd parameter, is never significant.
 
-use super::*;
+use crate::candidate::Candidate;
+use crate::fit::{FittedParameter, JointData, JointFit, estimate_resolution, grid_coherence};
+use crate::force::ForceDiagnostics;
+use twin::joints::Joint;
 
 /// A joint is explained when its validation error is at most this many noise floors...
 pub const EXPLAINED_FLOOR_FACTOR: f64 = 2.0;

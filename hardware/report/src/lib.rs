@@ -1,5 +1,9 @@
-//! `rig calibrate report`: an HTML page with PNG plots, for a person to see where the model
-//! fails and what is missing without reading numbers.
+//! The calibration report: an HTML page with PNG plots, for a person to see where the model
+//! fails and what is missing without reading numbers. `rig calibrate report` and the
+//! station's workbench ("Open the report") both call [`write`]; [`history`] is the
+//! calibration history it draws the error by revision from.
+
+pub mod history;
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -251,7 +255,7 @@ pub fn write(
         draw_forces(&dir.join(format!("force_{}.png", f.joint)), f, &diagnosis)?;
     }
     draw_candidates(&dir.join("candidates.png"), &diagnosis)?;
-    let history = read_history(model_path, data_path, dir);
+    let history = read_history(model_path, data_path, dir)?;
     if history.len() > 1 {
         draw_history(&dir.join("history.png"), &history)?;
     }
@@ -446,30 +450,26 @@ fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
     Ok(())
 }
 
-/// (revision, tip RMSE mm) from calibration-history.jsonl beside the model, the report or
-/// the data, whichever has one.
-fn read_history(model_path: Option<&Path>, data_path: &Path, dir: &Path) -> Vec<(f64, f64)> {
+/// (revision, tip RMSE mm) from the calibration history beside the model, the report or the
+/// data, whichever has one. A history that cannot be read is an error naming its line.
+fn read_history(
+    model_path: Option<&Path>,
+    data_path: &Path,
+    dir: &Path,
+) -> Result<Vec<(f64, f64)>> {
     let mut candidates = Vec::new();
     if let Some(m) = model_path {
-        candidates.push(crate::calibrate::history_path(m));
+        candidates.push(history::path_beside(m));
     }
-    candidates.push(crate::calibrate::history_path(&dir.join("x")));
-    candidates.push(crate::calibrate::history_path(data_path));
-    let Some(text) = candidates
-        .iter()
-        .find_map(|p| std::fs::read_to_string(p).ok())
-    else {
-        return Vec::new();
+    candidates.push(dir.join(history::FILE_NAME));
+    candidates.push(history::path_beside(data_path));
+    let Some(path) = candidates.iter().find(|p| p.is_file()) else {
+        return Ok(Vec::new());
     };
-    text.lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .filter_map(|v| {
-            Some((
-                v["revision"].as_f64()?,
-                v["validation"]["tip_rmse_mm"].as_f64()?,
-            ))
-        })
-        .collect()
+    Ok(history::read(path)?
+        .iter()
+        .filter_map(|r| Some((r.revision as f64, r.validation.tip_rmse_mm?)))
+        .collect())
 }
 
 fn draw_history(path: &Path, history: &[(f64, f64)]) -> Result<()> {

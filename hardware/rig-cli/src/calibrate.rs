@@ -1,11 +1,12 @@
 //! `rig calibrate`: the calibration workbench on the command line, over `identify`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::str::FromStr;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use identify::{self, Additions, Comparison, Data, Split, json};
+use report::history;
 use twin::actuator::{ActuatorModel, EffectKind};
 use twin::custom_term::{CustomTerm, TermSpec, parameter_names, parse_assignment};
 use twin::joints::Joint;
@@ -362,6 +363,11 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             let result = identify::fit_data(&loaded.model, &loaded.data(), &additions)
                 .map_err(anyhow::Error::msg)?;
             if let Some(out) = &out {
+                // A damaged history is refused before the model is written, so the two agree.
+                let history = history::path_beside(out);
+                if history.exists() {
+                    history::read(&history)?;
+                }
                 save_model(&result.model, out)?;
                 let added: Vec<String> = add
                     .iter()
@@ -373,7 +379,14 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     )
                     .collect();
                 let removed: Vec<String> = remove.iter().map(|(e, j)| format!("{e}:{j}")).collect();
-                append_history(out, &common, &added, &removed, &result.after)?;
+                history::append(&history::NewRevision {
+                    model: out,
+                    data: &common.data,
+                    validated_on: common.validate.as_deref(),
+                    added: &added,
+                    removed: &removed,
+                    after: &result.after,
+                })?;
             }
             if common.json {
                 println!("{}", json::fit_result(&result));
@@ -506,57 +519,17 @@ pub fn run(cmd: Calibrate) -> Result<()> {
         }
         Calibrate::Report { common, out } => {
             let loaded = load(&common)?;
-            let sources = crate::report::Sources {
+            let sources = report::Sources {
                 data: &common.data,
                 validate: common.validate.as_deref(),
                 model: common.model.as_deref(),
             };
-            crate::report::write(&out, &sources, &loaded.data(), &loaded.model)?;
+            report::write(&out, &sources, &loaded.data(), &loaded.model)?;
             eprintln!(
                 "rig: report written to {}",
                 out.join("index.html").display()
             );
         }
     }
-    Ok(())
-}
-
-/// The model revisions written into one directory, oldest first.
-pub fn history_path(model_file: &Path) -> PathBuf {
-    model_file
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."))
-        .join("calibration-history.jsonl")
-}
-
-fn append_history(
-    model_file: &Path,
-    common: &Common,
-    added: &[String],
-    removed: &[String],
-    after: &Comparison,
-) -> Result<()> {
-    use std::io::Write;
-    let path = history_path(model_file);
-    let revision = std::fs::read_to_string(&path)
-        .map(|t| t.lines().filter(|l| !l.trim().is_empty()).count())
-        .unwrap_or(0)
-        + 1;
-    let record = serde_json::json!({
-        "revision": revision,
-        "model": model_file.display().to_string(),
-        "data": common.data.display().to_string(),
-        "validated_on": common.validate.as_ref().map(|v| v.display().to_string()),
-        "added": added,
-        "removed": removed,
-        "validation": json::comparison(after),
-    });
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
-    writeln!(f, "{record}").with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -1,7 +1,6 @@
 //! `rig`: the rig's command line. Thin: every piece of work is in the `hardware` library.
 
 mod calibrate;
-mod report;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

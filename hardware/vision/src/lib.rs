@@ -1,6 +1,8 @@
 //! Cameras: one [`CameraSource`] trait for the synthetic camera that renders our own board and
 //! a real USB camera ([`device`], feature `webcam`), the pinhole [`CameraCalibration`] that turns pixels
-//! into world points, and the labelled synthetic frames the segmenter is trained on.
+//! into world points, the labelled synthetic frames the segmenter is trained on, what the
+//! segmenter's output means ([`segmentation`]) and, with feature `segmenter`, running it through
+//! ONNX Runtime ([`segmenter`], [`onnx`]).
 //!
 //! Images are row-major, top row first, RGB with 8 bits a channel. Depth, where a source has
 //! it (the paper's rig has a depth sensor; our synthetic camera renders one), is the distance
@@ -9,7 +11,12 @@
 mod calibration;
 #[cfg(feature = "webcam")]
 pub mod device;
+#[cfg(feature = "segmenter")]
+pub mod onnx;
 pub mod scene;
+pub mod segmentation;
+#[cfg(feature = "segmenter")]
+pub mod segmenter;
 mod synthetic;
 
 pub use calibration::{CalibrationError, CameraCalibration};

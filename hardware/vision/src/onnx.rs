@@ -7,7 +7,6 @@
 
 use prost::Message;
 
-
 /// ONNX IR version 8 with opset 17: understood by every ONNX Runtime since 1.13.
 pub const IR_VERSION: i64 = 8;
 pub const OPSET: i64 = 17;
@@ -152,4 +151,3 @@ pub struct Dimension {
     #[prost(string, optional, tag = "2")]
     pub dim_param: Option<String>,
 }
-

@@ -1,25 +1,25 @@
-//! Vision: segmenting the tool and the targets in the board camera's image, the tool tip's
-//! 3-D position from the masks and the calibration, and which target the trainee heads for.
-//!
-//! The paper uses Mask R-CNN; we cannot download its weights, so [`net::SegNet`] (a compact
-//! U-Net, reasons in its docs) is trained here with burn on frames from the synthetic camera
-//! ([`vision::SyntheticCamera`]), exported to ONNX by our own writer ([`onnx`]) and
-//! run through ONNX Runtime ([`runtime`]), which also takes a torchvision Mask R-CNN export.
-//!
-//! - [`train`]: `train segmenter` — data, the training loop, the held-out evaluation.
-//! - [`Segmentation`]: a class per pixel; targets are told apart by connected components.
-//! - [`locate_tip`]: the tip from the tip-region mask, depth (or the board plane) and the
-//!   fulcrum; [`Heading`]: the attempted target from mask distances and from motion.
+//! What the segmenter's output means: a class per pixel ([`Segmentation`]), targets told
+//! apart by connected components, the tool tip's 3-D position from the masks, the depth image
+//! and the calibration ([`locate_tip`]), and which target the trainee heads for ([`Heading`]).
+//! The network is trained by `learning` (a compact U-Net, exported to ONNX); it runs through
+//! ONNX Runtime in [`crate::segmenter`] (feature `segmenter`).
 
-pub mod net;
-pub mod onnx;
-pub mod runtime;
-pub mod train;
-
+use crate::scene::{TIP_LENGTH, TOOL_RADIUS};
+use crate::{CameraCalibration, Class, Frame};
 use nalgebra::Vector3;
 use twin::board::{TARGET_PLANE_Z, TargetId};
-use vision::scene::{TIP_LENGTH, TOOL_RADIUS};
-use vision::{CameraCalibration, Class, Frame};
+
+/// Interleaved RGB bytes → planar f32 in [0, 1] (the layout both burn and ONNX take).
+pub fn planar(rgb: &[u8], width: usize, height: usize) -> Vec<f32> {
+    let n = width * height;
+    let mut out = vec![0f32; 3 * n];
+    for i in 0..n {
+        for c in 0..3 {
+            out[c * n + i] = rgb[3 * i + c] as f32 / 255.0;
+        }
+    }
+    out
+}
 
 /// A class for every pixel of a `width × height` image.
 #[derive(Clone, Debug, PartialEq)]
@@ -384,10 +384,10 @@ impl IouCounts {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::{Randomisation, SyntheticCamera};
     use twin::board::HOME;
-    use vision::{Randomisation, SyntheticCamera};
 
-    fn truth_segmentation(frame: &vision::LabelledFrame) -> Segmentation {
+    fn truth_segmentation(frame: &crate::LabelledFrame) -> Segmentation {
         Segmentation {
             width: frame.frame.width,
             height: frame.frame.height,
@@ -402,7 +402,7 @@ mod tests {
         let mut rng = twin::noise::NoiseSource::new(4);
         let mut errors = Vec::new();
         for _ in 0..20 {
-            let q = vision::random_tool_pose(&mut rng);
+            let q = crate::random_tool_pose(&mut rng);
             let frame = cam.render(&q);
             if let Some(tip) = locate_tip(&truth_segmentation(&frame), &frame.frame, &cal) {
                 assert_eq!(tip.method, TipMethod::Depth);

@@ -1,7 +1,7 @@
 //! Inference through ONNX Runtime (`ort`, loaded at run time from the library that
 //! `packaging/setup.sh` installs). Two model signatures are accepted:
 //!
-//! - **ours** ([`super::onnx::export_segnet`]): `image [1, 3, H, W]` → `class_logits [1, 4, H, W]`;
+//! - **ours** (`learning`'s exporter): `image [1, 3, H, W]` → `class_logits [1, 4, H, W]`;
 //! - **torchvision Mask R-CNN** as `torch.onnx.export` writes it: `images [3, H, W]` →
 //!   `boxes [N, 4]`, `labels [N]` (int64), `scores [N]`, `masks [N, 1, H, W]`, with label 1 the
 //!   shaft, 2 the tip and 3 a target (a clinic training on its own footage uses that order).
@@ -11,14 +11,13 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use crate::{Class, Frame};
 use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, ValueType};
 use prost::Message;
-use vision::{Class, Frame};
 
-use super::Segmentation;
-use super::net::planar;
-use super::onnx::{INPUT_NAME, ModelProto, OUTPUT_NAME};
+use crate::onnx::{INPUT_NAME, ModelProto, OUTPUT_NAME};
+use crate::segmentation::{Segmentation, planar};
 
 /// Where the ONNX Runtime library is looked for when no path is given: `ORT_DYLIB_PATH`,
 /// then the place `packaging/setup.sh` installs it, then the loader's search path.

@@ -28,6 +28,7 @@ use burn::tensor::TensorData;
 use burn::tensor::activation::relu;
 use twin::noise::NoiseSource;
 use vision::Class;
+use vision::segmentation::planar;
 
 /// One convolution as the exporter needs it.
 #[derive(Clone, Copy, Debug)]
@@ -217,16 +218,4 @@ pub fn image_tensor(rgb: &[u8], width: usize, height: usize, device: &Device) ->
         TensorData::new(planar(rgb, width, height), [1, 3, height, width]),
         device,
     )
-}
-
-/// Interleaved RGB bytes → planar f32 in [0, 1] (the layout both burn and ONNX take).
-pub fn planar(rgb: &[u8], width: usize, height: usize) -> Vec<f32> {
-    let n = width * height;
-    let mut out = vec![0f32; 3 * n];
-    for i in 0..n {
-        for c in 0..3 {
-            out[c * n + i] = rgb[3 * i + c] as f32 / 255.0;
-        }
-    }
-    out
 }

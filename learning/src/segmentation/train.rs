@@ -19,9 +19,10 @@ use vision::{
     CameraCalibration, Class, LabelledFrame, Randomisation, SyntheticCamera, random_tool_pose,
 };
 
-use super::net::{SegNet, image_tensor, planar};
-use super::runtime::{Segmenter, VisionError};
-use super::{IOU_CLASSES, IouCounts, locate_tip};
+use vision::segmentation::{IOU_CLASSES, IouCounts, MIN_TIP_PIXELS, locate_tip, planar};
+use vision::segmenter::{Segmenter, VisionError};
+
+use super::net::{SegNet, image_tensor};
 use crate::Interrupt;
 use crate::nets::{default_device, to_vec, training_device};
 
@@ -246,7 +247,7 @@ pub fn evaluate(
         let seg = segmenter.segment(&f.frame)?;
         counts.add(&seg.classes, &f.classes);
         let visible =
-            f.classes.iter().filter(|&&c| c == Class::Tip as u8).count() >= super::MIN_TIP_PIXELS;
+            f.classes.iter().filter(|&&c| c == Class::Tip as u8).count() >= MIN_TIP_PIXELS;
         tip_visible += visible as usize;
         if visible && let Some(tip) = locate_tip(&seg, &f.frame, &calibration) {
             errors.push((tip.world - f.tip_world).norm() * 1e3);

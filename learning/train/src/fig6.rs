@@ -22,8 +22,8 @@ use twin::actuator::ActuatorModel;
 use twin::board::{TargetId, TaskSet};
 use twin::error::FileError;
 
-use crate::env::EnvConfig;
-use crate::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};
+use learning::env::EnvConfig;
+use learning::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};
 
 /// The paper's final returns (Fig. 6 / §IV-B): experts and RRT, per task set.
 pub const PAPER_EXPERT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 5197.0), (TaskSet::Play, 3116.0)];

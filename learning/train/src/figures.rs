@@ -9,11 +9,11 @@ use serde::{Deserialize, Serialize};
 use twin::board::{TargetId, TaskSet};
 use twin::error::FileError;
 
-use crate::TrainError;
-use crate::bundle::Bundle;
 use crate::fig6::set_name;
-use crate::gail::transitions;
-use crate::imitation::{Kind, TaskOutcome};
+use learning::TrainError;
+use learning::bundle::Bundle;
+use learning::gail::transitions;
+use learning::imitation::{Kind, TaskOutcome};
 use twin::stats::mean_std;
 
 /// Mean and sample standard deviation.
@@ -82,7 +82,7 @@ pub fn fig8_markdown(f: &Fig8) -> String {
         "# Fig. 8: discriminator score D_w (mean ± std of 5 held-out trajectories)\n\n\
          Experts are synthetic (`synthetic-expert-steady`, `synthetic-expert-brisk`).\n\n",
     );
-    s += crate::imitation::D_W_TRAINED_ON;
+    s += learning::imitation::D_W_TRAINED_ON;
     s += "\n\n\
          | task | expert | PPO corrected | PPO uncorrected | GAIL | BC | expert, corrected > uncorrected |\n\
          |---|---|---|---|---|---|---|\n";
@@ -319,7 +319,7 @@ pub fn plot_fig7(
         )));
     }
     let points = tasks[0].gail_curve.len();
-    let curve = |f: &dyn Fn(&crate::gail::GailPoint) -> f64| -> Vec<(f64, f64)> {
+    let curve = |f: &dyn Fn(&learning::gail::GailPoint) -> f64| -> Vec<(f64, f64)> {
         (0..points)
             .map(|i| {
                 let x = tasks[0].gail_curve[i].episodes as f64;

@@ -5,11 +5,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use learning::imitation::{self, ImitationConfig};
 use learning::scoring::Scorer;
-use learning::{bundle, checkpoint, figures, ppo};
+use learning::{bundle, checkpoint, ppo};
 use serde_json::json;
 use twin::board::TargetId;
 use twin::measurement::Measurement;
 
+use crate::figures;
 use crate::{Common, bar, env_config, interrupt_on_ctrl_c, load_model, report};
 
 #[derive(clap::Subcommand)]

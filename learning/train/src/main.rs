@@ -10,11 +10,13 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use learning::env::{EnvConfig, Perturbation, ReachEnv};
-use learning::{Curve, Interrupt, checkpoint, ddpg, experts, fig6, optimum, ppo, rrt};
+use learning::{Curve, Interrupt, checkpoint, ddpg, experts, optimum, ppo, rrt};
 use serde_json::json;
 use twin::actuator::ActuatorModel;
 use twin::board::{EPISODE_STEPS, TargetId};
 
+mod fig6;
+mod figures;
 mod imitation;
 mod vision;
 

@@ -4,9 +4,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use learning::segmentation::onnx;
 use learning::segmentation::train::{self, SegmenterConfig};
-use learning::segmentation::{Segmentation, locate_tip, onnx, overlay, runtime::Segmenter};
 use serde_json::json;
+use vision::segmentation::{Segmentation, locate_tip, overlay};
+use vision::segmenter::Segmenter;
 use vision::{CameraCalibration, Randomisation, write_png};
 
 use crate::{bar, interrupt_on_ctrl_c};
@@ -138,7 +140,7 @@ pub fn run(command: VisionCommand) -> Result<()> {
                 bail!("the crop must be a multiple of 8 and at most 320×240");
             }
             // Fail before an hour of training, not after: the runtime must load.
-            learning::segmentation::runtime::init_runtime(ort_lib.as_deref())?;
+            vision::segmenter::init_runtime(ort_lib.as_deref())?;
             let interrupt = interrupt_on_ctrl_c();
             let started = Instant::now();
             let pb = bar(config.frames as u64, "rendering training frames");
@@ -282,7 +284,7 @@ fn write_report(
         .map(|a| a.iter().filter_map(|v| v.as_f64()).collect())
         .unwrap_or_default();
     if !losses.is_empty() {
-        learning::figures::plot_loss(&dir.join("loss.png"), &losses)?;
+        crate::figures::plot_loss(&dir.join("loss.png"), &losses)?;
     }
     let mut md = String::new();
     md.push_str("# Segmenter: held-out evaluation\n\n");

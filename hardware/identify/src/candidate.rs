@@ -1,0 +1,41 @@
+//! One candidate of a diagnosis: the model with one more effect on one joint, fitted, with
+//! what it removes and the evidence for it.
+
+use crate::compare::Comparison;
+use crate::fit::FittedParameter;
+use twin::actuator::{ActuatorModel, EffectKind};
+use twin::joints::Joint;
+
+/// One candidate of [`diagnose`]: the model with one more effect on one joint.
+#[derive(Clone, Debug)]
+pub struct Candidate {
+    pub effect: EffectKind,
+    /// Effects fitted together with `effect` because neither helps without the other (see
+    /// [`POSITION_SERVO_COMPANIONS`]); usually none.
+    pub companions: Vec<EffectKind>,
+    pub joint: Joint,
+    /// The whole model with the candidate added and fitted.
+    pub model: ActuatorModel,
+    pub comparison: Comparison,
+    /// Fraction of the joint's baseline validation RMSE removed (may be negative).
+    pub improvement: f64,
+    /// Change of the joint's validation AIC (negative is better).
+    pub aic_change: f64,
+    /// Plausible, and removes enough error for its parameters (never without plausible).
+    pub significant: bool,
+    /// Why the fit is not physically plausible (see [`implausibility`]); `None` when it is.
+    pub implausible: Option<String>,
+    pub params: Vec<(String, f64)>,
+    /// The standard error of each of `params` (natural units; NaN where the fit's covariance
+    /// is singular).
+    pub std_errors: Vec<(String, f64)>,
+    /// The whole joint's fitted parameters, with standard errors.
+    pub parameters: Vec<FittedParameter>,
+    pub evidence: String,
+}
+
+impl Candidate {
+    pub fn plausible(&self) -> bool {
+        self.implausible.is_none()
+    }
+}
