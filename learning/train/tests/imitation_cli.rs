@@ -258,7 +258,7 @@ fn ctrl_c_during_gail_writes_a_bundle_that_says_it_is_incomplete() {
 /// must not score like a demonstration.
 #[test]
 fn the_shipped_bundle_shows_the_papers_findings_on_every_task() {
-    let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/models/reach-bundle");
+    let bundle = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/models/reach-bundle");
     let f8 = json(&train(&["fig8", "--bundle", s(&bundle), "--json"]));
     let rows = f8.as_object().unwrap();
     assert_eq!(rows.len(), 12);

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use common::{json, train};
 
 fn shipped_model() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/models/segmenter.onnx")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/models/segmenter.onnx")
 }
 
 #[test]
