@@ -334,9 +334,22 @@ fn act(
             WorkbenchAction::Add(kind, joint) => match bench.split() {
                 Some((m, split)) => {
                     let model = bench.model.clone();
-                    let label = format!("+ {kind} on {joint}");
+                    // As the diagnosis judged it: with the effects it put in their simpler
+                    // form swapped in the same fit.
+                    let (label, change) = match bench.diagnosis.as_ref().and_then(|d| {
+                        d.candidates
+                            .iter()
+                            .find(|c| c.effect == kind && c.joint == joint)
+                    }) {
+                        Some(c) => (c.label(), c.additions()),
+                        None => (
+                            format!("+ {kind} on {joint}"),
+                            identify::Additions::effects(&[(kind, joint)]),
+                        ),
+                    };
                     bench.start(&format!("fitting {label}"), move || {
-                        Job::Fitted(label, identify::fit(&model, &m, &split, &[(kind, joint)]))
+                        let data = identify::Data::one_file(&m, &split);
+                        Job::Fitted(label, identify::fit_data(&model, &data, &change))
                     });
                 }
                 None => bench.message = Some("load or record a measurement first".into()),
@@ -460,11 +473,18 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
                 .map(|v| v.joint.to_string())
                 .collect();
             bench.message = Some(match d.candidates.first() {
+                _ if d.baseline.nothing_to_judge().is_some() => {
+                    d.baseline.nothing_to_judge().unwrap_or_default()
+                }
                 Some(c) if c.significant => format!(
-                    "most likely missing: {} on {} ({:.0} % of the error)",
+                    "most likely missing: {} on {} ({:.0} % of the error){}",
                     c.effect,
                     c.joint,
-                    100.0 * c.improvement
+                    100.0 * c.improvement,
+                    c.replaced
+                        .iter()
+                        .map(|(old, simpler)| format!(", with {simpler} in {old}'s place"))
+                        .collect::<String>()
                 ),
                 _ if unexplained.is_empty() => {
                     "nothing is missing: every joint is at its noise floor".into()

@@ -483,3 +483,104 @@ fn sessions_recorded_as_files_are_imported_into_the_records_once() {
         assert_eq!(stored[0].0, "2026-11-02T09:00:00Z");
     }
 }
+
+/// One joint driven at 1 kHz, the others still (columns of exact zeros), written to `path`;
+/// with `driven` false, no joint moves at all.
+fn write_one_axis_drive(path: &std::path::Path, driven: bool) {
+    use twin::actuator::{ActuatorModel, Effect};
+    use twin::joints::{Joint, N_JOINTS};
+    use twin::measurement::Measurement;
+    let period = 0.001;
+    let yaw = Joint::Yaw.index();
+    let commands: Vec<[f64; N_JOINTS]> = identify::standard_excitation(8.0, period)
+        .iter()
+        .map(|u| {
+            let mut v = [0.0; N_JOINTS];
+            if driven {
+                v[yaw] = u[yaw];
+            }
+            v
+        })
+        .collect();
+    let mut truth = ActuatorModel::nominal();
+    truth
+        .joint_mut(Joint::Yaw)
+        .set_effect(Effect::Coulomb { c: 0.3 });
+    let run = Measurement::simulated(&truth, [0.0; N_JOINTS], commands.clone(), period, None);
+    let positions = run
+        .positions
+        .iter()
+        .map(|q| {
+            let mut p = [0.0; N_JOINTS];
+            p[yaw] = q[yaw];
+            p
+        })
+        .collect();
+    Measurement::new(period, commands, positions)
+        .save(path)
+        .unwrap();
+}
+
+/// Loads `path` in the workbench, diagnoses it, and returns the updates the station ran while
+/// the diagnosis worked: the frame never waits on the worker.
+fn diagnose_in_the_station(app: &mut App, path: &std::path::Path) -> usize {
+    use station::workbench::{Workbench, WorkbenchAction};
+    app.world_mut()
+        .write_message(WorkbenchAction::Load(path.to_path_buf()));
+    run_until(app, Duration::from_secs(60), |app| {
+        app.world().resource::<Workbench>().measurement.is_some()
+    });
+    app.world_mut().write_message(WorkbenchAction::Diagnose);
+    app.update();
+    let mut updates_while_busy = 0;
+    run_until(app, Duration::from_secs(300), |app| {
+        let busy = app.world().resource::<Workbench>().busy.is_some();
+        updates_while_busy += busy as usize;
+        !busy
+    });
+    updates_while_busy
+}
+
+#[test]
+fn a_recording_with_idle_joints_is_diagnosed_on_the_joint_that_moves_and_the_station_runs_on() {
+    use station::workbench::Workbench;
+    use twin::joints::Joint;
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let one_axis = tmp.path().join("one-axis.csv");
+    write_one_axis_drive(&one_axis, true);
+    let updates = diagnose_in_the_station(&mut app, &one_axis);
+    let bench = app.world().resource::<Workbench>();
+    let message = bench.message.clone().unwrap_or_default();
+    let d = bench
+        .diagnosis
+        .as_ref()
+        .unwrap_or_else(|| panic!("no diagnosis; the panel says: {message}"));
+    // The idle joints are named idle, not given a fit of 0 %, and only yaw is judged.
+    let baseline = &bench.history[0].comparison;
+    assert!(baseline.idle[Joint::Pitch.index()] && !baseline.present[Joint::Pitch.index()]);
+    assert_eq!(
+        d.verdicts.iter().map(|v| v.joint).collect::<Vec<_>>(),
+        vec![Joint::Yaw]
+    );
+    assert!(
+        message.contains("coulomb") && message.contains("yaw"),
+        "{message}"
+    );
+    assert!(updates >= 10, "only {updates} updates while diagnosing");
+
+    // A recording in which nothing moves: the diagnosis has nothing to judge, and says so.
+    let still = tmp.path().join("still.csv");
+    write_one_axis_drive(&still, false);
+    let updates = diagnose_in_the_station(&mut app, &still);
+    let bench = app.world().resource::<Workbench>();
+    let message = bench.message.clone().unwrap_or_default();
+    assert!(
+        message.contains("nothing to judge") && message.contains("yaw"),
+        "{message}"
+    );
+    assert!(updates >= 1, "the diagnosis never ran");
+    // The station goes on: another frame, the rig still connected.
+    app.update();
+    run_until(&mut app, Duration::from_secs(10), connected);
+}

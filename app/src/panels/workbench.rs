@@ -74,9 +74,18 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     ));
     if let Some(last) = bench.history.last() {
         let c = &last.comparison;
-        let fits: Vec<String> = c
-            .joints()
-            .map(|j| format!("{j} {:.0} %", c.fit_percent[j.index()]))
+        // A joint that never moved has no fit percentage: say so instead of a number.
+        let fits: Vec<String> = Joint::ALL
+            .into_iter()
+            .filter_map(|j| {
+                if c.present[j.index()] {
+                    Some(format!("{j} {:.0} %", c.fit_percent[j.index()]))
+                } else if c.idle[j.index()] {
+                    Some(format!("{j} idle"))
+                } else {
+                    None
+                }
+            })
             .collect();
         let (value, label) = c.headline();
         ui.label(format!("{label} {value:.3}; fit {}", fits.join(", ")));
@@ -170,7 +179,19 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                     }
                 ))
                 .on_hover_text(&c.evidence);
-                if ui.button("add").clicked() {
+                // A candidate judged with an effect in its simpler form says so: the
+                // button applies the swap with it.
+                let add = if c.replaced.is_empty() {
+                    ui.button("add")
+                } else {
+                    let swaps: Vec<String> = c
+                        .replaced
+                        .iter()
+                        .map(|(old, simpler)| format!("{old} → {simpler}"))
+                        .collect();
+                    ui.button(format!("add ({})", swaps.join(", ")))
+                };
+                if add.clicked() {
                     send.workbench
                         .write(WorkbenchAction::Add(c.effect, c.joint));
                 }
@@ -194,7 +215,7 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                 "JOINT:NAME=EXPRESSION over th, w, u, r, t, e.g. yaw:ripple=-m*sin(24*th+p)",
             );
         ui.add(egui::TextEdit::singleline(&mut state.term_starts).desired_width(80.0))
-            .on_hover_text("starting values, e.g. m=1 p=0 (every other parameter starts at 1)");
+            .on_hover_text("a starting value for every parameter of the term, e.g. m=1 p=0");
         if ui.button("add term").clicked() {
             send.workbench.write(WorkbenchAction::AddTerm {
                 spec: state.term_spec.clone(),

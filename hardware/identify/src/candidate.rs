@@ -2,7 +2,7 @@
 //! what it removes and the evidence for it.
 
 use crate::compare::Comparison;
-use crate::fit::FittedParameter;
+use crate::fit::{Additions, FittedParameter};
 use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 
@@ -13,6 +13,11 @@ pub struct Candidate {
     /// Effects fitted together with `effect` because neither helps without the other (see
     /// [`POSITION_SERVO_COMPANIONS`]); usually none.
     pub companions: Vec<EffectKind>,
+    /// Effects of the model put in their simpler form in the same fit, `(effect, simpler)`:
+    /// with the candidate in, the effect degenerated (a Stribeck term whose breakaway speed
+    /// runs away once gravity takes the load it stood in for), so the candidate is judged on
+    /// the plausible set. Usually none.
+    pub replaced: Vec<(EffectKind, EffectKind)>,
     pub joint: Joint,
     /// The whole model with the candidate added and fitted.
     pub model: ActuatorModel,
@@ -37,5 +42,35 @@ pub struct Candidate {
 impl Candidate {
     pub fn plausible(&self) -> bool {
         self.implausible.is_none()
+    }
+
+    /// The change to the model this candidate was judged as: its replaced effects out, their
+    /// simpler forms in, then the candidate itself, in one fit.
+    pub fn additions(&self) -> Additions {
+        let j = self.joint;
+        Additions {
+            effects: self
+                .replaced
+                .iter()
+                .map(|&(_, simpler)| (simpler, j))
+                .chain([(self.effect, j)])
+                .collect(),
+            terms: Vec::new(),
+            removals: self.replaced.iter().map(|&(old, _)| (old, j)).collect(),
+        }
+    }
+
+    /// How the change reads in a history: `+ gravity on pitch (stribeck -> coulomb)`.
+    pub fn label(&self) -> String {
+        let swaps: Vec<String> = self
+            .replaced
+            .iter()
+            .map(|(old, simpler)| format!("{old} -> {simpler}"))
+            .collect();
+        if swaps.is_empty() {
+            format!("+ {} on {}", self.effect, self.joint)
+        } else {
+            format!("+ {} on {} ({})", self.effect, self.joint, swaps.join(", "))
+        }
     }
 }

@@ -40,37 +40,110 @@ pub struct Data<'a> {
     /// Where the validation run's initial position is estimated (see [`initial_offsets`]):
     /// the estimation part of the same file, or the first tenth of a separate one.
     pub validate_align: Range<usize>,
+    /// Per joint held by both recordings: it never moves in the estimation part or in the
+    /// validation part (see [`is_idle`]), so there is nothing to fit or nothing to judge.
+    idle: [bool; N_JOINTS],
 }
 
 impl<'a> Data<'a> {
     pub fn one_file(m: &'a Measurement, split: &Split) -> Data<'a> {
-        Data {
+        Data::with_idle(Data {
             estimate: m,
             estimate_range: split.estimate.clone(),
             validate: m,
             validate_range: split.validate.clone(),
             validate_align: split.estimate.clone(),
-        }
+            idle: [false; N_JOINTS],
+        })
     }
 
     pub fn two_files(estimate: &'a Measurement, validate: &'a Measurement) -> Data<'a> {
-        Data {
+        Data::with_idle(Data {
             estimate,
             estimate_range: 0..estimate.len(),
             validate,
             validate_range: 0..validate.len(),
             validate_align: 0..(validate.len() / 10).max(1),
-        }
+            idle: [false; N_JOINTS],
+        })
     }
 
-    /// The joints both recordings hold.
+    fn with_idle(mut self) -> Self {
+        for j in Joint::ALL {
+            self.idle[j.index()] = self.estimate.has(j)
+                && self.validate.has(j)
+                && (is_idle(self.estimate, j, self.estimate_range.clone())
+                    || is_idle(self.validate, j, self.validate_range.clone()));
+        }
+        self
+    }
+
+    /// The joints both recordings hold and that move in both parts: the ones fitted,
+    /// diagnosed and judged.
     pub fn has(&self, joint: Joint) -> bool {
-        self.estimate.has(joint) && self.validate.has(joint)
+        self.estimate.has(joint) && self.validate.has(joint) && !self.idle[joint.index()]
+    }
+
+    /// A joint both recordings hold that never moves in one of the parts (see [`is_idle`]).
+    pub fn is_idle(&self, joint: Joint) -> bool {
+        self.idle[joint.index()]
+    }
+
+    pub fn idle_joints(&self) -> impl Iterator<Item = Joint> + '_ {
+        Joint::ALL.into_iter().filter(|&j| self.is_idle(j))
+    }
+
+    /// Why `joint` cannot take a change, if it cannot: absent from a recording, or idle.
+    pub fn refuses(&self, joint: Joint) -> Option<String> {
+        if self.is_idle(joint) {
+            Some(format!(
+                "the recording's {joint} never moves (nothing is commanded and its position stays within its noise), so the data says nothing about it"
+            ))
+        } else if !self.has(joint) {
+            Some(format!("the recording does not hold {joint}"))
+        } else {
+            None
+        }
     }
 
     pub fn joints(&self) -> impl Iterator<Item = Joint> + '_ {
         Joint::ALL.into_iter().filter(|&j| self.has(j))
     }
+}
+
+/// How far beyond its sample-to-sample noise a joint must move to count as moving: the
+/// range of Gaussian noise over a million samples stays under about 10σ.
+const IDLE_SPREAD_NOISE: f64 = 12.0;
+
+/// Whether `joint` never moves over `range` of `m`: nothing is commanded (every velocity
+/// command zero, or every goal the same) and its measured position spreads no further than
+/// its noise does. A joint left still while another is driven records such a column (often
+/// of exact zeros); a fit has nothing to estimate from it and a fit percentage is undefined.
+pub fn is_idle(m: &Measurement, joint: Joint, range: Range<usize>) -> bool {
+    let j = joint.index();
+    let range = range.start.min(m.len())..range.end.min(m.len());
+    let commanded = match &m.goals[j] {
+        Some(goals) => {
+            let g = &goals[range.start.min(goals.len())..range.end.min(goals.len())];
+            g.iter().any(|&x| x != g[0])
+        }
+        None => m.commands[range.clone()].iter().any(|u| u[j] != 0.0),
+    };
+    if commanded {
+        return false;
+    }
+    let q: Vec<f64> = m.positions[range].iter().map(|p| p[j]).collect();
+    let (lo, hi) = q
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if q.len() < 2 || !(hi > lo) {
+        return true;
+    }
+    let diff_ms = q.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum::<f64>() / (q.len() - 1) as f64;
+    let sigma = (diff_ms / 2.0).sqrt();
+    hi - lo <= IDLE_SPREAD_NOISE * sigma
 }
 
 /// Errors of a model against a measurement, on the validation part.
@@ -83,13 +156,37 @@ pub struct Comparison {
     /// Of the tool tip through the forward kinematics, millimetres; only when the recording
     /// holds every joint that moves the tip (pitch, yaw, insertion).
     pub tip_rmse_mm: Option<f64>,
-    /// The joints compared; the others are absent from the recording.
+    /// The joints compared; the others are absent from the recording or idle.
     pub present: [bool; N_JOINTS],
+    /// The joints the recordings hold that never move (see [`Data::is_idle`]): no error and
+    /// no fit percentage, which would mean nothing.
+    pub idle: [bool; N_JOINTS],
 }
 
 impl Comparison {
     pub fn joints(&self) -> impl Iterator<Item = Joint> + '_ {
         Joint::ALL.into_iter().filter(|j| self.present[j.index()])
+    }
+
+    /// Why nothing can be judged, where no joint of the recordings moves: the idle joints
+    /// named. `None` where at least one joint moves.
+    pub fn nothing_to_judge(&self) -> Option<String> {
+        if self.joints().next().is_some() {
+            return None;
+        }
+        let idle: Vec<String> = Joint::ALL
+            .into_iter()
+            .filter(|j| self.idle[j.index()])
+            .map(|j| j.to_string())
+            .collect();
+        Some(if idle.is_empty() {
+            "nothing to judge: the recordings hold no joint".to_string()
+        } else {
+            format!(
+                "nothing to judge: no joint moves in the recordings ({} never leave their start, and nothing is commanded there); record with the joints driven, e.g. the standard excitation",
+                idle.join(", ")
+            )
+        })
     }
 
     /// One number for an error history: the tool-tip error in mm, or, for a recording without
@@ -368,6 +465,7 @@ pub fn compare_data(model: &ActuatorModel, data: &Data<'_>) -> Comparison {
     let range = data.validate_range.clone();
     let n = range.len().max(1) as f64;
     let present: [bool; N_JOINTS] = std::array::from_fn(|j| data.has(Joint::ALL[j]));
+    let idle: [bool; N_JOINTS] = std::array::from_fn(|j| data.is_idle(Joint::ALL[j]));
     let mut rmse = [0.0; N_JOINTS];
     let mut fit_percent = [0.0; N_JOINTS];
     for j in (0..N_JOINTS).filter(|&j| present[j]) {
@@ -386,16 +484,21 @@ pub fn compare_data(model: &ActuatorModel, data: &Data<'_>) -> Comparison {
         };
     }
     let tip_joints = [Joint::Pitch, Joint::Yaw, Joint::Insertion];
-    let tip_rmse_mm = tip_joints.iter().all(|&j| present[j.index()]).then(|| {
-        let tip2: f64 = range
-            .map(|i| (forward(&sim[i]) - forward(&m.positions[i])).norm_squared())
-            .sum();
-        1000.0 * (tip2 / n).sqrt()
-    });
+    // An idle joint still places the tip (where it stands).
+    let tip_rmse_mm = tip_joints
+        .iter()
+        .all(|&j| present[j.index()] || idle[j.index()])
+        .then(|| {
+            let tip2: f64 = range
+                .map(|i| (forward(&sim[i]) - forward(&m.positions[i])).norm_squared())
+                .sum();
+            1000.0 * (tip2 / n).sqrt()
+        });
     Comparison {
         rmse,
         fit_percent,
         tip_rmse_mm,
         present,
+        idle,
     }
 }

@@ -5,12 +5,13 @@ use crate::candidate::Candidate;
 use crate::compare::{Comparison, Data, Split, compare_data};
 use crate::diagnostics::{JointDiagnostics, correlation, diagnostics_data};
 use crate::fit::{
-    JointData, JointFit, POSITION_SERVO_COMPANIONS, add_and_fit, aic, angle_periodogram,
-    fit_position_servo, free_parameters, refit_data,
+    JointData, JointFit, POSITION_SERVO_COMPANIONS, add_and_fit, add_and_fit_together, aic,
+    angle_periodogram, fit_position_servo, free_parameters, refit_data,
 };
 use crate::force::{ForceDiagnostics, force_diagnostics_with};
-use crate::reexamine::{Reexamination, reexamine_against, reexamine_data};
-use crate::suggest::{Suggestion, suggest_for_joint};
+use crate::reexamine::{Reexamination, reexamine_against, reexamine_data, simpler_form};
+use crate::sparse::sparse_suggestions;
+use crate::suggest::{SUGGESTIONS_PER_JOINT, Suggestion, suggest_for_joint};
 use crate::verdict::{Verdict, VerdictState, gave_way, implausibility, noise_floor, verdict};
 use crate::{MIN_AIC_DROP, MIN_IMPROVEMENT, PARSIMONY, REMOVE_BELOW};
 use twin::actuator::{ActuatorModel, EffectKind};
@@ -89,6 +90,7 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                         }
                         let mut fit = add_and_fit(&jd, &base, kind, joint);
                         let mut companions: Vec<EffectKind> = Vec::new();
+                        let mut replacement_note: Option<String> = None;
                         let mut implausible = implausibility(&fit, &added_names(kind, &[]), &jd);
                         if kind == EffectKind::PositionLoop && jd.estimate.goal_commanded() {
                             // The set the estimation data prefers, by its AIC; a plausible
@@ -115,6 +117,45 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                                 }
                             }
                         }
+                        // An effect the model has may degenerate once this one is in (a
+                        // parameter running to a bound or to infinity): the candidate is
+                        // then judged with that effect's simpler form in its place, fitted
+                        // together, and keeps the set that is plausible.
+                        let mut replaced: Vec<(EffectKind, EffectKind)> = Vec::new();
+                        let existing = existing_names(&base);
+                        let degenerate = implausibility(&fit, &existing, &jd);
+                        if implausible.is_some() || degenerate.is_some() {
+                            for old in base.effects().iter().map(|e| e.kind()) {
+                                let Some(simpler) = simpler_form(old) else {
+                                    continue;
+                                };
+                                if simpler == kind || base.effect(simpler).is_some() {
+                                    continue;
+                                }
+                                let mut swapped = base.clone();
+                                swapped.remove_effect(old);
+                                if swapped.validate().is_err() {
+                                    continue;
+                                }
+                                let with =
+                                    add_and_fit_together(&jd, &swapped, joint, &[simpler, kind]);
+                                let mut names = added_names(kind, &[simpler]);
+                                names.extend(existing_names(&swapped));
+                                if implausibility(&with, &names, &jd).is_none() {
+                                    let why = implausible
+                                        .clone()
+                                        .or(degenerate.clone())
+                                        .unwrap_or_default();
+                                    replaced.push((old, simpler));
+                                    fit = with;
+                                    implausible = None;
+                                    replacement_note = Some(format!(
+                                        "; judged with {simpler} in {old}'s place (with {kind} in, {old} degenerates: {why})"
+                                    ));
+                                    break;
+                                }
+                            }
+                        }
                         let mut whole = baseline_model.clone();
                         whole.joints[joint.index()] = fit.model.clone();
                         let comparison = compare_data(&whole, data);
@@ -137,7 +178,12 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                             .map(|n| n.to_string())
                             .zip(effect.parameters())
                             .collect();
-                        for &c in &companions {
+                        let fitted_with: Vec<EffectKind> = companions
+                            .iter()
+                            .copied()
+                            .chain(replaced.iter().map(|&(_, simpler)| simpler))
+                            .collect();
+                        for &c in &fitted_with {
                             let e = fit.model.effect(c).expect("fitted companion");
                             params.extend(
                                 c.parameter_names()
@@ -165,10 +211,13 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                                 names.join(" and ")
                             ));
                         }
+                        if let Some(note) = &replacement_note {
+                            evidence.push_str(note);
+                        }
                         if let Some(why) = &implausible {
                             evidence.push_str(&format!("; implausible: {why}"));
                         }
-                        let std_errors = added_names(kind, &companions)
+                        let std_errors = added_names(kind, &fitted_with)
                             .into_iter()
                             .map(|n| {
                                 let se = fit
@@ -186,6 +235,7 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
                         out.push(Candidate {
                             effect: kind,
                             companions,
+                            replaced,
                             joint,
                             model: whole,
                             comparison,
@@ -252,13 +302,16 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         .filter(|v| v.state == VerdictState::Unexplained)
         .flat_map(|v| {
             let j = v.joint;
-            suggest_for_joint(
-                data,
-                &JointData::new(data, j),
-                baseline_model.joint(j),
-                j,
-                baseline.rmse[j.index()],
-            )
+            let jd = JointData::new(data, j);
+            let (base, rmse) = (baseline_model.joint(j), baseline.rmse[j.index()]);
+            // The families at the periods the error shows, and the sparse regression on the
+            // broad library, ranked together.
+            let mut s = suggest_for_joint(data, &jd, base, j, rmse);
+            let n_validate = data.validate_range.len().max(1) as f64;
+            s.extend(sparse_suggestions(&jd, base, j, rmse, n_validate));
+            s.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
+            s.truncate(SUGGESTIONS_PER_JOINT);
+            s
         })
         .collect();
     suggestions.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
@@ -272,6 +325,20 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         reexamined,
         forces,
     }
+}
+
+/// The parameter names (`effect.param`) of the effects a joint model already has.
+fn existing_names(model: &twin::actuator::JointModel) -> Vec<String> {
+    model
+        .effects()
+        .iter()
+        .map(|e| e.kind())
+        .flat_map(|k| {
+            k.parameter_names()
+                .iter()
+                .map(move |n| format!("{}.{n}", k.name()))
+        })
+        .collect()
 }
 
 /// The parameter names (`effect.param`) a candidate adds: its effect's and its companions'.
@@ -483,6 +550,8 @@ pub struct LoopStep {
     /// The effect taken out because it no longer earned its place (with `added`, the simpler
     /// effect put in its place); see [`Reexamination`].
     pub removed: Option<(EffectKind, Joint)>,
+    /// Effects put in their simpler form together with `added` (see [`Candidate::replaced`]).
+    pub replaced: Vec<(EffectKind, EffectKind)>,
     pub model: ActuatorModel,
     pub comparison: Comparison,
     /// The verdict per joint on this step's model, from the diagnosis that looked for the
@@ -505,6 +574,7 @@ pub fn workbench_loop(
         added: None,
         companions: Vec::new(),
         removed: None,
+        replaced: Vec::new(),
         comparison: compare_data(&start, data),
         model: start,
         verdicts: Vec::new(),
@@ -558,16 +628,19 @@ pub fn workbench_loop(
                 added: r.simpler.map(|k| (k, r.joint)),
                 companions: Vec::new(),
                 removed: Some((r.effect, r.joint)),
+                replaced: Vec::new(),
                 comparison: r.comparison,
                 model: r.model,
                 verdicts: Vec::new(),
             }
         } else if let Some(top) = top {
             additions += 1;
+            retired.extend(top.replaced.iter().map(|&(old, _)| (old, top.joint)));
             LoopStep {
                 added: Some((top.effect, top.joint)),
                 companions: top.companions.clone(),
                 removed: None,
+                replaced: top.replaced.clone(),
                 comparison: top.comparison.clone(),
                 model: top.model.clone(),
                 verdicts: Vec::new(),

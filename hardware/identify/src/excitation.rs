@@ -2,18 +2,19 @@
 
 use twin::joints::{JointVector, N_JOINTS};
 
+/// Per joint: (position amplitude, angular frequency) of the standard excitation's two sines.
+pub(crate) const WAVES: [[(f64, f64); 2]; N_JOINTS] = [
+    [(0.12, 1.1), (0.03, 3.7)],
+    [(0.10, 0.9), (0.03, 2.9)],
+    [(0.02, 1.3), (0.006, 4.1)],
+    [(0.6, 1.7), (0.08, 5.3)],
+];
+
 /// The workbench's standard excitation, as velocity commands: two sines per joint whose
 /// positions stay centred on the start pose (so from home the tool stays well inside the
 /// workspace cone), slow stretches and reversals for friction and backlash, and a square
 /// wave whose steps wake the acceleration limit. Record it on the rig with `rig record`.
 pub fn standard_excitation(seconds: f64, period: f64) -> Vec<JointVector> {
-    // Per joint: (position amplitude, angular frequency) twice, and the square wave's height.
-    const WAVES: [[(f64, f64); 2]; N_JOINTS] = [
-        [(0.12, 1.1), (0.03, 3.7)],
-        [(0.10, 0.9), (0.03, 2.9)],
-        [(0.02, 1.3), (0.006, 4.1)],
-        [(0.6, 1.7), (0.08, 5.3)],
-    ];
     const SQUARE: JointVector = [0.05, 0.05, 0.004, 0.2];
     let n = (seconds / period).round() as usize;
     (0..n)

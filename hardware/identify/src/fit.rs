@@ -1,8 +1,8 @@
 //! Fitting a joint's parameters: Levenberg–Marquardt in a bounded, transformed space, the delay
 //! on the 1 ms grid, the encoder resolution read off the data.
 
-use crate::MAX_FIT_DELAY_MS;
 use crate::compare::{Comparison, Data, Series, Split, compare_data};
+use crate::{MAX_FIT_DELAY_MS, REMOVE_BELOW};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
 use std::ops::Range;
@@ -266,7 +266,7 @@ impl FittedParameter {
 }
 
 /// What to say beside a fit with parameters that are not [`FittedParameter::is_determined`].
-pub const NOT_DETERMINED_NOTE: &str = "not determined: this data does not tell the parameters apart (the fit's covariance is singular), e.g. a limit the motion never reaches; only the error is measured";
+pub const NOT_DETERMINED_NOTE: &str = "not determined: this data does not tell the parameter apart from others (only a combination of them is determined, e.g. a product) or never reaches what it controls (e.g. a limit the motion never reaches); no uncertainty can be given, only the error is measured";
 
 /// `name = value ± error`, or `(not determined)` in place of the error.
 impl std::fmt::Display for FittedParameter {
@@ -352,17 +352,18 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
     // Where JᵀJ is singular the data does not tell the parameters apart: every value is
     // still reported, each with an infinite standard error.
     let dof = (residuals.len().saturating_sub(slots.len())).max(1) as f64;
-    let covariance = problem
+    let variances = problem
         .jacobian()
-        .and_then(|j| (j.transpose() * &j).try_inverse());
+        .map(|j| determined_variances(&j))
+        .unwrap_or_else(|| vec![None; slots.len()]);
     let parameters = slots
         .iter()
         .enumerate()
         .map(|(i, &s)| FittedParameter {
             name: slot_name(&model, s),
             value: get(&model, s),
-            std_error: covariance.as_ref().map_or(f64::INFINITY, |cov| {
-                (rss / dof * cov[(i, i)].max(0.0)).sqrt() * slope(s, problem.theta[i])
+            std_error: variances[i].map_or(f64::INFINITY, |v| {
+                (rss / dof * v).sqrt() * slope(s, problem.theta[i])
             }),
         })
         .collect();
@@ -371,6 +372,52 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
         parameters,
         estimation_rss: rss,
     }
+}
+
+/// Directions of the scaled normal matrix with an eigenvalue below this fraction of the
+/// largest are ones the data does not see: forward-difference Jacobians are good to about
+/// 1e-5 relative, so their products to about 1e-10.
+const NULL_EIGENVALUE: f64 = 1e-10;
+/// A parameter with more than this share of a null direction is not determined.
+const NULL_SHARE: f64 = 1e-2;
+
+/// The diagonal of `(JᵀJ)⁺` per parameter, `None` for a parameter the data does not
+/// determine: its column is zero (the data never reaches what it controls), or it trades off
+/// with others along a direction the data does not see (only a product or a sum of them is
+/// determined, as `k·w` of a term `k·w·x` with both `k` and `x` fitted). Columns are scaled
+/// to unit norm first, so that parameters of very different sizes do not look singular.
+pub(crate) fn determined_variances(jacobian: &DMatrix<f64>) -> Vec<Option<f64>> {
+    let n = jacobian.ncols();
+    let norms: Vec<f64> = (0..n).map(|c| jacobian.column(c).norm()).collect();
+    let largest = norms.iter().fold(0.0f64, |a, &b| a.max(b));
+    let seen: Vec<usize> = (0..n)
+        .filter(|&c| norms[c] > 1e-12 * largest.max(f64::MIN_POSITIVE) && norms[c] > 0.0)
+        .collect();
+    let mut out = vec![None; n];
+    if seen.is_empty() {
+        return out;
+    }
+    let scaled = DMatrix::from_fn(jacobian.nrows(), seen.len(), |r, k| {
+        jacobian[(r, seen[k])] / norms[seen[k]]
+    });
+    let eigen = (scaled.transpose() * &scaled).symmetric_eigen();
+    let top = eigen.eigenvalues.iter().fold(0.0f64, |a, &b| a.max(b));
+    for (k, &c) in seen.iter().enumerate() {
+        let mut variance = 0.0;
+        let mut null_share = 0.0;
+        for (e, &lambda) in eigen.eigenvalues.iter().enumerate() {
+            let v2 = eigen.eigenvectors[(k, e)].powi(2);
+            if lambda > NULL_EIGENVALUE * top {
+                variance += v2 / lambda;
+            } else {
+                null_share += v2;
+            }
+        }
+        if null_share <= NULL_SHARE && variance.is_finite() {
+            out[c] = Some(variance / norms[c].powi(2));
+        }
+    }
+    out
 }
 
 /// Starting values tried for a newly added effect (several, because friction and backlash
@@ -541,6 +588,17 @@ fn cogging_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
     }
     let rms = (rate.iter().map(|r| r * r).sum::<f64>() / rate.len().max(1) as f64).sqrt();
     let m = (rms / base.tau).max(1e-3);
+    if chosen.is_empty() {
+        // No periodogram (a joint that barely turns): one period over what it does cover.
+        let span = angle
+            .iter()
+            .fold(0.0f64, |a, x| a.max((x - angle[0]).abs()));
+        chosen.push(if span > 0.0 {
+            std::f64::consts::TAU / span
+        } else {
+            1.0
+        });
+    }
     chosen
         .into_iter()
         .flat_map(|n| [0.0, std::f64::consts::PI].map(|p| Effect::Cogging { m, n, p }))
@@ -595,6 +653,29 @@ pub(crate) fn fit_position_servo(
         .into_iter()
         .flat_map(|m| [100.0, 1000.0].map(|kp| m.clone().with_effect(Effect::PositionLoop { kp })))
         .collect();
+    best_of_starts(data, starts)
+}
+
+/// `kinds` (absent from `base`) added together, from every combination of their starting
+/// values; the best fit wins.
+pub(crate) fn add_and_fit_together(
+    data: &JointData,
+    base: &JointModel,
+    joint: Joint,
+    kinds: &[EffectKind],
+) -> JointFit {
+    let mut starts = vec![base.clone()];
+    for &kind in kinds {
+        starts = starts
+            .into_iter()
+            .flat_map(|m| {
+                initial_guesses(kind, joint, data, &m)
+                    .into_iter()
+                    .map(move |e| m.clone().with_effect(e))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+    }
     best_of_starts(data, starts)
 }
 
@@ -738,8 +819,32 @@ pub struct FitResult {
     pub before: Comparison,
     pub after: Comparison,
     pub model: ActuatorModel,
-    /// Per joint, every fitted parameter with its standard error.
+    /// Per joint, every fitted parameter with its standard error (none for a joint in
+    /// `kept_start`).
     pub parameters: [Vec<FittedParameter>; N_JOINTS],
+    /// Joints whose fit ended worse on the validation data than the model they started from:
+    /// they keep the start, and the output says so.
+    pub kept_start: Vec<KeptStart>,
+}
+
+/// A joint whose fit did worse on validation than its start (see [`FitResult::kept_start`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeptStart {
+    pub joint: Joint,
+    /// Validation RMSE of the start and of the fit that was set aside, joint units.
+    pub start_rmse: f64,
+    pub fitted_rmse: f64,
+}
+
+impl std::fmt::Display for KeptStart {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let unit = self.joint.unit();
+        write!(
+            f,
+            "{}: the fit ended worse on the validation data ({:.4e} {unit} against {:.4e} {unit} before it), so {} keeps the model it started from, unchanged",
+            self.joint, self.fitted_rmse, self.start_rmse, self.joint
+        )
+    }
 }
 
 /// What an engineer asks a fit to change: catalogue effects and custom terms to add, per
@@ -776,17 +881,18 @@ pub fn fit_data(
     data: &Data<'_>,
     add: &Additions,
 ) -> Result<FitResult, String> {
-    let absent = |j: &Joint| !data.has(*j);
-    if let Some((kind, joint)) = add.effects.iter().find(|(_, j)| absent(j)) {
-        return Err(format!(
-            "cannot add {kind} to {joint}: the recording does not hold {joint}"
-        ));
+    for (kind, joint) in &add.effects {
+        if let Some(why) = data.refuses(*joint) {
+            return Err(format!("cannot add {kind} to {joint}: {why}"));
+        }
     }
-    if let Some((joint, term)) = add.terms.iter().find(|(j, _)| absent(j)) {
-        return Err(format!(
-            "cannot add the term {} to {joint}: the recording does not hold {joint}",
-            term.name
-        ));
+    for (joint, term) in &add.terms {
+        if let Some(why) = data.refuses(*joint) {
+            return Err(format!(
+                "cannot add the term {} to {joint}: {why}",
+                term.name
+            ));
+        }
     }
     let before = compare_data(model, data);
     let mut reduced = model.clone();
@@ -812,15 +918,42 @@ pub fn fit_data(
             .with_custom_term(term.clone());
         fits[joint.index()] = fit_joint_data(&jd, &with);
     }
-    let fitted = ActuatorModel {
+    let mut fitted = ActuatorModel {
         joints: fits.clone().map(|f| f.model),
     };
-    let after = compare_data(&fitted, data);
+    let mut parameters = fits.map(|f| f.parameters);
+    let mut after = compare_data(&fitted, data);
+    // A fit is judged on the data it did not see: one that ends worse there than the model
+    // it started from (estimation data fitted, validation missed) is set aside. Taking an
+    // effect out may cost what a re-examination allows for a simpler model (REMOVE_BELOW).
+    let mut kept_start = Vec::new();
+    for j in data.joints() {
+        let i = j.index();
+        let (start, got) = (before.rmse[i], after.rmse[i]);
+        let allowed = if add.removals.iter().any(|(_, r)| *r == j) {
+            1.0 + REMOVE_BELOW
+        } else {
+            1.0
+        };
+        if start.is_finite() && !(got <= start * allowed) {
+            fitted.joints[i] = model.joints[i].clone();
+            parameters[i] = Vec::new();
+            kept_start.push(KeptStart {
+                joint: j,
+                start_rmse: start,
+                fitted_rmse: got,
+            });
+        }
+    }
+    if !kept_start.is_empty() {
+        after = compare_data(&fitted, data);
+    }
     Ok(FitResult {
         before,
         after,
         model: fitted,
-        parameters: fits.map(|f| f.parameters),
+        parameters,
+        kept_start,
     })
 }
 

@@ -27,6 +27,7 @@ pub fn comparison(c: &Comparison) -> Value {
         "fit_percent": per_joint(&c.fit_percent, &c.present),
         "tip_rmse_mm": c.tip_rmse_mm,
         "joints": c.joints().map(|j| j.name()).collect::<Vec<_>>(),
+        "idle": Joint::ALL.iter().filter(|j| c.idle[j.index()]).map(|j| j.name()).collect::<Vec<_>>(),
     })
 }
 
@@ -84,6 +85,7 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
             json!({
                 "effect": c.effect.name(),
                 "with": c.companions.iter().map(|k| k.name()).collect::<Vec<_>>(),
+                "replaced": c.replaced.iter().map(|(old, simpler)| json!({"effect": old.name(), "by": simpler.name()})).collect::<Vec<_>>(),
                 "joint": c.joint.name(),
                 "rmse": per_joint(&c.comparison.rmse, &c.comparison.present),
                 "tip_rmse_mm": c.comparison.tip_rmse_mm,
@@ -129,8 +131,9 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
     json!({"baseline": comparison(&d.baseline), "verdict": verdicts(&d.verdicts), "candidates": candidates, "suggestions": suggestions, "reexamined": reexamined})
 }
 
-/// `{JOINT: {"state", "rmse", "noise_floor", "gave_way", "text"}}`; `gave_way` is `null`
-/// unless the joint ran away from its goal ([`GaveWay`]).
+/// `{JOINT: {"state", "rmse", "noise_floor", "gave_way", "blocked", "text"}}`; `gave_way` is
+/// `null` unless the joint ran away from its goal ([`GaveWay`]); `blocked` is the effect that
+/// would remove most of an unexplained joint's error but is not significant, else `null`.
 pub fn verdicts(verdicts: &[Verdict]) -> Value {
     let map: Map<String, Value> = verdicts
         .iter()
@@ -150,6 +153,7 @@ pub fn verdicts(verdicts: &[Verdict]) -> Value {
                         "held_for_s": g.held_for,
                         "until_the_end": g.until_the_end,
                     })),
+                    "blocked": v.blocked.map(|k| k.name()),
                     "text": v.text,
                 }),
             )
@@ -179,6 +183,11 @@ pub fn fit_result(f: &FitResult) -> Value {
             (j.name().to_string(), Value::Array(list))
         })
         .collect();
+    let kept: Vec<Value> = f
+        .kept_start
+        .iter()
+        .map(|k| json!({"joint": k.joint.name(), "start_rmse": k.start_rmse, "fitted_rmse": k.fitted_rmse, "text": k.to_string()}))
+        .collect();
     json!({"before": comparison(&f.before), "after": comparison(&f.after), "model": model(&f.model),
-           "parameters": parameters})
+           "parameters": parameters, "kept_start": kept})
 }

@@ -35,31 +35,35 @@ mod excitation;
 mod fit;
 mod force;
 pub mod json;
+pub mod recovery;
 mod reexamine;
+mod sparse;
 mod suggest;
 mod verdict;
 
 // The public API, named. Each module imports its siblings by name, and the imports run one
 // way: compare; fit and diagnostics on compare; candidate, suggest and reexamine on fit;
-// force on diagnostics and suggest; verdict on candidate and force; diagnose on all of them.
+// sparse on suggest; force on diagnostics and suggest; verdict on candidate and force;
+// diagnose on all of them; recovery (the benchmark) on diagnose.
 // Nothing reaches a sibling through these re-exports.
 pub use candidate::Candidate;
-pub use compare::{Comparison, Data, Split, compare, compare_data, free_run};
+pub use compare::{Comparison, Data, Split, compare, compare_data, free_run, is_idle};
 pub use diagnose::{Diagnosis, LoopStep, diagnose, diagnose_data, workbench_loop};
 pub use diagnostics::{JointDiagnostics, diagnostics, diagnostics_data};
 pub use excitation::standard_excitation;
 pub use fit::{
-    Additions, FitResult, FittedParameter, JointFit, NOT_DETERMINED_NOTE, angle_periodogram,
-    estimate_resolution, fit, fit_data, fit_joint, refit, refit_data,
+    Additions, FitResult, FittedParameter, JointFit, KeptStart, NOT_DETERMINED_NOTE,
+    angle_periodogram, estimate_resolution, fit, fit_data, fit_joint, refit, refit_data,
 };
 pub use force::{
     Alignment, ForceDiagnostics, LINES_UP_SHARE, Quantity, binned_means, force_diagnostics_data,
 };
 pub use reexamine::{Reexamination, reexamine_data, simpler_form};
+pub use sparse::SPARSE_MIN_IMPROVEMENT;
 pub use suggest::Suggestion;
 pub use verdict::{
-    EXPLAINED_FLOOR_FACTOR, GaveWay, MAX_RELATIVE_STD_ERROR, Verdict, VerdictState, WHITENESS_LAGS,
-    WHITENESS_LAGS_ALLOWED, Whiteness, gave_way, noise_floor,
+    BLOCKED_CANDIDATE_SHARE, EXPLAINED_FLOOR_FACTOR, GaveWay, MAX_RELATIVE_STD_ERROR, Verdict,
+    VerdictState, WHITENESS_LAGS, WHITENESS_LAGS_ALLOWED, Whiteness, gave_way, noise_floor,
 };
 
 #[cfg(test)]
@@ -632,9 +636,9 @@ mod tests {
     #[test]
     fn a_parameter_the_data_cannot_determine_is_reported_as_such() {
         use twin::custom_term::{CustomTerm, TermParameter};
-        // A limit the motion never reaches: the data says nothing about D, so the fit's
-        // covariance is singular. The fitted values are still reported, none with a number
-        // for its uncertainty.
+        // A limit the motion never reaches: the data says nothing about D (the fit's
+        // curvature along D is flat). Its value is still reported, with no number for its
+        // uncertainty.
         let truth = hidden(Effect::Coulomb { c: 0.35 }, Joint::Yaw);
         let m = measure(&truth, 10.0);
         let split = Split::default_for(m.len());
@@ -660,12 +664,62 @@ mod tests {
             names.contains(&"coulomb.c") && names.contains(&"custom.limit.D"),
             "{names:?}"
         );
-        assert!(yaw.iter().all(|p| !p.is_determined()), "{yaw:?}");
+        // Only the limit is undetermined: the data pins Coulomb's strength as before, so it
+        // keeps a standard error of its own.
         let d = yaw.iter().find(|p| p.name == "custom.limit.D").unwrap();
+        assert!(!d.is_determined(), "{d:?}");
         assert_eq!(d.value, 1000.0);
+        let c = yaw.iter().find(|p| p.name == "coulomb.c").unwrap();
+        assert!(c.is_determined(), "{c:?}");
+        assert!((c.value - 0.35).abs() < 0.035, "{c:?}");
         let v = json::fit_result(&f);
-        assert!(v["parameters"]["yaw"][0]["std_error"].is_null(), "{v}");
-        assert!(v["parameters"]["yaw"][0]["value"].is_f64());
+        let d_at = names.iter().position(|n| *n == "custom.limit.D").unwrap();
+        assert!(v["parameters"]["yaw"][d_at]["std_error"].is_null(), "{v}");
+        assert!(v["parameters"]["yaw"][d_at]["value"].is_f64());
+    }
+
+    #[test]
+    fn parameters_only_the_product_of_which_counts_are_not_determined() {
+        use twin::custom_term::{TermSpec, parse_assignment};
+        // `-k1*k2*w`: the data fixes k1·k2 and nothing else, so neither is determined (an
+        // uncertainty of 0 would claim both are known exactly); Coulomb's strength is.
+        let truth = hidden(Effect::Coulomb { c: 0.3 }, Joint::Yaw);
+        let m = measure(&truth, 10.0);
+        let split = Split::default_for(m.len());
+        let spec: TermSpec = "yaw:visc=-k1*k2*w".parse().unwrap();
+        let starts = vec![
+            parse_assignment("k1=1").unwrap(),
+            parse_assignment("k2=0.5").unwrap(),
+        ];
+        let term = spec.build(&starts, &[]).unwrap();
+        let f = fit_data(
+            &ActuatorModel::nominal(),
+            &Data::one_file(&m, &split),
+            &Additions {
+                effects: vec![(EffectKind::Coulomb, Joint::Yaw)],
+                terms: vec![(Joint::Yaw, term)],
+                removals: Vec::new(),
+            },
+        )
+        .unwrap();
+        // (A joint only refitted may keep its start, where the refit is no better on
+        // validation; yaw, with the additions, must not.)
+        assert!(
+            f.kept_start.iter().all(|k| k.joint != Joint::Yaw),
+            "{:?}",
+            f.kept_start
+        );
+        let yaw = &f.parameters[Joint::Yaw.index()];
+        let find = |n: &str| yaw.iter().find(|p| p.name == n).unwrap();
+        assert!(!find("custom.visc.k1").is_determined(), "{yaw:?}");
+        assert!(!find("custom.visc.k2").is_determined(), "{yaw:?}");
+        assert!(find("coulomb.c").is_determined(), "{yaw:?}");
+        assert!(
+            find("custom.visc.k1")
+                .to_string()
+                .contains("not determined"),
+            "{yaw:?}"
+        );
     }
 
     #[test]

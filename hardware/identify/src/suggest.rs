@@ -22,7 +22,7 @@ use twin::actuator::{ServoState, accelerations_at};
 /// samples gives the velocity and acceleration at its centre (Savitzky–Golay).
 const SMOOTHING_HALF_WIDTH: usize = 5;
 /// Suggestions returned per joint, best first.
-const SUGGESTIONS_PER_JOINT: usize = 3;
+pub(crate) const SUGGESTIONS_PER_JOINT: usize = 3;
 
 /// A custom term suggested for a joint, with its starting values.
 #[derive(Clone, Debug)]

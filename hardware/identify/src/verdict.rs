@@ -6,6 +6,7 @@
 use crate::candidate::Candidate;
 use crate::fit::{FittedParameter, JointData, JointFit, estimate_resolution, grid_coherence};
 use crate::force::ForceDiagnostics;
+use twin::actuator::EffectKind;
 use twin::joints::Joint;
 
 /// A joint is explained when its validation error is at most this many noise floors...
@@ -17,6 +18,9 @@ pub const WHITENESS_LAGS: usize = 20;
 /// A fitted parameter whose standard error exceeds this fraction of its value is not
 /// identified by the data.
 pub const MAX_RELATIVE_STD_ERROR: f64 = 1.0;
+/// A candidate removing more than this share of a joint's error is named by an
+/// *unexplained* verdict, with what kept it from being significant.
+pub const BLOCKED_CANDIDATE_SHARE: f64 = 0.5;
 /// An acceleration parameter larger than this many times the joint's largest measured
 /// acceleration is absurd for it.
 const ABSURD_ACCELERATION_FACTOR: f64 = 100.0;
@@ -265,6 +269,9 @@ pub struct Verdict {
     pub gave_way: Option<GaveWay>,
     /// One sentence for the report's first lines.
     pub text: String,
+    /// On an *unexplained* joint, the candidate that would remove more than
+    /// [`BLOCKED_CANDIDATE_SHARE`] of its error but is not significant.
+    pub blocked: Option<EffectKind>,
 }
 
 /// The verdict on `joint` from its validation residual, the noise floor of its measurement
@@ -292,6 +299,7 @@ pub(crate) fn verdict(
     let missing = candidates
         .iter()
         .find(|c| c.joint == joint && c.significant);
+    let mut blocked_by = None;
     let (state, text) = if let Some(c) = missing {
         let with = if c.companions.is_empty() {
             String::new()
@@ -318,10 +326,28 @@ pub(crate) fn verdict(
             (true, false) => error,
             _ => format!("the residual is structured ({structure}) though {error}"),
         };
+        // A candidate that removes most of the error but is not significant is named with
+        // what held it back: "no candidate explains it" would be false.
+        let blocked = candidates
+            .iter()
+            .filter(|c| c.joint == joint && c.improvement > BLOCKED_CANDIDATE_SHARE)
+            .max_by(|a, b| a.improvement.total_cmp(&b.improvement));
+        blocked_by = blocked.map(|c| c.effect);
+        let catalogue = match blocked {
+            Some(c) => format!(
+                "{} would remove {:.0} % of it but is not significant: {}",
+                c.effect,
+                100.0 * c.improvement,
+                c.implausible
+                    .as_deref()
+                    .unwrap_or("its error drop does not pay for its parameters (AIC)")
+            ),
+            None => "no candidate of the catalogue explains it".to_string(),
+        };
         (
             VerdictState::Unexplained,
             format!(
-                "{joint}: unexplained: {why}; no candidate of the catalogue explains it; {}{}",
+                "{joint}: unexplained: {why}; {catalogue}; {}{}",
                 gave_way
                     .map(|g| format!("{}; ", g.describe(joint)))
                     .unwrap_or_default(),
@@ -337,6 +363,7 @@ pub(crate) fn verdict(
         whiteness,
         gave_way: gave_way.cloned(),
         text,
+        blocked: blocked_by,
     }
 }
 
@@ -363,6 +390,11 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
     let span = span(measured);
     for p in fit.parameters.iter().filter(|p| fitted.contains(&&p.name)) {
         let (name, v, se) = (&p.name, p.value, p.std_error);
+        if !p.is_determined() {
+            return Some(format!(
+                "{name} is not determined by this data (it trades off with another parameter, or the data never reaches what it controls)"
+            ));
+        }
         if v.abs() < 1e-9 && !name.ends_with(".p") && !name.ends_with(".o") {
             return Some(format!(
                 "{name} = {v:.3e} sits at its bound 0, where the effect vanishes"

@@ -27,8 +27,8 @@ pub enum Calibrate {
         #[arg(long = "add", value_parser = parse_effect_joint)]
         add: Vec<(EffectKind, Joint)>,
         /// A term of your own, `JOINT:NAME=EXPRESSION` over th, w, u, r, t (rig-model.md
-        /// §3), e.g. `yaw:ripple=-m*sin(24*th+p)`; its other names are parameters, fitted
-        /// from 1 unless --param says otherwise (repeatable).
+        /// §3), e.g. `yaw:ripple=-m*sin(24*th+p)`; every other name is a parameter and must
+        /// be declared, with a starting value (--param) or held (--hold) (repeatable).
         #[arg(long = "add-term", value_parser = TermSpec::from_str)]
         add_term: Vec<TermSpec>,
         /// An effect of the model to take out before fitting, e.g. `stribeck:pitch`, as a
@@ -225,6 +225,14 @@ fn print_comparison(title: &str, c: &Comparison) {
             c.fit_percent[j.index()]
         );
     }
+    for j in Joint::ALL.into_iter().filter(|j| c.idle[j.index()]) {
+        println!(
+            "  {:<10} {:>14} {:>8}   never moves in the recording: left out of the fits and verdicts",
+            j.name(),
+            "idle",
+            "-"
+        );
+    }
     match c.tip_rmse_mm {
         Some(tip) => println!("  tool tip   {tip:>10.3} mm"),
         None => println!("  (no tool-tip error: the recording lacks a joint that moves the tip)"),
@@ -245,6 +253,9 @@ pub fn run(cmd: Calibrate) -> Result<()> {
         Calibrate::Diagnose(common) => {
             let loaded = load(&common)?;
             let d = identify::diagnose_data(&loaded.model, &loaded.data());
+            if let Some(why) = d.baseline.nothing_to_judge() {
+                bail!("{}: {why}", common.data.display());
+            }
             if common.json {
                 println!("{}", json::diagnosis(&d));
             } else {
@@ -323,12 +334,22 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     }
                 }
                 match d.candidates.iter().find(|c| c.significant) {
-                    Some(c) => println!(
-                        "next: rig calibrate fit --data {}{validate}{model} --add {}:{} --out NEW.toml",
-                        common.data.display(),
-                        c.effect,
-                        c.joint
-                    ),
+                    Some(c) => {
+                        // Replaced effects go out and their simpler forms in, in one fit.
+                        let swaps: String = c
+                            .replaced
+                            .iter()
+                            .map(|(old, simpler)| {
+                                format!(" --remove {old}:{j} --add {simpler}:{j}", j = c.joint)
+                            })
+                            .collect();
+                        println!(
+                            "next: rig calibrate fit --data {}{validate}{model}{swaps} --add {}:{} --out NEW.toml",
+                            common.data.display(),
+                            c.effect,
+                            c.joint
+                        )
+                    }
                     None if d
                         .verdicts
                         .iter()
@@ -393,8 +414,15 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             } else {
                 print_comparison("before:", &result.before);
                 print_comparison("after:", &result.after);
+                for k in &result.kept_start {
+                    println!("kept the start: {k}");
+                }
                 println!("fitted parameters (± standard error):");
-                for j in result.after.joints() {
+                for j in result
+                    .after
+                    .joints()
+                    .filter(|j| !result.kept_start.iter().any(|k| k.joint == *j))
+                {
                     let parts: Vec<String> = result.parameters[j.index()]
                         .iter()
                         .map(ToString::to_string)
@@ -440,9 +468,23 @@ pub fn run(cmd: Calibrate) -> Result<()> {
         Calibrate::Loop { common, max, out } => {
             let loaded = load(&common)?;
             let data = loaded.data();
+            if data.joints().next().is_none()
+                && let Some(why) = identify::compare_data(&loaded.model, &data).nothing_to_judge()
+            {
+                bail!("{}: {why}", common.data.display());
+            }
             let joints: Vec<Joint> = data.joints().collect();
             let line = |s: &identify::LoopStep| {
-                let with: Vec<&str> = s.companions.iter().map(|c| c.name()).collect();
+                let with: Vec<String> = s
+                    .companions
+                    .iter()
+                    .map(|c| c.name().to_string())
+                    .chain(
+                        s.replaced
+                            .iter()
+                            .map(|(old, simpler)| format!("{simpler} for {old}")),
+                    )
+                    .collect();
                 let what = match (s.added, s.removed) {
                     (Some((e, j)), Some((r, _))) => format!("{r} -> {e} on {j}"),
                     (None, Some((r, j))) => format!("- {r} on {j}"),
@@ -488,6 +530,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             "added": s.added.map(|(e, j)| format!("{e}:{j}")),
                             "removed": s.removed.map(|(e, j)| format!("{e}:{j}")),
                             "with": s.companions.iter().map(|c| c.name()).collect::<Vec<_>>(),
+                            "replaced": s.replaced.iter().map(|(old, simpler)| serde_json::json!({"effect": old.name(), "by": simpler.name()})).collect::<Vec<_>>(),
                             "validation": json::comparison(&s.comparison),
                             "verdict": json::verdicts(&s.verdicts),
                         })

@@ -128,6 +128,25 @@ enum Bench {
         #[arg(long, default_value_t = 60.0)]
         seconds: f64,
     },
+    /// The workbench's lesson over random truths recorded through the twin with noise: the
+    /// confusion table (truth against lesson) and the shares of right lessons, false
+    /// explained, blocked candidates and panics. Ctrl-C stops after the case under way and
+    /// reports the cases done.
+    Recovery {
+        #[arg(long, default_value_t = 300)]
+        cases: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Every case's outcome as one JSON object, after the table (on stdout).
+        #[arg(long)]
+        json: bool,
+        /// One line per case as it ends (truth, lesson, right or not), on stderr.
+        #[arg(long)]
+        verbose: bool,
+        /// Cases run at once, one thread each (the result is the same for any number).
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+    },
     /// Random and mutated frames through the decoder.
     Decoder {
         #[arg(long, default_value_t = 1_000_000)]
@@ -252,6 +271,13 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench(Bench::Diagnose { seconds }) => bench_diagnose(seconds),
         Command::Bench(Bench::Decoder { frames, seed }) => bench_decoder(frames, seed),
+        Command::Bench(Bench::Recovery {
+            cases,
+            seed,
+            json,
+            verbose,
+            jobs,
+        }) => bench_recovery(cases, seed, jobs, json, verbose),
     }
 }
 
@@ -553,6 +579,106 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
             c.effect,
             c.joint,
             100.0 * c.improvement
+        );
+    }
+    Ok(())
+}
+
+fn bench_recovery(cases: u64, seed: u64, jobs: usize, json: bool, verbose: bool) -> Result<()> {
+    use identify::recovery::{Report, draw_case, run_case};
+    let cancel = interrupt_flag();
+    let bar = ProgressBar::new(cases).with_style(
+        ProgressStyle::with_template(
+            "recovery {bar:40} {pos}/{len} cases, {elapsed} ({eta} left) {msg}",
+        )
+        .expect("template"),
+    );
+    let start = Instant::now();
+    // Cases on `jobs` threads, each taking the next case number; the report keeps case order.
+    let next = std::sync::atomic::AtomicU64::new(0);
+    let done = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.max(1) {
+            scope.spawn(|| {
+                loop {
+                    if cancel.load(Ordering::SeqCst) {
+                        return;
+                    }
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= cases {
+                        return;
+                    }
+                    // Case i of seed s is the same case whatever the number of cases asked for.
+                    let case = draw_case(seed.wrapping_mul(1_000_003).wrapping_add(i));
+                    let outcome = run_case(&case);
+                    if verbose {
+                        // Printed even where the bar is hidden (stderr not a terminal).
+                        bar.suspend(|| {
+                            eprintln!(
+                                "{} {}: {} -> {} ({:.1}× floor){}",
+                                if outcome.right { "right" } else { "WRONG" },
+                                case.seed,
+                                case.description,
+                                outcome.lesson,
+                                outcome.error_over_floor,
+                                outcome
+                                    .panic
+                                    .as_deref()
+                                    .map(|p| format!(" panic: {p}"))
+                                    .unwrap_or_default()
+                            )
+                        });
+                    }
+                    let mut done = done.lock().expect("the outcomes");
+                    done.push((i, outcome));
+                    let right = done.iter().filter(|(_, o)| o.right).count();
+                    bar.set_message(format!("{right} right"));
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    if cancel.load(Ordering::SeqCst) {
+        bar.suspend(|| eprintln!("interrupted: the report below holds the cases done"));
+    }
+    let mut done = done.into_inner().expect("the outcomes");
+    done.sort_by_key(|(i, _)| *i);
+    let report = Report {
+        outcomes: done.into_iter().map(|(_, o)| o).collect(),
+    };
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "recovery: {} cases, seed {seed}, in {secs:.0} s on {jobs} threads ({:.1} s a case, release build recommended)",
+        report.outcomes.len(),
+        secs / report.outcomes.len().max(1) as f64
+    );
+    println!("{report}");
+    if json {
+        let outcomes: Vec<serde_json::Value> = report
+            .outcomes
+            .iter()
+            .map(|o| {
+                serde_json::json!({
+                    "seed": o.seed,
+                    "class": o.class.name(),
+                    "case": o.description,
+                    "truth": o.truth,
+                    "lesson": o.lesson,
+                    "right": o.right,
+                    "equivalent": o.equivalent,
+                    "invisible": o.invisible,
+                    "extra": o.extra,
+                    "false_explained": o.false_explained,
+                    "blocked": o.blocked,
+                    "panic": o.panic,
+                    "error_over_floor": o.error_over_floor,
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({ "seed": seed, "seconds": secs, "outcomes": outcomes })
         );
     }
     Ok(())

@@ -325,7 +325,7 @@ fn bad_input_is_refused_with_its_place() {
             "--data",
             good_path,
             "--add-term",
-            "yaw:ripple=-m*sin(24*th+q)",
+            "yaw:ripple=-m*sin(24*th)",
             "--param",
             "m=1",
             "--hold",
@@ -334,6 +334,22 @@ fn bad_input_is_refused_with_its_place() {
             never,
         ],
         &["--hold", "`z`"],
+    );
+    // Every parameter is declared: one without a starting value is an unknown name.
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            good_path,
+            "--add-term",
+            "yaw:ripple=-m*sin(24*th+q)",
+            "--param",
+            "m=1",
+            "--out",
+            never,
+        ],
+        &["unknown name `q` at column 14", "--param q=VALUE"],
     );
     refused(
         &[
@@ -349,6 +365,22 @@ fn bad_input_is_refused_with_its_place() {
             never,
         ],
         &["m=one", "not a finite number"],
+    );
+    // A name of another joint's is not a parameter: refused with its column, nothing fitted.
+    refused(
+        &[
+            "calibrate",
+            "fit",
+            "--data",
+            good_path,
+            "--add-term",
+            "yaw:cpl=-kc*w_roll",
+            "--param",
+            "kc=0.5",
+            "--out",
+            never,
+        ],
+        &["unknown name `w_roll` at column 5", "another joint"],
     );
     std::fs::write(
         p("term.toml"),

@@ -168,23 +168,62 @@ impl std::str::FromStr for TermSpec {
 }
 
 impl TermSpec {
-    /// The term: every name of the expression that is not a variable is a parameter,
-    /// starting at its value in `starts` (else 1) and fitted unless `hold` names it.
+    /// The term. As in a model file's table (§3), every parameter is declared: a name of the
+    /// expression that is neither a variable nor a function must have a starting value in
+    /// `starts` (fitted) or be named by `hold` (held at its start, else at 1). Any other name
+    /// is refused with where it stands, so that a misspelt variable never becomes a fitted
+    /// parameter of its own.
     pub fn build(&self, starts: &[(String, f64)], hold: &[String]) -> Result<CustomTerm, String> {
-        let parameters = parameter_names(&self.expression)?
-            .into_iter()
-            .map(|n| TermParameter {
-                value: starts
-                    .iter()
-                    .rev()
-                    .find(|(p, _)| *p == n)
-                    .map_or(1.0, |(_, v)| *v),
+        let mut parameters = Vec::new();
+        for n in parameter_names(&self.expression)? {
+            let start = starts.iter().rev().find(|(p, _)| *p == n).map(|(_, v)| *v);
+            if start.is_none() && !hold.contains(&n) {
+                return Err(unknown_name(&self.expression, &n));
+            }
+            parameters.push(TermParameter {
+                value: start.unwrap_or(1.0),
                 fixed: hold.contains(&n),
                 name: n,
-            })
-            .collect();
+            });
+        }
         CustomTerm::new(&self.name, &self.expression, parameters)
     }
+}
+
+/// The column (1-based, in characters) where the name `name` first stands in `expression`
+/// as a whole word.
+fn column_of(expression: &str, name: &str) -> Option<usize> {
+    let is_word = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    expression.match_indices(name).find_map(|(i, _)| {
+        let before = expression[..i].chars().next_back();
+        let after = expression[i + name.len()..].chars().next();
+        (!before.is_some_and(is_word) && !after.is_some_and(is_word))
+            .then(|| expression[..i].chars().count() + 1)
+    })
+}
+
+/// The error for a name of a term that is not a variable, a function or a declared
+/// parameter, with its column and what was meant where that can be guessed.
+fn unknown_name(expression: &str, name: &str) -> String {
+    let place = column_of(expression, name)
+        .map(|c| format!(" at column {c}"))
+        .unwrap_or_default();
+    // `w_roll`, `th_pitch`: a variable of another joint, which a term cannot read.
+    let other_joint = name
+        .split_once('_')
+        .filter(|(v, j)| VARIABLES.contains(v) && j.parse::<crate::joints::Joint>().is_ok());
+    let hint = match other_joint {
+        Some((v, j)) => format!(
+            "; `{v}` of another joint ({j}) is not a variable a term can read: a term reads its own joint's {}",
+            VARIABLES.join(", ")
+        ),
+        None => String::new(),
+    };
+    format!(
+        "unknown name `{name}`{place} of `{expression}`: not a variable ({}), a function ({}) or a parameter given a starting value (--param {name}=VALUE) or held (--hold {name}){hint}",
+        VARIABLES.join(", "),
+        FUNCTIONS.join(", ")
+    )
 }
 
 /// `NAME=VALUE`, a parameter's starting value.
@@ -482,10 +521,37 @@ mod tests {
         let spec: TermSpec = "yaw:ripple=-m*sin(24*th+p)".parse().unwrap();
         assert_eq!(spec.joint, crate::joints::Joint::Yaw);
         let t = spec
-            .build(&[parse_assignment("p=0.5").unwrap()], &["p".into()])
+            .build(
+                &[
+                    parse_assignment("p=0.5").unwrap(),
+                    parse_assignment("m=2").unwrap(),
+                ],
+                &["p".into()],
+            )
             .unwrap();
-        assert_eq!(t.parameter("m"), Some(&TermParameter::free("m", 1.0)));
+        assert_eq!(t.parameter("m"), Some(&TermParameter::free("m", 2.0)));
         assert_eq!(t.parameter("p"), Some(&TermParameter::fixed("p", 0.5)));
+        // A held parameter without a value is held at 1.
+        let t = spec
+            .build(&[parse_assignment("m=2").unwrap()], &["p".into()])
+            .unwrap();
+        assert_eq!(t.parameter("p"), Some(&TermParameter::fixed("p", 1.0)));
+        // A name that is not declared is refused with where it stands.
+        let e = spec
+            .build(&[parse_assignment("m=2").unwrap()], &[])
+            .unwrap_err();
+        assert!(
+            e.contains("unknown name `p` at column 14 of `-m*sin(24*th+p)`"),
+            "{e}"
+        );
+        let coupled: TermSpec = "yaw:cpl=-kc*w_roll".parse().unwrap();
+        let e = coupled
+            .build(&[parse_assignment("kc=0.5").unwrap()], &[])
+            .unwrap_err();
+        assert!(
+            e.contains("unknown name `w_roll` at column 5") && e.contains("another joint (roll)"),
+            "{e}"
+        );
         assert!("yaw-ripple".parse::<TermSpec>().is_err());
         assert!("elbow:x=th".parse::<TermSpec>().is_err());
         assert!(parse_assignment("m=abc").is_err());

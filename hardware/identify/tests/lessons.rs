@@ -1,0 +1,261 @@
+//! The workbench's lesson on cases its catalogue tests do not hold: two effects on one joint
+//! where the first one found is the wrong one, and recordings with a joint that never moves.
+
+use identify::{
+    Additions, Data, Split, VerdictState, compare, diagnose_data, fit_data, noise_floor,
+    standard_excitation, workbench_loop,
+};
+use twin::actuator::{ActuatorModel, Effect, EffectKind, MeasurementNoise};
+use twin::board::HOME;
+use twin::joints::{Joint, N_JOINTS};
+use twin::measurement::Measurement;
+
+fn measure(truth: &ActuatorModel, seconds: f64, period: f64) -> Measurement {
+    let commands = standard_excitation(seconds, period);
+    let noise = MeasurementNoise {
+        std: [1e-4, 1e-4, 2e-5, 1e-4],
+        seed: 11,
+    };
+    Measurement::simulated(truth, HOME, commands, period, Some(&noise))
+}
+
+#[test]
+fn gravity_and_dry_friction_together_end_as_gravity_and_coulomb() {
+    // The loop may find a Stribeck term first (it stands in for part of gravity); with
+    // gravity in, its breakaway speed runs away, and the candidate must be judged with
+    // Coulomb in its place, not thrown out as implausible.
+    let (g, c) = (1.5, 0.3);
+    let mut truth = ActuatorModel::nominal();
+    let pitch = truth.joint_mut(Joint::Pitch);
+    pitch.set_effect(Effect::Gravity { g, p: 0.0 });
+    pitch.set_effect(Effect::Coulomb { c });
+    let m = measure(&truth, 30.0, 0.01);
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    let steps = workbench_loop(&ActuatorModel::nominal(), &data, 4, |_| {});
+    assert_ends_on_gravity_and_coulomb(&steps, &m, &split, (g, c));
+}
+
+/// One joint driven at 1 kHz, the other three still: columns of exact zeros.
+fn one_axis_drive() -> Measurement {
+    let period = 0.001;
+    let full = standard_excitation(8.0, period);
+    let commands: Vec<[f64; N_JOINTS]> = full
+        .iter()
+        .map(|u| {
+            let mut v = [0.0; N_JOINTS];
+            v[Joint::Yaw.index()] = u[Joint::Yaw.index()];
+            v
+        })
+        .collect();
+    let mut truth = ActuatorModel::nominal();
+    truth
+        .joint_mut(Joint::Yaw)
+        .set_effect(Effect::Coulomb { c: 0.3 });
+    let moving = Measurement::simulated(&truth, [0.0; N_JOINTS], commands.clone(), period, None);
+    let positions = moving
+        .positions
+        .iter()
+        .map(|q| {
+            let mut p = [0.0; N_JOINTS];
+            p[Joint::Yaw.index()] = q[Joint::Yaw.index()];
+            p
+        })
+        .collect();
+    Measurement::new(period, commands, positions)
+}
+
+#[test]
+fn a_recording_with_idle_joints_is_diagnosed_on_the_joint_that_moves() {
+    let m = one_axis_drive();
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    assert_eq!(data.joints().collect::<Vec<_>>(), vec![Joint::Yaw]);
+    assert_eq!(
+        data.idle_joints().collect::<Vec<_>>(),
+        vec![Joint::Pitch, Joint::Insertion, Joint::Roll]
+    );
+    let d = diagnose_data(&ActuatorModel::nominal(), &data);
+    // Only the moving joint is judged; an idle one has no verdict and no fit percentage.
+    assert_eq!(
+        d.verdicts.iter().map(|v| v.joint).collect::<Vec<_>>(),
+        vec![Joint::Yaw]
+    );
+    assert!(d.baseline.idle[Joint::Pitch.index()] && !d.baseline.present[0]);
+    let top = &d.candidates[0];
+    assert_eq!((top.effect, top.joint), (EffectKind::Coulomb, Joint::Yaw));
+    assert_eq!(d.verdicts[0].state, VerdictState::Missing);
+    let f = fit_data(
+        &ActuatorModel::nominal(),
+        &data,
+        &Additions::effects(&[(EffectKind::Coulomb, Joint::Yaw)]),
+    )
+    .unwrap();
+    assert!(f.after.rmse[Joint::Yaw.index()] < f.before.rmse[Joint::Yaw.index()]);
+    // Adding to an idle joint is refused with the reason.
+    let e = fit_data(
+        &ActuatorModel::nominal(),
+        &data,
+        &Additions::effects(&[(EffectKind::Coulomb, Joint::Roll)]),
+    )
+    .unwrap_err();
+    assert!(e.contains("roll") && e.contains("never moves"), "{e}");
+    let steps = workbench_loop(&ActuatorModel::nominal(), &data, 2, |_| {});
+    assert!(steps.len() >= 2, "the loop added nothing");
+    let _ = compare(&steps.last().unwrap().model, &m, &split);
+}
+
+/// The model ends on the truth's effects, within 10 %, at most 1.5 noise floors from the data.
+fn assert_ends_on_gravity_and_coulomb(
+    steps: &[identify::LoopStep],
+    m: &Measurement,
+    split: &Split,
+    (g, c): (f64, f64),
+) {
+    let changes: Vec<String> = steps
+        .iter()
+        .map(|s| format!("+{:?} -{:?} ~{:?}", s.added, s.removed, s.replaced))
+        .collect();
+    let last = steps.last().unwrap();
+    let model = last.model.joint(Joint::Pitch);
+    let got_g = match model.effect(EffectKind::Gravity) {
+        Some(Effect::Gravity { g, .. }) => *g,
+        _ => panic!("no gravity: {changes:?}; ends on {:?}", model.effects()),
+    };
+    let got_c = match model.effect(EffectKind::Coulomb) {
+        Some(Effect::Coulomb { c }) => *c,
+        _ => panic!("no coulomb: {changes:?}; ends on {:?}", model.effects()),
+    };
+    assert!(
+        model.effect(EffectKind::Stribeck).is_none(),
+        "{changes:?}; ends on {:?}",
+        model.effects()
+    );
+    assert!((got_g - g).abs() <= 0.1 * g, "g = {got_g} (truth {g})");
+    assert!((got_c - c).abs() <= 0.1 * c, "c = {got_c} (truth {c})");
+    let measured: Vec<f64> = m.positions[split.validate.clone()]
+        .iter()
+        .map(|q| q[Joint::Pitch.index()])
+        .collect();
+    let floor = noise_floor(&measured);
+    let error = last.comparison.rmse[Joint::Pitch.index()];
+    assert!(error <= 1.5 * floor, "{error} against the floor {floor}");
+    eprintln!("steps {changes:?}: g {got_g:.4} c {got_c:.4}, error {error:.2e} floor {floor:.2e}");
+}
+
+#[test]
+fn a_stribeck_term_fitted_before_gravity_does_not_block_gravity() {
+    // The model already has Stribeck on pitch (it stood in for gravity's load); with gravity
+    // in, Stribeck degenerates. Gravity must still be found, judged with Coulomb in
+    // Stribeck's place, and the loop must end on gravity and Coulomb.
+    let (g, c) = (1.5, 0.3);
+    let mut truth = ActuatorModel::nominal();
+    let pitch = truth.joint_mut(Joint::Pitch);
+    pitch.set_effect(Effect::Gravity { g, p: 0.0 });
+    pitch.set_effect(Effect::Coulomb { c });
+    let m = measure(&truth, 30.0, 0.01);
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    let with_stribeck = fit_data(
+        &ActuatorModel::nominal(),
+        &data,
+        &Additions::effects(&[(EffectKind::Stribeck, Joint::Pitch)]),
+    )
+    .unwrap()
+    .model;
+    assert!(
+        with_stribeck
+            .joint(Joint::Pitch)
+            .effect(EffectKind::Stribeck)
+            .is_some()
+    );
+    let d = diagnose_data(&with_stribeck, &data);
+    let gravity = d
+        .candidates
+        .iter()
+        .find(|c| (c.effect, c.joint) == (EffectKind::Gravity, Joint::Pitch))
+        .expect("gravity among the candidates");
+    assert!(
+        gravity.significant && gravity.improvement > 0.5,
+        "{}",
+        gravity.evidence
+    );
+    for &(old, simpler) in &gravity.replaced {
+        assert_eq!((old, simpler), (EffectKind::Stribeck, EffectKind::Coulomb));
+    }
+    // No verdict says that nothing explains pitch while gravity removes most of its error.
+    for v in &d.verdicts {
+        assert!(
+            !(v.state == VerdictState::Unexplained && v.text.contains("no candidate")),
+            "{}",
+            v.text
+        );
+    }
+    let steps = workbench_loop(&with_stribeck, &data, 4, |_| {});
+    assert_ends_on_gravity_and_coulomb(&steps, &m, &split, (g, c));
+}
+
+#[test]
+fn a_friction_varying_slowly_with_the_angle_gets_a_suggestion_that_removes_most_of_it() {
+    use twin::custom_term::{CustomTerm, TermParameter};
+    // Less than one period over the joint's travel: no ripple family sees it, and it is
+    // not zero on average, so Coulomb takes its mean and leaves the variation.
+    let mut truth = ActuatorModel::nominal();
+    let term = CustomTerm::new(
+        "bearing",
+        "-c * (1 + a * sin(k * th + p)) * tanh(w / 0.01)",
+        vec![
+            TermParameter::fixed("c", 0.3),
+            TermParameter::fixed("a", 0.7),
+            TermParameter::fixed("k", 8.0),
+            TermParameter::fixed("p", 0.4),
+        ],
+    )
+    .unwrap();
+    truth.joint_mut(Joint::Yaw).set_custom_term(term);
+    let m = measure(&truth, 30.0, 0.01);
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    let steps = workbench_loop(&ActuatorModel::nominal(), &data, 3, |_| {});
+    let last = steps.last().unwrap();
+    let d = diagnose_data(&last.model, &data);
+    let yaw = Joint::Yaw;
+    let left = d.baseline.rmse[yaw.index()];
+    let best = d
+        .suggestions
+        .iter()
+        .filter(|s| s.joint == yaw)
+        .max_by(|a, b| a.improvement.total_cmp(&b.improvement))
+        .unwrap_or_else(|| panic!("no suggestion; verdicts {:?}", d.verdicts));
+    eprintln!(
+        "after {:?}: {} = {} ({:.0} %)",
+        last.model.joint(yaw).effects(),
+        best.name,
+        best.expr,
+        100.0 * best.improvement
+    );
+    assert!(
+        best.improvement >= 0.5,
+        "{} removes {:.0} %",
+        best.expr,
+        100.0 * best.improvement
+    );
+    // Added as the command would add it, it does what it predicted.
+    let f = fit_data(
+        &last.model,
+        &data,
+        &Additions {
+            effects: Vec::new(),
+            terms: vec![(yaw, best.term())],
+            removals: Vec::new(),
+        },
+    )
+    .unwrap();
+    assert!(
+        f.after.rmse[yaw.index()] <= 0.5 * left,
+        "{} → {}; kept the start: {:?}",
+        left,
+        f.after.rmse[yaw.index()],
+        f.kept_start
+    );
+}
