@@ -527,8 +527,11 @@ fn diagnose_in_the_station(app: &mut App, path: &std::path::Path) -> usize {
     use station::workbench::{Workbench, WorkbenchAction};
     app.world_mut()
         .write_message(WorkbenchAction::Load(path.to_path_buf()));
+    // This file read (an earlier one may still be the workbench's), and the worker free.
+    let name = path.display().to_string();
     run_until(app, Duration::from_secs(60), |app| {
-        app.world().resource::<Workbench>().measurement.is_some()
+        let bench = app.world().resource::<Workbench>();
+        bench.busy.is_none() && bench.measurement.as_ref().is_some_and(|(n, _)| *n == name)
     });
     app.world_mut().write_message(WorkbenchAction::Diagnose);
     app.update();

@@ -13,9 +13,9 @@
 //! What counts as the right lesson (see [`Outcome::right`]):
 //! - a catalogue truth: the loop ends with the truth's effects on the truth's joints (an effect
 //!   or its [`simpler_form`] counts, said as *equivalent*), nothing on the other joint, and
-//!   every truth joint within [`EXPLAINED_FLOOR_FACTOR`] noise floors; or, where the refitted
-//!   start was already within that (the effect does not show in this recording), nothing
-//!   added;
+//!   every truth joint within [`EXPLAINED_FLOOR_FACTOR`] noise floors; a hidden effect the
+//!   recording does not show (the truth without it stays within those floors: too weak, or
+//!   masked by another) may be left out, nothing else may be added;
 //! - no effect: nothing added;
 //! - a truth outside the catalogue: the joint's verdict is *unexplained*, or its error ends
 //!   within the floors.
@@ -49,27 +49,27 @@ impl Draw {
     pub fn new(seed: u64) -> Self {
         Draw(seed)
     }
-    fn next(&mut self) -> u64 {
+    pub fn next(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
-    fn unit(&mut self) -> f64 {
+    pub fn unit(&mut self) -> f64 {
         (self.next() >> 11) as f64 / (1u64 << 53) as f64
     }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.unit()
     }
     /// Log-uniform over [lo, hi]: every order of magnitude as likely.
-    fn log(&mut self, lo: f64, hi: f64) -> f64 {
+    pub fn log(&mut self, lo: f64, hi: f64) -> f64 {
         (lo.ln() + (hi.ln() - lo.ln()) * self.unit()).exp()
     }
-    fn sign(&mut self) -> f64 {
+    pub fn sign(&mut self) -> f64 {
         if self.unit() < 0.5 { -1.0 } else { 1.0 }
     }
-    fn pick<T: Copy>(&mut self, xs: &[T]) -> T {
+    pub fn pick<T: Copy>(&mut self, xs: &[T]) -> T {
         xs[(self.next() % xs.len() as u64) as usize]
     }
 }
@@ -529,8 +529,8 @@ pub struct Outcome {
     pub right: bool,
     /// Right only through an effect's simpler form (Coulomb for Stribeck).
     pub equivalent: bool,
-    /// The hidden effects do not show in this recording: the refitted start model was
-    /// already within the floors on every truth joint.
+    /// A hidden effect does not show in this recording: the truth without it stays within the
+    /// floors (too weak, or masked by another).
     pub invisible: bool,
     /// An effect added on a joint that hides nothing.
     pub extra: bool,
@@ -604,7 +604,6 @@ fn judge(case: &Case, outcome: &mut Outcome) {
     let nominal = ActuatorModel::nominal();
     let floors = compare_data(&case.truth, &data).rmse;
     let steps = workbench_loop(&nominal, &data, RECOVERY_MAX_ADDITIONS, |_| {});
-    let first = steps.first().expect("the loop's first step");
     let last = steps.last().expect("the loop's last step");
     let verdicts = if last.verdicts.is_empty() {
         diagnose_data(&last.model, &data).verdicts
@@ -673,10 +672,19 @@ fn judge(case: &Case, outcome: &mut Outcome) {
         .iter()
         .map(|j| last.comparison.rmse[j.index()] / floors[j.index()].max(1e-300))
         .fold(0.0, f64::max);
-    outcome.invisible = !truth_joints.is_empty()
-        && truth_joints
-            .iter()
-            .all(|&j| within(first.comparison.rmse[j.index()], j));
+    // A hidden effect the recording does not show: the truth without it stays within the
+    // floors (a weak one, or one another effect masks: an acceleration limit behind a speed
+    // ceiling). A lesson may leave it out.
+    let shows = |effect: &Effect, j: Joint| -> bool {
+        let mut without = case.truth.clone();
+        without.joint_mut(j).remove_effect(effect.kind());
+        if without.validate().is_err() {
+            return true;
+        }
+        !within(compare_data(&without, &data).rmse[j.index()], j)
+    };
+    let visible: Vec<bool> = case.hidden.iter().map(|(e, j)| shows(e, *j)).collect();
+    outcome.invisible = visible.iter().any(|v| !v);
     let nothing_added = case.joints.iter().all(|&j| added_on(j).is_empty());
     outcome.right = match case.class {
         TruthClass::Nothing => nothing_added,
@@ -689,38 +697,41 @@ fn judge(case: &Case, outcome: &mut Outcome) {
                         .any(|v| v.joint == j && v.state == VerdictState::Unexplained))
         }
         _ => {
+            // On each truth joint: every effect added is a hidden one or a hidden one's
+            // simpler form, and every hidden effect that shows is found (as itself or as its
+            // simpler form).
             let mut equivalent = false;
             let matches = truth_joints.iter().all(|&j| {
-                let mut want: Vec<EffectKind> = case
+                let hidden: Vec<(EffectKind, bool)> = case
                     .hidden
                     .iter()
-                    .filter(|(_, hj)| *hj == j)
-                    .map(|(e, _)| e.kind())
+                    .zip(&visible)
+                    .filter(|((_, hj), _)| *hj == j)
+                    .map(|((e, _), v)| (e.kind(), *v))
                     .collect();
-                want.sort();
                 let got = added_on(j);
-                if got == want {
-                    return true;
-                }
-                // Each hidden effect found as itself or as its simpler form.
-                let mut simpler: Vec<EffectKind> = want
-                    .iter()
-                    .map(|&k| match simpler_form(k) {
-                        Some(s) if !want.contains(&s) => s,
-                        _ => k,
-                    })
-                    .collect();
-                simpler.sort();
-                simpler.dedup();
-                let same = got == simpler;
-                equivalent |= same;
-                same
+                let each_added_hidden = got.iter().all(|g| {
+                    hidden
+                        .iter()
+                        .any(|(h, _)| h == g || simpler_form(*h) == Some(*g))
+                });
+                let each_shown_found = hidden.iter().filter(|(_, v)| *v).all(|(h, _)| {
+                    if got.contains(h) {
+                        true
+                    } else if simpler_form(*h).is_some_and(|s| got.contains(&s)) {
+                        equivalent = true;
+                        true
+                    } else {
+                        false
+                    }
+                });
+                each_added_hidden && each_shown_found
             });
             let explained = truth_joints
                 .iter()
                 .all(|&j| within(last.comparison.rmse[j.index()], j));
             outcome.equivalent = matches && equivalent;
-            (!outcome.extra && matches && explained) || (outcome.invisible && nothing_added)
+            !outcome.extra && matches && explained
         }
     };
 }

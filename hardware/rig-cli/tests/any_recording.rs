@@ -4,30 +4,13 @@
 
 use std::process::Command;
 
+use identify::recovery::Draw;
+
 use twin::actuator::{ActuatorModel, Effect, MeasurementNoise};
 use twin::joints::{Joint, N_JOINTS};
 use twin::measurement::{Measurement, goal_rates};
 
 const RIG: &str = env!("CARGO_BIN_EXE_rig");
-
-/// A small deterministic generator (SplitMix64): the cases are reproducible from the seed.
-struct Draw(u64);
-
-impl Draw {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn pick<T: Copy>(&mut self, xs: &[T]) -> T {
-        xs[(self.next() % xs.len() as u64) as usize]
-    }
-}
 
 /// How one joint behaves in a drawn recording.
 #[derive(Clone, Copy, Debug)]
@@ -133,7 +116,7 @@ fn recording(draw: &mut Draw) -> (Measurement, String) {
 #[test]
 fn every_calibrate_command_ends_in_a_result_or_an_error_on_any_recording() {
     let dir = tempfile::tempdir().unwrap();
-    let mut draw = Draw(0x5eed_34);
+    let mut draw = Draw::new(0x5eed_34);
     for case in 0..6 {
         let (m, what) = recording(&mut draw);
         let path = dir.path().join(format!("case{case}.csv"));
