@@ -212,7 +212,7 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     ui.horizontal(|ui| {
         ui.add(egui::TextEdit::singleline(&mut state.term_spec).desired_width(170.0))
             .on_hover_text(
-                "JOINT:NAME=EXPRESSION over th, w, u, r, t, e.g. yaw:ripple=-m*sin(24*th+p)",
+                "JOINT:NAME=EXPRESSION over th, w, u, r, t and other joints' th_J, w_J, u_J, e.g. yaw:ripple=-m*sin(24*th+p)",
             );
         ui.add(egui::TextEdit::singleline(&mut state.term_starts).desired_width(80.0))
             .on_hover_text("a starting value for every parameter of the term, e.g. m=1 p=0");

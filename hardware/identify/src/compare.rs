@@ -6,6 +6,7 @@ use std::ops::Range;
 use twin::actuator::{
     ActuatorModel, Effect, EffectKind, JointModel, simulate_from, simulate_joints_from,
 };
+use twin::custom_term::OtherJoints;
 use twin::joints::{Joint, JointVector, N_JOINTS};
 use twin::kinematics::forward;
 use twin::measurement::Measurement;
@@ -239,7 +240,9 @@ const START_SAMPLES: usize = 5;
 ///
 /// Simulated without the encoder's rounding, rounded after the shift: the shift must come
 /// before the rounding, or it would move the staircase off the encoder's grid.
-pub(crate) struct Series {
+pub(crate) struct Series<'a> {
+    /// The recording, for what custom terms read of the other joints.
+    recording: &'a Measurement,
     pub(crate) commands: Vec<f64>,
     pub(crate) measured: Vec<f64>,
     q0: f64,
@@ -251,11 +254,12 @@ pub(crate) struct Series {
     align: Range<usize>,
 }
 
-impl Series {
-    pub(crate) fn new(m: &Measurement, joint: Joint, align: Range<usize>) -> Self {
+impl<'a> Series<'a> {
+    pub(crate) fn new(m: &'a Measurement, joint: Joint, align: Range<usize>) -> Self {
         let j = joint.index();
         let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
         Series {
+            recording: m,
             commands: m.commands.iter().map(|u| u[j]).collect(),
             q0: measured[0],
             r0: m.initial_reference()[j],
@@ -264,6 +268,11 @@ impl Series {
             period: m.period,
             align,
         }
+    }
+
+    /// What custom terms read of the other joints over the first `upto` samples.
+    pub(crate) fn other_joints(&self, upto: usize, at: OtherJointsAt) -> Vec<OtherJoints> {
+        other_joints(self.recording, upto, at)
     }
 
     /// Where the reference starts (§3): the first goal, or the first measured position.
@@ -349,11 +358,21 @@ impl Series {
             .unwrap_or(0);
         let raws: Vec<&JointModel> = plans.iter().map(|p| &p.raw).collect();
         let n = plans.len();
+        // A term across joints reads the other joints as they were measured.
+        let others = models
+            .iter()
+            .any(|m| {
+                m.custom_terms()
+                    .iter()
+                    .any(|t| !t.other_joints().is_empty())
+            })
+            .then(|| self.other_joints(upto, OtherJointsAt::OverTheSample));
         let first = simulate_joints_from(
             &raws,
             &vec![self.q0; n],
             &vec![self.r0; n],
             &self.commands[..first_run],
+            others.as_deref(),
             self.period,
         );
         let offsets: Vec<f64> = plans
@@ -389,6 +408,7 @@ impl Series {
                 &starts,
                 &references,
                 &self.commands[..upto],
+                others.as_deref(),
                 self.period,
             )
         }
@@ -410,6 +430,48 @@ impl Series {
             })
             .collect()
     }
+}
+
+/// How a custom term's reading of the other joints is taken from a recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum OtherJointsAt {
+    /// Held over each sample's period, as a free run holds the command: the means over
+    /// `[t_i, t_i+1)`, the position's midpoint and the velocity of the step to the next sample.
+    OverTheSample,
+    /// At the sample itself (the equation error's states): the position, and the central
+    /// difference.
+    TheSample,
+}
+
+/// What a custom term reads of the other joints (`th_J, w_J, u_J`, §3) over the first `upto`
+/// samples of a recording: the measured position and velocity, and the command. A joint the
+/// recording lacks reads as at rest at zero.
+pub(crate) fn other_joints(m: &Measurement, upto: usize, at: OtherJointsAt) -> Vec<OtherJoints> {
+    let n = m.len();
+    let upto = upto.min(n);
+    let present: [bool; N_JOINTS] = std::array::from_fn(|j| m.has(Joint::ALL[j]));
+    (0..upto)
+        .map(|i| {
+            let next = (i + 1).min(n - 1);
+            let (a, b) = match at {
+                OtherJointsAt::OverTheSample if next > i => (i, next),
+                _ => (i.saturating_sub(1), next),
+            };
+            let span = (b - a).max(1) as f64 * m.period;
+            std::array::from_fn(|j| {
+                if !present[j] {
+                    return [0.0; 3];
+                }
+                let q = &m.positions;
+                let w = (q[b][j] - q[a][j]) / span;
+                let th = match at {
+                    OtherJointsAt::OverTheSample => 0.5 * (q[i][j] + q[next][j]),
+                    OtherJointsAt::TheSample => q[i][j],
+                };
+                [th, w, m.commands[i][j]]
+            })
+        })
+        .collect()
 }
 
 /// How many models the twin simulates side by side.

@@ -12,15 +12,15 @@ use twin::joints::{Joint, N_JOINTS};
 use twin::measurement::Measurement;
 
 /// One joint's data, as the fits see it: what it estimates on and what validates.
-pub(crate) struct JointData {
-    pub(crate) estimate: Series,
+pub(crate) struct JointData<'a> {
+    pub(crate) estimate: Series<'a>,
     pub(crate) estimate_range: Range<usize>,
-    pub(crate) validate: Series,
+    pub(crate) validate: Series<'a>,
     pub(crate) validate_range: Range<usize>,
 }
 
-impl JointData {
-    pub(crate) fn new(data: &Data<'_>, joint: Joint) -> Self {
+impl<'a> JointData<'a> {
+    pub(crate) fn new(data: &Data<'a>, joint: Joint) -> Self {
         JointData {
             estimate: Series::new(data.estimate, joint, data.estimate_range.clone()),
             estimate_range: data.estimate_range.clone(),
@@ -171,7 +171,7 @@ pub(crate) fn with_values(template: &JointModel, slots: &[Slot], values: &[f64])
 }
 
 pub(crate) struct Problem<'b> {
-    data: &'b JointData,
+    data: &'b JointData<'b>,
     template: JointModel,
     slots: Vec<Slot>,
     theta: DVector<f64>,
@@ -892,6 +892,15 @@ pub fn fit_data(
                 "cannot add the term {} to {joint}: {why}",
                 term.name
             ));
+        }
+        // A term across joints reads the other joint's measured motion.
+        for other in term.other_joints() {
+            if !(data.estimate.has(other) && data.validate.has(other)) {
+                return Err(format!(
+                    "cannot add the term {} to {joint}: it reads {other}, and the recording does not hold {other}",
+                    term.name
+                ));
+            }
         }
     }
     let before = compare_data(model, data);

@@ -6,7 +6,8 @@
 //! (log-uniform, so weak ones near the noise floor come up too), excitations of three
 //! richnesses with random amplitudes, frequencies and lengths, sampling periods and noise
 //! levels, and truths outside the catalogue (a dry friction varying with the angle at low and
-//! at high order, a dry friction drifting with time). A case's recording holds the joints of
+//! at high order, a dry friction drifting with time, a force from another joint's angle or
+//! velocity). A case's recording holds the joints of
 //! its truth and one joint more that hides nothing (so a lesson must also leave that one
 //! alone).
 //!
@@ -14,8 +15,9 @@
 //! - a catalogue truth: the loop ends with the truth's effects on the truth's joints (an effect
 //!   or its [`simpler_form`] counts, said as *equivalent*), nothing on the other joint, and
 //!   every truth joint within [`EXPLAINED_FLOOR_FACTOR`] noise floors; a hidden effect the
-//!   recording does not show (the truth without it stays within those floors: too weak, or
-//!   masked by another) may be left out, nothing else may be added;
+//!   recording does not show may be left out (the truth without it stays within those floors,
+//!   or the lesson's own model, refitted with hidden effects only, already is: too weak,
+//!   masked by another, or absorbed by the rest), nothing else may be added;
 //! - no effect: nothing added;
 //! - a truth outside the catalogue: the joint's verdict is *unexplained*, or its error ends
 //!   within the floors.
@@ -112,6 +114,9 @@ pub enum OutsideTruth {
     AngleFrictionHigh,
     /// Dry friction that grows or fades over the recording (heating, wear-in).
     TimeDrift,
+    /// A force from another joint's motion (its velocity: a cable dragged along; or its
+    /// angle: a spring or a mass the joints share), a term across joints.
+    Coupling,
 }
 
 impl OutsideTruth {
@@ -120,6 +125,7 @@ impl OutsideTruth {
             OutsideTruth::AngleFrictionLow => "friction(angle), low order",
             OutsideTruth::AngleFrictionHigh => "friction(angle), high order",
             OutsideTruth::TimeDrift => "friction drifting in time",
+            OutsideTruth::Coupling => "a force from another joint's motion",
         }
     }
 }
@@ -332,10 +338,11 @@ fn dry_friction_term(name: &str, expression: &str, parameters: &[(&str, f64)]) -
     .expect("the benchmark's own term")
 }
 
+/// The truth outside the catalogue on `joint`; `source` is the other joint a coupling reads.
 fn outside_term(
     draw: &mut Draw,
     kind: OutsideTruth,
-    joint: Joint,
+    (joint, source): (Joint, Joint),
     commands: &[JointVector],
     period: f64,
     seconds: f64,
@@ -378,6 +385,25 @@ fn outside_term(
                 &[("c", c), ("b", rate)],
             )
         }
+        OutsideTruth::Coupling => {
+            // As strong, at the source's largest speed or furthest from its start, as the
+            // frictions above are.
+            let (source_span, source_speed, _) = motion(commands, period, source);
+            let name = source.name();
+            if draw.unit() < 0.5 {
+                dry_friction_term(
+                    "coupling",
+                    &format!("-c * w_{name}"),
+                    &[("c", c / source_speed.max(1e-6))],
+                )
+            } else {
+                dry_friction_term(
+                    "coupling",
+                    &format!("-c * (th_{name} - m)"),
+                    &[("c", c / (0.5 * source_span)), ("m", HOME[source.index()])],
+                )
+            }
+        }
     }
 }
 
@@ -407,6 +433,8 @@ pub fn draw_case(seed: u64) -> Case {
     let mut truth = ActuatorModel::nominal();
     let mut hidden = Vec::new();
     let mut outside = None;
+    let mut outside_expression = None;
+    let mut source_joint = None;
     let mut truth_joints = Vec::new();
     let any_joint = |draw: &mut Draw| draw.pick(&Joint::ALL);
     match class {
@@ -454,11 +482,23 @@ pub fn draw_case(seed: u64) -> Case {
                 OutsideTruth::AngleFrictionLow,
                 OutsideTruth::AngleFrictionHigh,
                 OutsideTruth::TimeDrift,
+                OutsideTruth::Coupling,
             ]);
-            let term = outside_term(&mut draw, kind, j, &commands, period, seconds);
+            // A coupling's source is the joint more the recording holds; it hides nothing.
+            let source = loop {
+                let k = any_joint(&mut draw);
+                if k != j {
+                    break k;
+                }
+            };
+            let term = outside_term(&mut draw, kind, (j, source), &commands, period, seconds);
+            outside_expression = Some(term.expression().to_string());
             truth.joint_mut(j).set_custom_term(term);
             outside = Some((kind, j));
             truth_joints.push(j);
+            if kind == OutsideTruth::Coupling {
+                source_joint = Some(source);
+            }
         }
     }
     for &(effect, j) in &hidden {
@@ -466,6 +506,7 @@ pub fn draw_case(seed: u64) -> Case {
     }
     // One joint more that hides nothing (two for a case that hides nothing at all).
     let mut joints = truth_joints.clone();
+    joints.extend(source_joint);
     let extra = if class == TruthClass::Nothing { 2 } else { 1 };
     while joints.len() < truth_joints.len() + extra {
         let j = any_joint(&mut draw);
@@ -485,7 +526,13 @@ pub fn draw_case(seed: u64) -> Case {
     let what: Vec<String> = hidden
         .iter()
         .map(|(e, j)| format!("{} {:?} on {j}", e.kind(), e.parameters()))
-        .chain(outside.map(|(k, j)| format!("{} on {j}", k.name())))
+        .chain(outside.map(|(k, j)| {
+            format!(
+                "{} on {j} ({})",
+                k.name(),
+                outside_expression.as_deref().unwrap_or("")
+            )
+        }))
         .collect();
     let description = format!(
         "{}: {}; {richness:?} excitation, {seconds} s at {} ms, noise ×{noise_scale:.2}, joints {}",
@@ -529,8 +576,9 @@ pub struct Outcome {
     pub right: bool,
     /// Right only through an effect's simpler form (Coulomb for Stribeck).
     pub equivalent: bool,
-    /// A hidden effect does not show in this recording: the truth without it stays within the
-    /// floors (too weak, or masked by another).
+    /// The lesson left out a hidden effect the recording does not show: the truth without it
+    /// stays within the floors, or the lesson's own refitted model (hidden effects only) does
+    /// (too weak, masked by another, or absorbed by the refitted rest).
     pub invisible: bool,
     /// An effect added on a joint that hides nothing.
     pub extra: bool,
@@ -684,7 +732,6 @@ fn judge(case: &Case, outcome: &mut Outcome) {
         !within(compare_data(&without, &data).rmse[j.index()], j)
     };
     let visible: Vec<bool> = case.hidden.iter().map(|(e, j)| shows(e, *j)).collect();
-    outcome.invisible = visible.iter().any(|v| !v);
     let nothing_added = case.joints.iter().all(|&j| added_on(j).is_empty());
     outcome.right = match case.class {
         TruthClass::Nothing => nothing_added,
@@ -701,6 +748,7 @@ fn judge(case: &Case, outcome: &mut Outcome) {
             // simpler form, and every hidden effect that shows is found (as itself or as its
             // simpler form).
             let mut equivalent = false;
+            let mut left_out_unshown = false;
             let matches = truth_joints.iter().all(|&j| {
                 let hidden: Vec<(EffectKind, bool)> = case
                     .hidden
@@ -715,11 +763,18 @@ fn judge(case: &Case, outcome: &mut Outcome) {
                         .iter()
                         .any(|(h, _)| h == g || simpler_form(*h) == Some(*g))
                 });
-                let each_shown_found = hidden.iter().filter(|(_, v)| *v).all(|(h, _)| {
+                // The lesson's own model, refitted with only hidden effects, already within
+                // the floors: the data does not ask for the ones it left out.
+                let refit_explains =
+                    each_added_hidden && within(last.comparison.rmse[j.index()], j);
+                let each_shown_found = hidden.iter().all(|(h, shows)| {
                     if got.contains(h) {
                         true
                     } else if simpler_form(*h).is_some_and(|s| got.contains(&s)) {
                         equivalent = true;
+                        true
+                    } else if !shows || refit_explains {
+                        left_out_unshown = true;
                         true
                     } else {
                         false
@@ -731,6 +786,7 @@ fn judge(case: &Case, outcome: &mut Outcome) {
                 .iter()
                 .all(|&j| within(last.comparison.rmse[j.index()], j));
             outcome.equivalent = matches && equivalent;
+            outcome.invisible = left_out_unshown;
             !outcome.extra && matches && explained
         }
     };
@@ -845,7 +901,7 @@ impl std::fmt::Display for Report {
                 self.count(|o| o.right && o.equivalent),
             ),
             (
-                "hidden effect invisible in the recording",
+                "a hidden effect the recording does not show, left out",
                 self.count(|o| o.invisible),
             ),
             (

@@ -15,9 +15,9 @@
 //! - powers of the velocity, |w|·w and w³;
 //! - the time and its decay over the recording, t/T and exp(-t/T), each alone and times the
 //!   direction of motion (a force or a friction drifting);
-//! - the command u.
-//!
-//! Other joints' variables are not in it: a custom term is written over its own joint's.
+//! - the command u;
+//! - the other joints' angles (about their mean), velocities and commands, th_J, w_J, u_J (a
+//!   coupling: a cable or a mass shared between joints).
 
 use nalgebra_lm::{DMatrix, DVector};
 use twin::actuator::{FRICTION_EPS, JointModel, ServoState};
@@ -49,16 +49,19 @@ enum Group {
     /// A force or a friction drifting over the recording.
     Drift,
     Command,
+    /// A force from another joint's motion.
+    Coupling,
 }
 
 impl Group {
-    const ALL: [Group; 6] = [
+    const ALL: [Group; 7] = [
         Group::Force,
         Group::Friction,
         Group::Damping,
         Group::Speed,
         Group::Drift,
         Group::Command,
+        Group::Coupling,
     ];
     fn name(self) -> &'static str {
         match self {
@@ -68,6 +71,7 @@ impl Group {
             Group::Speed => "sparse_speed",
             Group::Drift => "sparse_drift",
             Group::Command => "sparse_command",
+            Group::Coupling => "sparse_coupling",
         }
     }
     fn text(self) -> &'static str {
@@ -84,6 +88,9 @@ impl Group {
             Group::Command => {
                 "an acceleration in proportion to the command: the servo's gain is off"
             }
+            Group::Coupling => {
+                "a force from another joint's motion (a cable or a mass the joints share)"
+            }
         }
     }
 }
@@ -95,8 +102,8 @@ struct Function {
     eval: Box<dyn Fn(&ServoState) -> f64>,
 }
 
-/// The library over the estimation part's states (see the module's list).
-fn library(ee: &EquationError) -> Vec<Function> {
+/// The library over the estimation part's states of `joint` (see the module's list).
+fn library(ee: &EquationError, joint: Joint) -> Vec<Function> {
     let s = &ee.states;
     let (lo, hi) = s
         .iter()
@@ -190,6 +197,28 @@ fn library(ee: &EquationError) -> Vec<Function> {
         expr: "u".into(),
         eval: Box::new(|st| st.u),
     });
+    // Another joint's angle about its mean, so that a joint standing still (or absent, at
+    // zero) is no stand-in for a constant force.
+    for other in Joint::ALL.into_iter().filter(|&k| k != joint) {
+        let k = other.index();
+        let mean = s.iter().map(|x| x.others[k][0]).sum::<f64>() / s.len().max(1) as f64;
+        let name = other.name();
+        out.push(Function {
+            group: Group::Coupling,
+            expr: format!("(th_{name}{:+.6})", -mean),
+            eval: Box::new(move |st| st.others[k][0] - mean),
+        });
+        out.push(Function {
+            group: Group::Coupling,
+            expr: format!("w_{name}"),
+            eval: Box::new(move |st| st.others[k][1]),
+        });
+        out.push(Function {
+            group: Group::Coupling,
+            expr: format!("u_{name}"),
+            eval: Box::new(move |st| st.others[k][2]),
+        });
+    }
     out
 }
 
@@ -271,7 +300,7 @@ pub(crate) fn sparse_suggestions(
     if estimate.error.len() < 50 || validate.error.len() < 20 || !(baseline_rmse > 0.0) {
         return Vec::new();
     }
-    let functions = library(&estimate);
+    let functions = library(&estimate, joint);
     let raw = evaluate(&functions, &estimate);
     let raw_validate = evaluate(&functions, &validate);
     // Standardized columns: a threshold then means the same for every function. A column

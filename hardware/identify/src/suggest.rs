@@ -116,6 +116,7 @@ pub(crate) fn equation_error_on(
             0.0
         };
     }
+    let others = series.other_joints(range.end, crate::compare::OtherJointsAt::TheSample);
     let mut states = Vec::new();
     let mut measured_acceleration = Vec::new();
     let n = q.len();
@@ -136,6 +137,7 @@ pub(crate) fn equation_error_on(
                 // The reference at the sample's middle: the command acts over the period.
                 r: reference + 0.5 * h * command(i),
                 t: (range.start + i) as f64 * h,
+                others: others[range.start + i],
             });
             measured_acceleration.push(acceleration);
         }

@@ -259,3 +259,71 @@ fn a_friction_varying_slowly_with_the_angle_gets_a_suggestion_that_removes_most_
         f.kept_start
     );
 }
+
+#[test]
+fn a_force_from_another_joints_motion_is_suggested_and_fitted_as_a_term_across_joints() {
+    use twin::custom_term::{CustomTerm, TermParameter, TermSpec};
+    // Yaw is dragged by roll's motion (a cable wrapped over both): no catalogue effect of
+    // yaw's own state holds it.
+    let c = 2.0;
+    let mut truth = ActuatorModel::nominal();
+    truth.joint_mut(Joint::Yaw).set_custom_term(
+        CustomTerm::new("cable", "-c * w_roll", vec![TermParameter::fixed("c", c)]).unwrap(),
+    );
+    let m = measure(&truth, 30.0, 0.01);
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    let nominal = ActuatorModel::nominal();
+    let yaw = Joint::Yaw;
+    let before = compare(&nominal, &m, &split).rmse[yaw.index()];
+    let measured: Vec<f64> = m.positions[split.validate.clone()]
+        .iter()
+        .map(|q| q[yaw.index()])
+        .collect();
+    let floor = noise_floor(&measured);
+    assert!(
+        before > 5.0 * floor,
+        "the coupling shows: {before} vs {floor}"
+    );
+    // The sparse regression's library holds the other joints: its suggestion reads roll.
+    let d = diagnose_data(&nominal, &data);
+    let best = d
+        .suggestions
+        .iter()
+        .filter(|s| s.joint == yaw)
+        .max_by(|a, b| a.improvement.total_cmp(&b.improvement))
+        .unwrap_or_else(|| panic!("no suggestion; verdicts {:?}", d.verdicts));
+    assert!(
+        best.expr.contains("_roll") && best.improvement >= 0.5,
+        "{} removes {:.0} %",
+        best.expr,
+        100.0 * best.improvement
+    );
+    // Written by the engineer as they suspect it, fitted: the coupling's strength within
+    // 10 %, the error down to the floor.
+    let spec: TermSpec = "yaw:cable=-k*w_roll".parse().unwrap();
+    let term = spec.build(&[("k".into(), 0.5)], &[]).unwrap();
+    let f = fit_data(
+        &nominal,
+        &data,
+        &Additions {
+            effects: Vec::new(),
+            terms: vec![(yaw, term)],
+            removals: Vec::new(),
+        },
+    )
+    .unwrap();
+    let k = f.model.joint(yaw).custom_term("cable").unwrap().parameters[0].value;
+    assert!((k - c).abs() <= 0.1 * c, "k = {k}, truth {c}");
+    let after = f.after.rmse[yaw.index()];
+    assert!(after <= 1.5 * floor, "{after} vs floor {floor}");
+    // The fitted model simulates the rig with yaw reading roll's simulated motion, and agrees
+    // with the recording as the fit did.
+    let again = compare(&f.model, &m, &split).rmse[yaw.index()];
+    eprintln!(
+        "coupling: suggested {} ({:.0} %), k {k:.4} (truth {c}), yaw {before:.2e} → {after:.2e}, floor {floor:.2e}",
+        best.expr,
+        100.0 * best.improvement
+    );
+    assert!((again - after).abs() <= 0.05 * after, "{again} vs {after}");
+}

@@ -26,9 +26,10 @@ pub enum Calibrate {
         /// An effect to add, e.g. `coulomb:yaw` (repeatable).
         #[arg(long = "add", value_parser = parse_effect_joint)]
         add: Vec<(EffectKind, Joint)>,
-        /// A term of your own, `JOINT:NAME=EXPRESSION` over th, w, u, r, t (rig-model.md
-        /// §3), e.g. `yaw:ripple=-m*sin(24*th+p)`; every other name is a parameter and must
-        /// be declared, with a starting value (--param) or held (--hold) (repeatable).
+        /// A term of your own, `JOINT:NAME=EXPRESSION` over th, w, u, r, t and the other
+        /// joints' th_J, w_J, u_J (rig-model.md §3), e.g. `yaw:ripple=-m*sin(24*th+p)` or
+        /// `yaw:cable=-k*w_roll`; every other name is a parameter and must be declared, with
+        /// a starting value (--param) or held (--hold) (repeatable).
         #[arg(long = "add-term", value_parser = TermSpec::from_str)]
         add_term: Vec<TermSpec>,
         /// An effect of the model to take out before fitting, e.g. `stribeck:pitch`, as a

@@ -146,6 +146,10 @@ enum Bench {
         /// Cases run at once, one thread each (the result is the same for any number).
         #[arg(long, default_value_t = 1)]
         jobs: usize,
+        /// Only the case of this number, as `--verbose` prints it (repeatable): to look at
+        /// one case again; --cases and --seed are then not used.
+        #[arg(long = "case")]
+        only: Vec<u64>,
     },
     /// Random and mutated frames through the decoder.
     Decoder {
@@ -277,7 +281,8 @@ fn run(cli: Cli) -> Result<()> {
             json,
             verbose,
             jobs,
-        }) => bench_recovery(cases, seed, jobs, json, verbose),
+            only,
+        }) => bench_recovery(cases, seed, &only, jobs, json, verbose),
     }
 }
 
@@ -584,8 +589,25 @@ fn bench_diagnose(seconds: f64) -> Result<()> {
     Ok(())
 }
 
-fn bench_recovery(cases: u64, seed: u64, jobs: usize, json: bool, verbose: bool) -> Result<()> {
+fn bench_recovery(
+    cases: u64,
+    seed: u64,
+    only: &[u64],
+    jobs: usize,
+    json: bool,
+    verbose: bool,
+) -> Result<()> {
     use identify::recovery::{Report, draw_case, run_case};
+    // Case i of seed s is the same case whatever the number of cases asked for.
+    let case_number = |i: u64| match only.get(i as usize) {
+        Some(&n) => n,
+        None => seed.wrapping_mul(1_000_003).wrapping_add(i),
+    };
+    let cases = if only.is_empty() {
+        cases
+    } else {
+        only.len() as u64
+    };
     let cancel = interrupt_flag();
     let bar = ProgressBar::new(cases).with_style(
         ProgressStyle::with_template(
@@ -608,8 +630,7 @@ fn bench_recovery(cases: u64, seed: u64, jobs: usize, json: bool, verbose: bool)
                     if i >= cases {
                         return;
                     }
-                    // Case i of seed s is the same case whatever the number of cases asked for.
-                    let case = draw_case(seed.wrapping_mul(1_000_003).wrapping_add(i));
+                    let case = draw_case(case_number(i));
                     let outcome = run_case(&case);
                     if verbose {
                         // Printed even where the bar is hidden (stderr not a terminal).
@@ -648,8 +669,13 @@ fn bench_recovery(cases: u64, seed: u64, jobs: usize, json: bool, verbose: bool)
     };
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
+    let which = if only.is_empty() {
+        format!("seed {seed}")
+    } else {
+        "the cases asked for".to_string()
+    };
     println!(
-        "recovery: {} cases, seed {seed}, in {secs:.0} s on {jobs} threads ({:.1} s a case, release build recommended)",
+        "recovery: {} cases, {which}, in {secs:.0} s on {jobs} threads ({:.1} s a case, release build recommended)",
         report.outcomes.len(),
         secs / report.outcomes.len().max(1) as f64
     );

@@ -366,7 +366,8 @@ fn bad_input_is_refused_with_its_place() {
         ],
         &["m=one", "not a finite number"],
     );
-    // A name of another joint's is not a parameter: refused with its column, nothing fitted.
+    // Another joint's reference is not a variable (its angle, velocity and command are), and
+    // it is not a parameter either: refused with its column, nothing fitted.
     refused(
         &[
             "calibrate",
@@ -374,13 +375,16 @@ fn bad_input_is_refused_with_its_place() {
             "--data",
             good_path,
             "--add-term",
-            "yaw:cpl=-kc*w_roll",
+            "yaw:cpl=-kc*r_roll",
             "--param",
             "kc=0.5",
             "--out",
             never,
         ],
-        &["unknown name `w_roll` at column 5", "another joint"],
+        &[
+            "unknown name `r_roll` at column 5",
+            "of another joint (roll) a term reads th_roll, w_roll, u_roll",
+        ],
     );
     std::fs::write(
         p("term.toml"),

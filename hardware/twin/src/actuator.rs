@@ -8,7 +8,7 @@
 //! domains, and add its term in [`LaneParams`] and [`acceleration`]; files,
 //! calibration and the CLI pick it up from the catalogue.
 
-use crate::custom_term::{CustomTerm, PreparedTerm};
+use crate::custom_term::{CustomTerm, NO_OTHER_JOINTS, OtherJoints, PreparedTerm};
 use crate::fast_math;
 use crate::joints::{Joint, JointVector, N_JOINTS};
 use crate::noise::NoiseSource;
@@ -668,6 +668,29 @@ struct Memory {
     /// The engineer's terms, per lane.
     custom: [Option<Box<[PreparedTerm]>>; LANES],
     any_custom: bool,
+    /// What the terms read of the other joints (`th_J, w_J, u_J`): where the lanes are the
+    /// rig's joints, the lanes themselves at the start of the step; where they are models of
+    /// one joint, what the caller gives ([`JointServo::set_other_joints`]).
+    other_joints: OtherJointsFrom,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum OtherJointsFrom {
+    /// Lane `i` is joint `Joint::ALL[i]` (the whole rig).
+    Lanes,
+    /// Held at these values (one joint simulated alone, the others measured).
+    Given(OtherJoints),
+}
+
+impl Memory {
+    /// The other joints as lane `i`'s terms read them now, for every lane.
+    #[inline]
+    fn other_joints(&self, q: [f64; LANES], w: [f64; LANES], u: &[f64; LANES]) -> OtherJoints {
+        match self.other_joints {
+            OtherJointsFrom::Lanes => std::array::from_fn(|k| [q[k], w[k], u[k]]),
+            OtherJointsFrom::Given(given) => given,
+        }
+    }
 }
 
 /// Up to four servos stepped side by side, each in its own lane, by the one integrator of §3
@@ -683,7 +706,12 @@ struct ServoLanes {
 impl ServoLanes {
     /// Lane `i` runs `models[i]` from rest at `q0[i]`; the lanes in `custom_lanes` evaluate
     /// their model's custom terms (a lane whose output nobody reads need not pay for them).
-    fn new(models: [&JointModel; LANES], q0: [f64; LANES], custom_lanes: [bool; LANES]) -> Self {
+    fn new(
+        models: [&JointModel; LANES],
+        q0: [f64; LANES],
+        custom_lanes: [bool; LANES],
+        other_joints: OtherJointsFrom,
+    ) -> Self {
         let params = LaneParams::from_models(models);
         let custom: [Option<Box<[PreparedTerm]>>; LANES] = std::array::from_fn(|i| {
             (custom_lanes[i] && !models[i].custom_terms().is_empty()).then(|| {
@@ -711,6 +739,7 @@ impl ServoLanes {
                 delay_head: 0,
                 any_custom: custom.iter().any(Option::is_some),
                 custom,
+                other_joints,
             },
         }
     }
@@ -788,15 +817,16 @@ fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, 
     // The reference position the command integrates to.
     m.r += splat::<L>(STEP) * u_d;
     let (w, th) = (m.w, m.th);
-    let custom_time = if memory.any_custom {
-        // Only the terms read the time.
+    let (custom_time, others) = if memory.any_custom {
+        // Only the terms read the time and the other joints.
         let t = memory.steps as f64 * STEP;
         memory.steps += 1;
-        [t; LANES]
+        let others = memory.other_joints(m.q.to_array(), w.to_array(), u);
+        ([t; LANES], [others; LANES])
     } else {
-        [0.0; LANES]
+        ([0.0; LANES], [NO_OTHER_JOINTS; LANES])
     };
-    let a = acceleration(p, u_d, w, th, m.r, memory, custom_time);
+    let a = acceleration(p, u_d, w, th, m.r, memory, custom_time, &others);
     m.w = w + splat::<L>(STEP) * a;
     m.th = th + splat::<L>(STEP) * m.w;
     // backlash: the output follows the motor with a dead band of width b.
@@ -807,8 +837,10 @@ fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, 
 }
 
 /// The acceleration of §3 at a state, for every lane: the sum of the terms and its clamp.
-/// `u_d` is the command after delay and saturation, `t` each lane's time for custom terms.
+/// `u_d` is the command after delay and saturation, `t` each lane's time for custom terms,
+/// `others` what each lane's terms read of the other joints.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn acceleration<L: Lane>(
     p: &LaneParams<L>,
     u_d: L,
@@ -817,6 +849,7 @@ fn acceleration<L: Lane>(
     r: L,
     memory: &Memory,
     t: [f64; LANES],
+    others: &[OtherJoints; LANES],
 ) -> L {
     // base: first-order velocity loop.
     let mut a = (p.k * u_d - w) * p.inv_tau;
@@ -856,7 +889,8 @@ fn acceleration<L: Lane>(
         // position_loop: a servo that also pulls back to its reference.
         a += p.position_gain * (r - th);
     }
-    // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t.
+    // custom terms: the engineer's own, over th, w, u (after delay and saturation), r, t
+    // and the other joints' th_J, w_J, u_J.
     if memory.any_custom {
         let (th, w, u_d, r) = (th.to_array(), w.to_array(), u_d.to_array(), r.to_array());
         let mut sum = a.to_array();
@@ -864,7 +898,7 @@ fn acceleration<L: Lane>(
             if let Some(terms) = terms {
                 let vars = [th[i], w[i], u_d[i], r[i], t[i]];
                 for term in terms.iter() {
-                    sum[i] += term.eval(vars);
+                    sum[i] += term.eval(vars, &others[i]);
                 }
             }
         }
@@ -875,7 +909,8 @@ fn acceleration<L: Lane>(
 }
 
 /// A state of one joint's servo: motor position, motor velocity, the command as it leaves the
-/// link (before the saturation; the caller applies the delay), the reference, the time.
+/// link (before the saturation; the caller applies the delay), the reference, the time, and
+/// the other joints as custom terms read them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ServoState {
     pub th: f64,
@@ -883,12 +918,18 @@ pub struct ServoState {
     pub u: f64,
     pub r: f64,
     pub t: f64,
+    pub others: OtherJoints,
 }
 
 /// The model's acceleration at each state, by the integrator's own terms (for equation-error
 /// diagnostics: what the model says the servo does at a measured state).
 pub fn accelerations_at(model: &JointModel, states: &[ServoState]) -> Vec<f64> {
-    let lanes = ServoLanes::new([model; LANES], [0.0; LANES], [true; LANES]);
+    let lanes = ServoLanes::new(
+        [model; LANES],
+        [0.0; LANES],
+        [true; LANES],
+        OtherJointsFrom::Given(NO_OTHER_JOINTS),
+    );
     let mut out = Vec::with_capacity(states.len());
     for group in states.chunks(LANES) {
         let get = |f: fn(&ServoState) -> f64| -> Lanes {
@@ -896,6 +937,7 @@ pub fn accelerations_at(model: &JointModel, states: &[ServoState]) -> Vec<f64> {
         };
         let u_d = clamp_symmetric(get(|s| s.u), lanes.params.saturation);
         let t = std::array::from_fn(|i| group.get(i).map_or(0.0, |s| s.t));
+        let others = std::array::from_fn(|i| group.get(i).map_or(NO_OTHER_JOINTS, |s| s.others));
         let a = acceleration(
             &lanes.params,
             u_d,
@@ -904,6 +946,7 @@ pub fn accelerations_at(model: &JointModel, states: &[ServoState]) -> Vec<f64> {
             get(|s| s.r),
             &lanes.memory,
             t,
+            &others,
         );
         out.extend(a.to_array().into_iter().take(group.len()));
     }
@@ -928,6 +971,7 @@ impl JointServo {
                 [model, &idle, &idle, &idle],
                 [q0, 0.0, 0.0, 0.0],
                 [true, false, false, false],
+                OtherJointsFrom::Given(NO_OTHER_JOINTS),
             ),
         }
     }
@@ -943,6 +987,12 @@ impl JointServo {
     /// moves to the motor, so a position loop holds the braked pose.
     pub fn brake(&mut self) {
         self.lanes.brake();
+    }
+
+    /// What the joint's custom terms read of the other joints from now on (`th_J, w_J, u_J`;
+    /// at rest at zero until set).
+    pub fn set_other_joints(&mut self, others: OtherJoints) {
+        self.lanes.memory.other_joints = OtherJointsFrom::Given(others);
     }
 
     /// One 1 ms step of §3.
@@ -1000,7 +1050,12 @@ pub struct Twin {
 impl Twin {
     pub fn new(model: &ActuatorModel, q0: JointVector) -> Self {
         Twin {
-            lanes: ServoLanes::new(std::array::from_fn(|i| &model.joints[i]), q0, [true; LANES]),
+            lanes: ServoLanes::new(
+                std::array::from_fn(|i| &model.joints[i]),
+                q0,
+                [true; LANES],
+                OtherJointsFrom::Lanes,
+            ),
             noise: None,
         }
     }
@@ -1074,7 +1129,7 @@ pub fn simulate_joint_from(
     commands: &[f64],
     period: f64,
 ) -> Vec<f64> {
-    simulate_joints_from(&[model], &[q0], &[r0], commands, period)
+    simulate_joints_from(&[model], &[q0], &[r0], commands, None, period)
         .pop()
         .expect("one run")
 }
@@ -1084,18 +1139,25 @@ pub const SIMULATION_LANES: usize = LANES;
 
 /// [`simulate_joint_from`] for up to [`SIMULATION_LANES`] models of one joint side by side,
 /// on the same commands: model `i` from `q0[i]`, `r0[i]`. Each run is the same, bit for bit,
-/// as it would be alone (the fits compare parameter sets this way).
+/// as it would be alone (the fits compare parameter sets this way). `others[i]`, where given,
+/// is what custom terms read of the other joints over sample `i` (held over the sample, as
+/// the command is); without it they read the other joints at rest at zero.
 pub fn simulate_joints_from(
     models: &[&JointModel],
     q0: &[f64],
     r0: &[f64],
     commands: &[f64],
+    others: Option<&[OtherJoints]>,
     period: f64,
 ) -> Vec<Vec<f64>> {
     let n = models.len();
     assert!(
         (1..=LANES).contains(&n) && q0.len() == n && r0.len() == n,
         "1 to {LANES} models, each with its start"
+    );
+    assert!(
+        others.is_none_or(|o| o.len() >= commands.len()),
+        "the other joints over every sample"
     );
     let steps = period_steps(period).expect("valid period");
     // Unused lanes run the first model's base alone, at rest with no command.
@@ -1104,12 +1166,20 @@ pub fn simulate_joints_from(
         std::array::from_fn(|i| models.get(i).copied().unwrap_or(&idle));
     let start =
         |xs: &[f64]| -> [f64; LANES] { std::array::from_fn(|i| xs.get(i).copied().unwrap_or(0.0)) };
-    let mut lanes = ServoLanes::new(lane_models, start(q0), std::array::from_fn(|i| i < n));
+    let mut lanes = ServoLanes::new(
+        lane_models,
+        start(q0),
+        std::array::from_fn(|i| i < n),
+        OtherJointsFrom::Given(NO_OTHER_JOINTS),
+    );
     lanes.motion.r = <Lanes as Lane>::new(start(r0));
     let mut out: Vec<Vec<f64>> = (0..n).map(|_| Vec::with_capacity(commands.len())).collect();
-    for &u in commands {
+    for (k, &u) in commands.iter().enumerate() {
         for (i, run) in out.iter_mut().enumerate() {
             run.push(lanes.measure(i));
+        }
+        if let Some(others) = others {
+            lanes.memory.other_joints = OtherJointsFrom::Given(others[k]);
         }
         let u: [f64; LANES] = std::array::from_fn(|i| if i < n { u } else { 0.0 });
         lanes.advance(&u, steps);
@@ -1444,7 +1514,7 @@ mod tests {
         let commands: Vec<f64> = (0..800).map(|i| 0.8 * (i as f64 * 0.021).sin()).collect();
         let (q0, r0) = ([0.1, 0.2, 0.3, 0.4], [0.1, 0.25, 0.3, 0.4]);
         let refs: Vec<&JointModel> = models.iter().collect();
-        let together = simulate_joints_from(&refs, &q0, &r0, &commands, 0.01);
+        let together = simulate_joints_from(&refs, &q0, &r0, &commands, None, 0.01);
         for i in 0..4 {
             let alone = simulate_joint_from(&models[i], q0[i], r0[i], &commands, 0.01);
             let bits = |xs: &[f64]| xs.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
@@ -1478,6 +1548,7 @@ mod tests {
             u: 0.9,
             r: 0.0,
             t: 0.0,
+            others: NO_OTHER_JOINTS,
         };
         let a = accelerations_at(&m, &[s, s, s, s, s])[4];
         let want =
@@ -1575,6 +1646,63 @@ mod tests {
             s.step_1ms(0.0);
         }
         assert!((s.w() - 1.0).abs() < 0.01, "{}", s.w());
+    }
+
+    #[test]
+    fn a_term_across_joints_reads_the_other_lane_and_a_joint_alone_reads_it_given() {
+        use crate::custom_term::{CustomTerm, TermParameter};
+        // Yaw is dragged by roll's motion: a = … - c·w_roll. With yaw uncommanded and roll
+        // turning steadily, yaw settles at w = -c·w_roll·tau (the velocity loop's balance).
+        let (c, tau) = (0.5, 0.04);
+        let mut model = ActuatorModel::default();
+        model.joints[Joint::Yaw.index()] = JointModel::new(1.0, tau).with_custom_term(
+            CustomTerm::new(
+                "drag_by_roll",
+                "-c * w_roll",
+                vec![TermParameter::free("c", c)],
+            )
+            .unwrap(),
+        );
+        let mut u = [0.0; LANES];
+        u[Joint::Roll.index()] = 1.0;
+        let mut twin = Twin::new(&model, [0.0; LANES]);
+        // Every 1 ms: what the twin's roll lane is, and yaw's output.
+        let mut roll_seen = Vec::new();
+        let mut yaw_out = Vec::new();
+        for _ in 0..1000 {
+            let mut others = NO_OTHER_JOINTS;
+            for (k, o) in others.iter_mut().enumerate() {
+                *o = [twin.output()[k], twin.velocity()[k], u[k]];
+            }
+            roll_seen.push(others);
+            yaw_out.push(twin.output()[Joint::Yaw.index()]);
+            twin.advance(&u, 1);
+        }
+        let w_roll = twin.velocity()[Joint::Roll.index()];
+        let w_yaw = twin.velocity()[Joint::Yaw.index()];
+        assert!(w_roll > 0.9, "{w_roll}");
+        assert!(
+            (w_yaw + c * w_roll * tau).abs() < 1e-3,
+            "{w_yaw} vs {}",
+            -c * w_roll * tau
+        );
+        // Yaw alone, told each millisecond what roll did, runs the same bits.
+        let yaw = &model.joints[Joint::Yaw.index()];
+        let alone = simulate_joints_from(
+            &[yaw],
+            &[0.0],
+            &[0.0],
+            &[0.0; 1000],
+            Some(&roll_seen),
+            0.001,
+        )
+        .pop()
+        .unwrap();
+        let bits = |xs: &[f64]| xs.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&alone), bits(&yaw_out));
+        // Without the other joints given, it reads roll at rest: yaw does not move.
+        let still = simulate_joint(yaw, 0.0, &[0.0; 1000], 0.001);
+        assert!(still.iter().all(|&q| q == 0.0));
     }
 
     #[test]

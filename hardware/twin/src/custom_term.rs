@@ -1,8 +1,9 @@
 //! Custom terms (rig-model.md §3): a physical effect the catalogue lacks, written by the
-//! engineer as an acceleration term over `th, w, u, r, t` and named parameters.
+//! engineer as an acceleration term over its joint's `th, w, u, r, t`, the other joints'
+//! `th_J, w_J, u_J` (a coupling) and named parameters.
 //!
 //! The expression is parsed and compiled once by `exmex` (a flat, pre-ordered form that is
-//! evaluated without re-parsing); the servo's inner loop only fills in the five variables.
+//! evaluated without re-parsing); the servo's inner loop only fills in the variables.
 //! The operator set is our own, not exmex's default: exactly the functions the spec lists,
 //! and no named constants, so that `e` or `E` can be the engineer's parameters.
 
@@ -10,8 +11,36 @@ use std::sync::Arc;
 
 use exmex::{BinOp, Express, FlatEx, MakeOperators, Operator, ops_factory};
 
-/// The variables a term may use, in the order [`CustomTerm::eval`] takes them.
+use crate::joints::{Joint, N_JOINTS};
+
+/// The variables of a term's own joint, in the order [`CustomTerm::eval`] takes them.
 pub const VARIABLES: [&str; 5] = ["th", "w", "u", "r", "t"];
+/// What a term may read of another joint `J`, as `th_J, w_J, u_J`: its output position, its
+/// velocity and its command as the link sends it (§3, "custom terms across joints").
+pub const OTHER_JOINT_VARIABLES: [&str; 3] = ["th", "w", "u"];
+/// Every joint's `[th, w, u]` as a term reads them through `th_J, w_J, u_J`, in
+/// [`Joint::ALL`](crate::joints::Joint::ALL) order.
+pub type OtherJoints = [[f64; 3]; N_JOINTS];
+/// The other joints at rest at zero (a term that reads none of them).
+pub const NO_OTHER_JOINTS: OtherJoints = [[0.0; 3]; N_JOINTS];
+/// Variable slots: the own joint's five, then three per joint.
+const SLOTS: usize = 5 + 3 * N_JOINTS;
+
+/// The slot of a variable name: `th` … `t`, or `th_J`, `w_J`, `u_J`.
+fn variable_slot(name: &str) -> Option<usize> {
+    if let Some(k) = VARIABLES.iter().position(|v| *v == name) {
+        return Some(k);
+    }
+    let (v, j) = name.split_once('_')?;
+    let k = OTHER_JOINT_VARIABLES.iter().position(|x| *x == v)?;
+    let joint = crate::joints::Joint::from_name(j)?;
+    Some(5 + 3 * joint.index() + k)
+}
+
+/// Whether `name` is a variable a term can read.
+pub fn is_variable(name: &str) -> bool {
+    variable_slot(name).is_some()
+}
 /// The functions a term may call.
 pub const FUNCTIONS: [&str; 12] = [
     "sin", "cos", "tan", "exp", "ln", "sqrt", "abs", "tanh", "sign", "min", "max", "pow",
@@ -133,7 +162,7 @@ pub fn parameter_names(expression: &str) -> Result<Vec<String>, String> {
     Ok(flat
         .var_names()
         .iter()
-        .filter(|v| !VARIABLES.contains(&v.as_str()))
+        .filter(|v| !is_variable(v))
         .cloned()
         .collect())
 }
@@ -174,6 +203,7 @@ impl TermSpec {
     /// is refused with where it stands, so that a misspelt variable never becomes a fitted
     /// parameter of its own.
     pub fn build(&self, starts: &[(String, f64)], hold: &[String]) -> Result<CustomTerm, String> {
+        own_joint_by_name(self.joint, &self.expression)?;
         let mut parameters = Vec::new();
         for n in parameter_names(&self.expression)? {
             let start = starts.iter().rev().find(|(p, _)| *p == n).map(|(_, v)| *v);
@@ -208,22 +238,44 @@ fn unknown_name(expression: &str, name: &str) -> String {
     let place = column_of(expression, name)
         .map(|c| format!(" at column {c}"))
         .unwrap_or_default();
-    // `w_roll`, `th_pitch`: a variable of another joint, which a term cannot read.
+    // `r_roll`, `t_pitch`: a variable of another joint that a term cannot read.
     let other_joint = name
         .split_once('_')
-        .filter(|(v, j)| VARIABLES.contains(v) && j.parse::<crate::joints::Joint>().is_ok());
+        .filter(|(v, j)| VARIABLES.contains(v) && Joint::from_name(j).is_some());
     let hint = match other_joint {
         Some((v, j)) => format!(
-            "; `{v}` of another joint ({j}) is not a variable a term can read: a term reads its own joint's {}",
-            VARIABLES.join(", ")
+            "; of another joint ({j}) a term reads {}, not `{v}`",
+            OTHER_JOINT_VARIABLES.map(|x| format!("{x}_{j}")).join(", ")
         ),
         None => String::new(),
     };
     format!(
-        "unknown name `{name}`{place} of `{expression}`: not a variable ({}), a function ({}) or a parameter given a starting value (--param {name}=VALUE) or held (--hold {name}){hint}",
+        "unknown name `{name}`{place} of `{expression}`: not a variable ({}; of another joint J: {}), a function ({}) or a parameter given a starting value (--param {name}=VALUE) or held (--hold {name}){hint}",
         VARIABLES.join(", "),
+        OTHER_JOINT_VARIABLES.map(|x| format!("{x}_J")).join(", "),
         FUNCTIONS.join(", ")
     )
+}
+
+/// A term of joint `joint` that names its own joint as another (`th_yaw` in a yaw term) is
+/// refused: its own variables are `th, w, u`, which the twin and the fits read alike.
+pub fn own_joint_by_name(joint: Joint, expression: &str) -> Result<(), String> {
+    let names =
+        FlatEx::<f64, TermOps>::parse(expression).map_err(|e| cannot_read(expression, e))?;
+    for n in names.var_names() {
+        if let Some((v, j)) = n.split_once('_')
+            && OTHER_JOINT_VARIABLES.contains(&v)
+            && Joint::from_name(j) == Some(joint)
+        {
+            let place = column_of(expression, n)
+                .map(|c| format!(" at column {c}"))
+                .unwrap_or_default();
+            return Err(format!(
+                "`{n}`{place} of `{expression}` names the term's own joint ({joint}): write `{v}`"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// `NAME=VALUE`, a parameter's starting value.
@@ -332,7 +384,7 @@ impl CustomTerm {
             if !is_identifier(&p.name) {
                 return Err(format!("`{}` is not a parameter name", p.name));
             }
-            if VARIABLES.contains(&p.name.as_str()) || FUNCTIONS.contains(&p.name.as_str()) {
+            if is_variable(&p.name) || FUNCTIONS.contains(&p.name.as_str()) {
                 return Err(format!(
                     "parameter `{}` has the name of a variable or function",
                     p.name
@@ -352,14 +404,15 @@ impl CustomTerm {
             FlatEx::<f64, TermOps>::parse(expression).map_err(|e| cannot_read(expression, e))?;
         let mut sources = Vec::new();
         for var in flat.var_names() {
-            let source = if let Some(k) = VARIABLES.iter().position(|v| v == var) {
+            let source = if let Some(k) = variable_slot(var) {
                 Source::Variable(k)
             } else if let Some(i) = parameters.iter().position(|p| &p.name == var) {
                 Source::Parameter(i)
             } else {
                 return Err(format!(
-                    "unknown name `{var}` in `{expression}` (variables: {}; functions: {}; parameters: {})",
+                    "unknown name `{var}` in `{expression}` (variables: {}, and of another joint J {}; functions: {}; parameters: {})",
                     VARIABLES.join(", "),
+                    OTHER_JOINT_VARIABLES.map(|x| format!("{x}_J")).join(", "),
                     FUNCTIONS.join(", "),
                     if parameters.is_empty() {
                         "none".to_string()
@@ -397,14 +450,27 @@ impl CustomTerm {
         })
     }
 
-    /// Whether the expression uses the variable `name` (one of [`VARIABLES`]).
+    /// Whether the expression uses the variable `name` (one of [`VARIABLES`], or `th_J`,
+    /// `w_J`, `u_J`).
     pub fn uses(&self, name: &str) -> bool {
-        VARIABLES.iter().position(|v| *v == name).is_some_and(|k| {
+        variable_slot(name).is_some_and(|k| {
             self.compiled
                 .sources
                 .iter()
                 .any(|s| matches!(s, Source::Variable(i) if *i == k))
         })
+    }
+
+    /// The other joints the expression reads (`th_J`, `w_J`, `u_J`).
+    pub fn other_joints(&self) -> Vec<Joint> {
+        Joint::ALL
+            .into_iter()
+            .filter(|j| {
+                OTHER_JOINT_VARIABLES
+                    .iter()
+                    .any(|v| self.uses(&format!("{v}_{}", j.name())))
+            })
+            .collect()
     }
 
     pub fn expression(&self) -> &str {
@@ -425,7 +491,7 @@ impl CustomTerm {
     /// The term prepared for the inner loop with its current parameter values.
     pub fn prepare(&self) -> PreparedTerm {
         let mut values = [0.0; MAX_NAMES];
-        let mut variable_slots = [usize::MAX; 5];
+        let mut variable_slots = [usize::MAX; SLOTS];
         for (slot, source) in self.compiled.sources.iter().enumerate() {
             match *source {
                 Source::Variable(k) => variable_slots[k] = slot,
@@ -439,9 +505,9 @@ impl CustomTerm {
         }
     }
 
-    /// The term's value at `vars` = `[th, w, u, r, t]`.
-    pub fn eval(&self, vars: [f64; 5]) -> f64 {
-        self.prepare().eval(vars)
+    /// The term's value at its own joint's `[th, w, u, r, t]` and the other joints' state.
+    pub fn eval(&self, own: [f64; 5], others: &OtherJoints) -> f64 {
+        self.prepare().eval(own, others)
     }
 }
 
@@ -450,18 +516,24 @@ impl CustomTerm {
 pub struct PreparedTerm {
     compiled: Arc<Compiled>,
     values: [f64; MAX_NAMES],
-    /// Where each of `th, w, u, r, t` goes in `values`; `usize::MAX` when unused.
-    variable_slots: [usize; 5],
+    /// Where each of `th, w, u, r, t` and then every joint's `th, w, u` goes in `values`;
+    /// `usize::MAX` when unused.
+    variable_slots: [usize; SLOTS],
 }
 
 impl PreparedTerm {
-    /// The value at `vars` = `[th, w, u, r, t]`; NaN if the expression cannot be evaluated.
+    /// The value at the own joint's `[th, w, u, r, t]` and the other joints' `[th, w, u]`;
+    /// NaN if the expression cannot be evaluated.
     #[inline]
-    pub fn eval(&self, vars: [f64; 5]) -> f64 {
+    pub fn eval(&self, own: [f64; 5], others: &OtherJoints) -> f64 {
         let mut values = self.values;
         for (k, &slot) in self.variable_slots.iter().enumerate() {
             if slot != usize::MAX {
-                values[slot] = vars[k];
+                values[slot] = if k < 5 {
+                    own[k]
+                } else {
+                    others[(k - 5) / 3][(k - 5) % 3]
+                };
             }
         }
         let n = self.compiled.sources.len();
@@ -488,7 +560,7 @@ mod tests {
         .unwrap();
         let (th, w) = (0.3, -0.004);
         let want = -1.5 * (24.0 * th + 0.2f64).sin() * (1.0 + 0.1 * (w / 0.01f64).tanh());
-        assert!((t.eval([th, w, 0.0, 0.0, 0.0]) - want).abs() < 1e-14);
+        assert!((t.eval([th, w, 0.0, 0.0, 0.0], &NO_OTHER_JOINTS) - want).abs() < 1e-14);
     }
 
     #[test]
@@ -513,7 +585,7 @@ mod tests {
             + th.max(w)
             + 2f64.powf(th)
             + th * th;
-        assert!((t.eval([th, w, u, r, tt]) - want).abs() < 1e-12);
+        assert!((t.eval([th, w, u, r, tt], &NO_OTHER_JOINTS) - want).abs() < 1e-12);
     }
 
     #[test]
@@ -544,12 +616,33 @@ mod tests {
             e.contains("unknown name `p` at column 14 of `-m*sin(24*th+p)`"),
             "{e}"
         );
+        // Another joint's velocity is a variable; its reference is not, nor the own joint
+        // by name.
         let coupled: TermSpec = "yaw:cpl=-kc*w_roll".parse().unwrap();
-        let e = coupled
+        let t = coupled
+            .build(&[parse_assignment("kc=0.5").unwrap()], &[])
+            .unwrap();
+        assert_eq!(t.other_joints(), vec![Joint::Roll]);
+        let mut others = NO_OTHER_JOINTS;
+        others[Joint::Roll.index()] = [0.1, 2.0, 0.3];
+        assert_eq!(t.eval([0.0; 5], &others), -1.0);
+        let e = "yaw:cpl=-kc*r_roll"
+            .parse::<TermSpec>()
+            .unwrap()
             .build(&[parse_assignment("kc=0.5").unwrap()], &[])
             .unwrap_err();
         assert!(
-            e.contains("unknown name `w_roll` at column 5") && e.contains("another joint (roll)"),
+            e.contains("unknown name `r_roll` at column 5")
+                && e.contains("of another joint (roll) a term reads th_roll, w_roll, u_roll"),
+            "{e}"
+        );
+        let e = "yaw:cpl=-kc*th_yaw"
+            .parse::<TermSpec>()
+            .unwrap()
+            .build(&[parse_assignment("kc=0.5").unwrap()], &[])
+            .unwrap_err();
+        assert!(
+            e.contains("`th_yaw` at column 5") && e.contains("write `th`"),
             "{e}"
         );
         assert!("yaw-ripple".parse::<TermSpec>().is_err());
@@ -567,7 +660,7 @@ mod tests {
             vec![TermParameter::free("s", 0.4)],
         )
         .unwrap();
-        let at = |th: f64| t.eval([th, 0.0, 0.0, 0.0, 0.0]);
+        let at = |th: f64| t.eval([th, 0.0, 0.0, 0.0, 0.0], &NO_OTHER_JOINTS);
         assert_eq!((at(1.0), at(-1.0), at(0.1)), (-0.4, 0.4, -0.1));
         let refused = CustomTerm::new(
             "duty",

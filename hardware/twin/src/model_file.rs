@@ -207,8 +207,13 @@ fn parse_joint(
         if effect_name.get_ref() == CUSTOM {
             for (term_name, term) in r.table(params, &field)?.iter() {
                 let term_field = format!("{field}.{}", term_name.get_ref());
-                let term =
-                    parse_custom_term(r, term_name, r.table(term, &term_field)?, &term_field)?;
+                let term = parse_custom_term(
+                    r,
+                    joint,
+                    term_name,
+                    r.table(term, &term_field)?,
+                    &term_field,
+                )?;
                 jm.set_custom_term(term);
             }
             continue;
@@ -269,6 +274,7 @@ fn parse_joint(
 
 fn parse_custom_term(
     r: &Reader<'_>,
+    joint: Joint,
     name: &Spanned<std::borrow::Cow<'_, str>>,
     table: &DeTable<'_>,
     field: &str,
@@ -299,6 +305,7 @@ fn parse_custom_term(
             "missing `expr` (the term's expression)",
         )
     })?;
+    crate::custom_term::own_joint_by_name(joint, &expression).map_err(|m| r.error(at, field, m))?;
     CustomTerm::new(name.get_ref(), &expression, parameters).map_err(|m| r.error(at, field, m))
 }
 
@@ -459,6 +466,12 @@ mod tests {
                 2,
                 "joints.yaw.effects.custom.ripple",
                 "unknown name `q`",
+            ),
+            (
+                "[joints.yaw.effects.custom.cpl]\nexpr = \"-k * w_yaw\"\nk = 1.0\n",
+                2,
+                "joints.yaw.effects.custom.cpl",
+                "names the term's own joint (yaw): write `w`",
             ),
             (
                 "[joints.yaw.effects.custom.ripple]\nexpr = \"-m * sin(24 * th)\"\nm = \"one\"\n",
