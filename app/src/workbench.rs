@@ -472,28 +472,28 @@ fn pick_up_results(mut bench: ResMut<Workbench>) {
                 .filter(|v| v.state == identify::VerdictState::Unexplained)
                 .map(|v| v.joint.to_string())
                 .collect();
-            bench.message = Some(match d.candidates.first() {
-                _ if d.baseline.nothing_to_judge().is_some() => {
-                    d.baseline.nothing_to_judge().unwrap_or_default()
-                }
-                Some(c) if c.significant => format!(
-                    "most likely missing: {} on {} ({:.0} % of the error){}",
-                    c.effect,
-                    c.joint,
-                    100.0 * c.improvement,
-                    c.replaced
-                        .iter()
-                        .map(|(old, simpler)| format!(", with {simpler} in {old}'s place"))
-                        .collect::<String>()
-                ),
-                _ if unexplained.is_empty() => {
-                    "nothing is missing: every joint is at its noise floor".into()
-                }
-                _ => format!(
-                    "no catalogue effect explains {}: see the residuals, or add a term of your own",
-                    unexplained.join(", ")
-                ),
-            });
+            bench.message = Some(
+                match (d.baseline.nothing_to_judge(), d.candidates.first()) {
+                    (Some(why), _) => why,
+                    (None, Some(c)) if c.significant => format!(
+                        "most likely missing: {} on {} ({:.0} % of the error){}",
+                        c.effect,
+                        c.joint,
+                        100.0 * c.improvement,
+                        c.replaced
+                            .iter()
+                            .map(|(old, simpler)| format!(", with {simpler} in {old}'s place"))
+                            .collect::<String>()
+                    ),
+                    _ if unexplained.is_empty() => {
+                        "nothing is missing: every joint is at its noise floor".into()
+                    }
+                    _ => format!(
+                        "no catalogue effect explains {}: see the residuals, or add a term of your own",
+                        unexplained.join(", ")
+                    ),
+                },
+            );
             bench.diagnosis = Some(d);
         }
         Job::Fitted(label, Ok(fit)) => {

@@ -110,6 +110,32 @@ impl<'a> Data<'a> {
     pub fn joints(&self) -> impl Iterator<Item = Joint> + '_ {
         Joint::ALL.into_iter().filter(|&j| self.has(j))
     }
+
+    /// Why nothing can be judged, where no joint of the recordings moves (see
+    /// [`Comparison::nothing_to_judge`]).
+    pub fn nothing_to_judge(&self) -> Option<String> {
+        nothing_to_judge(self.joints().next().is_some(), self.idle)
+    }
+}
+
+/// The message for recordings with no joint to judge: the idle ones named.
+fn nothing_to_judge(any_moves: bool, idle: [bool; N_JOINTS]) -> Option<String> {
+    if any_moves {
+        return None;
+    }
+    let idle: Vec<String> = Joint::ALL
+        .into_iter()
+        .filter(|j| idle[j.index()])
+        .map(|j| j.to_string())
+        .collect();
+    Some(if idle.is_empty() {
+        "nothing to judge: the recordings hold no joint".to_string()
+    } else {
+        format!(
+            "nothing to judge: no joint moves in the recordings ({} never leave their start, and nothing is commanded there); record with the joints driven, e.g. the standard excitation",
+            idle.join(", ")
+        )
+    })
 }
 
 /// How far beyond its sample-to-sample noise a joint must move to count as moving: the
@@ -172,22 +198,7 @@ impl Comparison {
     /// Why nothing can be judged, where no joint of the recordings moves: the idle joints
     /// named. `None` where at least one joint moves.
     pub fn nothing_to_judge(&self) -> Option<String> {
-        if self.joints().next().is_some() {
-            return None;
-        }
-        let idle: Vec<String> = Joint::ALL
-            .into_iter()
-            .filter(|j| self.idle[j.index()])
-            .map(|j| j.to_string())
-            .collect();
-        Some(if idle.is_empty() {
-            "nothing to judge: the recordings hold no joint".to_string()
-        } else {
-            format!(
-                "nothing to judge: no joint moves in the recordings ({} never leave their start, and nothing is commanded there); record with the joints driven, e.g. the standard excitation",
-                idle.join(", ")
-            )
-        })
+        nothing_to_judge(self.joints().next().is_some(), self.idle)
     }
 
     /// One number for an error history: the tool-tip error in mm, or, for a recording without

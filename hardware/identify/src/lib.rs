@@ -395,6 +395,22 @@ mod tests {
             (floor - 0.002 / 12f64.sqrt()).abs() < 0.1 * 0.002 / 12f64.sqrt(),
             "{floor}"
         );
+        // The same grid with noise on top: a model that knows the grid leaves the noise, not
+        // the rounding.
+        let noise = MeasurementNoise {
+            std: [1e-4; 4],
+            seed: 5,
+        };
+        let m = Measurement::simulated(
+            &coarse,
+            HOME,
+            standard_excitation(30.0, 0.01),
+            0.01,
+            Some(&noise),
+        );
+        let noisy: Vec<f64> = m.positions.iter().map(|q| q[3]).collect();
+        let floor = noise_floor(&noisy);
+        assert!((floor - 1e-4).abs() < 0.2 * 1e-4, "{floor}");
     }
 
     #[test]

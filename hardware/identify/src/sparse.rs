@@ -23,8 +23,10 @@ use nalgebra_lm::{DMatrix, DVector};
 use twin::actuator::{FRICTION_EPS, JointModel, ServoState};
 use twin::joints::Joint;
 
-use crate::fit::{JointData, fit_joint_data};
-use crate::suggest::{EquationError, Suggestion, equation_error, equation_error_on};
+use crate::fit::JointData;
+use crate::suggest::{
+    EquationError, Suggestion, equation_error, equation_error_on, fitted_suggestion,
+};
 
 /// A group's suggestion is offered only where it removes at least this share of the joint's
 /// validation error.
@@ -384,24 +386,8 @@ pub(crate) fn sparse_suggestions(
             improvement: 0.0,
             text,
         };
-        let fit = fit_joint_data(jd, &base.clone().with_custom_term(start.term()));
-        let rmse = (jd.validation_rss(&fit.model) / n_validate).sqrt();
-        let improvement = if rmse.is_finite() {
-            1.0 - rmse / baseline_rmse
-        } else {
-            0.0
-        };
-        let fitted = fit.model.custom_term(&start.name)?;
-        let params = fitted
-            .parameters
-            .iter()
-            .map(|p| (p.name.clone(), p.value))
-            .collect();
-        (improvement >= SPARSE_MIN_IMPROVEMENT).then_some(Suggestion {
-            improvement,
-            params,
-            ..start
-        })
+        fitted_suggestion(jd, base, start, baseline_rmse, n_validate)
+            .filter(|s| s.improvement >= SPARSE_MIN_IMPROVEMENT)
     };
     let selected: Vec<Group> = Group::ALL
         .into_iter()

@@ -290,6 +290,37 @@ fn least_squares_fit(columns: &[Vec<f64>], y: &[f64]) -> Option<Vec<f64>> {
         .map(|inv| (inv * atb).iter().copied().collect())
 }
 
+/// A suggestion started from its regression's values, fitted with the rest of the joint as
+/// `calibrate fit --add-term` would: its parameters those of the fit, its improvement the
+/// share of the joint's validation error the fit removes (the prediction). `None` where the
+/// fit loses the term.
+pub(crate) fn fitted_suggestion(
+    jd: &JointData,
+    base: &JointModel,
+    start: Suggestion,
+    baseline_rmse: f64,
+    n_validate: f64,
+) -> Option<Suggestion> {
+    let fit = fit_joint_data(jd, &base.clone().with_custom_term(start.term()));
+    let rmse = (jd.validation_rss(&fit.model) / n_validate).sqrt();
+    let improvement = if baseline_rmse > 0.0 && rmse.is_finite() {
+        1.0 - rmse / baseline_rmse
+    } else {
+        0.0
+    };
+    let fitted = fit.model.custom_term(&start.name)?;
+    let params = fitted
+        .parameters
+        .iter()
+        .map(|p| (p.name.clone(), p.value))
+        .collect();
+    Some(Suggestion {
+        improvement,
+        params,
+        ..start
+    })
+}
+
 /// Suggestions for `joint` under `model` (the model as the diagnosis has it), best first; only
 /// those that lower the joint's validation error.
 pub(crate) fn suggest_for_joint(
@@ -338,26 +369,8 @@ pub(crate) fn suggest_for_joint(
                 improvement: 0.0,
                 text: f.text,
             };
-            // From the regression's values, fitted with the rest of the joint as
-            // `calibrate fit --add-term` would: the error it leaves is the prediction.
-            let fit = fit_joint_data(jd, &base.clone().with_custom_term(start.term()));
-            let rmse = (jd.validation_rss(&fit.model) / n_validate).sqrt();
-            let improvement = if baseline_rmse > 0.0 && rmse.is_finite() {
-                1.0 - rmse / baseline_rmse
-            } else {
-                0.0
-            };
-            let fitted = fit.model.custom_term(&start.name)?;
-            let params = fitted
-                .parameters
-                .iter()
-                .map(|p| (p.name.clone(), p.value))
-                .collect();
-            (improvement > 0.0).then_some(Suggestion {
-                improvement,
-                params,
-                ..start
-            })
+            fitted_suggestion(jd, base, start, baseline_rmse, n_validate)
+                .filter(|s| s.improvement > 0.0)
         })
         .collect();
     out.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));

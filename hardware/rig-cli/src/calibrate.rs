@@ -469,9 +469,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
         Calibrate::Loop { common, max, out } => {
             let loaded = load(&common)?;
             let data = loaded.data();
-            if data.joints().next().is_none()
-                && let Some(why) = identify::compare_data(&loaded.model, &data).nothing_to_judge()
-            {
+            if let Some(why) = data.nothing_to_judge() {
                 bail!("{}: {why}", common.data.display());
             }
             let joints: Vec<Joint> = data.joints().collect();
