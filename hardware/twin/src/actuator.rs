@@ -694,8 +694,9 @@ impl Memory {
 }
 
 /// Up to four servos stepped side by side, each in its own lane, by the one integrator of §3
-/// ([`step_1ms`]). The lanes never mix: lane `i` gives the same bits it would alone, and the
-/// same on every machine (AVX2 where the CPU has it, portable SIMD elsewhere: tested equal).
+/// ([`step_1ms`]). The lanes never mix, but for a custom term across joints where the lanes
+/// are the rig's joints: lane `i` gives the same bits it would alone, and the same on every
+/// machine (AVX2 where the CPU has it, portable SIMD elsewhere: tested equal).
 #[derive(Clone, Debug)]
 struct ServoLanes {
     params: LaneParams<Lanes>,
