@@ -305,15 +305,25 @@ impl<'a> Series<'a> {
     /// [`Series::aligned`] for several models, simulated side by side in the twin's lanes
     /// (the fits' forward differences and starts come in groups).
     pub(crate) fn aligned_many(&self, models: &[&JointModel], upto: usize) -> Vec<Vec<f64>> {
+        self.aligned_many_as(models, upto, Output::Measured)
+    }
+
+    /// [`Series::aligned_many`], measured or before the encoder's rounding.
+    pub(crate) fn aligned_many_as(
+        &self,
+        models: &[&JointModel],
+        upto: usize,
+        output: Output,
+    ) -> Vec<Vec<f64>> {
         let mut out = Vec::with_capacity(models.len());
         for group in models.chunks(SIMULATION_LANES) {
-            out.extend(self.aligned_group(group, upto));
+            out.extend(self.aligned_group(group, upto, output));
         }
         out
     }
 
     /// At most [`SIMULATION_LANES`] models at once.
-    fn aligned_group(&self, models: &[&JointModel], upto: usize) -> Vec<Vec<f64>> {
+    fn aligned_group(&self, models: &[&JointModel], upto: usize, output: Output) -> Vec<Vec<f64>> {
         let range = self.align.start..self.align.end.min(upto);
         struct Plan {
             raw: JointModel,
@@ -390,11 +400,27 @@ impl<'a> Series<'a> {
             .iter()
             .zip(&first)
             .map(|(p, sim)| {
-                p.over
+                let mean = p
+                    .over
                     .clone()
                     .map(|i| self.measured[i] - sim[i])
                     .sum::<f64>()
-                    / p.over.len().max(1) as f64
+                    / p.over.len().max(1) as f64;
+                // On an encoder grid the recording sits on cleanly, the shift the fit's
+                // measure of a miss prefers (the run in every sample's cell of the grid, near
+                // its centre): the mean of the rounding errors is good to r/√(12N), the cells
+                // to about r/N.
+                match p.resolution {
+                    Some(r) if p.invariant && on_clean_grid(&self.measured[p.over.clone()], r) => {
+                        shift_into_cells(
+                            &self.measured[p.over.clone()],
+                            &sim[p.over.clone()],
+                            r,
+                            mean,
+                        )
+                    }
+                    _ => mean,
+                }
             })
             .collect();
         // The runs again from their estimated starts, side by side.
@@ -429,18 +455,109 @@ impl<'a> Series<'a> {
             .zip(first)
             .zip(offsets)
             .map(|((p, sim), offset)| {
+                let resolution = match output {
+                    Output::Measured => p.resolution,
+                    Output::Unrounded => None,
+                };
                 if p.invariant {
                     sim[..upto]
                         .iter()
-                        .map(|&x| quantize(x + offset, p.resolution))
+                        .map(|&x| quantize(x + offset, resolution))
                         .collect()
                 } else {
                     let sim = second.next().expect("a second run");
-                    sim.into_iter().map(|x| quantize(x, p.resolution)).collect()
+                    sim.into_iter().map(|x| quantize(x, resolution)).collect()
                 }
             })
             .collect()
     }
+}
+
+/// What an aligned run gives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Output {
+    /// The model's measurement: rounded to its encoder's grid.
+    Measured,
+    /// The position before the rounding.
+    Unrounded,
+}
+
+/// Positions on the grid of step `r` (its points at multiples of `r`, as the model rounds)
+/// with noise well under the cells' size on top: their RMS distance from the nearest grid
+/// point under half the rounding's, r/√12 (the noise floor's test, at the model's phase).
+pub(crate) fn on_clean_grid(measured: &[f64], r: f64) -> bool {
+    if measured.is_empty() || !(r > 0.0) {
+        return false;
+    }
+    let mean_square = measured
+        .iter()
+        .map(|&q| {
+            let f = q / r;
+            (f - f.round()).powi(2)
+        })
+        .sum::<f64>()
+        / measured.len() as f64;
+    r * mean_square.sqrt() < CLEAN_GRID_SPREAD * r / 12f64.sqrt()
+}
+
+/// See [`on_clean_grid`].
+const CLEAN_GRID_SPREAD: f64 = 0.5;
+
+/// A model's miss of one sample on the grid: its distance from the sample's cell's centre
+/// (the measured position's nearest grid point), and how far it lies outside the cell (± r/2)
+/// counted again. The distance alone is least squares on the cells, which a model that is not
+/// yet right needs (a slope everywhere, no dead zone to hide a missing effect in); the part
+/// outside makes a run that leaves a cell cost more than one that stays in it, which is what
+/// rounding does to the measured error.
+pub(crate) fn outside_cell(x: f64, measured: f64, r: f64) -> f64 {
+    let centre = r * (measured / r).round();
+    let d = x - centre;
+    CELL_CENTRE_PULL * d + d.signum() * (d.abs() - 0.5 * r).max(0.0)
+}
+
+/// See [`outside_cell`].
+const CELL_CENTRE_PULL: f64 = 1.0;
+
+/// The shift `o` of `run` that the fit's own measure of a miss on the grid ([`outside_cell`],
+/// squared and summed) prefers. That sum is convex in `o` and its slope rises with `o`, so
+/// bisection on the slope finds it from any bracket; around `start` (the mean residual) it is
+/// at most a few steps wide.
+fn shift_into_cells(measured: &[f64], run: &[f64], r: f64, start: f64) -> f64 {
+    let slope = |o: f64| -> f64 {
+        measured
+            .iter()
+            .zip(run)
+            .map(|(&m, &x)| {
+                let centre = r * (m / r).round();
+                let outside = (x + o - centre).abs() > 0.5 * r;
+                let rate = CELL_CENTRE_PULL + if outside { 1.0 } else { 0.0 };
+                outside_cell(x + o, m, r) * rate
+            })
+            .sum()
+    };
+    let (mut lo, mut hi) = (start - r, start + r);
+    for _ in 0..20 {
+        if slope(lo) <= 0.0 {
+            break;
+        }
+        lo -= hi - lo;
+    }
+    for _ in 0..20 {
+        if slope(hi) >= 0.0 {
+            break;
+        }
+        hi += hi - lo;
+    }
+    // 1e-9 of the bracket is far below anything a grid point's position can tell.
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if slope(mid) > 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// How a custom term's reading of the other joints is taken from a recording.
@@ -573,5 +690,58 @@ pub fn compare_data(model: &ActuatorModel, data: &Data<'_>) -> Comparison {
         tip_rmse_mm,
         present,
         idle,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A run shifted by an unknown amount and rounded: the shift the cells prefer puts the run
+    /// in at least as many cells as the mean of the rounding errors does, and is as close to
+    /// the truth, within a few thousandths of a step; with noise on top as well.
+    #[test]
+    fn the_shift_into_the_cells_is_at_least_the_mean() {
+        let r = 1e-3;
+        let mut noise = twin::noise::NoiseSource::new(3);
+        for (case, sigma) in [(0, 0.0), (1, 0.0), (2, 0.05 * r), (3, 0.1 * r)] {
+            let truth = (0.13 + 0.17 * case as f64) * r;
+            let run: Vec<f64> = (0..2000)
+                .map(|i| 0.05 * (i as f64 * 0.003).sin() + 0.01 * (i as f64 * 0.05).sin())
+                .collect();
+            let measured: Vec<f64> = run
+                .iter()
+                .map(|&x| r * ((x + truth) / r).round() + sigma * noise.gaussian())
+                .collect();
+            assert!(on_clean_grid(&measured, r), "case {case}");
+            let outside = |o: f64| {
+                measured
+                    .iter()
+                    .zip(&run)
+                    .filter(|&(&m, &x)| (x + o - r * (m / r).round()).abs() > 0.5 * r)
+                    .count()
+            };
+            let mean = measured.iter().zip(&run).map(|(m, x)| m - x).sum::<f64>() / 2000.0;
+            let shift = shift_into_cells(&measured, &run, r, mean);
+            assert!(outside(shift) <= outside(mean), "case {case}");
+            let tolerance = if sigma == 0.0 { 5e-3 * r } else { 0.02 * r };
+            assert!(
+                (shift - truth).abs() < tolerance,
+                "case {case}: {shift} against {truth} (the mean: {mean})"
+            );
+        }
+        // Positions spread across the grid are not on it cleanly.
+        let spread: Vec<f64> = (0..2000).map(|i| i as f64 * 1.37e-4).collect();
+        assert!(!on_clean_grid(&spread, r));
+    }
+
+    #[test]
+    fn outside_a_cell_the_miss_grows_with_the_distance() {
+        let r = 1.0;
+        // Inside the cell of 3 (2.5 to 3.5): its distance from the centre.
+        assert!((outside_cell(3.2, 3.04, r) - CELL_CENTRE_PULL * 0.2).abs() < 1e-12);
+        // Past its edge: the distance beyond it counted again.
+        assert!((outside_cell(3.9, 2.98, r) - (0.4 + CELL_CENTRE_PULL * 0.9)).abs() < 1e-12);
+        assert!((outside_cell(2.0, 3.0, r) + (0.5 + CELL_CENTRE_PULL)).abs() < 1e-12);
     }
 }

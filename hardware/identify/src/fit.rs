@@ -1,7 +1,9 @@
 //! Fitting a joint's parameters: Levenberg–Marquardt in a bounded, transformed space, the delay
 //! on the 1 ms grid, the encoder resolution read off the data.
 
-use crate::compare::{Comparison, Data, Series, Split, compare_data};
+use crate::compare::{
+    Comparison, Data, Output, Series, Split, compare_data, on_clean_grid, outside_cell, resolution,
+};
 use crate::{MAX_FIT_DELAY_MS, REMOVE_BELOW};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
@@ -44,21 +46,40 @@ impl<'a> JointData<'a> {
     }
 
     /// Residuals on the estimation part.
-    fn estimation_residuals(&self, model: &JointModel) -> Vec<f64> {
-        self.estimation_residuals_many(&[model])
+    fn estimation_residuals(&self, model: &JointModel, miss: Miss) -> Vec<f64> {
+        self.estimation_residuals_many(&[model], miss)
             .pop()
             .expect("one model")
     }
 
-    /// The same for several models, simulated side by side.
-    fn estimation_residuals_many(&self, models: &[&JointModel]) -> Vec<Vec<f64>> {
+    /// The same for several models, simulated side by side (all of one resolution: a fit's
+    /// models differ in their fitted parameters only).
+    fn estimation_residuals_many(&self, models: &[&JointModel], miss: Miss) -> Vec<Vec<f64>> {
         let r = &self.estimate_range;
+        let cells = match (miss, models.first().and_then(|m| resolution(m))) {
+            (Miss::OutsideCells, Some(step))
+                if on_clean_grid(&self.estimate.measured[r.clone()], step) =>
+            {
+                Some(step)
+            }
+            _ => None,
+        };
+        let output = match (miss, cells) {
+            (Miss::OutsideCells, None) => Output::Measured,
+            (Miss::Unrounded, _) | (Miss::OutsideCells, Some(_)) => Output::Unrounded,
+        };
         self.estimate
-            .aligned_many(models, r.end)
+            .aligned_many_as(models, r.end, output)
             .into_iter()
             .map(|sim| {
                 r.clone()
-                    .map(|i| sim[i] - self.estimate.measured[i])
+                    .map(|i| {
+                        let measured = self.estimate.measured[i];
+                        match cells {
+                            Some(step) => outside_cell(sim[i], measured, step),
+                            None => sim[i] - measured,
+                        }
+                    })
                     .collect()
             })
             .collect()
@@ -72,6 +93,20 @@ impl<'a> JointData<'a> {
             .map(|i| (sim[i] - self.validate.measured[i]).powi(2))
             .sum()
     }
+}
+
+/// How a fit measures a model's miss of the estimation data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Miss {
+    /// For a model with an encoder grid that the recording sits on cleanly, how far its
+    /// unrounded position runs outside each sample's cell of the grid (zero inside); otherwise
+    /// its measurement (rounded) against the recording's. A rounded run is flat between its flips, so LM's differences see
+    /// nothing or a whole step; the cells give it a slope, and the fit a precision of about a
+    /// step over the number of samples where the rounded errors give one over its root.
+    OutsideCells,
+    /// The unrounded position against the recording's: smooth, for the standard errors (the
+    /// rounding counted as noise, so they err on the large side).
+    Unrounded,
 }
 
 /// The parameters LM moves, in transformed space. Delay, quantization and held custom
@@ -178,6 +213,7 @@ pub(crate) struct Problem<'b> {
     /// The residuals at `theta`: LM asks for them and then for the Jacobian at the same
     /// point, whose forward differences start from them (one free run saved per Jacobian).
     at_theta: std::cell::RefCell<Option<DVector<f64>>>,
+    miss: Miss,
 }
 
 impl Problem<'_> {
@@ -192,7 +228,10 @@ impl Problem<'_> {
     }
 
     fn residuals_at(&self, theta: &DVector<f64>) -> DVector<f64> {
-        DVector::from_vec(self.data.estimation_residuals(&self.model_at(theta)))
+        DVector::from_vec(
+            self.data
+                .estimation_residuals(&self.model_at(theta), self.miss),
+        )
     }
 
     /// The residuals at `theta`, computed once per point.
@@ -239,7 +278,7 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
             })
             .collect();
         let refs: Vec<&JointModel> = models.iter().collect();
-        let runs = self.data.estimation_residuals_many(&refs);
+        let runs = self.data.estimation_residuals_many(&refs, self.miss);
         for (c, r) in runs.into_iter().enumerate() {
             let r = DVector::from_vec(r);
             jac.set_column(c, &((r - &r0) / steps[c]));
@@ -331,6 +370,7 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
         slots: slots.clone(),
         theta,
         at_theta: Default::default(),
+        miss: Miss::OutsideCells,
     };
     let start_residuals = problem.residuals_here();
     let start_rss = sum_sq(start_residuals.as_slice());
@@ -338,7 +378,7 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
         .with_patience(patience)
         .minimize(problem);
     let mut model = problem.model_at(&problem.theta);
-    let mut residuals = data.estimation_residuals(&model);
+    let mut residuals = data.estimation_residuals(&model, Miss::OutsideCells);
     let mut rss = sum_sq(&residuals);
     // LM can end where it cannot evaluate (a log-space slot driven past f64's range, say
     // k = ∞ from a start at k ≈ 0): a fit never hands back a model worse than its start.
@@ -350,7 +390,15 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
     }
     // Standard errors: σ²(JᵀJ)⁻¹ in θ, carried to natural units by the transform's slope.
     // Where JᵀJ is singular the data does not tell the parameters apart: every value is
-    // still reported, each with an infinite standard error.
+    // still reported, each with an infinite standard error. With an encoder grid, from the
+    // unrounded run (see [`Miss::Unrounded`]).
+    let noise_rss = if resolution(&model).is_some() {
+        problem.miss = Miss::Unrounded;
+        problem.at_theta.replace(None);
+        sum_sq(problem.residuals_here().as_slice())
+    } else {
+        rss
+    };
     let dof = (residuals.len().saturating_sub(slots.len())).max(1) as f64;
     let variances = problem
         .jacobian()
@@ -363,7 +411,7 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
             name: slot_name(&model, s),
             value: get(&model, s),
             std_error: variances[i].map_or(f64::INFINITY, |v| {
-                (rss / dof * v).sqrt() * slope(s, problem.theta[i])
+                (noise_rss / dof * v).sqrt() * slope(s, problem.theta[i])
             }),
         })
         .collect();
@@ -693,47 +741,108 @@ pub(crate) fn grid_coherence(xs: &[f64], r: f64) -> f64 {
     (c * c + s * s).sqrt() / xs.len().max(1) as f64
 }
 
-/// The encoder resolution the data shows: the largest step `r` such that the sample-to-sample
-/// changes lie on its multiples (|mean of e^{2πiΔq/r}| high). Changes, not values, because
-/// they are small multiples of `r`, so the test is not thrown off by a slightly wrong `r`.
-/// Searched below a third of the changes' spread (above it every `r` looks coherent).
-/// Returns a tiny step when there is nothing to find.
+/// The encoder resolution the data shows: the largest step `r` such that the changes (over
+/// one sample and over longer lags) lie on its multiples (|mean of e^{2πiΔq/r}| high),
+/// refined on the values. Changes first, because they are small multiples of `r`, so the
+/// search is not thrown off by a slightly wrong `r`; the values then decide, because only the
+/// true step (or a fraction of it) has every position on its grid. Returns a tiny step when
+/// there is nothing to find.
 pub fn estimate_resolution(values: &[f64]) -> f64 {
-    let Some(coarse) = coarse_resolution(values) else {
-        return 1e-6;
-    };
     // Every value is on the grid: a spread-out sample of them shows it as well as all of
     // them, at a fraction of the cost (the search evaluates thousands of steps).
     let stride = values.len().div_ceil(RESOLUTION_SAMPLES).max(1);
-    let values: Vec<f64> = values.iter().step_by(stride).copied().collect();
-    let values = values.as_slice();
+    let sample: Vec<f64> = values.iter().step_by(stride).copied().collect();
+    let sample = sample.as_slice();
+    let span = sample.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        - sample.iter().copied().fold(f64::INFINITY, f64::min);
+    // A grid a joint crosses only a few steps of cannot be told from a joint parked still.
+    let crossed = |r: f64| span >= MIN_GRID_STEPS * r;
     // The model quantizes absolute positions, so r must be right to about r/|q|: refine on
     // the values themselves, whose coherence peaks sharply at the true step.
     let best_near = |centre: f64, half_width: i32, step: f64| {
         (-half_width..=half_width)
             .map(|k| centre * (1.0 + k as f64 * step))
-            .map(|r| (r, grid_coherence(values, r)))
+            .map(|r| (r, grid_coherence(sample, r)))
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .map_or(centre, |(r, _)| r)
     };
-    // The coarse step can be a few per cent high; the peak is about 1e-4 wide (relative).
-    let near = best_near(coarse, 1000, 4e-5);
-    best_near(near, 40, 2e-6)
+    // Steps whose grid holds the positions (coherent, and crossed), with their coherence.
+    let mut candidates: Vec<(f64, f64)> = Vec::new();
+    let add = |r: f64, candidates: &mut Vec<(f64, f64)>| {
+        let coherence = grid_coherence(sample, r);
+        if crossed(r) && coherence >= GRID_PEAK {
+            candidates.push((r, coherence));
+        }
+    };
+    // Where no grid holds them, the step of the one-sample changes: what the callers' own
+    // tests (the changes' coherence, the positions on it) then reject.
+    let mut nothing_better = None;
+    // Changes over longer lags too: a joint that crosses a step every few samples has changes
+    // of 0 or 1 step, which are multiples of any step below its spread; over 16 samples they
+    // are many steps. Every lag's changes are multiples of the step.
+    for lag in RESOLUTION_LAGS {
+        if lag > 1 && lag >= values.len() / 4 {
+            break;
+        }
+        let all: Vec<f64> = values.windows(lag + 1).map(|w| w[lag] - w[0]).collect();
+        let stride = all.len().div_ceil(RESOLUTION_SAMPLES).max(1);
+        let diffs: Vec<f64> = all.iter().step_by(stride).copied().collect();
+        if diffs.is_empty() {
+            continue;
+        }
+        let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+        let spread =
+            (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
+        // A step below a third of the changes' spread: a few per cent high at most, and the
+        // values' peak is about 1e-4 wide (relative). A lag whose step is one already
+        // refined adds nothing.
+        if let Some(coarse) = coarse_resolution(&diffs, spread)
+            && !candidates
+                .iter()
+                .any(|&(r, _)| (coarse / r - 1.0).abs() < 0.03)
+        {
+            let r = best_near(best_near(coarse, 1000, 4e-5), 40, 2e-6);
+            nothing_better.get_or_insert(r);
+            add(r, &mut candidates);
+        }
+    }
+    let Some(best) = candidates.iter().map(|&(_, c)| c).reduce(f64::max) else {
+        return nothing_better.unwrap_or(1e-6);
+    };
+    // Multiples of r are multiples of r/2, r/3, ... as well, and noise on the grid looks
+    // larger against a smaller step: the true step is the largest about as coherent as any.
+    let (r, coherence) = candidates
+        .iter()
+        .copied()
+        .filter(|&(_, c)| c >= ON_THE_GRID_AS_WELL * best)
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .expect("the best candidate passes");
+    // A step found from the changes may be a fraction of the true one (changes of two steps
+    // only): a multiple of it whose grid holds the positions as well is the step.
+    for m in (2..=MAX_STEP_MULTIPLE).rev() {
+        let rm = best_near(m as f64 * r, 40, 2e-6);
+        if crossed(rm) && grid_coherence(sample, rm) >= ON_THE_GRID_AS_WELL * coherence {
+            return rm;
+        }
+    }
+    r
 }
 
-/// The step the sample-to-sample changes lie on, to a few per cent (see
-/// [`estimate_resolution`]); `None` when there is nothing to find.
-fn coarse_resolution(values: &[f64]) -> Option<f64> {
-    let all: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
-    let stride = all.len().div_ceil(RESOLUTION_SAMPLES).max(1);
-    let diffs: Vec<f64> = all.iter().step_by(stride).copied().collect();
-    if diffs.is_empty() {
-        return None;
-    }
-    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
-    let spread =
-        (diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt();
-    let coherence = |r: f64| grid_coherence(&diffs, r);
+/// The lags (in samples) whose changes the resolution search reads.
+const RESOLUTION_LAGS: [usize; 5] = [1, 4, 16, 64, 256];
+/// A candidate step holds the positions as well as another where its values' coherence is
+/// within this share of the other's (a wrong multiple of the step loses the positions between
+/// its points; the true step never has less coherence than its fractions).
+const ON_THE_GRID_AS_WELL: f64 = 0.98;
+/// The multiples of a found step tried as the true step.
+const MAX_STEP_MULTIPLE: usize = 6;
+/// How many steps of a grid the positions must span for it to count.
+const MIN_GRID_STEPS: f64 = 20.0;
+
+/// The step the sample-to-sample changes lie on, to a few per cent, searched below a third of
+/// the changes' spread (see [`estimate_resolution`]); `None` when there is nothing to find.
+fn coarse_resolution(diffs: &[f64], spread: f64) -> Option<f64> {
+    let coherence = |r: f64| grid_coherence(diffs, r);
     // Scan in 0.5 % steps from spread/3 down to spread/3000 (finer steps hide in the noise).
     // Multiples of r are multiples of r/2, r/3, ... as well, so take the largest step that
     // is nearly as coherent as the best one.
@@ -748,6 +857,9 @@ fn coarse_resolution(values: &[f64]) -> Option<f64> {
         .find(|&&(_, c)| c >= 0.8 * top)
         .map(|&(coarse, _)| coarse)
 }
+
+/// The values' coherence a step must have to be taken as their grid.
+const GRID_PEAK: f64 = 0.3;
 
 /// Fits the template (its base and every effect it has) to one joint of the data.
 pub(crate) fn fit_joint_data(data: &JointData, template: &JointModel) -> JointFit {

@@ -132,8 +132,18 @@ mod tests {
         let verdict = d.verdicts.iter().find(|v| v.joint == joint).unwrap();
         assert_eq!(verdict.state, VerdictState::Missing, "{}", verdict.text);
         let true_rmse = compare(&truth, &m, &split).rmse[joint.index()];
+        // On a clean encoder grid the truth's error is the noise alone, and a fitted model a
+        // standard error away from it flips some samples a whole step: within 2 of the
+        // truth's error there (the recovery bench's standard), 1.5 elsewhere. (A fit on the
+        // rounded run met 1.5 only because LM could not move from its start, the truth's
+        // base, and reported standard errors of 4e-7.)
+        let within = if effect.kind() == EffectKind::Quantization {
+            2.0
+        } else {
+            1.5
+        };
         assert!(
-            top.comparison.rmse[joint.index()] <= 1.5 * true_rmse.max(1e-12),
+            top.comparison.rmse[joint.index()] <= within * true_rmse.max(1e-12),
             "{} vs true {}",
             top.comparison.rmse[joint.index()],
             true_rmse
@@ -775,5 +785,63 @@ mod tests {
             .collect();
         let r = estimate_resolution(&values);
         assert!((r - 0.0015).abs() < 0.0015 * 0.01, "{r}");
+    }
+
+    /// Grids from fine to coarse against a sample's change (a joint crossing a step every ten
+    /// samples to three steps a sample, over 30 to 3000 steps), with noise up to an eighth of
+    /// the step on top, the grid's origin anywhere:
+    /// the step is found to 0.1 % (at most 2 of 60 not found, and none found wrong), never a
+    /// fraction or a multiple of it; smooth data keeps no credible grid (the noise floor stays
+    /// the noise).
+    #[test]
+    fn the_resolution_is_read_off_grids_fine_and_coarse() {
+        let mut draw = recovery::Draw::new(77);
+        let mut wrong = Vec::new();
+        for case in 0..60 {
+            let r = draw.log(1e-5, 1e-2);
+            // The changes' spread from a tenth of the step to three steps.
+            let per_sample = r * draw.log(0.1, 3.0);
+            let noise = r * draw.range(0.0, 0.125);
+            let origin = r * draw.unit();
+            // Positions over 30 to 3000 steps; the faster sine sets the speed.
+            let amplitude = draw.log(30.0, 3000.0) * r / 3.0;
+            let f2 = per_sample / (0.01 * std::f64::consts::TAU * amplitude);
+            let f1 = f2 * draw.range(0.05, 0.5);
+            let mut noise_source = twin::noise::NoiseSource::new(case);
+            let values: Vec<f64> = (0..2000)
+                .map(|i| {
+                    let t = i as f64 * 0.01;
+                    let q = amplitude
+                        * ((std::f64::consts::TAU * f1 * t).sin()
+                            + 0.5 * (std::f64::consts::TAU * f2 * t).sin());
+                    origin + r * ((q - origin) / r).round() + noise * noise_source.gaussian()
+                })
+                .collect();
+            let found = estimate_resolution(&values);
+            if (found / r - 1.0).abs() > 1e-3 {
+                let claimed = fit::grid_coherence(&values, found);
+                wrong.push((case, r, per_sample / r, noise / r, found / r, claimed));
+            }
+        }
+        // A joint creeping at an even speed across a step every ten samples has changes of
+        // the same size at every lag, multiples of many steps: it may go unfound, never
+        // found wrong (a step it returns holds too few positions to be taken as a grid).
+        let missed = wrong.iter().filter(|w| w.5 < 0.3).count();
+        assert!(
+            missed <= 2 && missed == wrong.len(),
+            "(case, r, changes/r, noise/r, found/r, coherence): {wrong:?}"
+        );
+        // Smooth positions with noise: no grid, so the floor is the noise.
+        for seed in 0..10 {
+            let mut noise_source = twin::noise::NoiseSource::new(100 + seed);
+            let values: Vec<f64> = (0..2000)
+                .map(|i| {
+                    let t = i as f64 * 0.01;
+                    0.3 * (t * 0.7 + seed as f64).sin() + 1e-4 * noise_source.gaussian()
+                })
+                .collect();
+            let floor = noise_floor(&values);
+            assert!((floor / 1e-4 - 1.0).abs() < 0.2, "seed {seed}: {floor}");
+        }
     }
 }

@@ -150,6 +150,10 @@ enum Bench {
         /// one case again; --cases and --seed are then not used.
         #[arg(long = "case")]
         only: Vec<u64>,
+        /// Writes each case's recording (`case-N.csv`) and its truth (`case-N.truth.toml`)
+        /// into this directory, to run `rig calibrate` on them by hand.
+        #[arg(long, value_name = "DIR")]
+        save: Option<PathBuf>,
     },
     /// Random and mutated frames through the decoder.
     Decoder {
@@ -282,7 +286,8 @@ fn run(cli: Cli) -> Result<()> {
             verbose,
             jobs,
             only,
-        }) => bench_recovery(cases, seed, &only, jobs, json, verbose),
+            save,
+        }) => bench_recovery(cases, seed, &only, jobs, json, verbose, save.as_deref()),
     }
 }
 
@@ -596,8 +601,12 @@ fn bench_recovery(
     jobs: usize,
     json: bool,
     verbose: bool,
+    save: Option<&Path>,
 ) -> Result<()> {
     use identify::recovery::{Report, draw_case, run_case};
+    if let Some(dir) = save {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     // Case i of seed s is the same case whatever the number of cases asked for.
     let case_number = |i: u64| match only.get(i as usize) {
         Some(&n) => n,
@@ -631,6 +640,20 @@ fn bench_recovery(
                         return;
                     }
                     let case = draw_case(case_number(i));
+                    if let Some(dir) = save {
+                        let saved = case
+                            .measurement
+                            .save(&dir.join(format!("case-{}.csv", case.seed)))
+                            .and_then(|()| {
+                                twin::model_file::save_model(
+                                    &case.truth,
+                                    &dir.join(format!("case-{}.truth.toml", case.seed)),
+                                )
+                            });
+                        if let Err(e) = saved {
+                            bar.suspend(|| eprintln!("rig: case {}: {e}", case.seed));
+                        }
+                    }
                     let outcome = run_case(&case);
                     if verbose {
                         // Printed even where the bar is hidden (stderr not a terminal).

@@ -512,3 +512,54 @@ fn a_fit_never_hands_back_a_model_worse_than_its_start() {
     let k = j["model"]["roll"]["k"].as_f64().expect("a finite k");
     assert!(k.is_finite(), "k = {k}");
 }
+
+/// A benchmark case saved with `--save` is a recording and a model file `rig calibrate` takes:
+/// the truth compared on its own recording ends within its floor, and the case's line names
+/// the same lesson the saved recording's loop ends on.
+#[test]
+fn a_saved_benchmark_case_is_taken_through_calibrate_by_hand() {
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().to_str().unwrap();
+    let out = rig(&[
+        "bench", "recovery", "--case", "1000243", "--json", "--save", saved,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let json: serde_json::Value =
+        serde_json::from_str(&stdout[stdout.find("\n{").expect("the JSON after the table")..])
+            .unwrap();
+    let outcome = &json["outcomes"][0];
+    let csv = dir.path().join("case-1000243.csv");
+    let truth = dir.path().join("case-1000243.truth.toml");
+    let csv = csv.to_str().unwrap();
+    let truth = truth.to_str().unwrap();
+    let compared = ok_json(&[
+        "calibrate",
+        "compare",
+        "--data",
+        csv,
+        "--model",
+        truth,
+        "--json",
+    ]);
+    let joints = compared["joints"].as_array().unwrap();
+    assert!(!joints.is_empty(), "{compared}");
+    let looped = ok_json(&["calibrate", "loop", "--data", csv, "--json"]);
+    // A case that hides nothing: the bench's lesson is that nothing was added, and so is
+    // the loop's on the saved file.
+    assert_eq!(outcome["truth"], "none", "{outcome}");
+    let added: Vec<String> = Joint::ALL
+        .iter()
+        .filter_map(|j| looped["model"][j.name()]["effects"].as_object())
+        .flat_map(|e| e.keys().cloned().collect::<Vec<_>>())
+        .collect();
+    assert_eq!(
+        outcome["lesson"] == "none",
+        added.is_empty(),
+        "{outcome} against {added:?}"
+    );
+}
