@@ -559,15 +559,49 @@ pub struct LoopStep {
     pub verdicts: Vec<Verdict>,
 }
 
+/// What [`workbench_loop`] reports as it goes.
+#[derive(Clone, Copy, Debug)]
+pub enum LoopEvent<'a> {
+    /// A revision of the path under way.
+    Step(&'a LoopStep),
+    /// The path ended with `joint` unexplained at `rmse`: the loop goes again from its start
+    /// without `without`, the effect the path added there first.
+    Retry {
+        joint: Joint,
+        without: EffectKind,
+        rmse: f64,
+    },
+    /// Which of the two paths the loop keeps for `joint` (see [`RETRY_GAIN`]).
+    RetryEnded {
+        joint: Joint,
+        without: EffectKind,
+        kept_retry: bool,
+        rmse_first: f64,
+        rmse_retry: f64,
+    },
+}
+
+/// A path that leaves a joint *unexplained* is given up for one tried without its first
+/// choice there where that one ends the joint explained, or at most this share of the first
+/// path's error (and no other joint worse than [`REMOVE_BELOW`] allows).
+///
+/// Adding the single best candidate at each step can start down the wrong road: an
+/// acceleration limit with a cogging ripple on one joint, where Stribeck friction alone
+/// removes more than either of the truth's two alone, and the two added after it never reach
+/// the floor (docs/results/recovery.md).
+pub const RETRY_GAIN: f64 = 0.9;
+
 /// The workbench's loop, as an engineer runs it by hand: diagnose; if an effect the model has
 /// no longer earns its place, take it out (or put its simpler form in its place); otherwise
 /// add the top significant candidate; and again, until nothing significant is left or
-/// `max_additions` is reached. Every step's errors are on the validation data.
+/// `max_additions` is reached. Where that path leaves a joint *unexplained*, the loop goes
+/// again without the effect it first added on that joint and keeps the better of the two
+/// paths (see [`RETRY_GAIN`]). Every step's errors are on the validation data.
 pub fn workbench_loop(
     model: &ActuatorModel,
     data: &Data<'_>,
     max_additions: usize,
-    mut progress: impl FnMut(&LoopStep),
+    mut progress: impl FnMut(LoopEvent<'_>),
 ) -> Vec<LoopStep> {
     let start = refit_data(model, data);
     let first = LoopStep {
@@ -579,16 +613,101 @@ pub fn workbench_loop(
         model: start,
         verdicts: Vec::new(),
     };
-    progress(&first);
+    progress(LoopEvent::Step(&first));
+    let mut path = greedy_path(first.clone(), data, max_additions, &[], &[], &mut progress);
+    let mut banned: Vec<(EffectKind, Joint)> = Vec::new();
+    let unexplained: Vec<Joint> = path
+        .steps
+        .last()
+        .expect("a first step")
+        .verdicts
+        .iter()
+        .filter(|v| v.state == VerdictState::Unexplained)
+        .map(|v| v.joint)
+        .collect();
+    for joint in unexplained {
+        let Some(first_choice) = path
+            .steps
+            .iter()
+            .find_map(|s| s.added.filter(|&(_, j)| j == joint))
+        else {
+            continue;
+        };
+        let last = path.steps.last().expect("a first step");
+        let rmse_first = last.comparison.rmse[joint.index()];
+        progress(LoopEvent::Retry {
+            joint,
+            without: first_choice.0,
+            rmse: rmse_first,
+        });
+        let mut bans = banned.clone();
+        bans.push(first_choice);
+        progress(LoopEvent::Step(&first));
+        let retry = greedy_path(
+            first.clone(),
+            data,
+            max_additions,
+            &bans,
+            &path.diagnoses,
+            &mut progress,
+        );
+        let retry_last = retry.steps.last().expect("a first step");
+        let rmse_retry = retry_last.comparison.rmse[joint.index()];
+        let explained = retry_last
+            .verdicts
+            .iter()
+            .any(|v| v.joint == joint && v.state == VerdictState::Explained);
+        let others_hold = data.joints().filter(|&j| j != joint).all(|j| {
+            retry_last.comparison.rmse[j.index()]
+                <= last.comparison.rmse[j.index()] * (1.0 + REMOVE_BELOW)
+        });
+        let kept_retry = others_hold && (explained || rmse_retry <= RETRY_GAIN * rmse_first);
+        progress(LoopEvent::RetryEnded {
+            joint,
+            without: first_choice.0,
+            kept_retry,
+            rmse_first,
+            rmse_retry,
+        });
+        if kept_retry {
+            path = retry;
+            banned = bans;
+        }
+    }
+    path.steps
+}
+
+/// One path of the loop: its steps, and the diagnosis of each step's model (where it was
+/// diagnosed), so that a retry does not diagnose again the models the two paths share.
+struct Path {
+    steps: Vec<LoopStep>,
+    diagnoses: Vec<(ActuatorModel, Diagnosis)>,
+}
+
+/// The loop's steps from `first`, each the change that costs least (a re-examination) or the
+/// top significant candidate, never adding an effect of `banned` (nor one the path took out).
+fn greedy_path(
+    first: LoopStep,
+    data: &Data<'_>,
+    max_additions: usize,
+    banned: &[(EffectKind, Joint)],
+    known: &[(ActuatorModel, Diagnosis)],
+    progress: &mut impl FnMut(LoopEvent<'_>),
+) -> Path {
     let mut steps = vec![first];
+    let mut diagnoses = Vec::new();
     // What the loop took out is never put back: the thresholds to enter and to remove are
     // apart (REMOVE_BELOW), and this makes sure of it across refits.
-    let mut retired: Vec<(EffectKind, Joint)> = Vec::new();
+    let mut retired: Vec<(EffectKind, Joint)> = banned.to_vec();
     let mut additions = 0;
     loop {
         let last = steps.last_mut().expect("a first step");
         let (reexamined, top) = if additions < max_additions {
-            let d = diagnose_data(&last.model, data);
+            let d = known
+                .iter()
+                .find(|(m, _)| *m == last.model)
+                .map(|(_, d)| d.clone())
+                .unwrap_or_else(|| diagnose_data(&last.model, data));
             last.verdicts = d.verdicts.clone();
             let last = &*last;
             // Significance is judged against the diagnosis' own refit of the current model;
@@ -605,7 +724,9 @@ pub fn workbench_loop(
                             .any(|k| retired.contains(&(k, c.joint)))
                 })
                 .cloned();
-            (d.reexamined, top)
+            let reexamined = d.reexamined.clone();
+            diagnoses.push((last.model.clone(), d));
+            (reexamined, top)
         } else {
             // No more additions: what the model has is still tested, so the loop does not
             // end on an effect the later ones made redundant.
@@ -648,8 +769,8 @@ pub fn workbench_loop(
         } else {
             break;
         };
-        progress(&step);
+        progress(LoopEvent::Step(&step));
         steps.push(step);
     }
-    steps
+    Path { steps, diagnoses }
 }

@@ -48,7 +48,9 @@ mod verdict;
 // Nothing reaches a sibling through these re-exports.
 pub use candidate::Candidate;
 pub use compare::{Comparison, Data, Split, compare, compare_data, free_run, is_idle};
-pub use diagnose::{Diagnosis, LoopStep, diagnose, diagnose_data, workbench_loop};
+pub use diagnose::{
+    Diagnosis, LoopEvent, LoopStep, RETRY_GAIN, diagnose, diagnose_data, workbench_loop,
+};
 pub use diagnostics::{JointDiagnostics, diagnostics, diagnostics_data};
 pub use excitation::standard_excitation;
 pub use fit::{

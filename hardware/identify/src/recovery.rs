@@ -35,7 +35,7 @@ use twin::joints::{Joint, JointVector, N_JOINTS};
 use twin::measurement::Measurement;
 
 use crate::compare::{Data, Split, compare_data};
-use crate::diagnose::{diagnose_data, workbench_loop};
+use crate::diagnose::{LoopEvent, diagnose_data, workbench_loop};
 use crate::excitation::WAVES;
 use crate::reexamine::simpler_form;
 use crate::verdict::{EXPLAINED_FLOOR_FACTOR, VerdictState};
@@ -591,6 +591,10 @@ pub struct Outcome {
     /// The worst truth joint's error after the loop over its noise floor (the recording's
     /// worst joint where nothing is hidden).
     pub error_over_floor: f64,
+    /// Paths the loop tried again without their first choice on a joint left *unexplained*,
+    /// and how many of those it kept (see [`crate::RETRY_GAIN`]).
+    pub retries: usize,
+    pub retries_kept: usize,
 }
 
 fn lesson_name(effects: &[EffectKind]) -> String {
@@ -630,6 +634,8 @@ pub fn run_case(case: &Case) -> Outcome {
         blocked: false,
         panic: None,
         error_over_floor: f64::NAN,
+        retries: 0,
+        retries_kept: 0,
     };
     let ran = catch_unwind(AssertUnwindSafe(|| judge(case, &mut outcome)));
     if let Err(payload) = ran {
@@ -651,7 +657,14 @@ fn judge(case: &Case, outcome: &mut Outcome) {
     let data = Data::one_file(m, &split);
     let nominal = ActuatorModel::nominal();
     let floors = compare_data(&case.truth, &data).rmse;
-    let steps = workbench_loop(&nominal, &data, RECOVERY_MAX_ADDITIONS, |_| {});
+    let (mut retries, mut retries_kept) = (0, 0);
+    let steps = workbench_loop(&nominal, &data, RECOVERY_MAX_ADDITIONS, |event| {
+        if let LoopEvent::RetryEnded { kept_retry, .. } = event {
+            retries += 1;
+            retries_kept += usize::from(kept_retry);
+        }
+    });
+    (outcome.retries, outcome.retries_kept) = (retries, retries_kept);
     let last = steps.last().expect("the loop's last step");
     let verdicts = if last.verdicts.is_empty() {
         diagnose_data(&last.model, &data).verdicts
@@ -915,6 +928,14 @@ impl std::fmt::Display for Report {
             (
                 "a candidate removing over half the error left not significant",
                 self.count(|o| o.blocked),
+            ),
+            (
+                "a path tried again without its first choice on a joint left unexplained",
+                self.outcomes.iter().map(|o| o.retries).sum(),
+            ),
+            (
+                "of those, the path kept because it ended better",
+                self.outcomes.iter().map(|o| o.retries_kept).sum(),
             ),
             ("panics", self.count(|o| o.panic.is_some())),
         ] {

@@ -327,3 +327,71 @@ fn a_force_from_another_joints_motion_is_suggested_and_fitted_as_a_term_across_j
     );
     assert!((again - after).abs() <= 0.05 * after, "{again} vs {after}");
 }
+
+/// A cogging ripple (41 periods per rad) and an acceleration limit on roll, 20 s at 20 ms:
+/// case 1000035 of `rig bench recovery` (seed 1), saved with `--save`; its truth lies beside it.
+fn cogging_and_accel_limit() -> (Measurement, ActuatorModel) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let m = Measurement::load(&dir.join("cogging-and-accel-limit.csv")).unwrap();
+    let truth =
+        twin::model_file::load_model(&dir.join("cogging-and-accel-limit.truth.toml")).unwrap();
+    (m, truth)
+}
+
+#[test]
+fn a_path_that_starts_on_the_wrong_effect_is_tried_again_without_it() {
+    // Stribeck friction alone removes more of roll's error than either of the truth's two
+    // alone; a path that takes it first ends unexplained far above the floor. Without it, the
+    // loop finds the cogging, then the acceleration limit, and ends at the floor.
+    let (m, truth) = cogging_and_accel_limit();
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    let mut retries = Vec::new();
+    let steps = workbench_loop(&ActuatorModel::nominal(), &data, 4, |event| {
+        if let identify::LoopEvent::RetryEnded {
+            joint,
+            without,
+            kept_retry,
+            rmse_first,
+            rmse_retry,
+        } = event
+        {
+            retries.push((joint, without, kept_retry, rmse_first, rmse_retry));
+        }
+    });
+    let roll = Joint::Roll;
+    let last = steps.last().unwrap();
+    let mut found: Vec<EffectKind> = last
+        .model
+        .joint(roll)
+        .effects()
+        .iter()
+        .map(|e| e.kind())
+        .collect();
+    found.sort();
+    let mut want = vec![EffectKind::Cogging, EffectKind::AccelLimit];
+    want.sort();
+    assert_eq!(found, want, "retries {retries:?}");
+    let truth_error = compare(&truth, &m, &split).rmse[roll.index()];
+    let error = last.comparison.rmse[roll.index()];
+    assert!(
+        error <= 1.5 * truth_error,
+        "{error} against the truth's {truth_error}"
+    );
+    assert!(
+        last.verdicts
+            .iter()
+            .any(|v| v.joint == roll && v.state == VerdictState::Explained),
+        "{:?}",
+        last.verdicts.iter().map(|v| &v.text).collect::<Vec<_>>()
+    );
+    // The mechanism this recording is kept for: the first path did start on Stribeck. (If a
+    // better ranking one day finds the truth first, this recording no longer tests the
+    // retry; draw another with `rig bench recovery --verbose`, whose lines say "tried again".)
+    assert!(
+        retries
+            .iter()
+            .any(|&(j, without, kept, ..)| j == roll && without == EffectKind::Stribeck && kept),
+        "{retries:?}"
+    );
+}

@@ -500,9 +500,53 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     .collect();
                 format!("{what:<28} {}", errors.join(", "))
             };
-            let steps = identify::workbench_loop(&loaded.model, &data, max, |s| {
-                if !common.json {
-                    println!("{}", line(s));
+            let mut retries: Vec<serde_json::Value> = Vec::new();
+            let steps = identify::workbench_loop(&loaded.model, &data, max, |event| {
+                use identify::LoopEvent;
+                match event {
+                    LoopEvent::Step(s) if !common.json => println!("{}", line(s)),
+                    LoopEvent::Step(_) => {}
+                    LoopEvent::Retry {
+                        joint,
+                        without,
+                        rmse,
+                    } if !common.json => {
+                        let (scale, unit) = joint.display_unit();
+                        println!(
+                            "{joint} is left unexplained at {:.4} {unit}; again from the start without {without} on {joint}:",
+                            rmse * scale
+                        );
+                    }
+                    LoopEvent::Retry { .. } => {}
+                    LoopEvent::RetryEnded {
+                        joint,
+                        without,
+                        kept_retry,
+                        rmse_first,
+                        rmse_retry,
+                    } => {
+                        if common.json {
+                            retries.push(serde_json::json!({
+                                "joint": joint.name(),
+                                "without": without.name(),
+                                "kept": if kept_retry { "retry" } else { "first" },
+                                "rmse_first": rmse_first,
+                                "rmse_retry": rmse_retry,
+                            }));
+                        } else {
+                            let (scale, unit) = joint.display_unit();
+                            let (kept, other) = if kept_retry {
+                                ("the path without it", "the first")
+                            } else {
+                                ("the first path", "the one without it")
+                            };
+                            println!(
+                                "kept {kept} ({joint} {:.4} {unit} against {:.4} {unit} on {other})",
+                                if kept_retry { rmse_retry } else { rmse_first } * scale,
+                                if kept_retry { rmse_first } else { rmse_retry } * scale,
+                            );
+                        }
+                    }
                 }
             });
             let last = steps.last().expect("a first step");
@@ -537,7 +581,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     .collect();
                 println!(
                     "{}",
-                    serde_json::json!({"steps": steps, "model": json::model(&last.model)})
+                    serde_json::json!({"steps": steps, "retries": retries, "model": json::model(&last.model)})
                 );
             }
         }

@@ -659,12 +659,16 @@ fn bench_recovery(
                         // Printed even where the bar is hidden (stderr not a terminal).
                         bar.suspend(|| {
                             eprintln!(
-                                "{} {}: {} -> {} ({:.1}× floor){}",
+                                "{} {}: {} -> {} ({:.1}× floor){}{}",
                                 if outcome.right { "right" } else { "WRONG" },
                                 case.seed,
                                 case.description,
                                 outcome.lesson,
                                 outcome.error_over_floor,
+                                match (outcome.retries, outcome.retries_kept) {
+                                    (0, _) => String::new(),
+                                    (n, k) => format!(" [tried again {n}, kept {k}]"),
+                                },
                                 outcome
                                     .panic
                                     .as_deref()
@@ -722,6 +726,8 @@ fn bench_recovery(
                     "blocked": o.blocked,
                     "panic": o.panic,
                     "error_over_floor": o.error_over_floor,
+                    "retries": o.retries,
+                    "retries_kept": o.retries_kept,
                 })
             })
             .collect();
