@@ -565,25 +565,26 @@ pub enum LoopEvent<'a> {
     /// A revision of the path under way.
     Step(&'a LoopStep),
     /// The path ended with `joint` unexplained at `rmse`: the loop goes again from its start
-    /// without `without`, the effect the path added there first.
+    /// without `without`, one of the effects the path added there.
     Retry {
         joint: Joint,
         without: EffectKind,
         rmse: f64,
     },
-    /// Which of the two paths the loop keeps for `joint` (see [`RETRY_GAIN`]).
+    /// Whether that path beats the first (see [`RETRY_GAIN`]) and every retry before it on
+    /// `joint`: the last one that does is kept.
     RetryEnded {
         joint: Joint,
         without: EffectKind,
-        kept_retry: bool,
+        best_so_far: bool,
         rmse_first: f64,
         rmse_retry: f64,
     },
 }
 
-/// A path that leaves a joint *unexplained* is given up for one tried without its first
-/// choice there where that one ends the joint explained, or at most this share of the first
-/// path's error (and no other joint worse than [`REMOVE_BELOW`] allows).
+/// A path that leaves a joint *unexplained* is given up for one tried without one of the
+/// effects it added there, where that one ends the joint explained, or at most this share of
+/// the first path's error (and no other joint worse than [`REMOVE_BELOW`] allows).
 ///
 /// Adding the single best candidate at each step can start down the wrong road: an
 /// acceleration limit with a cogging ripple on one joint, where Stribeck friction alone
@@ -595,8 +596,8 @@ pub const RETRY_GAIN: f64 = 0.9;
 /// no longer earns its place, take it out (or put its simpler form in its place); otherwise
 /// add the top significant candidate; and again, until nothing significant is left or
 /// `max_additions` is reached. Where that path leaves a joint *unexplained*, the loop goes
-/// again without the effect it first added on that joint and keeps the better of the two
-/// paths (see [`RETRY_GAIN`]). Every step's errors are on the validation data.
+/// again without each effect it added on that joint in turn and keeps the best path (see
+/// [`RETRY_GAIN`]). Every step's errors are on the validation data.
 pub fn workbench_loop(
     model: &ActuatorModel,
     data: &Data<'_>,
@@ -615,6 +616,8 @@ pub fn workbench_loop(
     };
     progress(LoopEvent::Step(&first));
     let mut path = greedy_path(first.clone(), data, max_additions, &[], &[], &mut progress);
+    // Every diagnosis run so far, by model: the paths share their first steps.
+    let mut known = std::mem::take(&mut path.diagnoses);
     let mut banned: Vec<(EffectKind, Joint)> = Vec::new();
     let unexplained: Vec<Joint> = path
         .steps
@@ -626,50 +629,62 @@ pub fn workbench_loop(
         .map(|v| v.joint)
         .collect();
     for joint in unexplained {
-        let Some(first_choice) = path
-            .steps
-            .iter()
-            .find_map(|s| s.added.filter(|&(_, j)| j == joint))
-        else {
-            continue;
-        };
-        let last = path.steps.last().expect("a first step");
+        // Each effect the path added on the joint, in the order it came: the path goes
+        // again without it, and the best of those that beat the path takes its place.
+        let mut choices: Vec<(EffectKind, Joint)> = Vec::new();
+        for s in &path.steps {
+            if let Some(added) = s.added.filter(|&(_, j)| j == joint)
+                && !choices.contains(&added)
+            {
+                choices.push(added);
+            }
+        }
+        let last = path.steps.last().expect("a first step").clone();
         let rmse_first = last.comparison.rmse[joint.index()];
-        progress(LoopEvent::Retry {
-            joint,
-            without: first_choice.0,
-            rmse: rmse_first,
-        });
-        let mut bans = banned.clone();
-        bans.push(first_choice);
-        progress(LoopEvent::Step(&first));
-        let retry = greedy_path(
-            first.clone(),
-            data,
-            max_additions,
-            &bans,
-            &path.diagnoses,
-            &mut progress,
-        );
-        let retry_last = retry.steps.last().expect("a first step");
-        let rmse_retry = retry_last.comparison.rmse[joint.index()];
-        let explained = retry_last
-            .verdicts
-            .iter()
-            .any(|v| v.joint == joint && v.state == VerdictState::Explained);
-        let others_hold = data.joints().filter(|&j| j != joint).all(|j| {
-            retry_last.comparison.rmse[j.index()]
-                <= last.comparison.rmse[j.index()] * (1.0 + REMOVE_BELOW)
-        });
-        let kept_retry = others_hold && (explained || rmse_retry <= RETRY_GAIN * rmse_first);
-        progress(LoopEvent::RetryEnded {
-            joint,
-            without: first_choice.0,
-            kept_retry,
-            rmse_first,
-            rmse_retry,
-        });
-        if kept_retry {
+        let mut best: Option<(Path, Vec<(EffectKind, Joint)>, f64)> = None;
+        for choice in choices {
+            progress(LoopEvent::Retry {
+                joint,
+                without: choice.0,
+                rmse: rmse_first,
+            });
+            let mut bans = banned.clone();
+            bans.push(choice);
+            progress(LoopEvent::Step(&first));
+            let mut retry = greedy_path(
+                first.clone(),
+                data,
+                max_additions,
+                &bans,
+                &known,
+                &mut progress,
+            );
+            known.append(&mut retry.diagnoses);
+            let retry_last = retry.steps.last().expect("a first step");
+            let rmse_retry = retry_last.comparison.rmse[joint.index()];
+            let explained = retry_last
+                .verdicts
+                .iter()
+                .any(|v| v.joint == joint && v.state == VerdictState::Explained);
+            let others_hold = data.joints().filter(|&j| j != joint).all(|j| {
+                retry_last.comparison.rmse[j.index()]
+                    <= last.comparison.rmse[j.index()] * (1.0 + REMOVE_BELOW)
+            });
+            let better = others_hold
+                && (explained || rmse_retry <= RETRY_GAIN * rmse_first)
+                && best.as_ref().is_none_or(|(_, _, b)| rmse_retry < *b);
+            progress(LoopEvent::RetryEnded {
+                joint,
+                without: choice.0,
+                best_so_far: better,
+                rmse_first,
+                rmse_retry,
+            });
+            if better {
+                best = Some((retry, bans, rmse_retry));
+            }
+        }
+        if let Some((retry, bans, _)) = best {
             path = retry;
             banned = bans;
         }

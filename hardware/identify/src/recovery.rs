@@ -591,8 +591,8 @@ pub struct Outcome {
     /// The worst truth joint's error after the loop over its noise floor (the recording's
     /// worst joint where nothing is hidden).
     pub error_over_floor: f64,
-    /// Paths the loop tried again without their first choice on a joint left *unexplained*,
-    /// and how many of those it kept (see [`crate::RETRY_GAIN`]).
+    /// Paths the loop tried again without an effect it added on a joint left *unexplained*,
+    /// and on how many joints one of those was kept (see [`crate::RETRY_GAIN`]).
     pub retries: usize,
     pub retries_kept: usize,
 }
@@ -657,14 +657,19 @@ fn judge(case: &Case, outcome: &mut Outcome) {
     let data = Data::one_file(m, &split);
     let nominal = ActuatorModel::nominal();
     let floors = compare_data(&case.truth, &data).rmse;
-    let (mut retries, mut retries_kept) = (0, 0);
+    let (mut retries, mut kept_on) = (0, Vec::new());
     let steps = workbench_loop(&nominal, &data, RECOVERY_MAX_ADDITIONS, |event| {
-        if let LoopEvent::RetryEnded { kept_retry, .. } = event {
+        if let LoopEvent::RetryEnded {
+            joint, best_so_far, ..
+        } = event
+        {
             retries += 1;
-            retries_kept += usize::from(kept_retry);
+            if best_so_far && !kept_on.contains(&joint) {
+                kept_on.push(joint);
+            }
         }
     });
-    (outcome.retries, outcome.retries_kept) = (retries, retries_kept);
+    (outcome.retries, outcome.retries_kept) = (retries, kept_on.len());
     let last = steps.last().expect("the loop's last step");
     let verdicts = if last.verdicts.is_empty() {
         diagnose_data(&last.model, &data).verdicts
@@ -930,11 +935,11 @@ impl std::fmt::Display for Report {
                 self.count(|o| o.blocked),
             ),
             (
-                "a path tried again without its first choice on a joint left unexplained",
+                "a path tried again without an effect it added on a joint left unexplained",
                 self.outcomes.iter().map(|o| o.retries).sum(),
             ),
             (
-                "of those, the path kept because it ended better",
+                "joints where such a path was kept because it ended better",
                 self.outcomes.iter().map(|o| o.retries_kept).sum(),
             ),
             ("panics", self.count(|o| o.panic.is_some())),

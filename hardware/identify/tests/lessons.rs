@@ -351,12 +351,12 @@ fn a_path_that_starts_on_the_wrong_effect_is_tried_again_without_it() {
         if let identify::LoopEvent::RetryEnded {
             joint,
             without,
-            kept_retry,
+            best_so_far,
             rmse_first,
             rmse_retry,
         } = event
         {
-            retries.push((joint, without, kept_retry, rmse_first, rmse_retry));
+            retries.push((joint, without, best_so_far, rmse_first, rmse_retry));
         }
     });
     let roll = Joint::Roll;

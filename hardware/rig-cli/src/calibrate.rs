@@ -501,8 +501,10 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 format!("{what:<28} {}", errors.join(", "))
             };
             let mut retries: Vec<serde_json::Value> = Vec::new();
+            let mut retried = false;
             let steps = identify::workbench_loop(&loaded.model, &data, max, |event| {
                 use identify::LoopEvent;
+                retried |= matches!(event, LoopEvent::Retry { .. });
                 match event {
                     LoopEvent::Step(s) if !common.json => println!("{}", line(s)),
                     LoopEvent::Step(_) => {}
@@ -521,7 +523,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     LoopEvent::RetryEnded {
                         joint,
                         without,
-                        kept_retry,
+                        best_so_far,
                         rmse_first,
                         rmse_retry,
                     } => {
@@ -529,21 +531,21 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             retries.push(serde_json::json!({
                                 "joint": joint.name(),
                                 "without": without.name(),
-                                "kept": if kept_retry { "retry" } else { "first" },
+                                "best_so_far": best_so_far,
                                 "rmse_first": rmse_first,
                                 "rmse_retry": rmse_retry,
                             }));
                         } else {
                             let (scale, unit) = joint.display_unit();
-                            let (kept, other) = if kept_retry {
-                                ("the path without it", "the first")
+                            let verdict = if best_so_far {
+                                "ends better: the loop takes this path unless a later retry ends better still"
                             } else {
-                                ("the first path", "the one without it")
+                                "does not end better: the loop keeps the path it had"
                             };
                             println!(
-                                "kept {kept} ({joint} {:.4} {unit} against {:.4} {unit} on {other})",
-                                if kept_retry { rmse_retry } else { rmse_first } * scale,
-                                if kept_retry { rmse_first } else { rmse_retry } * scale,
+                                "without {without}: {joint} {:.4} {unit} against {:.4} {unit}; {verdict}",
+                                rmse_retry * scale,
+                                rmse_first * scale,
                             );
                         }
                     }
@@ -551,6 +553,12 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             });
             let last = steps.last().expect("a first step");
             if !common.json {
+                if retried {
+                    println!("the path kept:");
+                    for s in &steps {
+                        println!("  {}", line(s));
+                    }
+                }
                 if last.verdicts.is_empty() {
                     println!(
                         "stopped after {max} additions (--max); diagnose the last model for its verdict"

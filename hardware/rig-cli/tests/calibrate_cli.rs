@@ -563,3 +563,37 @@ fn a_saved_benchmark_case_is_taken_through_calibrate_by_hand() {
         "{outcome} against {added:?}"
     );
 }
+
+#[test]
+fn the_loop_says_which_path_it_tried_again_and_which_it_kept() {
+    // A cogging ripple and an acceleration limit on roll (case 1000035 of the recovery
+    // bench): the first path takes Stribeck and ends unexplained; the path without it ends
+    // on the truth.
+    let csv = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../identify/tests/data/cogging-and-accel-limit.csv"
+    );
+    let looped = ok_json(&["calibrate", "loop", "--data", csv, "--json"]);
+    let retries = looped["retries"].as_array().expect("retries");
+    assert!(
+        retries.iter().any(|r| r["joint"] == "roll"
+            && r["without"] == "stribeck"
+            && r["best_so_far"] == true
+            && r["rmse_retry"].as_f64() < r["rmse_first"].as_f64()),
+        "{retries:?}"
+    );
+    let mut effects: Vec<String> = looped["model"]["roll"]["effects"]
+        .as_object()
+        .expect("roll's effects")
+        .keys()
+        .cloned()
+        .collect();
+    effects.sort();
+    assert_eq!(effects, ["accel_limit", "cogging"], "{looped}");
+    // The steps are the kept path's: none adds Stribeck.
+    let steps = looped["steps"].as_array().unwrap();
+    assert!(
+        steps.iter().all(|s| s["added"] != "stribeck:roll"),
+        "{steps:?}"
+    );
+}
