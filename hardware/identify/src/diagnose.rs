@@ -552,6 +552,8 @@ pub struct LoopStep {
     pub removed: Option<(EffectKind, Joint)>,
     /// Effects put in their simpler form together with `added` (see [`Candidate::replaced`]).
     pub replaced: Vec<(EffectKind, EffectKind)>,
+    /// The model after the step; where the diagnosis that followed refitted it lower, that
+    /// refit (see [`LoopEvent::Refitted`]).
     pub model: ActuatorModel,
     pub comparison: Comparison,
     /// The verdict per joint on this step's model, from the diagnosis that looked for the
@@ -564,6 +566,9 @@ pub struct LoopStep {
 pub enum LoopEvent<'a> {
     /// A revision of the path under way.
     Step(&'a LoopStep),
+    /// The diagnosis of that revision refitted its model to a lower error on some joint
+    /// (higher on none): the step holds the refit now, and the verdict is of it.
+    Refitted(&'a LoopStep),
     /// The path ended with `joint` unexplained at `rmse`: the loop goes again from its start
     /// without `without`, one of the effects the path added there.
     Retry {
@@ -723,7 +728,25 @@ fn greedy_path(
                 .find(|(m, _)| *m == last.model)
                 .map(|(_, d)| d.clone())
                 .unwrap_or_else(|| diagnose_data(&last.model, data));
+            let diagnosed = last.model.clone();
             last.verdicts = d.verdicts.clone();
+            // The diagnosis refits the whole model from where the step left it, and can land
+            // lower than the step's own fit (a candidate fitted from its guesses stopping in a
+            // worse valley): its verdicts and candidates are of that refit, so the step takes
+            // it, and the model the loop ends on is the one its verdict judged.
+            let lower = data.joints().any(|j| {
+                let i = j.index();
+                d.baseline.rmse[i] < last.comparison.rmse[i]
+            });
+            let never_higher = data.joints().all(|j| {
+                let i = j.index();
+                d.baseline.rmse[i] <= last.comparison.rmse[i]
+            });
+            if lower && never_higher {
+                last.model = d.baseline_model.clone();
+                last.comparison = d.baseline.clone();
+                progress(LoopEvent::Refitted(&*last));
+            }
             let last = &*last;
             // Significance is judged against the diagnosis' own refit of the current model;
             // a step must also beat the model the loop already has, or it would go backwards.
@@ -740,7 +763,7 @@ fn greedy_path(
                 })
                 .cloned();
             let reexamined = d.reexamined.clone();
-            diagnoses.push((last.model.clone(), d));
+            diagnoses.push((diagnosed, d));
             (reexamined, top)
         } else {
             // No more additions: what the model has is still tested, so the loop does not

@@ -328,14 +328,64 @@ fn a_force_from_another_joints_motion_is_suggested_and_fitted_as_a_term_across_j
     assert!((again - after).abs() <= 0.05 * after, "{again} vs {after}");
 }
 
+/// A saved recording of `rig bench recovery` (seed 1) and the truth it was drawn from.
+fn saved_case(name: &str) -> (Measurement, ActuatorModel) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let m = Measurement::load(&dir.join(format!("{name}.csv"))).unwrap();
+    let truth = twin::model_file::load_model(&dir.join(format!("{name}.truth.toml"))).unwrap();
+    (m, truth)
+}
+
+#[test]
+fn the_loop_ends_on_the_model_its_verdict_judged() {
+    // Gravity and load friction on pitch, 12 s at 20 ms (case 1000089). The load friction's
+    // candidate, fitted from its guesses, stops at 4.4 times the truth's error; the diagnosis
+    // that follows refits the same model to the truth's error and judged that refit
+    // *explained*, while the loop ended on (and would write out) the candidate's fit.
+    let (m, truth) = saved_case("gravity-and-load-friction");
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(&m, &split);
+    let mut refits = 0;
+    let steps = workbench_loop(&ActuatorModel::nominal(), &data, 4, |event| {
+        if let identify::LoopEvent::Refitted(_) = event {
+            refits += 1;
+        }
+    });
+    let pitch = Joint::Pitch;
+    let last = steps.last().unwrap();
+    let truth_error = compare(&truth, &m, &split).rmse[pitch.index()];
+    let error = last.comparison.rmse[pitch.index()];
+    assert!(
+        error <= 1.5 * truth_error,
+        "{error} against the truth's {truth_error} ({refits} refits)"
+    );
+    // Every verdict is of the step's own model, and that model gives the step's errors.
+    for s in &steps {
+        for v in &s.verdicts {
+            let step_error = s.comparison.rmse[v.joint.index()];
+            assert!(
+                (v.rmse - step_error).abs() <= 1e-9 * step_error,
+                "{}: verdict on {:.4e}, step at {step_error:.4e}",
+                v.joint,
+                v.rmse
+            );
+        }
+    }
+    let again = compare(&last.model, &m, &split).rmse[pitch.index()];
+    assert!((again - error).abs() <= 1e-9 * error, "{again} vs {error}");
+    assert!(
+        last.verdicts
+            .iter()
+            .any(|v| v.joint == pitch && v.state == VerdictState::Explained),
+        "{:?}",
+        last.verdicts.iter().map(|v| &v.text).collect::<Vec<_>>()
+    );
+}
+
 /// A cogging ripple (41 periods per rad) and an acceleration limit on roll, 20 s at 20 ms:
 /// case 1000035 of `rig bench recovery` (seed 1), saved with `--save`; its truth lies beside it.
 fn cogging_and_accel_limit() -> (Measurement, ActuatorModel) {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
-    let m = Measurement::load(&dir.join("cogging-and-accel-limit.csv")).unwrap();
-    let truth =
-        twin::model_file::load_model(&dir.join("cogging-and-accel-limit.truth.toml")).unwrap();
-    (m, truth)
+    saved_case("cogging-and-accel-limit")
 }
 
 #[test]

@@ -473,6 +473,16 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 bail!("{}: {why}", common.data.display());
             }
             let joints: Vec<Joint> = data.joints().collect();
+            let errors = |s: &identify::LoopStep| {
+                let errors: Vec<String> = joints
+                    .iter()
+                    .map(|j| {
+                        let (scale, unit) = j.display_unit();
+                        format!("{j} {:.4} {unit}", s.comparison.rmse[j.index()] * scale)
+                    })
+                    .collect();
+                errors.join(", ")
+            };
             let line = |s: &identify::LoopStep| {
                 let with: Vec<String> = s
                     .companions
@@ -491,14 +501,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     (Some((e, j)), None) => format!("+ {e} with {} on {j}", with.join(", ")),
                     (None, None) => "refitted as given".to_string(),
                 };
-                let errors: Vec<String> = joints
-                    .iter()
-                    .map(|j| {
-                        let (scale, unit) = j.display_unit();
-                        format!("{j} {:.4} {unit}", s.comparison.rmse[j.index()] * scale)
-                    })
-                    .collect();
-                format!("{what:<28} {}", errors.join(", "))
+                format!("{what:<28} {}", errors(s))
             };
             let mut retries: Vec<serde_json::Value> = Vec::new();
             let mut retried = false;
@@ -508,6 +511,10 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 match event {
                     LoopEvent::Step(s) if !common.json => println!("{}", line(s)),
                     LoopEvent::Step(_) => {}
+                    LoopEvent::Refitted(s) if !common.json => {
+                        println!("{:<28} {}", "  the diagnosis' refit:", errors(s))
+                    }
+                    LoopEvent::Refitted(_) => {}
                     LoopEvent::Retry {
                         joint,
                         without,
