@@ -483,25 +483,33 @@ pub(crate) enum Output {
 }
 
 /// Positions on the grid of step `r` (its points at multiples of `r`, as the model rounds)
-/// with noise well under the cells' size on top: their RMS distance from the nearest grid
-/// point under half the rounding's, r/√12 (the noise floor's test, at the model's phase).
+/// with noise well under the cells' size on top (the noise floor's test, at the model's phase).
 pub(crate) fn on_clean_grid(measured: &[f64], r: f64) -> bool {
     if measured.is_empty() || !(r > 0.0) {
         return false;
     }
+    spread_about_grid(measured, r, 0.0) < ON_GRID_SPREAD * (r / 12f64.sqrt())
+}
+
+/// Positions whose spread about a grid ([`spread_about_grid`]) is under this share of the
+/// rounding's (r/√12) sit on the grid, disturbed by noise.
+pub(crate) const ON_GRID_SPREAD: f64 = 0.5;
+
+/// The RMS distance of the positions from the nearest point of the grid of step `r` whose
+/// points lie at `(k + phase)·r`: about the noise σ where positions are on the grid plus noise
+/// (σ well under r/4), r/√12 where they ignore it.
+pub(crate) fn spread_about_grid(measured: &[f64], r: f64, phase: f64) -> f64 {
+    let n = measured.len().max(1) as f64;
     let mean_square = measured
         .iter()
         .map(|&q| {
-            let f = q / r;
+            let f = q / r - phase;
             (f - f.round()).powi(2)
         })
         .sum::<f64>()
-        / measured.len() as f64;
-    r * mean_square.sqrt() < CLEAN_GRID_SPREAD * r / 12f64.sqrt()
+        / n;
+    r * mean_square.sqrt()
 }
-
-/// See [`on_clean_grid`].
-const CLEAN_GRID_SPREAD: f64 = 0.5;
 
 /// A model's miss of one sample on the grid: its distance from the sample's cell's centre
 /// (the measured position's nearest grid point), and how far it lies outside the cell (± r/2)
@@ -509,29 +517,35 @@ const CLEAN_GRID_SPREAD: f64 = 0.5;
 /// yet right needs (a slope everywhere, no dead zone to hide a missing effect in); the part
 /// outside makes a run that leaves a cell cost more than one that stays in it, which is what
 /// rounding does to the measured error.
-pub(crate) fn outside_cell(x: f64, measured: f64, r: f64) -> f64 {
-    let centre = r * (measured / r).round();
-    let d = x - centre;
-    CELL_CENTRE_PULL * d + d.signum() * (d.abs() - 0.5 * r).max(0.0)
+pub(crate) fn cell_miss(x: f64, measured: f64, r: f64) -> f64 {
+    miss_from_centre(x - cell_centre(measured, r), r)
 }
 
-/// See [`outside_cell`].
-const CELL_CENTRE_PULL: f64 = 1.0;
+/// The centre of the grid cell (step `r`) a measured position lies in.
+fn cell_centre(measured: f64, r: f64) -> f64 {
+    r * (measured / r).round()
+}
 
-/// The shift `o` of `run` that the fit's own measure of a miss on the grid ([`outside_cell`],
+/// [`cell_miss`] of a position `d` from its cell's centre.
+fn miss_from_centre(d: f64, r: f64) -> f64 {
+    d + d.signum() * (d.abs() - 0.5 * r).max(0.0)
+}
+
+/// The shift `o` of `run` that the fit's own measure of a miss on the grid ([`cell_miss`],
 /// squared and summed) prefers. That sum is convex in `o` and its slope rises with `o`, so
 /// bisection on the slope finds it from any bracket; around `start` (the mean residual) it is
 /// at most a few steps wide.
 fn shift_into_cells(measured: &[f64], run: &[f64], r: f64, start: f64) -> f64 {
+    let centres: Vec<f64> = measured.iter().map(|&m| cell_centre(m, r)).collect();
     let slope = |o: f64| -> f64 {
-        measured
+        centres
             .iter()
             .zip(run)
-            .map(|(&m, &x)| {
-                let centre = r * (m / r).round();
-                let outside = (x + o - centre).abs() > 0.5 * r;
-                let rate = CELL_CENTRE_PULL + if outside { 1.0 } else { 0.0 };
-                outside_cell(x + o, m, r) * rate
+            .map(|(&centre, &x)| {
+                let d = x + o - centre;
+                // The miss's own slope: one inside the cell, two outside it.
+                let rate = if d.abs() > 0.5 * r { 2.0 } else { 1.0 };
+                miss_from_centre(d, r) * rate
             })
             .sum()
     };
@@ -739,9 +753,9 @@ mod tests {
     fn outside_a_cell_the_miss_grows_with_the_distance() {
         let r = 1.0;
         // Inside the cell of 3 (2.5 to 3.5): its distance from the centre.
-        assert!((outside_cell(3.2, 3.04, r) - CELL_CENTRE_PULL * 0.2).abs() < 1e-12);
+        assert!((cell_miss(3.2, 3.04, r) - 0.2).abs() < 1e-12);
         // Past its edge: the distance beyond it counted again.
-        assert!((outside_cell(3.9, 2.98, r) - (0.4 + CELL_CENTRE_PULL * 0.9)).abs() < 1e-12);
-        assert!((outside_cell(2.0, 3.0, r) + (0.5 + CELL_CENTRE_PULL)).abs() < 1e-12);
+        assert!((cell_miss(3.9, 2.98, r) - (0.4 + 0.9)).abs() < 1e-12);
+        assert!((cell_miss(2.0, 3.0, r) + (0.5 + 1.0)).abs() < 1e-12);
     }
 }

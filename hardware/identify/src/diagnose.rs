@@ -644,8 +644,8 @@ pub fn workbench_loop(
                 choices.push(added);
             }
         }
-        let last = path.steps.last().expect("a first step").clone();
-        let rmse_first = last.comparison.rmse[joint.index()];
+        let first_errors = path.steps.last().expect("a first step").comparison.rmse;
+        let rmse_first = first_errors[joint.index()];
         let mut best: Option<(Path, Vec<(EffectKind, Joint)>, f64)> = None;
         for choice in choices {
             progress(LoopEvent::Retry {
@@ -673,7 +673,7 @@ pub fn workbench_loop(
                 .any(|v| v.joint == joint && v.state == VerdictState::Explained);
             let others_hold = data.joints().filter(|&j| j != joint).all(|j| {
                 retry_last.comparison.rmse[j.index()]
-                    <= last.comparison.rmse[j.index()] * (1.0 + REMOVE_BELOW)
+                    <= first_errors[j.index()] * (1.0 + REMOVE_BELOW)
             });
             let better = others_hold
                 && (explained || rmse_retry <= RETRY_GAIN * rmse_first)

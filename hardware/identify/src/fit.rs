@@ -2,7 +2,7 @@
 //! on the 1 ms grid, the encoder resolution read off the data.
 
 use crate::compare::{
-    Comparison, Data, Output, Series, Split, compare_data, on_clean_grid, outside_cell, resolution,
+    Comparison, Data, Output, Series, Split, cell_miss, compare_data, on_clean_grid, resolution,
 };
 use crate::{MAX_FIT_DELAY_MS, REMOVE_BELOW};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -45,6 +45,20 @@ impl<'a> JointData<'a> {
             .fold(0.0, f64::max)
     }
 
+    /// How a fit of `model` measures its miss of the estimation part (see [`Miss`]): decided
+    /// once per fit, since neither the data nor the model's encoder step (never a fitted
+    /// parameter) changes within one.
+    fn miss_for(&self, model: &JointModel) -> Miss {
+        match resolution(model) {
+            Some(step)
+                if on_clean_grid(&self.estimate.measured[self.estimate_range.clone()], step) =>
+            {
+                Miss::Cells(step)
+            }
+            _ => Miss::Measured,
+        }
+    }
+
     /// Residuals on the estimation part.
     fn estimation_residuals(&self, model: &JointModel, miss: Miss) -> Vec<f64> {
         self.estimation_residuals_many(&[model], miss)
@@ -56,17 +70,9 @@ impl<'a> JointData<'a> {
     /// models differ in their fitted parameters only).
     fn estimation_residuals_many(&self, models: &[&JointModel], miss: Miss) -> Vec<Vec<f64>> {
         let r = &self.estimate_range;
-        let cells = match (miss, models.first().and_then(|m| resolution(m))) {
-            (Miss::OutsideCells, Some(step))
-                if on_clean_grid(&self.estimate.measured[r.clone()], step) =>
-            {
-                Some(step)
-            }
-            _ => None,
-        };
-        let output = match (miss, cells) {
-            (Miss::OutsideCells, None) => Output::Measured,
-            (Miss::Unrounded, _) | (Miss::OutsideCells, Some(_)) => Output::Unrounded,
+        let output = match miss {
+            Miss::Measured => Output::Measured,
+            Miss::Cells(_) | Miss::Unrounded => Output::Unrounded,
         };
         self.estimate
             .aligned_many_as(models, r.end, output)
@@ -75,9 +81,9 @@ impl<'a> JointData<'a> {
                 r.clone()
                     .map(|i| {
                         let measured = self.estimate.measured[i];
-                        match cells {
-                            Some(step) => outside_cell(sim[i], measured, step),
-                            None => sim[i] - measured,
+                        match miss {
+                            Miss::Cells(step) => cell_miss(sim[i], measured, step),
+                            Miss::Measured | Miss::Unrounded => sim[i] - measured,
                         }
                     })
                     .collect()
@@ -96,14 +102,15 @@ impl<'a> JointData<'a> {
 }
 
 /// How a fit measures a model's miss of the estimation data.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum Miss {
-    /// For a model with an encoder grid that the recording sits on cleanly, how far its
-    /// unrounded position runs outside each sample's cell of the grid (zero inside); otherwise
-    /// its measurement (rounded) against the recording's. A rounded run is flat between its flips, so LM's differences see
-    /// nothing or a whole step; the cells give it a slope, and the fit a precision of about a
-    /// step over the number of samples where the rounded errors give one over its root.
-    OutsideCells,
+    /// For a model with an encoder grid of this step that the recording sits on cleanly, its
+    /// unrounded position's distance from each sample's cell of the grid ([`cell_miss`]). A
+    /// rounded run is flat between its flips, so LM's differences see nothing or a whole
+    /// step; the cells give it a slope.
+    Cells(f64),
+    /// The model's measurement (rounded to its grid, if it has one) against the recording's.
+    Measured,
     /// The unrounded position against the recording's: smooth, for the standard errors (the
     /// rounding counted as noise, so they err on the large side).
     Unrounded,
@@ -370,7 +377,7 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
         slots: slots.clone(),
         theta,
         at_theta: Default::default(),
-        miss: Miss::OutsideCells,
+        miss: data.miss_for(template),
     };
     let start_residuals = problem.residuals_here();
     let start_rss = sum_sq(start_residuals.as_slice());
@@ -378,7 +385,7 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
         .with_patience(patience)
         .minimize(problem);
     let mut model = problem.model_at(&problem.theta);
-    let mut residuals = data.estimation_residuals(&model, Miss::OutsideCells);
+    let mut residuals = data.estimation_residuals(&model, problem.miss);
     let mut rss = sum_sq(&residuals);
     // LM can end where it cannot evaluate (a log-space slot driven past f64's range, say
     // k = ∞ from a start at k ≈ 0): a fit never hands back a model worse than its start.

@@ -285,22 +285,15 @@ fn draw_effect(
     }
 }
 
-/// The effects a one-effect case draws from (load friction needs gravity on its joint, so it
-/// comes only in pairs with it).
-const SINGLE: [EffectKind; 12] = [
-    EffectKind::Delay,
-    EffectKind::Saturation,
-    EffectKind::Coulomb,
-    EffectKind::Stribeck,
-    EffectKind::Gravity,
-    EffectKind::Drag,
-    EffectKind::Offset,
-    EffectKind::Cogging,
-    EffectKind::PositionLoop,
-    EffectKind::Backlash,
-    EffectKind::AccelLimit,
-    EffectKind::Quantization,
-];
+/// The effects a one-effect case draws from: the whole catalogue, so that a new effect joins
+/// the benchmark by itself, but load friction (it needs gravity on its joint, so it comes
+/// only in pairs with it).
+fn single() -> Vec<EffectKind> {
+    EffectKind::ALL
+        .into_iter()
+        .filter(|&k| k != EffectKind::LoadFriction)
+        .collect()
+}
 
 /// Effects the insertion joint may hide: those of the drive, not of a load.
 const DRIVE: [EffectKind; 5] = [
@@ -322,7 +315,7 @@ fn draw_kind(draw: &mut Draw, joint: Joint) -> EffectKind {
     if joint == Joint::Insertion {
         draw.pick(&DRIVE)
     } else {
-        draw.pick(&SINGLE)
+        draw.pick(&single())
     }
 }
 
@@ -644,6 +637,8 @@ pub fn run_case(case: &Case) -> Outcome {
             .cloned()
             .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
             .unwrap_or_else(|| "a panic".to_string());
+        // A panic after the lesson was written (in the judging that follows the loop) still
+        // leaves the case a panic, not right.
         outcome.lesson = "panic".to_string();
         outcome.right = false;
         outcome.panic = Some(why);
@@ -688,17 +683,7 @@ fn judge(case: &Case, outcome: &mut Outcome) {
             }
             v
         });
-    let added_on = |j: Joint| -> Vec<EffectKind> {
-        let mut k: Vec<EffectKind> = last
-            .model
-            .joint(j)
-            .effects()
-            .iter()
-            .map(|e| e.kind())
-            .collect();
-        k.sort();
-        k
-    };
+    let added_on = |j: Joint| -> Vec<EffectKind> { last.model.joint(j).effect_kinds() };
     outcome.lesson = {
         let shown: Vec<String> = truth_joints
             .iter()

@@ -4,6 +4,7 @@
 //! down, or one that explains the data with an absurd parameter, is never significant.
 
 use crate::candidate::Candidate;
+use crate::compare::{ON_GRID_SPREAD, spread_about_grid};
 use crate::fit::{FittedParameter, JointData, JointFit, estimate_resolution, grid_coherence};
 use crate::force::ForceDiagnostics;
 use twin::actuator::EffectKind;
@@ -34,9 +35,6 @@ const ABSURD_ACCELERATION_FACTOR: f64 = 100.0;
 /// reversals) gives σ.
 /// The changes' coherence with a step (see `grid_coherence`) above which the step is real.
 const GRID_CREDIBLE: f64 = 0.3;
-/// Positions whose spread about the grid is under this share of the rounding's (r/√12) sit
-/// on the grid, disturbed by noise.
-const ON_GRID_SPREAD: f64 = 0.5;
 
 pub fn noise_floor(measured: &[f64]) -> f64 {
     // The first 2000 samples show the step as well as all of them (and cost a third).
@@ -89,7 +87,7 @@ pub fn noise_floor(measured: &[f64]) -> f64 {
         // noise where the joint crosses steps quickly). Positions spread across the grid (a
         // log interpolated between its steps) carry the rounding, r/√12.
         let rounding = r / 12f64.sqrt();
-        let about = spread_about_grid(measured, r);
+        let about = spread_about_grid(measured, r, grid_phase(measured, r));
         if about < ON_GRID_SPREAD * rounding {
             about
         } else {
@@ -100,27 +98,15 @@ pub fn noise_floor(measured: &[f64]) -> f64 {
     }
 }
 
-/// The RMS distance of the positions from the nearest point of the grid of step `r` (its
-/// phase the circular mean of the positions'): about the noise σ where positions are on the
-/// grid plus noise (σ well under r/4), r/√12 where they ignore it.
-fn spread_about_grid(measured: &[f64], r: f64) -> f64 {
+/// The phase of the grid of step `r` the positions sit on: their circular mean in cells.
+fn grid_phase(measured: &[f64], r: f64) -> f64 {
     let (mut c, mut s) = (0.0, 0.0);
     for &q in measured {
         let (sin, cos) = (std::f64::consts::TAU * q / r).sin_cos();
         c += cos;
         s += sin;
     }
-    let phase = s.atan2(c) / std::f64::consts::TAU;
-    let n = measured.len().max(1) as f64;
-    let mean_square = measured
-        .iter()
-        .map(|&q| {
-            let f = q / r - phase;
-            (f - f.round()).powi(2)
-        })
-        .sum::<f64>()
-        / n;
-    r * mean_square.sqrt()
+    s.atan2(c) / std::f64::consts::TAU
 }
 
 /// The residual's autocorrelation at lags 1..=[`WHITENESS_LAGS`] against the 99 % band of

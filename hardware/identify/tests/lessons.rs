@@ -411,17 +411,11 @@ fn a_path_that_starts_on_the_wrong_effect_is_tried_again_without_it() {
     });
     let roll = Joint::Roll;
     let last = steps.last().unwrap();
-    let mut found: Vec<EffectKind> = last
-        .model
-        .joint(roll)
-        .effects()
-        .iter()
-        .map(|e| e.kind())
-        .collect();
-    found.sort();
-    let mut want = vec![EffectKind::Cogging, EffectKind::AccelLimit];
-    want.sort();
-    assert_eq!(found, want, "retries {retries:?}");
+    assert_eq!(
+        last.model.joint(roll).effect_kinds(),
+        [EffectKind::Cogging, EffectKind::AccelLimit],
+        "retries {retries:?}"
+    );
     let truth_error = compare(&truth, &m, &split).rmse[roll.index()];
     let error = last.comparison.rmse[roll.index()];
     assert!(

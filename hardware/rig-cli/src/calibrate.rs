@@ -504,10 +504,8 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 format!("{what:<28} {}", errors(s))
             };
             let mut retries: Vec<serde_json::Value> = Vec::new();
-            let mut retried = false;
             let steps = identify::workbench_loop(&loaded.model, &data, max, |event| {
                 use identify::LoopEvent;
-                retried |= matches!(event, LoopEvent::Retry { .. });
                 match event {
                     LoopEvent::Step(s) if !common.json => println!("{}", line(s)),
                     LoopEvent::Step(_) => {}
@@ -534,15 +532,14 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                         rmse_first,
                         rmse_retry,
                     } => {
-                        if common.json {
-                            retries.push(serde_json::json!({
-                                "joint": joint.name(),
-                                "without": without.name(),
-                                "best_so_far": best_so_far,
-                                "rmse_first": rmse_first,
-                                "rmse_retry": rmse_retry,
-                            }));
-                        } else {
+                        retries.push(serde_json::json!({
+                            "joint": joint.name(),
+                            "without": without.name(),
+                            "best_so_far": best_so_far,
+                            "rmse_first": rmse_first,
+                            "rmse_retry": rmse_retry,
+                        }));
+                        if !common.json {
                             let (scale, unit) = joint.display_unit();
                             let verdict = if best_so_far {
                                 "ends better: the loop takes this path unless a later retry ends better still"
@@ -560,7 +557,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             });
             let last = steps.last().expect("a first step");
             if !common.json {
-                if retried {
+                if !retries.is_empty() {
                     println!("the path kept:");
                     for s in &steps {
                         println!("  {}", line(s));

@@ -342,6 +342,13 @@ impl JointModel {
         &self.effects
     }
 
+    /// The kinds of its effects, in catalogue order.
+    pub fn effect_kinds(&self) -> Vec<EffectKind> {
+        let mut kinds: Vec<EffectKind> = self.effects.iter().map(|e| e.kind()).collect();
+        kinds.sort();
+        kinds
+    }
+
     pub fn effect(&self, kind: EffectKind) -> Option<&Effect> {
         self.effects.iter().find(|e| e.kind() == kind)
     }
