@@ -133,11 +133,7 @@ fn assert_ends_on_gravity_and_coulomb(
     );
     assert!((got_g - g).abs() <= 0.1 * g, "g = {got_g} (truth {g})");
     assert!((got_c - c).abs() <= 0.1 * c, "c = {got_c} (truth {c})");
-    let measured: Vec<f64> = m.positions[split.validate.clone()]
-        .iter()
-        .map(|q| q[Joint::Pitch.index()])
-        .collect();
-    let floor = noise_floor(&measured);
+    let floor = validation_floor(&m, &split, Joint::Pitch);
     let error = last.comparison.rmse[Joint::Pitch.index()];
     assert!(error <= 1.5 * floor, "{error} against the floor {floor}");
     eprintln!("steps {changes:?}: g {got_g:.4} c {got_c:.4}, error {error:.2e} floor {floor:.2e}");
@@ -276,11 +272,7 @@ fn a_force_from_another_joints_motion_is_suggested_and_fitted_as_a_term_across_j
     let nominal = ActuatorModel::nominal();
     let yaw = Joint::Yaw;
     let before = compare(&nominal, &m, &split).rmse[yaw.index()];
-    let measured: Vec<f64> = m.positions[split.validate.clone()]
-        .iter()
-        .map(|q| q[yaw.index()])
-        .collect();
-    let floor = noise_floor(&measured);
+    let floor = validation_floor(&m, &split, yaw);
     assert!(
         before > 5.0 * floor,
         "the coupling shows: {before} vs {floor}"
@@ -326,6 +318,15 @@ fn a_force_from_another_joints_motion_is_suggested_and_fitted_as_a_term_across_j
         100.0 * best.improvement
     );
     assert!((again - after).abs() <= 0.05 * after, "{again} vs {after}");
+}
+
+/// The noise floor of `joint`'s measured positions on the validation part.
+fn validation_floor(m: &Measurement, split: &Split, joint: Joint) -> f64 {
+    let measured: Vec<f64> = m.positions[split.validate.clone()]
+        .iter()
+        .map(|q| q[joint.index()])
+        .collect();
+    noise_floor(&measured)
 }
 
 /// A saved recording of `rig bench recovery` (seed 1) and the truth it was drawn from.
