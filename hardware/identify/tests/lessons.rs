@@ -329,6 +329,17 @@ fn validation_floor(m: &Measurement, split: &Split, joint: Joint) -> f64 {
     noise_floor(&measured)
 }
 
+/// The loop's last step judged `joint` *explained*.
+fn assert_explained(last: &identify::LoopStep, joint: Joint) {
+    assert!(
+        last.verdicts
+            .iter()
+            .any(|v| v.joint == joint && v.state == VerdictState::Explained),
+        "{:?}",
+        last.verdicts.iter().map(|v| &v.text).collect::<Vec<_>>()
+    );
+}
+
 /// A saved recording of `rig bench recovery` (seed 1) and the truth it was drawn from.
 fn saved_case(name: &str) -> (Measurement, ActuatorModel) {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
@@ -374,13 +385,7 @@ fn the_loop_ends_on_the_model_its_verdict_judged() {
     }
     let again = compare(&last.model, &m, &split).rmse[pitch.index()];
     assert!((again - error).abs() <= 1e-9 * error, "{again} vs {error}");
-    assert!(
-        last.verdicts
-            .iter()
-            .any(|v| v.joint == pitch && v.state == VerdictState::Explained),
-        "{:?}",
-        last.verdicts.iter().map(|v| &v.text).collect::<Vec<_>>()
-    );
+    assert_explained(last, pitch);
 }
 
 /// A cogging ripple (41 periods per rad) and an acceleration limit on roll, 20 s at 20 ms:
@@ -423,13 +428,7 @@ fn a_path_that_starts_on_the_wrong_effect_is_tried_again_without_it() {
         error <= 1.5 * truth_error,
         "{error} against the truth's {truth_error}"
     );
-    assert!(
-        last.verdicts
-            .iter()
-            .any(|v| v.joint == roll && v.state == VerdictState::Explained),
-        "{:?}",
-        last.verdicts.iter().map(|v| &v.text).collect::<Vec<_>>()
-    );
+    assert_explained(last, roll);
     // The mechanism this recording is kept for: the first path did start on Stribeck. (If a
     // better ranking one day finds the truth first, this recording no longer tests the
     // retry; draw another with `rig bench recovery --verbose`, whose lines say "tried again".)
