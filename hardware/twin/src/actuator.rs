@@ -30,6 +30,7 @@ pub enum EffectKind {
     Saturation,
     Coulomb,
     Stribeck,
+    Hysteresis,
     Gravity,
     LoadFriction,
     Drag,
@@ -37,6 +38,7 @@ pub enum EffectKind {
     Cogging,
     PositionLoop,
     Backlash,
+    Elastic,
     AccelLimit,
     Quantization,
 }
@@ -53,11 +55,12 @@ pub enum Domain {
 }
 
 impl EffectKind {
-    pub const ALL: [EffectKind; 13] = [
+    pub const ALL: [EffectKind; 15] = [
         EffectKind::Delay,
         EffectKind::Saturation,
         EffectKind::Coulomb,
         EffectKind::Stribeck,
+        EffectKind::Hysteresis,
         EffectKind::Gravity,
         EffectKind::LoadFriction,
         EffectKind::Drag,
@@ -65,6 +68,7 @@ impl EffectKind {
         EffectKind::Cogging,
         EffectKind::PositionLoop,
         EffectKind::Backlash,
+        EffectKind::Elastic,
         EffectKind::AccelLimit,
         EffectKind::Quantization,
     ];
@@ -75,6 +79,7 @@ impl EffectKind {
             EffectKind::Saturation => "saturation",
             EffectKind::Coulomb => "coulomb",
             EffectKind::Stribeck => "stribeck",
+            EffectKind::Hysteresis => "hysteresis",
             EffectKind::Gravity => "gravity",
             EffectKind::LoadFriction => "load_friction",
             EffectKind::Drag => "drag",
@@ -82,6 +87,7 @@ impl EffectKind {
             EffectKind::Cogging => "cogging",
             EffectKind::PositionLoop => "position_loop",
             EffectKind::Backlash => "backlash",
+            EffectKind::Elastic => "elastic",
             EffectKind::AccelLimit => "accel_limit",
             EffectKind::Quantization => "quantization",
         }
@@ -98,6 +104,7 @@ impl EffectKind {
             EffectKind::Saturation => &["v"],
             EffectKind::Coulomb => &["c"],
             EffectKind::Stribeck => &["s", "vs"],
+            EffectKind::Hysteresis => &["c", "x0"],
             EffectKind::Gravity => &["g", "p"],
             EffectKind::LoadFriction => &["mu"],
             EffectKind::Drag => &["cd"],
@@ -105,6 +112,7 @@ impl EffectKind {
             EffectKind::Cogging => &["m", "n", "p"],
             EffectKind::PositionLoop => &["kp"],
             EffectKind::Backlash => &["b"],
+            EffectKind::Elastic => &["f", "zeta", "rho"],
             EffectKind::AccelLimit => &["a"],
             EffectKind::Quantization => &["r"],
         }
@@ -115,7 +123,8 @@ impl EffectKind {
         use Domain::*;
         match self {
             EffectKind::Saturation | EffectKind::AccelLimit => &[Positive],
-            EffectKind::Stribeck => &[NonNegative, Positive],
+            EffectKind::Stribeck | EffectKind::Hysteresis => &[NonNegative, Positive],
+            EffectKind::Elastic => &[Positive, NonNegative, NonNegative],
             EffectKind::Gravity => &[NonNegative, Any],
             EffectKind::Offset => &[Any],
             EffectKind::Cogging => &[NonNegative, Positive, Any],
@@ -144,6 +153,9 @@ impl EffectKind {
             EffectKind::Saturation => "the servo's speed ceiling: the command is clipped",
             EffectKind::Coulomb => "dry friction",
             EffectKind::Stribeck => "breakaway friction decaying with speed",
+            EffectKind::Hysteresis => {
+                "dry friction with pre-sliding: a stiff spring just after each reversal (Dahl)"
+            }
             EffectKind::Gravity => "load torque proportional to sin(angle + p)",
             EffectKind::LoadFriction => {
                 "dry friction that grows with the gravity load the gears carry"
@@ -155,6 +167,9 @@ impl EffectKind {
                 "stiffness toward the integrated command (a position servo)"
             }
             EffectKind::Backlash => "transmission dead band between motor and output",
+            EffectKind::Elastic => {
+                "a spring and damper between motor and load: resonance, ringing, lag"
+            }
             EffectKind::AccelLimit => "saturation of the servo's acceleration",
             EffectKind::Quantization => "encoder resolution of the measurement",
         }
@@ -174,6 +189,7 @@ impl EffectKind {
             EffectKind::Saturation => Effect::Saturation { v: p[0] },
             EffectKind::Coulomb => Effect::Coulomb { c: p[0] },
             EffectKind::Stribeck => Effect::Stribeck { s: p[0], vs: p[1] },
+            EffectKind::Hysteresis => Effect::Hysteresis { c: p[0], x0: p[1] },
             EffectKind::Gravity => Effect::Gravity { g: p[0], p: p[1] },
             EffectKind::LoadFriction => Effect::LoadFriction { mu: p[0] },
             EffectKind::Drag => Effect::Drag { cd: p[0] },
@@ -185,6 +201,11 @@ impl EffectKind {
             },
             EffectKind::PositionLoop => Effect::PositionLoop { kp: p[0] },
             EffectKind::Backlash => Effect::Backlash { b: p[0] },
+            EffectKind::Elastic => Effect::Elastic {
+                f: p[0],
+                zeta: p[1],
+                rho: p[2],
+            },
             EffectKind::AccelLimit => Effect::AccelLimit { a: p[0] },
             EffectKind::Quantization => Effect::Quantization { r: p[0] },
         }
@@ -208,6 +229,9 @@ pub enum Effect {
     Coulomb { c: f64 },
     /// `- s·exp(-(w/vs)²)·tanh(w/eps)`.
     Stribeck { s: f64, vs: f64 },
+    /// `- z`, with the Dahl friction state `dz/dt = (|w|/x0)·(c·sgn(w) - z)`: `c` the sliding
+    /// level, `x0` the pre-sliding displacement over which it builds up after a reversal.
+    Hysteresis { c: f64, x0: f64 },
     /// `- g·sin(th + p)`.
     Gravity { g: f64, p: f64 },
     /// `- mu·|g·sin(th + p)|·tanh(w/eps)`, with the joint's gravity `g`, `p`.
@@ -222,6 +246,10 @@ pub enum Effect {
     PositionLoop { kp: f64 },
     /// Output follows the motor with a dead band of width `b`.
     Backlash { b: f64 },
+    /// A two-mass transmission: spring and damper between motor and load, resonance `f` (Hz,
+    /// the load against a held motor), damping ratio `zeta`, load-to-motor inertia ratio
+    /// `rho`; the encoder is on the load.
+    Elastic { f: f64, zeta: f64, rho: f64 },
     /// `a = clamp(a, -A, A)`.
     AccelLimit { a: f64 },
     /// `measured = r·round(q/r)`.
@@ -235,6 +263,7 @@ impl Effect {
             Effect::Saturation { .. } => EffectKind::Saturation,
             Effect::Coulomb { .. } => EffectKind::Coulomb,
             Effect::Stribeck { .. } => EffectKind::Stribeck,
+            Effect::Hysteresis { .. } => EffectKind::Hysteresis,
             Effect::Gravity { .. } => EffectKind::Gravity,
             Effect::LoadFriction { .. } => EffectKind::LoadFriction,
             Effect::Drag { .. } => EffectKind::Drag,
@@ -242,6 +271,7 @@ impl Effect {
             Effect::Cogging { .. } => EffectKind::Cogging,
             Effect::PositionLoop { .. } => EffectKind::PositionLoop,
             Effect::Backlash { .. } => EffectKind::Backlash,
+            Effect::Elastic { .. } => EffectKind::Elastic,
             Effect::AccelLimit { .. } => EffectKind::AccelLimit,
             Effect::Quantization { .. } => EffectKind::Quantization,
         }
@@ -254,6 +284,7 @@ impl Effect {
             Effect::Saturation { v } => vec![v],
             Effect::Coulomb { c } => vec![c],
             Effect::Stribeck { s, vs } => vec![s, vs],
+            Effect::Hysteresis { c, x0 } => vec![c, x0],
             Effect::Gravity { g, p } => vec![g, p],
             Effect::LoadFriction { mu } => vec![mu],
             Effect::Drag { cd } => vec![cd],
@@ -261,6 +292,7 @@ impl Effect {
             Effect::Cogging { m, n, p } => vec![m, n, p],
             Effect::PositionLoop { kp } => vec![kp],
             Effect::Backlash { b } => vec![b],
+            Effect::Elastic { f, zeta, rho } => vec![f, zeta, rho],
             Effect::AccelLimit { a } => vec![a],
             Effect::Quantization { r } => vec![r],
         }
@@ -297,9 +329,25 @@ impl Effect {
             Effect::Delay { d } if d > MAX_DELAY => {
                 Err(format!("d must be at most {MAX_DELAY} s, got {d} s"))
             }
+            Effect::Elastic { f, rho, .. } if elastic_resonance(f, rho) > MAX_ELASTIC_RESONANCE => {
+                Err(format!(
+                    "f·√(1 + rho) (the transmission's resonance with the motor free, {:.1} Hz) must be at most {MAX_ELASTIC_RESONANCE} Hz: the 1 ms integrator does not resolve a faster one",
+                    elastic_resonance(f, rho)
+                ))
+            }
             _ => Ok(()),
         }
     }
+}
+
+/// The highest resonance an elastic transmission may have (motor free, Hz): about 13 steps
+/// of the 1 ms integrator per period, where semi-implicit Euler keeps the frequency within
+/// 1 % and the damping within a few per cent.
+pub const MAX_ELASTIC_RESONANCE: f64 = 75.0;
+
+/// The resonance of a two-mass transmission with both masses free: `f·√(1 + rho)`.
+pub fn elastic_resonance(f: f64, rho: f64) -> f64 {
+    f * (1.0 + rho).sqrt()
 }
 
 fn is_whole_ms(seconds: f64) -> bool {
@@ -477,6 +525,8 @@ struct LaneParams<L> {
     coulomb: L,
     stribeck: L,
     inv_vs: L,
+    hysteresis: L,
+    step_over_x0: L,
     gravity: L,
     gravity_phase: L,
     load_friction: L,
@@ -487,6 +537,9 @@ struct LaneParams<L> {
     cogging_phase: L,
     position_gain: L,
     half_backlash: L,
+    elastic_stiffness: L,
+    elastic_damping: L,
+    elastic_rho: L,
     accel_limit: L,
     resolution: [f64; LANES],
     /// Whether any lane has the effect: a term no lane has is skipped (the nominal twin
@@ -494,10 +547,12 @@ struct LaneParams<L> {
     any_delay: bool,
     any_friction: bool,
     any_stribeck: bool,
+    any_hysteresis: bool,
     any_drag: bool,
     any_gravity: bool,
     any_cogging: bool,
     any_loads: bool,
+    any_elastic: bool,
 }
 
 /// Flat per-lane values while the models are read.
@@ -509,6 +564,8 @@ struct LaneValues {
     coulomb: [f64; LANES],
     stribeck: [f64; LANES],
     inv_vs: [f64; LANES],
+    hysteresis: [f64; LANES],
+    step_over_x0: [f64; LANES],
     gravity: [f64; LANES],
     gravity_phase: [f64; LANES],
     load_friction: [f64; LANES],
@@ -519,6 +576,9 @@ struct LaneValues {
     cogging_phase: [f64; LANES],
     position_gain: [f64; LANES],
     half_backlash: [f64; LANES],
+    elastic_stiffness: [f64; LANES],
+    elastic_damping: [f64; LANES],
+    elastic_rho: [f64; LANES],
     accel_limit: [f64; LANES],
 }
 
@@ -535,6 +595,8 @@ impl<L: Lane> LaneParams<L> {
             coulomb: c(self.coulomb),
             stribeck: c(self.stribeck),
             inv_vs: c(self.inv_vs),
+            hysteresis: c(self.hysteresis),
+            step_over_x0: c(self.step_over_x0),
             gravity: c(self.gravity),
             gravity_phase: c(self.gravity_phase),
             load_friction: c(self.load_friction),
@@ -545,15 +607,20 @@ impl<L: Lane> LaneParams<L> {
             cogging_phase: c(self.cogging_phase),
             position_gain: c(self.position_gain),
             half_backlash: c(self.half_backlash),
+            elastic_stiffness: c(self.elastic_stiffness),
+            elastic_damping: c(self.elastic_damping),
+            elastic_rho: c(self.elastic_rho),
             accel_limit: c(self.accel_limit),
             resolution: self.resolution,
             any_delay: self.any_delay,
             any_friction: self.any_friction,
             any_stribeck: self.any_stribeck,
+            any_hysteresis: self.any_hysteresis,
             any_drag: self.any_drag,
             any_gravity: self.any_gravity,
             any_cogging: self.any_cogging,
             any_loads: self.any_loads,
+            any_elastic: self.any_elastic,
         }
     }
 }
@@ -580,6 +647,10 @@ impl LaneParams<Lanes> {
                         v.stribeck[i] = s;
                         v.inv_vs[i] = 1.0 / vs;
                     }
+                    Effect::Hysteresis { c, x0 } => {
+                        v.hysteresis[i] = c;
+                        v.step_over_x0[i] = STEP / x0;
+                    }
                     Effect::Gravity { g, p } => {
                         v.gravity[i] = g;
                         v.gravity_phase[i] = p;
@@ -594,6 +665,12 @@ impl LaneParams<Lanes> {
                     }
                     Effect::PositionLoop { kp } => v.position_gain[i] = kp,
                     Effect::Backlash { b } => v.half_backlash[i] = b / 2.0,
+                    Effect::Elastic { f, zeta, rho } => {
+                        let omega = 2.0 * std::f64::consts::PI * f;
+                        v.elastic_stiffness[i] = omega * omega;
+                        v.elastic_damping[i] = 2.0 * zeta * omega;
+                        v.elastic_rho[i] = rho;
+                    }
                     Effect::AccelLimit { a } => v.accel_limit[i] = a,
                     Effect::Quantization { r } => resolution[i] = r,
                 }
@@ -616,6 +693,8 @@ impl LaneParams<Lanes> {
             coulomb: l(v.coulomb),
             stribeck: l(v.stribeck),
             inv_vs: l(v.inv_vs),
+            hysteresis: l(v.hysteresis),
+            step_over_x0: l(v.step_over_x0),
             gravity: l(v.gravity),
             gravity_phase: l(v.gravity_phase),
             load_friction: l(v.load_friction),
@@ -626,27 +705,35 @@ impl LaneParams<Lanes> {
             cogging_phase: l(v.cogging_phase),
             position_gain: l(v.position_gain),
             half_backlash: l(v.half_backlash),
+            elastic_stiffness: l(v.elastic_stiffness),
+            elastic_damping: l(v.elastic_damping),
+            elastic_rho: l(v.elastic_rho),
             accel_limit: l(v.accel_limit),
             resolution,
             any_delay: delay_steps.iter().any(|&d| d > 0),
             any_friction: any(&v.coulomb) || any_stribeck || any(&v.load_friction),
             any_stribeck,
+            any_hysteresis: any(&v.hysteresis),
             any_drag: any(&v.drag),
             any_gravity,
             any_cogging,
             any_loads: any_gravity || any_cogging || any(&v.offset) || any(&v.position_gain),
+            any_elastic: any(&v.elastic_stiffness),
         }
     }
 }
 
-/// The motion of the lanes: motor velocity `w`, motor position `th`, output `q`, and the
-/// reference `r` the commands integrate to.
+/// The motion of the lanes: motor velocity `w`, motor position `th`, output `q`, the
+/// reference `r` the commands integrate to, the load's velocity `v` (an elastic
+/// transmission's; elsewhere the motor's) and the Dahl friction state `z` (hysteresis).
 #[derive(Clone, Copy, Debug)]
 struct Motion<L> {
     w: L,
     th: L,
     q: L,
     r: L,
+    v: L,
+    z: L,
 }
 
 impl<L: Lane> Motion<L> {
@@ -658,6 +745,8 @@ impl<L: Lane> Motion<L> {
             th: c(self.th),
             q: c(self.q),
             r: c(self.r),
+            v: c(self.v),
+            z: c(self.z),
         }
     }
 }
@@ -738,6 +827,8 @@ impl ServoLanes {
                 th: q0,
                 q: q0,
                 r: q0,
+                v: splat(0.0),
+                z: splat(0.0),
             },
             memory: Memory {
                 steps: 0,
@@ -756,6 +847,7 @@ impl ServoLanes {
     /// references move to the motors, so a position loop holds the braked pose.
     fn brake(&mut self) {
         self.motion.w = splat(0.0);
+        self.motion.v = splat(0.0);
         self.motion.r = self.motion.th;
         if let Some(line) = &mut self.memory.delay_line {
             line.fill([0.0; LANES]);
@@ -834,14 +926,51 @@ fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, 
     } else {
         ([0.0; LANES], [NO_OTHER_JOINTS; LANES])
     };
-    let a = acceleration(p, u_d, w, th, m.r, memory, custom_time, &others);
-    m.w = w + splat::<L>(STEP) * a;
-    m.th = th + splat::<L>(STEP) * m.w;
+    let h = splat::<L>(STEP);
+    let mut a = acceleration(p, u_d, w, th, m.r, m.z, memory, custom_time, &others);
+    // elastic: the spring and damper between motor and load, at the start of the step; with
+    // backlash in the same transmission the spring acts only beyond the dead band. `force`
+    // is the load's acceleration; the motor feels it `rho` times.
+    let force = if p.any_elastic {
+        let gap = th - m.q;
+        let half = p.half_backlash;
+        let stretch = gap - clamp_symmetric(gap, half);
+        let engaged = half.le(gap.abs());
+        let force = L::select(
+            engaged,
+            p.elastic_stiffness * stretch + p.elastic_damping * (w - m.v),
+            splat(0.0),
+        );
+        a -= p.elastic_rho * force;
+        force
+    } else {
+        splat(0.0)
+    };
+    m.w = w + h * a;
+    m.th = th + h * m.w;
+    // hysteresis: the Dahl state over the step at the new speed, integrated exactly
+    // (z relaxes toward c·sgn(w) over a distance x0), so a stiff pre-sliding spring is stable
+    // at any speed.
+    if p.any_hysteresis {
+        let target = fast_math::lanes::copysign(p.hysteresis, m.w);
+        let decay = fast_math::lanes::exp(-(m.w.abs() * p.step_over_x0));
+        m.z = target + (m.z - target) * decay;
+    }
     // backlash: the output follows the motor with a dead band of width b.
     let half = p.half_backlash;
     let gap = m.th - m.q;
     let q = L::select(gap.lt(-half), m.th + half, m.q);
-    m.q = L::select(gap.gt(half), m.th - half, q);
+    let q = L::select(gap.gt(half), m.th - half, q);
+    if p.any_elastic {
+        // The elastic lanes' load moves by its own velocity; the others' as backlash says.
+        let elastic = p.elastic_stiffness.gt(splat(0.0));
+        let v = m.v + h * force;
+        m.q = L::select(elastic, m.q + h * v, q);
+        m.v = L::select(elastic, v, m.w);
+    } else {
+        m.q = q;
+        m.v = m.w;
+    }
 }
 
 /// The acceleration of §3 at a state, for every lane: the sum of the terms and its clamp.
@@ -855,6 +984,7 @@ fn acceleration<L: Lane>(
     w: L,
     th: L,
     r: L,
+    z: L,
     memory: &Memory,
     t: [f64; LANES],
     others: &[OtherJoints; LANES],
@@ -875,6 +1005,10 @@ fn acceleration<L: Lane>(
             let x = w * p.inv_vs;
             a -= p.stribeck * fast_math::lanes::exp(-(x * x)) * sign;
         }
+    }
+    // hysteresis: the Dahl friction state (zero in the lanes without it).
+    if p.any_hysteresis {
+        a -= z;
     }
     // drag: damping that grows with the square of the speed.
     if p.any_drag {
@@ -930,7 +1064,9 @@ pub struct ServoState {
 }
 
 /// The model's acceleration at each state, by the integrator's own terms (for equation-error
-/// diagnostics: what the model says the servo does at a measured state).
+/// diagnostics: what the model says the servo does at a measured state). A state does not
+/// hold the integrator's memory: hysteresis is taken as fully slid (`c·tanh(w/eps)`), and an
+/// elastic transmission's spring, which needs the load's state, is left out.
 pub fn accelerations_at(model: &JointModel, states: &[ServoState]) -> Vec<f64> {
     let lanes = ServoLanes::new(
         [model; LANES],
@@ -946,12 +1082,19 @@ pub fn accelerations_at(model: &JointModel, states: &[ServoState]) -> Vec<f64> {
         let u_d = clamp_symmetric(get(|s| s.u), lanes.params.saturation);
         let t = std::array::from_fn(|i| group.get(i).map_or(0.0, |s| s.t));
         let others = std::array::from_fn(|i| group.get(i).map_or(NO_OTHER_JOINTS, |s| s.others));
+        let w = get(|s| s.w);
+        let slid = if lanes.params.any_hysteresis {
+            lanes.params.hysteresis * fast_math::lanes::tanh(w * splat::<Lanes>(1.0 / FRICTION_EPS))
+        } else {
+            splat(0.0)
+        };
         let a = acceleration(
             &lanes.params,
             u_d,
-            get(|s| s.w),
+            w,
             get(|s| s.th),
             get(|s| s.r),
+            slid,
             &lanes.memory,
             t,
             &others,
@@ -1028,6 +1171,16 @@ impl JointServo {
         self.lanes.motion.q.to_array()[0]
     }
 
+    /// Load velocity: an elastic transmission's load, elsewhere the motor's velocity.
+    pub fn v(&self) -> f64 {
+        self.lanes.motion.v.to_array()[0]
+    }
+
+    /// The hysteresis' friction state `z` (0 without it).
+    pub fn friction_state(&self) -> f64 {
+        self.lanes.motion.z.to_array()[0]
+    }
+
     /// The reference the commands integrate to.
     pub fn r(&self) -> f64 {
         self.lanes.motion.r.to_array()[0]
@@ -1093,6 +1246,11 @@ impl Twin {
     /// Motor velocities.
     pub fn velocity(&self) -> JointVector {
         self.lanes.motion.w.to_array()
+    }
+
+    /// Motor positions (the motor side of each transmission, before quantisation).
+    pub fn motor(&self) -> JointVector {
+        self.lanes.motion.th.to_array()
     }
 
     /// What the encoders report now: quantised, plus noise if the twin has any.
@@ -1504,7 +1662,8 @@ mod tests {
             JointModel::new(0.9, 0.030)
                 .with_effect(Effect::Gravity { g: 2.0, p: 0.1 })
                 .with_effect(Effect::LoadFriction { mu: 0.4 })
-                .with_effect(Effect::Stribeck { s: 0.2, vs: 0.05 }),
+                .with_effect(Effect::Stribeck { s: 0.2, vs: 0.05 })
+                .with_effect(Effect::Hysteresis { c: 0.3, x0: 0.001 }),
             JointModel::new(1.1, 0.020)
                 .with_effect(Effect::Cogging {
                     m: 1.0,
@@ -1512,7 +1671,12 @@ mod tests {
                     p: 0.3,
                 })
                 .with_effect(Effect::PositionLoop { kp: 30.0 })
-                .with_effect(Effect::Backlash { b: 0.002 }),
+                .with_effect(Effect::Backlash { b: 0.002 })
+                .with_effect(Effect::Elastic {
+                    f: 18.0,
+                    zeta: 0.1,
+                    rho: 0.5,
+                }),
             JointModel::new(1.0, 0.050)
                 .with_effect(Effect::Saturation { v: 0.5 })
                 .with_effect(Effect::AccelLimit { a: 5.0 })
@@ -1729,5 +1893,210 @@ mod tests {
         assert!(m.validate().unwrap_err().contains("multiple of 1 ms"));
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Coulomb { c: -1.0 });
         assert!(m.validate().unwrap_err().contains("c must be"));
+        let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Hysteresis { c: 0.3, x0: 0.0 });
+        assert!(m.validate().unwrap_err().contains("x0 must be a finite number > 0"));
+        // An elastic transmission the 1 ms step cannot resolve is refused; one just inside is not.
+        let elastic = |f| {
+            JointModel::nominal(Joint::Yaw).with_effect(Effect::Elastic {
+                f,
+                zeta: 0.1,
+                rho: 3.0,
+            })
+        };
+        let err = elastic(40.0).validate().unwrap_err();
+        assert!(err.contains("f·√(1 + rho)") && err.contains("80.0 Hz"), "{err}");
+        assert!(elastic(37.0).validate().is_ok());
+    }
+
+    /// The deflection `th - q` of an elastic transmission: one sample per step.
+    fn deflection_after_a_stop(model: &JointModel) -> (Vec<f64>, Vec<f64>) {
+        let mut s = JointServo::new(model, 0.0);
+        for _ in 0..300 {
+            s.step_1ms(0.5);
+        }
+        let (mut gap, mut motor_w) = (Vec::new(), Vec::new());
+        for _ in 0..1500 {
+            s.step_1ms(0.0);
+            gap.push(s.th() - s.q());
+            motor_w.push(s.w());
+        }
+        (gap, motor_w)
+    }
+
+    #[test]
+    fn an_elastic_transmission_rings_at_its_frequency_and_decays_by_its_damping() {
+        // rho = 0: the motor feels nothing of the load, so once the servo has stopped the
+        // motor (tau = 40 ms, 0.3 s is 7.5 tau) the load rings freely on its spring:
+        // f·√(1 - zeta²), with a decrement of 2π·zeta/√(1 - zeta²) per period.
+        let (f, zeta) = (20.0, 0.05);
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Elastic { f, zeta, rho: 0.0 });
+        let (gap, _) = deflection_after_a_stop(&m);
+        let free = &gap[300..];
+        let crossings: Vec<f64> = free
+            .windows(2)
+            .enumerate()
+            .filter(|(_, w)| w[0] > 0.0 && w[1] <= 0.0)
+            .map(|(i, w)| i as f64 + w[0] / (w[0] - w[1]))
+            .collect();
+        assert!(crossings.len() >= 10, "{} crossings", crossings.len());
+        let periods = crossings.len() - 1;
+        let period_ms = (crossings[periods] - crossings[0]) / periods as f64;
+        let damped = f * (1.0 - zeta * zeta).sqrt();
+        let measured = 1000.0 / period_ms;
+        assert!(
+            (measured - damped).abs() < 0.01 * damped,
+            "rings at {measured} Hz, expected {damped}"
+        );
+        // The decrement from the peaks between crossings.
+        let peak = |k: usize| {
+            let (a, b) = (crossings[k] as usize, crossings[k + 1] as usize);
+            free[a..b].iter().fold(0.0f64, |m, x| m.max(x.abs()))
+        };
+        let decrement = (peak(0) / peak(periods - 1)).ln() / (periods - 1) as f64;
+        let expected = 2.0 * std::f64::consts::PI * zeta / (1.0 - zeta * zeta).sqrt();
+        assert!(
+            (decrement - expected).abs() < 0.05 * expected,
+            "decrement {decrement}, expected {expected}"
+        );
+        // Without the motor's reaction its motion is the rigid model's, bit for bit.
+        let rigid = JointModel::new(1.0, 0.040);
+        let (rigid_gap, rigid_w) = deflection_after_a_stop(&rigid);
+        let (_, elastic_w) = deflection_after_a_stop(&m);
+        assert!(rigid_gap.iter().all(|&g| g == 0.0));
+        assert!(rigid_w.iter().zip(&elastic_w).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn an_elastic_load_pulls_back_on_the_motor_in_proportion_to_rho() {
+        let elastic = |rho| {
+            JointModel::new(1.0, 0.040).with_effect(Effect::Elastic {
+                f: 15.0,
+                zeta: 0.05,
+                rho,
+            })
+        };
+        let (_, rigid_w) = deflection_after_a_stop(&JointModel::new(1.0, 0.040));
+        let swing = |rho| {
+            let (_, w) = deflection_after_a_stop(&elastic(rho));
+            w.iter().zip(&rigid_w).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+        };
+        let (light, heavy) = (swing(0.5), swing(2.0));
+        assert!(light > 1e-3, "the motor never felt the load: {light}");
+        assert!(heavy > 1.5 * light, "rho 2 moved the motor {heavy}, rho 0.5 {light}");
+    }
+
+    #[test]
+    fn backlash_in_an_elastic_transmission_leaves_the_load_until_the_band_is_crossed() {
+        let b = 0.004;
+        let m = JointModel::new(1.0, 0.040)
+            .with_effect(Effect::Backlash { b })
+            .with_effect(Effect::Elastic {
+                f: 30.0,
+                zeta: 0.3,
+                rho: 0.2,
+            });
+        let mut s = JointServo::new(&m, 0.0);
+        while s.th() < b / 2.0 {
+            assert_eq!(s.q(), 0.0, "the load moved inside the band at th = {}", s.th());
+            s.step_1ms(0.1);
+        }
+        for _ in 0..2000 {
+            s.step_1ms(0.1);
+        }
+        // Sliding steadily, the damped spring has settled at the edge of the band.
+        assert!((s.th() - s.q() - b / 2.0).abs() < 1e-6, "gap {}", s.th() - s.q());
+        assert!((s.v() - s.w()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn an_undamped_transmission_at_the_highest_resonance_stays_bounded() {
+        let rho = 1.0;
+        let m = JointModel::new(1.0, 0.020).with_effect(Effect::Elastic {
+            f: MAX_ELASTIC_RESONANCE / (1.0f64 + rho).sqrt(),
+            zeta: 0.0,
+            rho,
+        });
+        assert!(m.validate().is_ok());
+        let mut s = JointServo::new(&m, 0.0);
+        let mut worst = 0.0f64;
+        for i in 0..20_000 {
+            s.step_1ms(if (i / 250) % 2 == 0 { 0.8 } else { -0.8 });
+            worst = worst.max((s.th() - s.q()).abs());
+        }
+        assert!(worst.is_finite() && worst < 0.01, "deflection reached {worst}");
+    }
+
+    #[test]
+    fn hysteresis_slides_like_coulomb_and_builds_up_over_x0_after_a_reversal() {
+        let (c, x0) = (2.0, 0.002);
+        let m = JointModel::new(1.0, 0.040).with_effect(Effect::Hysteresis { c, x0 });
+        // Sliding: the state has reached c, and the steady velocity is Coulomb's, k·u - c·tau.
+        assert!((steady_velocity(&m, 0.5) - (0.5 - c * 0.040)).abs() < 1e-9);
+        let mut s = JointServo::new(&m, 0.0);
+        for _ in 0..1000 {
+            s.step_1ms(0.5);
+        }
+        assert!((s.friction_state() - c).abs() < 1e-12);
+        // Reverse: once the motor turns back, the state relaxes toward -c as exp(-Δ/x0) of the
+        // distance Δ travelled since the turn (exact: each step's decay is its own distance).
+        while s.w() > 0.0 {
+            s.step_1ms(-0.5);
+        }
+        let (th_turn, z_turn) = (s.th(), s.friction_state());
+        let mut checked = 0;
+        while s.w() < 0.0 && th_turn - s.th() < 5.0 * x0 {
+            let travelled = th_turn - s.th();
+            let expected = -c + (z_turn + c) * (-travelled / x0).exp();
+            assert!(
+                (s.friction_state() - expected).abs() < 1e-9,
+                "after {travelled}: z {} vs {expected}",
+                s.friction_state()
+            );
+            checked += 1;
+            s.step_1ms(-0.5);
+        }
+        assert!(checked > 5, "only {checked} steps within 5 x0");
+        // Sliding again, the other way: the state has reached -c.
+        for _ in 0..1000 {
+            s.step_1ms(-0.5);
+        }
+        assert!((s.friction_state() + c).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_new_effects_give_the_same_bits_portable_and_vectorised() {
+        let models = [
+            JointModel::new(1.0, 0.040).with_effect(Effect::Hysteresis { c: 0.5, x0: 0.001 }),
+            JointModel::new(1.0, 0.030).with_effect(Effect::Elastic {
+                f: 12.0,
+                zeta: 0.08,
+                rho: 0.7,
+            }),
+            JointModel::new(0.9, 0.020)
+                .with_effect(Effect::Backlash { b: 0.002 })
+                .with_effect(Effect::Elastic {
+                    f: 25.0,
+                    zeta: 0.2,
+                    rho: 0.3,
+                })
+                .with_effect(Effect::Hysteresis { c: 0.2, x0: 0.0005 }),
+            JointModel::new(1.0, 0.040),
+        ];
+        let u: Vec<[f64; LANES]> = (0..3000)
+            .map(|i| std::array::from_fn(|j| 0.7 * ((i as f64) * 0.013 + j as f64).sin()))
+            .collect();
+        let refs = std::array::from_fn(|i| &models[i]);
+        let new = || ServoLanes::new(refs, [0.0; 4], [true; 4], OtherJointsFrom::Lanes);
+        let (mut portable, mut best) = (new(), new());
+        for ui in &u {
+            portable.step_1ms(ui);
+            best.advance(ui, 1);
+        }
+        let bits = |l: &ServoLanes| {
+            let m = l.motion;
+            [m.w, m.th, m.q, m.v, m.z].map(|x| x.to_array().map(f64::to_bits))
+        };
+        assert_eq!(bits(&portable), bits(&best));
+        assert!(portable.motion.z.to_array()[0] != 0.0 && portable.motion.v.to_array()[1] != 0.0);
     }
 }

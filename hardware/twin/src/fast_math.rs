@@ -467,7 +467,7 @@ pub(crate) mod lanes {
 
     /// `|x|` with the sign of `sign`.
     #[inline(always)]
-    fn copysign<L: Lane>(x: L, sign: L) -> L {
+    pub(crate) fn copysign<L: Lane>(x: L, sign: L) -> L {
         x.abs() | (sign & L::splat(-0.0))
     }
 
