@@ -449,6 +449,41 @@ pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String,
                 correlation(&d.residual, &load).abs()
             )
         }
+        EffectKind::Hysteresis => {
+            // Pre-sliding: just after the joint turns, friction has not built up yet, so the
+            // residual moves faster there than a switch-like friction would leave it.
+            let x0 = params.get(1).map_or(0.0, |p| p.1).abs();
+            let mut travelled = vec![f64::INFINITY; n];
+            let mut since = f64::INFINITY;
+            for i in 1..n {
+                if d.velocity[i].signum() != d.velocity[i - 1].signum() {
+                    since = 0.0;
+                }
+                since += (d.measured[i] - d.measured[i - 1]).abs();
+                travelled[i] = since;
+            }
+            let near = 3.0 * x0;
+            let after = mean(&mut (0..n).filter(|&i| travelled[i] < near).map(|i| rate[i].abs()));
+            let elsewhere =
+                mean(&mut (0..n).filter(|&i| travelled[i] >= near).map(|i| rate[i].abs()));
+            format!(
+                "the residual moves at {after:.2e} {unit}/s over the first {near:.2e} {unit} of travel after the {joint} turns against {elsewhere:.2e} elsewhere"
+            )
+        }
+        EffectKind::Elastic => {
+            // Looked for from half the fitted spring's frequency up: below, the residual is
+            // the motion the lag leaves.
+            let from = 0.5 * params.first().map_or(0.0, |p| p.1);
+            match crate::fit::ringing(&d.residual, p, from) {
+                Some(r) => format!(
+                    "above {from:.1} Hz the residual's spectrum peaks at {:.1} Hz ({:.1} % of its variance, {:.0}× the spectrum's median)",
+                    r.frequency,
+                    100.0 * r.share,
+                    r.over_median
+                ),
+                None => format!("the sampling does not resolve {from:.1} Hz and above"),
+            }
+        }
         EffectKind::Backlash => {
             let after = mean(
                 &mut (0..n)

@@ -8,7 +8,9 @@ use crate::{MAX_FIT_DELAY_MS, REMOVE_BELOW};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
 use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
 use std::ops::Range;
-use twin::actuator::{ActuatorModel, Domain, Effect, EffectKind, JointModel, STEP};
+use twin::actuator::{
+    ActuatorModel, Domain, Effect, EffectKind, JointModel, MAX_ELASTIC_RESONANCE, STEP,
+};
 use twin::custom_term::CustomTerm;
 use twin::joints::{Joint, N_JOINTS};
 use twin::measurement::Measurement;
@@ -203,10 +205,23 @@ pub(crate) fn with_values(template: &JointModel, slots: &[Slot], values: &[f64])
                 p[i] = v;
                 m.set_effect(kind.with_parameters(&p));
             }
+
             Slot::Custom(t, i) => {
                 let term = m.custom_terms()[t].with_value(i, v);
                 m.set_custom_term(term);
             }
+        }
+    }
+    // A step of LM may ask for a transmission stiffer than the integrator resolves: it gets
+    // the stiffest one it does (a flat cost beyond), never a model that fails to simulate.
+    if let Some(&Effect::Elastic { f, zeta, rho }) = m.effect(EffectKind::Elastic) {
+        let highest = MAX_ELASTIC_RESONANCE / (1.0 + rho).sqrt();
+        if f > highest {
+            m.set_effect(Effect::Elastic {
+                f: highest,
+                zeta,
+                rho,
+            });
         }
     }
     m
@@ -497,6 +512,15 @@ pub(crate) fn initial_guesses(
             Effect::Coulomb { c: 0.05 * scale },
             Effect::Coulomb { c: 0.5 * scale },
         ],
+        // Coulomb's two levels, each with a short and a long pre-sliding distance.
+        EffectKind::Hysteresis => [(0.05, 0.0005), (0.5, 0.0005), (0.05, 0.005), (0.5, 0.005)]
+            .iter()
+            .map(|&(c, x0)| Effect::Hysteresis {
+                c: c * scale,
+                x0: x0 * scale,
+            })
+            .collect(),
+        EffectKind::Elastic => elastic_guesses(data, base),
         EffectKind::Stribeck => [(0.2, 0.02), (1.0, 0.02), (0.2, 0.1), (1.0, 0.1)]
             .iter()
             .map(|&(s, vs)| Effect::Stribeck {
@@ -615,6 +639,105 @@ pub fn angle_periodogram(angle: &[f64], residual_rate: &[f64]) -> Vec<(f64, f64)
         periods += dn;
     }
     out.sort_by(|a, b| b.1.total_cmp(&a.1));
+    out
+}
+
+/// The strongest oscillation of a residual in time, from a periodogram over frequency.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ringing {
+    /// Hz.
+    pub frequency: f64,
+    /// The share of the residual's variance that a sinusoid at that frequency explains.
+    pub share: f64,
+    /// Its power over the periodogram's median power: how far the peak stands out of the
+    /// spectrum's floor (about 1–10 for a residual of noise alone).
+    pub over_median: f64,
+}
+
+/// The residual's strongest frequency between `from_hz` (at least two periods over the
+/// record) and Nyquist's, by a periodogram (Goertzel's form of the DFT at each frequency, the
+/// grid a quarter of the record's resolution). `None` for a record too short, a band that
+/// is empty or a residual that is flat.
+pub fn ringing(residual: &[f64], period: f64, from_hz: f64) -> Option<Ringing> {
+    let n = residual.len();
+    if n < 32 || !(period > 0.0) {
+        return None;
+    }
+    let mean = residual.iter().sum::<f64>() / n as f64;
+    let y: Vec<f64> = residual.iter().map(|r| r - mean).collect();
+    let total: f64 = y.iter().map(|v| v * v).sum();
+    if !(total > 0.0) {
+        return None;
+    }
+    let duration = n as f64 * period;
+    let nyquist = 0.5 / period;
+    let df = 0.25 / duration;
+    let mut f = (2.0 / duration).max(from_hz);
+    let mut spectrum = Vec::new();
+    while f < 0.98 * nyquist {
+        // Goertzel's recurrence: the DFT at this frequency in one pass.
+        let omega = std::f64::consts::TAU * f * period;
+        let coeff = 2.0 * omega.cos();
+        let (mut s1, mut s2) = (0.0, 0.0);
+        for &v in &y {
+            let s0 = v + coeff * s1 - s2;
+            s2 = s1;
+            s1 = s0;
+        }
+        // |Σ y·e^(-iωk)|², phase-free from the last two states.
+        let magnitude2 = s1 * s1 + s2 * s2 - coeff * s1 * s2;
+        let power = 2.0 * magnitude2 / n as f64;
+        spectrum.push((f, power));
+        f += df;
+    }
+    if spectrum.is_empty() {
+        return None;
+    }
+    let &(frequency, power) = spectrum.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let mut powers: Vec<f64> = spectrum.iter().map(|p| p.1).collect();
+    powers.sort_by(f64::total_cmp);
+    let median = powers[powers.len() / 2].max(1e-300);
+    Some(Ringing {
+        frequency,
+        share: (power / total).min(1.0),
+        over_median: power / median,
+    })
+}
+
+/// Where an elastic transmission's ring is looked for: above twice the base velocity loop's
+/// corner `1/(2π·tau)`, below which the residual is the motion itself (an elastic load held
+/// back by a velocity loop also lags it by `rho·tau`, which the spectrum shows at the
+/// command's own frequencies).
+pub(crate) fn ring_band_from(tau: f64) -> f64 {
+    2.0 / (std::f64::consts::TAU * tau)
+}
+
+/// Starting values for an elastic transmission: where the base model's residual rings above
+/// the servo's band and stands out of its spectrum, at that frequency with a light and a
+/// heavy load; and always two frequencies across what the sampling resolves (a ring the
+/// noise hides, or one below the band), each with a middling load and damping.
+fn elastic_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
+    let series = &data.estimate;
+    let range = data.estimate_range.clone();
+    let sim = series.aligned(base, range.end);
+    let residual: Vec<f64> = range.clone().map(|i| series.measured[i] - sim[i]).collect();
+    let nyquist = 0.5 / series.period;
+    // The velocity loop holds the motor, so the load rings near the spring's own f (the
+    // free two-mass f·√(1 + rho) is for a motor that swings); every start is kept inside
+    // what the step resolves.
+    let elastic = |ring: f64, rho: f64, zeta: f64| {
+        let f = ring.min(0.95 * MAX_ELASTIC_RESONANCE / (1.0 + rho).sqrt());
+        Effect::Elastic { f, zeta, rho }
+    };
+    let mut out = Vec::new();
+    if let Some(r) = ringing(&residual, series.period, ring_band_from(base.tau))
+        && r.over_median > 20.0
+    {
+        out.push(elastic(r.frequency, 0.3, 0.05));
+        out.push(elastic(r.frequency, 1.0, 0.2));
+    }
+    out.push(elastic(0.1 * nyquist, 0.5, 0.2));
+    out.push(elastic(0.3 * nyquist, 0.5, 0.1));
     out
 }
 

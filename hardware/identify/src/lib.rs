@@ -94,12 +94,31 @@ mod tests {
         m
     }
 
-    fn check_found(effect: Effect, joint: Joint) {
-        check_found_over(ActuatorModel::nominal(), effect, joint);
+    fn check_found(effect: Effect, joint: Joint) -> (Candidate, Measurement) {
+        check_found_over(ActuatorModel::nominal(), effect, joint)
+    }
+
+    /// [`check_found`], with every parameter within `tolerance` of the truth, and the joint
+    /// *explained* once the candidate is in.
+    fn check_found_and_explained(effect: Effect, joint: Joint, tolerance: f64) {
+        let (top, m) = check_found(effect, joint);
+        for ((name, got), want) in top.params.iter().zip(effect.parameters()) {
+            assert!(
+                (got - want).abs() <= tolerance * want.abs(),
+                "{name}: fitted {got}, truth {want}"
+            );
+        }
+        let after = diagnose(&top.model, &m, &Split::default_for(m.len()));
+        let verdict = after.verdicts.iter().find(|v| v.joint == joint).unwrap();
+        assert_eq!(verdict.state, VerdictState::Explained, "{}", verdict.text);
     }
 
     /// The effect hidden in a rig whose model already holds what `known` holds.
-    fn check_found_over(known: ActuatorModel, effect: Effect, joint: Joint) {
+    fn check_found_over(
+        known: ActuatorModel,
+        effect: Effect,
+        joint: Joint,
+    ) -> (Candidate, Measurement) {
         let mut truth = known.clone();
         truth.joint_mut(joint).set_effect(effect);
         let m = measure(&truth, 30.0);
@@ -166,6 +185,7 @@ mod tests {
             };
             assert!(error <= tolerance, "{name}: fitted {got}, truth {want}");
         }
+        (top.clone(), m)
     }
 
     #[test]
@@ -239,6 +259,24 @@ mod tests {
     #[test]
     fn finds_a_hidden_stribeck_breakaway() {
         check_found(Effect::Stribeck { s: 1.2, vs: 0.04 }, Joint::Yaw);
+    }
+
+    #[test]
+    fn finds_a_hidden_elastic_transmission() {
+        check_found_and_explained(
+            Effect::Elastic {
+                f: 12.0,
+                zeta: 0.1,
+                rho: 0.5,
+            },
+            Joint::Yaw,
+            0.10,
+        );
+    }
+
+    #[test]
+    fn finds_a_hidden_hysteresis() {
+        check_found_and_explained(Effect::Hysteresis { c: 0.4, x0: 0.003 }, Joint::Yaw, 0.10);
     }
 
     #[test]

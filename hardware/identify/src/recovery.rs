@@ -248,6 +248,11 @@ fn draw_effect(
             s: s * draw.log(0.3, 1.5),
             vs: s * draw.range(0.15, 0.6) * 0.13,
         },
+        // Sliding as strong as Coulomb's; pre-sliding over a small part of the travel.
+        EffectKind::Hysteresis => Effect::Hysteresis {
+            c: s * draw.log(0.03, 0.8),
+            x0: span * draw.log(0.002, 0.02),
+        },
         EffectKind::Gravity => Effect::Gravity {
             g: draw.log(0.3, 3.0),
             p: draw.range(-0.6, 0.6),
@@ -276,6 +281,16 @@ fn draw_effect(
         EffectKind::Backlash => Effect::Backlash {
             b: span * draw.log(0.005, 0.04),
         },
+        // A ring the sampling resolves (a tenth to a third of Nyquist's frequency), inside
+        // what the integrator resolves.
+        EffectKind::Elastic => {
+            let rho = draw.log(0.1, 1.0);
+            let zeta = draw.range(0.05, 0.3);
+            let nyquist = 0.5 / period;
+            let f = (draw.range(0.1, 0.35) * nyquist)
+                .min(0.9 * twin::actuator::MAX_ELASTIC_RESONANCE / (1.0 + rho).sqrt());
+            Effect::Elastic { f, zeta, rho }
+        }
         EffectKind::AccelLimit => Effect::AccelLimit {
             a: accel * draw.range(0.3, 0.7),
         },
@@ -296,18 +311,26 @@ fn single() -> Vec<EffectKind> {
 }
 
 /// Effects the insertion joint may hide: those of the drive, not of a load.
-const DRIVE: [EffectKind; 5] = [
+const DRIVE: [EffectKind; 7] = [
     EffectKind::Delay,
     EffectKind::Saturation,
     EffectKind::Backlash,
+    EffectKind::Elastic,
+    EffectKind::Hysteresis,
     EffectKind::Quantization,
     EffectKind::PositionLoop,
 ];
 
-/// Two effects no recording tells apart: a Coulomb and a Stribeck friction together are one
-/// dry friction with a breakaway; such a pair is not drawn.
+/// Two effects no recording tells apart: two dry frictions together (Coulomb, Stribeck,
+/// hysteresis) are one dry friction with a breakaway or a pre-sliding; such a pair is not
+/// drawn.
 fn pair_allowed(a: EffectKind, b: EffectKind) -> bool {
-    let friction = |k| matches!(k, EffectKind::Coulomb | EffectKind::Stribeck);
+    let friction = |k| {
+        matches!(
+            k,
+            EffectKind::Coulomb | EffectKind::Stribeck | EffectKind::Hysteresis
+        )
+    };
     a != b && !(friction(a) && friction(b))
 }
 

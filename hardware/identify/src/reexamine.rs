@@ -40,11 +40,13 @@ impl Reexamination {
     }
 }
 
-/// The simpler effect that may do the work of `kind`: breakaway friction and load-dependent
-/// friction are dry friction with a parameter more.
+/// The simpler effect that may do the work of `kind`: breakaway, load-dependent and
+/// pre-sliding friction are dry friction with a parameter more.
 pub fn simpler_form(kind: EffectKind) -> Option<EffectKind> {
     match kind {
-        EffectKind::Stribeck | EffectKind::LoadFriction => Some(EffectKind::Coulomb),
+        EffectKind::Stribeck | EffectKind::LoadFriction | EffectKind::Hysteresis => {
+            Some(EffectKind::Coulomb)
+        }
         _ => None,
     }
 }

@@ -15,8 +15,12 @@ fn the_generator_draws_every_class_effect_joint_and_recording_kind() {
         .iter()
         .flat_map(|c| c.hidden.iter().map(|(e, _)| e.kind()))
         .collect();
-    // All thirteen catalogue effects, load friction only beside gravity.
-    assert_eq!(kinds.len(), 13, "{kinds:?}");
+    // Every catalogue effect, load friction only beside gravity.
+    assert_eq!(
+        kinds.len(),
+        twin::actuator::EffectKind::ALL.len(),
+        "{kinds:?}"
+    );
     for c in &cases {
         for (e, j) in &c.hidden {
             if e.kind() == twin::actuator::EffectKind::LoadFriction {

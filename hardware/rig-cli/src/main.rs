@@ -456,6 +456,7 @@ fn all_effects_model(only: &[EffectKind]) -> ActuatorModel {
                 EffectKind::Saturation => Effect::Saturation { v: 0.7 },
                 EffectKind::Coulomb => Effect::Coulomb { c: 0.3 },
                 EffectKind::Stribeck => Effect::Stribeck { s: 0.2, vs: 0.05 },
+                EffectKind::Hysteresis => Effect::Hysteresis { c: 0.3, x0: 0.001 },
                 EffectKind::Gravity => Effect::Gravity { g: 0.8, p: 0.05 },
                 EffectKind::LoadFriction => Effect::LoadFriction { mu: 0.3 },
                 EffectKind::Drag => Effect::Drag { cd: 0.2 },
@@ -467,6 +468,11 @@ fn all_effects_model(only: &[EffectKind]) -> ActuatorModel {
                 },
                 EffectKind::PositionLoop => Effect::PositionLoop { kp: 2.0 },
                 EffectKind::Backlash => Effect::Backlash { b: 0.001 },
+                EffectKind::Elastic => Effect::Elastic {
+                    f: 20.0,
+                    zeta: 0.1,
+                    rho: 0.5,
+                },
                 EffectKind::AccelLimit => Effect::AccelLimit { a: 20.0 },
                 EffectKind::Quantization => Effect::Quantization { r: 0.0005 },
             };
