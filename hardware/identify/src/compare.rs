@@ -188,6 +188,10 @@ pub struct Comparison {
     /// The joints the recordings hold that never move (see [`Data::is_idle`]): no error and
     /// no fit percentage, which would mean nothing.
     pub idle: [bool; N_JOINTS],
+    /// The motor side's error per joint (joint units), where the validation recording has a
+    /// motor-side encoder (`qm_J`): the run's motor against it, each less its mean (the
+    /// encoder's zero is its own). `None` elsewhere.
+    pub motor_rmse: [Option<f64>; N_JOINTS],
 }
 
 impl Comparison {
@@ -256,6 +260,8 @@ pub(crate) struct Series<'a> {
     recording: &'a Measurement,
     pub(crate) commands: Vec<f64>,
     pub(crate) measured: Vec<f64>,
+    /// The motor-side encoder's readings, where the recording has them (`qm_J`).
+    pub(crate) motor: Option<Vec<f64>>,
     q0: f64,
     r0: f64,
     /// The reference starts at the first measured position (no goal column), so it moves with
@@ -275,6 +281,7 @@ impl<'a> Series<'a> {
             q0: measured[0],
             r0: m.initial_reference()[j],
             r0_is_q0: m.goals[j].is_none(),
+            motor: m.motor[j].clone(),
             measured,
             period: m.period,
             align,
@@ -315,15 +322,37 @@ impl<'a> Series<'a> {
         upto: usize,
         output: Output,
     ) -> Vec<Vec<f64>> {
+        self.aligned_runs(models, upto, output, false)
+            .into_iter()
+            .map(|r| r.load)
+            .collect()
+    }
+
+    /// [`Series::aligned_many_as`] with the motor side of each run too, where `with_motor`
+    /// and the recording has a motor-side encoder: the same run, shifted by the same start.
+    pub(crate) fn aligned_runs(
+        &self,
+        models: &[&JointModel],
+        upto: usize,
+        output: Output,
+        with_motor: bool,
+    ) -> Vec<Run> {
+        let with_motor = with_motor && self.motor.is_some();
         let mut out = Vec::with_capacity(models.len());
         for group in models.chunks(SIMULATION_LANES) {
-            out.extend(self.aligned_group(group, upto, output));
+            out.extend(self.aligned_group(group, upto, output, with_motor));
         }
         out
     }
 
     /// At most [`SIMULATION_LANES`] models at once.
-    fn aligned_group(&self, models: &[&JointModel], upto: usize, output: Output) -> Vec<Vec<f64>> {
+    fn aligned_group(
+        &self,
+        models: &[&JointModel],
+        upto: usize,
+        output: Output,
+        with_motor: bool,
+    ) -> Vec<Run> {
         let range = self.align.start..self.align.end.min(upto);
         struct Plan {
             raw: JointModel,
@@ -388,13 +417,14 @@ impl<'a> Series<'a> {
                     .any(|t| !t.other_joints().is_empty())
             })
             .then(|| self.other_joints(upto, OtherJointsAt::OverTheSample));
-        let first = simulate_joints_from(
+        let (first, first_motor) = simulate_joints_both(
             &raws,
             &vec![self.q0; n],
             &vec![self.r0; n],
             &self.commands[..first_run],
             others.as_deref(),
             self.period,
+            with_motor,
         );
         let offsets: Vec<f64> = plans
             .iter()
@@ -425,8 +455,8 @@ impl<'a> Series<'a> {
             .collect();
         // The runs again from their estimated starts, side by side.
         let again: Vec<usize> = (0..n).filter(|&i| !plans[i].invariant).collect();
-        let mut second = if again.is_empty() {
-            Vec::new()
+        let (second, second_motor) = if again.is_empty() {
+            (Vec::new(), Vec::new())
         } else {
             let starts: Vec<f64> = again.iter().map(|&i| self.q0 + offsets[i]).collect();
             let references: Vec<f64> = again
@@ -440,16 +470,18 @@ impl<'a> Series<'a> {
                 })
                 .collect();
             let models: Vec<&JointModel> = again.iter().map(|&i| &plans[i].raw).collect();
-            simulate_joints_from(
+            simulate_joints_both(
                 &models,
                 &starts,
                 &references,
                 &self.commands[..upto],
                 others.as_deref(),
                 self.period,
+                with_motor,
             )
-        }
-        .into_iter();
+        };
+        let (mut second, mut second_motor) = (second.into_iter(), second_motor.into_iter());
+        let mut first_motor = first_motor.into_iter();
         plans
             .iter()
             .zip(first)
@@ -459,18 +491,61 @@ impl<'a> Series<'a> {
                     Output::Measured => p.resolution,
                     Output::Unrounded => None,
                 };
+                let motor = first_motor.next();
                 if p.invariant {
-                    sim[..upto]
-                        .iter()
-                        .map(|&x| quantize(x + offset, resolution))
-                        .collect()
+                    Run {
+                        load: sim[..upto]
+                            .iter()
+                            .map(|&x| quantize(x + offset, resolution))
+                            .collect(),
+                        motor: motor.map(|th| th[..upto].iter().map(|&x| x + offset).collect()),
+                    }
                 } else {
                     let sim = second.next().expect("a second run");
-                    sim.into_iter().map(|x| quantize(x, resolution)).collect()
+                    Run {
+                        load: sim.into_iter().map(|x| quantize(x, resolution)).collect(),
+                        motor: second_motor.next(),
+                    }
                 }
             })
             .collect()
     }
+}
+
+/// One aligned run: the load side as the joint's encoder reads it, and the motor side where
+/// it was asked for and the recording has it.
+pub(crate) struct Run {
+    pub(crate) load: Vec<f64>,
+    pub(crate) motor: Option<Vec<f64>>,
+}
+
+/// The twin's side-by-side runs, with their motor sides where asked for (else none).
+#[allow(clippy::too_many_arguments)]
+fn simulate_joints_both(
+    models: &[&JointModel],
+    q0: &[f64],
+    r0: &[f64],
+    commands: &[f64],
+    others: Option<&[OtherJoints]>,
+    period: f64,
+    with_motor: bool,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    if with_motor {
+        twin::actuator::simulate_joints_both_sides_from(models, q0, r0, commands, others, period)
+    } else {
+        (
+            simulate_joints_from(models, q0, r0, commands, others, period),
+            Vec::new(),
+        )
+    }
+}
+
+/// The motor side's error: the run against the motor encoder over `range`, less its mean
+/// there (a motor encoder's zero is its own: only its motion against the load's is read).
+pub(crate) fn motor_misses(measured: &[f64], run: &[f64], range: Range<usize>) -> Vec<f64> {
+    let n = range.len().max(1) as f64;
+    let mean = range.clone().map(|i| run[i] - measured[i]).sum::<f64>() / n;
+    range.map(|i| run[i] - measured[i] - mean).collect()
 }
 
 /// What an aligned run gives.
@@ -698,12 +773,24 @@ pub fn compare_data(model: &ActuatorModel, data: &Data<'_>) -> Comparison {
                 .sum();
             1000.0 * (tip2 / n).sqrt()
         });
+    let motor_rmse = std::array::from_fn(|j| {
+        let joint = Joint::ALL[j];
+        let measured = m.motor[j].as_ref().filter(|_| present[j])?;
+        let series = Series::new(m, joint, data.validate_align.clone());
+        let run = series
+            .aligned_runs(&[model.joint(joint)], m.len(), Output::Measured, true)
+            .pop()?
+            .motor?;
+        let misses = motor_misses(measured, &run, data.validate_range.clone());
+        Some((misses.iter().map(|e| e * e).sum::<f64>() / n).sqrt())
+    });
     Comparison {
         rmse,
         fit_percent,
         tip_rmse_mm,
         present,
         idle,
+        motor_rmse,
     }
 }
 

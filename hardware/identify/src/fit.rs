@@ -2,7 +2,8 @@
 //! on the 1 ms grid, the encoder resolution read off the data.
 
 use crate::compare::{
-    Comparison, Data, Output, Series, Split, cell_miss, compare_data, on_clean_grid, resolution,
+    Comparison, Data, Output, Series, Split, cell_miss, compare_data, motor_misses, on_clean_grid,
+    resolution,
 };
 use crate::{MAX_FIT_DELAY_MS, REMOVE_BELOW};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -70,6 +71,10 @@ impl<'a> JointData<'a> {
 
     /// The same for several models, simulated side by side (all of one resolution: a fit's
     /// models differ in their fitted parameters only).
+    ///
+    /// Where the recording has the joint's motor-side encoder, the motor side's misses follow
+    /// the load side's, one per sample, of the same weight (each encoder's noise is taken to
+    /// be alike): the transmission's deflection is then measured, not inferred.
     fn estimation_residuals_many(&self, models: &[&JointModel], miss: Miss) -> Vec<Vec<f64>> {
         let r = &self.estimate_range;
         let output = match miss {
@@ -77,10 +82,12 @@ impl<'a> JointData<'a> {
             Miss::Cells(_) | Miss::Unrounded => Output::Unrounded,
         };
         self.estimate
-            .aligned_many_as(models, r.end, output)
+            .aligned_runs(models, r.end, output, true)
             .into_iter()
-            .map(|sim| {
-                r.clone()
+            .map(|run| {
+                let sim = &run.load;
+                let mut misses: Vec<f64> = r
+                    .clone()
                     .map(|i| {
                         let measured = self.estimate.measured[i];
                         match miss {
@@ -88,7 +95,11 @@ impl<'a> JointData<'a> {
                             Miss::Measured | Miss::Unrounded => sim[i] - measured,
                         }
                     })
-                    .collect()
+                    .collect();
+                if let (Some(motor), Some(measured)) = (&run.motor, &self.estimate.motor) {
+                    misses.extend(motor_misses(measured, motor, r.clone()));
+                }
+                misses
             })
             .collect()
     }
@@ -324,6 +335,13 @@ impl FittedParameter {
     pub fn is_determined(&self) -> bool {
         self.std_error.is_finite()
     }
+
+    /// Whether the data tells the value from zero: determined, with its standard error below
+    /// the value. A parameter whose error exceeds it is consistent with the effect's absence
+    /// (a spring this recording never flexes, a friction it never meets).
+    pub fn is_resolved(&self) -> bool {
+        self.is_determined() && self.std_error < self.value.abs()
+    }
 }
 
 /// What to say beside a fit with parameters that are not [`FittedParameter::is_determined`].
@@ -332,10 +350,16 @@ pub const NOT_DETERMINED_NOTE: &str = "not determined: this data does not tell t
 /// `name = value ± error`, or `(not determined)` in place of the error.
 impl std::fmt::Display for FittedParameter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.is_determined() {
+        if self.is_resolved() {
             write!(
                 f,
                 "{} = {:.5} ± {:.1e}",
+                self.name, self.value, self.std_error
+            )
+        } else if self.is_determined() {
+            write!(
+                f,
+                "{} = {:.5} ± {:.1e} (not resolved: the error exceeds the value)",
                 self.name, self.value, self.std_error
             )
         } else {

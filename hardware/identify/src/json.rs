@@ -20,10 +20,17 @@ fn per_joint(v: &JointVector, present: &[bool; N_JOINTS]) -> Value {
     )
 }
 
-/// `tip_rmse_mm` is null when the recording lacks a joint that moves the tip.
+/// `tip_rmse_mm` is null when the recording lacks a joint that moves the tip; `motor_rmse`
+/// holds the joints with a motor-side encoder (`qm_J`) only.
 pub fn comparison(c: &Comparison) -> Value {
     json!({
         "rmse": per_joint(&c.rmse, &c.present),
+        "motor_rmse": Value::Object(
+            Joint::ALL
+                .iter()
+                .filter_map(|j| c.motor_rmse[j.index()].map(|e| (j.name().to_string(), json!(e))))
+                .collect(),
+        ),
         "fit_percent": per_joint(&c.fit_percent, &c.present),
         "tip_rmse_mm": c.tip_rmse_mm,
         "joints": c.joints().map(|j| j.name()).collect::<Vec<_>>(),

@@ -275,6 +275,66 @@ mod tests {
     }
 
     #[test]
+    fn a_motor_side_encoder_measures_the_spring_the_load_side_leaves_open() {
+        // A stiff transmission (15 Hz) under motion far slower than it: the load side shows
+        // the spring only as a slightly slower servo, the motor side shows its deflection.
+        let truth_effect = Effect::Elastic {
+            f: 15.0,
+            zeta: 0.2,
+            rho: 1.0,
+        };
+        let truth = hidden(truth_effect, Joint::Yaw);
+        let period = 0.01;
+        let commands: Vec<[f64; 4]> = (0..3000)
+            .map(|i| {
+                let t = i as f64 * period;
+                [0.0, 0.3 * (0.6 * t).cos() + 0.3 * (1.6 * t).cos(), 0.0, 0.0]
+            })
+            .collect();
+        let noise = MeasurementNoise {
+            std: [1e-4; 4],
+            seed: 3,
+        };
+        let both = Measurement::simulated_with_motor(&truth, HOME, commands, period, Some(&noise));
+        let mut load_only = both.clone();
+        load_only.motor = Default::default();
+        let split = Split::default_for(both.len());
+        let add = [(EffectKind::Elastic, Joint::Yaw)];
+        let elastic = |r: &FitResult| -> Vec<FittedParameter> {
+            r.parameters[Joint::Yaw.index()]
+                .iter()
+                .filter(|p| p.name.starts_with("elastic."))
+                .cloned()
+                .collect()
+        };
+        let with = fit(&ActuatorModel::nominal(), &both, &split, &add).unwrap();
+        let found = elastic(&with);
+        assert_eq!(found.len(), 3, "{:?}", with.kept_start);
+        assert!(found.iter().all(FittedParameter::is_resolved), "{found:?}");
+        let f = found.iter().find(|p| p.name == "elastic.f").unwrap();
+        assert!((f.value - 15.0).abs() <= 0.05 * 15.0, "{f}");
+        // Each side's error is the encoder's noise.
+        let motor = with.after.motor_rmse[Joint::Yaw.index()].expect("a motor side");
+        assert!(motor < 1.2e-4 && with.after.rmse[Joint::Yaw.index()] < 1.2e-4, "{motor}");
+        // Without the motor side the same fit says what it could not tell.
+        let without = fit(&ActuatorModel::nominal(), &load_only, &split, &add).unwrap();
+        assert!(without.after.motor_rmse.iter().all(Option::is_none));
+        let unresolved: Vec<String> = elastic(&without)
+            .iter()
+            .filter(|p| !p.is_resolved())
+            .map(|p| p.to_string())
+            .collect();
+        let kept_start = without.kept_start.iter().any(|k| k.joint == Joint::Yaw);
+        assert!(kept_start || !unresolved.is_empty(), "{:?}", elastic(&without));
+        assert!(
+            unresolved
+                .iter()
+                .all(|p| p.contains("not resolved") || p.contains("not determined")),
+            "{unresolved:?}"
+        );
+    }
+
+    #[test]
     fn finds_a_hidden_hysteresis() {
         check_found_and_explained(Effect::Hysteresis { c: 0.4, x0: 0.003 }, Joint::Yaw, 0.10);
     }

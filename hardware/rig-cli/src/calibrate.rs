@@ -215,11 +215,24 @@ fn validation_title(common: &Common) -> String {
 
 fn print_comparison(title: &str, c: &Comparison) {
     println!("{title}");
-    println!("  {:<10} {:>14} {:>8}", "joint", "RMSE", "fit %");
+    let motor = c.motor_rmse.iter().any(Option::is_some);
+    if motor {
+        println!(
+            "  {:<10} {:>14} {:>8} {:>18}",
+            "joint", "RMSE", "fit %", "motor side RMSE"
+        );
+    } else {
+        println!("  {:<10} {:>14} {:>8}", "joint", "RMSE", "fit %");
+    }
     for j in c.joints() {
         let (scale, unit) = j.display_unit();
+        let motor_side = match c.motor_rmse[j.index()] {
+            Some(e) => format!(" {:>14.4} {unit:<3}", e * scale),
+            None if motor => format!(" {:>18}", "-"),
+            None => String::new(),
+        };
         println!(
-            "  {:<10} {:>10.4} {:<3} {:>8.1}",
+            "  {:<10} {:>10.4} {:<3} {:>8.1}{motor_side}",
             j.name(),
             c.rmse[j.index()] * scale,
             unit,

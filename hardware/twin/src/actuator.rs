@@ -1316,6 +1316,32 @@ pub fn simulate_joints_from(
     others: Option<&[OtherJoints]>,
     period: f64,
 ) -> Vec<Vec<f64>> {
+    simulate_lanes(models, q0, r0, commands, others, period, false).0
+}
+
+/// [`simulate_joints_from`] with each run's motor side too: `(load, motor)`, the motor
+/// position `th` at each sample time (no encoder rounding: the catalogue's quantization is
+/// the load encoder's).
+pub fn simulate_joints_both_sides_from(
+    models: &[&JointModel],
+    q0: &[f64],
+    r0: &[f64],
+    commands: &[f64],
+    others: Option<&[OtherJoints]>,
+    period: f64,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    simulate_lanes(models, q0, r0, commands, others, period, true)
+}
+
+fn simulate_lanes(
+    models: &[&JointModel],
+    q0: &[f64],
+    r0: &[f64],
+    commands: &[f64],
+    others: Option<&[OtherJoints]>,
+    period: f64,
+    with_motor: bool,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
     let n = models.len();
     assert!(
         (1..=LANES).contains(&n) && q0.len() == n && r0.len() == n,
@@ -1340,9 +1366,18 @@ pub fn simulate_joints_from(
     );
     lanes.motion.r = <Lanes as Lane>::new(start(r0));
     let mut out: Vec<Vec<f64>> = (0..n).map(|_| Vec::with_capacity(commands.len())).collect();
+    let mut motor: Vec<Vec<f64>> = (0..if with_motor { n } else { 0 })
+        .map(|_| Vec::with_capacity(commands.len()))
+        .collect();
     for (k, &u) in commands.iter().enumerate() {
         for (i, run) in out.iter_mut().enumerate() {
             run.push(lanes.measure(i));
+        }
+        if with_motor {
+            let th = lanes.motion.th.to_array();
+            for (i, run) in motor.iter_mut().enumerate() {
+                run.push(th[i]);
+            }
         }
         if let Some(others) = others {
             lanes.memory.other_joints = OtherJointsFrom::Given(others[k]);
@@ -1350,7 +1385,7 @@ pub fn simulate_joints_from(
         let u: [f64; LANES] = std::array::from_fn(|i| if i < n { u } else { 0.0 });
         lanes.advance(&u, steps);
     }
-    out
+    (out, motor)
 }
 
 /// Free-run simulation of all joints; see [`simulate_joint`]. Noise is added when given.
@@ -1373,20 +1408,50 @@ pub fn simulate_from(
     period: f64,
     noise: Option<&MeasurementNoise>,
 ) -> Vec<JointVector> {
+    simulate_both_sides_from(model, q0, r0, commands, period, noise).0
+}
+
+/// [`simulate_from`] with what a motor-side encoder reads too: `(load, motor)`. The motor
+/// encoder has its own noise (the same standard deviations, another stream of the seed) and
+/// no rounding.
+pub fn simulate_both_sides_from(
+    model: &ActuatorModel,
+    q0: JointVector,
+    r0: JointVector,
+    commands: &[JointVector],
+    period: f64,
+    noise: Option<&MeasurementNoise>,
+) -> (Vec<JointVector>, Vec<JointVector>) {
     let steps = period_steps(period).expect("valid period");
     let mut twin = Twin::new(model, q0).with_reference(r0);
+    let mut motor_noise = None;
     if let Some(n) = noise {
         twin = twin.with_noise(n);
+        motor_noise = Some((n.std, NoiseSource::new(n.seed ^ MOTOR_NOISE_SEED)));
     }
-    commands
+    let mut motor = Vec::with_capacity(commands.len());
+    let load = commands
         .iter()
         .map(|u| {
             let measured = twin.measure();
+            let mut th = twin.motor();
+            if let Some((std, rng)) = &mut motor_noise {
+                for (x, s) in th.iter_mut().zip(std.iter()) {
+                    if *s > 0.0 {
+                        *x += s * rng.gaussian();
+                    }
+                }
+            }
+            motor.push(th);
             twin.advance(u, steps);
             measured
         })
-        .collect()
+        .collect();
+    (load, motor)
 }
+
+/// Mixed into a noise seed for the motor-side encoder's own stream.
+const MOTOR_NOISE_SEED: u64 = 0x6d6f_746f_725f_656e;
 
 #[cfg(test)]
 mod tests {

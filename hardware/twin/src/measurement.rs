@@ -20,12 +20,19 @@ pub fn q_column(j: Joint) -> String {
     format!("q_{j}")
 }
 
+/// The motor-side encoder's column (§4): the motor's position where the transmission between
+/// it and the joint's encoder may deflect.
+pub fn qm_column(j: Joint) -> String {
+    format!("qm_{j}")
+}
+
 /// A measurement: `commands[i]` is `u(t_i)`, `positions[i]` the measured `q(t_i)`, taken
 /// before `commands[i]` acts (§3). Extra columns are kept, in file order.
 ///
 /// A joint the file does not hold is absent (`present[j]` false): its command is 0 and its
 /// position the home pose's, and every comparison leaves it out. A joint commanded by goal
 /// positions (`p_J`) keeps them in `goals[j]`; its `commands` are their forward differences.
+/// A joint with a motor-side encoder (`qm_J`) keeps its readings in `motor[j]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
     pub period: f64,
@@ -33,6 +40,7 @@ pub struct Measurement {
     pub positions: Vec<JointVector>,
     pub present: [bool; N_JOINTS],
     pub goals: [Option<Vec<f64>>; N_JOINTS],
+    pub motor: [Option<Vec<f64>>; N_JOINTS],
     pub extra: Vec<(String, Vec<f64>)>,
 }
 
@@ -54,6 +62,7 @@ impl Measurement {
             positions,
             present: [true; N_JOINTS],
             goals: Default::default(),
+            motor: Default::default(),
             extra: Vec::new(),
         }
     }
@@ -69,6 +78,26 @@ impl Measurement {
     ) -> Self {
         let positions = crate::actuator::simulate(model, q0, &commands, period, noise);
         Measurement::new(period, commands, positions)
+    }
+
+    /// [`Measurement::simulated`] with a motor-side encoder on every joint (`qm_J`).
+    pub fn simulated_with_motor(
+        model: &crate::actuator::ActuatorModel,
+        q0: JointVector,
+        commands: Vec<JointVector>,
+        period: f64,
+        noise: Option<&crate::actuator::MeasurementNoise>,
+    ) -> Self {
+        let (positions, motor) =
+            crate::actuator::simulate_both_sides_from(model, q0, q0, &commands, period, noise);
+        let mut m = Measurement::new(period, commands, positions);
+        m.motor = std::array::from_fn(|j| Some(motor.iter().map(|th| th[j]).collect()));
+        m
+    }
+
+    /// The joints with a motor-side encoder, in joint order.
+    pub fn motor_joints(&self) -> impl Iterator<Item = Joint> + '_ {
+        self.joints().filter(|j| self.motor[j.index()].is_some())
     }
 
     /// With one more extra column.
@@ -121,6 +150,7 @@ impl Measurement {
         std::iter::once("t".to_string())
             .chain(self.joints().map(|j| self.command_column(j)))
             .chain(self.joints().map(q_column))
+            .chain(self.motor_joints().map(qm_column))
             .chain(self.extra.iter().map(|(n, _)| n.clone()))
             .collect()
     }
@@ -152,6 +182,16 @@ impl Measurement {
                 return Err(at(
                     q_column(j),
                     format!("missing column: {j} is commanded but not measured"),
+                ));
+            }
+            if has(qm_column(j)) && !q {
+                return Err(at(
+                    qm_column(j),
+                    format!(
+                        "{} is the motor side of {j}'s transmission: it needs {j}'s own {} (and its command)",
+                        qm_column(j),
+                        q_column(j)
+                    ),
                 ));
             }
             if q && !(u || p) {
@@ -191,10 +231,12 @@ impl Measurement {
         let mut commands = vec![[0.0; N_JOINTS]; n];
         let mut positions = vec![HOME; n];
         let mut goals: [Option<Vec<f64>>; N_JOINTS] = Default::default();
+        let mut motor: [Option<Vec<f64>>; N_JOINTS] = Default::default();
         for j in Joint::ALL {
             let Some(by_goal) = kinds[j.index()] else {
                 continue;
             };
+            motor[j.index()] = table.column(&qm_column(j));
             let q = table.column(&q_column(j)).expect("checked");
             let u = if by_goal {
                 let g = table.column(&p_column(j)).expect("checked");
@@ -213,7 +255,7 @@ impl Measurement {
             .chain(
                 Joint::ALL
                     .iter()
-                    .flat_map(|&j| [u_column(j), p_column(j), q_column(j)]),
+                    .flat_map(|&j| [u_column(j), p_column(j), q_column(j), qm_column(j)]),
             )
             .collect();
         let extra = table
@@ -228,6 +270,7 @@ impl Measurement {
             positions,
             present: kinds.map(|k| k.is_some()),
             goals,
+            motor,
             extra,
         })
     }
@@ -248,6 +291,7 @@ impl Measurement {
                 });
             }
             row.extend(joints.iter().map(|j| self.positions[i][j.index()]));
+            row.extend(self.motor_joints().map(|j| self.motor[j.index()].as_ref().expect("a motor joint")[i]));
             row.extend(self.extra.iter().map(|(_, v)| v[i]));
             row
         });
@@ -267,6 +311,9 @@ impl Measurement {
             present: self.present,
             goals: std::array::from_fn(|j| {
                 self.goals[j].as_ref().map(|g| g[range.clone()].to_vec())
+            }),
+            motor: std::array::from_fn(|j| {
+                self.motor[j].as_ref().map(|g| g[range.clone()].to_vec())
             }),
             extra: self
                 .extra
@@ -349,6 +396,41 @@ mod tests {
         assert!(e.message.contains("not both"), "{e}");
         let e = Measurement::parse("t,x\n0,1\n0.01,2\n", Path::new("m.csv")).unwrap_err();
         assert!(e.message.contains("no joint"), "{e}");
+    }
+
+    #[test]
+    fn a_motor_side_column_round_trips_and_needs_its_joint() {
+        let text = "t,u_yaw,q_yaw,qm_yaw\n0,0.1,0.5,0.51\n0.01,0.1,0.501,0.512\n";
+        let m = Measurement::parse(text, Path::new("m.csv")).unwrap();
+        assert_eq!(m.motor[Joint::Yaw.index()], Some(vec![0.51, 0.512]));
+        assert_eq!(m.motor_joints().collect::<Vec<_>>(), vec![Joint::Yaw]);
+        assert!(m.extra.is_empty());
+        assert_eq!(m.to_csv(), text);
+        assert_eq!(m.slice(1..2).motor[Joint::Yaw.index()], Some(vec![0.512]));
+        let e = Measurement::parse("t,u_yaw,q_yaw,qm_roll\n0,0,0,0\n", Path::new("m.csv"))
+            .unwrap_err();
+        assert_eq!((e.line, e.field.as_deref()), (Some(1), Some("qm_roll")), "{e}");
+        // Simulated, the motor side of a rigid joint is its load side; of an elastic one, not.
+        use crate::actuator::{ActuatorModel, Effect};
+        let mut model = ActuatorModel::nominal();
+        model.joint_mut(Joint::Yaw).set_effect(Effect::Elastic {
+            f: 10.0,
+            zeta: 0.1,
+            rho: 0.5,
+        });
+        let commands: Vec<JointVector> = (0..300)
+            .map(|i| [0.2 * (i as f64 * 0.05).sin(); 4])
+            .collect();
+        let m = Measurement::simulated_with_motor(&model, HOME, commands, 0.01, None);
+        let gap = |j: Joint| {
+            let motor = m.motor[j.index()].as_ref().unwrap();
+            m.positions
+                .iter()
+                .zip(motor)
+                .fold(0.0f64, |a, (q, th)| a.max((q[j.index()] - th).abs()))
+        };
+        assert_eq!(gap(Joint::Pitch), 0.0);
+        assert!(gap(Joint::Yaw) > 1e-5, "{}", gap(Joint::Yaw));
     }
 
     #[test]
