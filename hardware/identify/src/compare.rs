@@ -41,6 +41,9 @@ pub struct Data<'a> {
     /// Where the validation run's initial position is estimated (see [`initial_offsets`]):
     /// the estimation part of the same file, or the first tenth of a separate one.
     pub validate_align: Range<usize>,
+    /// Further recordings the fits estimate on, each whole and each simulated from its own
+    /// start ([`Data::several`]); usually none.
+    pub more_estimates: Vec<&'a Measurement>,
     /// Per joint held by both recordings: it never moves in the estimation part or in the
     /// validation part (see [`is_idle`]), so there is nothing to fit or nothing to judge.
     idle: [bool; N_JOINTS],
@@ -54,6 +57,7 @@ impl<'a> Data<'a> {
             validate: m,
             validate_range: split.validate.clone(),
             validate_align: split.estimate.clone(),
+            more_estimates: Vec::new(),
             idle: [false; N_JOINTS],
         })
     }
@@ -65,8 +69,21 @@ impl<'a> Data<'a> {
             validate,
             validate_range: 0..validate.len(),
             validate_align: 0..(validate.len() / 10).max(1),
+            more_estimates: Vec::new(),
             idle: [false; N_JOINTS],
         })
+    }
+
+    /// Several recordings estimate one model, each whole and each from its own start (days
+    /// of the same rig); `validate` judges it. A joint takes part where every recording
+    /// holds it.
+    pub fn several(estimates: &[&'a Measurement], validate: &'a Measurement) -> Data<'a> {
+        let (first, more) = estimates
+            .split_first()
+            .expect("at least one recording to estimate on");
+        let mut data = Data::two_files(first, validate);
+        data.more_estimates = more.to_vec();
+        data
     }
 
     fn with_idle(mut self) -> Self {
@@ -82,7 +99,10 @@ impl<'a> Data<'a> {
     /// The joints both recordings hold and that move in both parts: the ones fitted,
     /// diagnosed and judged.
     pub fn has(&self, joint: Joint) -> bool {
-        self.estimate.has(joint) && self.validate.has(joint) && !self.idle[joint.index()]
+        self.estimate.has(joint)
+            && self.validate.has(joint)
+            && self.more_estimates.iter().all(|m| m.has(joint))
+            && !self.idle[joint.index()]
     }
 
     /// A joint both recordings hold that never moves in one of the parts (see [`is_idle`]).

@@ -22,6 +22,9 @@ pub(crate) struct JointData<'a> {
     pub(crate) estimate_range: Range<usize>,
     pub(crate) validate: Series<'a>,
     pub(crate) validate_range: Range<usize>,
+    /// Further recordings estimated on, whole (see [`Data::several`]). The start guesses
+    /// read the first recording only; the fit's misses are of all of them.
+    pub(crate) more: Vec<Series<'a>>,
 }
 
 impl<'a> JointData<'a> {
@@ -31,6 +34,11 @@ impl<'a> JointData<'a> {
             estimate_range: data.estimate_range.clone(),
             validate: Series::new(data.validate, joint, data.validate_align.clone()),
             validate_range: data.validate_range.clone(),
+            more: data
+                .more_estimates
+                .iter()
+                .map(|m| Series::new(m, joint, 0..m.len()))
+                .collect(),
         }
     }
 
@@ -75,33 +83,37 @@ impl<'a> JointData<'a> {
     /// Where the recording has the joint's motor-side encoder, the motor side's misses follow
     /// the load side's, one per sample, of the same weight (each encoder's noise is taken to
     /// be alike): the transmission's deflection is then measured, not inferred.
+    ///
+    /// With several recordings, each one's misses follow the one before's (see
+    /// [`JointData::more`]).
     fn estimation_residuals_many(&self, models: &[&JointModel], miss: Miss) -> Vec<Vec<f64>> {
-        let r = &self.estimate_range;
         let output = match miss {
             Miss::Measured => Output::Measured,
             Miss::Cells(_) | Miss::Unrounded => Output::Unrounded,
         };
-        self.estimate
-            .aligned_runs(models, r.end, output, true)
-            .into_iter()
-            .map(|run| {
+        let parts = std::iter::once((&self.estimate, self.estimate_range.clone())).chain(
+            self.more
+                .iter()
+                .map(|s| (s, 0..s.measured.len())),
+        );
+        let mut out: Vec<Vec<f64>> = vec![Vec::new(); models.len()];
+        for (series, r) in parts {
+            let runs = series.aligned_runs(models, r.end, output, true);
+            for (misses, run) in out.iter_mut().zip(runs) {
                 let sim = &run.load;
-                let mut misses: Vec<f64> = r
-                    .clone()
-                    .map(|i| {
-                        let measured = self.estimate.measured[i];
-                        match miss {
-                            Miss::Cells(step) => cell_miss(sim[i], measured, step),
-                            Miss::Measured | Miss::Unrounded => sim[i] - measured,
-                        }
-                    })
-                    .collect();
-                if let (Some(motor), Some(measured)) = (&run.motor, &self.estimate.motor) {
+                misses.extend(r.clone().map(|i| {
+                    let measured = series.measured[i];
+                    match miss {
+                        Miss::Cells(step) => cell_miss(sim[i], measured, step),
+                        Miss::Measured | Miss::Unrounded => sim[i] - measured,
+                    }
+                }));
+                if let (Some(motor), Some(measured)) = (&run.motor, &series.motor) {
                     misses.extend(motor_misses(measured, motor, r.clone()));
                 }
-                misses
-            })
-            .collect()
+            }
+        }
+        out
     }
 
     /// Sum of squares on the validation part (free run over the whole validation file).

@@ -37,6 +37,7 @@ mod force;
 pub mod json;
 pub mod recovery;
 mod reexamine;
+mod repeat;
 mod sparse;
 mod suggest;
 mod verdict;
@@ -44,7 +45,7 @@ mod verdict;
 // The public API, named. Each module imports its siblings by name, and the imports run one
 // way: compare; fit and diagnostics on compare; candidate, suggest and reexamine on fit;
 // sparse on suggest; force on diagnostics and suggest; verdict on candidate and force;
-// diagnose on all of them; recovery (the benchmark) on diagnose.
+// diagnose on all of them; recovery (the benchmark) on diagnose; repeat on fit.
 // Nothing reaches a sibling through these re-exports.
 pub use candidate::Candidate;
 pub use compare::{Comparison, Data, Split, compare, compare_data, free_run, is_idle};
@@ -61,6 +62,9 @@ pub use force::{
     Alignment, ForceDiagnostics, LINES_UP_SHARE, Quantity, binned_means, force_diagnostics_data,
 };
 pub use reexamine::{Reexamination, reexamine_data, simpler_form};
+pub use repeat::{
+    Agreement, DISAGREE_SIGMAS, ParameterAcross, REPEAT_TOLERANCE, Repeatability, repeatability,
+};
 pub use sparse::SPARSE_MIN_IMPROVEMENT;
 pub use suggest::Suggestion;
 pub use verdict::{
