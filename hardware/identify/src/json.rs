@@ -198,3 +198,24 @@ pub fn fit_result(f: &FitResult) -> Value {
     json!({"before": comparison(&f.before), "after": comparison(&f.after), "model": model(&f.model),
            "parameters": parameters, "kept_start": kept})
 }
+
+/// `{"recordings": [PATH], "parameters": [{"joint", "name", "agreement", "sigmas", "text",
+/// "fits": [{"value", "std_error"} | null]}]}`; `std_error` is null where no error can be
+/// given, `sigmas` null where undetermined.
+pub fn repeatability(r: &crate::Repeatability, paths: &[std::path::PathBuf]) -> Value {
+    json!({
+        "recordings": paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "parameters": r.parameters.iter().map(|p| json!({
+            "joint": p.joint.name(),
+            "name": p.name,
+            "agreement": p.agreement.name(),
+            "sigmas": p.largest_sigmas.is_finite().then_some(p.largest_sigmas),
+            "text": p.text,
+            "fits": p.fits.iter().map(|f| f.as_ref().map(|f| json!({
+                "value": f.value,
+                "std_error": f.is_determined().then_some(f.std_error),
+            }))).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+    })
+}
+

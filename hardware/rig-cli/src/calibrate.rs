@@ -1,6 +1,6 @@
 //! `rig calibrate`: the calibration workbench on the command line, over `identify`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use anyhow::{Result, bail};
@@ -69,6 +69,20 @@ pub enum Calibrate {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Fit the model as it is to each recording alone and compare its parameters: per
+    /// parameter, whether the recordings agree, disagree (the rig changed between them, or the
+    /// model lacks an effect) or do not determine it.
+    Repeat {
+        /// Two recordings or more (repeat --data), each fitted on its first 70 %.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
+        /// Model TOML (§5); the nominal model when absent.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Print one JSON object on stdout and nothing else there.
+        #[arg(long)]
+        json: bool,
+    },
     /// Write an HTML report with plots to DIR.
     Report {
         #[command(flatten)]
@@ -119,9 +133,10 @@ fn build_terms(
 
 #[derive(Args)]
 pub struct Common {
-    /// Measurement CSV (rig-model.md §4).
-    #[arg(long)]
-    data: PathBuf,
+    /// Measurement CSV (rig-model.md §4). Several (repeat --data) fit one model to all of
+    /// them, each whole and each from its own start; they then need --validate.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
     /// Model TOML (§5); the nominal model when absent.
     #[arg(long)]
     model: Option<PathBuf>,
@@ -132,6 +147,14 @@ pub struct Common {
     /// Print one JSON object on stdout and nothing else there.
     #[arg(long)]
     json: bool,
+}
+
+impl Common {
+    /// The recordings, as messages name them.
+    fn data_name(&self) -> String {
+        let names: Vec<String> = self.data.iter().map(|p| p.display().to_string()).collect();
+        names.join(" + ")
+    }
 }
 
 fn parse_effect_joint(s: &str) -> Result<(EffectKind, Joint), String> {
@@ -149,6 +172,8 @@ fn parse_effect_joint(s: &str) -> Result<(EffectKind, Joint), String> {
 /// The recordings and model of a command.
 struct Loaded {
     m: Measurement,
+    /// The further --data recordings (with --validate).
+    more: Vec<Measurement>,
     validation: Option<Measurement>,
     model: ActuatorModel,
     split: Split,
@@ -157,6 +182,11 @@ struct Loaded {
 impl Loaded {
     fn data(&self) -> Data<'_> {
         match &self.validation {
+            Some(v) if !self.more.is_empty() => {
+                let all: Vec<&Measurement> =
+                    std::iter::once(&self.m).chain(&self.more).collect();
+                Data::several(&all, v)
+            }
             Some(v) => Data::two_files(&self.m, v),
             None => Data::one_file(&self.m, &self.split),
         }
@@ -164,14 +194,51 @@ impl Loaded {
 }
 
 fn load(common: &Common) -> Result<Loaded> {
-    let m = Measurement::load(&common.data)?;
-    if m.len() < 20 {
-        bail!(
-            "{}: {} samples are too few to estimate and validate",
-            common.data.display(),
-            m.len()
-        );
+    let mut recordings = Vec::new();
+    for path in &common.data {
+        let m = Measurement::load(path)?;
+        if m.len() < 20 {
+            bail!(
+                "{}: {} samples are too few to estimate and validate",
+                path.display(),
+                m.len()
+            );
+        }
+        recordings.push(m);
     }
+    if recordings.len() > 1 {
+        if common.validate.is_none() {
+            bail!(
+                "{} recordings given with --data: add --validate FILE, a recording none of them is, to judge the one model fitted to them all",
+                recordings.len()
+            );
+        }
+        let first: Vec<Joint> = recordings[0].joints().collect();
+        for (path, m) in common.data.iter().zip(&recordings).skip(1) {
+            let joints: Vec<Joint> = m.joints().collect();
+            if joints != first {
+                bail!(
+                    "{} holds {:?} but {} holds {:?}: recordings fitted together must hold the same joints",
+                    path.display(),
+                    joints,
+                    common.data[0].display(),
+                    first
+                );
+            }
+            if m.period != recordings[0].period {
+                bail!(
+                    "{} is sampled every {} s but {} every {} s: recordings fitted together share one period",
+                    path.display(),
+                    m.period,
+                    common.data[0].display(),
+                    recordings[0].period
+                );
+            }
+        }
+    }
+    let mut recordings = recordings.into_iter();
+    let m = recordings.next().expect("--data is required");
+    let more: Vec<Measurement> = recordings.collect();
     let validation = match &common.validate {
         Some(path) => {
             let v = Measurement::load(path)?;
@@ -185,7 +252,7 @@ fn load(common: &Common) -> Result<Loaded> {
             if !m.joints().any(|j| v.has(j)) {
                 bail!(
                     "{} and {} have no joint in common",
-                    common.data.display(),
+                    common.data_name(),
                     path.display()
                 );
             }
@@ -200,6 +267,7 @@ fn load(common: &Common) -> Result<Loaded> {
     let split = Split::default_for(m.len());
     Ok(Loaded {
         m,
+        more,
         validation,
         model,
         split,
@@ -268,7 +336,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             let loaded = load(&common)?;
             let d = identify::diagnose_data(&loaded.model, &loaded.data());
             if let Some(why) = d.baseline.nothing_to_judge() {
-                bail!("{}: {why}", common.data.display());
+                bail!("{}: {why}", common.data_name());
             }
             if common.json {
                 println!("{}", json::diagnosis(&d));
@@ -296,7 +364,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             .unwrap_or_default();
                         println!(
                             "  offered: rig calibrate fit --data {}{}{} --remove {}:{}{with} --out NEW.toml",
-                            common.data.display(),
+                            common.data_name(),
                             common
                                 .validate
                                 .as_ref()
@@ -343,7 +411,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             s.joint,
                             100.0 * s.improvement,
                             s.text,
-                            s.command(&format!("{}{validate}{model}", common.data.display()))
+                            s.command(&format!("{}{validate}{model}", common.data_name()))
                         );
                     }
                 }
@@ -359,7 +427,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                             .collect();
                         println!(
                             "next: rig calibrate fit --data {}{validate}{model}{swaps} --add {}:{} --out NEW.toml",
-                            common.data.display(),
+                            common.data_name(),
                             c.effect,
                             c.joint
                         )
@@ -414,9 +482,10 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     )
                     .collect();
                 let removed: Vec<String> = remove.iter().map(|(e, j)| format!("{e}:{j}")).collect();
+                let data_name = common.data_name();
                 history::append(&history::NewRevision {
                     model: out,
-                    data: &common.data,
+                    data: Path::new(&data_name),
                     validated_on: common.validate.as_deref(),
                     added: &added,
                     removed: &removed,
@@ -483,7 +552,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
             let loaded = load(&common)?;
             let data = loaded.data();
             if let Some(why) = data.nothing_to_judge() {
-                bail!("{}: {why}", common.data.display());
+                bail!("{}: {why}", common.data_name());
             }
             let joints: Vec<Joint> = data.joints().collect();
             let errors = |s: &identify::LoopStep| {
@@ -628,10 +697,13 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                 period * 1000.0
             );
         }
+        Calibrate::Repeat { data, model, json } => repeat(&data, model.as_deref(), json)?,
         Calibrate::Report { common, out } => {
             let loaded = load(&common)?;
+            // (With several recordings the page names the first, and looks for a history
+            // beside it.)
             let sources = report::Sources {
-                data: &common.data,
+                data: &common.data[0],
                 validate: common.validate.as_deref(),
                 model: common.model.as_deref(),
             };
@@ -644,3 +716,69 @@ pub fn run(cmd: Calibrate) -> Result<()> {
     }
     Ok(())
 }
+
+fn repeat(paths: &[PathBuf], model: Option<&Path>, as_json: bool) -> Result<()> {
+    let mut recordings = Vec::new();
+    for path in paths {
+        let m = Measurement::load(path)?;
+        if m.len() < 20 {
+            bail!("{}: {} samples are too few to fit", path.display(), m.len());
+        }
+        recordings.push(m);
+    }
+    let model = match model {
+        Some(p) => load_model(p)?,
+        None => ActuatorModel::nominal(),
+    };
+    let refs: Vec<&Measurement> = recordings.iter().collect();
+    let r = identify::repeatability(&model, &refs).map_err(anyhow::Error::msg)?;
+    if as_json {
+        println!("{}", json::repeatability(&r, paths));
+        return Ok(());
+    }
+    println!("recordings:");
+    for (i, p) in paths.iter().enumerate() {
+        println!("  #{} {}", i + 1, p.display());
+    }
+    println!("each fitted alone on its first 70 %; per parameter:");
+    for p in &r.parameters {
+        let values: Vec<String> = p
+            .fits
+            .iter()
+            .map(|f| match f {
+                Some(f) if f.is_determined() => format!("{:.5} ± {:.1e}", f.value, f.std_error),
+                Some(f) => format!("{:.5} (no error)", f.value),
+                None => "-".to_string(),
+            })
+            .collect();
+        println!(
+            "  {:<10} {:<22} {:<13} {}",
+            p.joint.name(),
+            p.name,
+            p.agreement.name(),
+            values.join("   ")
+        );
+    }
+    let disagreeing: Vec<&identify::ParameterAcross> = r.disagreeing().collect();
+    if disagreeing.is_empty() {
+        println!(
+            "no parameter disagrees (the limits: {} standard errors and {:.0} % of its size)",
+            identify::DISAGREE_SIGMAS,
+            100.0 * identify::REPEAT_TOLERANCE
+        );
+    } else {
+        for p in disagreeing {
+            println!("{}", p.text);
+        }
+    }
+    let open = r
+        .parameters
+        .iter()
+        .filter(|p| p.agreement == identify::Agreement::Undetermined)
+        .count();
+    if open > 0 {
+        println!("{open} parameter(s) undetermined: some recording does not tell them");
+    }
+    Ok(())
+}
+
