@@ -408,8 +408,14 @@ mod tests {
             p: 1.0,
         });
         yaw.set_effect(Effect::Offset { o: -0.02 });
+        yaw.set_effect(Effect::Hysteresis { c: 0.3, x0: 0.0007 });
         m.joint_mut(Joint::Roll)
             .set_effect(Effect::PositionLoop { kp: 40.0 });
+        m.joint_mut(Joint::Roll).set_effect(Effect::Elastic {
+            f: 12.5,
+            zeta: 0.08,
+            rho: 0.4,
+        });
         m.joint_mut(Joint::Pitch).set_custom_term(
             CustomTerm::new(
                 "ripple",
@@ -496,6 +502,18 @@ mod tests {
                 2,
                 "joints.pitch.effects.delay",
                 "multiple of 1 ms",
+            ),
+            (
+                "[joints.roll.effects.elastic]\nf = 60.0\nzeta = 0.1\nrho = 1.0\n",
+                1,
+                "joints.roll.effects.elastic",
+                "the 1 ms integrator does not resolve",
+            ),
+            (
+                "[joints.roll.effects.hysteresis]\nc = 0.3\n",
+                1,
+                "joints.roll.effects.hysteresis",
+                "missing parameter `x0`",
             ),
             (
                 "[joints.pitch]\ntau = 0.0\n",
