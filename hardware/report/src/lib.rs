@@ -255,6 +255,10 @@ pub fn write(
         draw_forces(&dir.join(format!("force_{}.png", f.joint)), f, &diagnosis)?;
     }
     draw_candidates(&dir.join("candidates.png"), &diagnosis)?;
+    let deflections = deflection_panels(data, &diagnosis.baseline_model);
+    if !deflections.is_empty() {
+        draw_panels(&dir.join("deflection.png"), 2, &deflections)?;
+    }
     let history = read_history(model_path, data_path, dir)?;
     if history.len() > 1 {
         draw_history(&dir.join("history.png"), &history)?;
@@ -391,6 +395,75 @@ fn draw_forces(path: &Path, f: &identify::ForceDiagnostics, d: &Diagnosis) -> Re
         marker: None,
     });
     draw_panels(path, 4, &panels)
+}
+
+/// Per joint with a motor-side encoder in the validation recording: the transmission's
+/// deflection (motor side less load side, each less its mean: the motor encoder's zero is its
+/// own) against the load's acceleration, which is the force the transmission carries per
+/// unit of the load's inertia; measured, and as the model has it. A linear spring is a line
+/// of slope 1/(2πf)², a dead band a flat stretch across zero, friction in the transmission a
+/// loop.
+fn deflection_panels(data: &Data<'_>, model: &ActuatorModel) -> Vec<Panel> {
+    let m = data.validate;
+    let range = data.validate_range.clone();
+    let period = m.period;
+    // The acceleration over five samples either side, so that encoder noise does not swamp it.
+    let acceleration = |q: &[f64], i: usize| {
+        let k = 5;
+        if i < k || i + k >= q.len() {
+            return None;
+        }
+        Some((q[i + k] - 2.0 * q[i] + q[i - k]) / (k as f64 * period).powi(2))
+    };
+    let pairs = |load: &[f64], motor: &[f64]| -> Vec<(f64, f64)> {
+        let n = range.len().max(1) as f64;
+        let mean = range.clone().map(|i| motor[i] - load[i]).sum::<f64>() / n;
+        range
+            .clone()
+            .filter_map(|i| Some((acceleration(load, i)?, motor[i] - load[i] - mean)))
+            .collect()
+    };
+    let mut panels = Vec::new();
+    for joint in data.joints() {
+        let Some(motor) = &m.motor[joint.index()] else {
+            continue;
+        };
+        let j = joint.index();
+        let load: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
+        let (sim_load, sim_motor) = twin::actuator::simulate_joints_both_sides_from(
+            &[model.joint(joint)],
+            &[load[0]],
+            &[m.initial_reference()[j]],
+            &m.commands.iter().map(|u| u[j]).collect::<Vec<_>>(),
+            None,
+            period,
+        );
+        let (scale, unit) = joint.display_unit();
+        let scaled_pairs = |p: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+            p.into_iter().map(|(a, d)| (a * scale, d * scale)).collect()
+        };
+        panels.push(Panel {
+            title: format!("{joint}: transmission deflection against the force it carries"),
+            x_label: format!("load acceleration ({unit}/s²)"),
+            y_label: format!("motor side − load side ({unit})"),
+            series: vec![
+                (
+                    "measured".into(),
+                    BLUE,
+                    scaled_pairs(pairs(&load, motor)),
+                    false,
+                ),
+                (
+                    "model".into(),
+                    RED,
+                    scaled_pairs(pairs(&sim_load[0], &sim_motor[0])),
+                    false,
+                ),
+            ],
+            marker: None,
+        });
+    }
+    panels
 }
 
 fn draw_candidates(path: &Path, d: &Diagnosis) -> Result<()> {
@@ -673,13 +746,17 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
     }
     let _ = write!(
         h,
-        "<h2>Where the model stands</h2><table><tr><th>joint</th><th>RMSE</th><th>fit</th></tr>"
+        "<h2>Where the model stands</h2><table><tr><th>joint</th><th>RMSE</th><th>fit</th><th>motor side RMSE</th></tr>"
     );
     for j in d.baseline.joints() {
         let (scale, unit) = j.display_unit();
+        let motor = match d.baseline.motor_rmse[j.index()] {
+            Some(e) => format!("{:.4} {unit}", e * scale),
+            None => "no motor-side encoder".to_string(),
+        };
         let _ = write!(
             h,
-            "<tr><td>{j}</td><td>{:.4} {unit}</td><td>{:.1} %</td></tr>",
+            "<tr><td>{j}</td><td>{:.4} {unit}</td><td>{:.1} %</td><td>{motor}</td></tr>",
             d.baseline.rmse[j.index()] * scale,
             d.baseline.fit_percent[j.index()]
         );
@@ -729,6 +806,12 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
         let _ = write!(
             h,
             "<figure><img src=\"{file}\" alt=\"{file}\"><figcaption>{caption}</figcaption></figure>"
+        );
+    }
+    if d.baseline.motor_rmse.iter().any(Option::is_some) {
+        let _ = write!(
+            h,
+            "<h2>The transmission, from both encoders</h2><figure><img src=\"deflection.png\" alt=\"deflection\"><figcaption>The motor-side encoder less the joint's (each less its mean) against the load's acceleration, the force the transmission carries per unit of the load's inertia: measured (blue) and the model's (red). A stiff transmission is flat; a spring is a line of slope 1/(2πf)²; a dead band is a flat stretch across zero; friction in the transmission opens a loop.</figcaption></figure>"
         );
     }
     if with_history {
