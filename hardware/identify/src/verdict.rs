@@ -430,7 +430,7 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
         }
         let acceleration = matches!(
             name.as_str(),
-            "coulomb.c" | "stribeck.s" | "gravity.g" | "offset.o" | "cogging.m"
+            "coulomb.c" | "stribeck.s" | "hysteresis.c" | "gravity.g" | "offset.o" | "cogging.m"
         );
         if acceleration && v.abs() > ABSURD_ACCELERATION_FACTOR * peak_acceleration.max(1e-9) {
             return Some(format!(
@@ -446,6 +446,13 @@ pub(crate) fn implausibility(fit: &JointFit, names: &[String], data: &JointData)
         if name == "backlash.b" && v > 0.2 * span {
             return Some(format!(
                 "backlash.b = {v:.3e} is over a fifth of the range the joint moved ({span:.3e})"
+            ));
+        }
+        // Pre-sliding is a small stretch at each reversal; one over much of the travel is
+        // a spring or a damping the friction state stands in for, not hysteresis.
+        if name == "hysteresis.x0" && v > 0.2 * span {
+            return Some(format!(
+                "hysteresis.x0 = {v:.3e} is over a fifth of the range the joint moved ({span:.3e}): that is not pre-sliding"
             ));
         }
     }
