@@ -22,6 +22,10 @@ pub const DISAGREE_SIGMAS: f64 = 4.0;
 /// (measured: two recordings of one twin, a gravity joint's `tau` 0.5 % apart at 5 errors).
 pub const REPEAT_TOLERANCE: f64 = 0.02;
 
+/// An agreeing parameter whose loosest recording pins it to worse than this fraction of its
+/// value is said to be loose in the verdict's words.
+pub const LOOSE_RELATIVE_ERROR: f64 = 0.1;
+
 /// What the recordings say of one parameter.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Agreement {
@@ -202,10 +206,23 @@ fn judge(joint: Joint, name: String, fits: Vec<Option<FittedParameter>>) -> Para
             ),
         )
     } else {
+        // Agreeing within a loose error is no evidence of change, not evidence of sameness:
+        // say how loose the loosest recording is.
+        let (loosest, relative) = values
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i + 1, p.std_error / p.value.abs().max(f64::MIN_POSITIVE)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((1, 0.0));
+        let loose = if relative > LOOSE_RELATIVE_ERROR && domain_of(&name) != Domain::Any {
+            format!("; recording #{loosest} pins it only to ±{:.0} %", 100.0 * relative)
+        } else {
+            String::new()
+        };
         (
             Agreement::Agree,
             format!(
-                "{joint} {name}: agree: within {largest_any:.1} standard errors, or {:.0} % of its size (the limits: {DISAGREE_SIGMAS} and {:.0} %)",
+                "{joint} {name}: agree: within {largest_any:.1} standard errors, or {:.0} % of its size (the limits: {DISAGREE_SIGMAS} and {:.0} %){loose}",
                 100.0 * REPEAT_TOLERANCE,
                 100.0 * REPEAT_TOLERANCE
             ),

@@ -109,6 +109,13 @@ fn a_parameter_no_recording_reaches_is_undetermined_not_agreed() {
         .expect("the ceiling compared");
     assert_eq!(ceiling.agreement, Agreement::Undetermined, "{}", ceiling.text);
     assert!(ceiling.text.contains("does not determine"), "{}", ceiling.text);
+    // A loosely pinned agreement says so.
+    for p in r.parameters.iter().filter(|p| p.agreement == Agreement::Agree) {
+        let loose = p.fits.iter().flatten().any(|f| f.std_error > 0.1 * f.value.abs());
+        if loose && !p.name.ends_with(".p") {
+            assert!(p.text.contains("pins it only"), "{}", p.text);
+        }
+    }
     // What the recordings do determine still agrees.
     let c = r
         .parameters

@@ -759,6 +759,13 @@ fn repeat(paths: &[PathBuf], model: Option<&Path>, as_json: bool) -> Result<()> 
             values.join("   ")
         );
     }
+    for p in r
+        .parameters
+        .iter()
+        .filter(|p| p.agreement == identify::Agreement::Agree && p.text.contains("pins it only"))
+    {
+        println!("{}", p.text);
+    }
     let disagreeing: Vec<&identify::ParameterAcross> = r.disagreeing().collect();
     if disagreeing.is_empty() {
         println!(
