@@ -463,9 +463,16 @@ pub(crate) fn symptom(kind: EffectKind, d: &JointDiagnostics, params: &[(String,
                 travelled[i] = since;
             }
             let near = 3.0 * x0;
-            let after = mean(&mut (0..n).filter(|&i| travelled[i] < near).map(|i| rate[i].abs()));
-            let elsewhere =
-                mean(&mut (0..n).filter(|&i| travelled[i] >= near).map(|i| rate[i].abs()));
+            let after = mean(
+                &mut (0..n)
+                    .filter(|&i| travelled[i] < near)
+                    .map(|i| rate[i].abs()),
+            );
+            let elsewhere = mean(
+                &mut (0..n)
+                    .filter(|&i| travelled[i] >= near)
+                    .map(|i| rate[i].abs()),
+            );
             format!(
                 "the residual moves at {after:.2e} {unit}/s over the first {near:.2e} {unit} of travel after the {joint} turns against {elsewhere:.2e} elsewhere"
             )

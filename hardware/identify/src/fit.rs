@@ -91,11 +91,8 @@ impl<'a> JointData<'a> {
             Miss::Measured => Output::Measured,
             Miss::Cells(_) | Miss::Unrounded => Output::Unrounded,
         };
-        let parts = std::iter::once((&self.estimate, self.estimate_range.clone())).chain(
-            self.more
-                .iter()
-                .map(|s| (s, 0..s.measured.len())),
-        );
+        let parts = std::iter::once((&self.estimate, self.estimate_range.clone()))
+            .chain(self.more.iter().map(|s| (s, 0..s.measured.len())));
         let mut out: Vec<Vec<f64>> = vec![Vec::new(); models.len()];
         for (series, r) in parts {
             let runs = series.aligned_runs(models, r.end, output, true);

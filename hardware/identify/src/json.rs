@@ -218,4 +218,3 @@ pub fn repeatability(r: &crate::Repeatability, paths: &[std::path::PathBuf]) -> 
         })).collect::<Vec<_>>(),
     })
 }
-

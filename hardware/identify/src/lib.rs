@@ -319,7 +319,10 @@ mod tests {
         assert!((f.value - 15.0).abs() <= 0.05 * 15.0, "{f}");
         // Each side's error is the encoder's noise.
         let motor = with.after.motor_rmse[Joint::Yaw.index()].expect("a motor side");
-        assert!(motor < 1.2e-4 && with.after.rmse[Joint::Yaw.index()] < 1.2e-4, "{motor}");
+        assert!(
+            motor < 1.2e-4 && with.after.rmse[Joint::Yaw.index()] < 1.2e-4,
+            "{motor}"
+        );
         // Without the motor side the same fit says what it could not tell.
         let without = fit(&ActuatorModel::nominal(), &load_only, &split, &add).unwrap();
         assert!(without.after.motor_rmse.iter().all(Option::is_none));
@@ -329,7 +332,11 @@ mod tests {
             .map(|p| p.to_string())
             .collect();
         let kept_start = without.kept_start.iter().any(|k| k.joint == Joint::Yaw);
-        assert!(kept_start || !unresolved.is_empty(), "{:?}", elastic(&without));
+        assert!(
+            kept_start || !unresolved.is_empty(),
+            "{:?}",
+            elastic(&without)
+        );
         assert!(
             unresolved
                 .iter()

@@ -6,9 +6,9 @@
 
 use crate::compare::{Data, Split};
 use crate::fit::{FittedParameter, JointFit, refit_joints_data};
-use twin::joints::N_JOINTS;
 use twin::actuator::{ActuatorModel, Domain, EffectKind};
 use twin::joints::Joint;
+use twin::joints::N_JOINTS;
 use twin::measurement::Measurement;
 
 /// Two fits of a parameter disagree where they differ by more than this many standard errors
@@ -98,13 +98,17 @@ pub fn repeatability(
         ));
     }
     model.validate()?;
-    let splits: Vec<Split> = recordings.iter().map(|m| Split::default_for(m.len())).collect();
+    let splits: Vec<Split> = recordings
+        .iter()
+        .map(|m| Split::default_for(m.len()))
+        .collect();
     let data: Vec<Data> = recordings
         .iter()
         .zip(&splits)
         .map(|(m, split)| Data::one_file(m, split))
         .collect();
-    let fits: Vec<[JointFit; N_JOINTS]> = data.iter().map(|d| refit_joints_data(model, d)).collect();
+    let fits: Vec<[JointFit; N_JOINTS]> =
+        data.iter().map(|d| refit_joints_data(model, d)).collect();
     let mut parameters = Vec::new();
     for joint in Joint::ALL {
         if !data.iter().all(|d| d.has(joint)) {
@@ -153,7 +157,10 @@ fn domain_of(name: &str) -> Domain {
     };
     EffectKind::from_name(effect)
         .and_then(|kind| {
-            let i = kind.parameter_names().iter().position(|n| *n == parameter)?;
+            let i = kind
+                .parameter_names()
+                .iter()
+                .position(|n| *n == parameter)?;
             Some(kind.parameter_domains()[i])
         })
         .unwrap_or(Domain::Any)
@@ -215,7 +222,10 @@ fn judge(joint: Joint, name: String, fits: Vec<Option<FittedParameter>>) -> Para
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .unwrap_or((1, 0.0));
         let loose = if relative > LOOSE_RELATIVE_ERROR && domain_of(&name) != Domain::Any {
-            format!("; recording #{loosest} pins it only to ±{:.0} %", 100.0 * relative)
+            format!(
+                "; recording #{loosest} pins it only to ±{:.0} %",
+                100.0 * relative
+            )
         } else {
             String::new()
         };

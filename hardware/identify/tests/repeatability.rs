@@ -31,7 +31,11 @@ fn day(truth: &ActuatorModel, scale: f64, seed: u64) -> Measurement {
 #[test]
 fn recordings_of_one_rig_fit_one_model_and_agree_on_every_parameter() {
     let truth = with_coulomb(0.35);
-    let (a, b, c) = (day(&truth, 1.0, 1), day(&truth, 0.8, 2), day(&truth, 0.9, 3));
+    let (a, b, c) = (
+        day(&truth, 1.0, 1),
+        day(&truth, 0.8, 2),
+        day(&truth, 0.9, 3),
+    );
     // One model fitted to both, from the nominal rig with the truth's effects at other values.
     let start = {
         let mut m = with_coulomb(0.1);
@@ -53,10 +57,16 @@ fn recordings_of_one_rig_fit_one_model_and_agree_on_every_parameter() {
     );
     let truth_errors = compare_data(&truth, &data);
     for j in data.joints() {
-        let (got, want) = (joint_fit.after.rmse[j.index()], truth_errors.rmse[j.index()]);
+        let (got, want) = (
+            joint_fit.after.rmse[j.index()],
+            truth_errors.rmse[j.index()],
+        );
         assert!(got <= 1.5 * want, "{j}: {got} against the truth's {want}");
     }
-    let c_fit = joint_fit.model.joint(Joint::Yaw).effect(twin::actuator::EffectKind::Coulomb);
+    let c_fit = joint_fit
+        .model
+        .joint(Joint::Yaw)
+        .effect(twin::actuator::EffectKind::Coulomb);
     match c_fit {
         Some(Effect::Coulomb { c }) => assert!((c - 0.35).abs() < 0.02 * 0.35, "c = {c}"),
         other => panic!("{other:?}"),
@@ -78,9 +88,18 @@ fn a_friction_that_grew_between_recordings_disagrees_there_and_nowhere_else() {
         .disagreeing()
         .map(|p| (p.joint, p.name.as_str()))
         .collect();
-    assert_eq!(disagreeing, vec![(Joint::Yaw, "coulomb.c")], "{:#?}", r.parameters);
+    assert_eq!(
+        disagreeing,
+        vec![(Joint::Yaw, "coulomb.c")],
+        "{:#?}",
+        r.parameters
+    );
     let c = r.disagreeing().next().unwrap();
-    assert!(c.text.contains("disagree") && c.largest_sigmas > 4.0, "{}", c.text);
+    assert!(
+        c.text.contains("disagree") && c.largest_sigmas > 4.0,
+        "{}",
+        c.text
+    );
     assert!(
         r.parameters
             .iter()
@@ -107,20 +126,33 @@ fn a_parameter_no_recording_reaches_is_undetermined_not_agreed() {
         .iter()
         .find(|p| p.joint == Joint::Roll && p.name == "saturation.v")
         .expect("the ceiling compared");
-    assert_eq!(ceiling.agreement, Agreement::Undetermined, "{}", ceiling.text);
-    assert!(ceiling.text.contains("does not determine"), "{}", ceiling.text);
+    assert_eq!(
+        ceiling.agreement,
+        Agreement::Undetermined,
+        "{}",
+        ceiling.text
+    );
+    assert!(
+        ceiling.text.contains("does not determine"),
+        "{}",
+        ceiling.text
+    );
     // A loosely pinned agreement says so.
-    for p in r.parameters.iter().filter(|p| p.agreement == Agreement::Agree) {
-        let loose = p.fits.iter().flatten().any(|f| f.std_error > 0.1 * f.value.abs());
+    for p in r
+        .parameters
+        .iter()
+        .filter(|p| p.agreement == Agreement::Agree)
+    {
+        let loose = p
+            .fits
+            .iter()
+            .flatten()
+            .any(|f| f.std_error > 0.1 * f.value.abs());
         if loose && !p.name.ends_with(".p") {
             assert!(p.text.contains("pins it only"), "{}", p.text);
         }
     }
     // What the recordings do determine still agrees.
-    let c = r
-        .parameters
-        .iter()
-        .find(|p| p.name == "coulomb.c")
-        .unwrap();
+    let c = r.parameters.iter().find(|p| p.name == "coulomb.c").unwrap();
     assert_eq!(c.agreement, Agreement::Agree, "{}", c.text);
 }

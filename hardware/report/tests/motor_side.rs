@@ -33,14 +33,25 @@ fn a_recording_with_a_motor_side_encoder_gets_its_deflection_plot() {
         model: None,
     };
     let split = Split::default_for(m.len());
-    report::write(dir.path(), &sources, &Data::one_file(&m, &split), &ActuatorModel::nominal())
-        .unwrap();
+    report::write(
+        dir.path(),
+        &sources,
+        &Data::one_file(&m, &split),
+        &ActuatorModel::nominal(),
+    )
+    .unwrap();
     let png = std::fs::read(dir.path().join("deflection.png")).unwrap();
     assert_eq!(&png[..4], b"\x89PNG");
     let html = std::fs::read_to_string(dir.path().join("index.html")).unwrap();
-    assert!(html.contains("The transmission, from both encoders"), "no deflection section");
+    assert!(
+        html.contains("The transmission, from both encoders"),
+        "no deflection section"
+    );
     assert!(html.contains("motor side RMSE"));
-    assert!(!html.contains("no motor-side encoder"), "every joint has one here");
+    assert!(
+        !html.contains("no motor-side encoder"),
+        "every joint has one here"
+    );
 
     // Without the motor side: no such plot, and the table says why.
     let mut load_only = m.clone();

@@ -183,8 +183,7 @@ impl Loaded {
     fn data(&self) -> Data<'_> {
         match &self.validation {
             Some(v) if !self.more.is_empty() => {
-                let all: Vec<&Measurement> =
-                    std::iter::once(&self.m).chain(&self.more).collect();
+                let all: Vec<&Measurement> = std::iter::once(&self.m).chain(&self.more).collect();
                 Data::several(&all, v)
             }
             Some(v) => Data::two_files(&self.m, v),
@@ -788,4 +787,3 @@ fn repeat(paths: &[PathBuf], model: Option<&Path>, as_json: bool) -> Result<()> 
     }
     Ok(())
 }
-

@@ -23,7 +23,13 @@ fn with_coulomb(c: f64) -> ActuatorModel {
     m
 }
 
-fn save_day(dir: &std::path::Path, name: &str, truth: &ActuatorModel, scale: f64, seed: u64) -> String {
+fn save_day(
+    dir: &std::path::Path,
+    name: &str,
+    truth: &ActuatorModel,
+    scale: f64,
+    seed: u64,
+) -> String {
     let commands: Vec<JointVector> = standard_excitation(20.0, 0.01)
         .into_iter()
         .map(|u| u.map(|x| scale * x))
@@ -52,15 +58,37 @@ fn several_recordings_fit_one_model_and_repeat_says_where_they_disagree() {
     let worn = save_day(dir.path(), "worn.csv", &with_coulomb(0.35 * 1.3), 0.8, 4);
 
     // Several --data need a recording to judge on.
-    let out = rig(&["calibrate", "fit", "--data", &a, "--data", &b, "--model", model]);
+    let out = rig(&[
+        "calibrate",
+        "fit",
+        "--data",
+        &a,
+        "--data",
+        &b,
+        "--model",
+        model,
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--validate"));
 
     let out = rig(&[
-        "calibrate", "fit", "--data", &a, "--data", &b, "--validate", &c, "--model", model,
+        "calibrate",
+        "fit",
+        "--data",
+        &a,
+        "--data",
+        &b,
+        "--validate",
+        &c,
+        "--model",
+        model,
         "--json",
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let fitted: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let c_fit = fitted["model"]["yaw"]["effects"]["coulomb"]["c"]
         .as_f64()
@@ -68,8 +96,22 @@ fn several_recordings_fit_one_model_and_repeat_says_where_they_disagree() {
     assert!((c_fit - 0.35).abs() < 0.02 * 0.35, "c = {c_fit}");
 
     // The same rig twice agrees; a friction grown by 30 % disagrees there only.
-    let same = rig(&["calibrate", "repeat", "--data", &a, "--data", &b, "--model", model, "--json"]);
-    assert!(same.status.success(), "{}", String::from_utf8_lossy(&same.stderr));
+    let same = rig(&[
+        "calibrate",
+        "repeat",
+        "--data",
+        &a,
+        "--data",
+        &b,
+        "--model",
+        model,
+        "--json",
+    ]);
+    assert!(
+        same.status.success(),
+        "{}",
+        String::from_utf8_lossy(&same.stderr)
+    );
     let same: serde_json::Value = serde_json::from_slice(&same.stdout).unwrap();
     let verdicts = |v: &serde_json::Value| -> Vec<(String, String, String)> {
         v["parameters"]
@@ -86,10 +128,30 @@ fn several_recordings_fit_one_model_and_repeat_says_where_they_disagree() {
             .collect()
     };
     let all_same = verdicts(&same);
-    assert!(all_same.iter().any(|(j, n, _)| j == "yaw" && n == "coulomb.c"));
-    assert!(all_same.iter().all(|(_, _, a)| a == "agree"), "{all_same:?}");
-    let changed = rig(&["calibrate", "repeat", "--data", &a, "--data", &worn, "--model", model]);
-    assert!(changed.status.success(), "{}", String::from_utf8_lossy(&changed.stderr));
+    assert!(
+        all_same
+            .iter()
+            .any(|(j, n, _)| j == "yaw" && n == "coulomb.c")
+    );
+    assert!(
+        all_same.iter().all(|(_, _, a)| a == "agree"),
+        "{all_same:?}"
+    );
+    let changed = rig(&[
+        "calibrate",
+        "repeat",
+        "--data",
+        &a,
+        "--data",
+        &worn,
+        "--model",
+        model,
+    ]);
+    assert!(
+        changed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&changed.stderr)
+    );
     let text = String::from_utf8_lossy(&changed.stdout);
     assert!(text.contains("yaw coulomb.c: disagree"), "{text}");
     assert_eq!(text.matches(": disagree").count(), 1, "{text}");

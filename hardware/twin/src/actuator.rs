@@ -1959,7 +1959,11 @@ mod tests {
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Coulomb { c: -1.0 });
         assert!(m.validate().unwrap_err().contains("c must be"));
         let m = JointModel::nominal(Joint::Yaw).with_effect(Effect::Hysteresis { c: 0.3, x0: 0.0 });
-        assert!(m.validate().unwrap_err().contains("x0 must be a finite number > 0"));
+        assert!(
+            m.validate()
+                .unwrap_err()
+                .contains("x0 must be a finite number > 0")
+        );
         // An elastic transmission the 1 ms step cannot resolve is refused; one just inside is not.
         let elastic = |f| {
             JointModel::nominal(Joint::Yaw).with_effect(Effect::Elastic {
@@ -1969,7 +1973,10 @@ mod tests {
             })
         };
         let err = elastic(40.0).validate().unwrap_err();
-        assert!(err.contains("f·√(1 + rho)") && err.contains("80.0 Hz"), "{err}");
+        assert!(
+            err.contains("f·√(1 + rho)") && err.contains("80.0 Hz"),
+            "{err}"
+        );
         assert!(elastic(37.0).validate().is_ok());
     }
 
@@ -2028,7 +2035,12 @@ mod tests {
         let (rigid_gap, rigid_w) = deflection_after_a_stop(&rigid);
         let (_, elastic_w) = deflection_after_a_stop(&m);
         assert!(rigid_gap.iter().all(|&g| g == 0.0));
-        assert!(rigid_w.iter().zip(&elastic_w).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(
+            rigid_w
+                .iter()
+                .zip(&elastic_w)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
     }
 
     #[test]
@@ -2043,11 +2055,16 @@ mod tests {
         let (_, rigid_w) = deflection_after_a_stop(&JointModel::new(1.0, 0.040));
         let swing = |rho| {
             let (_, w) = deflection_after_a_stop(&elastic(rho));
-            w.iter().zip(&rigid_w).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+            w.iter()
+                .zip(&rigid_w)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
         };
         let (light, heavy) = (swing(0.5), swing(2.0));
         assert!(light > 1e-3, "the motor never felt the load: {light}");
-        assert!(heavy > 1.5 * light, "rho 2 moved the motor {heavy}, rho 0.5 {light}");
+        assert!(
+            heavy > 1.5 * light,
+            "rho 2 moved the motor {heavy}, rho 0.5 {light}"
+        );
     }
 
     #[test]
@@ -2062,14 +2079,23 @@ mod tests {
             });
         let mut s = JointServo::new(&m, 0.0);
         while s.th() < b / 2.0 {
-            assert_eq!(s.q(), 0.0, "the load moved inside the band at th = {}", s.th());
+            assert_eq!(
+                s.q(),
+                0.0,
+                "the load moved inside the band at th = {}",
+                s.th()
+            );
             s.step_1ms(0.1);
         }
         for _ in 0..2000 {
             s.step_1ms(0.1);
         }
         // Sliding steadily, the damped spring has settled at the edge of the band.
-        assert!((s.th() - s.q() - b / 2.0).abs() < 1e-6, "gap {}", s.th() - s.q());
+        assert!(
+            (s.th() - s.q() - b / 2.0).abs() < 1e-6,
+            "gap {}",
+            s.th() - s.q()
+        );
         assert!((s.v() - s.w()).abs() < 1e-6);
     }
 
@@ -2088,7 +2114,10 @@ mod tests {
             s.step_1ms(if (i / 250) % 2 == 0 { 0.8 } else { -0.8 });
             worst = worst.max((s.th() - s.q()).abs());
         }
-        assert!(worst.is_finite() && worst < 0.01, "deflection reached {worst}");
+        assert!(
+            worst.is_finite() && worst < 0.01,
+            "deflection reached {worst}"
+        );
     }
 
     #[test]

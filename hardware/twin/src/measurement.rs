@@ -291,7 +291,10 @@ impl Measurement {
                 });
             }
             row.extend(joints.iter().map(|j| self.positions[i][j.index()]));
-            row.extend(self.motor_joints().map(|j| self.motor[j.index()].as_ref().expect("a motor joint")[i]));
+            row.extend(
+                self.motor_joints()
+                    .map(|j| self.motor[j.index()].as_ref().expect("a motor joint")[i]),
+            );
             row.extend(self.extra.iter().map(|(_, v)| v[i]));
             row
         });
@@ -407,9 +410,13 @@ mod tests {
         assert!(m.extra.is_empty());
         assert_eq!(m.to_csv(), text);
         assert_eq!(m.slice(1..2).motor[Joint::Yaw.index()], Some(vec![0.512]));
-        let e = Measurement::parse("t,u_yaw,q_yaw,qm_roll\n0,0,0,0\n", Path::new("m.csv"))
-            .unwrap_err();
-        assert_eq!((e.line, e.field.as_deref()), (Some(1), Some("qm_roll")), "{e}");
+        let e =
+            Measurement::parse("t,u_yaw,q_yaw,qm_roll\n0,0,0,0\n", Path::new("m.csv")).unwrap_err();
+        assert_eq!(
+            (e.line, e.field.as_deref()),
+            (Some(1), Some("qm_roll")),
+            "{e}"
+        );
         // Simulated, the motor side of a rigid joint is its load side; of an elastic one, not.
         use crate::actuator::{ActuatorModel, Effect};
         let mut model = ActuatorModel::nominal();
