@@ -31,9 +31,10 @@ pub struct StationArgs {
     /// Open on the review page (the instructor's way in).
     #[arg(long, conflicts_with_all = ["practise", "camera"])]
     pub review: bool,
-    /// Open on the workbench with this measurement loaded (the engineer's way in).
-    #[arg(long, conflicts_with_all = ["practise", "camera", "review"])]
-    pub workbench: Option<PathBuf>,
+    /// Open on the workbench with this measurement loaded (the engineer's way in); given
+    /// more than once, the recordings are fitted together and the last one validates.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["practise", "camera", "review"])]
+    pub workbench: Vec<PathBuf>,
     /// Open on the workbench with the desktop's file dialog, to choose the measurement there.
     #[arg(long, conflicts_with_all = ["practise", "camera", "review", "workbench"])]
     pub browse: bool,

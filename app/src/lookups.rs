@@ -114,7 +114,7 @@ pub enum Lookup {
     },
     /// Measured against the model's free run on one joint, at most 1500 points each.
     Overlay {
-        /// The revision the model is (the workbench's history length).
+        /// Which state of the workbench it is (its count of changes to recordings or model).
         key: usize,
         model: ActuatorModel,
         measurement: Arc<Measurement>,

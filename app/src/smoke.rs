@@ -54,7 +54,7 @@ fn count_frames(
     // The last frame waits for the panels' lookups and, with --workbench, for the workbench's
     // work, so that the screenshot shows what they found.
     let working = answers.pending > 0
-        || ((args.workbench.is_some() || args.browse)
+        || ((!args.workbench.is_empty() || args.browse)
             && (bench.busy.is_some() || bench.diagnose_on_load || bench.dialog_open()));
     // A plot sizes its axes from the frame before: a few idle frames let new plots settle.
     *idle_frames = if working { 0 } else { *idle_frames + 1 };

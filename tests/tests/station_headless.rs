@@ -207,7 +207,7 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     app.world_mut()
         .write_message(WorkbenchAction::Record { seconds: 20.0 });
     run_until(&mut app, Duration::from_secs(60), |app| {
-        app.world().resource::<Workbench>().measurement.is_some()
+        !app.world().resource::<Workbench>().recordings.is_empty()
     });
     app.world_mut().write_message(WorkbenchAction::Diagnose);
     run_until(&mut app, Duration::from_secs(300), |app| {
@@ -531,7 +531,7 @@ fn diagnose_in_the_station(app: &mut App, path: &std::path::Path) -> usize {
     let name = path.display().to_string();
     run_until(app, Duration::from_secs(60), |app| {
         let bench = app.world().resource::<Workbench>();
-        bench.busy.is_none() && bench.measurement.as_ref().is_some_and(|(n, _)| *n == name)
+        bench.busy.is_none() && bench.recordings.first().is_some_and(|r| r.name == name)
     });
     app.world_mut().write_message(WorkbenchAction::Diagnose);
     app.update();
@@ -586,4 +586,155 @@ fn a_recording_with_idle_joints_is_diagnosed_on_the_joint_that_moves_and_the_sta
     // The station goes on: another frame, the rig still connected.
     app.update();
     run_until(&mut app, Duration::from_secs(10), connected);
+}
+
+/// A yaw-only recording of a rig with Coulomb friction `c` on yaw: the standard excitation at
+/// `scale` of its speed, sampled every `period`, with its own encoder noise (a day's run).
+fn write_yaw_day(path: &std::path::Path, c: f64, scale: f64, period: f64, seed: u64) {
+    use twin::actuator::{ActuatorModel, Effect, MeasurementNoise};
+    use twin::joints::{Joint, JointVector};
+    use twin::measurement::Measurement;
+    let commands: Vec<JointVector> = identify::standard_excitation(12.0, period)
+        .into_iter()
+        .map(|u| u.map(|x| scale * x))
+        .collect();
+    let mut truth = ActuatorModel::nominal();
+    truth
+        .joint_mut(Joint::Yaw)
+        .set_effect(Effect::Coulomb { c });
+    let noise = MeasurementNoise {
+        std: [1e-4; 4],
+        seed,
+    };
+    let mut m = Measurement::simulated(&truth, twin::board::HOME, commands, period, Some(&noise));
+    m.present = Joint::ALL.map(|j| j == Joint::Yaw);
+    m.save(path).unwrap();
+}
+
+/// Waits for the workbench to finish its step and returns its message.
+fn workbench_step(app: &mut App, action: station::workbench::WorkbenchAction) -> String {
+    use station::workbench::Workbench;
+    app.world_mut().write_message(action);
+    app.update();
+    run_until(app, Duration::from_secs(300), |app| {
+        app.world().resource::<Workbench>().busy.is_none()
+    });
+    app.world()
+        .resource::<Workbench>()
+        .message
+        .clone()
+        .unwrap_or_default()
+}
+
+#[test]
+fn the_workbench_fits_one_model_to_several_recordings_and_says_whether_they_repeat() {
+    use station::workbench::{Workbench, WorkbenchAction};
+    use twin::actuator::{Effect, EffectKind};
+    use twin::joints::Joint;
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
+    let day = |name: &str, c: f64, scale: f64, period: f64, seed: u64| {
+        let path = tmp.path().join(name);
+        write_yaw_day(&path, c, scale, period, seed);
+        path
+    };
+    let (a, b, c) = (
+        day("monday.csv", 0.3, 1.0, 0.005, 1),
+        day("tuesday.csv", 0.3, 0.8, 0.005, 2),
+        day("wednesday.csv", 0.3, 0.9, 0.005, 3),
+    );
+    workbench_step(&mut app, WorkbenchAction::Load(a.clone()));
+    workbench_step(&mut app, WorkbenchAction::AddRecording(b.clone()));
+    workbench_step(&mut app, WorkbenchAction::AddRecording(c.clone()));
+    {
+        let bench = app.world().resource::<Workbench>();
+        assert_eq!(bench.recordings.len(), 3, "{:?}", bench.message);
+        // The newest judges the model fitted to the others.
+        assert_eq!(bench.validate_on, 2);
+        let label = &bench.history[0].label;
+        assert!(
+            label.contains("monday.csv + ")
+                && label.contains("validated on ")
+                && label.ends_with("wednesday.csv: current model"),
+            "{label}"
+        );
+    }
+    // A recording at another period cannot join: refused with the reason, nothing lost.
+    let other_period = day("thursday-100hz.csv", 0.3, 1.0, 0.01, 4);
+    let message = workbench_step(&mut app, WorkbenchAction::AddRecording(other_period));
+    assert!(message.contains("share one period"), "{message}");
+    assert_eq!(app.world().resource::<Workbench>().recordings.len(), 3);
+    // The same file twice is refused too.
+    let message = workbench_step(&mut app, WorkbenchAction::AddRecording(b.clone()));
+    assert!(message.contains("loaded already"), "{message}");
+    assert_eq!(app.world().resource::<Workbench>().recordings.len(), 3);
+
+    // Diagnosed and fitted over all of them: the friction found, the error falls.
+    let message = workbench_step(&mut app, WorkbenchAction::Diagnose);
+    assert!(message.contains("coulomb on yaw"), "{message}");
+    workbench_step(
+        &mut app,
+        WorkbenchAction::Add(EffectKind::Coulomb, Joint::Yaw),
+    );
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.history.len(), 2, "{:?}", bench.message);
+    let (before, after) = (
+        bench.history[0].comparison.rmse[Joint::Yaw.index()],
+        bench.history[1].comparison.rmse[Joint::Yaw.index()],
+    );
+    assert!(after < 0.5 * before, "yaw {before:e} → {after:e} rad");
+    match bench.model.joint(Joint::Yaw).effect(EffectKind::Coulomb) {
+        Some(Effect::Coulomb { c }) => assert!((c - 0.3).abs() < 0.05 * 0.3, "c = {c}"),
+        other => panic!("{other:?}"),
+    }
+
+    // Each alone gives the same friction: the recordings agree.
+    let message = workbench_step(&mut app, WorkbenchAction::Repeatability);
+    assert!(message.contains("agree on every parameter"), "{message}");
+    let r = app
+        .world()
+        .resource::<Workbench>()
+        .repeatability
+        .clone()
+        .unwrap();
+    assert!(r.parameters.iter().any(|p| p.name == "coulomb.c"));
+    assert!(r.disagreeing().next().is_none());
+
+    // A day on which the friction was 30 % higher: the check says so, on that parameter.
+    let changed = day("friday.csv", 0.39, 1.0, 0.005, 5);
+    workbench_step(&mut app, WorkbenchAction::AddRecording(changed));
+    let message = workbench_step(&mut app, WorkbenchAction::Repeatability);
+    assert!(
+        message.contains("disagree on coulomb.c on yaw"),
+        "{message}"
+    );
+    let r = app
+        .world()
+        .resource::<Workbench>()
+        .repeatability
+        .clone()
+        .unwrap();
+    let disagreeing: Vec<&str> = r.disagreeing().map(|p| p.name.as_str()).collect();
+    assert_eq!(disagreeing, ["coulomb.c"], "{message}");
+
+    // Another recording judges the model; one set aside leaves the others.
+    workbench_step(&mut app, WorkbenchAction::ValidateOn(0));
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.validate_on, 0);
+    let label = &bench.history[0].label;
+    assert!(
+        label.ends_with(&format!("validated on {}: current model", a.display())),
+        "{label}"
+    );
+    assert!(bench.repeatability.is_none());
+    workbench_step(&mut app, WorkbenchAction::RemoveRecording(3));
+    let bench = app.world().resource::<Workbench>();
+    assert_eq!(bench.recordings.len(), 3);
+    assert_eq!(bench.validate_on, 0);
+    assert!(
+        bench
+            .recordings
+            .iter()
+            .all(|r| !r.name.ends_with("friday.csv"))
+    );
 }

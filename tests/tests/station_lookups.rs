@@ -141,13 +141,13 @@ fn the_workbench_reads_and_compares_a_measurement_off_the_frame() {
         let bench = app.world().resource::<Workbench>();
         if bench.busy.is_some() {
             frames_while_busy += 1;
-        } else if bench.measurement.is_some() {
+        } else if !bench.recordings.is_empty() {
             break;
         }
         std::thread::sleep(Duration::from_millis(5));
     }
     let bench = app.world().resource::<Workbench>();
-    assert_eq!(bench.measurement.as_ref().unwrap().1.len(), m.len());
+    assert_eq!(bench.recordings[0].measurement.len(), m.len());
     // The nominal model lacks the rig's hidden effects: a visible error, one revision.
     assert_eq!(bench.history.len(), 1);
     assert!(

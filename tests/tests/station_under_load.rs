@@ -60,7 +60,7 @@ fn the_control_loop_keeps_its_period_with_every_core_busy_and_a_diagnosis_runnin
         app.update();
         frames += 1;
         let mut bench = app.world_mut().resource_mut::<Workbench>();
-        if bench.busy.is_none() && bench.measurement.is_some() {
+        if bench.busy.is_none() && !bench.recordings.is_empty() {
             if bench.diagnosis.take().is_some() {
                 diagnoses += 1;
             }
@@ -91,7 +91,7 @@ fn the_control_loop_keeps_its_period_with_every_core_busy_and_a_diagnosis_runnin
     assert!(
         diagnoses >= 1,
         "{diagnoses} diagnoses; loaded: {}, busy: {:?}, message: {:?}",
-        bench.measurement.is_some(),
+        !bench.recordings.is_empty(),
         bench.busy,
         bench.message
     );

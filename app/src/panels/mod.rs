@@ -114,19 +114,28 @@ enum ForceView {
     Autocorrelation,
 }
 
-/// A measurement dropped on the window opens in the workbench.
+/// A measurement dropped on the window opens in the workbench; several dropped together are
+/// fitted together.
 fn load_dropped_files(
     mut drops: MessageReader<bevy::window::FileDragAndDrop>,
     mut state: ResMut<PanelState>,
     mut workbench: MessageWriter<WorkbenchAction>,
 ) {
-    for drop in drops.read() {
-        if let bevy::window::FileDragAndDrop::DroppedFile { path_buf, .. } = drop {
-            state.tab = Tab::Workbench;
-            state.measurement_path = path_buf.display().to_string();
-            workbench.write(WorkbenchAction::Load(path_buf.clone()));
-        }
-    }
+    let mut dropped: Vec<std::path::PathBuf> = drops
+        .read()
+        .filter_map(|drop| match drop {
+            bevy::window::FileDragAndDrop::DroppedFile { path_buf, .. } => Some(path_buf.clone()),
+            _ => None,
+        })
+        .collect();
+    let Some(first) = dropped.first() else { return };
+    state.tab = Tab::Workbench;
+    state.measurement_path = first.display().to_string();
+    workbench.write(if dropped.len() == 1 {
+        WorkbenchAction::Load(dropped.remove(0))
+    } else {
+        WorkbenchAction::LoadTogether(dropped)
+    });
 }
 
 /// `--practise`: open on the practice page with a session started.
@@ -148,7 +157,7 @@ fn open_on_request(
     if args.as_ref().is_some_and(|a| a.browse) {
         state.tab = Tab::Workbench;
     }
-    if let Some(path) = args.as_ref().and_then(|a| a.workbench.as_ref()) {
+    if let Some(path) = args.as_ref().and_then(|a| a.workbench.first()) {
         state.tab = Tab::Workbench;
         state.measurement_path = path.display().to_string();
     }

@@ -21,7 +21,11 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     ui.horizontal(|ui| {
         ui.text_edit_singleline(&mut state.measurement_path)
             .on_hover_text("measurement CSV (t, u_*, q_*)");
-        if ui.button("load").clicked() {
+        if ui
+            .button("load")
+            .on_hover_text("replace the recordings held by this one")
+            .clicked()
+        {
             send.workbench
                 .write(WorkbenchAction::Load(state.measurement_path.clone().into()));
         }
@@ -30,9 +34,22 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             .on_hover_text("choose the file in the desktop's file dialog")
             .clicked()
         {
-            send.workbench.write(WorkbenchAction::Browse);
+            send.workbench.write(WorkbenchAction::Browse { add: false });
         }
     });
+    if !bench.recordings.is_empty() {
+        ui.horizontal(|ui| {
+            let hover = "another recording of the same rig (another day, another excitation): one model is fitted to them all, and the newest judges it";
+            if ui.button("add this recording").on_hover_text(hover).clicked() {
+                send.workbench.write(WorkbenchAction::AddRecording(
+                    state.measurement_path.clone().into(),
+                ));
+            }
+            if ui.button("add…").on_hover_text(hover).clicked() {
+                send.workbench.write(WorkbenchAction::Browse { add: true });
+            }
+        });
+    }
     // The measurements loaded last, one click each.
     for path in bench.recent.iter().take(5) {
         let label = path.file_name().map_or_else(
@@ -64,14 +81,10 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     if let Some(m) = &bench.message {
         ui.label(m);
     }
-    let Some((name, m)) = &bench.measurement else {
+    if bench.recordings.is_empty() {
         return;
-    };
-    ui.label(format!(
-        "{name}: {} samples at {:.0} ms",
-        m.len(),
-        m.period * 1e3
-    ));
+    }
+    recordings(ui, bench, send);
     if let Some(last) = bench.history.last() {
         let c = &last.comparison;
         // A joint that never moved has no fit percentage: say so instead of a number.
@@ -199,6 +212,9 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
             }
         });
     }
+    if let Some(r) = &bench.repeatability {
+        repeatability(ui, r, bench.recordings.len());
+    }
     if bench.history.len() > 1 {
         for r in &bench.history {
             let (value, label) = r.comparison.headline();
@@ -232,6 +248,97 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
     });
 }
 
+/// The recordings held: which estimate and which validates, one click to change it or set
+/// one aside; with two or more, the repeatability check.
+fn recordings(ui: &mut egui::Ui, bench: &crate::workbench::Workbench, send: &mut Requests) {
+    let several = bench.recordings.len() > 1;
+    egui::Grid::new("recordings").striped(true).show(ui, |ui| {
+        for (k, r) in bench.recordings.iter().enumerate() {
+            let m = &r.measurement;
+            let name = std::path::Path::new(&r.name)
+                .file_name()
+                .map_or_else(|| r.name.clone(), |n| n.to_string_lossy().into_owned());
+            ui.label(format!("#{}", k + 1));
+            ui.label(name).on_hover_text(&r.name);
+            ui.label(format!(
+                "{:.1} s at {:.0} ms",
+                m.len() as f64 * m.period,
+                m.period * 1e3
+            ));
+            let validates = k == bench.validate_on;
+            let role = match (several, validates) {
+                (false, _) => "first 70 % estimates, last 30 % validates",
+                (true, true) => "validates",
+                (true, false) => "estimates",
+            };
+            ui.label(role);
+            if several
+                && !validates
+                && ui
+                    .small_button("validate on this")
+                    .on_hover_text("judge the model on this recording; the others estimate it")
+                    .clicked()
+            {
+                send.workbench.write(WorkbenchAction::ValidateOn(k));
+            }
+            if several && ui.small_button("set aside").clicked() {
+                send.workbench.write(WorkbenchAction::RemoveRecording(k));
+            }
+            ui.end_row();
+        }
+    });
+    if several
+        && ui
+            .button("check repeatability")
+            .on_hover_text(
+                "fit the model to each recording alone and compare every parameter with its standard error: agree, disagree (the rig changed, or an effect is missing) or undetermined",
+            )
+            .clicked()
+    {
+        send.workbench.write(WorkbenchAction::Repeatability);
+    }
+}
+
+/// Per parameter, what the recordings say of it, and each recording's own fit.
+fn repeatability(ui: &mut egui::Ui, r: &identify::Repeatability, recordings: usize) {
+    egui::CollapsingHeader::new("repeatability (each recording fitted alone)")
+        .default_open(true)
+        .show(ui, |ui| {
+            egui::Grid::new("repeatability")
+                .striped(true)
+                .show(ui, |ui| {
+                    ui.strong("joint");
+                    ui.strong("parameter");
+                    ui.strong("verdict");
+                    for k in 0..recordings {
+                        ui.strong(format!("#{}", k + 1));
+                    }
+                    ui.end_row();
+                    for p in &r.parameters {
+                        ui.label(p.joint.name());
+                        ui.label(&p.name);
+                        let colour = match p.agreement {
+                            identify::Agreement::Agree => palette::EXPLAINED,
+                            identify::Agreement::Disagree => palette::MISSING,
+                            identify::Agreement::Undetermined => palette::UNEXPLAINED,
+                        };
+                        ui.colored_label(colour, p.agreement.name())
+                            .on_hover_text(&p.text);
+                        for f in &p.fits {
+                            ui.label(match f {
+                                Some(f) if f.is_determined() => {
+                                    format!("{:.4} ± {:.1e}", f.value, f.std_error)
+                                }
+                                Some(f) => format!("{:.4} (no error)", f.value),
+                                None => "-".to_string(),
+                            });
+                        }
+                        ui.end_row();
+                    }
+                });
+        });
+}
+
 fn verdict_colour(state: identify::VerdictState) -> egui::Color32 {
     match state {
         identify::VerdictState::Explained => palette::EXPLAINED,
@@ -257,7 +364,8 @@ pub(super) fn show_plots(
     send: &mut Requests,
 ) {
     let bench = &*shown.bench;
-    let Some((name, m)) = &bench.measurement else {
+    let name = bench.recordings_label();
+    let Some(m) = bench.shown().map(|r| &r.measurement) else {
         ui.centered_and_justified(|ui| {
             ui.heading(
                 "Load a measurement (type its path on the left, press browse…, or drop the CSV on the window) to compare the twin with it.",
@@ -265,7 +373,7 @@ pub(super) fn show_plots(
         });
         return;
     };
-    let key = bench.history.len();
+    let key = bench.changes;
     if state.overlay_asked != Some(key) {
         send.lookup.write(Lookup::Overlay {
             key,
@@ -276,7 +384,7 @@ pub(super) fn show_plots(
     }
     let diagnosis = bench.diagnosis.as_ref();
     ui.horizontal_wrapped(|ui| {
-        ui.strong(name);
+        ui.strong(&name);
         if let Some(d) = diagnosis {
             for v in &d.verdicts {
                 ui.separator();

@@ -86,6 +86,30 @@ impl<'a> Data<'a> {
         data
     }
 
+    /// Why `other` cannot be fitted together with `first` ([`Data::several`]), if it cannot:
+    /// the recordings must hold the same joints, at one period. Each is named as given.
+    pub fn refuses_together(
+        (first_name, first): (&str, &Measurement),
+        (other_name, other): (&str, &Measurement),
+    ) -> Option<String> {
+        let (a, b): (Vec<Joint>, Vec<Joint>) = (first.joints().collect(), other.joints().collect());
+        if a != b {
+            let names = |js: &[Joint]| js.iter().map(|j| j.name()).collect::<Vec<_>>().join(", ");
+            return Some(format!(
+                "{other_name} holds {} but {first_name} holds {}: recordings fitted together must hold the same joints",
+                names(&b),
+                names(&a)
+            ));
+        }
+        if other.period != first.period {
+            return Some(format!(
+                "{other_name} is sampled every {} s but {first_name} every {} s: recordings fitted together share one period",
+                other.period, first.period
+            ));
+        }
+        None
+    }
+
     fn with_idle(mut self) -> Self {
         for j in Joint::ALL {
             self.idle[j.index()] = self.estimate.has(j)

@@ -131,10 +131,11 @@ fn residual_panels(
         .collect()
 }
 
-/// The recordings a report is about: the one that estimates, and the one that validates
-/// when it is another file.
+/// The recordings a report is about: the ones that estimate (one, or several fitted
+/// together), and the one that validates when it is another file.
 pub struct Sources<'a> {
-    pub data: &'a Path,
+    /// At least one.
+    pub data: &'a [&'a Path],
     pub validate: Option<&'a Path>,
     pub model: Option<&'a Path>,
 }
@@ -146,7 +147,10 @@ pub fn write(
     model: &ActuatorModel,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let (data_path, model_path) = (sources.data, sources.model);
+    let Some(&data_path) = sources.data.first() else {
+        anyhow::bail!("a report needs the recording it is about");
+    };
+    let model_path = sources.model;
     let m = data.validate;
     let diagnosis: Diagnosis = identify::diagnose_data(model, data);
     let diags = identify::diagnostics_data(&diagnosis.baseline_model, data);
@@ -557,7 +561,6 @@ fn draw_history(path: &Path, history: &[(f64, f64)]) -> Result<()> {
 }
 
 fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: bool) -> String {
-    let data_path = sources.data;
     let m = data.estimate;
     let mut h = String::new();
     let esc = |s: &str| {
@@ -573,21 +576,37 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
          table{{border-collapse:collapse}}td,th{{padding:.25em .8em;border-bottom:1px solid #ddd;text-align:right}}\
          td:first-child,th:first-child{{text-align:left}}img{{max-width:100%}}figcaption{{color:#555;margin-bottom:2em}}</style></head><body>"
     );
+    let names: Vec<String> = sources
+        .data
+        .iter()
+        .map(|p| format!("<code>{}</code>", esc(&p.display().to_string())))
+        .collect();
+    let samples = m.len() + data.more_estimates.iter().map(|e| e.len()).sum::<usize>();
     let joints: Vec<&str> = data.joints().map(|j| j.name()).collect();
     let _ = write!(
         h,
-        "<h1>Calibration report</h1><p>Measurement <code>{}</code>: {} samples at {} ms ({:.1} s) of {}.",
-        esc(&data_path.display().to_string()),
-        m.len(),
+        "<h1>Calibration report</h1><p>{} {}: {} samples at {} ms ({:.1} s) of {}.",
+        if names.len() > 1 {
+            "Measurements"
+        } else {
+            "Measurement"
+        },
+        names.join(" + "),
+        samples,
         m.period * 1000.0,
-        m.len() as f64 * m.period,
+        samples as f64 * m.period,
         joints.join(", ")
     );
     match sources.validate {
         Some(v) => {
             let _ = write!(
                 h,
-                " Parameters are estimated on the whole of it; errors are of a free-run simulation of <code>{}</code> ({} samples), a recording the fit never saw.</p>",
+                " Parameters are estimated on the whole of {}; errors are of a free-run simulation of <code>{}</code> ({} samples), a recording the fit never saw.</p>",
+                if names.len() > 1 {
+                    "each, each simulated from its own start"
+                } else {
+                    "it"
+                },
                 esc(&v.display().to_string()),
                 data.validate.len()
             );
@@ -603,7 +622,12 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
     // command fits the term onto this model.
     let data_arg = format!(
         "{}{}{}",
-        data_path.display(),
+        sources
+            .data
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" --data "),
         sources
             .validate
             .map(|v| format!(" --validate {}", v.display()))

@@ -28,7 +28,7 @@ fn a_recording_with_a_motor_side_encoder_gets_its_deflection_plot() {
     );
     let dir = tempfile::tempdir().unwrap();
     let sources = report::Sources {
-        data: std::path::Path::new("both-sides.csv"),
+        data: &[std::path::Path::new("both-sides.csv")],
         validate: None,
         model: None,
     };

@@ -212,26 +212,11 @@ fn load(common: &Common) -> Result<Loaded> {
                 recordings.len()
             );
         }
-        let first: Vec<Joint> = recordings[0].joints().collect();
+        let first = common.data[0].display().to_string();
         for (path, m) in common.data.iter().zip(&recordings).skip(1) {
-            let joints: Vec<Joint> = m.joints().collect();
-            if joints != first {
-                bail!(
-                    "{} holds {:?} but {} holds {:?}: recordings fitted together must hold the same joints",
-                    path.display(),
-                    joints,
-                    common.data[0].display(),
-                    first
-                );
-            }
-            if m.period != recordings[0].period {
-                bail!(
-                    "{} is sampled every {} s but {} every {} s: recordings fitted together share one period",
-                    path.display(),
-                    m.period,
-                    common.data[0].display(),
-                    recordings[0].period
-                );
+            let name = path.display().to_string();
+            if let Some(why) = Data::refuses_together((&first, &recordings[0]), (&name, m)) {
+                bail!("{why}");
             }
         }
     }
@@ -699,10 +684,11 @@ pub fn run(cmd: Calibrate) -> Result<()> {
         Calibrate::Repeat { data, model, json } => repeat(&data, model.as_deref(), json)?,
         Calibrate::Report { common, out } => {
             let loaded = load(&common)?;
-            // (With several recordings the page names the first, and looks for a history
-            // beside it.)
+            // (With several recordings the page names them all, and looks for a history
+            // beside the first.)
+            let data: Vec<&Path> = common.data.iter().map(PathBuf::as_path).collect();
             let sources = report::Sources {
-                data: &common.data[0],
+                data: &data,
                 validate: common.validate.as_deref(),
                 model: common.model.as_deref(),
             };

@@ -95,6 +95,35 @@ fn several_recordings_fit_one_model_and_repeat_says_where_they_disagree() {
         .unwrap_or_else(|| panic!("{fitted}"));
     assert!((c_fit - 0.35).abs() < 0.02 * 0.35, "c = {c_fit}");
 
+    // The report names every recording the model was fitted to, and the one it was judged on.
+    let pages = dir.path().join("report");
+    let out = rig(&[
+        "calibrate",
+        "report",
+        "--data",
+        &a,
+        "--data",
+        &b,
+        "--validate",
+        &c,
+        "--model",
+        model,
+        "--out",
+        pages.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page = std::fs::read_to_string(pages.join("index.html")).unwrap();
+    assert!(
+        page.contains(&format!("<code>{a}</code> + <code>{b}</code>"))
+            && page.contains(&format!("free-run simulation of <code>{c}</code>")),
+        "{}",
+        &page[..page.len().min(2000)]
+    );
+
     // The same rig twice agrees; a friction grown by 30 % disagrees there only.
     let same = rig(&[
         "calibrate",
