@@ -553,6 +553,8 @@ struct LaneParams<L> {
     any_cogging: bool,
     any_loads: bool,
     any_elastic: bool,
+    /// Every lane's transmission is elastic: the plain backlash update is not needed.
+    all_elastic: bool,
 }
 
 /// Flat per-lane values while the models are read.
@@ -621,6 +623,7 @@ impl<L: Lane> LaneParams<L> {
             any_cogging: self.any_cogging,
             any_loads: self.any_loads,
             any_elastic: self.any_elastic,
+            all_elastic: self.all_elastic,
         }
     }
 }
@@ -719,6 +722,7 @@ impl LaneParams<Lanes> {
             any_cogging,
             any_loads: any_gravity || any_cogging || any(&v.offset) || any(&v.position_gain),
             any_elastic: any(&v.elastic_stiffness),
+            all_elastic: v.elastic_stiffness.iter().all(|&x| x > 0.0),
         }
     }
 }
@@ -953,8 +957,14 @@ fn step_1ms<L: Lane>(m: &mut Motion<L>, p: &LaneParams<L>, memory: &mut Memory, 
     // at any speed.
     if p.any_hysteresis {
         let target = fast_math::lanes::copysign(p.hysteresis, m.w);
-        let decay = fast_math::lanes::exp(-(m.w.abs() * p.step_over_x0));
+        let decay = fast_math::lanes::decay(m.w.abs() * p.step_over_x0);
         m.z = target + (m.z - target) * decay;
+    }
+    if p.all_elastic {
+        // Every load moves by its own velocity (the backlash is inside the spring).
+        m.v += h * force;
+        m.q += h * m.v;
+        return;
     }
     // backlash: the output follows the motor with a dead band of width b.
     let half = p.half_backlash;

@@ -471,6 +471,15 @@ pub(crate) mod lanes {
         x.abs() | (sign & L::splat(-0.0))
     }
 
+    /// `e^-s` for a decay `s ≥ 0` (NaN-free), as a factor that multiplies a difference: the
+    /// argument is clamped at 40, where `e^-40` < 2^-57 already leaves any difference below
+    /// half an ulp of what it is added to, so the result is `exp`'s wherever it counts, with
+    /// no range checks.
+    #[inline(always)]
+    pub(crate) fn decay<L: Lane>(s: L) -> L {
+        exp_in_range(-(s.min(splat(40.0))))
+    }
+
     /// `e^x` for -707 ≤ x ≤ 709, unchecked; the scalar `exp_in_range` in four lanes (the
     /// table lookup and the exponent bits lane by lane).
     #[inline(always)]
