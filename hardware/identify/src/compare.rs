@@ -3,9 +3,7 @@
 
 use crate::ESTIMATE_FRACTION;
 use std::ops::Range;
-use twin::actuator::{
-    ActuatorModel, Effect, EffectKind, JointModel, simulate_from, simulate_joints_from,
-};
+use twin::actuator::{ActuatorModel, Effect, EffectKind, JointModel, simulate_from};
 use twin::custom_term::OtherJoints;
 use twin::joints::{Joint, JointVector, N_JOINTS};
 use twin::kinematics::forward;
@@ -461,7 +459,7 @@ impl<'a> Series<'a> {
                     .any(|t| !t.other_joints().is_empty())
             })
             .then(|| self.other_joints(upto, OtherJointsAt::OverTheSample));
-        let (first, first_motor) = simulate_joints_both(
+        let (first, first_motor) = twin::actuator::simulate_joints_sides_from(
             &raws,
             &vec![self.q0; n],
             &vec![self.r0; n],
@@ -514,7 +512,7 @@ impl<'a> Series<'a> {
                 })
                 .collect();
             let models: Vec<&JointModel> = again.iter().map(|&i| &plans[i].raw).collect();
-            simulate_joints_both(
+            twin::actuator::simulate_joints_sides_from(
                 &models,
                 &starts,
                 &references,
@@ -561,27 +559,6 @@ impl<'a> Series<'a> {
 pub(crate) struct Run {
     pub(crate) load: Vec<f64>,
     pub(crate) motor: Option<Vec<f64>>,
-}
-
-/// The twin's side-by-side runs, with their motor sides where asked for (else none).
-#[allow(clippy::too_many_arguments)]
-fn simulate_joints_both(
-    models: &[&JointModel],
-    q0: &[f64],
-    r0: &[f64],
-    commands: &[f64],
-    others: Option<&[OtherJoints]>,
-    period: f64,
-    with_motor: bool,
-) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
-    if with_motor {
-        twin::actuator::simulate_joints_both_sides_from(models, q0, r0, commands, others, period)
-    } else {
-        (
-            simulate_joints_from(models, q0, r0, commands, others, period),
-            Vec::new(),
-        )
-    }
 }
 
 /// The motor side's error: the run against the motor encoder over `range`, less its mean
@@ -765,15 +742,31 @@ pub(crate) fn aligned_free_run(
     model: &ActuatorModel,
     m: &Measurement,
     align: Range<usize>,
-) -> Vec<JointVector> {
-    let mut out = m.positions.clone();
+) -> FreeRun {
+    let mut load = m.positions.clone();
+    let mut motor: [Option<Vec<f64>>; N_JOINTS] = Default::default();
     for joint in m.joints() {
-        let run = Series::new(m, joint, align.clone()).aligned(model.joint(joint), m.len());
-        for (q, x) in out.iter_mut().zip(run) {
+        let with_motor = m.motor[joint.index()].is_some();
+        let Some(run) = Series::new(m, joint, align.clone())
+            .aligned_runs(&[model.joint(joint)], m.len(), Output::Measured, with_motor)
+            .pop()
+        else {
+            continue;
+        };
+        for (q, x) in load.iter_mut().zip(run.load) {
             q[joint.index()] = x;
         }
+        motor[joint.index()] = run.motor;
     }
-    out
+    FreeRun { load, motor }
+}
+
+/// A free run of every joint a recording holds, each from its estimated start: the load side
+/// (the recording's own positions where it holds no joint), and the motor side where the
+/// recording has a motor-side encoder.
+pub(crate) struct FreeRun {
+    pub(crate) load: Vec<JointVector>,
+    pub(crate) motor: [Option<Vec<f64>>; N_JOINTS],
 }
 
 /// Errors on the validation part, the initial position estimated on the estimation part.
@@ -784,7 +777,8 @@ pub fn compare(model: &ActuatorModel, m: &Measurement, split: &Split) -> Compari
 /// Errors on the validation data (see [`Data`]).
 pub fn compare_data(model: &ActuatorModel, data: &Data<'_>) -> Comparison {
     let m = data.validate;
-    let sim = aligned_free_run(model, m, data.validate_align.clone());
+    let run = aligned_free_run(model, m, data.validate_align.clone());
+    let sim = &run.load;
     let range = data.validate_range.clone();
     let n = range.len().max(1) as f64;
     let present: [bool; N_JOINTS] = std::array::from_fn(|j| data.has(Joint::ALL[j]));
@@ -819,13 +813,12 @@ pub fn compare_data(model: &ActuatorModel, data: &Data<'_>) -> Comparison {
         });
     let motor_rmse = std::array::from_fn(|j| {
         let joint = Joint::ALL[j];
-        let measured = m.motor[j].as_ref().filter(|_| present[j])?;
-        let series = Series::new(m, joint, data.validate_align.clone());
-        let run = series
-            .aligned_runs(&[model.joint(joint)], m.len(), Output::Measured, true)
-            .pop()?
-            .motor?;
-        let misses = motor_misses(measured, &run, data.validate_range.clone());
+        let measured = m.motor[j].as_ref().filter(|_| data.has(joint))?;
+        let misses = motor_misses(
+            measured,
+            run.motor[j].as_ref()?,
+            data.validate_range.clone(),
+        );
         Some((misses.iter().map(|e| e * e).sum::<f64>() / n).sqrt())
     });
     Comparison {

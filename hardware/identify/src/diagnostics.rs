@@ -61,7 +61,7 @@ pub fn diagnostics(model: &ActuatorModel, m: &Measurement, split: &Split) -> Vec
 /// [`diagnostics`] on the validation recording of any [`Data`], for the joints it holds.
 pub fn diagnostics_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<JointDiagnostics> {
     let m = data.validate;
-    let sim = aligned_free_run(model, m, data.validate_align.clone());
+    let sim = aligned_free_run(model, m, data.validate_align.clone()).load;
     let n = m.len();
     let p = m.period;
     data.joints()

@@ -434,13 +434,14 @@ fn deflection_panels(data: &Data<'_>, model: &ActuatorModel) -> Vec<Panel> {
         };
         let j = joint.index();
         let load: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
-        let (sim_load, sim_motor) = twin::actuator::simulate_joints_both_sides_from(
+        let (sim_load, sim_motor) = twin::actuator::simulate_joints_sides_from(
             &[model.joint(joint)],
             &[load[0]],
             &[m.initial_reference()[j]],
             &m.commands.iter().map(|u| u[j]).collect::<Vec<_>>(),
             None,
             period,
+            true,
         );
         let (scale, unit) = joint.display_unit();
         let scaled_pairs = |p: Vec<(f64, f64)>| -> Vec<(f64, f64)> {

@@ -1326,24 +1326,13 @@ pub fn simulate_joints_from(
     others: Option<&[OtherJoints]>,
     period: f64,
 ) -> Vec<Vec<f64>> {
-    simulate_lanes(models, q0, r0, commands, others, period, false).0
+    simulate_joints_sides_from(models, q0, r0, commands, others, period, false).0
 }
 
-/// [`simulate_joints_from`] with each run's motor side too: `(load, motor)`, the motor
-/// position `th` at each sample time (no encoder rounding: the catalogue's quantization is
-/// the load encoder's).
-pub fn simulate_joints_both_sides_from(
-    models: &[&JointModel],
-    q0: &[f64],
-    r0: &[f64],
-    commands: &[f64],
-    others: Option<&[OtherJoints]>,
-    period: f64,
-) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
-    simulate_lanes(models, q0, r0, commands, others, period, true)
-}
-
-fn simulate_lanes(
+/// [`simulate_joints_from`] with, where `with_motor` asks for it, each run's motor side too:
+/// `(load, motor)`, the motor position `th` at each sample time (no encoder rounding: the
+/// catalogue's quantization is the load encoder's); without it, `motor` is empty.
+pub fn simulate_joints_sides_from(
     models: &[&JointModel],
     q0: &[f64],
     r0: &[f64],

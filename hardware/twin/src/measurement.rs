@@ -76,8 +76,10 @@ impl Measurement {
         period: f64,
         noise: Option<&crate::actuator::MeasurementNoise>,
     ) -> Self {
-        let positions = crate::actuator::simulate(model, q0, &commands, period, noise);
-        Measurement::new(period, commands, positions)
+        // The same run as with a motor encoder (its noise is a stream of its own), less it.
+        let mut m = Measurement::simulated_with_motor(model, q0, commands, period, noise);
+        m.motor = Default::default();
+        m
     }
 
     /// [`Measurement::simulated`] with a motor-side encoder on every joint (`qm_J`).
