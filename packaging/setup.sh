@@ -29,7 +29,7 @@ packages=(
   fonts-dejavu-core
   libclang-dev
   libgtk-3-dev xdotool
-  libpq-dev postgresql
+  libpq-dev postgresql openssl
 )
 
 missing=()

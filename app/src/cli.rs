@@ -88,6 +88,33 @@ pub enum RecordsCommand {
         /// Print {"written", "read_back", "duplicates", "lost", "commit_ms": {"p50", "p99"}, …}.
         #[arg(long)]
         json: bool,
+        /// Each station pushes under a station login of its own (made by --url's login, the
+        /// server's admin, after `records init-server`, and removed at the end): the
+        /// locked-down lab's path, row-level policies and all.
+        #[arg(long)]
+        station_logins: bool,
+    },
+    /// Sets a lab's server up, as its admin (the login that owns the records database):
+    /// migrates it, makes the station and instructor roles, their grants and row-level
+    /// policies (docs/lab.md). Run again after an upgrade.
+    InitServer {
+        #[arg(long)]
+        url: String,
+    },
+    /// Makes a login for a station or an instructor, or gives it a new password, as the
+    /// admin. The password: LAPSIM_NEW_PASSWORD, else the first line of stdin.
+    AddLogin {
+        #[arg(long)]
+        url: String,
+        /// A station's login; its name is the station's `station_id`.
+        #[arg(
+            long,
+            conflicts_with = "instructor",
+            required_unless_present = "instructor"
+        )]
+        station: Option<String>,
+        #[arg(long)]
+        instructor: Option<String>,
     },
     /// One station of the benchmark (started by `records bench`).
     #[command(hide = true)]
@@ -204,7 +231,7 @@ pub fn run_command(
 ) -> i32 {
     let done = match command {
         StationCommand::Study(c) => run_study(c, records, dirs),
-        StationCommand::Records(c) => run_records(c, dirs),
+        StationCommand::Records(c) => run_records(c, records, dirs),
     };
     match done {
         Ok(()) => 0,
@@ -385,7 +412,42 @@ fn run_study(
     Ok(())
 }
 
-fn run_records(command: RecordsCommand, dirs: &crate::config::Dirs) -> Result<(), String> {
+/// The server address with another login (`postgres://name:password@host…`).
+fn with_login(url: &str, name: &str, password: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return format!("{url} user={name} password={password}");
+    };
+    let host = rest.split_once('@').map_or(rest, |(_, h)| h);
+    let encode = |s: &str| -> String {
+        s.bytes()
+            .map(|b| match b {
+                b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
+                    (b as char).to_string()
+                }
+                _ => format!("%{b:02X}"),
+            })
+            .collect()
+    };
+    format!("{scheme}://{}:{}@{host}", encode(name), encode(password))
+}
+
+/// 64 bits from the kernel's random source (a throwaway password).
+fn random_u64() -> u64 {
+    use std::io::Read;
+    let mut bytes = [0u8; 8];
+    match std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut bytes)) {
+        Ok(()) => u64::from_le_bytes(bytes),
+        Err(_) => std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64),
+    }
+}
+
+fn run_records(
+    command: RecordsCommand,
+    records: Option<&str>,
+    dirs: &crate::config::Dirs,
+) -> Result<(), String> {
     match command {
         RecordsCommand::Bench {
             url,
@@ -393,23 +455,54 @@ fn run_records(command: RecordsCommand, dirs: &crate::config::Dirs) -> Result<()
             trials,
             pace_ms,
             json,
+            station_logins,
         } => {
             if stations == 0 || trials == 0 {
                 return Err("--stations and --trials must be at least 1".into());
             }
+            // Throwaway logins: a password of the run's own, never printed.
+            let password = format!("bench-{:016x}", random_u64());
+            let made = std::cell::RefCell::new(Vec::new());
             let exe = std::env::current_exe().map_err(|e| e.to_string())?;
             let work = dirs.data.join("records-bench");
             // Each run starts from empty station files.
             let _ = std::fs::remove_dir_all(&work);
             let result = records::lab::run_bench(&url, stations, trials, &work, |_, dir, id| {
+                let station_url = if station_logins {
+                    if let Err(e) = records::roles::add_login(
+                        &url,
+                        records::roles::Login::Station,
+                        id,
+                        &password,
+                    ) {
+                        eprintln!("station: {e}");
+                    }
+                    made.borrow_mut().push(id.to_string());
+                    with_login(&url, id, &password)
+                } else {
+                    url.clone()
+                };
                 let mut c = std::process::Command::new(&exe);
-                c.args(["records", "bench-station", "--url", &url, "--station", id])
-                    .arg("--dir")
-                    .arg(dir)
-                    .args(["--trials", &trials.to_string()])
-                    .args(["--pace-ms", &pace_ms.to_string()]);
+                c.args([
+                    "records",
+                    "bench-station",
+                    "--url",
+                    &station_url,
+                    "--station",
+                    id,
+                ])
+                .arg("--dir")
+                .arg(dir)
+                .args(["--trials", &trials.to_string()])
+                .args(["--pace-ms", &pace_ms.to_string()]);
                 c
-            })?;
+            });
+            for login in made.into_inner() {
+                if let Err(e) = records::roles::drop_login(&url, &login) {
+                    eprintln!("station: bench login {login} left on the server: {e}");
+                }
+            }
+            let result = result?;
             let _ = std::fs::remove_dir_all(&work);
             if json {
                 println!("{}", serde_json::to_string(&result).expect("serialises"));
@@ -457,9 +550,67 @@ fn run_records(command: RecordsCommand, dirs: &crate::config::Dirs) -> Result<()
             .map_err(|e| e.to_string())?;
             println!("{}", serde_json::to_string(&report).expect("serialises"));
         }
+        RecordsCommand::InitServer { url } => {
+            let report = records::roles::init_server(&url).map_err(|e| e.to_string())?;
+            println!(
+                "{}: records at schema {}; roles {} and {} with their grants and row-level policies{}",
+                records::pg::redact(&url),
+                report.schema_version,
+                records::roles::STATION_ROLE,
+                records::roles::INSTRUCTOR_ROLE,
+                if report.roles_made.is_empty() {
+                    " (the roles were there: grants and policies renewed)".to_string()
+                } else {
+                    format!(" (made now: {})", report.roles_made.join(", "))
+                }
+            );
+            println!(
+                "next: `station records add-login --url … --station NAME` for each station (NAME is its station_id), `--instructor NAME` for each instructor"
+            );
+        }
+        RecordsCommand::AddLogin {
+            url,
+            station,
+            instructor,
+        } => {
+            let (kind, name) = match (station, instructor) {
+                (Some(s), _) => (records::roles::Login::Station, s),
+                (None, Some(i)) => (records::roles::Login::Instructor, i),
+                (None, None) => return Err("--station NAME or --instructor NAME".into()),
+            };
+            let password = match std::env::var("LAPSIM_NEW_PASSWORD") {
+                Ok(p) if !p.is_empty() => p,
+                _ => {
+                    eprintln!("password for {name} (one line; at least 12 characters):");
+                    let mut line = String::new();
+                    std::io::stdin()
+                        .read_line(&mut line)
+                        .map_err(|e| format!("reading the password: {e}"))?;
+                    line.trim_end_matches(['\r', '\n']).to_string()
+                }
+            };
+            records::roles::add_login(&url, kind, &name, &password).map_err(|e| e.to_string())?;
+            println!(
+                "login {name} ready as {}: its address is {}",
+                match kind {
+                    records::roles::Login::Station => "a station (adds only its own sessions)",
+                    records::roles::Login::Instructor => "an instructor",
+                },
+                with_login(&url, &name, "PASSWORD")
+            );
+        }
         RecordsCommand::Status => {
-            let (config, _) = crate::config::load(&dirs.config_file());
-            let Some(url) = config.records_server.clone() else {
+            let (mut config, _) = crate::config::load(&dirs.config_file());
+            if let Some(url) = records {
+                if !records::db::Records::is_server_address(url) {
+                    return Err(format!(
+                        "--records takes a lab's server (postgres://…) here; this station's own file is {}",
+                        crate::records::database_path(dirs).display()
+                    ));
+                }
+                config.records_server = Some(url.to_string());
+            }
+            let Some(url) = config.records_address() else {
                 println!("no records server set: this station keeps its records alone");
                 return Ok(());
             };
@@ -469,9 +620,10 @@ fn run_records(command: RecordsCommand, dirs: &crate::config::Dirs) -> Result<()
                 .map_err(|e| e.to_string())?;
             match records::db::Records::open_url(&url) {
                 Ok(server) => println!(
-                    "records server {} reached as station {:?}: {} trials there from every station; {waiting} of this station's trials not yet sent",
+                    "records server {} reached as station {:?}, {}: {} trials there from every station; {waiting} of this station's trials not yet sent",
                     server.place(),
                     config.station_name(),
+                    server.security().unwrap_or_default(),
                     server.trial_count().map_err(|e| e.to_string())?
                 ),
                 Err(e) => println!("{e}\n{waiting} of this station's trials wait on this station"),

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use bevy::prelude::*;
 use serde::{Deserialize, Serialize};
 use twin::board::{TargetId, TaskSet};
-use twin::error::{FileError, read_text, write_atomically};
+use twin::error::{FileError, read_text, write_privately};
 
 use crate::practice::Rules;
 
@@ -89,6 +89,11 @@ pub struct StationConfig {
     /// committed to this station's own file first, then pushed there in the background, and
     /// the review page reads every station's trials from it. `None`: this station alone.
     pub records_server: Option<String>,
+    /// The lab's CA certificate (PEM) that the records server's certificate must be signed
+    /// by; added to the address as its `sslrootcert` where the address names none. `None`:
+    /// libpq's `~/.postgresql/root.crt`. (Every address is reached over TLS that checks the
+    /// server's certificate and name unless it says `sslmode=…` itself: docs/lab.md.)
+    pub records_ca: Option<PathBuf>,
     /// This station's name on the records server (default: the computer's host name).
     pub station_id: Option<String>,
 }
@@ -109,12 +114,28 @@ impl Default for StationConfig {
             vision_model: None,
             onnx_runtime: None,
             records_server: None,
+            records_ca: None,
             station_id: None,
         }
     }
 }
 
 impl StationConfig {
+    /// The address this station reaches its records server at: `records_server` with the
+    /// lab's CA (`records_ca`) as its `sslrootcert` where it names none; `None`: alone.
+    pub fn records_address(&self) -> Option<String> {
+        let url = self.records_server.as_deref()?.trim();
+        if url.is_empty() {
+            return None;
+        }
+        Some(match &self.records_ca {
+            Some(ca) => {
+                records::pg::with_address_setting(url, "sslrootcert", &ca.to_string_lossy())
+            }
+            None => url.to_string(),
+        })
+    }
+
     /// This station's name on a records server: the setting, else the host name.
     pub fn station_name(&self) -> String {
         self.station_id
@@ -196,7 +217,8 @@ pub fn save(path: &Path, config: &StationConfig) -> Result<(), FileError> {
             .map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
     }
     let text = serde_json::to_string_pretty(config).expect("settings serialise");
-    write_atomically(path, text.as_bytes())
+    // Owner-only: the records server's address may carry its password.
+    write_privately(path, text.as_bytes())
         .map_err(|e| FileError::new(path, format!("cannot write: {e}")))
 }
 

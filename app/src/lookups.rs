@@ -194,7 +194,7 @@ fn start_worker(
         history: source.map(|s| s.0.clone()).unwrap_or_else(|| {
             Arc::new(RecordsDatabase::new(
                 dirs.clone(),
-                settings.records_server.clone(),
+                settings.records_address(),
             ))
         }),
         bundle: models.bundle.clone(),

@@ -166,7 +166,7 @@ fn start(mut commands: Commands, dirs: Res<Dirs>, settings: Res<crate::config::S
     let (report, count) = (problem.clone(), committed.clone());
     let path = database_path(&dirs);
     let sessions = dirs.sessions();
-    let sync = settings.records_server.clone().and_then(|url| {
+    let sync = settings.records_address().and_then(|url| {
         match records::sync::Syncer::start(
             path.clone(),
             url,

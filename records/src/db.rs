@@ -83,6 +83,14 @@ pub enum RecordsError {
     /// `place` is the database file, or the server's address without its password.
     #[error("{place}: {message}")]
     Database { place: String, message: String },
+    #[error(
+        "{place}: the server's records are at schema {found} and this station needs {needed}, which this login may not make: the lab's admin runs `station records init-server --url ADMIN_URL` (docs/lab.md)"
+    )]
+    NotMigrated {
+        place: String,
+        found: i64,
+        needed: i64,
+    },
     #[error("{place}: written by a newer station (schema {found}, this one knows up to {known})")]
     TooNew {
         place: String,
@@ -166,6 +174,11 @@ impl From<f64> for Value {
 impl From<&str> for Value {
     fn from(v: &str) -> Value {
         Value::Text(v.to_string())
+    }
+}
+impl From<String> for Value {
+    fn from(v: String) -> Value {
+        Value::Text(v)
     }
 }
 impl From<&String> for Value {
@@ -273,7 +286,10 @@ impl Records {
         let connection =
             PgConnection::connect(url, SERVER_TIMEOUT).map_err(|e| RecordsError::Database {
                 place: place.clone(),
-                message: format!("cannot reach the records server: {e}"),
+                message: format!(
+                    "cannot reach the records server: {e}{}",
+                    tls_hint(&e.to_string())
+                ),
             })?;
         let records = Records {
             backend: Backend::Postgres(RefCell::new(connection)),
@@ -281,6 +297,56 @@ impl Records {
         };
         records.migrate()?;
         Ok(records)
+    }
+
+    /// How the connection is secured, in words (see [`crate::pg::security_words`]); `None`
+    /// for a file.
+    pub fn security(&self) -> Option<String> {
+        match &self.backend {
+            Backend::Sqlite(_) => None,
+            Backend::Postgres(c) => Some(crate::pg::security_words(
+                &self.place,
+                c.borrow().tls_protocol().as_deref(),
+            )),
+        }
+    }
+
+    /// `password` hashed for `user` as the server stores it (see `PgConnection::encrypt_password`).
+    pub(crate) fn encrypted_password(
+        &self,
+        user: &str,
+        password: &str,
+    ) -> Result<String, RecordsError> {
+        match &self.backend {
+            Backend::Sqlite(_) => Err(self.fail("a file has no logins")),
+            Backend::Postgres(c) => c
+                .borrow_mut()
+                .encrypt_password(user, password)
+                .map_err(|e| self.fail(e)),
+        }
+    }
+
+    /// Whether this login may `privilege` (`UPDATE`, `INSERT`…) on `table`: always in a file;
+    /// on a server, what its grants say (a station login may not update anything).
+    pub fn may(&self, table: &str, privilege: &str) -> Result<bool, RecordsError> {
+        match &self.backend {
+            Backend::Sqlite(_) => Ok(true),
+            Backend::Postgres(_) => {
+                let rows = self.rows(
+                    "SELECT has_any_column_privilege(?1, ?2)::text",
+                    &[table.into(), privilege.into()],
+                )?;
+                Ok(rows.first().and_then(|r| r.text(0).ok()).as_deref() == Some("true"))
+            }
+        }
+    }
+
+    /// Whether the connection runs over TLS (false for a file).
+    pub fn uses_tls(&self) -> bool {
+        match &self.backend {
+            Backend::Sqlite(_) => false,
+            Backend::Postgres(c) => c.borrow().tls_protocol().is_some(),
+        }
     }
 
     /// Whether `location` names a server rather than a file.
@@ -417,6 +483,24 @@ impl Records {
     /// wait, then find the step done.
     fn migrate(&self) -> Result<(), RecordsError> {
         if let Backend::Postgres(_) = self.backend {
+            // A locked-down server's stations may not change the schema (roles.rs): one that
+            // is up to date needs nothing, one that is behind is the admin's to migrate.
+            let found = self.server_schema_version()?;
+            if found == Some(SCHEMA_VERSION) {
+                return Ok(());
+            }
+            if let Some(found) = found
+                && found > SCHEMA_VERSION
+            {
+                return Err(self.too_new(found));
+            }
+            if !self.may_change_schema()? {
+                return Err(RecordsError::NotMigrated {
+                    place: self.place.clone(),
+                    found: found.unwrap_or(0),
+                    needed: SCHEMA_VERSION,
+                });
+            }
             // A server keeps its version in a table (SQLite has `user_version`).
             self.transaction(|db| {
                 db.lock_schema()?;
@@ -445,6 +529,29 @@ impl Records {
             })?;
         }
         Ok(())
+    }
+
+    /// A server's schema version, `None` where it has no records yet.
+    fn server_schema_version(&self) -> Result<Option<i64>, RecordsError> {
+        let exists = self.rows("SELECT to_regclass('lapsim_schema')::text", &[])?;
+        if exists
+            .first()
+            .and_then(|r| r.opt_text(0).ok())
+            .flatten()
+            .is_none()
+        {
+            return Ok(None);
+        }
+        self.schema_version().map(Some)
+    }
+
+    /// Whether this login may create tables in the server's schema (a station login may not).
+    fn may_change_schema(&self) -> Result<bool, RecordsError> {
+        let rows = self.rows(
+            "SELECT has_schema_privilege(current_schema(), 'CREATE')::text",
+            &[],
+        )?;
+        Ok(rows.first().and_then(|r| r.text(0).ok()).as_deref() == Some("true"))
     }
 
     fn too_new(&self, found: i64) -> RecordsError {
@@ -492,6 +599,23 @@ impl Records {
         self.exec(
             "INSERT INTO trainees (name, created) VALUES (?1, ?2) ON CONFLICT (name) DO NOTHING",
             &[name.into(), now.into()],
+        )?;
+        self.one_int("SELECT id FROM trainees WHERE name = ?1", &[name.into()])?
+            .ok_or_else(|| self.fail(format!("trainee {name:?} vanished")))
+    }
+
+    /// The trainee's id, created on first use in `group` (an existing trainee's group is left
+    /// as it is).
+    pub fn trainee_in_group(
+        &self,
+        name: &str,
+        group: Option<&str>,
+        now: &str,
+    ) -> Result<i64, RecordsError> {
+        self.exec(
+            "INSERT INTO trainees (name, study_group, created) VALUES (?1, ?2, ?3)
+             ON CONFLICT (name) DO NOTHING",
+            &[name.into(), group.into(), now.into()],
         )?;
         self.one_int("SELECT id FROM trainees WHERE name = ?1", &[name.into()])?
             .ok_or_else(|| self.fail(format!("trainee {name:?} vanished")))
@@ -740,6 +864,24 @@ fn text_parameters(params: &[Value]) -> Vec<Option<String>> {
 /// `?N` parameters as PostgreSQL writes them (`$N`); our statements hold no `?` elsewhere.
 fn dollar_parameters(sql: &str) -> String {
     sql.replace('?', "$")
+}
+
+/// What to do about a refused certificate, where libpq's words leave it to the reader.
+fn tls_hint(message: &str) -> &'static str {
+    if message.contains("root certificate file") {
+        " (the server's certificate is checked against the lab's CA: give its file as \
+         sslrootcert=FILE in the address, which is a station's `records_ca` setting)"
+    } else if message.contains("certificate verify failed") {
+        " (the server's certificate is not signed by the CA given: the lab's CA file, or a \
+         server posing as the lab's)"
+    } else if message.contains("does not support SSL") {
+        " (the server has no TLS: turn it on there, docs/lab.md; a plain connection only with \
+         sslmode=disable in the address)"
+    } else if message.contains("does not match host name") {
+        " (the address must name the server as its certificate does)"
+    } else {
+        ""
+    }
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@
 pub mod db;
 pub mod lab;
 pub mod pg;
+pub mod roles;
 pub mod stats;
 pub mod study;
 pub mod sync;

@@ -53,6 +53,12 @@ impl PgConnection {
     pub(crate) fn connect(url: &str, timeout: Duration) -> Result<PgConnection, PgError> {
         let secs = timeout.as_secs().max(1).to_string();
         let millis = (timeout.as_millis().max(1000)).to_string();
+        // TLS that verifies the server unless the address says otherwise (its own sslmode).
+        let sslmode = if address_setting(url, "sslmode").is_some() {
+            None
+        } else {
+            Some(("sslmode", DEFAULT_SSLMODE))
+        };
         let pairs = [
             ("dbname", url),
             ("connect_timeout", secs.as_str()),
@@ -67,6 +73,7 @@ impl PgConnection {
         ];
         let owned: Vec<(CString, CString)> = pairs
             .iter()
+            .chain(sslmode.iter())
             .map(|(k, v)| {
                 Ok((
                     CString::new(*k).expect("no NUL in keywords"),
@@ -96,6 +103,57 @@ impl PgConnection {
     fn connection_error(&self) -> PgError {
         // SAFETY: valid PGconn; the message is copied.
         PgError(text(unsafe { ffi::PQerrorMessage(self.conn) }))
+    }
+
+    /// The password as the server stores it (SCRAM-SHA-256, made here by libpq as psql's
+    /// `\password` does), so that `CREATE ROLE … PASSWORD` never carries it in clear to the
+    /// server's log.
+    pub(crate) fn encrypt_password(
+        &mut self,
+        user: &str,
+        password: &str,
+    ) -> Result<String, PgError> {
+        let (user, password) = match (CString::new(user), CString::new(password)) {
+            (Ok(u), Ok(p)) => (u, p),
+            _ => {
+                return Err(PgError(
+                    "a login name or password holds a NUL character".into(),
+                ));
+            }
+        };
+        let algorithm = CString::new("scram-sha-256").expect("no NUL");
+        // SAFETY: valid PGconn and NUL-terminated strings; the result is copied, then freed
+        // with PQfreemem as libpq asks.
+        unsafe {
+            let p = ffi::PQencryptPasswordConn(
+                self.conn,
+                password.as_ptr(),
+                user.as_ptr(),
+                algorithm.as_ptr(),
+            );
+            if p.is_null() {
+                return Err(self.connection_error());
+            }
+            let out = text(p);
+            ffi::PQfreemem(p.cast());
+            Ok(out)
+        }
+    }
+
+    /// The TLS protocol the connection runs over (`TLSv1.3`), or `None` where it is plain.
+    pub(crate) fn tls_protocol(&self) -> Option<String> {
+        // SAFETY: valid PGconn.
+        if unsafe { ffi::PQsslInUse(self.conn) } != 1 {
+            return None;
+        }
+        let name = CString::new("protocol").expect("no NUL");
+        // SAFETY: valid PGconn and NUL-terminated name; the result is copied.
+        let protocol = text(unsafe { ffi::PQsslAttribute(self.conn, name.as_ptr()) });
+        Some(if protocol.is_empty() {
+            "TLS".into()
+        } else {
+            protocol
+        })
     }
 
     /// Whether the connection is still good (after a failed statement it may not be).
@@ -222,6 +280,84 @@ impl Drop for PgResult {
     }
 }
 
+/// How a server address that names no `sslmode` connects: TLS, the server's certificate
+/// checked against the CA (`sslrootcert`, or libpq's `~/.postgresql/root.crt`) and its name
+/// against the host's. A plain connection needs `sslmode=disable` in the address.
+pub const DEFAULT_SSLMODE: &str = "verify-full";
+
+/// The value of `key` in a server address (`postgres://…?key=value&…` or `key=value …`).
+pub fn address_setting<'a>(url: &'a str, key: &str) -> Option<&'a str> {
+    let pairs: Box<dyn Iterator<Item = &'a str>> = if url.contains("://") {
+        Box::new(url.split_once('?')?.1.split('&'))
+    } else {
+        Box::new(url.split_whitespace())
+    };
+    pairs
+        .filter_map(|kv| kv.split_once('='))
+        .find(|(k, _)| *k == key)
+        .map(|(_, v)| v)
+}
+
+/// The address with `key=value` added where it names no `key` (a lab's CA as `sslrootcert`).
+pub fn with_address_setting(url: &str, key: &str, value: &str) -> String {
+    if address_setting(url, key).is_some() {
+        return url.to_string();
+    }
+    if url.contains("://") {
+        let separator = if url.contains('?') { '&' } else { '?' };
+        format!("{url}{separator}{key}={value}")
+    } else {
+        format!("{url} {key}={value}")
+    }
+}
+
+/// How a connection to this address is secured, in words for a status line: the TLS
+/// protocol in use (`None`: plain) and what the address asks of the server's certificate.
+pub fn security_words(url: &str, tls: Option<&str>) -> String {
+    let mode = address_setting(url, "sslmode").unwrap_or(DEFAULT_SSLMODE);
+    match (tls, mode) {
+        (Some(p), "verify-full") => format!("over {p}, the server's certificate and name verified"),
+        (Some(p), "verify-ca") => {
+            format!(
+                "over {p}, the server's certificate verified but not its name (sslmode=verify-ca)"
+            )
+        }
+        (Some(p), mode) => {
+            format!(
+                "over {p}, the server NOT verified (sslmode={mode}): anyone between could pose as it"
+            )
+        }
+        (None, mode) => {
+            format!("WITHOUT TLS (sslmode={mode}): names and scores cross the network readable")
+        }
+    }
+}
+
+/// The server an address names, however it is reached: the address without its password and
+/// without its TLS settings (`ssl…`), so that turning TLS on or pointing at a new CA file
+/// does not make a station think nothing of its own reached that server yet.
+pub fn server_key(url: &str) -> String {
+    let redacted = redact(url);
+    let is_tls_setting = |kv: &str| kv.starts_with("ssl");
+    if redacted.contains("://") {
+        let Some((address, query)) = redacted.split_once('?') else {
+            return redacted;
+        };
+        let kept: Vec<&str> = query.split('&').filter(|kv| !is_tls_setting(kv)).collect();
+        if kept.is_empty() {
+            address.to_string()
+        } else {
+            format!("{address}?{}", kept.join("&"))
+        }
+    } else {
+        redacted
+            .split_whitespace()
+            .filter(|kv| !is_tls_setting(kv))
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+}
+
 /// The address with its password replaced by `***`, for messages and status lines.
 pub fn redact(url: &str) -> String {
     // URL form: scheme://user:password@host…
@@ -260,6 +396,60 @@ pub fn redact(url: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn address_settings_are_read_and_added_in_both_forms() {
+        use super::{address_setting, with_address_setting};
+        let url = "postgres://lab:pw@db.local:5432/records?sslmode=require&application_name=x";
+        assert_eq!(address_setting(url, "sslmode"), Some("require"));
+        assert_eq!(address_setting(url, "sslrootcert"), None);
+        assert_eq!(address_setting("postgres://db/records", "sslmode"), None);
+        assert_eq!(
+            address_setting("host=db dbname=records sslmode=disable", "sslmode"),
+            Some("disable")
+        );
+        assert_eq!(
+            with_address_setting("postgres://db/records", "sslrootcert", "/etc/ca.crt"),
+            "postgres://db/records?sslrootcert=/etc/ca.crt"
+        );
+        assert_eq!(
+            with_address_setting(url, "sslrootcert", "/etc/ca.crt"),
+            format!("{url}&sslrootcert=/etc/ca.crt")
+        );
+        assert_eq!(
+            with_address_setting("host=db sslrootcert=/a.crt", "sslrootcert", "/b.crt"),
+            "host=db sslrootcert=/a.crt"
+        );
+        assert_eq!(
+            with_address_setting("host=db", "sslrootcert", "/b.crt"),
+            "host=db sslrootcert=/b.crt"
+        );
+    }
+
+    #[test]
+    fn the_server_key_ignores_the_password_and_tls_settings() {
+        use super::server_key;
+        let plain = "postgres://lab:pw@db.local/records";
+        assert_eq!(server_key(plain), "postgres://lab:***@db.local/records");
+        assert_eq!(
+            server_key(
+                "postgres://lab:other@db.local/records?sslmode=verify-full&sslrootcert=/etc/ca.crt"
+            ),
+            server_key(plain)
+        );
+        assert_eq!(
+            server_key("postgres://lab:pw@db.local/records?sslmode=require&application_name=x"),
+            "postgres://lab:***@db.local/records?application_name=x"
+        );
+        assert_eq!(
+            server_key("host=db user=lab password=pw sslmode=disable dbname=records"),
+            "host=db user=lab password=*** dbname=records"
+        );
+        assert_ne!(
+            server_key(plain),
+            server_key("postgres://lab:pw@db2.local/records")
+        );
+    }
+
     #[test]
     fn passwords_never_reach_a_message() {
         assert_eq!(

@@ -31,17 +31,23 @@ pub struct SyncStatus {
     pub pushed: u64,
     /// Why the server is not reached, in words.
     pub problem: Option<String>,
+    /// How the last connection was secured, in words ([`Records::security`]).
+    pub security: Option<String>,
 }
 
 impl SyncStatus {
     /// One line for the station's status bar.
     pub fn line(&self) -> String {
+        let how = self
+            .security
+            .as_ref()
+            .map_or(String::new(), |s| format!(" ({s})"));
         match (&self.problem, self.connected) {
             (None, true) if self.backlog == 0 => {
-                format!("records server {}: up to date", self.server)
+                format!("records server {}{how}: up to date", self.server)
             }
             (None, true) => format!(
-                "records server {}: sending {} trials",
+                "records server {}{how}: sending {} trials",
                 self.server, self.backlog
             ),
             (Some(problem), _) => format!(
@@ -62,7 +68,7 @@ fn station_session_key(started: &str, local_id: i64) -> String {
 fn pushed_up_to(local: &Records, server: &str) -> Result<i64, RecordsError> {
     let rows = local.rows(
         "SELECT last_trial FROM sync_state WHERE server = ?1",
-        &[server.into()],
+        &[crate::pg::server_key(server).into()],
     )?;
     Ok(rows.first().and_then(|r| r.int(0).ok()).unwrap_or(0))
 }
@@ -83,8 +89,11 @@ pub fn push_backlog(
     station: &str,
     mut on_commit: impl FnMut(Duration),
 ) -> Result<usize, RecordsError> {
-    let key = server.place().to_string();
+    let key = crate::pg::server_key(server.place());
     let mut last = pushed_up_to(local, &key)?;
+    // A station login (roles.rs) adds a trainee with the group it has here, and leaves a
+    // group the server has to the instructors; an owner's login keeps the server's in step.
+    let may_set_groups = server.may("trainees", "UPDATE")?;
     let mut pushed = 0;
     loop {
         // A few hundred at a time keeps memory flat on a long backlog.
@@ -116,8 +125,8 @@ pub fn push_backlog(
             let session_key = station_session_key(&started, session_id);
             let begun = Instant::now();
             server.transaction(|db| {
-                let trainee_id = db.trainee(&trainee, &created)?;
-                if group.is_some() {
+                let trainee_id = db.trainee_in_group(&trainee, group.as_deref(), &created)?;
+                if group.is_some() && may_set_groups {
                     db.exec(
                         "UPDATE trainees SET study_group = ?1 WHERE id = ?2",
                         &[group.as_ref().into(), trainee_id.into()],
@@ -171,6 +180,11 @@ pub fn push_backlog(
 
 /// Scores entered by hand at this station, onto the server; a newer entry there wins.
 fn push_manual_scores(local: &Records, server: &Records) -> Result<(), RecordsError> {
+    // Scores by hand are an instructor's to enter on a locked-down server; a station login
+    // keeps them here (`station study score --records` enters them there).
+    if !server.may("manual_scores", "UPDATE")? {
+        return Ok(());
+    }
     let scores = local.rows(
         "SELECT t.name, t.created, m.phase, m.score, m.entered FROM manual_scores m
          JOIN trainees t ON t.id = m.trainee_id",
@@ -330,6 +344,8 @@ fn run(
         if server.is_none() && Instant::now() >= next_connect {
             match Records::open_url(url) {
                 Ok(s) => {
+                    let security = s.security();
+                    set(&|st| st.security = security.clone());
                     server = Some(s);
                     retry = Duration::from_secs(1);
                 }

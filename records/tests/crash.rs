@@ -76,15 +76,22 @@ fn sigkill_at_random_moments_loses_no_committed_trial() {
         seed ^= seed << 17;
         let wait = Duration::from_millis(20 + seed % 100);
         let stdout = child.stdout.take().unwrap();
+        let (writing, first_commit) = std::sync::mpsc::channel();
         let reader = std::thread::spawn(move || {
             let mut last = -1i64;
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 if let Some(n) = line.strip_prefix("committed ") {
                     last = n.parse().unwrap();
+                    let _ = writing.send(());
                 }
             }
             last
         });
+        // The random moment counts from the writer's first commit: on a busy machine the
+        // child may take longer than the whole wait just to start.
+        first_commit
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("round {round}: the writer never committed"));
         let started = Instant::now();
         while started.elapsed() < wait {
             std::thread::sleep(Duration::from_millis(2));

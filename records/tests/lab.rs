@@ -159,7 +159,7 @@ fn wrong_servers_are_named_and_the_station_keeps_its_own_records() {
         e.contains("127.0.0.1:1") && e.contains("cannot reach the records server"),
         "{e}"
     );
-    assert!(!e.contains("lapsim-test"), "a password in a message: {e}");
+    assert!(!support::shows_password(&e), "a password in a message: {e}");
     // Wrong password.
     let url = support::fresh_database(&admin, "lab_wrong_servers");
     let wrong = url.replace(":lapsim-test@", ":not-the-password@");
@@ -187,7 +187,7 @@ fn wrong_servers_are_named_and_the_station_keeps_its_own_records() {
             found: 99,
             known,
         }) => {
-            assert!(place.contains("lab_wrong_servers") && !place.contains("lapsim-test"));
+            assert!(place.contains("lab_wrong_servers") && !support::shows_password(&place));
             assert_eq!(known, records::db::SCHEMA_VERSION);
         }
         other => panic!("a newer schema was not refused: {:?}", other.err()),

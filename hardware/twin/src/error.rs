@@ -85,6 +85,16 @@ pub fn write_text(path: &Path, text: &str) -> Result<(), FileError> {
 /// Writes `contents` to `path` atomically: a temporary file beside it, then a rename, so a
 /// reader never sees a half-written file and an interrupted write leaves the old one.
 pub fn write_atomically(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    write_atomically_as(path, contents, false)
+}
+
+/// [`write_atomically`] for a file only its owner may read (mode 0600 on Unix from the
+/// moment it exists: a settings file that holds a password).
+pub fn write_privately(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    write_atomically_as(path, contents, true)
+}
+
+fn write_atomically_as(path: &Path, contents: &[u8], owner_only: bool) -> std::io::Result<()> {
     use std::io::Write;
     let dir = path
         .parent()
@@ -96,7 +106,18 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> std::io::Result<()> {
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.partial-{}", std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        // A leftover from a crash keeps its own mode; the file is made anew.
+        let _ = std::fs::remove_file(&tmp);
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true).create(true).truncate(true);
+        #[cfg(unix)]
+        if owner_only {
+            use std::os::unix::fs::OpenOptionsExt;
+            options.mode(0o600);
+        }
+        #[cfg(not(unix))]
+        let _ = owner_only;
+        let mut f = options.open(&tmp)?;
         f.write_all(contents)?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)

@@ -45,16 +45,29 @@ pub fn fresh_database(admin: &str, name: &str) -> String {
     };
     psql(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"));
     psql(&format!("CREATE DATABASE {name}"));
-    // The admin URL ends in its database's name.
-    let base = admin.rsplit_once('/').expect("a URL with a database").0;
-    format!("{base}/{name}")
+    // The admin URL's path is its database's name; its settings (TLS) follow in the query.
+    let (address, query) = admin
+        .split_once('?')
+        .map_or((admin, None), |(a, q)| (a, Some(q)));
+    let base = address.rsplit_once('/').expect("a URL with a database").0;
+    match query {
+        Some(q) => format!("{base}/{name}?{q}"),
+        None => format!("{base}/{name}"),
+    }
 }
 
 /// Runs the control script (`start`, `kill`, `stop`).
 pub fn server(action: &str) {
+    server_with(action, &[]);
+}
+
+/// Runs the control script with these environment variables (another server:
+/// `LAPSIM_TEST_PG_DIR`, `LAPSIM_TEST_PG_PORT`, `LAPSIM_TEST_PG_TLS`); what it printed.
+pub fn server_with(action: &str, env: &[(&str, &str)]) -> String {
     let out = Command::new("bash")
         .arg(control_script())
         .arg(action)
+        .envs(env.iter().copied())
         .output()
         .expect("the control script runs");
     assert!(
@@ -62,6 +75,7 @@ pub fn server(action: &str) {
         "test-postgres.sh {action}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
 /// This test binary started again, running its ignored test `test`.
@@ -114,4 +128,10 @@ pub fn bench(url: &str, stations: usize, trials: usize, pace_ms: u64) -> records
         c
     })
     .unwrap()
+}
+
+/// Whether `text` shows the tests' server password (`lapsim-test`; the server's directory,
+/// named in a URL's `sslrootcert`, is `lapsim-test-pg` and does not count).
+pub fn shows_password(text: &str) -> bool {
+    text.replace("lapsim-test-pg", "").contains("lapsim-test")
 }
