@@ -101,6 +101,17 @@ pub enum RecordsCommand {
         #[arg(long)]
         url: String,
     },
+    /// Erases a trainee, as the admin: every session, trial and score of theirs leaves the
+    /// server now and each station's file (and its session files) at its next sync, and the
+    /// server refuses them from then on. Irreversible: --yes confirms.
+    Erase {
+        #[arg(long)]
+        url: String,
+        #[arg(long)]
+        trainee: String,
+        #[arg(long)]
+        yes: bool,
+    },
     /// Makes a login for a station or an instructor, or gives it a new password, as the
     /// admin. The password: LAPSIM_NEW_PASSWORD, else the first line of stdin.
     AddLogin {
@@ -566,6 +577,18 @@ fn run_records(
             );
             println!(
                 "next: `station records add-login --url … --station NAME` for each station (NAME is its station_id), `--instructor NAME` for each instructor"
+            );
+        }
+        RecordsCommand::Erase { url, trainee, yes } => {
+            if !yes {
+                return Err(format!(
+                    "erasing {trainee:?} cannot be undone: add --yes to confirm"
+                ));
+            }
+            let erased = records::erasure::erase(&url, &trainee).map_err(|e| e.to_string())?;
+            println!(
+                "{trainee:?} erased at {} (server time): {} sessions, {} trials, {} scores gone from the server; each station drops its copy at its next sync",
+                erased.at, erased.sessions, erased.trials, erased.scores
             );
         }
         RecordsCommand::AddLogin {

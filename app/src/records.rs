@@ -140,6 +140,15 @@ pub fn import_session_files(db: &mut Records, sessions: &Path) -> Result<usize, 
         else {
             continue;
         };
+        // An erased trainee's file that outlived the erasure (the sync deletes them) is not
+        // brought back.
+        if db
+            .is_erased(&trainee, &started)
+            .map_err(|e| e.to_string())?
+        {
+            let _ = std::fs::remove_file(&f);
+            continue;
+        }
         for e in rec.events.iter().filter(|e| e.event == "trial_end") {
             let Ok(result) = serde_json::from_str::<TrialResult>(&e.detail) else {
                 continue;

@@ -113,3 +113,101 @@ fn records_status_says_whether_and_how_securely_the_server_is_reached() {
         "{refused}"
     );
 }
+
+/// `station ARGS…` with its directories under `dir`; (success, stdout + stderr).
+fn station(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_station"))
+        .env("HOME", dir)
+        .envs(env.iter().copied())
+        .arg("--config-dir")
+        .arg(dir.join("config"))
+        .arg("--data-dir")
+        .arg(dir.join("data"))
+        .args(args)
+        .output()
+        .expect("station runs");
+    (
+        out.status.success(),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+    )
+}
+
+#[test]
+fn the_admin_sets_a_lab_up_from_the_command_line() {
+    let Some(admin) = support::admin_url() else {
+        return;
+    };
+    let url = support::fresh_database(&admin, "station_cli_roles");
+    let tmp = tempfile::tempdir().unwrap();
+    let (ok, said) = station(tmp.path(), &["records", "init-server", "--url", &url], &[]);
+    assert!(ok, "{said}");
+    assert!(
+        said.contains("lapsim_station") && said.contains("schema"),
+        "{said}"
+    );
+    assert!(!support::shows_password(&said), "{said}");
+
+    let login = "lapsim_test_cli_station";
+    let password = "a password for the cli";
+    let (ok, said) = station(
+        tmp.path(),
+        &["records", "add-login", "--url", &url, "--station", login],
+        &[("LAPSIM_NEW_PASSWORD", password)],
+    );
+    assert!(ok, "{said}");
+    assert!(said.contains("ready as a station"), "{said}");
+    assert!(!said.contains(password), "{said}");
+
+    // The new login reaches the server, as its station.
+    let (scheme, rest) = url.split_once("://").unwrap();
+    let host = rest.split_once('@').unwrap().1;
+    let station_url = format!("{scheme}://{login}:{}@{host}", password.replace(' ', "%20"));
+    let (ok, said) = station(
+        tmp.path(),
+        &["--records", &station_url, "records", "status"],
+        &[],
+    );
+    assert!(ok, "{said}");
+    assert!(said.contains("reached as station"), "{said}");
+
+    // Erasure asks for confirmation, and only the admin may.
+    let (ok, said) = station(
+        tmp.path(),
+        &["records", "erase", "--url", &url, "--trainee", "someone"],
+        &[],
+    );
+    assert!(!ok && said.contains("--yes"), "{said}");
+    let (ok, said) = station(
+        tmp.path(),
+        &[
+            "records",
+            "erase",
+            "--url",
+            &station_url,
+            "--trainee",
+            "someone",
+            "--yes",
+        ],
+        &[],
+    );
+    assert!(!ok && said.contains("does not own"), "{said}");
+    let (ok, said) = station(
+        tmp.path(),
+        &[
+            "records",
+            "erase",
+            "--url",
+            &url,
+            "--trainee",
+            "someone",
+            "--yes",
+        ],
+        &[],
+    );
+    assert!(ok && said.contains("erased"), "{said}");
+    records::roles::drop_login(&url, login).unwrap();
+}

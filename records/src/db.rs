@@ -74,6 +74,12 @@ const MIGRATIONS: &[&str] = &[
         server TEXT PRIMARY KEY,
         last_trial {int} NOT NULL
     );",
+    // 4: trainees erased from the records (`erasure.rs`), known by a hash of the name only:
+    // what was recorded before `erased` (RFC 3339, UTC) is gone and may not come back.
+    "CREATE TABLE erasures (
+        trainee_key TEXT PRIMARY KEY,
+        erased TEXT NOT NULL
+    );",
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;
@@ -264,7 +270,9 @@ impl Records {
         let connection = Connection::open(path).map_err(|e| fail(e.to_string()))?;
         connection
             .execute_batch(
-                "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON;",
+                // secure_delete: what is deleted (an erased trainee) is overwritten, not left in
+                // the file's free pages.
+                "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; PRAGMA foreign_keys = ON; PRAGMA secure_delete = ON;",
             )
             .map_err(|e| fail(e.to_string()))?;
         connection
@@ -445,6 +453,17 @@ impl Records {
                 let _ = self.exec("ROLLBACK", &[]);
                 Err(e)
             }
+        }
+    }
+
+    /// A station's file: the write-ahead log folded into the file and emptied (after an
+    /// erasure, so no copy of the rows stays in the log). Nothing on a server.
+    pub(crate) fn checkpoint(&self) -> Result<(), RecordsError> {
+        match self.backend {
+            Backend::Sqlite(_) => self
+                .rows("PRAGMA wal_checkpoint(TRUNCATE)", &[])
+                .map(|_| ()),
+            Backend::Postgres(_) => Ok(()),
         }
     }
 

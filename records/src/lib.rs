@@ -4,6 +4,7 @@
 //! No Bevy, no burn: the station and the command line build on it.
 
 pub mod db;
+pub mod erasure;
 pub mod lab;
 pub mod pg;
 pub mod roles;

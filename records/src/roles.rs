@@ -8,7 +8,8 @@
 //! - **instructor** (members of [`INSTRUCTOR_ROLE`]): reads everything, enters scores by hand,
 //!   sets trainees' groups.
 //! - **admin**: the login that owns the tables (the one that ran [`init_server`]): migrations,
-//!   logins, erasure. A table's owner is not subject to its row-level policies.
+//!   logins, erasure ([`crate::erasure::erase`]). A table's owner is not subject to its
+//!   row-level policies.
 //!
 //! [`init_server`] is idempotent: run again after an upgrade it migrates and re-grants.
 
@@ -51,7 +52,7 @@ fn literal(text: &str) -> String {
 }
 
 /// The admin's connection: a server (not a file), reached as the owner of the records' tables.
-fn as_admin(admin_url: &str) -> Result<Records, RecordsError> {
+pub(crate) fn as_admin(admin_url: &str) -> Result<Records, RecordsError> {
     if !Records::is_server_address(admin_url) {
         return Err(RecordsError::Database {
             place: admin_url.to_string(),
@@ -108,10 +109,11 @@ pub fn init_server(admin_url: &str) -> Result<InitReport, RecordsError> {
                 "CREATE TABLE IF NOT EXISTS {ADMIN_LOG} (at TEXT NOT NULL, by_login TEXT NOT NULL, action TEXT NOT NULL)"
             ),
             // Nothing for anyone but what follows.
-            format!("REVOKE ALL ON {tables}, lapsim_schema, {ADMIN_LOG} FROM PUBLIC, {station}, {instructor}"),
+            format!("REVOKE ALL ON {tables}, lapsim_schema, erasures, {ADMIN_LOG} FROM PUBLIC, {station}, {instructor}"),
             format!("GRANT USAGE ON SCHEMA public TO {station}, {instructor}"),
             format!("GRANT USAGE ON ALL SEQUENCES IN SCHEMA public TO {station}, {instructor}"),
-            format!("GRANT SELECT ON {tables}, lapsim_schema TO {station}, {instructor}"),
+            // `erasures` holds hashes of names only: every station reads it to drop its copies.
+            format!("GRANT SELECT ON {tables}, lapsim_schema, erasures TO {station}, {instructor}"),
             format!("GRANT INSERT ON trainees, sessions, trials TO {station}"),
             format!("GRANT INSERT ON trainees, manual_scores TO {instructor}"),
             format!("GRANT UPDATE (score, entered) ON manual_scores TO {instructor}"),
@@ -127,6 +129,7 @@ pub fn init_server(admin_url: &str) -> Result<InitReport, RecordsError> {
             policy(db, table, "station_reads", &format!("FOR SELECT TO {station} USING (true)"))?;
             policy(db, table, "instructor_all", &format!("FOR ALL TO {instructor} USING (true) WITH CHECK (true)"))?;
         }
+        crate::erasure::guard(db)?;
         policy(db, "trainees", "station_adds", &format!("FOR INSERT TO {station} WITH CHECK (true)"))?;
         policy(
             db,

@@ -178,6 +178,19 @@ pub fn push_backlog(
     Ok(pushed)
 }
 
+/// One round of the sync: first what the server says was erased leaves this station's file
+/// ([`crate::erasure::drop_erased`]), then the backlog goes up ([`push_backlog`]). The
+/// count of trials pushed.
+pub fn sync_round(
+    local: &Records,
+    server: &Records,
+    station: &str,
+    on_commit: impl FnMut(Duration),
+) -> Result<usize, RecordsError> {
+    crate::erasure::drop_erased(local, server)?;
+    push_backlog(local, server, station, on_commit)
+}
+
 /// Scores entered by hand at this station, onto the server; a newer entry there wins.
 fn push_manual_scores(local: &Records, server: &Records) -> Result<(), RecordsError> {
     // Scores by hand are an instructor's to enter on a locked-down server; a station login
@@ -361,7 +374,7 @@ fn run(
             }
         }
         if let Some(s) = &server {
-            let pushed = push_backlog(&local, s, station, |t| {
+            let pushed = sync_round(&local, s, station, |t| {
                 commits.lock().unwrap_or_else(|p| p.into_inner()).push(t);
                 set(&|st| st.pushed += 1);
             });
@@ -398,7 +411,7 @@ fn run(
             Err(RecvTimeoutError::Disconnected) => {
                 // Closing: one last push if the server is there.
                 if let Some(s) = &server {
-                    let _ = push_backlog(&local, s, station, |_| {});
+                    let _ = sync_round(&local, s, station, |_| {});
                 }
                 return;
             }
