@@ -256,4 +256,38 @@ mod tests {
         );
         assert!(TaskChoice::Custom(vec!["T12".into()]).targets().is_err());
     }
+
+    #[cfg(unix)]
+    #[test]
+    fn the_settings_file_is_its_owners_alone_and_the_ca_joins_the_address() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("station.json");
+        // A file another tool left readable by all is replaced by an owner-only one.
+        std::fs::write(&path, "{}").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let config = StationConfig {
+            records_server: Some("postgres://room-2:s3cret@records.lab/lapsim".into()),
+            records_ca: Some("/etc/lapsim/lab-ca.crt".into()),
+            ..StationConfig::default()
+        };
+        save(&path, &config).unwrap();
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{mode:o}");
+        assert_eq!(load(&path).0, config);
+        assert_eq!(
+            config.records_address().unwrap(),
+            "postgres://room-2:s3cret@records.lab/lapsim?sslrootcert=/etc/lapsim/lab-ca.crt"
+        );
+        // One in the address wins; no server, no address.
+        let own = StationConfig {
+            records_server: Some("postgres://h/db?sslrootcert=/mine.crt".into()),
+            ..config.clone()
+        };
+        assert_eq!(
+            own.records_address().unwrap(),
+            "postgres://h/db?sslrootcert=/mine.crt"
+        );
+        assert_eq!(StationConfig::default().records_address(), None);
+    }
 }

@@ -124,44 +124,46 @@ pub fn push_backlog(
             let created = row.text(17).map_err(bad)?;
             let session_key = station_session_key(&started, session_id);
             let begun = Instant::now();
-            server.transaction(|db| {
-                let trainee_id = db.trainee_in_group(&trainee, group.as_deref(), &created)?;
-                if group.is_some() && may_set_groups {
+            server
+                .transaction(|db| {
+                    let trainee_id = db.trainee_in_group(&trainee, group.as_deref(), &created)?;
+                    if group.is_some() && may_set_groups {
+                        db.exec(
+                            "UPDATE trainees SET study_group = ?1 WHERE id = ?2",
+                            &[group.as_ref().into(), trainee_id.into()],
+                        )?;
+                    }
                     db.exec(
-                        "UPDATE trainees SET study_group = ?1 WHERE id = ?2",
-                        &[group.as_ref().into(), trainee_id.into()],
-                    )?;
-                }
-                db.exec(
-                    "INSERT INTO sessions
+                        "INSERT INTO sessions
                      (trainee_id, started, phase, tasks, recording, station, station_session)
                      VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
                      ON CONFLICT (station, station_session) DO NOTHING",
-                    &[
-                        trainee_id.into(),
-                        (&started).into(),
-                        (&phase).into(),
-                        (&tasks).into(),
-                        // Recordings are paths on the station that made them; on the server
-                        // they say which station that is.
-                        recording.map(|r| format!("{station}: {r}")).as_ref().into(),
-                        station.into(),
-                        (&session_key).into(),
-                    ],
-                )?;
-                let server_session = db
-                    .rows(
-                        "SELECT id FROM sessions WHERE station = ?1 AND station_session = ?2",
-                        &[station.into(), (&session_key).into()],
-                    )?
-                    .first()
-                    .and_then(|r| r.int(0).ok())
-                    .ok_or_else(|| RecordsError::Database {
-                        place: db.place().to_string(),
-                        message: format!("session {session_key} of {station} was not made"),
-                    })?;
-                db.insert_trial(server_session, &trial)
-            })?;
+                        &[
+                            trainee_id.into(),
+                            (&started).into(),
+                            (&phase).into(),
+                            (&tasks).into(),
+                            // Recordings are paths on the station that made them; on the server
+                            // they say which station that is.
+                            recording.map(|r| format!("{station}: {r}")).as_ref().into(),
+                            station.into(),
+                            (&session_key).into(),
+                        ],
+                    )?;
+                    let server_session = db
+                        .rows(
+                            "SELECT id FROM sessions WHERE station = ?1 AND station_session = ?2",
+                            &[station.into(), (&session_key).into()],
+                        )?
+                        .first()
+                        .and_then(|r| r.int(0).ok())
+                        .ok_or_else(|| RecordsError::Database {
+                            place: db.place().to_string(),
+                            message: format!("session {session_key} of {station} was not made"),
+                        })?;
+                    db.insert_trial(server_session, &trial)
+                })
+                .map_err(|e| claims_another_station(e, station))?;
             on_commit(begun.elapsed());
             // Noted only after the server committed: a crash in between repeats the push,
             // which adds nothing.
@@ -176,6 +178,24 @@ pub fn push_backlog(
     }
     push_manual_scores(local, server)?;
     Ok(pushed)
+}
+
+/// A locked-down server's refusal of a session that names another station, said in the
+/// station's terms (roles.rs: a station login adds only sessions named as itself).
+fn claims_another_station(e: RecordsError, station: &str) -> RecordsError {
+    match e {
+        RecordsError::Database { place, message }
+            if message.contains("row-level security policy for table \"sessions\"") =>
+        {
+            RecordsError::Database {
+                place,
+                message: format!(
+                    "{message} (this login may add only its own station's sessions: this station calls itself {station:?}, so its station_id must be its login's name)"
+                ),
+            }
+        }
+        other => other,
+    }
 }
 
 /// One round of the sync: first what the server says was erased leaves this station's file

@@ -171,3 +171,81 @@ fn a_server_that_refuses_the_station_costs_a_status_line_not_a_trial() {
     let server = records::db::Records::open_url(&url).unwrap();
     assert_eq!(server.trial_count().unwrap(), 1);
 }
+
+#[test]
+fn a_station_under_its_own_login_sends_its_trials_over_verified_tls_and_no_others() {
+    let Some(admin) = support::admin_url() else {
+        return;
+    };
+    let url = support::fresh_database(&admin, "station_lab_locked");
+    drop(records::db::Records::open_url(&url).unwrap());
+    records::roles::init_server(&url).unwrap();
+    let login = "lapsim_test_room_3";
+    let password = "room three's password";
+    records::roles::add_login(&url, records::roles::Login::Station, login, password).unwrap();
+    let (scheme, rest) = url.split_once("://").unwrap();
+    let host = rest.split_once('@').unwrap().1;
+    let station_url = format!(
+        "{scheme}://{login}:{}@{host}",
+        "room%20three%27s%20password"
+    );
+
+    // Named as its login: its trials go up, and the status says the server was verified.
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
+    {
+        let mut settings = app.world_mut().resource_mut::<StationConfig>();
+        settings.records_server = Some(station_url.clone());
+        settings.station_id = Some(login.into());
+    }
+    let n = practise(&mut app);
+    run_until(&mut app, Duration::from_secs(20), |app| {
+        let s = sync_status(app);
+        s.connected && s.backlog == 0 && s.pushed as usize >= n
+    });
+    let line = sync_status(&app).line();
+    assert!(line.contains("certificate and name verified"), "{line}");
+    assert!(!line.contains("three"), "a password on the screen: {line}");
+    let server = records::db::Records::open_url(&url).unwrap();
+    let h = server.history("scripted trainee").unwrap();
+    assert_eq!(h.len(), 1);
+    assert_eq!(h[0].0.station.as_deref(), Some(login));
+    drop(app);
+    // No file the station wrote holds the password (its settings file aside, which is
+    // written owner-only): not the records file, not its session files.
+    let mut files = vec![tmp.path().to_path_buf()];
+    while let Some(p) = files.pop() {
+        if p.is_dir() {
+            files.extend(std::fs::read_dir(&p).unwrap().flatten().map(|e| e.path()));
+        } else if p.file_name().is_some_and(|n| n != "station.json") {
+            let bytes = std::fs::read(&p).unwrap();
+            for secret in ["room three's password", "room%20three%27s%20password"] {
+                assert!(
+                    !bytes.windows(secret.len()).any(|w| w == secret.as_bytes()),
+                    "{} holds the password",
+                    p.display()
+                );
+            }
+        }
+    }
+
+    // The same login calling itself another station: the server refuses, the trial stays.
+    let other = tempfile::tempdir().unwrap();
+    let mut app = headless_station(other.path(), &["T1"], RigChoice::Simulated);
+    {
+        let mut settings = app.world_mut().resource_mut::<StationConfig>();
+        settings.records_server = Some(station_url);
+        settings.station_id = Some("room-4".into());
+    }
+    let n = practise(&mut app);
+    assert_eq!(n, 1);
+    run_until(&mut app, Duration::from_secs(20), |app| {
+        let s = sync_status(app);
+        s.problem.is_some() && s.backlog == 1
+    });
+    let line = sync_status(&app).line();
+    assert!(line.contains("row-level security"), "{line}");
+    assert_eq!(server.history("scripted trainee").unwrap().len(), 1);
+    drop(app);
+    records::roles::drop_login(&url, login).unwrap();
+}
