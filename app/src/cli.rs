@@ -101,6 +101,20 @@ pub enum RecordsCommand {
         #[arg(long)]
         url: String,
     },
+    /// A trainee's or a group's trials as CSV (one row per trial: who, where, when, phase and
+    /// every measure), from --records (a server or a file) or this station's own file.
+    Export {
+        #[arg(long, group = "whose")]
+        trainee: Option<String>,
+        #[arg(long, group = "whose")]
+        group: Option<String>,
+        /// Every trainee.
+        #[arg(long, group = "whose")]
+        everyone: bool,
+        /// The CSV file to write (written whole or not at all).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Erases a trainee, as the admin: every session, trial and score of theirs leaves the
     /// server now and each station's file (and its session files) at its next sync, and the
     /// server refuses them from then on. Irreversible: --yes confirms.
@@ -577,6 +591,32 @@ fn run_records(
             );
             println!(
                 "next: `station records add-login --url … --station NAME` for each station (NAME is its station_id), `--instructor NAME` for each instructor"
+            );
+        }
+        RecordsCommand::Export {
+            trainee,
+            group,
+            everyone,
+            out,
+        } => {
+            use records::export::Selection;
+            let selection = match (trainee, group, everyone) {
+                (Some(t), _, _) => Selection::Trainee(t),
+                (None, Some(g), _) => Selection::Group(g),
+                (None, None, true) => Selection::Everyone,
+                (None, None, false) => {
+                    return Err("whose trials: --trainee NAME, --group NAME or --everyone".into());
+                }
+            };
+            let db = open_records(records, dirs)?;
+            let (csv, n) =
+                records::export::trials_csv(&db, &selection).map_err(|e| e.to_string())?;
+            twin::error::write_atomically(&out, csv.as_bytes())
+                .map_err(|e| format!("{}: cannot write: {e}", out.display()))?;
+            println!(
+                "{n} trials from {} written to {}",
+                db.place(),
+                out.display()
             );
         }
         RecordsCommand::Erase { url, trainee, yes } => {

@@ -135,3 +135,67 @@ fn groups_and_hand_entered_scores_make_a_report() {
     let out = station(&["--data-dir", data, "study", "enter", "--trainee", "x"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn a_trainees_trials_export_as_csv_and_a_wrong_name_is_said() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let data = data.to_str().unwrap();
+    let out = station(&[
+        "--data-dir",
+        data,
+        "study",
+        "demo",
+        "--trainee",
+        "Demo, D.",
+        "--sessions",
+        "3",
+    ]);
+    succeeded(&out);
+    let csv_path = dir.path().join("demo.csv");
+    let out = station(&[
+        "--data-dir",
+        data,
+        "records",
+        "export",
+        "--trainee",
+        "Demo, D.",
+        "--out",
+        csv_path.to_str().unwrap(),
+    ]);
+    succeeded(&out);
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(
+        lines[0].starts_with("trainee,group,station,session_started,phase"),
+        "{}",
+        lines[0]
+    );
+    assert!(lines.len() > 3, "{csv}");
+    assert!(
+        lines[1..].iter().all(|l| l.starts_with("\"Demo, D.\",")),
+        "{csv}"
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains(&format!("{} trials", lines.len() - 1)),
+        "{said}"
+    );
+
+    let out = station(&[
+        "--data-dir",
+        data,
+        "records",
+        "export",
+        "--trainee",
+        "Nobody",
+        "--out",
+        dir.path().join("none.csv").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no trainee named \"Nobody\""));
+    assert!(
+        !dir.path().join("none.csv").exists(),
+        "nothing half-written"
+    );
+}

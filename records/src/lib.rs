@@ -6,6 +6,7 @@
 pub mod cusum;
 pub mod db;
 pub mod erasure;
+pub mod export;
 pub mod lab;
 pub mod pg;
 pub mod roles;
