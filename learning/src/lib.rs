@@ -22,6 +22,7 @@ pub mod bundle;
 pub mod checkpoint;
 pub mod correction;
 pub mod ddpg;
+pub mod debrief;
 pub mod env;
 pub mod experts;
 pub mod gail;

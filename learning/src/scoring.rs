@@ -124,11 +124,20 @@ impl Scorer {
         1.0 / (1.0 + (-(out[0] as f64)).exp())
     }
 
-    /// `D_w(τ)` of joint positions sampled at the control period.
+    /// `D_w(τ)` of joint positions sampled at the control period: the mean of
+    /// [`Scorer::step_scores`], summed in step order (the same number whichever way it is
+    /// asked for).
     pub fn d_w(&self, positions: &[JointVector], target: TargetId) -> Option<f64> {
-        let pairs = transitions_of(positions, target);
-        (!pairs.is_empty())
-            .then(|| pairs.iter().map(|p| self.score(p)).sum::<f64>() / pairs.len() as f64)
+        mean_in_order(&self.step_scores(positions, target))
+    }
+
+    /// The discriminator's score of each control step, step `i` being the motion from
+    /// `positions[i]` to `positions[i + 1]` (what [`Scorer::d_w`] averages).
+    pub fn step_scores(&self, positions: &[JointVector], target: TargetId) -> Vec<f64> {
+        transitions_of(positions, target)
+            .iter()
+            .map(|p| self.score(p))
+            .collect()
     }
 
     /// Scores a recording in the measurement format (any uniform period).
@@ -145,6 +154,11 @@ impl Scorer {
             None => Err(ScoreError::TooShort(time_s)),
         }
     }
+}
+
+/// The mean of `scores`, summed first to last (None when empty).
+pub fn mean_in_order(scores: &[f64]) -> Option<f64> {
+    (!scores.is_empty()).then(|| scores.iter().sum::<f64>() / scores.len() as f64)
 }
 
 /// Joint positions at `t = 0, 50 ms, 100 ms, …` within the trajectory.
@@ -167,6 +181,8 @@ pub struct LiveScore {
     target: TargetId,
     positions: Vec<JointVector>,
     sum: f64,
+    /// Each step's score, in order (the debrief shows where the score was lost).
+    steps: Vec<f64>,
 }
 
 impl LiveScore {
@@ -175,6 +191,7 @@ impl LiveScore {
             target,
             positions: Vec::new(),
             sum: 0.0,
+            steps: Vec::new(),
         }
     }
 
@@ -194,7 +211,9 @@ impl LiveScore {
             // `transitions_of` numbers steps from the window start; the time feature must
             // count from the attempt's start.
             pair.0[OBS_DIM - 1] = crate::env::time_remaining(n - 2);
-            self.sum += scorer.score(&pair);
+            let step = scorer.score(&pair);
+            self.sum += step;
+            self.steps.push(step);
         }
         self.d_w()
     }
@@ -203,6 +222,16 @@ impl LiveScore {
     pub fn d_w(&self) -> Option<f64> {
         let pairs = self.positions.len().saturating_sub(1);
         (pairs > 0).then(|| self.sum / pairs as f64)
+    }
+
+    /// Each step's score so far (their mean, summed in order, is [`LiveScore::d_w`]).
+    pub fn step_scores(&self) -> &[f64] {
+        &self.steps
+    }
+
+    /// The joints pushed so far, one per control tick.
+    pub fn positions(&self) -> &[JointVector] {
+        &self.positions
     }
 
     pub fn elapsed_s(&self) -> f64 {
@@ -265,6 +294,14 @@ mod tests {
         let whole = scorer.d_w(&demo.positions, demo.target).unwrap();
         assert!((last.unwrap() - whole).abs() < 1e-9);
         assert!((live.elapsed_s() - 2.0).abs() < 1e-9);
+        // The steps the debrief shows average to the very D_w shown, to the bit.
+        assert_eq!(mean_in_order(live.step_scores()), last);
+        let steps = scorer.step_scores(&demo.positions, demo.target);
+        assert_eq!(steps.len(), live.step_scores().len());
+        for (a, b) in steps.iter().zip(live.step_scores()) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        assert_eq!(mean_in_order(&steps), Some(whole));
         let s = live.live_score(10.0, 0.5).unwrap();
         assert!((s - (10.0 * whole - 0.5 * 2.0)).abs() < 1e-9);
     }
