@@ -123,6 +123,7 @@ mod tests {
             path_length_m: 0.1,
             contacts: 0,
             note: None,
+            debrief: None,
         }
     }
 

@@ -67,6 +67,10 @@ pub struct TrialResult {
     /// Why an interrupted trial stopped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
+    /// What the trainee can act on: the motion metrics against the experts' range on the
+    /// task, and where the most of D_w was lost (None without a discriminator or a target).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub debrief: Option<learning::debrief::TrialDebrief>,
 }
 
 /// The trial in progress, as the live panels show it.
@@ -130,6 +134,8 @@ pub struct Practice {
     now_s: f64,
     /// The finished trial's tip path, kept for the review until the next trial has one.
     last_path: Vec<nalgebra::Vector3<f64>>,
+    /// The experts' range of each motion metric, per task attempted so far.
+    expert_ranges: std::collections::HashMap<TargetId, learning::debrief::ExpertRanges>,
 }
 
 impl Practice {
@@ -143,6 +149,7 @@ impl Practice {
             results: Vec::new(),
             now_s: 0.0,
             last_path: Vec::new(),
+            expert_ranges: Default::default(),
         }
     }
 
@@ -264,10 +271,20 @@ impl Practice {
         let trial = self.trial.take().expect("a trial in progress");
         let time_s = self.now_s - trial.started_s;
         self.last_path = trial.path.clone();
-        let d_w = trial
+        let attempted_score = trial
             .attempted
-            .and_then(|t| trial.scores.iter().find(|s| s.target() == t))
-            .and_then(LiveScore::d_w);
+            .and_then(|t| trial.scores.iter().find(|s| s.target() == t));
+        let d_w = attempted_score.and_then(LiveScore::d_w);
+        // The debrief reads the same samples and step scores D_w averaged; the experts'
+        // ranges for a task are measured once, at its first trial (a few milliseconds).
+        let debrief = attempted_score.filter(|s| s.d_w().is_some()).map(|s| {
+            let target = s.target();
+            let experts = self
+                .expert_ranges
+                .entry(target)
+                .or_insert_with(|| learning::debrief::ExpertRanges::measure(target, 6));
+            learning::debrief::debrief_trial(s.positions(), target, s.step_scores(), experts)
+        });
         let score = match d_w {
             Some(d) => learning::scoring::live_score(d, time_s, self.rules.c5, self.rules.c6),
             None => -self.rules.c6 * time_s,
@@ -286,6 +303,7 @@ impl Practice {
             path_length_m: trial.path_length_m,
             contacts: trial.contacts,
             note,
+            debrief,
         };
         self.results.push(result.clone());
         result

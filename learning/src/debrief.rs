@@ -218,12 +218,31 @@ impl Metric {
 
     /// The value in the words a debrief uses.
     pub fn show(self, v: f64) -> String {
+        format!("{}{}", self.number(v), self.unit())
+    }
+
+    /// The experts' range, the unit once: "1.0–2.1 s".
+    pub fn show_range(self, lo: f64, hi: f64) -> String {
+        format!("{}–{}{}", self.number(lo), self.number(hi), self.unit())
+    }
+
+    fn number(self, v: f64) -> String {
         match self {
-            Metric::Time | Metric::Reaction | Metric::Idle => format!("{v:.1} s"),
-            Metric::PathRatio => format!("{v:.2}× the straight line"),
-            Metric::Overshoot | Metric::Tremor => format!("{v:.1} mm"),
+            Metric::Time | Metric::Reaction | Metric::Idle | Metric::Overshoot | Metric::Tremor => {
+                format!("{v:.1}")
+            }
+            Metric::PathRatio | Metric::RollUsed => format!("{v:.2}"),
             Metric::Submovements => format!("{v:.0}"),
-            Metric::RollUsed => format!("{v:.2} rad"),
+        }
+    }
+
+    fn unit(self) -> &'static str {
+        match self {
+            Metric::Time | Metric::Reaction | Metric::Idle => " s",
+            Metric::PathRatio => "× the straight line",
+            Metric::Overshoot | Metric::Tremor => " mm",
+            Metric::Submovements => "",
+            Metric::RollUsed => " rad",
         }
     }
 
@@ -238,15 +257,6 @@ impl Metric {
             Metric::Idle => "stood still on the way longer than the experts",
             Metric::Tremor => "the tip shook more than the experts'",
             Metric::RollUsed => "turned the wrist more than the experts",
-        }
-    }
-
-    fn below(self) -> &'static str {
-        match self {
-            Metric::Time => "faster than any expert",
-            Metric::Reaction => "started sooner than any expert",
-            Metric::RollUsed => "turned the wrist less than the experts",
-            _ => "below the experts' range",
         }
     }
 }
@@ -305,12 +315,13 @@ impl ExpertRanges {
 }
 
 /// One metric of one trial against the experts.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Finding {
     pub metric: Metric,
     pub value: f64,
     pub experts: (f64, f64),
-    /// Outside the experts' range (beyond a small margin for the measurement itself).
+    /// Above the experts' range, on the side that is worse (beyond a small margin for the
+    /// measurement itself).
     pub outside: bool,
     /// The line the debrief shows.
     pub words: String,
@@ -338,21 +349,16 @@ pub fn findings(m: &MotionMetrics, experts: &ExpertRanges) -> Vec<Finding> {
             let value = metric.of(m);
             let (lo, hi) = experts.range(metric);
             let slack = margin(metric, lo, hi);
-            let (above, below) = (value > hi + slack, value < lo - slack);
-            let range = format!("experts {}–{}", metric.show(lo), metric.show(hi));
+            // Only the worse side counts: straighter, steadier or quicker than every expert
+            // is nothing to correct.
+            let above = value > hi + slack;
+            let range = format!("experts {}", metric.show_range(lo, hi));
             let words = if above {
                 format!(
                     "{}: {} ({range}): {}",
                     metric.name(),
                     metric.show(value),
                     metric.above()
-                )
-            } else if below {
-                format!(
-                    "{}: {} ({range}): {}",
-                    metric.name(),
-                    metric.show(value),
-                    metric.below()
                 )
             } else {
                 format!("{}: {} ({range})", metric.name(), metric.show(value))
@@ -361,7 +367,7 @@ pub fn findings(m: &MotionMetrics, experts: &ExpertRanges) -> Vec<Finding> {
                 metric,
                 value,
                 experts: (lo, hi),
-                outside: above || below,
+                outside: above,
                 words,
             }
         })
@@ -407,7 +413,7 @@ impl Symptom {
 }
 
 /// The stretch of a trial that cost the most.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Stretch {
     pub start_s: f64,
     pub end_s: f64,
@@ -653,8 +659,11 @@ mod tests {
 }
 
 /// A finished trial's debrief.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrialDebrief {
+    /// The discriminator's score of each control step: what the 3-D path is coloured by;
+    /// their mean, summed in order, is the trial's D_w.
+    pub step_scores: Vec<f64>,
     pub metrics: MotionMetrics,
     /// Every metric against the experts, those outside their range first.
     pub findings: Vec<Finding>,
@@ -672,6 +681,7 @@ pub fn debrief_trial(
 ) -> TrialDebrief {
     let metrics = metrics(positions, target, CONTROL_PERIOD);
     TrialDebrief {
+        step_scores: step_scores.to_vec(),
         metrics,
         findings: findings(&metrics, experts),
         stretch: costliest_stretch(positions, target, step_scores),

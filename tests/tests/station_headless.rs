@@ -453,6 +453,7 @@ fn sessions_recorded_as_files_are_imported_into_the_records_once() {
             path_length_m: 0.15,
             contacts: 0,
             note: None,
+            debrief: None,
         })
         .collect();
     for t in &trials {
@@ -736,5 +737,100 @@ fn the_workbench_fits_one_model_to_several_recordings_and_says_whether_they_repe
             .recordings
             .iter()
             .all(|r| !r.name.ends_with("friday.csv"))
+    );
+}
+
+/// When the hesitating hand stood still, in the rig's milliseconds: (trial start, pause start,
+/// pause end).
+#[derive(Resource, Default)]
+struct Hesitation {
+    trial_started_ms: Option<u32>,
+    paused: Option<(u32, u32)>,
+}
+
+/// The scripted trainee's reach to its one target, with a stop of 0.6 s late in it (once 60 %
+/// of the way is behind it).
+fn hesitating_hand(
+    link: Option<Res<RigLink>>,
+    status: Res<RigStatus>,
+    run: Option<Res<PracticeRun>>,
+    mut hand: ResMut<HandCommand>,
+    mut hesitation: ResMut<Hesitation>,
+) {
+    let (Some(link), Some(run), Some(state)) = (link, run, status.state.as_ref()) else {
+        return;
+    };
+    let now = state.time_ms;
+    let started = *hesitation.trial_started_ms.get_or_insert(now);
+    let Some(target) = run.practice.remaining().first().copied() else {
+        link.command([0.0; 4]);
+        return;
+    };
+    let tip = twin::kinematics::forward(&status.q);
+    let from_home = (target.position() - twin::kinematics::forward(&twin::board::HOME)).norm();
+    let left = (target.position() - tip).norm();
+    if hesitation.paused.is_none() && left < 0.4 * from_home && now > started {
+        hesitation.paused = Some((now, now + 600));
+    }
+    let u = match hesitation.paused {
+        Some((a, b)) if now >= a && now < b => [0.0; 4],
+        _ => steer(status.q, &target.position()),
+    };
+    link.command(u);
+    hand.0 = u;
+}
+
+#[test]
+fn a_late_hesitation_is_shown_as_the_stretch_that_cost_the_most_when_it_happened() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
+    app.init_resource::<Hesitation>();
+    app.add_systems(Update, hesitating_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    app.world_mut().write_message(StartPractice);
+    run_until(&mut app, Duration::from_secs(60), |app| {
+        app.world()
+            .get_resource::<PracticeRun>()
+            .is_some_and(|r| r.ended)
+    });
+    let h = app.world().resource::<Hesitation>();
+    let started = h.trial_started_ms.unwrap();
+    let (a, b) = h.paused.expect("the hand stopped on the way");
+    let (pause_from, pause_to) = ((a - started) as f64 / 1000.0, (b - started) as f64 / 1000.0);
+    let readout = app.world().resource::<station::session::LiveReadout>();
+    let last = readout.last_result.clone().expect("a trial ended");
+    assert_eq!(last.outcome, Outcome::Reached, "{last:?}");
+    let debrief = last.debrief.expect("a debrief with the discriminator");
+    let stretch = debrief.stretch.expect("a stretch that cost the most");
+    eprintln!(
+        "stop at {pause_from:.2}–{pause_to:.2} s; the debrief: cost the most: {}",
+        stretch.words
+    );
+    for f in &debrief.findings {
+        eprintln!("  {}{}", if f.outside { "! " } else { "  " }, f.words);
+    }
+    assert_eq!(
+        stretch.symptom,
+        learning::debrief::Symptom::Hesitation,
+        "{}",
+        stretch.words
+    );
+    assert!(
+        (stretch.start_s - pause_from).abs() <= 0.2 && (stretch.end_s - pause_to).abs() <= 0.2,
+        "{} for a stop at {pause_from:.2}–{pause_to:.2} s",
+        stretch.words
+    );
+    // The idle time is among the findings, outside the experts' range.
+    let idle = debrief
+        .findings
+        .iter()
+        .find(|f| f.metric == learning::debrief::Metric::Idle)
+        .unwrap();
+    assert!(idle.outside, "{}", idle.words);
+    // Nothing about the score changed: the steps the path is coloured by average, to the
+    // bit, to the D_w the station shows.
+    assert_eq!(
+        learning::scoring::mean_in_order(&debrief.step_scores),
+        last.d_w
     );
 }

@@ -293,6 +293,7 @@ fn the_review_reads_every_session_of_a_trainee() {
         path_length_m: 0.1,
         contacts: 0,
         note: None,
+        debrief: None,
     };
     // Three sessions, five trials each, faster each time.
     let sessions: Vec<(String, Vec<TrialResult>)> = (0..3)

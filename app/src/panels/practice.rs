@@ -54,6 +54,9 @@ pub(super) fn show(
             "last trial: {what} in {:.1} s, score {:.1}",
             last.time_s, last.score
         ));
+        if let Some(d) = &last.debrief {
+            debrief(ui, d);
+        }
     }
     let remaining: Vec<String> = run
         .practice
@@ -99,4 +102,29 @@ pub(super) fn show(
     }
     ui.separator();
     super::trials_table(ui, run.practice.results.iter());
+}
+
+/// What the trainee can act on after a trial: where the most of D_w was lost, then each
+/// measure outside the experts' range in words, the rest folded away.
+fn debrief(ui: &mut egui::Ui, d: &learning::debrief::TrialDebrief) {
+    if let Some(stretch) = &d.stretch {
+        ui.label(format!("cost the most: {}", stretch.words));
+    }
+    let (outside, inside): (Vec<_>, Vec<_>) = d.findings.iter().partition(|f| f.outside);
+    for f in &outside {
+        ui.colored_label(palette::WARNING, &f.words);
+    }
+    if outside.is_empty() {
+        ui.label("every measure within the experts' range");
+    }
+    egui::CollapsingHeader::new(format!(
+        "{} measures within the experts' range",
+        inside.len()
+    ))
+    .id_salt("debrief within")
+    .show(ui, |ui| {
+        for f in inside {
+            ui.label(&f.words);
+        }
+    });
 }
