@@ -166,7 +166,7 @@ pub fn metrics(positions: &[JointVector], target: TargetId, period: f64) -> Moti
 }
 
 /// Which measure a finding is about.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub enum Metric {
     Time,
     Reaction,
@@ -330,15 +330,21 @@ pub struct Finding {
 /// How far past the experts' range a value must be to count as outside it: a tenth of the
 /// range's own width, and at least the measurement's resolution.
 fn margin(metric: Metric, lo: f64, hi: f64) -> f64 {
-    let resolution = match metric {
-        Metric::Time | Metric::Reaction | Metric::Idle => CONTROL_PERIOD,
-        Metric::PathRatio => 0.02,
-        Metric::Overshoot => 1.0,
-        Metric::Submovements => 0.5,
-        Metric::Tremor => 0.1,
-        Metric::RollUsed => 0.05,
-    };
-    (0.1 * (hi - lo)).max(resolution)
+    (0.1 * (hi - lo)).max(metric.resolution())
+}
+
+impl Metric {
+    /// The smallest difference this measure can tell from the samples at the control period.
+    pub fn resolution(self) -> f64 {
+        match self {
+            Metric::Time | Metric::Reaction | Metric::Idle => CONTROL_PERIOD,
+            Metric::PathRatio => 0.02,
+            Metric::Overshoot => 1.0,
+            Metric::Submovements => 0.5,
+            Metric::Tremor => 0.1,
+            Metric::RollUsed => 0.05,
+        }
+    }
 }
 
 /// Every metric of `m` against `experts`, those outside their range first.

@@ -834,3 +834,119 @@ fn a_late_hesitation_is_shown_as_the_stretch_that_cost_the_most_when_it_happened
         last.d_w
     );
 }
+
+/// Whether the overshooting hand has turned back yet, and whether it is to go home (between
+/// sessions, so each attempt starts where the first did).
+#[derive(Resource, Default)]
+struct Overshot(bool, bool);
+
+/// The scripted trainee who aims 30 mm past the target along the reach before coming back to
+/// it (the experts' own overshoot benchmark on T1 is about 21 mm: the brisk style overshoots).
+fn overshooting_hand(
+    link: Option<Res<RigLink>>,
+    status: Res<RigStatus>,
+    run: Option<Res<PracticeRun>>,
+    mut hand: ResMut<HandCommand>,
+    mut overshot: ResMut<Overshot>,
+) {
+    let Some(link) = link else {
+        return;
+    };
+    let home = twin::kinematics::forward(&twin::board::HOME);
+    if overshot.1 {
+        let u = steer(status.q, &home);
+        link.command(u);
+        hand.0 = u;
+        return;
+    }
+    let Some(run) = run else {
+        return;
+    };
+    let Some(target) = run.practice.remaining().first().copied() else {
+        link.command([0.0; 4]);
+        return;
+    };
+    let past = target.position() + (target.position() - home).normalize() * 0.03;
+    let tip = twin::kinematics::forward(&status.q);
+    if (tip - past).norm() < 0.003 {
+        overshot.0 = true;
+    }
+    let aim = if overshot.0 { target.position() } else { past };
+    let u = steer(status.q, &aim);
+    link.command(u);
+    hand.0 = u;
+}
+
+#[test]
+fn a_trainee_who_overshoots_fails_the_gate_on_overshoot_and_the_review_names_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
+    app.init_resource::<Overshot>();
+    app.add_systems(Update, overshooting_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    let mut results = Vec::new();
+    // Two sessions of the one task: two attempts, as a gate needs.
+    for _ in 0..2 {
+        // From home, as the first attempt.
+        app.world_mut().resource_mut::<Overshot>().1 = true;
+        run_until(&mut app, Duration::from_secs(20), |app| {
+            let q = app.world().resource::<RigStatus>().q;
+            (twin::kinematics::forward(&q) - twin::kinematics::forward(&twin::board::HOME)).norm()
+                < 0.002
+        });
+        *app.world_mut().resource_mut::<Overshot>() = Overshot(false, false);
+        app.world_mut().write_message(StartPractice);
+        app.update();
+        run_until(&mut app, Duration::from_secs(60), |app| {
+            app.world()
+                .get_resource::<PracticeRun>()
+                .is_some_and(|r| r.ended)
+        });
+        results.extend(
+            app.world()
+                .resource::<PracticeRun>()
+                .practice
+                .results
+                .clone(),
+        );
+    }
+    assert_eq!(results.len(), 2, "{results:?}");
+    let models = app.world().resource::<Models>();
+    let (bundle, scorer) = (
+        models.bundle.clone().expect("the shipped bundle"),
+        models.scorer.clone().unwrap(),
+    );
+    let rules = app.world().resource::<StationConfig>().rules.clone();
+    let gates = station::gates::expert_gates(&bundle, &scorer, &rules);
+    let gate = gates
+        .iter()
+        .find(|g| g.target == TargetId::new(1).unwrap())
+        .unwrap();
+    use learning::debrief::Metric;
+    use station::gates::Miss;
+    for r in &results {
+        let d = r.debrief.as_ref().unwrap();
+        eprintln!(
+            "{:.1} s, score {:.1}, overshoot {:.1} mm: misses {:?} (overshoot limit {:?})",
+            r.time_s,
+            r.score,
+            d.metrics.overshoot_mm,
+            gate.misses(r),
+            gate.limits.iter().find(|(m, _)| *m == Metric::Overshoot)
+        );
+        // The overshoot is past the experts' benchmark; the shipped discriminator also marks
+        // it down, so time and score may miss with it (the gate logic alone, with nothing
+        // else missed, is `gates::tests`).
+        assert!(gate.misses(r).contains(&Miss::Metric(Metric::Overshoot)));
+        let overshoot = d
+            .findings
+            .iter()
+            .find(|f| f.metric == Metric::Overshoot)
+            .unwrap();
+        assert!(overshoot.outside, "{}", overshoot.words);
+    }
+    let p = station::gates::progress(gate, &results);
+    assert!(!p.passed);
+    // The review names the motion, not its consequences.
+    assert_eq!(p.holding_back, Some((Miss::Metric(Metric::Overshoot), 2)));
+}

@@ -97,11 +97,23 @@ fn gates_table(
     let trials: Vec<crate::practice::TrialResult> =
         history.iter().map(|(_, t)| t.clone()).collect();
     ui.label(format!(
-        "Proficiency gates: the experts' time and score, met on {} attempts in a row",
+        "Proficiency gates: the experts' time, score and each motion measure ({}), all met on {} attempts in a row",
+        crate::gates::GATED
+            .iter()
+            .map(|m| m.name())
+            .collect::<Vec<_>>()
+            .join(", "),
         crate::gates::CONSECUTIVE
     ));
     egui::Grid::new("gates").striped(true).show(ui, |ui| {
-        for h in ["task", "time ≤", "score ≥", "attempts", "progress"] {
+        for h in [
+            "task",
+            "time ≤",
+            "score ≥",
+            "attempts",
+            "progress",
+            "holding back",
+        ] {
             ui.strong(h);
         }
         ui.end_row();
@@ -115,6 +127,18 @@ fn gates_table(
                 ui.colored_label(palette::GOOD, "passed");
             } else {
                 ui.label(format!("{} of {}", p.streak, crate::gates::CONSECUTIVE));
+            }
+            match p.holding_back {
+                Some((miss, n)) => {
+                    let shown = p.attempts.min(5);
+                    ui.colored_label(
+                        palette::WARNING,
+                        format!("{} ({n} of the last {shown})", miss.words()),
+                    );
+                }
+                None => {
+                    ui.label("");
+                }
             }
             ui.end_row();
         }
