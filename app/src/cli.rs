@@ -437,25 +437,6 @@ fn run_study(
     Ok(())
 }
 
-/// The server address with another login (`postgres://name:password@host…`).
-fn with_login(url: &str, name: &str, password: &str) -> String {
-    let Some((scheme, rest)) = url.split_once("://") else {
-        return format!("{url} user={name} password={password}");
-    };
-    let host = rest.split_once('@').map_or(rest, |(_, h)| h);
-    let encode = |s: &str| -> String {
-        s.bytes()
-            .map(|b| match b {
-                b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
-                    (b as char).to_string()
-                }
-                _ => format!("%{b:02X}"),
-            })
-            .collect()
-    };
-    format!("{scheme}://{}:{}@{host}", encode(name), encode(password))
-}
-
 /// 64 bits from the kernel's random source (a throwaway password).
 fn random_u64() -> u64 {
     use std::io::Read;
@@ -503,7 +484,7 @@ fn run_records(
                         eprintln!("station: {e}");
                     }
                     made.borrow_mut().push(id.to_string());
-                    with_login(&url, id, &password)
+                    records::pg::with_login(&url, id, &password)
                 } else {
                     url.clone()
                 };
@@ -659,7 +640,7 @@ fn run_records(
                     records::roles::Login::Station => "a station (adds only its own sessions)",
                     records::roles::Login::Instructor => "an instructor",
                 },
-                with_login(&url, &name, "PASSWORD")
+                records::pg::with_login(&url, &name, "PASSWORD")
             );
         }
         RecordsCommand::Status => {

@@ -163,9 +163,7 @@ fn the_admin_sets_a_lab_up_from_the_command_line() {
     assert!(!said.contains(password), "{said}");
 
     // The new login reaches the server, as its station.
-    let (scheme, rest) = url.split_once("://").unwrap();
-    let host = rest.split_once('@').unwrap().1;
-    let station_url = format!("{scheme}://{login}:{}@{host}", password.replace(' ', "%20"));
+    let station_url = records::pg::with_login(&url, login, password);
     let (ok, said) = station(
         tmp.path(),
         &["--records", &station_url, "records", "status"],

@@ -171,20 +171,12 @@ fn the_costliest_stretch_lies_on_the_fault_and_names_it() {
             for _ in 0..per_kind_and_task {
                 let (positions, (t0, t1)) = scripted(target, fault, &mut rng);
                 let steps = scorer.step_scores(&positions, target);
-                if std::env::var_os("DEBRIEF_SHOW").is_some() && target == TargetId::new(4).unwrap()
-                {
-                    let shown: Vec<String> =
-                        steps.iter().map(|s| format!("{:.0}", 9.0 * s)).collect();
-                    eprintln!("{fault:?} {t0:.2}-{t1:.2}: {}", shown.join(""));
-                }
                 // The colouring is D_w's own steps: their mean is the score shown.
                 assert_eq!(mean_in_order(&steps), scorer.d_w(&positions, target));
+                *cases.entry(fault).or_insert(0usize) += 1;
                 let Some(stretch) = costliest_stretch(&positions, target, &steps) else {
-                    *table.entry((fault, Symptom::OnTarget)).or_default() += 0;
-                    *cases.entry(fault).or_insert(0usize) += 1;
                     continue;
                 };
-                *cases.entry(fault).or_insert(0usize) += 1;
                 *table.entry((fault, stretch.symptom)).or_default() += 1;
                 let overlaps = stretch.start_s <= t1 + 0.2 && stretch.end_s >= t0 - 0.2;
                 *on_time.entry(fault).or_insert(0usize) += overlaps as usize;

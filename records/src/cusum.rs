@@ -10,8 +10,8 @@
 //! back before a later run of successes counts). Measured from the highest point, runs of
 //! successes happen by chance even to a trainee at `p1`, and more often the more attempts
 //! there are: the limit Wald's test would give (`ln((1−α)/β)/(P+Q)`, 1.15 for α = 0.05,
-//! β = 0.20) called 84 % of 2000 simulated trainees failing 30 % of the time proficient within
-//! 60 attempts. So `h` is chosen for the
+//! β = 0.20) calls most simulated trainees failing 30 % of the time proficient within 60
+//! attempts (the test `walds_limit_calls_most_poor_trainees_proficient_over_a_long_run`). So `h` is chosen for the
 //! lab's own numbers instead: the lowest limit at which a trainee failing at `p1` is called
 //! proficient within `horizon` attempts no more often than `alpha`, found over simulated
 //! trainees (a fixed seed: the same settings always give the same limit), and the chance
@@ -243,6 +243,29 @@ mod tests {
         assert!(bad(|s| s.alpha = 1.5).contains("alpha"));
         assert!(bad(|s| s.alpha = f64::NAN).contains("alpha"));
         assert!(bad(|s| s.horizon = 2).contains("horizon"));
+    }
+
+    /// Why the limit is calibrated rather than Wald's: Wald's limit for these rates
+    /// (ln((1−α)/β)/(P+Q) = 1.154 with α = 0.05, β = 0.20), measured from the curve's highest
+    /// point, calls most trainees failing at p1 proficient within 60 attempts (84 % on
+    /// 2026-12-23, 4000 simulated trainees).
+    #[test]
+    fn walds_limit_calls_most_poor_trainees_proficient_over_a_long_run() {
+        let settings = CusumSettings::default();
+        let s = settings.step();
+        let (p, q) = (
+            (settings.unacceptable / settings.acceptable).ln(),
+            ((1.0 - settings.acceptable) / (1.0 - settings.unacceptable)).ln(),
+        );
+        let wald = (0.95f64 / 0.20).ln() / (p + q);
+        assert!((wald - 1.154244).abs() < 1e-6, "{wald}");
+        let called = greatest_falls(settings.unacceptable, s, 60, 2026)
+            .iter()
+            .filter(|&&f| f >= wald - 1e-9)
+            .count() as f64
+            / SIMULATED as f64;
+        eprintln!("Wald's limit: trainees at p1 called proficient within 60 attempts: {called:.3}");
+        assert!(called > 0.5, "{called}");
     }
 
     /// The limit does what it says on trainees it never saw (another seed): at p1, called

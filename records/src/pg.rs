@@ -358,6 +358,25 @@ pub fn server_key(url: &str) -> String {
     }
 }
 
+/// The server address with another login (`postgres://name:password@host…`).
+pub fn with_login(url: &str, name: &str, password: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return format!("{url} user={name} password={password}");
+    };
+    let host = rest.split_once('@').map_or(rest, |(_, h)| h);
+    let encode = |s: &str| -> String {
+        s.bytes()
+            .map(|b| match b {
+                b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' => {
+                    (b as char).to_string()
+                }
+                _ => format!("%{b:02X}"),
+            })
+            .collect()
+    };
+    format!("{scheme}://{}:{}@{host}", encode(name), encode(password))
+}
+
 /// The address with its password replaced by `***`, for messages and status lines.
 pub fn redact(url: &str) -> String {
     // URL form: scheme://user:password@host…

@@ -14,9 +14,7 @@ use records::sync::{push_backlog, sync_round};
 const PASSWORD: &str = "an erasure test password";
 
 fn as_login(admin: &str, login: &str) -> String {
-    let (scheme, rest) = admin.split_once("://").unwrap();
-    let (_, host) = rest.split_once('@').unwrap();
-    format!("{scheme}://{login}:{PASSWORD}@{host}")
+    records::pg::with_login(admin, login, PASSWORD)
 }
 
 fn trial(ordinal: i64) -> TrialRow {

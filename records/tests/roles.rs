@@ -20,9 +20,7 @@ fn bench_station_child() {
 
 /// The admin URL with another login.
 fn as_login(admin: &str, login: &str, password: &str) -> String {
-    let (scheme, rest) = admin.split_once("://").unwrap();
-    let (_, host) = rest.split_once('@').unwrap();
-    format!("{scheme}://{login}:{password}@{host}")
+    records::pg::with_login(admin, login, password)
 }
 
 fn trial(ordinal: i64) -> TrialRow {

@@ -183,12 +183,7 @@ fn a_station_under_its_own_login_sends_its_trials_over_verified_tls_and_no_other
     let login = "lapsim_test_room_3";
     let password = "room three's password";
     records::roles::add_login(&url, records::roles::Login::Station, login, password).unwrap();
-    let (scheme, rest) = url.split_once("://").unwrap();
-    let host = rest.split_once('@').unwrap().1;
-    let station_url = format!(
-        "{scheme}://{login}:{}@{host}",
-        "room%20three%27s%20password"
-    );
+    let station_url = records::pg::with_login(&url, login, password);
 
     // Named as its login: its trials go up, and the status says the server was verified.
     let tmp = tempfile::tempdir().unwrap();
