@@ -80,6 +80,21 @@ const MIGRATIONS: &[&str] = &[
         trainee_key TEXT PRIMARY KEY,
         erased TEXT NOT NULL
     );",
+    // 5: curricula (`courses.rs`): a course's steps as JSON, and who takes which course (a
+    // trainee by name, or a study group).
+    "CREATE TABLE courses (
+        id {id},
+        name TEXT NOT NULL UNIQUE,
+        steps TEXT NOT NULL,
+        updated TEXT NOT NULL
+    );
+    CREATE TABLE course_assignments (
+        assignee_kind TEXT NOT NULL,
+        assignee TEXT NOT NULL,
+        course_id {int} NOT NULL REFERENCES courses(id),
+        assigned TEXT NOT NULL,
+        PRIMARY KEY (assignee_kind, assignee)
+    );",
 ];
 
 pub const SCHEMA_VERSION: i64 = MIGRATIONS.len() as i64;

@@ -88,6 +88,11 @@ pub fn erase(admin_url: &str, trainee: &str) -> Result<Erased, RecordsError> {
             at: at.clone(),
             ..Default::default()
         };
+        // A course assigned to the trainee by name goes too.
+        db.exec(
+            "DELETE FROM course_assignments WHERE assignee_kind = 'trainee' AND assignee = ?1",
+            &[trainee.into()],
+        )?;
         if let Some(id) = id {
             erased.trials = db.exec(
                 "DELETE FROM trials WHERE session_id IN (SELECT id FROM sessions WHERE trainee_id = ?1)",

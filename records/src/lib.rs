@@ -3,6 +3,7 @@
 //!
 //! No Bevy, no burn: the station and the command line build on it.
 
+pub mod courses;
 pub mod cusum;
 pub mod db;
 pub mod erasure;

@@ -23,7 +23,14 @@ pub const INSTRUCTOR_ROLE: &str = "lapsim_instructor";
 pub const ADMIN_LOG: &str = "lapsim_admin_log";
 
 /// The records' tables a station or an instructor reads.
-const RECORD_TABLES: &[&str] = &["trainees", "sessions", "trials", "manual_scores"];
+const RECORD_TABLES: &[&str] = &[
+    "trainees",
+    "sessions",
+    "trials",
+    "manual_scores",
+    "courses",
+    "course_assignments",
+];
 
 /// Which kind of login [`add_login`] makes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -118,6 +125,8 @@ pub fn init_server(admin_url: &str) -> Result<InitReport, RecordsError> {
             format!("GRANT INSERT ON trainees, manual_scores TO {instructor}"),
             format!("GRANT UPDATE (score, entered) ON manual_scores TO {instructor}"),
             format!("GRANT UPDATE (study_group) ON trainees TO {instructor}"),
+            // Courses are the instructors' to set (a station reads them, and copies them).
+            format!("GRANT INSERT, UPDATE, DELETE ON courses, course_assignments TO {instructor}"),
         ];
         for sql in &statements {
             db.exec(sql, &[])?;

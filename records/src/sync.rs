@@ -199,8 +199,8 @@ fn claims_another_station(e: RecordsError, station: &str) -> RecordsError {
 }
 
 /// One round of the sync: first what the server says was erased leaves this station's file
-/// ([`crate::erasure::drop_erased`]), then the backlog goes up ([`push_backlog`]). The
-/// count of trials pushed.
+/// ([`crate::erasure::drop_erased`]), then the backlog goes up ([`push_backlog`]), then the
+/// server's courses come down ([`crate::courses::pull_courses`]). The count of trials pushed.
 pub fn sync_round(
     local: &Records,
     server: &Records,
@@ -208,7 +208,9 @@ pub fn sync_round(
     on_commit: impl FnMut(Duration),
 ) -> Result<usize, RecordsError> {
     crate::erasure::drop_erased(local, server)?;
-    push_backlog(local, server, station, on_commit)
+    let pushed = push_backlog(local, server, station, on_commit)?;
+    crate::courses::pull_courses(local, server)?;
+    Ok(pushed)
 }
 
 /// Scores entered by hand at this station, onto the server; a newer entry there wins.

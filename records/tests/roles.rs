@@ -1,6 +1,7 @@
 //! A locked-down lab server (`records::roles`), against the tests' real PostgreSQL server over
 //! TLS: a station login adds its own sessions and trials and nothing else, each other attempt
-//! an error from the server itself; an instructor login enters scores and groups; a station
+//! an error from the server itself; an instructor login enters scores, groups and courses
+//! (which a station only reads); a station
 //! meeting a server that was never set up says who must set it up; eight station logins at
 //! once lose and double nothing.
 
@@ -181,6 +182,40 @@ fn a_station_login_adds_its_own_trials_and_the_server_refuses_it_everything_else
             .unwrap(),
         Some(61.0)
     );
+    // Courses are the instructors' to set; a station reads them (its sync copies them).
+    let parts = ["time", "score"];
+    let course = records::courses::Course::from_toml(
+        "name = \"basic\"\n[[step]]\nname = \"learn\"\ntasks = [\"learn\"]\ngate = [\"all\"]\n",
+        "basic.toml",
+        &parts,
+    )
+    .unwrap();
+    records::courses::save_course(&instructor, &course, &parts, "2026-12-23T11:00:00Z").unwrap();
+    records::courses::assign(
+        &instructor,
+        &records::courses::Assignee::Group("simulator".into()),
+        Some("basic"),
+        "2026-12-23T11:00:00Z",
+    )
+    .unwrap();
+    let book = records::courses::course_book(&server_a).unwrap();
+    assert_eq!(
+        book.course_of("trainee one", Some("simulator")).unwrap().0,
+        &course
+    );
+    let e = records::courses::save_course(&server_a, &course, &parts, "2026-12-23T11:00:00Z")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("permission denied"), "{e}");
+    for sql in [
+        "DELETE FROM courses",
+        "UPDATE course_assignments SET assignee = 'x'",
+    ] {
+        let e = refused(&a_url, sql);
+        assert!(e.contains("permission denied"), "{sql}: {e}");
+    }
+    records::sync::sync_round(&local_a, &server_a, STATION_A, |_| {}).unwrap();
+    assert_eq!(records::courses::course_book(&local_a).unwrap(), book);
     let e = refused(&as_login(&url, INSTRUCTOR, PASSWORD), "DELETE FROM trials");
     assert!(e.contains("permission denied"), "{e}");
     let e = refused(
