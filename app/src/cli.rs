@@ -157,6 +157,35 @@ pub enum RecordsCommand {
     },
     /// Where this station's trials stand on the server: connected, and how many wait.
     Status,
+    /// Curricula (docs/station.md, "Courses"): courses stored from their TOML files, listed,
+    /// assigned to a trainee or a group, or removed, in --records (a lab's server or a file)
+    /// or this station's own file.
+    #[command(subcommand)]
+    Course(CourseCommand),
+}
+
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum CourseCommand {
+    /// Stores the course of a TOML file (one of that name is replaced), checked whole first.
+    Put { file: PathBuf },
+    /// Every course with its steps, and who takes which.
+    List,
+    /// Prints a stored course as its TOML file (to edit and put back).
+    Show { name: String },
+    /// Assigns a course to a trainee or to every trainee of a group (a trainee's own
+    /// assignment wins); `--none` takes the assignment away.
+    Assign {
+        #[arg(required_unless_present = "none", conflicts_with = "none")]
+        course: Option<String>,
+        #[arg(long)]
+        none: bool,
+        #[arg(long, group = "who", required = true)]
+        trainee: Option<String>,
+        #[arg(long, group = "who")]
+        group: Option<String>,
+    },
+    /// Removes a course, and its assignments with it.
+    Remove { name: String },
 }
 
 #[derive(clap::Subcommand, Debug, Clone)]
@@ -449,6 +478,94 @@ fn random_u64() -> u64 {
     }
 }
 
+fn run_course(
+    command: CourseCommand,
+    records: Option<&str>,
+    dirs: &crate::config::Dirs,
+) -> Result<(), String> {
+    use records::courses::{self, Assignee, Course, Until};
+    let db = open_records(records, dirs)?;
+    let now = twin::clock::now_rfc3339_utc();
+    let parts = crate::courses::gate_parts();
+    match command {
+        CourseCommand::Put { file } => {
+            let text = std::fs::read_to_string(&file)
+                .map_err(|e| format!("{}: cannot read: {e}", file.display()))?;
+            let course = Course::from_toml(&text, &file.display().to_string(), &parts)?;
+            courses::save_course(&db, &course, &parts, &now).map_err(|e| e.to_string())?;
+            println!(
+                "course `{}` ({} steps) stored in {}",
+                course.name,
+                course.steps.len(),
+                db.place()
+            );
+        }
+        CourseCommand::List => {
+            let book = courses::course_book(&db).map_err(|e| e.to_string())?;
+            if book.courses.is_empty() {
+                println!("no courses in {}", db.place());
+            }
+            for course in &book.courses {
+                println!("{}", course.name);
+                for (i, step) in course.steps.iter().enumerate() {
+                    let tasks: Vec<String> = step
+                        .targets()
+                        .unwrap_or_default()
+                        .iter()
+                        .map(|t| t.to_string())
+                        .collect();
+                    let until = match step.until() {
+                        Until::Gate(parts) => format!("gate: {}", parts.join(", ")),
+                        Until::Attempts(n) => format!("a test: {n} attempts each"),
+                    };
+                    println!(
+                        "  {}. {} [{}] {}, {until}",
+                        i + 1,
+                        step.name,
+                        tasks.join(" "),
+                        step.phase.as_str()
+                    );
+                }
+            }
+            for (who, course) in &book.assignments {
+                println!("{who}: {course}");
+            }
+        }
+        CourseCommand::Show { name } => {
+            let book = courses::course_book(&db).map_err(|e| e.to_string())?;
+            let course = book
+                .course(&name)
+                .ok_or_else(|| format!("{}: no course named `{name}`", db.place()))?;
+            print!("{}", course.to_toml());
+        }
+        CourseCommand::Assign {
+            course,
+            none: _,
+            trainee,
+            group,
+        } => {
+            let who = match (trainee, group) {
+                (Some(t), _) => Assignee::Trainee(t),
+                (None, Some(g)) => Assignee::Group(g),
+                (None, None) => return Err("--trainee NAME or --group NAME".into()),
+            };
+            courses::assign(&db, &who, course.as_deref(), &now).map_err(|e| e.to_string())?;
+            match course {
+                Some(c) => println!("{who} takes `{c}` ({})", db.place()),
+                None => println!("{who} takes no course ({})", db.place()),
+            }
+        }
+        CourseCommand::Remove { name } => {
+            let n = courses::delete_course(&db, &name).map_err(|e| e.to_string())?;
+            println!(
+                "course `{name}` removed with its {n} assignments ({})",
+                db.place()
+            );
+        }
+    }
+    Ok(())
+}
+
 fn run_records(
     command: RecordsCommand,
     records: Option<&str>,
@@ -643,6 +760,7 @@ fn run_records(
                 records::pg::with_login(&url, &name, "PASSWORD")
             );
         }
+        RecordsCommand::Course(command) => run_course(command, records, dirs)?,
         RecordsCommand::Status => {
             let (mut config, _) = crate::config::load(&dirs.config_file());
             if let Some(url) = records {

@@ -13,6 +13,7 @@ use bevy::prelude::*;
 pub mod cli;
 pub mod config;
 pub mod contacts;
+pub mod courses;
 pub mod demonstration;
 pub mod gates;
 pub mod hand;
@@ -44,6 +45,7 @@ pub fn core(app: &mut App) {
         vision::plugin,
         records::plugin,
         lookups::plugin,
+        courses::plugin,
     ));
 }
 

@@ -16,6 +16,8 @@ use learning::scoring::Scorer;
 use twin::actuator::ActuatorModel;
 use twin::measurement::Measurement;
 
+use records::courses::{Assignee, Course, CourseBook};
+
 use crate::config::Dirs;
 use crate::gates::Gate;
 use crate::practice::{Rules, TrialResult};
@@ -26,6 +28,26 @@ pub type History = Vec<(String, TrialResult)>;
 /// Where a trainee's history is read from: the station's records database, or a test double.
 pub trait HistorySource: Send + Sync + 'static {
     fn history(&self, trainee: &str) -> Result<History, String>;
+
+    /// Every course and assignment, and the records' study group of `trainee`. A source
+    /// without courses (a test double of the history alone) has none.
+    fn courses(&self, _trainee: &str) -> Result<(CourseBook, Option<String>), String> {
+        Ok((CourseBook::default(), None))
+    }
+
+    /// Makes a change to the courses; what was done, in words.
+    fn change_courses(&self, _change: &CourseChange) -> Result<String, String> {
+        Err("these records keep no courses".into())
+    }
+}
+
+/// A change an instructor makes to the courses (Set-up's course editor).
+#[derive(Clone, Debug, PartialEq)]
+pub enum CourseChange {
+    Save(Course),
+    Delete(String),
+    /// `None`: the assignment taken away.
+    Assign(Assignee, Option<String>),
 }
 
 /// The records: the lab's server when one is set (every station's trials), else, or while
@@ -52,8 +74,12 @@ impl RecordsDatabase {
     }
 }
 
-impl HistorySource for RecordsDatabase {
-    fn history(&self, trainee: &str) -> Result<History, String> {
+impl RecordsDatabase {
+    /// `read` on the server when one is set and answers, else on the station's own file.
+    fn read<T>(
+        &self,
+        read: impl Fn(&records::db::Records) -> Result<T, String>,
+    ) -> Result<T, String> {
         if let Some(url) = &self.server {
             let mut connection = self.connection.lock().unwrap_or_else(|p| p.into_inner());
             if connection
@@ -63,12 +89,56 @@ impl HistorySource for RecordsDatabase {
                 *connection = records::db::Records::open_url(url).ok();
             }
             if let Some(server) = connection.as_ref()
-                && let Ok(h) = history_in(server, trainee)
+                && let Ok(answer) = read(server)
             {
-                return Ok(h);
+                return Ok(answer);
             }
         }
-        history(&self.dirs, trainee)
+        let db = records::db::Records::open(&crate::records::database_path(&self.dirs))
+            .map_err(|e| e.to_string())?;
+        read(&db)
+    }
+}
+
+impl HistorySource for RecordsDatabase {
+    fn history(&self, trainee: &str) -> Result<History, String> {
+        self.read(|db| history_in(db, trainee))
+    }
+
+    fn courses(&self, trainee: &str) -> Result<(CourseBook, Option<String>), String> {
+        self.read(|db| {
+            let book = records::courses::course_book(db).map_err(|e| e.to_string())?;
+            let group = db.group_of(trainee).map_err(|e| e.to_string())?;
+            Ok((book, group))
+        })
+    }
+
+    /// On the lab's server when one is set (the courses every station follows; a server
+    /// that is away is an error, not a change made here that the next sync would undo),
+    /// else in the station's own file.
+    fn change_courses(&self, change: &CourseChange) -> Result<String, String> {
+        let db = match &self.server {
+            Some(url) => records::db::Records::open_url(url),
+            None => records::db::Records::open(&crate::records::database_path(&self.dirs)),
+        }
+        .map_err(|e| e.to_string())?;
+        let now = twin::clock::now_rfc3339_utc();
+        let done = match change {
+            CourseChange::Save(course) => {
+                records::courses::save_course(&db, course, &crate::courses::gate_parts(), &now)
+                    .map(|()| format!("course `{}` saved", course.name.trim()))
+            }
+            CourseChange::Delete(name) => records::courses::delete_course(&db, name)
+                .map(|n| format!("course `{name}` removed, and {n} assignments with it")),
+            CourseChange::Assign(who, Some(course)) => {
+                records::courses::assign(&db, who, Some(course), &now)
+                    .map(|()| format!("{who} takes `{course}`"))
+            }
+            CourseChange::Assign(who, None) => records::courses::assign(&db, who, None, &now)
+                .map(|()| format!("{who} takes no course")),
+        };
+        done.map(|words| format!("{words} ({})", db.place()))
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -99,6 +169,10 @@ pub fn history_in(db: &records::db::Records, trainee: &str) -> Result<History, S
         .collect())
 }
 
+/// Where requests go to the worker and its answers come back into [`Answers`].
+#[derive(SystemSet, Clone, Debug, PartialEq, Eq, Hash)]
+pub struct LookupSystems;
+
 /// The history source the worker uses; inserted before startup to replace the database.
 #[derive(Resource, Clone)]
 pub struct HistoryFrom(pub Arc<dyn HistorySource>);
@@ -121,6 +195,15 @@ pub enum Lookup {
     },
     SerialPorts,
     Cameras,
+    /// Every course, and the records' group of this trainee.
+    Courses {
+        trainee: String,
+    },
+    /// A change to the courses, then the courses read again for `trainee`.
+    ChangeCourses {
+        change: CourseChange,
+        trainee: String,
+    },
 }
 
 /// The measured and simulated series of every joint the measurement holds, for the revision
@@ -142,6 +225,10 @@ pub struct Answers {
     pub overlay: Option<Overlay>,
     pub ports: Option<Vec<String>>,
     pub cameras: Option<Vec<(u32, String)>>,
+    /// `(trainee, every course and the trainee's group in the records, or why not)`.
+    pub courses: Option<(String, Result<(CourseBook, Option<String>), String>)>,
+    /// What the last change to the courses did, or why it was refused.
+    pub course_change: Option<Result<String, String>>,
     /// Lookups sent and not answered yet.
     pub pending: usize,
 }
@@ -153,6 +240,16 @@ impl Answers {
             .filter(|(who, _)| who == trainee)
             .map(|(_, h)| h)
     }
+
+    pub fn courses_of(
+        &self,
+        trainee: &str,
+    ) -> Option<&Result<(CourseBook, Option<String>), String>> {
+        self.courses
+            .as_ref()
+            .filter(|(who, _)| who == trainee)
+            .map(|(_, c)| c)
+    }
 }
 
 enum Answer {
@@ -161,6 +258,13 @@ enum Answer {
     Overlay(Overlay),
     Ports(Vec<String>),
     Cameras(Vec<(u32, String)>),
+    Courses(String, Result<(CourseBook, Option<String>), String>),
+    /// What the change did, and the courses read again after it.
+    CourseChanged(
+        Result<String, String>,
+        String,
+        Result<(CourseBook, Option<String>), String>,
+    ),
 }
 
 /// What the worker needs besides the request: the models for the gates.
@@ -180,7 +284,10 @@ pub(crate) fn plugin(app: &mut App) {
     app.add_message::<Lookup>()
         .init_resource::<Answers>()
         .add_systems(Startup, start_worker)
-        .add_systems(Update, (send_lookups, take_answers).chain());
+        .add_systems(
+            Update,
+            (send_lookups, take_answers).chain().in_set(LookupSystems),
+        );
 }
 
 fn start_worker(
@@ -218,6 +325,15 @@ fn start_worker(
 
 fn answer(context: &Context, request: Lookup) -> Answer {
     match request {
+        Lookup::Courses { trainee } => {
+            let courses = context.history.courses(&trainee);
+            Answer::Courses(trainee, courses)
+        }
+        Lookup::ChangeCourses { change, trainee } => {
+            let done = context.history.change_courses(&change);
+            let courses = context.history.courses(&trainee);
+            Answer::CourseChanged(done, trainee, courses)
+        }
         Lookup::History { trainee } => {
             let h = context.history.history(&trainee);
             Answer::History(trainee, h)
@@ -287,6 +403,11 @@ fn take_answers(worker: Option<Res<Worker>>, mut answers: ResMut<Answers>) {
             Answer::Overlay(o) => answers.overlay = Some(o),
             Answer::Ports(p) => answers.ports = Some(p),
             Answer::Cameras(c) => answers.cameras = Some(c),
+            Answer::Courses(trainee, c) => answers.courses = Some((trainee, c)),
+            Answer::CourseChanged(done, trainee, c) => {
+                answers.course_change = Some(done);
+                answers.courses = Some((trainee, c));
+            }
         }
     }
 }

@@ -950,3 +950,158 @@ fn a_trainee_who_overshoots_fails_the_gate_on_overshoot_and_the_review_names_it(
     // The review names the motion, not its consequences.
     assert_eq!(p.holding_back, Some((Miss::Metric(Metric::Overshoot), 2)));
 }
+
+/// The scripted trainee between sessions: home first, then the nearest target still to do.
+fn homing_hand(
+    link: Option<Res<RigLink>>,
+    status: Res<RigStatus>,
+    run: Option<Res<PracticeRun>>,
+    mut hand: ResMut<HandCommand>,
+) {
+    let Some(link) = link else {
+        return;
+    };
+    let tip = twin::kinematics::forward(&status.q);
+    let aim = match run.as_deref().filter(|r| !r.ended) {
+        Some(run) => match run.practice.remaining().iter().min_by(|a, b| {
+            (a.position() - tip)
+                .norm()
+                .total_cmp(&(b.position() - tip).norm())
+        }) {
+            Some(target) => target.position(),
+            None => tip,
+        },
+        None => twin::kinematics::forward(&twin::board::HOME),
+    };
+    let u = steer(status.q, &aim);
+    link.command(u);
+    hand.0 = u;
+}
+
+fn at_home(app: &mut App) -> bool {
+    let q = app.world().resource::<RigStatus>().q;
+    (twin::kinematics::forward(&q) - twin::kinematics::forward(&twin::board::HOME)).norm() < 0.002
+}
+
+#[test]
+fn a_course_moves_on_after_its_gate_is_met_twice_in_a_row_and_not_before() {
+    use records::courses::{Assignee, Course};
+    use station::courses::{CourseState, gate_parts};
+    let tmp = tempfile::tempdir().unwrap();
+    let dirs = Dirs {
+        config: tmp.path().join("config"),
+        data: tmp.path().join("data"),
+    };
+    // The instructor's course, in the station's own records, assigned to the trainee's group:
+    // T1 until its time and path are met twice in a row, then T9.
+    std::fs::create_dir_all(&dirs.data).unwrap();
+    let db = records::db::Records::open(&station::records::database_path(&dirs)).unwrap();
+    let parts = gate_parts();
+    let course = Course::from_toml(
+        "name = \"first reaches\"\n\
+         [[step]]\nname = \"near\"\ntasks = [\"T1\"]\ngate = [\"time\", \"path\"]\n\
+         [[step]]\nname = \"far\"\ntasks = [\"T9\"]\ngate = [\"all\"]\n",
+        "first-reaches.toml",
+        &parts,
+    )
+    .unwrap();
+    let now = "2026-12-23T09:00:00Z";
+    records::courses::save_course(&db, &course, &parts, now).unwrap();
+    records::courses::assign(
+        &db,
+        &Assignee::Group("station".into()),
+        Some("first reaches"),
+        now,
+    )
+    .unwrap();
+    drop(db);
+
+    // The station was set to T1 and T9; the course opens the trainee on its first step.
+    let mut app = headless_station(tmp.path(), &["T1", "T9"], RigChoice::Simulated);
+    app.add_systems(Update, homing_hand);
+    run_until(&mut app, Duration::from_secs(10), connected);
+    let step_of = |app: &mut App| {
+        app.world()
+            .resource::<CourseState>()
+            .standing
+            .as_ref()
+            .map(|s| (s.step, s.tasks.iter().map(|t| t.attempts).sum::<usize>()))
+    };
+    run_until(&mut app, Duration::from_secs(60), |app| {
+        step_of(app) == Some((Some(0), 0))
+    });
+    let tasks = |app: &mut App| app.world().resource::<StationConfig>().tasks.clone();
+    assert_eq!(tasks(&mut app), TaskChoice::Custom(vec!["T1".into()]));
+
+    let models = app.world().resource::<Models>();
+    let gates = station::gates::expert_gates(
+        models.bundle.as_ref().unwrap(),
+        models.scorer.as_ref().unwrap(),
+        &app.world().resource::<StationConfig>().rules,
+    );
+    let t1 = gates
+        .iter()
+        .find(|g| g.target == TargetId::new(1).unwrap())
+        .unwrap()
+        .clone();
+    let session = |app: &mut App, n: usize| -> TrialResult {
+        run_until(app, Duration::from_secs(20), at_home);
+        app.world_mut().write_message(StartPractice);
+        app.update();
+        run_until(app, Duration::from_secs(60), |app| {
+            app.world()
+                .get_resource::<PracticeRun>()
+                .is_some_and(|r| r.ended)
+        });
+        run_until(app, Duration::from_secs(10), |app| committed(app) >= n);
+        app.world().resource::<PracticeRun>().practice.results[0].clone()
+    };
+    let first = session(&mut app, 1);
+    eprintln!(
+        "first attempt: {:.2} s (gate {:.2} s), misses {:?}",
+        first.time_s,
+        t1.max_time_s,
+        t1.misses(&first)
+    );
+    let counted = |trial: &TrialResult| {
+        !t1.misses(trial).into_iter().any(|m| {
+            matches!(
+                m,
+                station::gates::Miss::NotReached | station::gates::Miss::Time
+            ) || m == station::gates::Miss::Metric(learning::debrief::Metric::PathRatio)
+        })
+    };
+    assert!(
+        counted(&first),
+        "the scripted hand meets T1's time and path"
+    );
+    // Met once: still the first step, and the next session is T1 again.
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        step_of(app) == Some((Some(0), 1))
+    });
+    let standing = app
+        .world()
+        .resource::<CourseState>()
+        .standing
+        .clone()
+        .unwrap();
+    assert_eq!(standing.tasks[0].streak, 1);
+    assert_eq!(tasks(&mut app), TaskChoice::Custom(vec!["T1".into()]));
+
+    // Met twice in a row: the course moves on, and the station opens T9.
+    let second = session(&mut app, 2);
+    assert!(counted(&second), "{:?}", t1.misses(&second));
+    run_until(&mut app, Duration::from_secs(30), |app| {
+        step_of(app) == Some((Some(1), 0))
+    });
+    let standing = app
+        .world()
+        .resource::<CourseState>()
+        .standing
+        .clone()
+        .unwrap();
+    assert_eq!(standing.met_after, vec![2]);
+    assert_eq!(tasks(&mut app), TaskChoice::Custom(vec!["T9".into()]));
+    let third = session(&mut app, 3);
+    assert_eq!(third.target.as_deref(), Some("T9"));
+}

@@ -21,6 +21,7 @@ use crate::vision::Vision;
 use crate::workbench::{Workbench, WorkbenchAction};
 
 mod camera;
+mod course_editor;
 mod demonstration;
 pub mod palette;
 mod practice;
@@ -62,6 +63,10 @@ struct PanelState {
     gates_asked: Option<crate::practice::Rules>,
     /// The revision (history length) the overlay was asked for.
     overlay_asked: Option<usize>,
+    /// The course Set-up would assign (`None`: take the assignment away).
+    assign_course: Option<String>,
+    /// The course being edited, unsaved.
+    course_draft: Option<records::courses::Course>,
 }
 
 /// What the panels read.
@@ -78,6 +83,7 @@ struct Shown<'w> {
     vision: Res<'w, Vision>,
     records: Option<Res<'w, crate::records::RecordsLink>>,
     answers: Res<'w, Answers>,
+    course: Res<'w, crate::courses::CourseState>,
 }
 
 /// What the panels send.

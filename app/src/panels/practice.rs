@@ -16,6 +16,7 @@ pub(super) fn show(
     let readout = &*shown.readout;
     let run = shown.run.as_deref();
     ui.heading("Practice");
+    course_line(ui, shown);
     let Some(run) = run else {
         ui.label(format!("Trainee: {}", settings.trainee));
         ui.label("Reach each target and hold the tip on it for half a second. Any order.");
@@ -102,6 +103,27 @@ pub(super) fn show(
     }
     ui.separator();
     super::trials_table(ui, run.practice.results.iter());
+}
+
+/// The trainee's course: the step they are on, and what is left of it.
+fn course_line(ui: &mut egui::Ui, shown: &Shown) {
+    let (Some((course, _)), Some(standing)) = (&shown.course.course, &shown.course.standing) else {
+        return;
+    };
+    ui.strong(format!(
+        "Course `{}`: {}",
+        course.name,
+        standing.words(course)
+    ));
+    let left: Vec<String> = standing
+        .tasks
+        .iter()
+        .filter(|t| !t.done)
+        .map(|t| t.target.to_string())
+        .collect();
+    if !left.is_empty() {
+        ui.label(format!("still to meet on this step: {}", left.join(" ")));
+    }
 }
 
 /// What the trainee can act on after a trial: where the most of D_w was lost, then each

@@ -1,5 +1,6 @@
 //! 1 Set-up (instructor): trainee, session phase and study group, task set, score weights,
-//! the rig and the camera; saved in the user's config directory.
+//! the rig and the camera, saved in the user's config directory; and the trainee's course
+//! (`course_editor`), kept in the records.
 
 use bevy_egui::egui;
 use twin::board::TargetId;
@@ -41,6 +42,13 @@ pub(super) fn show(
         );
     });
     ui.label("Task set");
+    if let (Some((course, _)), Some(standing)) = (&shown.course.course, &shown.course.standing) {
+        ui.label(format!(
+            "(set by the course `{}`: {})",
+            course.name,
+            standing.words(course)
+        ));
+    }
     let mut custom = matches!(settings.tasks, TaskChoice::Custom(_));
     ui.horizontal(|ui| {
         if ui
@@ -189,6 +197,8 @@ pub(super) fn show(
         }
     }
     ui.label("(the camera panel switches at once)");
+    ui.separator();
+    super::course_editor::show(ui, state, settings, shown, send);
     ui.separator();
     if ui.button("Save settings").clicked() {
         state.saved = Some(match config::save(&dirs.config_file(), settings) {
