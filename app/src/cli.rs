@@ -31,6 +31,12 @@ pub struct StationArgs {
     /// Open on the review page (the instructor's way in).
     #[arg(long, conflicts_with_all = ["practise", "camera"])]
     pub review: bool,
+    /// Open on the lab page: every trainee of the records (the instructor's overview).
+    #[arg(long, conflicts_with_all = ["practise", "camera", "review"])]
+    pub lab: bool,
+    /// Open on Set-up (the course editor there shows the trainee's course).
+    #[arg(long, conflicts_with_all = ["practise", "camera", "review", "lab"])]
+    pub setup: bool,
     /// Open on the workbench with this measurement loaded (the engineer's way in); given
     /// more than once, the recordings are fitted together and the last one validates.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["practise", "camera", "review"])]

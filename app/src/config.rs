@@ -96,6 +96,9 @@ pub struct StationConfig {
     pub records_ca: Option<PathBuf>,
     /// This station's name on the records server (default: the computer's host name).
     pub station_id: Option<String>,
+    /// The lab view's CUSUM: the acceptable and unacceptable failure rates and how often a
+    /// poor trainee may be called proficient.
+    pub cusum: records::cusum::CusumSettings,
 }
 
 impl Default for StationConfig {
@@ -116,6 +119,7 @@ impl Default for StationConfig {
             records_server: None,
             records_ca: None,
             station_id: None,
+            cusum: records::cusum::CusumSettings::default(),
         }
     }
 }

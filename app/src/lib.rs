@@ -19,6 +19,7 @@ pub mod gates;
 pub mod hand;
 pub mod hud;
 pub mod independent_trainees;
+pub mod lab;
 pub mod lookups;
 pub mod models;
 pub mod panels;

@@ -35,10 +35,25 @@ pub trait HistorySource: Send + Sync + 'static {
         Ok((CourseBook::default(), None))
     }
 
+    /// Every trainee with their group and history, the courses, and where they were read.
+    fn everyone(&self) -> Result<Everyone, String> {
+        Err("these records keep no list of trainees".into())
+    }
+
     /// Makes a change to the courses; what was done, in words.
     fn change_courses(&self, _change: &CourseChange) -> Result<String, String> {
         Err("these records keep no courses".into())
     }
+}
+
+/// What the lab view is made from.
+#[derive(Clone, Debug, Default)]
+pub struct Everyone {
+    /// Where it was read (a server's address without its password, or the file).
+    pub place: String,
+    /// `(trainee, group, history)`, by name.
+    pub trainees: Vec<(String, Option<String>, History)>,
+    pub courses: CourseBook,
 }
 
 /// A change an instructor makes to the courses (Set-up's course editor).
@@ -103,6 +118,25 @@ impl RecordsDatabase {
 impl HistorySource for RecordsDatabase {
     fn history(&self, trainee: &str) -> Result<History, String> {
         self.read(|db| history_in(db, trainee))
+    }
+
+    fn everyone(&self) -> Result<Everyone, String> {
+        self.read(|db| {
+            let trainees = db
+                .trainees()
+                .map_err(|e| e.to_string())?
+                .into_iter()
+                .map(|(name, group)| {
+                    let history = history_in(db, &name)?;
+                    Ok((name, group, history))
+                })
+                .collect::<Result<Vec<_>, String>>()?;
+            Ok(Everyone {
+                place: db.place().to_string(),
+                trainees,
+                courses: records::courses::course_book(db).map_err(|e| e.to_string())?,
+            })
+        })
     }
 
     fn courses(&self, trainee: &str) -> Result<(CourseBook, Option<String>), String> {
@@ -199,6 +233,11 @@ pub enum Lookup {
     Courses {
         trainee: String,
     },
+    /// Every trainee of the records with their row of the lab view.
+    Lab {
+        rules: Rules,
+        cusum: records::cusum::CusumSettings,
+    },
     /// A change to the courses, then the courses read again for `trainee`.
     ChangeCourses {
         change: CourseChange,
@@ -227,6 +266,8 @@ pub struct Answers {
     pub cameras: Option<Vec<(u32, String)>>,
     /// `(trainee, every course and the trainee's group in the records, or why not)`.
     pub courses: Option<(String, Result<(CourseBook, Option<String>), String>)>,
+    /// The lab view, or why it could not be made.
+    pub lab: Option<Result<crate::lab::LabView, String>>,
     /// What the last change to the courses did, or why it was refused.
     pub course_change: Option<Result<String, String>>,
     /// Lookups sent and not answered yet.
@@ -259,6 +300,7 @@ enum Answer {
     Ports(Vec<String>),
     Cameras(Vec<(u32, String)>),
     Courses(String, Result<(CourseBook, Option<String>), String>),
+    Lab(Result<crate::lab::LabView, String>),
     /// What the change did, and the courses read again after it.
     CourseChanged(
         Result<String, String>,
@@ -272,6 +314,50 @@ struct Context {
     history: Arc<dyn HistorySource>,
     bundle: Option<Arc<Bundle>>,
     scorer: Option<Scorer>,
+    /// The last gates computed and their rules (the experts' runs take a while; the lab
+    /// view and the review ask for the same ones).
+    gates: Mutex<Option<(Rules, Result<Vec<Gate>, String>)>>,
+}
+
+impl Context {
+    fn gates(&self, rules: &Rules) -> Result<Vec<Gate>, String> {
+        let mut cache = self.gates.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((for_rules, gates)) = cache.as_ref()
+            && for_rules == rules
+        {
+            return gates.clone();
+        }
+        let gates = match (&self.bundle, &self.scorer) {
+            (Some(bundle), Some(scorer)) => Ok(crate::gates::expert_gates(bundle, scorer, rules)),
+            _ => Err("proficiency gates need the model bundle (its expert demonstrations)".into()),
+        };
+        *cache = Some((rules.clone(), gates.clone()));
+        gates
+    }
+}
+
+/// Every trainee of the records, each with their row of the lab view.
+fn lab_view(
+    context: &Context,
+    rules: &Rules,
+    cusum: records::cusum::CusumSettings,
+) -> Result<crate::lab::LabView, String> {
+    let test = records::cusum::CusumTest::new(cusum)?;
+    let everyone = context.history.everyone()?;
+    // Without a bundle there are no gates: each task is judged on reaching it.
+    let gates = context.gates(rules).unwrap_or_default();
+    let rows = everyone
+        .trainees
+        .into_iter()
+        .map(|(trainee, group, history)| {
+            crate::lab::trainee_row(&trainee, group, &history, &everyone.courses, &gates, &test)
+        })
+        .collect();
+    Ok(crate::lab::LabView {
+        place: everyone.place,
+        test,
+        rows,
+    })
 }
 
 #[derive(Resource)]
@@ -306,6 +392,7 @@ fn start_worker(
         }),
         bundle: models.bundle.clone(),
         scorer: models.scorer.clone(),
+        gates: Mutex::new(None),
     };
     let (request_tx, request_rx) = channel::<Lookup>();
     let (answer_tx, answer_rx) = channel();
@@ -339,16 +426,10 @@ fn answer(context: &Context, request: Lookup) -> Answer {
             Answer::History(trainee, h)
         }
         Lookup::Gates { rules } => {
-            let gates = match (&context.bundle, &context.scorer) {
-                (Some(bundle), Some(scorer)) => {
-                    Ok(crate::gates::expert_gates(bundle, scorer, &rules))
-                }
-                _ => Err(
-                    "proficiency gates need the model bundle (its expert demonstrations)".into(),
-                ),
-            };
+            let gates = context.gates(&rules);
             Answer::Gates(rules, gates)
         }
+        Lookup::Lab { rules, cusum } => Answer::Lab(lab_view(context, &rules, cusum)),
         Lookup::Overlay {
             key,
             model,
@@ -404,6 +485,7 @@ fn take_answers(worker: Option<Res<Worker>>, mut answers: ResMut<Answers>) {
             Answer::Ports(p) => answers.ports = Some(p),
             Answer::Cameras(c) => answers.cameras = Some(c),
             Answer::Courses(trainee, c) => answers.courses = Some((trainee, c)),
+            Answer::Lab(lab) => answers.lab = Some(lab),
             Answer::CourseChanged(done, trainee, c) => {
                 answers.course_change = Some(done);
                 answers.courses = Some((trainee, c));

@@ -244,3 +244,65 @@ fn a_station_under_its_own_login_sends_its_trials_over_verified_tls_and_no_other
     drop(app);
     records::roles::drop_login(&url, login).unwrap();
 }
+
+#[test]
+fn the_lab_view_lists_the_trainees_of_two_stations_from_the_server() {
+    let Some(admin) = support::admin_url() else {
+        return;
+    };
+    let url = support::fresh_database(&admin, "station_lab_view");
+    let tmp = tempfile::tempdir().unwrap();
+    // Two stations, a trainee each, both pushing to the lab's server.
+    let mut apps = Vec::new();
+    for (station, trainee) in [("room-1", "ana (room 1)"), ("room-2", "ben (room 2)")] {
+        let dir = tmp.path().join(station);
+        let mut app = headless_station(&dir, &["T1", "T9"], RigChoice::Simulated);
+        {
+            let mut settings = app.world_mut().resource_mut::<StationConfig>();
+            settings.records_server = Some(url.clone());
+            settings.station_id = Some(station.into());
+            settings.trainee = trainee.into();
+        }
+        let n = practise(&mut app);
+        run_until(&mut app, Duration::from_secs(20), |app| {
+            let s = sync_status(app);
+            s.connected && s.backlog == 0 && s.pushed as usize >= n
+        });
+        apps.push(app);
+    }
+    // Station 2's lab page: both trainees, from the server, each with their station.
+    let app = &mut apps[1];
+    let rules = app.world().resource::<StationConfig>().rules.clone();
+    app.world_mut()
+        .write_message(station::lookups::Lookup::Lab {
+            rules,
+            cusum: records::cusum::CusumSettings::default(),
+        });
+    run_until(app, Duration::from_secs(60), |app| {
+        app.world()
+            .resource::<station::lookups::Answers>()
+            .lab
+            .is_some()
+    });
+    let answers = app.world().resource::<station::lookups::Answers>();
+    let lab = answers.lab.as_ref().unwrap().as_ref().unwrap();
+    assert!(lab.place.contains("station_lab_view"), "{}", lab.place);
+    let names: Vec<&str> = lab.rows.iter().map(|r| r.trainee.as_str()).collect();
+    assert_eq!(names, ["ana (room 1)", "ben (room 2)"]);
+    for (row, station) in lab.rows.iter().zip(["room-1", "room-2"]) {
+        assert_eq!((row.trials, row.sessions), (2, 1), "{row:?}");
+        assert!(
+            row.last_session
+                .as_deref()
+                .is_some_and(|s| s.ends_with(station)),
+            "{row:?}"
+        );
+        // Each tried T1 and T9 once: a curve of one attempt each, no gate passed on one.
+        assert_eq!(row.tasks.len(), 2);
+        assert!(
+            row.tasks
+                .iter()
+                .all(|t| t.curve.values.len() == 1 && !t.passed)
+        );
+    }
+}

@@ -98,6 +98,13 @@ pub(super) fn show(
             state.course_draft = Some(new_course(book.courses.len()));
         }
     });
+    // The trainee's own course is the one an instructor most likely came to change.
+    if state.course_draft.is_none()
+        && !state.course_editor_closed
+        && let Some((course, _)) = &shown.course.course
+    {
+        state.course_draft = Some(draft_of(course));
+    }
     let Some(draft) = &mut state.course_draft else {
         if let Some(done) = &shown.answers.course_change {
             said(ui, done);
@@ -176,6 +183,7 @@ pub(super) fn show(
     });
     if close {
         state.course_draft = None;
+        state.course_editor_closed = true;
     }
     if let Some(done) = &shown.answers.course_change {
         said(ui, done);

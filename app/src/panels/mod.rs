@@ -23,6 +23,7 @@ use crate::workbench::{Workbench, WorkbenchAction};
 mod camera;
 mod course_editor;
 mod demonstration;
+mod lab;
 pub mod palette;
 mod practice;
 mod review;
@@ -36,6 +37,7 @@ pub enum Tab {
     Demonstrate,
     Practise,
     Review,
+    Lab,
     Camera,
     Workbench,
 }
@@ -67,6 +69,12 @@ struct PanelState {
     assign_course: Option<String>,
     /// The course being edited, unsaved.
     course_draft: Option<records::courses::Course>,
+    /// The editor was closed: it no longer opens on the trainee's course by itself.
+    course_editor_closed: bool,
+    /// What the lab view was asked for: the rules, the CUSUM's settings, the commit count.
+    lab_asked: Option<(crate::practice::Rules, records::cusum::CusumSettings, usize)>,
+    /// The trainee whose CUSUM curves the lab plots.
+    lab_selected: Option<String>,
 }
 
 /// What the panels read.
@@ -160,6 +168,12 @@ fn open_on_request(
     if args.as_ref().is_some_and(|a| a.review) {
         state.tab = Tab::Review;
     }
+    if args.as_ref().is_some_and(|a| a.lab) {
+        state.tab = Tab::Lab;
+    }
+    if args.as_ref().is_some_and(|a| a.setup) {
+        state.tab = Tab::Setup;
+    }
     if args.as_ref().is_some_and(|a| a.browse) {
         state.tab = Tab::Workbench;
     }
@@ -193,6 +207,7 @@ fn panels(
                 (Tab::Demonstrate, "2 Demonstration"),
                 (Tab::Practise, "3 Practice"),
                 (Tab::Review, "4 Review"),
+                (Tab::Lab, "Lab (instructor)"),
                 (Tab::Camera, "Camera"),
                 (Tab::Workbench, "Workbench (engineer)"),
             ] {
@@ -203,16 +218,22 @@ fn panels(
     egui::Panel::left("work")
         .min_size(330.0)
         .show(&mut root, |ui| match state.tab {
-            Tab::Setup => setup::show(ui, &mut state, &mut settings, &shown, &mut send),
+            Tab::Setup => {
+                // The course editor makes Set-up longer than a window.
+                egui::ScrollArea::vertical().show(ui, |ui| {
+                    setup::show(ui, &mut state, &mut settings, &shown, &mut send)
+                });
+            }
             Tab::Demonstrate => demonstration::show(ui, &mut state, &settings, &shown, &mut send),
             Tab::Practise => practice::show(ui, &settings, &shown, &mut send),
             Tab::Review => review::show(ui, &mut state, &settings, &shown, &mut send),
+            Tab::Lab => lab::show(ui, &mut state, &mut settings, &shown, &mut send),
             Tab::Camera => camera::show(ui, &mut state, &shown.vision),
             Tab::Workbench => workbench::show(ui, &mut state, &shown, &mut send),
         });
     // The workbench's and the review's plots take the central area: the engineer and the
     // instructor need them, not the board.
-    let cover = matches!(state.tab, Tab::Workbench | Tab::Review);
+    let cover = matches!(state.tab, Tab::Workbench | Tab::Review | Tab::Lab);
     if covered.0 != cover {
         covered.0 = cover;
     }
@@ -225,6 +246,10 @@ fn panels(
         Tab::Review => {
             egui::CentralPanel::default_margins()
                 .show(&mut root, |ui| review::show_plots(ui, &settings, &shown));
+        }
+        Tab::Lab => {
+            egui::CentralPanel::default_margins()
+                .show(&mut root, |ui| lab::show_plots(ui, &state, &shown));
         }
         _ => {}
     }

@@ -24,3 +24,23 @@ pub const UNEXPLAINED: Color32 = Color32::from_rgb(200, 50, 50);
 /// against what does not.
 pub const STANDS_OUT: Color32 = Color32::from_rgb(220, 60, 60);
 pub const BACKGROUND: Color32 = Color32::GRAY;
+
+/// Twelve colours told apart in one plot, a task each (the lab's CUSUM curves).
+const SERIES: [Color32; 12] = [
+    Color32::from_rgb(31, 119, 180),
+    Color32::from_rgb(255, 127, 14),
+    Color32::from_rgb(44, 160, 44),
+    Color32::from_rgb(214, 39, 40),
+    Color32::from_rgb(148, 103, 189),
+    Color32::from_rgb(140, 86, 75),
+    Color32::from_rgb(227, 119, 194),
+    Color32::from_rgb(127, 127, 127),
+    Color32::from_rgb(188, 189, 34),
+    Color32::from_rgb(23, 190, 207),
+    Color32::from_rgb(250, 200, 80),
+    Color32::from_rgb(120, 200, 255),
+];
+
+pub fn series(i: usize) -> Color32 {
+    SERIES[i % SERIES.len()]
+}
