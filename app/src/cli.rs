@@ -243,6 +243,12 @@ pub enum StudyCommand {
         trainee: String,
         #[arg(long, default_value_t = 4)]
         sessions: usize,
+        /// The first session's skill (0 novice … 1 expert-like).
+        #[arg(long, default_value_t = 0.15)]
+        first_skill: f64,
+        /// The skill the last session reaches.
+        #[arg(long, default_value_t = 0.85)]
+        final_skill: f64,
     },
     /// The study report from the records: eq. (7) test scores, improvements, the group
     /// t-tests and plots (index.html, improvement.png, curves.png, study.json).
@@ -428,10 +434,22 @@ fn run_study(
                 );
             }
         }
-        StudyCommand::Demo { trainee, sessions } => {
+        StudyCommand::Demo {
+            trainee,
+            sessions,
+            first_skill,
+            final_skill,
+        } => {
             if sessions == 0 {
                 return Err("--sessions must be at least 1".into());
             }
+            if !(0.15..=1.0).contains(&final_skill) {
+                return Err(format!(
+                    "--final-skill must be 0.15 to 1, not {final_skill}"
+                ));
+            }
+            // One session a day from 2026-01-01 09:00 UTC.
+            const FIRST_DAY: u64 = 1_767_258_000;
             let (config, _) = crate::config::load(&dirs.config_file());
             let models = crate::models::load(&config);
             let scorer = models
@@ -440,9 +458,10 @@ fn run_study(
             let written: Vec<(String, Vec<crate::practice::TrialResult>)> = (0..sessions)
                 .map(|k| {
                     // From a novice towards the experts, one step a session.
-                    let skill = 0.15 + 0.7 * k as f64 / (sessions.max(2) - 1) as f64;
+                    let skill = first_skill
+                        + (final_skill - first_skill) * k as f64 / (sessions.max(2) - 1) as f64;
                     (
-                        format!("2026-01-{:02}T09:00:00Z", k + 1),
+                        twin::clock::rfc3339_utc(FIRST_DAY + 86_400 * k as u64),
                         crate::synthetic_trainees::session(
                             skill,
                             &config.rules,

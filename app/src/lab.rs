@@ -11,7 +11,7 @@ use records::courses::CourseBook;
 use records::cusum::{Curve, CusumTest};
 use twin::board::TargetId;
 
-use crate::gates::{Gate, progress};
+use crate::gates::{Gate, Miss, progress};
 use crate::lookups::History;
 use crate::practice::{Outcome, TrialResult};
 
@@ -39,6 +39,9 @@ pub struct TraineeRow {
     pub course: Option<(String, String)>,
     /// Every task attempted, in the board's order.
     pub tasks: Vec<TaskRow>,
+    /// The part of the gates missed most over the tasks not yet passed (each task's last
+    /// five attempts), and how many of those attempts missed it.
+    pub holding_back: Option<(Miss, usize)>,
 }
 
 impl TraineeRow {
@@ -84,6 +87,7 @@ pub fn trainee_row(
 ) -> TraineeRow {
     let trials: Vec<&TrialResult> = history.iter().map(|(_, t)| t).collect();
     let mut tasks = Vec::new();
+    let mut missed: std::collections::BTreeMap<Miss, usize> = Default::default();
     for target in TargetId::all() {
         let name = target.to_string();
         let attempts: Vec<TrialResult> = trials
@@ -96,13 +100,24 @@ pub fn trainee_row(
         }
         let gate = gates.iter().find(|g| g.target == target);
         let failures: Vec<bool> = attempts.iter().map(|t| failed(gate, t)).collect();
+        let standing = gate.map(|g| progress(g, &attempts));
+        if let Some(p) = standing.as_ref().filter(|p| !p.passed) {
+            for t in attempts.iter().rev().take(5) {
+                for m in p.gate.misses(t) {
+                    *missed.entry(m).or_default() += 1;
+                }
+            }
+        }
         tasks.push(TaskRow {
             target,
             attempts: attempts.len(),
-            passed: gate.is_some_and(|g| progress(g, &attempts).passed),
+            passed: standing.is_some_and(|p| p.passed),
             curve: test.curve(&failures),
         });
     }
+    let holding_back = missed
+        .into_iter()
+        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)));
     let mut sessions: Vec<&String> = history.iter().map(|(s, _)| s).collect();
     sessions.dedup();
     let course = courses
@@ -119,6 +134,7 @@ pub fn trainee_row(
         last_session: history.last().map(|(s, _)| s.clone()),
         course,
         tasks,
+        holding_back,
     }
 }
 
@@ -142,15 +158,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_trainees_row_has_each_task_attempted_with_its_gate_and_curve() {
-        let gate = Gate {
+    fn t1_gate() -> Gate {
+        Gate {
             target: TargetId::new(1).unwrap(),
             max_time_s: 3.0,
             min_score: 40.0,
             experts: 5,
             limits: Vec::new(),
-        };
+        }
+    }
+
+    #[test]
+    fn a_trainees_row_has_each_task_attempted_with_its_gate_and_curve() {
+        let gate = t1_gate();
         let test = CusumTest::new(CusumSettings::default()).unwrap();
         // Two slow attempts, then 25 good ones on T1; one T2 attempt (no gate: reached).
         let mut history: History = (0..2)
@@ -183,5 +203,12 @@ mod tests {
         assert!(!row.tasks[1].passed, "no gate: not passed");
         assert_eq!(row.tasks[1].curve.values, vec![-test.s]);
         assert_eq!(row.proficient(), vec![TargetId::new(1).unwrap()]);
+        // T1 is passed and T2 has no gate: nothing holds them back.
+        assert_eq!(row.holding_back, None);
+        // With only the slow attempts, time does (2 of 2).
+        let slow: History = history[..2].to_vec();
+        let gate = t1_gate();
+        let row = trainee_row("ana", None, &slow, &CourseBook::default(), &[gate], &test);
+        assert_eq!(row.holding_back, Some((Miss::Time, 2)));
     }
 }

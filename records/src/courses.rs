@@ -164,7 +164,7 @@ impl Course {
                 fault(
                     place.clone(),
                     "tasks",
-                    format!("{e} (tasks are T0..T11, `learn` or `play`)"),
+                    format!("{e}, or `learn` / `play` for a set"),
                 )
             })?;
             match (&step.attempts, step.gate.is_empty()) {

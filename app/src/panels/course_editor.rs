@@ -123,11 +123,11 @@ pub(super) fn show(
             ui.horizontal(|ui| {
                 ui.strong(format!("{}.", i + 1));
                 ui.add(egui::TextEdit::singleline(&mut step.name).desired_width(160.0));
-                if ui.add_enabled(i > 0, egui::Button::new("↑")).clicked() {
+                if ui.add_enabled(i > 0, egui::Button::new("up")).clicked() {
                     swap = Some(i - 1);
                 }
                 if ui
-                    .add_enabled(i + 1 < steps, egui::Button::new("↓"))
+                    .add_enabled(i + 1 < steps, egui::Button::new("down"))
                     .clicked()
                 {
                     swap = Some(i);

@@ -98,67 +98,96 @@ pub(super) fn show(
     ));
     if lab.rows.is_empty() {
         ui.label("no trainees in the records yet");
-        return;
     }
-    egui::ScrollArea::both().show(ui, |ui| {
-        egui::Grid::new("lab").striped(true).show(ui, |ui| {
-            for h in [
-                "trainee",
-                "group",
-                "course",
-                "last session",
-                "trials",
-                "gates passed",
-                "proficient (CUSUM)",
-                "",
-            ] {
-                ui.strong(h);
-            }
-            ui.end_row();
-            for row in &lab.rows {
-                if ui
-                    .link(&row.trainee)
-                    .on_hover_text("open their review")
-                    .clicked()
-                {
-                    settings.trainee = row.trainee.clone();
-                    state.tab = Tab::Review;
-                }
-                ui.label(row.group.as_deref().unwrap_or("–"));
-                ui.label(
-                    row.course
-                        .as_ref()
-                        .map_or("–".to_string(), |(c, step)| format!("{c}: {step}")),
-                );
-                ui.label(row.last_session.as_deref().unwrap_or("–"));
-                ui.label(format!("{} in {} sessions", row.trials, row.sessions));
-                ui.label(format!("{} of {} tried", row.passed(), row.tasks.len()));
-                let proficient: Vec<String> =
-                    row.proficient().iter().map(|t| t.to_string()).collect();
-                if proficient.is_empty() {
-                    ui.label("none yet");
-                } else {
-                    ui.colored_label(palette::GOOD, proficient.join(" "));
-                }
-                let chosen = state.lab_selected.as_deref() == Some(row.trainee.as_str());
-                if ui.selectable_label(chosen, "curves").clicked() {
-                    state.lab_selected = Some(row.trainee.clone());
-                }
-                ui.end_row();
-            }
-        });
-    });
 }
 
-/// The central area while the lab is open: the chosen trainee's CUSUM per task.
-pub(super) fn show_plots(ui: &mut egui::Ui, state: &PanelState, shown: &Shown) {
+/// Every trainee, a row each; a name opens their review, "curves" plots their CUSUM below.
+fn trainees_table(
+    ui: &mut egui::Ui,
+    state: &mut PanelState,
+    settings: &mut StationConfig,
+    lab: &crate::lab::LabView,
+) {
+    egui::ScrollArea::both()
+        .max_height(ui.available_height() * 0.4)
+        .show(ui, |ui| {
+            egui::Grid::new("lab").striped(true).show(ui, |ui| {
+                for h in [
+                    "trainee",
+                    "group",
+                    "course",
+                    "last session",
+                    "trials",
+                    "gates passed",
+                    "proficient (CUSUM)",
+                    "holding back",
+                    "",
+                ] {
+                    ui.strong(h);
+                }
+                ui.end_row();
+                for row in &lab.rows {
+                    if ui
+                        .link(&row.trainee)
+                        .on_hover_text("open their review")
+                        .clicked()
+                    {
+                        settings.trainee = row.trainee.clone();
+                        state.tab = Tab::Review;
+                    }
+                    ui.label(row.group.as_deref().unwrap_or("–"));
+                    ui.label(
+                        row.course
+                            .as_ref()
+                            .map_or("–".to_string(), |(c, step)| format!("{c}: {step}")),
+                    );
+                    ui.label(row.last_session.as_deref().map_or("–".into(), short_time));
+                    ui.label(format!("{} in {} sessions", row.trials, row.sessions));
+                    ui.label(format!("{} of {} tried", row.passed(), row.tasks.len()));
+                    let proficient: Vec<String> =
+                        row.proficient().iter().map(|t| t.to_string()).collect();
+                    if proficient.is_empty() {
+                        ui.label("none yet");
+                    } else {
+                        ui.colored_label(palette::GOOD, proficient.join(" "));
+                    }
+                    match row.holding_back {
+                        Some((miss, n)) => {
+                            ui.colored_label(palette::WARNING, format!("{} ({n})", miss.words()));
+                        }
+                        None => {
+                            ui.label("–");
+                        }
+                    }
+                    let chosen = state.lab_selected.as_deref() == Some(row.trainee.as_str());
+                    if ui.selectable_label(chosen, "curves").clicked() {
+                        state.lab_selected = Some(row.trainee.clone());
+                    }
+                    ui.end_row();
+                }
+            });
+        });
+}
+
+/// The central area while the lab is open: every trainee, then the chosen one's CUSUM per
+/// task.
+pub(super) fn show_plots(
+    ui: &mut egui::Ui,
+    state: &mut PanelState,
+    settings: &mut StationConfig,
+    shown: &Shown,
+) {
     let Some(Ok(lab)) = &shown.answers.lab else {
         return;
     };
+    trainees_table(ui, state, settings, lab);
+    ui.separator();
     let row = state
         .lab_selected
         .as_ref()
         .and_then(|name| lab.rows.iter().find(|r| &r.trainee == name))
+        // Until one is chosen: the station's trainee, else the first.
+        .or_else(|| lab.rows.iter().find(|r| r.trainee == settings.trainee))
         .or(lab.rows.first());
     let Some(row) = row else {
         ui.centered_and_justified(|ui| ui.heading("The lab's trainees appear here."));
@@ -191,7 +220,8 @@ pub(super) fn show_plots(ui: &mut egui::Ui, state: &PanelState, shown: &Shown) {
                 if let Some(at) = task.curve.proficient_at {
                     let v = task.curve.values[at - 1];
                     plot.points(
-                        Points::new(format!("{name} proficient"), vec![[at as f64, v]])
+                        // The task's own name: one legend entry for its curve and its mark.
+                        Points::new(name.clone(), vec![[at as f64, v]])
                             .radius(6.0)
                             .color(color),
                     );
@@ -199,4 +229,19 @@ pub(super) fn show_plots(ui: &mut egui::Ui, state: &PanelState, shown: &Shown) {
                 plot.line(Line::new(name, PlotPoints::from(points)).color(color));
             }
         });
+}
+
+/// A session's label shorter: `2026-01-05T09:00:00Z · room-2` as `2026-01-05 09:00 · room-2`.
+fn short_time(label: &str) -> String {
+    let (time, station) = label
+        .split_once(" · ")
+        .map_or((label, None), |(t, s)| (t, Some(s)));
+    let short = match time.get(..16) {
+        Some(t) if time.len() >= 16 => t.replacen('T', " ", 1),
+        _ => time.to_string(),
+    };
+    match station {
+        Some(s) => format!("{short} · {s}"),
+        None => short,
+    }
 }

@@ -248,8 +248,9 @@ fn panels(
                 .show(&mut root, |ui| review::show_plots(ui, &settings, &shown));
         }
         Tab::Lab => {
-            egui::CentralPanel::default_margins()
-                .show(&mut root, |ui| lab::show_plots(ui, &state, &shown));
+            egui::CentralPanel::default_margins().show(&mut root, |ui| {
+                lab::show_plots(ui, &mut state, &mut settings, &shown)
+            });
         }
         _ => {}
     }

@@ -41,6 +41,10 @@ pub(super) fn show(
             egui::TextEdit::singleline(&mut settings.study_group).hint_text("none (e.g. station)"),
         );
     });
+    // The course decides the task set and the phase, so it comes before them.
+    ui.separator();
+    super::course_editor::show(ui, state, settings, shown, send);
+    ui.separator();
     ui.label("Task set");
     if let (Some((course, _)), Some(standing)) = (&shown.course.course, &shown.course.standing) {
         ui.label(format!(
@@ -197,8 +201,6 @@ pub(super) fn show(
         }
     }
     ui.label("(the camera panel switches at once)");
-    ui.separator();
-    super::course_editor::show(ui, state, settings, shown, send);
     ui.separator();
     if ui.button("Save settings").clicked() {
         state.saved = Some(match config::save(&dirs.config_file(), settings) {
