@@ -266,6 +266,7 @@ mod tests {
             },
             findings: Vec::new(),
             stretch: None,
+            positions: Vec::new(),
         })
     }
 

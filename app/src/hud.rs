@@ -54,7 +54,7 @@ fn spawn_hud(mut commands: Commands) {
     }
     commands.spawn((
         OverScene,
-        Text::new("Reach a target and hold the tip on it for half a second.\nBlue: learn set   Orange: play set   Yellow: heading for   Green: done   Grey: not today\nSimulated rig: arrows tilt, W/S insert and withdraw, Q/E roll"),
+        Text::new("Reach a target and hold the tip on it for half a second.\nBlue: learn set   Orange: play set   Yellow: heading for   Green: done   Grey: not today\nLast trial's path: red, yellow, green as each step scored less or more like an expert\nCyan: the demonstration   Pink rings: where the score was lost most\nSimulated rig: arrows tilt, W/S insert and withdraw, Q/E roll"),
         TextFont::from_font_size(14.0),
         TextColor(Color::srgb(0.85, 0.88, 0.92)),
         BackgroundColor(Color::srgba(0.0, 0.0, 0.0, 0.65)),

@@ -28,6 +28,7 @@ pub mod priority;
 pub mod records;
 pub mod rig_link;
 pub mod scene;
+pub mod scored_path;
 pub mod session;
 pub mod smoke;
 pub mod synthetic_trainees;
@@ -54,6 +55,7 @@ pub fn core(app: &mut App) {
 pub fn interface(app: &mut App) {
     app.add_plugins((
         scene::plugin,
+        scored_path::plugin,
         hud::plugin,
         hand::plugin,
         panels::plugin,

@@ -267,13 +267,15 @@ fn lifted(p: &Vector3<f64>) -> Vec3 {
     to_bevy(&(p + Vector3::new(0.0, 0.0, 0.002)))
 }
 
-/// The review's 3-D view: the trainee's path in the current (or last) trial, white, against
-/// the demonstration's path for the same target, green.
+/// The trainee's path in the trial under way, white, against the demonstration's path for the
+/// same target (or for the last trial's, whose scored path `scored_path.rs` draws), cyan.
 fn draw_paths(
     mut gizmos: Gizmos,
     run: Option<Res<PracticeRun>>,
     demo: Option<Res<Demonstration>>,
     models: Res<crate::models::Models>,
+    answers: Res<crate::lookups::Answers>,
+    config: Res<StationConfig>,
     mut reference: Local<Option<(twin::board::TargetId, Vec<Vector3<f64>>)>>,
 ) {
     let mut target = None;
@@ -282,15 +284,18 @@ fn draw_paths(
         if path.len() > 1 {
             gizmos.linestrip(path.iter().map(lifted), Color::srgb(0.95, 0.95, 0.95));
         }
-        target = run.practice.live().and_then(|l| l.attempted).or_else(|| {
-            run.practice
-                .results
-                .last()
-                .and_then(|r| r.target.as_deref())
-                .and_then(|t| t.parse().ok())
-        });
+        target = run.practice.live().and_then(|l| l.attempted);
     }
-    let green = Color::srgb(0.3, 0.9, 0.5);
+    // While a finished trial's scored path is shown (`scored_path.rs`), its demonstration
+    // is beside it.
+    if let Some(shown) = crate::scored_path::shown_trial(run.as_deref(), &answers, &config)
+        .and_then(|r| r.target)
+        .and_then(|t| t.parse().ok())
+    {
+        target = Some(shown);
+    }
+    // Cyan, apart from the scored path's red-to-green.
+    let green = Color::srgb(0.35, 0.85, 1.0);
     if let Some(demo) = demo {
         gizmos.linestrip(demo.trajectory.tip_path().iter().map(lifted), green);
     } else if let Some(t) = target {

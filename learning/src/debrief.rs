@@ -675,6 +675,11 @@ pub struct TrialDebrief {
     pub findings: Vec<Finding>,
     /// Where the most of `D_w` was lost (None: a trial too short to say).
     pub stretch: Option<Stretch>,
+    /// The joints at each control step, the step scores' inputs: step `k` moves from
+    /// `positions[k]` to `positions[k + 1]` (what the 3-D path is drawn from; empty in trials
+    /// recorded before it was kept).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub positions: Vec<JointVector>,
 }
 
 /// The debrief of a trial: its joints at the control period and its step scores (the ones its
@@ -691,5 +696,6 @@ pub fn debrief_trial(
         metrics,
         findings: findings(&metrics, experts),
         stretch: costliest_stretch(positions, target, step_scores),
+        positions: positions.to_vec(),
     }
 }

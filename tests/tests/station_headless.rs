@@ -827,6 +827,9 @@ fn a_late_hesitation_is_shown_as_the_stretch_that_cost_the_most_when_it_happened
         .find(|f| f.metric == learning::debrief::Metric::Idle)
         .unwrap();
     assert!(idle.outside, "{}", idle.words);
+    // The path is drawn from the steps' joints: one more than the scores, step k from
+    // positions[k] to positions[k + 1], starting at the trial's start.
+    assert_eq!(debrief.positions.len(), debrief.step_scores.len() + 1);
     // Nothing about the score changed: the steps the path is coloured by average, to the
     // bit, to the D_w the station shows.
     assert_eq!(

@@ -114,6 +114,28 @@ pub(crate) fn plugin(app: &mut App) {
         .add_systems(EguiPrimaryContextPass, panels);
 }
 
+/// Asks for the trainee's history when the trainee changes or a trial has been committed since
+/// the last answer (the review and the practice page share it).
+fn ask_history(
+    state: &mut PanelState,
+    settings: &StationConfig,
+    shown: &Shown,
+    send: &mut Requests,
+) {
+    let committed = shown
+        .records
+        .as_ref()
+        .and_then(|r| r.committed.lock().ok().map(|c| *c))
+        .unwrap_or(0);
+    let wanted = (settings.trainee.clone(), committed);
+    if state.history_asked.as_ref() != Some(&wanted) {
+        send.lookup.write(Lookup::History {
+            trainee: settings.trainee.clone(),
+        });
+        state.history_asked = Some(wanted);
+    }
+}
+
 /// What the workbench's right column plots for each joint.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 enum ForceView {
@@ -225,7 +247,7 @@ fn panels(
                 });
             }
             Tab::Demonstrate => demonstration::show(ui, &mut state, &settings, &shown, &mut send),
-            Tab::Practise => practice::show(ui, &settings, &shown, &mut send),
+            Tab::Practise => practice::show(ui, &mut state, &settings, &shown, &mut send),
             Tab::Review => review::show(ui, &mut state, &settings, &shown, &mut send),
             Tab::Lab => lab::show(ui, &mut state, &mut settings, &shown, &mut send),
             Tab::Camera => camera::show(ui, &mut state, &shown.vision),

@@ -2,13 +2,14 @@
 
 use bevy_egui::egui;
 
-use super::{Requests, Shown, palette};
+use super::{PanelState, Requests, Shown, palette};
 use crate::config::StationConfig;
 use crate::practice::Outcome;
 use crate::session::{ResumePractice, StartPractice};
 
 pub(super) fn show(
     ui: &mut egui::Ui,
+    state: &mut PanelState,
     settings: &StationConfig,
     shown: &Shown,
     send: &mut Requests,
@@ -17,12 +18,16 @@ pub(super) fn show(
     let run = shown.run.as_deref();
     ui.heading("Practice");
     course_line(ui, shown);
+    // The trainee's last recorded trial (its debrief, its path in the scene) until this
+    // session has one of its own.
+    super::ask_history(state, settings, shown, send);
     let Some(run) = run else {
         ui.label(format!("Trainee: {}", settings.trainee));
         ui.label("Reach each target and hold the tip on it for half a second. Any order.");
         if ui.button("▶ Start practice").clicked() {
             send.start_practice.write(StartPractice);
         }
+        last_recorded(ui, settings, shown);
         return;
     };
     if run.ended {
@@ -42,6 +47,9 @@ pub(super) fn show(
     }
     if !run.practice.has_discriminator() {
         ui.label("no discriminator: scored on time only");
+    }
+    if readout.last_result.is_none() {
+        last_recorded(ui, settings, shown);
     }
     if let Some(last) = &readout.last_result {
         let what = match last.outcome {
@@ -103,6 +111,26 @@ pub(super) fn show(
     }
     ui.separator();
     super::trials_table(ui, run.practice.results.iter());
+}
+
+/// The trainee's last trial in the records, with its debrief.
+fn last_recorded(ui: &mut egui::Ui, settings: &StationConfig, shown: &Shown) {
+    let Some(Ok(history)) = shown.answers.history_of(&settings.trainee) else {
+        return;
+    };
+    let Some((session, last)) = history.last() else {
+        return;
+    };
+    ui.separator();
+    ui.strong(format!(
+        "last time ({session}): {} in {:.1} s, score {:.1}",
+        last.target.as_deref().unwrap_or("no target"),
+        last.time_s,
+        last.score
+    ));
+    if let Some(d) = &last.debrief {
+        debrief(ui, d);
+    }
 }
 
 /// The trainee's course: the step they are on, and what is left of it.

@@ -19,20 +19,10 @@ pub(super) fn show(
     send: &mut Requests,
 ) {
     ui.heading(format!("Review: {}", settings.trainee));
-    // Ask again when the trainee changes or a trial has been committed since the last answer.
-    let committed = shown
-        .records
-        .as_ref()
-        .and_then(|r| r.committed.lock().ok().map(|c| *c))
-        .unwrap_or(0);
-    let wanted = (settings.trainee.clone(), committed);
-    let reload = ui.button("reload").clicked();
-    if reload || state.history_asked.as_ref() != Some(&wanted) {
-        send.lookup.write(Lookup::History {
-            trainee: settings.trainee.clone(),
-        });
-        state.history_asked = Some(wanted);
+    if ui.button("reload").clicked() {
+        state.history_asked = None;
     }
+    super::ask_history(state, settings, shown, send);
     let no_trials = Vec::new();
     let history = match shown.answers.history_of(&settings.trainee) {
         None => {
