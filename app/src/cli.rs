@@ -121,6 +121,16 @@ pub enum RecordsCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// A printable report of one trainee (index.html with its plots): course step, learning
+    /// curves, each task's gate and what holds them back, CUSUM per task, the last session
+    /// with its debriefs. From --records (a server or a file) or this station's own file.
+    Report {
+        #[arg(long)]
+        trainee: String,
+        /// The directory to write (made if needed).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Erases a trainee, as the admin: every session, trial and score of theirs leaves the
     /// server now and each station's file (and its session files) at its next sync, and the
     /// server refuses them from then on. Irreversible: --yes confirms.
@@ -741,6 +751,37 @@ fn run_records(
                 db.place(),
                 out.display()
             );
+        }
+        RecordsCommand::Report { trainee, out } => {
+            let (config, _) = crate::config::load(&dirs.config_file());
+            let models = crate::models::load(&config);
+            let gates = match (&models.bundle, &models.scorer) {
+                (Some(bundle), Some(scorer)) => {
+                    crate::gates::expert_gates(bundle, scorer, &config.rules)
+                }
+                // Without the bundle there are no gates; the report says what it can.
+                _ => Vec::new(),
+            };
+            let db = open_records(records, dirs)?;
+            let history = crate::lookups::history_in(&db, &trainee)?;
+            let group = db.group_of(&trainee).map_err(|e| e.to_string())?;
+            let courses = records::courses::course_book(&db).map_err(|e| e.to_string())?;
+            let test = records::cusum::CusumTest::new(config.cusum)?;
+            let written = crate::trainee_report::write(
+                &out,
+                &crate::trainee_report::ReportInput {
+                    trainee: &trainee,
+                    group,
+                    history: &history,
+                    courses: &courses,
+                    gates: &gates,
+                    test: &test,
+                    place: db.place(),
+                },
+            )?;
+            for w in written {
+                eprintln!("station: wrote {}", w.display());
+            }
         }
         RecordsCommand::Erase { url, trainee, yes } => {
             if !yes {

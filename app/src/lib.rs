@@ -32,6 +32,7 @@ pub mod scored_path;
 pub mod session;
 pub mod smoke;
 pub mod synthetic_trainees;
+pub mod trainee_report;
 pub mod vision;
 pub mod workbench;
 

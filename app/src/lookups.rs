@@ -35,6 +35,11 @@ pub trait HistorySource: Send + Sync + 'static {
         Ok((CourseBook::default(), None))
     }
 
+    /// Where the records are read, in words (a server without its password, or a file).
+    fn place(&self) -> String {
+        "the records".into()
+    }
+
     /// Every trainee with their group and history, the courses, and where they were read.
     fn everyone(&self) -> Result<Everyone, String> {
         Err("these records keep no list of trainees".into())
@@ -118,6 +123,15 @@ impl RecordsDatabase {
 impl HistorySource for RecordsDatabase {
     fn history(&self, trainee: &str) -> Result<History, String> {
         self.read(|db| history_in(db, trainee))
+    }
+
+    fn place(&self) -> String {
+        match &self.server {
+            Some(url) => records::pg::redact(url),
+            None => crate::records::database_path(&self.dirs)
+                .display()
+                .to_string(),
+        }
     }
 
     fn everyone(&self) -> Result<Everyone, String> {
@@ -238,6 +252,13 @@ pub enum Lookup {
         rules: Rules,
         cusum: records::cusum::CusumSettings,
     },
+    /// A printable report of `trainee` written into `out` (`trainee_report.rs`).
+    Report {
+        trainee: String,
+        rules: Rules,
+        cusum: records::cusum::CusumSettings,
+        out: std::path::PathBuf,
+    },
     /// A change to the courses, then the courses read again for `trainee`.
     ChangeCourses {
         change: CourseChange,
@@ -266,6 +287,8 @@ pub struct Answers {
     pub cameras: Option<Vec<(u32, String)>>,
     /// `(trainee, every course and the trainee's group in the records, or why not)`.
     pub courses: Option<(String, Result<(CourseBook, Option<String>), String>)>,
+    /// Where the last report was written (its index.html), or why it was not.
+    pub report: Option<Result<std::path::PathBuf, String>>,
     /// The lab view, or why it could not be made.
     pub lab: Option<Result<crate::lab::LabView, String>>,
     /// What the last change to the courses did, or why it was refused.
@@ -301,6 +324,7 @@ enum Answer {
     Cameras(Vec<(u32, String)>),
     Courses(String, Result<(CourseBook, Option<String>), String>),
     Lab(Result<crate::lab::LabView, String>),
+    Report(Result<std::path::PathBuf, String>),
     /// What the change did, and the courses read again after it.
     CourseChanged(
         Result<String, String>,
@@ -334,6 +358,34 @@ impl Context {
         *cache = Some((rules.clone(), gates.clone()));
         gates
     }
+}
+
+/// Writes `trainee`'s report into `out`; its index.html.
+fn report(
+    context: &Context,
+    trainee: &str,
+    rules: &Rules,
+    cusum: records::cusum::CusumSettings,
+    out: &std::path::Path,
+) -> Result<std::path::PathBuf, String> {
+    let test = records::cusum::CusumTest::new(cusum)?;
+    let history = context.history.history(trainee)?;
+    let (courses, group) = context.history.courses(trainee)?;
+    let gates = context.gates(rules).unwrap_or_default();
+    let place = context.history.place();
+    crate::trainee_report::write(
+        out,
+        &crate::trainee_report::ReportInput {
+            trainee,
+            group,
+            history: &history,
+            courses: &courses,
+            gates: &gates,
+            test: &test,
+            place: &place,
+        },
+    )?;
+    Ok(out.join("index.html"))
 }
 
 /// Every trainee of the records, each with their row of the lab view.
@@ -430,6 +482,12 @@ fn answer(context: &Context, request: Lookup) -> Answer {
             Answer::Gates(rules, gates)
         }
         Lookup::Lab { rules, cusum } => Answer::Lab(lab_view(context, &rules, cusum)),
+        Lookup::Report {
+            trainee,
+            rules,
+            cusum,
+            out,
+        } => Answer::Report(report(context, &trainee, &rules, cusum, &out)),
         Lookup::Overlay {
             key,
             model,
@@ -486,6 +544,7 @@ fn take_answers(worker: Option<Res<Worker>>, mut answers: ResMut<Answers>) {
             Answer::Cameras(c) => answers.cameras = Some(c),
             Answer::Courses(trainee, c) => answers.courses = Some((trainee, c)),
             Answer::Lab(lab) => answers.lab = Some(lab),
+            Answer::Report(r) => answers.report = Some(r),
             Answer::CourseChanged(done, trainee, c) => {
                 answers.course_change = Some(done);
                 answers.courses = Some((trainee, c));

@@ -305,4 +305,30 @@ fn the_lab_view_lists_the_trainees_of_two_stations_from_the_server() {
                 .all(|t| t.curve.values.len() == 1 && !t.passed)
         );
     }
+    // The review's report of the other station's trainee, written from the server.
+    let out = tmp.path().join("report of ana");
+    let rules = app.world().resource::<StationConfig>().rules.clone();
+    app.world_mut()
+        .write_message(station::lookups::Lookup::Report {
+            trainee: "ana (room 1)".into(),
+            rules,
+            cusum: records::cusum::CusumSettings::default(),
+            out: out.clone(),
+        });
+    run_until(app, Duration::from_secs(60), |app| {
+        app.world()
+            .resource::<station::lookups::Answers>()
+            .report
+            .is_some()
+    });
+    let answers = app.world().resource::<station::lookups::Answers>();
+    let page = answers.report.clone().unwrap().unwrap();
+    let html = std::fs::read_to_string(&page).unwrap();
+    assert!(html.contains("ana (room 1): training report"), "{html}");
+    assert!(html.contains("2 trials in 1 sessions"), "{html}");
+    assert!(
+        html.contains("· room-1"),
+        "the last session's station: {html}"
+    );
+    assert!(out.join("curves.png").exists() && out.join("cusum.png").exists());
 }

@@ -19,8 +19,35 @@ pub(super) fn show(
     send: &mut Requests,
 ) {
     ui.heading(format!("Review: {}", settings.trainee));
-    if ui.button("reload").clicked() {
-        state.history_asked = None;
+    ui.horizontal(|ui| {
+        if ui.button("reload").clicked() {
+            state.history_asked = None;
+        }
+        if ui
+            .button("write report")
+            .on_hover_text("a printable page with the plots, in the data directory's reports/")
+            .clicked()
+        {
+            send.lookup.write(Lookup::Report {
+                trainee: settings.trainee.clone(),
+                rules: settings.rules.clone(),
+                cusum: settings.cusum,
+                out: shown
+                    .dirs
+                    .data
+                    .join("reports")
+                    .join(crate::session::file_safe(&settings.trainee)),
+            });
+        }
+    });
+    match &shown.answers.report {
+        Some(Ok(page)) => {
+            ui.label(format!("report: {}", page.display()));
+        }
+        Some(Err(why)) => {
+            ui.colored_label(palette::WARNING, format!("report: {why}"));
+        }
+        None => {}
     }
     super::ask_history(state, settings, shown, send);
     let no_trials = Vec::new();
