@@ -241,10 +241,12 @@ pub fn follow_course(
             ..Default::default()
         };
     }
-    let Some(Ok((book, records_group))) = answers.courses_of(&trainee) else {
+    let Some(Ok(records)) = answers.courses_of(&trainee) else {
         return;
     };
-    let group = records_group
+    let book = &records.courses;
+    let group = records
+        .group
         .as_deref()
         .or(Some(config.study_group.as_str()));
     state.course = book

@@ -29,10 +29,11 @@ pub type History = Vec<(String, TrialResult)>;
 pub trait HistorySource: Send + Sync + 'static {
     fn history(&self, trainee: &str) -> Result<History, String>;
 
-    /// Every course and assignment, and the records' study group of `trainee`. A source
-    /// without courses (a test double of the history alone) has none.
-    fn courses(&self, _trainee: &str) -> Result<(CourseBook, Option<String>), String> {
-        Ok((CourseBook::default(), None))
+    /// Every course and assignment, and what the records say of `trainee` (their group,
+    /// another trainee their name collides with). A source without courses (a test double
+    /// of the history alone) has none.
+    fn courses(&self, _trainee: &str) -> Result<TraineeRecords, String> {
+        Ok(TraineeRecords::default())
     }
 
     /// Where the records are read, in words (a server without its password, or a file).
@@ -49,6 +50,39 @@ pub trait HistorySource: Send + Sync + 'static {
     fn change_courses(&self, _change: &CourseChange) -> Result<String, String> {
         Err("these records keep no courses".into())
     }
+}
+
+/// The courses, and what the records say of one trainee.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TraineeRecords {
+    pub courses: CourseBook,
+    /// Their study group in the records.
+    pub group: Option<String>,
+    /// Why their name may not start a session: another trainee it is to a person
+    /// (`records::db::Records::name_collision`), or whose session files would share its
+    /// folder.
+    pub collision: Option<String>,
+}
+
+/// Why `name` collides with `other`, or nothing.
+pub fn collision_words(name: &str, other: &str) -> String {
+    format!(
+        "the trainee name {name:?} collides with {other:?}, already in the records (the same to a person, or the same session folder): use that name, or one clearly different"
+    )
+}
+
+/// Another trainee of `db` that `name` collides with, in words.
+pub fn name_collision(db: &records::db::Records, name: &str) -> Result<Option<String>, String> {
+    if let Some(other) = db.name_collision(name).map_err(|e| e.to_string())? {
+        return Ok(Some(collision_words(name, &other)));
+    }
+    let folder = crate::session::file_safe(name);
+    Ok(db
+        .trainees()
+        .map_err(|e| e.to_string())?
+        .into_iter()
+        .find(|(other, _)| other != name && crate::session::file_safe(other) == folder)
+        .map(|(other, _)| collision_words(name, &other)))
 }
 
 /// What the lab view is made from.
@@ -153,11 +187,13 @@ impl HistorySource for RecordsDatabase {
         })
     }
 
-    fn courses(&self, trainee: &str) -> Result<(CourseBook, Option<String>), String> {
+    fn courses(&self, trainee: &str) -> Result<TraineeRecords, String> {
         self.read(|db| {
-            let book = records::courses::course_book(db).map_err(|e| e.to_string())?;
-            let group = db.group_of(trainee).map_err(|e| e.to_string())?;
-            Ok((book, group))
+            Ok(TraineeRecords {
+                courses: records::courses::course_book(db).map_err(|e| e.to_string())?,
+                group: db.group_of(trainee).map_err(|e| e.to_string())?,
+                collision: name_collision(db, trainee)?,
+            })
         })
     }
 
@@ -286,7 +322,7 @@ pub struct Answers {
     pub ports: Option<Vec<String>>,
     pub cameras: Option<Vec<(u32, String)>>,
     /// `(trainee, every course and the trainee's group in the records, or why not)`.
-    pub courses: Option<(String, Result<(CourseBook, Option<String>), String>)>,
+    pub courses: Option<(String, Result<TraineeRecords, String>)>,
     /// Where the last report was written (its index.html), or why it was not.
     pub report: Option<Result<std::path::PathBuf, String>>,
     /// The lab view, or why it could not be made.
@@ -305,10 +341,7 @@ impl Answers {
             .map(|(_, h)| h)
     }
 
-    pub fn courses_of(
-        &self,
-        trainee: &str,
-    ) -> Option<&Result<(CourseBook, Option<String>), String>> {
+    pub fn courses_of(&self, trainee: &str) -> Option<&Result<TraineeRecords, String>> {
         self.courses
             .as_ref()
             .filter(|(who, _)| who == trainee)
@@ -322,14 +355,14 @@ enum Answer {
     Overlay(Overlay),
     Ports(Vec<String>),
     Cameras(Vec<(u32, String)>),
-    Courses(String, Result<(CourseBook, Option<String>), String>),
+    Courses(String, Result<TraineeRecords, String>),
     Lab(Result<crate::lab::LabView, String>),
     Report(Result<std::path::PathBuf, String>),
     /// What the change did, and the courses read again after it.
     CourseChanged(
         Result<String, String>,
         String,
-        Result<(CourseBook, Option<String>), String>,
+        Result<TraineeRecords, String>,
     ),
 }
 
@@ -370,7 +403,7 @@ fn report(
 ) -> Result<std::path::PathBuf, String> {
     let test = records::cusum::CusumTest::new(cusum)?;
     let history = context.history.history(trainee)?;
-    let (courses, group) = context.history.courses(trainee)?;
+    let TraineeRecords { courses, group, .. } = context.history.courses(trainee)?;
     let gates = context.gates(rules).unwrap_or_default();
     let place = context.history.place();
     crate::trainee_report::write(

@@ -108,6 +108,11 @@ pub struct LiveReadout {
     pub last_result: Option<TrialResult>,
 }
 
+/// Why the last start of a session was refused (the practice page shows it); a start that
+/// goes ahead clears it.
+#[derive(Resource, Default, Clone, Debug)]
+pub struct StartRefused(pub Option<String>);
+
 /// Practice runs after the rig is read, in the same frame.
 #[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
 pub struct RunPractice;
@@ -115,6 +120,7 @@ pub struct RunPractice;
 pub(crate) fn plugin(app: &mut App) {
     app.init_resource::<HandCommand>()
         .init_resource::<LiveReadout>()
+        .init_resource::<StartRefused>()
         .add_message::<StartPractice>()
         .add_message::<EmergencyStop>()
         .add_message::<ResumePractice>()
@@ -156,6 +162,22 @@ pub fn file_safe(name: &str) -> String {
     if s.is_empty() { "trainee".into() } else { s }
 }
 
+/// Why `trainee` may not start a session: no name, or one that collides with another
+/// trainee's in this station's records (read now: a start is rare, and the file is local) or,
+/// as the lookups last read them, on the lab's server.
+fn name_problem(trainee: &str, dirs: &Dirs, answers: &crate::lookups::Answers) -> Option<String> {
+    if trainee.trim().is_empty() {
+        return Some("the trainee needs a name (Set-up)".into());
+    }
+    let here = records::db::Records::open(&crate::records::database_path(dirs))
+        .ok()
+        .and_then(|db| crate::lookups::name_collision(&db, trainee).ok().flatten());
+    here.or_else(|| match answers.courses_of(trainee) {
+        Some(Ok(r)) => r.collision.clone(),
+        _ => None,
+    })
+}
+
 fn start_practice(
     mut commands: Commands,
     mut starts: MessageReader<StartPractice>,
@@ -163,6 +185,8 @@ fn start_practice(
     dirs: Res<Dirs>,
     models: Res<Models>,
     link: Option<Res<RigLink>>,
+    answers: Res<crate::lookups::Answers>,
+    mut refused: ResMut<StartRefused>,
 ) {
     if starts.read().last().is_none() {
         return;
@@ -171,9 +195,17 @@ fn start_practice(
         Ok(t) => t,
         Err(why) => {
             warn!("cannot start practice: {why}");
+            refused.0 = Some(format!("cannot start: {why}"));
             return;
         }
     };
+    // Nothing is written under a name that would split a person's records in two.
+    if let Some(why) = name_problem(&config.trainee, &dirs, &answers) {
+        warn!("cannot start practice: {why}");
+        refused.0 = Some(format!("cannot start: {why}"));
+        return;
+    }
+    refused.0 = None;
     // Starting a session is when the instructor's choices are settled: remember them.
     if let Err(e) = crate::config::save(&dirs.config_file(), &config) {
         warn!("settings not saved: {e}");

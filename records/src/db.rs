@@ -120,6 +120,14 @@ pub enum RecordsError {
     },
 }
 
+/// A name as a person reads it: lower case, runs of spaces as one, none at the ends.
+pub fn same_person(name: &str) -> String {
+    name.split_whitespace()
+        .map(str::to_lowercase)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Which part of a study a session is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -744,6 +752,18 @@ impl Records {
         Ok(added == 1)
     }
 
+    /// Another trainee of the records whose name is this one's to a person, not to the
+    /// records: the same once case and spacing are set aside ("Ana  Ruiz" for "ana ruiz").
+    /// A session under such a name would split one person's records in two.
+    pub fn name_collision(&self, name: &str) -> Result<Option<String>, RecordsError> {
+        let key = same_person(name);
+        Ok(self
+            .trainees()?
+            .into_iter()
+            .map(|(other, _)| other)
+            .find(|other| other != name && same_person(other) == key))
+    }
+
     pub fn trainees(&self) -> Result<Vec<(String, Option<String>)>, RecordsError> {
         self.rows("SELECT name, study_group FROM trainees ORDER BY name", &[])?
             .iter()
@@ -934,6 +954,25 @@ mod tests {
             contacts: 1,
             detail: "{}".into(),
         }
+    }
+
+    #[test]
+    fn a_name_that_is_another_trainees_to_a_person_is_found() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = Records::open(&dir.path().join("records.sqlite")).unwrap();
+        db.trainee("Ana Ruiz", "now").unwrap();
+        db.trainee("Ben", "now").unwrap();
+        for same in ["ana ruiz", "  Ana   Ruiz ", "ANA RUIZ"] {
+            assert_eq!(
+                db.name_collision(same).unwrap().as_deref(),
+                Some("Ana Ruiz"),
+                "{same:?}"
+            );
+        }
+        // The name itself, and names that differ in letters, are not collisions.
+        assert_eq!(db.name_collision("Ana Ruiz").unwrap(), None);
+        assert_eq!(db.name_collision("Ana Ruiz-Lopez").unwrap(), None);
+        assert_eq!(db.name_collision("Bena").unwrap(), None);
     }
 
     #[test]

@@ -986,19 +986,26 @@ fn at_home(app: &mut App) -> bool {
     (twin::kinematics::forward(&q) - twin::kinematics::forward(&twin::board::HOME)).norm() < 0.002
 }
 
+/// The station's own records file as earlier work left it, opened before the station under
+/// `root` starts, and the directories `headless_station` gives it.
+fn records_before_start(root: &std::path::Path) -> (Dirs, records::db::Records) {
+    let dirs = Dirs {
+        config: root.join("config"),
+        data: root.join("data"),
+    };
+    std::fs::create_dir_all(&dirs.data).unwrap();
+    let db = records::db::Records::open(&station::records::database_path(&dirs)).unwrap();
+    (dirs, db)
+}
+
 #[test]
 fn a_course_moves_on_after_its_gate_is_met_twice_in_a_row_and_not_before() {
     use records::courses::{Assignee, Course};
     use station::courses::{CourseState, gate_parts};
     let tmp = tempfile::tempdir().unwrap();
-    let dirs = Dirs {
-        config: tmp.path().join("config"),
-        data: tmp.path().join("data"),
-    };
     // The instructor's course, in the station's own records, assigned to the trainee's group:
     // T1 until its time and path are met twice in a row, then T9.
-    std::fs::create_dir_all(&dirs.data).unwrap();
-    let db = records::db::Records::open(&station::records::database_path(&dirs)).unwrap();
+    let (_, db) = records_before_start(tmp.path());
     let parts = gate_parts();
     let course = Course::from_toml(
         "name = \"first reaches\"\n\
@@ -1107,4 +1114,42 @@ fn a_course_moves_on_after_its_gate_is_met_twice_in_a_row_and_not_before() {
     assert_eq!(tasks(&mut app), TaskChoice::Custom(vec!["T9".into()]));
     let third = session(&mut app, 3);
     assert_eq!(third.target.as_deref(), Some("T9"));
+}
+
+#[test]
+fn a_trainee_name_that_collides_with_anothers_starts_nothing_and_says_why() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (dirs, db) = records_before_start(tmp.path());
+    db.trainee("scripted trainee", "2026-12-23T09:00:00Z")
+        .unwrap();
+    drop(db);
+    let mut app = headless_station(tmp.path(), &["T1"], RigChoice::Simulated);
+    app.world_mut().resource_mut::<StationConfig>().trainee = "Scripted  Trainee".into();
+    run_until(&mut app, Duration::from_secs(10), connected);
+    app.world_mut().write_message(StartPractice);
+    for _ in 0..5 {
+        app.update();
+    }
+    assert!(app.world().get_resource::<PracticeRun>().is_none());
+    let why = app
+        .world()
+        .resource::<station::session::StartRefused>()
+        .0
+        .clone()
+        .expect("the refusal is said");
+    assert!(
+        why.contains("\"Scripted  Trainee\" collides with \"scripted trainee\""),
+        "{why}"
+    );
+    // Nothing was written under the colliding name.
+    assert!(!dirs.sessions().join("Scripted__Trainee").exists());
+    // The name as the records have it starts, and the refusal goes.
+    app.world_mut().resource_mut::<StationConfig>().trainee = "scripted trainee".into();
+    app.world_mut().write_message(StartPractice);
+    app.update();
+    assert!(app.world().get_resource::<PracticeRun>().is_some());
+    assert_eq!(
+        app.world().resource::<station::session::StartRefused>().0,
+        None
+    );
 }

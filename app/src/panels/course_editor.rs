@@ -21,7 +21,7 @@ pub(super) fn show(
     send: &mut Requests,
 ) {
     ui.heading("Course");
-    let (book, _) = match shown.answers.courses_of(&settings.trainee) {
+    let book = match shown.answers.courses_of(&settings.trainee) {
         None => {
             ui.horizontal(|ui| {
                 ui.spinner();
@@ -33,7 +33,7 @@ pub(super) fn show(
             ui.colored_label(palette::WARNING, format!("courses: {e}"));
             return;
         }
-        Some(Ok(answer)) => answer,
+        Some(Ok(records)) => &records.courses,
     };
     standing(ui, settings, shown);
     let change = |send: &mut Requests, change: CourseChange| {

@@ -92,6 +92,7 @@ struct Shown<'w> {
     records: Option<Res<'w, crate::records::RecordsLink>>,
     answers: Res<'w, Answers>,
     course: Res<'w, crate::courses::CourseState>,
+    refused: Res<'w, crate::session::StartRefused>,
 }
 
 /// What the panels send.

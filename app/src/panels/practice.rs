@@ -17,6 +17,9 @@ pub(super) fn show(
     let readout = &*shown.readout;
     let run = shown.run.as_deref();
     ui.heading("Practice");
+    if let Some(why) = &shown.refused.0 {
+        ui.colored_label(palette::FAULT, why);
+    }
     course_line(ui, shown);
     // The trainee's last recorded trial (its debrief, its path in the scene) until this
     // session has one of its own.

@@ -26,6 +26,11 @@ pub(super) fn show(
         ui.label("Trainee");
         ui.text_edit_singleline(&mut settings.trainee);
     });
+    if let Some(Ok(records)) = shown.answers.courses_of(&settings.trainee)
+        && let Some(why) = &records.collision
+    {
+        ui.colored_label(super::palette::FAULT, why);
+    }
     ui.horizontal(|ui| {
         use records::db::Phase;
         ui.label("Session");
