@@ -33,7 +33,10 @@ fn practise(app: &mut App) -> usize {
             .is_some_and(|r| r.ended)
     });
     let n = app.world().resource::<PracticeRun>().practice.results.len();
-    run_until(app, Duration::from_secs(10), |app| {
+    // Generous: this file's tests run stations side by side on a saturated machine, and the
+    // records thread runs at a lower priority (the commit's own latency is measured by
+    // `station records bench`, not here).
+    run_until(app, Duration::from_secs(30), |app| {
         *app.world()
             .resource::<RecordsLink>()
             .committed
@@ -252,7 +255,8 @@ fn the_lab_view_lists_the_trainees_of_two_stations_from_the_server() {
     };
     let url = support::fresh_database(&admin, "station_lab_view");
     let tmp = tempfile::tempdir().unwrap();
-    // Two stations, a trainee each, both pushing to the lab's server.
+    // Two stations, a trainee each, both pushing to the lab's server; the first is closed
+    // once its trials are there (the lab view reads the server, not the station).
     let mut apps = Vec::new();
     for (station, trainee) in [("room-1", "ana (room 1)"), ("room-2", "ben (room 2)")] {
         let dir = tmp.path().join(station);
@@ -268,10 +272,11 @@ fn the_lab_view_lists_the_trainees_of_two_stations_from_the_server() {
             let s = sync_status(app);
             s.connected && s.backlog == 0 && s.pushed as usize >= n
         });
+        apps.clear();
         apps.push(app);
     }
     // Station 2's lab page: both trainees, from the server, each with their station.
-    let app = &mut apps[1];
+    let app = &mut apps[0];
     let rules = app.world().resource::<StationConfig>().rules.clone();
     app.world_mut()
         .write_message(station::lookups::Lookup::Lab {
