@@ -274,8 +274,7 @@ fn draw_paths(
     run: Option<Res<PracticeRun>>,
     demo: Option<Res<Demonstration>>,
     models: Res<crate::models::Models>,
-    answers: Res<crate::lookups::Answers>,
-    config: Res<StationConfig>,
+    shown: Res<crate::scored_path::ShownTrial>,
     mut reference: Local<Option<(twin::board::TargetId, Vec<Vector3<f64>>)>>,
 ) {
     let mut target = None;
@@ -288,8 +287,10 @@ fn draw_paths(
     }
     // While a finished trial's scored path is shown (`scored_path.rs`), its demonstration
     // is beside it.
-    if let Some(shown) = crate::scored_path::shown_trial(run.as_deref(), &answers, &config)
-        .and_then(|r| r.target)
+    if let Some(shown) = shown
+        .0
+        .as_ref()
+        .and_then(|r| r.target.as_deref())
         .and_then(|t| t.parse().ok())
     {
         target = Some(shown);

@@ -27,9 +27,27 @@ const GIVE_WAY_M: f64 = 0.02;
 #[derive(Component)]
 struct StretchLabel;
 
+/// The trial whose scored path is shown this frame ([`shown_trial`], worked out once a frame
+/// for the path, its label and the demonstration beside it).
+#[derive(Resource, Default)]
+pub struct ShownTrial(pub Option<TrialResult>);
+
 pub(crate) fn plugin(app: &mut App) {
-    app.add_systems(Startup, spawn_label)
-        .add_systems(Update, (draw_scored_path, place_stretch_label).chain());
+    app.init_resource::<ShownTrial>()
+        .add_systems(Startup, spawn_label)
+        .add_systems(
+            Update,
+            (pick_shown_trial, draw_scored_path, place_stretch_label).chain(),
+        );
+}
+
+fn pick_shown_trial(
+    run: Option<Res<PracticeRun>>,
+    answers: Res<Answers>,
+    config: Res<StationConfig>,
+    mut shown: ResMut<ShownTrial>,
+) {
+    shown.0 = shown_trial(run.as_deref(), &answers, &config);
 }
 
 fn spawn_label(mut commands: Commands) {
@@ -99,18 +117,12 @@ fn tip(q: &twin::joints::JointVector) -> Vector3<f64> {
 
 fn draw_scored_path(
     mut gizmos: Gizmos,
-    run: Option<Res<PracticeRun>>,
-    answers: Res<Answers>,
-    config: Res<StationConfig>,
+    shown: Res<ShownTrial>,
     covered: Res<SceneCovered>,
     mut label: Query<(&mut Text, &mut Visibility), With<StretchLabel>>,
 ) {
-    let trial = if covered.0 {
-        None
-    } else {
-        shown_trial(run.as_deref(), &answers, &config)
-    };
-    let debrief = trial.as_ref().and_then(|t| t.debrief.as_ref());
+    let trial = shown.0.as_ref().filter(|_| !covered.0);
+    let debrief = trial.and_then(|t| t.debrief.as_ref());
     let Some(d) = debrief.filter(|d| d.positions.len() > 1) else {
         if let Ok((_, mut v)) = label.single_mut() {
             *v = Visibility::Hidden;
@@ -153,15 +165,13 @@ fn draw_scored_path(
 
 fn place_stretch_label(
     camera: Query<(&Camera, &GlobalTransform), With<Camera3d>>,
-    run: Option<Res<PracticeRun>>,
-    answers: Res<Answers>,
-    config: Res<StationConfig>,
+    shown: Res<ShownTrial>,
     mut label: Query<&mut Node, With<StretchLabel>>,
 ) {
     let Ok((camera, at)) = camera.single() else {
         return;
     };
-    let Some(trial) = shown_trial(run.as_deref(), &answers, &config) else {
+    let Some(trial) = &shown.0 else {
         return;
     };
     let Some(d) = trial.debrief.as_ref().filter(|d| d.positions.len() > 1) else {
