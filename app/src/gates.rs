@@ -212,16 +212,8 @@ mod tests {
 
     fn trial(target: &str, outcome: Outcome, time_s: f64, score: f64) -> TrialResult {
         TrialResult {
-            index: 0,
-            target: Some(target.into()),
             outcome,
-            time_s,
-            d_w: Some(0.5),
-            score,
-            path_length_m: 0.1,
-            contacts: 0,
-            note: None,
-            debrief: None,
+            ..TrialResult::reached_for_tests(target, time_s, score)
         }
     }
 

@@ -144,18 +144,7 @@ mod tests {
     use records::cusum::CusumSettings;
 
     fn trial(target: &str, time_s: f64) -> TrialResult {
-        TrialResult {
-            index: 0,
-            target: Some(target.into()),
-            outcome: Outcome::Reached,
-            time_s,
-            d_w: Some(0.5),
-            score: 50.0,
-            path_length_m: 0.1,
-            contacts: 0,
-            note: None,
-            debrief: None,
-        }
+        TrialResult::reached_for_tests(target, time_s, 50.0)
     }
 
     fn t1_gate() -> Gate {

@@ -73,6 +73,26 @@ pub struct TrialResult {
     pub debrief: Option<learning::debrief::TrialDebrief>,
 }
 
+#[cfg(test)]
+impl TrialResult {
+    /// A reached trial of the tests of gates, courses, the lab and the report: D_w 0.5, no
+    /// debrief; a test changes the field it is about.
+    pub(crate) fn reached_for_tests(target: &str, time_s: f64, score: f64) -> TrialResult {
+        TrialResult {
+            index: 0,
+            target: Some(target.into()),
+            outcome: Outcome::Reached,
+            time_s,
+            d_w: Some(0.5),
+            score,
+            path_length_m: 0.1,
+            contacts: 0,
+            note: None,
+            debrief: None,
+        }
+    }
+}
+
 /// The trial in progress, as the live panels show it.
 #[derive(Clone, Debug)]
 pub struct Live {

@@ -318,16 +318,9 @@ mod tests {
 
     fn trial(target: &str, time_s: f64, outcome: Outcome) -> TrialResult {
         TrialResult {
-            index: 0,
-            target: Some(target.into()),
             outcome,
-            time_s,
             d_w: Some(0.4),
-            score: 40.0 - time_s,
-            path_length_m: 0.1,
-            contacts: 0,
-            note: None,
-            debrief: None,
+            ..TrialResult::reached_for_tests(target, time_s, 40.0 - time_s)
         }
     }
 
