@@ -1,21 +1,19 @@
 //! Tool–board contacts (rapier): the tip is a small kinematic sensor that follows the rig's
-//! measured joints, the board a fixed box whose top lies 1 mm below the target plane. A
-//! contact is the tip pressing into the board; each one that begins during a trial counts.
+//! measured joints, the board a fixed box whose top lies 1 mm below the target plane (both
+//! shaped as [`twin::board::touches_board`], which the debrief counts from the control
+//! samples). A contact is the tip pressing into the board; each one that begins during a
+//! trial counts, every frame (the live count), where the debrief sees only touches that
+//! last to a control sample.
 
 use bevy::prelude::*;
 use bevy_rapier3d::prelude::*;
 use nalgebra::Vector3;
-use twin::board::TARGET_PLANE_Z;
+use twin::board::{BOARD_BELOW_TARGETS_M, BOARD_HALF_SIDE_M, TARGET_PLANE_Z, TIP_RADIUS_M};
 use twin::kinematics::forward;
 
 use crate::rig_link::RigStatus;
 use crate::scene::to_bevy;
 use crate::session::PracticeRun;
-
-/// The tip's collider radius.
-pub const TIP_RADIUS_M: f32 = 0.0005;
-/// How far below the target plane the board's surface lies.
-pub const BOARD_BELOW_TARGETS_M: f64 = 0.001;
 
 #[derive(Component)]
 pub struct TipProbe;
@@ -43,13 +41,13 @@ fn spawn_bodies(mut commands: Commands) {
     commands.spawn((
         BoardBody,
         RigidBody::Fixed,
-        Collider::cuboid(0.21, 0.005, 0.21),
+        Collider::cuboid(BOARD_HALF_SIDE_M as f32, 0.005, BOARD_HALF_SIDE_M as f32),
         Transform::from_translation(top - Vec3::Y * 0.005),
     ));
     commands.spawn((
         TipProbe,
         RigidBody::KinematicPositionBased,
-        Collider::ball(TIP_RADIUS_M),
+        Collider::ball(TIP_RADIUS_M as f32),
         Sensor,
         ActiveEvents::COLLISION_EVENTS,
         ActiveCollisionTypes::default() | ActiveCollisionTypes::KINEMATIC_STATIC,

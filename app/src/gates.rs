@@ -30,12 +30,13 @@ pub struct Gate {
 
 /// The motion metrics a gate holds a trainee to (the wrist's roll and the reaction are
 /// left out: experts differ in both, and the time already counts the reaction).
-pub const GATED: [Metric; 5] = [
+pub const GATED: [Metric; 6] = [
     Metric::Overshoot,
     Metric::Submovements,
     Metric::Idle,
     Metric::PathRatio,
     Metric::Tremor,
+    Metric::Contacts,
 ];
 
 /// What a trial missed of its gate.
@@ -255,6 +256,7 @@ mod tests {
                 idle_s,
                 tremor_mm: 0.2,
                 roll_used_rad: 0.1,
+                contacts: 0,
             },
             findings: Vec::new(),
             stretch: None,

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 use records::courses::CourseBook;
 use records::cusum::CusumTest;
+use records::study::html_escape;
 
 use crate::gates::{CONSECUTIVE, Gate, progress};
 use crate::lab::trainee_row;
@@ -25,13 +26,6 @@ pub struct ReportInput<'a> {
     pub test: &'a CusumTest,
     /// Where the records were read (said in the report).
     pub place: &'a str,
-}
-
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
 }
 
 /// Writes the report into `dir` (made if needed): `index.html`, `curves.png`, `cusum.png`.
@@ -72,28 +66,28 @@ fn html(input: &ReportInput<'_>, row: &crate::lab::TraineeRow) -> String {
          .miss{{color:#a05000}}.good{{color:#207020}}img{{max-width:100%}}\
          @media print{{h2{{page-break-before:auto}}img{{page-break-inside:avoid}}}}</style>\n\
          <h1>{name}: training report</h1>\n",
-        name = escape(input.trainee)
+        name = html_escape(input.trainee)
     );
     h.push_str(&format!(
         "<p>Group: {}. {} trials in {} sessions; the last on {}. Records: {}. Written {}.</p>\n",
-        escape(input.group.as_deref().unwrap_or("none")),
+        html_escape(input.group.as_deref().unwrap_or("none")),
         row.trials,
         row.sessions,
-        escape(row.last_session.as_deref().unwrap_or("–")),
-        escape(input.place),
+        html_escape(row.last_session.as_deref().unwrap_or("–")),
+        html_escape(input.place),
         twin::clock::now_rfc3339_utc()
     ));
     match &row.course {
         Some((course, step)) => h.push_str(&format!(
             "<p>Course <b>{}</b>: {}.</p>\n",
-            escape(course),
-            escape(step)
+            html_escape(course),
+            html_escape(step)
         )),
         None => h.push_str("<p>No course assigned.</p>\n"),
     }
     h.push_str(&format!(
         "<h2>Learning curves</h2>\n<p>Each trial's time, D_w and score (eq. 6), across sessions; hollow marks did not reach their target. {}</p>\n<img src=curves.png alt=\"learning curves\">\n",
-        escape(learning::imitation::D_W_TRAINED_ON)
+        html_escape(learning::imitation::D_W_TRAINED_ON)
     ));
 
     h.push_str(&format!(
@@ -114,7 +108,7 @@ fn html(input: &ReportInput<'_>, row: &crate::lab::TraineeRow) -> String {
         let back = p.holding_back.map_or(String::new(), |(m, n)| {
             format!(
                 "<span class=miss>{} ({n} of {})</span>",
-                escape(&m.words()),
+                html_escape(&m.words()),
                 p.attempts.min(5)
             )
         });
@@ -149,7 +143,7 @@ fn html(input: &ReportInput<'_>, row: &crate::lab::TraineeRow) -> String {
         .unwrap_or_default();
     h.push_str(&format!(
         "<h2>Last session ({})</h2>\n<table><tr><th>#</th><th>task</th><th>result</th><th>time</th><th>D_w</th><th>score</th><th>where it cost the most</th><th>outside the experts' range</th></tr>\n",
-        escape(&last_session)
+        html_escape(&last_session)
     ));
     for (k, (_, t)) in input
         .history
@@ -166,11 +160,11 @@ fn html(input: &ReportInput<'_>, row: &crate::lab::TraineeRow) -> String {
             Some(d) => (
                 d.stretch
                     .as_ref()
-                    .map_or(String::new(), |s| escape(&s.words)),
+                    .map_or(String::new(), |s| html_escape(&s.words)),
                 d.findings
                     .iter()
                     .filter(|f| f.outside)
-                    .map(|f| escape(&f.words))
+                    .map(|f| html_escape(&f.words))
                     .collect::<Vec<_>>()
                     .join("<br>"),
             ),
@@ -179,7 +173,7 @@ fn html(input: &ReportInput<'_>, row: &crate::lab::TraineeRow) -> String {
         h.push_str(&format!(
             "<tr><td>{}</td><td>{}</td><td>{result}</td><td>{:.1} s</td><td>{}</td><td>{:.1}</td><td>{stretch}</td><td class=miss>{outside}</td></tr>\n",
             k + 1,
-            escape(t.target.as_deref().unwrap_or("–")),
+            html_escape(t.target.as_deref().unwrap_or("–")),
             t.time_s,
             t.d_w.map_or("–".into(), |d| format!("{d:.2}")),
             t.score

@@ -10,7 +10,7 @@
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
-use twin::board::{CONTROL_PERIOD, HOME, TargetId};
+use twin::board::{CONTROL_PERIOD, HOME, TargetId, touches_board};
 use twin::joints::JointVector;
 use twin::kinematics::forward;
 
@@ -43,6 +43,9 @@ pub struct MotionMetrics {
     pub tremor_mm: f64,
     /// The wrist's roll, turned in all (either way), rad.
     pub roll_used_rad: f64,
+    /// Times the tip came down onto the board ([`touches_board`]) between two samples.
+    #[serde(default)]
+    pub contacts: usize,
 }
 
 /// The tip at each sample.
@@ -111,6 +114,7 @@ pub fn metrics(positions: &[JointVector], target: TargetId, period: f64) -> Moti
             idle_s: 0.0,
             tremor_mm: 0.0,
             roll_used_rad: 0.0,
+            contacts: 0,
         };
     }
     let goal = target.position();
@@ -153,6 +157,11 @@ pub fn metrics(positions: &[JointVector], target: TargetId, period: f64) -> Moti
         .windows(2)
         .map(|p| (p[1][3] - p[0][3]).abs())
         .sum();
+    // A touch that began before the first sample is not this trial's.
+    let contacts = tip
+        .windows(2)
+        .filter(|w| !touches_board(&w[0]) && touches_board(&w[1]))
+        .count();
     MotionMetrics {
         time_s: (n - 1) as f64 * period,
         reaction_s: moved as f64 * period,
@@ -162,6 +171,7 @@ pub fn metrics(positions: &[JointVector], target: TargetId, period: f64) -> Moti
         idle_s: idle,
         tremor_mm: 1000.0 * tremor,
         roll_used_rad: roll,
+        contacts,
     }
 }
 
@@ -176,10 +186,11 @@ pub enum Metric {
     Idle,
     Tremor,
     RollUsed,
+    Contacts,
 }
 
 impl Metric {
-    pub const ALL: [Metric; 8] = [
+    pub const ALL: [Metric; 9] = [
         Metric::Time,
         Metric::Reaction,
         Metric::PathRatio,
@@ -188,6 +199,7 @@ impl Metric {
         Metric::Idle,
         Metric::Tremor,
         Metric::RollUsed,
+        Metric::Contacts,
     ];
 
     pub fn of(self, m: &MotionMetrics) -> f64 {
@@ -200,6 +212,7 @@ impl Metric {
             Metric::Idle => m.idle_s,
             Metric::Tremor => m.tremor_mm,
             Metric::RollUsed => m.roll_used_rad,
+            Metric::Contacts => m.contacts as f64,
         }
     }
 
@@ -213,6 +226,7 @@ impl Metric {
             Metric::Idle => "idle",
             Metric::Tremor => "tremor",
             Metric::RollUsed => "wrist roll",
+            Metric::Contacts => "contacts",
         }
     }
 
@@ -232,7 +246,7 @@ impl Metric {
                 format!("{v:.1}")
             }
             Metric::PathRatio | Metric::RollUsed => format!("{v:.2}"),
-            Metric::Submovements => format!("{v:.0}"),
+            Metric::Submovements | Metric::Contacts => format!("{v:.0}"),
         }
     }
 
@@ -241,7 +255,7 @@ impl Metric {
             Metric::Time | Metric::Reaction | Metric::Idle => " s",
             Metric::PathRatio => "× the straight line",
             Metric::Overshoot | Metric::Tremor => " mm",
-            Metric::Submovements => "",
+            Metric::Submovements | Metric::Contacts => "",
             Metric::RollUsed => " rad",
         }
     }
@@ -257,6 +271,7 @@ impl Metric {
             Metric::Idle => "stood still on the way longer than the experts",
             Metric::Tremor => "the tip shook more than the experts'",
             Metric::RollUsed => "turned the wrist more than the experts",
+            Metric::Contacts => "touched the board more often than the experts",
         }
     }
 }
@@ -340,7 +355,7 @@ impl Metric {
             Metric::Time | Metric::Reaction | Metric::Idle => CONTROL_PERIOD,
             Metric::PathRatio => 0.02,
             Metric::Overshoot => 1.0,
-            Metric::Submovements => 0.5,
+            Metric::Submovements | Metric::Contacts => 0.5,
             Metric::Tremor => 0.1,
             Metric::RollUsed => 0.05,
         }
@@ -619,6 +634,76 @@ mod tests {
             .collect();
         assert!(outside.is_empty(), "{outside:?}");
         assert_eq!(found.len(), Metric::ALL.len());
+    }
+
+    #[test]
+    fn each_touch_of_the_board_counts_once_and_the_experts_touch_it_less() {
+        let target = TargetId::new(6).unwrap();
+        let ranges = ExpertRanges::measure(target, 6);
+        let q = expert_trial(
+            ExpertStyle::Brisk,
+            target,
+            78,
+            1.0,
+            &Degradation::NONE,
+            Wrist::Style,
+        );
+        let clean = metrics(&q, target, CONTROL_PERIOD);
+        // The same reach pressed 2 mm into the board in four stretches of three samples each,
+        // the last one on the last samples (still touching when the trial ended: one touch).
+        // The experts graze the board now and then (their tip dips up to 1 mm below the
+        // targets), so four more touches than an expert's are needed to stand out.
+        let n = q.len();
+        let pressed_at = |k: usize| {
+            [n / 5, 2 * n / 5, 3 * n / 5]
+                .iter()
+                .any(|&a| (a..a + 3).contains(&k))
+                || k + 3 >= n
+        };
+        let pressed: Vec<JointVector> = q
+            .iter()
+            .enumerate()
+            .map(|(k, q)| {
+                if pressed_at(k) {
+                    let tip = forward(q);
+                    let low =
+                        nalgebra::Vector3::new(tip.x, tip.y, twin::board::TARGET_PLANE_Z - 0.002);
+                    twin::kinematics::inverse(&low, q[3]).unwrap()
+                } else {
+                    *q
+                }
+            })
+            .collect();
+        let touched = metrics(&pressed, target, CONTROL_PERIOD);
+        // Counted exactly on a path made for it: 3 mm above the board, down 2 mm below it in
+        // three runs of samples; a run on the first sample began before the trial.
+        let low = [0usize, 1, 7, 8, 9, 15, 22, 23];
+        let made: Vec<JointVector> = (0..30)
+            .map(|k| {
+                let along = forward(&HOME).lerp(&target.position(), k as f64 / 29.0);
+                let z = twin::board::TARGET_PLANE_Z + if low.contains(&k) { -0.002 } else { 0.003 };
+                twin::kinematics::inverse(&nalgebra::Vector3::new(along.x, along.y, z), 0.0)
+                    .unwrap()
+            })
+            .collect();
+        assert_eq!(metrics(&made, target, CONTROL_PERIOD).contacts, 3);
+        // A stretch that joins a touch the expert made anyway adds none.
+        assert!(
+            (clean.contacts + 1..=clean.contacts + 4).contains(&touched.contacts),
+            "{} then {}",
+            clean.contacts,
+            touched.contacts
+        );
+        assert!(touched.contacts >= 4, "{}", touched.contacts);
+        assert!(ranges.range(Metric::Contacts).1 < 4.0 - 0.5, "{ranges:?}");
+        let found = findings(&touched, &ranges);
+        let contacts = found.iter().find(|f| f.metric == Metric::Contacts).unwrap();
+        assert!(contacts.outside, "{}", contacts.words);
+        assert!(
+            contacts.words.contains("touched the board"),
+            "{}",
+            contacts.words
+        );
     }
 
     #[test]

@@ -166,10 +166,13 @@ fn fmt(x: Option<f64>) -> String {
     x.map_or("—".into(), |v| format!("{v:.1}"))
 }
 
-fn escape(s: &str) -> String {
+/// Text made safe for HTML, in an element or a quoted attribute (the study report and the
+/// station's trainee report).
+pub fn html_escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn html_report(study: &StudyResults) -> String {
@@ -185,8 +188,8 @@ fn html_report(study: &StudyResults) -> String {
             "<table border=1 cellpadding=4><tr><th>group</th><th>mean improvement</th><th>SD</th><th>n</th></tr>\
              <tr><td>{}</td><td>{:.2}</td><td>{:.2}</td><td>{}</td></tr><tr><td>{}</td><td>{:.2}</td><td>{:.2}</td><td>{}</td></tr></table>\n\
              <p>Student (pooled): t = {:.3}, df = {:.0}, two-sided p = {:.4}. Welch: t = {:.3}, df = {:.1}, p = {:.4}.</p>\n",
-            escape(&c.a), c.summary_a.mean, c.summary_a.sd, c.summary_a.n,
-            escape(&c.b), c.summary_b.mean, c.summary_b.sd, c.summary_b.n,
+            html_escape(&c.a), c.summary_a.mean, c.summary_a.sd, c.summary_a.n,
+            html_escape(&c.b), c.summary_b.mean, c.summary_b.sd, c.summary_b.n,
             c.student.t, c.student.df, c.student.p_two_sided, c.welch.t, c.welch.df, c.welch.p_two_sided
         )),
         None => h.push_str("<p>No comparison yet: two groups with at least two trainees with both tests each are needed.</p>\n"),
@@ -195,8 +198,8 @@ fn html_report(study: &StudyResults) -> String {
     for t in &study.trainees {
         h.push_str(&format!(
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
-            escape(&t.trainee),
-            escape(t.group.as_deref().unwrap_or("—")),
+            html_escape(&t.trainee),
+            html_escape(t.group.as_deref().unwrap_or("—")),
             fmt(t.pre),
             fmt(t.post),
             fmt(t.improvement),

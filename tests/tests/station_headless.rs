@@ -268,35 +268,104 @@ fn the_workbench_finds_a_hidden_effect_in_a_recording_and_the_error_falls() {
     );
 }
 
-/// A hand that pushes the tip 5 mm into the board under T0 (not a reach: 5 mm off).
-fn pressing_hand(
+/// The scripted trainee who touches the board on the way: down onto it (2 mm into it) and up
+/// again at points along the reach, staying each time long enough for a control sample
+/// (0.2 s of the rig's time), then on to the target.
+#[derive(Resource, Default)]
+struct Dips {
+    /// Touches made so far, and whether the tip is down now (since when, rig ms).
+    made: usize,
+    down_since_ms: Option<u32>,
+}
+
+const DIPS: usize = 3;
+
+fn dipping_hand(
     link: Option<Res<RigLink>>,
     status: Res<RigStatus>,
+    run: Option<Res<PracticeRun>>,
     mut hand: ResMut<HandCommand>,
+    mut dips: ResMut<Dips>,
 ) {
-    let Some(link) = link else { return };
-    let q = status.q;
-    let mut goal_tip = TargetId::new(0).unwrap().position();
-    goal_tip.z -= 0.005;
-    let u = steer(q, &goal_tip);
+    let (Some(link), Some(run), Some(state)) = (link, run, status.state.as_ref()) else {
+        return;
+    };
+    let Some(target) = run.practice.remaining().first().copied() else {
+        link.command([0.0; 4]);
+        return;
+    };
+    let tip = twin::kinematics::forward(&status.q);
+    let home = twin::kinematics::forward(&twin::board::HOME);
+    let aim = if dips.made < DIPS {
+        // The k-th touch a quarter, a half and three quarters of the way.
+        let mut at = home.lerp(
+            &target.position(),
+            (dips.made + 1) as f64 / (DIPS + 1) as f64,
+        );
+        match dips.down_since_ms {
+            None => {
+                at.z = twin::board::TARGET_PLANE_Z - 0.002;
+                if twin::board::touches_board(&tip) {
+                    dips.down_since_ms = Some(state.time_ms);
+                }
+            }
+            Some(since) => {
+                if state.time_ms < since + 200 {
+                    at.z = twin::board::TARGET_PLANE_Z - 0.002;
+                } else {
+                    at.z = twin::board::TARGET_PLANE_Z + 0.004;
+                    if tip.z > twin::board::TARGET_PLANE_Z + 0.003 {
+                        dips.made += 1;
+                        dips.down_since_ms = None;
+                    }
+                }
+            }
+        }
+        at
+    } else {
+        target.position()
+    };
+    let u = steer(status.q, &aim);
     link.command(u);
     hand.0 = u;
 }
 
 #[test]
-fn pressing_into_the_board_counts_a_contact() {
+fn touching_the_board_is_counted_live_and_in_the_debrief_alike_against_the_experts() {
     let tmp = tempfile::tempdir().unwrap();
     let mut app = headless_station(tmp.path(), &["T0"], RigChoice::Simulated);
-    app.add_systems(Update, pressing_hand);
+    app.init_resource::<Dips>();
+    app.add_systems(Update, dipping_hand);
     run_until(&mut app, Duration::from_secs(10), connected);
     app.world_mut().write_message(StartPractice);
-    run_until(&mut app, Duration::from_secs(20), |app| {
+    run_until(&mut app, Duration::from_secs(60), |app| {
         app.world()
             .get_resource::<PracticeRun>()
-            .and_then(|r| r.practice.live())
-            .is_some_and(|l| l.contacts >= 1)
+            .is_some_and(|r| r.ended)
     });
-    assert!(app.world().resource::<station::contacts::ContactCount>().0 >= 1);
+    assert_eq!(app.world().resource::<Dips>().made, DIPS);
+    let readout = app.world().resource::<station::session::LiveReadout>();
+    let last = readout.last_result.clone().expect("a trial ended");
+    assert_eq!(last.outcome, Outcome::Reached, "{last:?}");
+    // The physics saw every touch (and any the final approach made), each once.
+    assert!(last.contacts as usize >= DIPS, "{last:?}");
+    assert!(app.world().resource::<station::contacts::ContactCount>().0 >= DIPS as u32);
+    // The debrief counts the same touches from the control samples, the shape of the
+    // physics' colliders: each lasted past a sample, so the two counts agree.
+    let debrief = last.debrief.expect("a debrief with the discriminator");
+    assert_eq!(debrief.metrics.contacts, last.contacts as usize);
+    let contacts = debrief
+        .findings
+        .iter()
+        .find(|f| f.metric == learning::debrief::Metric::Contacts)
+        .unwrap();
+    eprintln!("{} (live count {})", contacts.words, last.contacts);
+    assert!(contacts.outside, "{}", contacts.words);
+    assert!(
+        contacts.words.contains("touched the board"),
+        "{}",
+        contacts.words
+    );
 }
 
 #[test]

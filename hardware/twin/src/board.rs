@@ -15,6 +15,23 @@ pub const EPISODE_STEPS: usize = 40;
 /// Number of targets on the board.
 pub const N_TARGETS: usize = 12;
 
+/// The board's surface lies this far below the target plane (the targets are marks on it,
+/// and the tip on a target just clears it).
+pub const BOARD_BELOW_TARGETS_M: f64 = 0.001;
+/// Half the board's side: it is square, centred under the tool's pivot.
+pub const BOARD_HALF_SIDE_M: f64 = 0.21;
+/// The tool's tip, taken as a ball of this radius.
+pub const TIP_RADIUS_M: f64 = 0.0005;
+
+/// Whether the tip at `tip` touches (or is pressed into) the board: the station's physics
+/// collider and the debrief's contact count are both this shape.
+pub fn touches_board(tip: &Vector3<f64>) -> bool {
+    let surface = TARGET_PLANE_Z - BOARD_BELOW_TARGETS_M;
+    tip.x.abs() <= BOARD_HALF_SIDE_M
+        && tip.y.abs() <= BOARD_HALF_SIDE_M
+        && tip.z - TIP_RADIUS_M <= surface
+}
+
 /// Reward constants (paper §III-D): `r = λ - c3·Δ + c4·exp(-Δ)`, Δ in millimetres.
 pub const REWARD_LAMBDA: f64 = 10.0;
 pub const REWARD_C3: f64 = 0.5;
@@ -119,6 +136,22 @@ mod tests {
         );
         assert_eq!("T11".parse::<TargetId>().unwrap().index(), 11);
         assert!("T12".parse::<TargetId>().is_err());
+    }
+
+    #[test]
+    fn the_tip_on_a_target_clears_the_board_and_half_a_millimetre_lower_touches_it() {
+        for t in TargetId::all() {
+            let p = t.position();
+            assert!(!touches_board(&p), "{t}");
+            assert!(touches_board(&(p - Vector3::z() * 0.0005)), "{t}");
+        }
+        assert!(!touches_board(&forward(&HOME)));
+        // Off the board's edge nothing is touched, however low.
+        assert!(!touches_board(&Vector3::new(
+            0.22,
+            0.0,
+            TARGET_PLANE_Z - 0.01
+        )));
     }
 
     #[test]
