@@ -788,31 +788,42 @@ fn cogging_guesses(data: &JointData, base: &JointModel) -> Vec<Effect> {
         .map(|w| (w[1] - w[0]) / series.period)
         .collect();
     let peaks = angle_periodogram(angle, &rate);
-    let mut chosen: Vec<f64> = Vec::new();
-    for &(n, _) in &peaks {
-        if chosen.iter().all(|&c| (c - n).abs() > 0.05 * c) {
-            chosen.push(n);
+    // Each period with the amplitude of its own sinusoid in the rate (the explained sum of
+    // squares is n·A²/2), not the whole residual's size: beside a larger effect (a friction,
+    // a drag) that would start the ripple many times too strong, where the fit trades the
+    // servo's lag against it and stalls.
+    let samples = rate.len().max(1) as f64;
+    let mut chosen: Vec<(f64, f64)> = Vec::new();
+    for &(n, power) in &peaks {
+        if chosen.iter().all(|&(c, _)| (c - n).abs() > 0.05 * c) {
+            chosen.push((n, (2.0 * power / samples).sqrt()));
         }
         if chosen.len() == 2 {
             break;
         }
     }
-    let rms = (rate.iter().map(|r| r * r).sum::<f64>() / rate.len().max(1) as f64).sqrt();
-    let m = (rms / base.tau).max(1e-3);
     if chosen.is_empty() {
-        // No periodogram (a joint that barely turns): one period over what it does cover.
+        // No periodogram (a joint that barely turns): one period over what it does cover,
+        // at the residual's size.
         let span = angle
             .iter()
             .fold(0.0f64, |a, x| a.max((x - angle[0]).abs()));
-        chosen.push(if span > 0.0 {
-            std::f64::consts::TAU / span
-        } else {
-            1.0
-        });
+        let rms = (rate.iter().map(|r| r * r).sum::<f64>() / samples).sqrt();
+        chosen.push((
+            if span > 0.0 {
+                std::f64::consts::TAU / span
+            } else {
+                1.0
+            },
+            rms,
+        ));
     }
     chosen
         .into_iter()
-        .flat_map(|n| [0.0, std::f64::consts::PI].map(|p| Effect::Cogging { m, n, p }))
+        .flat_map(|(n, amplitude)| {
+            let m = (amplitude / base.tau).max(1e-3);
+            [0.0, std::f64::consts::PI].map(|p| Effect::Cogging { m, n, p })
+        })
         .collect()
 }
 
@@ -1302,9 +1313,26 @@ pub(crate) fn add_and_fit(
     kind: EffectKind,
     joint: Joint,
 ) -> JointFit {
-    let starts = initial_guesses(kind, joint, data, base)
+    let mut starts: Vec<JointModel> = initial_guesses(kind, joint, data, base)
         .into_iter()
         .map(|e| base.clone().with_effect(e))
         .collect();
+    // A lag that ran to its bound (the servo made instant to soak up what the model lacks,
+    // a large friction or ripple) is no start for the effect that was missing: from there a
+    // ripple is guessed forty times too strong and the fit trades the two and stalls. The
+    // same guesses are also tried from the joint's nominal lag and gain.
+    if base.tau < LAG_AT_ITS_BOUND {
+        let nominal = JointModel::nominal(joint);
+        let mut slow = base.clone();
+        (slow.k, slow.tau) = (nominal.k, nominal.tau);
+        starts.extend(
+            initial_guesses(kind, joint, data, &slow)
+                .into_iter()
+                .map(|e| slow.clone().with_effect(e)),
+        );
+    }
     best_of_starts(data, starts)
 }
+
+/// A fitted lag below this (twice its 1 ms bound) has run to the bound.
+const LAG_AT_ITS_BOUND: f64 = 2.0 * STEP;

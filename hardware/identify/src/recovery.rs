@@ -625,8 +625,8 @@ fn lesson_name(effects: &[EffectKind]) -> String {
     }
 }
 
-/// Runs the loop on the case and judges its lesson.
-pub fn run_case(case: &Case) -> Outcome {
+/// Runs the loop (adding at most `max_additions` effects) on the case and judges its lesson.
+pub fn run_case(case: &Case, max_additions: usize) -> Outcome {
     let truth_kinds: Vec<EffectKind> = {
         let mut k: Vec<EffectKind> = case.hidden.iter().map(|(e, _)| e.kind()).collect();
         k.sort();
@@ -653,7 +653,9 @@ pub fn run_case(case: &Case) -> Outcome {
         retries: 0,
         retries_kept: 0,
     };
-    let ran = catch_unwind(AssertUnwindSafe(|| judge(case, &mut outcome)));
+    let ran = catch_unwind(AssertUnwindSafe(|| {
+        judge(case, max_additions, &mut outcome)
+    }));
     if let Err(payload) = ran {
         let why = payload
             .downcast_ref::<String>()
@@ -669,14 +671,14 @@ pub fn run_case(case: &Case) -> Outcome {
     outcome
 }
 
-fn judge(case: &Case, outcome: &mut Outcome) {
+fn judge(case: &Case, max_additions: usize, outcome: &mut Outcome) {
     let m = &case.measurement;
     let split = Split::default_for(m.len());
     let data = Data::one_file(m, &split);
     let nominal = ActuatorModel::nominal();
     let floors = compare_data(&case.truth, &data).rmse;
     let (mut retries, mut kept_on) = (0, Vec::new());
-    let steps = workbench_loop(&nominal, &data, RECOVERY_MAX_ADDITIONS, |event| {
+    let steps = workbench_loop(&nominal, &data, max_additions, |event| {
         if let LoopEvent::RetryEnded {
             joint, best_so_far, ..
         } = event

@@ -70,7 +70,7 @@ fn a_fixed_sample_of_the_benchmark_ends_without_panic_or_false_explained() {
     let mut report = Report::default();
     for seed in [3, 8] {
         let case = draw_case(seed);
-        let outcome = run_case(&case);
+        let outcome = run_case(&case, identify::recovery::RECOVERY_MAX_ADDITIONS);
         eprintln!(
             "{}: {} -> {} right {} ({:.1}× floor)",
             seed, case.description, outcome.lesson, outcome.right, outcome.error_over_floor

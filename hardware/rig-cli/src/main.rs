@@ -154,6 +154,9 @@ enum Bench {
         /// into this directory, to run `rig calibrate` on them by hand.
         #[arg(long, value_name = "DIR")]
         save: Option<PathBuf>,
+        /// The most effects the loop may add per case.
+        #[arg(long, default_value_t = identify::recovery::RECOVERY_MAX_ADDITIONS)]
+        max_additions: usize,
     },
     /// Random and mutated frames through the decoder.
     Decoder {
@@ -287,7 +290,17 @@ fn run(cli: Cli) -> Result<()> {
             jobs,
             only,
             save,
-        }) => bench_recovery(cases, seed, &only, jobs, json, verbose, save.as_deref()),
+            max_additions,
+        }) => bench_recovery(
+            cases,
+            seed,
+            &only,
+            jobs,
+            json,
+            verbose,
+            save.as_deref(),
+            max_additions,
+        ),
     }
 }
 
@@ -608,6 +621,7 @@ fn bench_recovery(
     json: bool,
     verbose: bool,
     save: Option<&Path>,
+    max_additions: usize,
 ) -> Result<()> {
     use identify::recovery::{Report, draw_case, run_case};
     if let Some(dir) = save {
@@ -660,7 +674,7 @@ fn bench_recovery(
                             bar.suspend(|| eprintln!("rig: case {}: {e}", case.seed));
                         }
                     }
-                    let outcome = run_case(&case);
+                    let outcome = run_case(&case, max_additions);
                     if verbose {
                         // Printed even where the bar is hidden (stderr not a terminal).
                         bar.suspend(|| {
