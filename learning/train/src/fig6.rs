@@ -9,7 +9,12 @@
 //! target (final distance ≤ [`REACHED_MM`]).
 //!
 //! Jobs run on a small pool of threads (one per core); each job is deterministic from its task
-//! and seed, so the result does not depend on the number of threads.
+//! and seed, so the result does not depend on the number of threads, nor on the machine that
+//! ran it: the protocol splits into units (`train fig6 --unit I --units N`, job `j` in unit
+//! `j mod N`), each written as one file ([`UnitFile`]), and [`merge`] assembles them into the
+//! very results the one-machine run gives, refusing a missing unit or one of another protocol.
+//! The outputs hold no timing, so a merged run's files are the one-machine run's byte for
+//! byte; wall times go to `fig6_timing.json` alone.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -17,7 +22,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use plotters::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use twin::actuator::ActuatorModel;
 use twin::board::{TargetId, TaskSet};
 use twin::error::FileError;
@@ -48,14 +53,101 @@ pub struct ProtocolConfig {
     pub optimum: optimum::OptimumConfig,
 }
 
-/// One unit of work.
-#[derive(Clone, Copy, Debug)]
-enum Job {
-    Ppo(TargetId, u64),
+/// One job of the protocol (tasks by name in the unit files).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Job {
+    Ppo(#[serde(with = "task_name")] TargetId, u64),
     /// One shared policy on every task, for one seed.
     PpoShared(u64),
-    Ddpg(TargetId, u64),
-    Baselines(TargetId),
+    Ddpg(#[serde(with = "task_name")] TargetId, u64),
+    Baselines(#[serde(with = "task_name")] TargetId),
+}
+
+mod task_name {
+    use serde::{Deserialize, Deserializer, Serializer};
+    use twin::board::TargetId;
+
+    pub fn serialize<S: Serializer>(t: &TargetId, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&t.to_string())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<TargetId, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
+/// What a finished job produced: all the results need of it, and nothing of the machine.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobOutcome {
+    Ppo {
+        train: Curve,
+        test: Curve,
+        final_distance_mm: f64,
+    },
+    /// Per task of the protocol, in its order: the test curve and the final distance, mm.
+    PpoShared {
+        per_task: Vec<(Curve, f64)>,
+    },
+    Ddpg {
+        test: Curve,
+    },
+    Baselines {
+        rrt_returns: Vec<f64>,
+        expert_returns: Vec<f64>,
+        optimum_return: Option<f64>,
+    },
+}
+
+/// Every job of the protocol, in the order the one-machine run starts them.
+pub fn jobs(config: &ProtocolConfig) -> Vec<Job> {
+    let mut jobs = Vec::new();
+    // The shared runs are the longest jobs: first, so the pool ends evenly (and, dealt out
+    // in turn, they spread over the units).
+    if config.ppo_shared.is_some() {
+        jobs.extend((0..config.seeds).map(Job::PpoShared));
+    }
+    for &t in &config.tasks {
+        jobs.push(Job::Baselines(t));
+        for s in 0..config.seeds {
+            jobs.push(Job::Ppo(t, s));
+            jobs.push(Job::Ddpg(t, s));
+        }
+    }
+    jobs
+}
+
+/// Which share of the protocol one machine runs: job `j` belongs to unit `j mod count`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Unit {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Unit {
+    pub fn new(index: usize, count: usize) -> Result<Unit, TrainError> {
+        if count == 0 || index >= count {
+            return Err(TrainError::Input(format!(
+                "--unit {index} --units {count}: the unit must be one of 0..{count}"
+            )));
+        }
+        Ok(Unit { index, count })
+    }
+
+    pub fn file_name(self) -> String {
+        format!("fig6-unit-{}-of-{}.json", self.index, self.count)
+    }
+
+    fn jobs(self, all: &[Job]) -> Vec<Job> {
+        all.iter()
+            .enumerate()
+            .filter(|(j, _)| j % self.count == self.index)
+            .map(|(_, job)| *job)
+            .collect()
+    }
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -83,6 +175,8 @@ pub struct TaskResults {
 #[derive(Clone, Debug, Serialize)]
 pub struct ProtocolResults {
     pub tasks: BTreeMap<String, TaskResults>,
+    /// Kept out of the outputs (they are the same wherever and however fast they ran).
+    #[serde(skip)]
     pub wall_seconds: f64,
     pub completed: bool,
 }
@@ -93,25 +187,35 @@ pub fn run(
     interrupt: &Interrupt,
     progress: impl Fn(usize, usize, &str) + Sync,
 ) -> Result<ProtocolResults, TrainError> {
+    check(config)?;
+    let started = std::time::Instant::now();
+    let all = jobs(config);
+    let (done, completed) = run_jobs(config, &all, interrupt, progress)?;
+    Ok(ProtocolResults {
+        tasks: assemble(&config.tasks, done),
+        wall_seconds: started.elapsed().as_secs_f64(),
+        completed,
+    })
+}
+
+fn check(config: &ProtocolConfig) -> Result<(), TrainError> {
     if config.episodes == 0 || config.seeds == 0 {
         return Err(TrainError::Input(
             "episodes and seeds must be at least 1".into(),
         ));
     }
-    let started = std::time::Instant::now();
-    let mut jobs = Vec::new();
-    // The shared runs are the longest jobs: first, so the pool ends evenly.
-    if config.ppo_shared.is_some() {
-        jobs.extend((0..config.seeds).map(Job::PpoShared));
-    }
-    for &t in &config.tasks {
-        jobs.push(Job::Baselines(t));
-        for s in 0..config.seeds {
-            jobs.push(Job::Ppo(t, s));
-            jobs.push(Job::Ddpg(t, s));
-        }
-    }
-    let results: Mutex<BTreeMap<TargetId, TaskResults>> = Mutex::new(BTreeMap::new());
+    Ok(())
+}
+
+/// `jobs` on the configured threads; the outcomes in `jobs`' order, and whether every job
+/// ran (not interrupted).
+fn run_jobs(
+    config: &ProtocolConfig,
+    jobs: &[Job],
+    interrupt: &Interrupt,
+    progress: impl Fn(usize, usize, &str) + Sync,
+) -> Result<(Vec<(Job, JobOutcome)>, bool), TrainError> {
+    let outcomes: Mutex<Vec<Option<JobOutcome>>> = Mutex::new(vec![None; jobs.len()]);
     let next = AtomicUsize::new(0);
     let finished = AtomicUsize::new(0);
     let failure: Mutex<Option<TrainError>> = Mutex::new(None);
@@ -125,7 +229,7 @@ pub fn run(
                     }
                     let job = jobs[i];
                     match run_job(config, job, interrupt) {
-                        Ok(update) => update(&mut results.lock().unwrap()),
+                        Ok(outcome) => outcomes.lock().unwrap()[i] = Some(outcome),
                         Err(e) => {
                             *failure.lock().unwrap() = Some(e);
                             interrupt.set();
@@ -140,17 +244,276 @@ pub fn run(
     if let Some(e) = failure.into_inner().unwrap() {
         return Err(e);
     }
-    let completed = finished.load(Ordering::SeqCst) == jobs.len() && !interrupt.is_set();
-    Ok(ProtocolResults {
-        tasks: results
-            .into_inner()
-            .unwrap()
-            .into_iter()
-            .map(|(t, r)| (t.to_string(), r))
-            .collect(),
+    let outcomes = outcomes.into_inner().unwrap();
+    let completed = !interrupt.is_set() && outcomes.iter().all(Option::is_some);
+    let done = jobs
+        .iter()
+        .zip(outcomes)
+        .filter_map(|(job, o)| o.map(|o| (*job, o)))
+        .collect();
+    Ok((done, completed))
+}
+
+/// The per-task results from the jobs' outcomes, in any order (each run takes its seed's
+/// place in the lists).
+fn assemble(tasks: &[TargetId], done: Vec<(Job, JobOutcome)>) -> BTreeMap<String, TaskResults> {
+    let mut all: BTreeMap<TargetId, TaskResults> = BTreeMap::new();
+    for (job, outcome) in done {
+        match (job, outcome) {
+            (
+                Job::Ppo(task, seed),
+                JobOutcome::Ppo {
+                    train,
+                    test,
+                    final_distance_mm,
+                },
+            ) => {
+                let r = all.entry(task).or_default();
+                let at = seat(&mut r.ppo_seeds, seed);
+                r.ppo_train.insert(at, train);
+                r.ppo_test.insert(at, test);
+                r.ppo_final_distance_mm.insert(at, final_distance_mm);
+            }
+            (Job::PpoShared(seed), JobOutcome::PpoShared { per_task }) => {
+                for (&task, (curve, distance)) in tasks.iter().zip(per_task) {
+                    let r = all.entry(task).or_default();
+                    let at = seat(&mut r.ppo_shared_seeds, seed);
+                    r.ppo_shared_test.insert(at, curve);
+                    r.ppo_shared_final_distance_mm.insert(at, distance);
+                }
+            }
+            (Job::Ddpg(task, seed), JobOutcome::Ddpg { test }) => {
+                let r = all.entry(task).or_default();
+                let at = seat(&mut r.ddpg_seeds, seed);
+                r.ddpg_test.insert(at, test);
+            }
+            (
+                Job::Baselines(task),
+                JobOutcome::Baselines {
+                    rrt_returns,
+                    expert_returns,
+                    optimum_return,
+                },
+            ) => {
+                let r = all.entry(task).or_default();
+                r.rrt_returns = rrt_returns;
+                r.expert_returns = expert_returns;
+                r.optimum_return = optimum_return;
+            }
+            // `merge` checks every unit's outcomes against its jobs before this.
+            (job, outcome) => unreachable!("{job:?} with {outcome:?}"),
+        }
+    }
+    all.into_iter().map(|(t, r)| (t.to_string(), r)).collect()
+}
+
+/// The protocol's identity: everything its results depend on (not the threads), and this
+/// program's version. Units of different protocols never merge.
+pub fn fingerprint(config: &ProtocolConfig) -> String {
+    let described = format!(
+        "fig6 {} {:?} {:?} {} {} {} {:?} {:?} {:?} {:?}",
+        env!("CARGO_PKG_VERSION"),
+        config.model,
+        config.tasks,
+        config.seeds,
+        config.episodes,
+        config.rrt_runs,
+        config.ppo,
+        config.ppo_shared,
+        config.ddpg,
+        config.optimum,
+    );
+    // FNV-1a, 64 bits: stable across machines and builds, unlike std's hasher.
+    let hash = described.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    });
+    format!("{hash:016x}")
+}
+
+/// One unit's share of the protocol, as written to the shared directory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UnitFile {
+    /// [`fingerprint`] of the protocol.
+    pub protocol: String,
+    /// The protocol in words (tasks, seeds, episodes), for the merge's messages.
+    pub described: String,
+    pub unit: usize,
+    pub units: usize,
+    pub tasks: Vec<String>,
+    /// Every job of the protocol, in order (each unit's share is `j mod units`).
+    pub jobs: Vec<Job>,
+    /// This unit's jobs with what each produced.
+    pub done: Vec<(Job, JobOutcome)>,
+    pub wall_seconds: f64,
+}
+
+fn describe_protocol(config: &ProtocolConfig) -> String {
+    format!(
+        "tasks {}; {} seeds; {} episodes; {} RRT runs",
+        config
+            .tasks
+            .iter()
+            .map(|t| t.to_string())
+            .collect::<Vec<_>>()
+            .join(","),
+        config.seeds,
+        config.episodes,
+        config.rrt_runs
+    )
+}
+
+/// Runs one unit and writes it into `dir` (whole or not at all: an interrupted or failed
+/// unit leaves no file, so the merge names it missing). Returns the file written.
+pub fn run_unit(
+    config: &ProtocolConfig,
+    unit: Unit,
+    dir: &Path,
+    interrupt: &Interrupt,
+    progress: impl Fn(usize, usize, &str) + Sync,
+) -> Result<PathBuf, TrainError> {
+    check(config)?;
+    let started = std::time::Instant::now();
+    let all = jobs(config);
+    let mine = unit.jobs(&all);
+    let (done, completed) = run_jobs(config, &mine, interrupt, progress)?;
+    if !completed {
+        return Err(TrainError::Input(format!(
+            "interrupted: unit {} of {} not written",
+            unit.index, unit.count
+        )));
+    }
+    let file = UnitFile {
+        protocol: fingerprint(config),
+        described: describe_protocol(config),
+        unit: unit.index,
+        units: unit.count,
+        tasks: config.tasks.iter().map(|t| t.to_string()).collect(),
+        jobs: all,
+        done,
         wall_seconds: started.elapsed().as_secs_f64(),
-        completed,
-    })
+    };
+    std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
+    let path = dir.join(unit.file_name());
+    // `plots::put` writes beside and renames: a unit file is whole or absent.
+    plots::put(
+        dir,
+        &unit.file_name(),
+        &serde_json::to_string(&file).expect("serialises"),
+        &mut Vec::new(),
+    )?;
+    Ok(path)
+}
+
+/// The unit files of `dir`, checked to make one whole protocol, assembled into its results
+/// (and each unit's wall time, in unit order).
+pub fn merge(dir: &Path) -> Result<(ProtocolResults, Vec<f64>), TrainError> {
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| FileError::new(dir, format!("cannot read: {e}")))?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("fig6-unit-") && n.ends_with(".json"))
+        })
+        .collect();
+    paths.sort();
+    let mut units: Vec<(PathBuf, UnitFile)> = Vec::new();
+    for p in paths {
+        let text = std::fs::read_to_string(&p)
+            .map_err(|e| FileError::new(&p, format!("cannot read: {e}")))?;
+        let unit: UnitFile = serde_json::from_str(&text).map_err(|e| {
+            FileError::new(
+                &p,
+                format!(
+                    "not a unit of train fig6 (line {}, column {}): {e}",
+                    e.line(),
+                    e.column()
+                ),
+            )
+        })?;
+        units.push((p, unit));
+    }
+    let Some((first_path, first)) = units.first() else {
+        return Err(TrainError::Input(format!(
+            "{}: no unit files (fig6-unit-I-of-N.json) to merge",
+            dir.display()
+        )));
+    };
+    for (p, u) in &units[1..] {
+        if u.protocol != first.protocol || u.units != first.units || u.jobs != first.jobs {
+            return Err(TrainError::Input(format!(
+                "{} is a unit of another protocol ({}, {} units, protocol {}) than {} ({}, {} units, protocol {}): refusing to merge them",
+                p.display(),
+                u.described,
+                u.units,
+                u.protocol,
+                first_path.display(),
+                first.described,
+                first.units,
+                first.protocol
+            )));
+        }
+    }
+    let count = first.units;
+    let mut by_index: Vec<Option<&UnitFile>> = vec![None; count];
+    for (p, u) in &units {
+        let unit = Unit::new(u.unit, count)?;
+        if by_index[u.unit].is_some() {
+            return Err(TrainError::Input(format!(
+                "{}: unit {} of {count} is there twice",
+                p.display(),
+                u.unit
+            )));
+        }
+        let expected = unit.jobs(&u.jobs);
+        let got: Vec<Job> = u.done.iter().map(|(j, _)| *j).collect();
+        let matches = u.done.iter().all(|(job, outcome)| {
+            matches!(
+                (job, outcome),
+                (Job::Ppo(..), JobOutcome::Ppo { .. })
+                    | (Job::PpoShared(_), JobOutcome::PpoShared { .. })
+                    | (Job::Ddpg(..), JobOutcome::Ddpg { .. })
+                    | (Job::Baselines(_), JobOutcome::Baselines { .. })
+            )
+        });
+        if got != expected || !matches {
+            return Err(TrainError::Input(format!(
+                "{}: unit {} of {count} holds other jobs than its share of the protocol",
+                p.display(),
+                u.unit
+            )));
+        }
+        by_index[u.unit] = Some(u);
+    }
+    let missing: Vec<String> = (0..count)
+        .filter(|&i| by_index[i].is_none())
+        .map(|i| i.to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(TrainError::Input(format!(
+            "{}: unit{} {} of {count} missing (failed, or not run yet: train fig6 --unit I --units {count}); no partial table is written",
+            dir.display(),
+            if missing.len() > 1 { "s" } else { "" },
+            missing.join(", "),
+        )));
+    }
+    let tasks: Vec<TargetId> = first
+        .tasks
+        .iter()
+        .map(|t| t.parse().map_err(TrainError::Input))
+        .collect::<Result<_, _>>()?;
+    let present: Vec<&UnitFile> = by_index.into_iter().flatten().collect();
+    let walls = present.iter().map(|u| u.wall_seconds).collect();
+    let done = present.iter().flat_map(|u| u.done.clone()).collect();
+    Ok((
+        ProtocolResults {
+            tasks: assemble(&tasks, done),
+            wall_seconds: 0.0,
+            completed: true,
+        },
+        walls,
+    ))
 }
 
 fn describe(job: Job) -> String {
@@ -170,15 +533,11 @@ fn seat(seeds: &mut Vec<u64>, seed: u64) -> usize {
     at
 }
 
-/// What a finished job adds to the results, per task.
-type Update = Box<dyn FnOnce(&mut BTreeMap<TargetId, TaskResults>) + Send>;
-
-/// `update` applied to `task`'s results.
-fn on_task(task: TargetId, update: impl FnOnce(&mut TaskResults) + Send + 'static) -> Update {
-    Box::new(move |all| update(all.entry(task).or_default()))
-}
-
-fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<Update, TrainError> {
+fn run_job(
+    config: &ProtocolConfig,
+    job: Job,
+    interrupt: &Interrupt,
+) -> Result<JobOutcome, TrainError> {
     let env_of = |t: TargetId| EnvConfig::nominal(config.model.clone(), t);
     Ok(match job {
         Job::Ppo(task, seed) => {
@@ -191,13 +550,11 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _, _| {},
             )?;
-            on_task(task, move |r| {
-                let at = seat(&mut r.ppo_seeds, seed);
-                r.ppo_train.insert(at, run.train_curve);
-                r.ppo_test.insert(at, run.test_curve);
-                r.ppo_final_distance_mm
-                    .insert(at, run.final_test.final_distance * 1e3);
-            })
+            JobOutcome::Ppo {
+                train: run.train_curve,
+                test: run.test_curve,
+                final_distance_mm: run.final_test.final_distance * 1e3,
+            }
         }
         Job::PpoShared(seed) => {
             let shared = config
@@ -213,17 +570,14 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _, _| {},
             )?;
-            let tasks = config.tasks.clone();
-            Box::new(move |all| {
-                let per_task = run.test_curves.into_iter().zip(&run.final_tests);
-                for (task, (curve, test)) in tasks.into_iter().zip(per_task) {
-                    let r = all.entry(task).or_default();
-                    let at = seat(&mut r.ppo_shared_seeds, seed);
-                    r.ppo_shared_test.insert(at, curve);
-                    r.ppo_shared_final_distance_mm
-                        .insert(at, test.final_distance * 1e3);
-                }
-            })
+            JobOutcome::PpoShared {
+                per_task: run
+                    .test_curves
+                    .into_iter()
+                    .zip(&run.final_tests)
+                    .map(|(curve, test)| (curve, test.final_distance * 1e3))
+                    .collect(),
+            }
         }
         Job::Ddpg(task, seed) => {
             let env = env_of(task);
@@ -235,10 +589,9 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 interrupt,
                 |_, _| {},
             )?;
-            on_task(task, move |r| {
-                let at = seat(&mut r.ddpg_seeds, seed);
-                r.ddpg_test.insert(at, run.test_curve);
-            })
+            JobOutcome::Ddpg {
+                test: run.test_curve,
+            }
         }
         Job::Baselines(task) => {
             let env = env_of(task);
@@ -253,12 +606,11 @@ fn run_job(config: &ProtocolConfig, job: Job, interrupt: &Interrupt) -> Result<U
                 .map(|d| d.episode.episode_return())
                 .collect();
             let best = optimum::optimise(&env, &config.optimum, interrupt, |_, _| {});
-            let optimum_return = Some(best.episode.episode_return());
-            on_task(task, move |r| {
-                r.rrt_returns = rrt_returns;
-                r.expert_returns = expert_returns;
-                r.optimum_return = optimum_return;
-            })
+            JobOutcome::Baselines {
+                rrt_returns,
+                expert_returns,
+                optimum_return: Some(best.episode.episode_return()),
+            }
         }
     })
 }
@@ -448,15 +800,9 @@ pub fn markdown(results: &ProtocolResults, summaries: &[SetSummary]) -> String {
             r.ppo_shared_final_distance_mm.len(),
         );
     }
-    md += &format!(
-        "\nWall time {:.0} s{}.\n",
-        results.wall_seconds,
-        if results.completed {
-            ""
-        } else {
-            " (interrupted: partial results)"
-        }
-    );
+    if !results.completed {
+        md += "\nInterrupted: partial results.\n";
+    }
     md
 }
 
@@ -614,6 +960,15 @@ pub fn plot_set(
 }
 
 /// Writes the plots, the tables and the raw results into `dir`.
+/// The run's wall times, beside the outputs and apart from them (`fig6_timing.json`).
+pub fn write_timing(dir: &Path, timing: &serde_json::Value) -> Result<PathBuf, TrainError> {
+    let mut written = Vec::new();
+    plots::put(dir, "fig6_timing.json", &timing.to_string(), &mut written)?;
+    Ok(written.remove(0))
+}
+
+/// The tables, plots and raw results: no timing in them, so the same protocol gives the same
+/// bytes on one machine or merged from units.
 pub fn write_outputs(dir: &Path, results: &ProtocolResults) -> Result<Vec<PathBuf>, TrainError> {
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
     let summaries: Vec<SetSummary> = [TaskSet::Learn, TaskSet::Play]

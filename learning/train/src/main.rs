@@ -58,8 +58,13 @@ enum Command {
     Optimum(OptimumArgs),
     /// Evaluate a saved PPO checkpoint with the mean action.
     Eval(EvalArgs),
-    /// The whole Fig. 6 protocol: plots (PNG), table (CSV, Markdown) and raw results (JSON).
+    /// The whole Fig. 6 protocol: plots (PNG), table (CSV, Markdown) and raw results (JSON);
+    /// with --unit I --units N one share of it, for `train merge`.
     Fig6(Fig6Args),
+    /// Assembles the units of a protocol run on several machines (`train fig6 --unit I
+    /// --units N --out DIR` each) into the outputs the one-machine run writes, byte for byte;
+    /// refuses a missing unit or a unit of another protocol.
+    Merge(MergeArgs),
     /// Benchmarks: environment steps per second; with --bundle also scoring latency.
     Bench(BenchArgs),
     #[command(flatten)]
@@ -179,8 +184,27 @@ struct Fig6Args {
     /// Worker threads (default: the cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Run only this unit of the protocol (0-based; job j is in unit j mod --units), writing
+    /// `fig6-unit-I-of-N.json` into --out for `train merge`.
+    #[arg(long, requires = "units")]
+    unit: Option<usize>,
+    /// How many units the protocol is split into.
+    #[arg(long, requires = "unit")]
+    units: Option<usize>,
     #[command(flatten)]
     common: Common,
+}
+
+#[derive(clap::Args)]
+struct MergeArgs {
+    /// The directory the units wrote into.
+    dir: PathBuf,
+    /// Where to write the outputs (default: DIR).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -382,6 +406,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Optimum(args) => run_optimum(args)?,
         Command::Eval(args) => run_eval(args)?,
         Command::Fig6(args) => run_fig6(args)?,
+        Command::Merge(args) => run_merge(args)?,
         Command::Imitation(c) => imitation::run(c)?,
         Command::Vision(c) => vision::run(c)?,
         Command::Bench(args) => run_bench(args)?,
@@ -742,11 +767,17 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
         episodes,
         tasks,
         threads,
+        unit,
+        units,
         common,
     } = args;
     if episodes == 0 || seeds == 0 {
         bail!("--episodes and --seeds must be at least 1");
     }
+    let unit = match (unit, units) {
+        (Some(i), Some(n)) => Some(fig6::Unit::new(i, n)?),
+        _ => None,
+    };
     let model = load_model(common.model.as_deref())?;
     let tasks = tasks_or_all(tasks);
     let threads = threads.unwrap_or_else(|| {
@@ -768,14 +799,39 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
         optimum: optimum::OptimumConfig::default(),
     };
     let interrupt = interrupt_on_ctrl_c();
-    let jobs = config.tasks.len() * (1 + 2 * seeds as usize) + seeds as usize;
-    let pb = bar(jobs as u64, "fig6");
-    let results = fig6::run(&config, &interrupt, |done, _, what| {
+    let pb = bar(0, "fig6");
+    let progress = |done: usize, total: usize, what: &str| {
+        pb.set_length(total as u64);
         pb.set_position(done as u64);
         pb.set_message(what.to_string());
-    })?;
+    };
+    if let Some(unit) = unit {
+        let started = Instant::now();
+        let written = fig6::run_unit(&config, unit, &out, &interrupt, progress)?;
+        pb.finish_and_clear();
+        let seconds = started.elapsed().as_secs_f64();
+        if common.json {
+            println!(
+                "{}",
+                json!({"unit": unit.index, "units": unit.count, "protocol": fig6::fingerprint(&config), "wall_seconds": seconds, "file": written})
+            );
+        } else {
+            eprintln!(
+                "unit {} of {} in {seconds:.0} s: wrote {}",
+                unit.index,
+                unit.count,
+                written.display()
+            );
+        }
+        return Ok(());
+    }
+    let results = fig6::run(&config, &interrupt, progress)?;
     pb.finish_and_clear();
-    let written = fig6::write_outputs(&out, &results)?;
+    let mut written = fig6::write_outputs(&out, &results)?;
+    written.push(fig6::write_timing(
+        &out,
+        &json!({"wall_seconds": results.wall_seconds, "threads": config.threads}),
+    )?);
     let summaries: Vec<fig6::SetSummary> =
         [twin::board::TaskSet::Learn, twin::board::TaskSet::Play]
             .into_iter()
@@ -789,12 +845,41 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
         );
     } else {
         print!("{}", fig6::markdown(&results, &summaries));
+        eprintln!("wall time {:.0} s", results.wall_seconds);
         for p in &written {
             eprintln!("wrote {}", p.display());
         }
     }
     if !results.completed {
         bail!("interrupted: partial results written to {}", out.display());
+    }
+    Ok(())
+}
+
+fn run_merge(args: MergeArgs) -> Result<()> {
+    let MergeArgs { dir, out, json } = args;
+    let out = out.unwrap_or_else(|| dir.clone());
+    let (results, walls) = fig6::merge(&dir)?;
+    let mut written = fig6::write_outputs(&out, &results)?;
+    let total: f64 = walls.iter().sum();
+    written.push(fig6::write_timing(
+        &out,
+        &json!({"units": walls.len(), "unit_wall_seconds": walls, "sum_wall_seconds": total}),
+    )?);
+    if json {
+        println!(
+            "{}",
+            json!({"units": walls.len(), "unit_wall_seconds": walls, "files": written})
+        );
+    } else {
+        eprintln!(
+            "merged {} units ({total:.0} s of work in all) from {}",
+            walls.len(),
+            dir.display()
+        );
+        for p in &written {
+            eprintln!("wrote {}", p.display());
+        }
     }
     Ok(())
 }

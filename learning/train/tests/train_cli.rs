@@ -207,3 +207,108 @@ fn ctrl_c_keeps_the_last_checkpoint() {
     let episodes = eval["episodes"].as_u64().unwrap();
     assert!(episodes >= 100 && episodes < 1_000_000, "{episodes}");
 }
+
+/// A small Fig. 6 protocol: one task of each set, two seeds, a few episodes.
+const SMALL_FIG6: [&str; 8] = [
+    "--tasks",
+    "T1,T9",
+    "--seeds",
+    "2",
+    "--episodes",
+    "16",
+    "--threads",
+    "2",
+];
+
+fn fig6(out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["fig6", "--out", out.to_str().unwrap()];
+    args.extend(SMALL_FIG6);
+    args.extend(extra);
+    train(&args)
+}
+
+#[test]
+fn fig6_units_merged_give_the_one_machine_outputs_byte_for_byte_and_nothing_partial() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, units, merged) = (
+        dir.path().join("whole"),
+        dir.path().join("units"),
+        dir.path().join("merged"),
+    );
+    let out = fig6(&whole, &["--json"]);
+    json(&out);
+    // Three units (of 2 shared runs, 2 baselines and 8 PPO/DDPG runs), each alone.
+    for i in ["2", "0", "1"] {
+        let unit = json(&fig6(&units, &["--unit", i, "--units", "3", "--json"]));
+        assert_eq!(unit["units"], 3);
+    }
+    // One missing: named, and nothing written.
+    let held_back = dir.path().join("held-back.json");
+    std::fs::rename(units.join("fig6-unit-1-of-3.json"), &held_back).unwrap();
+    let refused = train(&[
+        "merge",
+        units.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        stderr(&refused).contains("unit 1 of 3 missing"),
+        "{}",
+        stderr(&refused)
+    );
+    assert!(!merged.exists(), "a refused merge writes nothing");
+    std::fs::rename(&held_back, units.join("fig6-unit-1-of-3.json")).unwrap();
+    let report = json(&train(&[
+        "merge",
+        units.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+        "--json",
+    ]));
+    assert_eq!(report["units"], 3);
+    let mut compared = 0;
+    for entry in std::fs::read_dir(&whole).unwrap() {
+        let name = entry.unwrap().file_name();
+        if name == "fig6_timing.json" {
+            continue;
+        }
+        let (a, b) = (
+            std::fs::read(whole.join(&name)).unwrap(),
+            std::fs::read(merged.join(&name)).unwrap(),
+        );
+        assert!(
+            a == b,
+            "{name:?} differs between the one-machine run and the merge"
+        );
+        compared += 1;
+    }
+    // The tables, the raw results and a plot per set.
+    assert!(compared >= 5, "{compared} files");
+    // A unit of another protocol (more episodes) in the directory: refused, named.
+    json(&train(&[
+        "fig6",
+        "--out",
+        units.to_str().unwrap(),
+        "--tasks",
+        "T1,T9",
+        "--seeds",
+        "2",
+        "--episodes",
+        "8",
+        "--unit",
+        "0",
+        "--units",
+        "4",
+        "--json",
+    ]));
+    let refused = train(&["merge", units.to_str().unwrap()]);
+    assert!(!refused.status.success());
+    let why = stderr(&refused);
+    assert!(
+        why.contains("fig6-unit-0-of-4.json is a unit of another protocol")
+            || why.contains("is a unit of another protocol (tasks T1,T9; 2 seeds; 8 episodes"),
+        "{why}"
+    );
+    assert!(why.contains("refusing to merge"), "{why}");
+}

@@ -1,0 +1,124 @@
+#!/usr/bin/env bash
+# A real single-node Slurm on this machine, to check packaging/cluster/ end to end: starts
+# munge, slurmctld and slurmd (in the background, no systemd) on a generated slurm.conf,
+# submits a small Fig. 6 protocol as a job array with submit-fig6.sh, waits for the merge
+# job, and compares the merged outputs with the one-machine run of the same protocol, byte
+# for byte (`cmp`). Prints the job ids and the wall time; exits non-zero on any difference.
+#
+#   bash packaging/test-slurm.sh [TRAIN]     # TRAIN: the train binary (default: cargo build)
+#
+# Needs root (munged and slurmd) and Debian's slurm-wlm and munge (installed if missing).
+# Everything it starts is stopped on exit; its files live in a temporary directory.
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+repo="$(cd "$here/.." && pwd)"
+started=$(date +%s)
+
+for p in slurm-wlm munge; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends slurm-wlm munge
+    break
+  fi
+done
+
+train=${1:-}
+if [ -z "$train" ]; then
+  (cd "$repo" && cargo build -q -p train)
+  train="${CARGO_TARGET_DIR:-$repo/target}/debug/train"
+fi
+train="$(cd "$(dirname "$train")" && pwd)/$(basename "$train")"
+
+work=$(mktemp -d /tmp/lapsim-slurm.XXXXXX)
+pids=()
+cleanup() {
+  for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done
+  wait 2>/dev/null || true
+}
+trap cleanup EXIT
+
+# munge: its own key, socket and state, so a machine's own munge (if any) is left alone.
+mkdir -p "$work/munge" && chmod 700 "$work/munge"
+dd if=/dev/urandom of="$work/munge/munge.key" bs=1 count=1024 status=none
+chmod 400 "$work/munge/munge.key"
+munged --force --foreground --key-file="$work/munge/munge.key" \
+  --socket="$work/munge/munge.socket" --pid-file="$work/munge/munged.pid" \
+  --log-file="$work/munge/munged.log" --seed-file="$work/munge/munged.seed" &
+pids+=($!)
+
+node=$(hostname -s)
+cpus=$(nproc)
+memory=$(awk '/MemTotal/ {print int($2 / 1024 * 0.8)}' /proc/meminfo)
+mkdir -p "$work/state" "$work/spool"
+cat > "$work/slurm.conf" <<CONF
+ClusterName=lapsim-test
+SlurmctldHost=$node
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$work/munge/munge.socket
+StateSaveLocation=$work/state
+SlurmdSpoolDir=$work/spool
+SlurmctldPidFile=$work/slurmctld.pid
+SlurmdPidFile=$work/slurmd.pid
+SlurmctldLogFile=$work/slurmctld.log
+SlurmdLogFile=$work/slurmd.log
+SlurmctldPort=16817
+SlurmdPort=16818
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+JobCompType=jobcomp/none
+SchedulerType=sched/backfill
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+MpiDefault=none
+ReturnToService=2
+NodeName=$node CPUs=$cpus RealMemory=$memory State=UNKNOWN
+PartitionName=test Nodes=$node Default=YES MaxTime=INFINITE State=UP
+CONF
+export SLURM_CONF="$work/slurm.conf"
+sleep 1
+slurmctld -D -f "$SLURM_CONF" > "$work/slurmctld.out" 2>&1 &
+pids+=($!)
+slurmd -D -f "$SLURM_CONF" > "$work/slurmd.out" 2>&1 &
+pids+=($!)
+for _ in $(seq 60); do
+  sinfo -h -o %T 2>/dev/null | grep -Eq '^(idle|mixed)' && break
+  sleep 1
+done
+if ! sinfo -h -o %T 2>/dev/null | grep -Eq '^(idle|mixed)'; then
+  echo "test-slurm: the node did not come up; logs in $work" >&2
+  tail -n 20 "$work"/slurmctld.log "$work"/slurmd.log >&2 || true
+  trap - EXIT; cleanup; exit 1
+fi
+echo "test-slurm: Slurm $(sinfo -V | awk '{print $2}') up on $node ($cpus CPUs)"
+
+protocol=(--tasks T1,T9 --seeds 2 --episodes 16)
+units=3
+"$train" fig6 --out "$work/one-machine" --threads 2 "${protocol[@]}" > /dev/null 2>&1
+ids=$(TRAIN="$train" SBATCH_ARGS="--cpus-per-task=1" \
+  "$repo/packaging/cluster/submit-fig6.sh" "$units" 2 "$work/cluster" "${protocol[@]}")
+echo "test-slurm: submitted: $ids"
+merge=${ids##* }
+# Wait for the merge job to leave the queue, then read how it ended.
+for _ in $(seq 1800); do
+  squeue -h -j "$merge" 2>/dev/null | grep -q . || break
+  sleep 1
+done
+state=$(scontrol show job "$merge" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2 || true)
+echo "test-slurm: merge job $merge ended $state"
+status=0
+for f in "$work/one-machine"/fig6_*; do
+  name=$(basename "$f")
+  [ "$name" = fig6_timing.json ] && continue
+  if cmp "$f" "$work/cluster/$name"; then
+    echo "  identical: $name"
+  else
+    status=1
+  fi
+done
+[ "$state" = COMPLETED ] || status=1
+echo "test-slurm: $(( $(date +%s) - started )) s in all; $( [ $status = 0 ] && echo passed || echo FAILED; ) (files in $work)"
+exit $status
