@@ -8,7 +8,8 @@
 #     libclang for the V4L2 (USB camera) bindings that nokhwa generates at build time,
 #     libpq (PostgreSQL's client library: a lab's records server) and a PostgreSQL server
 #     for the lab tests (`packaging/test-postgres.sh` runs one of their own; the package's
-#     own cluster is not used).
+#     own cluster is not used), and Slurm with munge for the cluster scripts' test
+#     (`packaging/test-slurm.sh` starts a single-node Slurm of its own; no service is used).
 #   - The ONNX Runtime shared library, unpacked from the PyPI `onnxruntime` wheel into
 #     /usr/local/lib, which the dynamic loader searches by default, so `ort` (load-dynamic)
 #     finds it without any environment variable.
@@ -30,6 +31,7 @@ packages=(
   libclang-dev
   libgtk-3-dev xdotool
   libpq-dev postgresql openssl
+  slurm-wlm munge
 )
 
 missing=()

@@ -8,7 +8,8 @@
 #   bash packaging/test-slurm.sh [TRAIN]     # TRAIN: the train binary (default: cargo build)
 #
 # Needs root (munged and slurmd) and Debian's slurm-wlm and munge (installed if missing).
-# Everything it starts is stopped on exit; its files live in a temporary directory.
+# Everything it starts is stopped on exit; its files live in a temporary directory, removed
+# when it passes.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/.." && pwd)"
@@ -37,12 +38,13 @@ cleanup() {
 trap cleanup EXIT
 
 # munge: its own key, socket and state, so a machine's own munge (if any) is left alone.
-mkdir -p "$work/munge" && chmod 700 "$work/munge"
+mkdir -p "$work/munge" && chmod 755 "$work/munge"
 dd if=/dev/urandom of="$work/munge/munge.key" bs=1 count=1024 status=none
 chmod 400 "$work/munge/munge.key"
 munged --force --foreground --key-file="$work/munge/munge.key" \
   --socket="$work/munge/munge.socket" --pid-file="$work/munge/munged.pid" \
-  --log-file="$work/munge/munged.log" --seed-file="$work/munge/munged.seed" &
+  --log-file="$work/munge/munged.log" --seed-file="$work/munge/munged.seed" \
+  > "$work/munge/munged.out" 2>&1 &
 pids+=($!)
 
 node=$(hostname -s)
@@ -108,7 +110,10 @@ for _ in $(seq 1800); do
   sleep 1
 done
 state=$(scontrol show job "$merge" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2 || true)
-echo "test-slurm: merge job $merge ended $state"
+for log in "$work"/cluster/fig6-unit-*.log; do
+  echo "  $(basename "$log"): $(tail -n 1 "$log")"
+done
+echo "test-slurm: merge job $merge ended $state: $(tail -n 1 "$work"/cluster/fig6-merge-*.log)"
 status=0
 for f in "$work/one-machine"/fig6_*; do
   name=$(basename "$f")
@@ -120,5 +125,10 @@ for f in "$work/one-machine"/fig6_*; do
   fi
 done
 [ "$state" = COMPLETED ] || status=1
-echo "test-slurm: $(( $(date +%s) - started )) s in all; $( [ $status = 0 ] && echo passed || echo FAILED; ) (files in $work)"
+if [ $status = 0 ]; then
+  echo "test-slurm: passed, $(( $(date +%s) - started )) s in all"
+  rm -rf "$work"
+else
+  echo "test-slurm: FAILED, $(( $(date +%s) - started )) s in all (files and logs in $work)"
+fi
 exit $status
