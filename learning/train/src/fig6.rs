@@ -192,7 +192,7 @@ pub fn run(
     let all = jobs(config);
     let (done, completed) = run_jobs(config, &all, interrupt, progress)?;
     Ok(ProtocolResults {
-        tasks: assemble(&config.tasks, done),
+        tasks: assemble(&config.tasks, done).map_err(|job| foreign_outcome(job, "fig6"))?,
         wall_seconds: started.elapsed().as_secs_f64(),
         completed,
     })
@@ -255,8 +255,11 @@ fn run_jobs(
 }
 
 /// The per-task results from the jobs' outcomes, in any order (each run takes its seed's
-/// place in the lists).
-fn assemble(tasks: &[TargetId], done: Vec<(Job, JobOutcome)>) -> BTreeMap<String, TaskResults> {
+/// place in the lists). A job paired with another kind's outcome is given back.
+fn assemble(
+    tasks: &[TargetId],
+    done: Vec<(Job, JobOutcome)>,
+) -> Result<BTreeMap<String, TaskResults>, Job> {
     let mut all: BTreeMap<TargetId, TaskResults> = BTreeMap::new();
     for (job, outcome) in done {
         match (job, outcome) {
@@ -300,11 +303,17 @@ fn assemble(tasks: &[TargetId], done: Vec<(Job, JobOutcome)>) -> BTreeMap<String
                 r.expert_returns = expert_returns;
                 r.optimum_return = optimum_return;
             }
-            // `merge` checks every unit's outcomes against its jobs before this.
-            (job, outcome) => unreachable!("{job:?} with {outcome:?}"),
+            (job, _) => return Err(job),
         }
     }
-    all.into_iter().map(|(t, r)| (t.to_string(), r)).collect()
+    Ok(all.into_iter().map(|(t, r)| (t.to_string(), r)).collect())
+}
+
+fn foreign_outcome(job: Job, place: &str) -> TrainError {
+    TrainError::Input(format!(
+        "{place}: {} holds the outcome of another kind of job",
+        describe(job)
+    ))
 }
 
 /// The protocol's identity: everything its results depend on (not the threads), and this
@@ -323,11 +332,8 @@ pub fn fingerprint(config: &ProtocolConfig) -> String {
         config.ddpg,
         config.optimum,
     );
-    // FNV-1a, 64 bits: stable across machines and builds, unlike std's hasher.
-    let hash = described.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-    });
-    format!("{hash:016x}")
+    // Stable across machines and builds, unlike std's hasher.
+    learning::checkpoint::fnv1a(described.as_bytes())
 }
 
 /// One unit's share of the protocol, as written to the shared directory.
@@ -393,15 +399,15 @@ pub fn run_unit(
         wall_seconds: started.elapsed().as_secs_f64(),
     };
     std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
-    let path = dir.join(unit.file_name());
     // `plots::put` writes beside and renames: a unit file is whole or absent.
+    let mut written = Vec::new();
     plots::put(
         dir,
         &unit.file_name(),
         &serde_json::to_string(&file).expect("serialises"),
-        &mut Vec::new(),
+        &mut written,
     )?;
-    Ok(path)
+    Ok(written.remove(0))
 }
 
 /// The unit files of `dir`, checked to make one whole protocol, assembled into its results
@@ -468,16 +474,7 @@ pub fn merge(dir: &Path) -> Result<(ProtocolResults, Vec<f64>), TrainError> {
         }
         let expected = unit.jobs(&u.jobs);
         let got: Vec<Job> = u.done.iter().map(|(j, _)| *j).collect();
-        let matches = u.done.iter().all(|(job, outcome)| {
-            matches!(
-                (job, outcome),
-                (Job::Ppo(..), JobOutcome::Ppo { .. })
-                    | (Job::PpoShared(_), JobOutcome::PpoShared { .. })
-                    | (Job::Ddpg(..), JobOutcome::Ddpg { .. })
-                    | (Job::Baselines(_), JobOutcome::Baselines { .. })
-            )
-        });
-        if got != expected || !matches {
+        if got != expected {
             return Err(TrainError::Input(format!(
                 "{}: unit {} of {count} holds other jobs than its share of the protocol",
                 p.display(),
@@ -506,14 +503,29 @@ pub fn merge(dir: &Path) -> Result<(ProtocolResults, Vec<f64>), TrainError> {
     let present: Vec<&UnitFile> = by_index.into_iter().flatten().collect();
     let walls = present.iter().map(|u| u.wall_seconds).collect();
     let done = present.iter().flat_map(|u| u.done.clone()).collect();
+    let tasks = assemble(&tasks, done).map_err(|job| {
+        let unit = job_unit(&first.jobs, job, count);
+        foreign_outcome(
+            job,
+            &format!(
+                "{}",
+                dir.join(Unit { index: unit, count }.file_name()).display()
+            ),
+        )
+    })?;
     Ok((
         ProtocolResults {
-            tasks: assemble(&tasks, done),
+            tasks,
             wall_seconds: 0.0,
             completed: true,
         },
         walls,
     ))
+}
+
+/// The unit `job` belongs to among `count` (0 for a job not in `all`).
+fn job_unit(all: &[Job], job: Job, count: usize) -> usize {
+    all.iter().position(|j| *j == job).map_or(0, |j| j % count)
 }
 
 fn describe(job: Job) -> String {
