@@ -6,7 +6,9 @@
 //!
 //! - [`env`]: the task, its observation and reward, perturbation, scoring of any controller.
 //! - [`nets`], [`normalizer`]: networks and the observation statistics saved with them.
-//! - [`ppo`], [`ddpg`]: the learners. [`rrt`], [`experts`], [`optimum`]: the baselines.
+//! - [`ppo`], [`ddpg`]: the learners; [`ppo_pass`], [`ddpg_pass`]: their steps written out
+//!   by hand on one set of kernels (`dense`), checked against burn. [`rrt`], [`experts`],
+//!   [`optimum`]: the baselines.
 //! - [`correction`], [`bc`], [`gail`], [`imitation`]: trajectory correction, behaviour
 //!   cloning, GAIL with its discriminator, and the imitation pipeline that trains them.
 //! - [`bundle`], [`scoring`]: the model bundle the station loads, and the discriminator as a
@@ -22,7 +24,9 @@ pub mod bundle;
 pub mod checkpoint;
 pub mod correction;
 pub mod ddpg;
+pub mod ddpg_pass;
 pub mod debrief;
+pub(crate) mod dense;
 pub mod env;
 pub mod experts;
 pub mod gail;

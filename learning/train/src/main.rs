@@ -208,6 +208,7 @@ struct MergeArgs {
 }
 
 #[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("learner").multiple(true).args(["ppo", "ddpg"])))]
 struct BenchArgs {
     #[arg(long, default_value_t = 200_000)]
     steps: usize,
@@ -218,12 +219,16 @@ struct BenchArgs {
     /// arithmetic of one minibatch step against the core's peak.
     #[arg(long)]
     ppo: bool,
-    #[arg(long, default_value_t = 1500, requires = "ppo")]
+    /// Also time whole DDPG runs (`--episodes`, `--task`, seed 0), and one gradient step
+    /// hand-written (`learning::ddpg_pass`) beside the same step through burn.
+    #[arg(long)]
+    ddpg: bool,
+    #[arg(long, default_value_t = 1500, requires = "learner")]
     episodes: usize,
-    #[arg(long, default_value = "T3", requires = "ppo")]
+    #[arg(long, default_value = "T3", requires = "learner")]
     task: TargetId,
-    /// Whole PPO runs to time (the fastest, median and slowest are shown).
-    #[arg(long, default_value_t = 5, requires = "ppo")]
+    /// Whole runs of each learner to time (the fastest, median and slowest are shown).
+    #[arg(long, default_value_t = 5, requires = "learner")]
     runs: usize,
 }
 
@@ -1022,6 +1027,90 @@ fn bench_burn_step(minibatch: usize, steps: usize) -> f64 {
     started.elapsed().as_secs_f64() / steps as f64
 }
 
+/// Whole DDPG runs (seed 0), their gradient steps, and one step hand-written beside burn's.
+fn bench_ddpg(episodes: usize, task: TargetId, runs: usize) -> Result<()> {
+    use learning::ddpg_pass::{ActorWeights, Batch, CriticWeights, Learner};
+    use learning::env::{ACT_DIM, OBS_DIM};
+    let config = ddpg::DdpgConfig::default();
+    let env = EnvConfig::nominal(twin::true_model::default_true_model(), task);
+    let mut timed = Vec::new();
+    for _ in 0..runs.max(1) {
+        let started = Instant::now();
+        let run = ddpg::train(&config, &env, episodes, 0, &Interrupt::new(), |_, _| {})?;
+        timed.push((started.elapsed().as_secs_f64(), run));
+    }
+    let final_return = |run: &ddpg::DdpgRun| run.test_curve.last().map_or(f64::NAN, |p| p.1);
+    let first = final_return(&timed[0].1).to_bits();
+    if timed
+        .iter()
+        .any(|(_, r)| final_return(r).to_bits() != first)
+    {
+        bail!("the runs of one seed ended differently: training is not deterministic");
+    }
+    timed.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // After the warm-up, `gradient_steps` steps per step of all envs together.
+    let learning_rounds = episodes
+        .div_ceil(config.envs)
+        .saturating_sub(config.warmup_episodes.div_ceil(config.envs));
+    let gradient_steps = learning_rounds * EPISODE_STEPS * config.gradient_steps;
+    println!(
+        "ddpg: {episodes} episodes on {task} (seed 0, final test return {:.0}, the same in all {} runs): fastest {:.2} s, median {:.2} s, slowest {:.2} s; {gradient_steps} gradient steps of {} samples",
+        final_return(&timed[0].1),
+        timed.len(),
+        timed[0].0,
+        timed[timed.len() / 2].0,
+        timed[timed.len() - 1].0,
+        config.batch,
+    );
+    // One step on a random minibatch of the run's shape, hand-written and through burn.
+    let device = learning::nets::training_device();
+    let mut rng = twin::noise::NoiseSource::new(3);
+    let actor = ddpg::Actor {
+        net: learning::nets::PolicyNet::new(OBS_DIM, ACT_DIM, &mut rng, &device),
+    };
+    let critic = ddpg::Critic {
+        net: learning::nets::ValueNet::new(OBS_DIM + ACT_DIM, &mut rng, &device),
+    };
+    let mut column = |n: usize, scale: f64| -> Vec<f32> {
+        (0..n).map(|_| (scale * rng.gaussian()) as f32).collect()
+    };
+    let n = config.batch;
+    let (s, a, r, s2) = (
+        column(n * OBS_DIM, 1.0),
+        column(n * ACT_DIM, 0.5),
+        column(n, 1.0),
+        column(n * OBS_DIM, 1.0),
+    );
+    let batch = Batch {
+        observations: &s,
+        actions: &a,
+        rewards: &r,
+        next_observations: &s2,
+    };
+    let (gamma, lr) = (config.gamma as f32, config.learning_rate);
+    let steps = 500;
+    let mut learner = Learner::new(ActorWeights::of(&actor), CriticWeights::of(&critic));
+    let started = Instant::now();
+    for _ in 0..steps {
+        std::hint::black_box(learner.step(&batch, gamma, lr));
+    }
+    let hand = started.elapsed().as_secs_f64() / steps as f64;
+    let mut tensors = ddpg::TensorStep::new(actor, critic);
+    let started = Instant::now();
+    for _ in 0..steps / 5 {
+        std::hint::black_box(tensors.step(&batch, gamma, lr));
+    }
+    let burn_step = started.elapsed().as_secs_f64() / (steps / 5) as f64;
+    println!(
+        "  one gradient step (targets, critic and actor with their Adam steps): {:.0} µs hand-written (learning::ddpg_pass), {:.0} µs through burn, {:.1}×; {:.2} s of the fastest run at the hand-written rate",
+        hand * 1e6,
+        burn_step * 1e6,
+        burn_step / hand,
+        gradient_steps as f64 * hand
+    );
+    Ok(())
+}
+
 /// The first core's clock from /proc/cpuinfo, where the OS gives one.
 fn core_clock_ghz() -> Option<f64> {
     let text = std::fs::read_to_string("/proc/cpuinfo").ok()?;
@@ -1037,6 +1126,7 @@ fn run_bench(args: BenchArgs) -> Result<()> {
         steps,
         bundle,
         ppo,
+        ddpg,
         episodes,
         task,
         runs,
@@ -1046,6 +1136,9 @@ fn run_bench(args: BenchArgs) -> Result<()> {
     }
     if ppo {
         bench_ppo(episodes, task, runs)?;
+    }
+    if ddpg {
+        bench_ddpg(episodes, task, runs)?;
     }
     let env_cfg = EnvConfig {
         model: twin::true_model::default_true_model(),
