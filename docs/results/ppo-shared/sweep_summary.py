@@ -15,7 +15,7 @@ def mean_se(xs):
 print("| setting | seeds | learn: / optimum | play: / optimum | fewest reached | policy shift |")
 print("|---|---|---|---|---|---|")
 for d in sys.argv[2:]:
-    runs = [json.load(open(p)) for p in glob.glob(os.path.join(d, "s*.json"))]
+    runs = [json.load(open(p)) for p in sorted(glob.glob(os.path.join(d, "s*.json")))]
     ratio = [{t["task"]: t["final_test_return"] / optimum[t["task"]] for t in r["tasks"]} for r in runs]
     reached = {t: sum(any(x["task"] == t and x["final_distance_mm"] <= 3.0 for x in r["tasks"]) for r in runs) for t in learn + play}
     config = open(os.path.join(d, "config.json")).read().strip()
