@@ -72,7 +72,7 @@ done
   echo "episodes $episodes"
   echo "version $("$train" --version)"
   for cfg in "${units_args[@]}"; do echo "config $cfg"; done
-} | units_stamp
+} | units_stamp "$dir"
 if [ -z "$units_dir" ]; then
   summary "$dir"
 fi

@@ -48,9 +48,10 @@ units_mine() {
   [ $(( $1 % units_count )) -eq "$units_index" ]
 }
 
-# Writes this unit's stamp holding the protocol given on stdin, once its jobs are done.
+# Writes this unit's stamp into DIR ($1), holding the protocol given on stdin, once its jobs
+# are done.
 units_stamp() {
-  local stamp="$units_dir/unit-$units_index-of-$units_count.stamp"
+  local stamp="$1/unit-$units_index-of-$units_count.stamp"
   cat > "$stamp.partial"
   mv "$stamp.partial" "$stamp"
 }

@@ -41,6 +41,13 @@ pub mod scoring;
 pub mod segmentation;
 pub mod skill;
 
+/// The revision of the learners' results, raised by every change that moves a result's bits
+/// (a learner's arithmetic, its draws), so that runs of two builds that would disagree are
+/// told apart: `train fig6`'s units and the sweeps' stamps (through `train --version`) carry
+/// it, and their merges refuse to mix revisions.
+/// 2: DDPG's step on `ddpg_pass`, its minibatches by a partial Fisher–Yates (2026-12-24).
+pub const RESULTS_REVISION: u32 = 2;
+
 /// `(episode, return)` points of a learning curve.
 pub type Curve = Vec<(usize, f64)>;
 

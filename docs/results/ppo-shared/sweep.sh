@@ -48,6 +48,7 @@ fi
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 dir=${units_dir:-$work/results}
+mkdir -p "$dir"
 i=0 j=0
 for config in "${units_args[@]}"; do
   setting="$dir/$(printf %03d "$i")"
@@ -69,7 +70,7 @@ done | SWEEP_EPISODES="$episodes" SWEEP_WORK="$work" xargs -r -P "$jobs" -n 2 sh
   echo "episodes $episodes"
   echo "version $("$train" --version)"
   for config in "${units_args[@]}"; do echo "config $config"; done
-} | units_stamp
+} | units_stamp "$dir"
 if [ -z "$units_dir" ]; then
   summary "$dir"
 fi

@@ -316,12 +316,14 @@ fn foreign_outcome(job: Job, place: &str) -> TrainError {
     ))
 }
 
-/// The protocol's identity: everything its results depend on (not the threads), and this
-/// program's version. Units of different protocols never merge.
+/// The protocol's identity: everything its results depend on (not the threads), this
+/// program's version and the learners' results revision. Units of different protocols, or of
+/// builds whose results differ, never merge.
 pub fn fingerprint(config: &ProtocolConfig) -> String {
     let described = format!(
-        "fig6 {} {:?} {:?} {} {} {} {:?} {:?} {:?} {:?}",
+        "fig6 {} r{} {:?} {:?} {} {} {} {:?} {:?} {:?} {:?}",
         env!("CARGO_PKG_VERSION"),
+        learning::RESULTS_REVISION,
         config.model,
         config.tasks,
         config.seeds,

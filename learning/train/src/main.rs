@@ -20,10 +20,20 @@ mod figures;
 mod imitation;
 mod vision;
 
+/// What `train --version` prints: the crate's version and the learners' results revision
+/// (`learning::RESULTS_REVISION`), which the sweep scripts record in their stamps.
+static VERSION: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    format!(
+        "{} (results revision {})",
+        env!("CARGO_PKG_VERSION"),
+        learning::RESULTS_REVISION
+    )
+});
+
 #[derive(Parser)]
 #[command(
     name = "train",
-    version,
+    version = VERSION.as_str(),
     about = "Train and evaluate the reaching agents on the rig's twin"
 )]
 struct Cli {
