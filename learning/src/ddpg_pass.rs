@@ -15,10 +15,7 @@
 use burn::module::Param;
 
 use crate::ddpg::{Actor, Critic};
-use crate::dense::{
-    self, LANES, OutputGradients, TILE, TILES, backward_layers, hidden_layer, lane_sum,
-    output_layer, tile_at, transposed,
-};
+use crate::dense::{self, LANES, OutputGradients, TILE, TILES, backward_layers, lane_sum, tile_at};
 use crate::env::{ACT_DIM, OBS_DIM};
 use crate::nets::{HIDDEN, to_vec, vector};
 
@@ -202,22 +199,15 @@ fn actions_avx2(actor: &ActorWeights, observations: &[f32], scratch: &mut Scratc
 /// The actor's forward pass; its hidden layer stays in `scratch.actor_h` for the backward pass.
 #[inline(always)]
 fn actions_in(actor: &ActorWeights, observations: &[f32], scratch: &mut Scratch) {
-    let n = observations.len() / OBS_DIM;
-    assert_eq!(observations.len(), n * OBS_DIM, "observation rows");
-    scratch.actor_h.resize(n * HIDDEN, 0.0);
-    scratch.actions.resize(n * ACT_DIM, 0.0);
-    hidden_layer::<OBS_DIM>(
+    dense::forward::<OBS_DIM, ACT_DIM>(
         observations,
-        &actor.hidden_w,
-        &actor.hidden_b,
+        (&actor.hidden_w, &actor.hidden_b),
+        (&actor.mean_w, &actor.mean_b),
         &mut scratch.actor_h,
+        &mut scratch.actions,
     );
-    let mean_w = transposed::<ACT_DIM>(&actor.mean_w);
-    for s in 0..n {
-        let mean = output_layer(&scratch.actor_h, s, n, &mean_w, &actor.mean_b);
-        for j in 0..ACT_DIM {
-            scratch.actions[s * ACT_DIM + j] = mean[j].tanh();
-        }
+    for a in &mut scratch.actions {
+        *a = a.tanh();
     }
 }
 
@@ -240,19 +230,13 @@ fn q_values_in(
         scratch.critic_in.extend_from_slice(o);
         scratch.critic_in.extend_from_slice(a);
     }
-    scratch.critic_h.resize(n * HIDDEN, 0.0);
-    scratch.q.resize(n, 0.0);
-    hidden_layer::<CRITIC_IN>(
+    dense::forward::<CRITIC_IN, 1>(
         &scratch.critic_in,
-        &critic.hidden_w,
-        &critic.hidden_b,
+        (&critic.hidden_w, &critic.hidden_b),
+        (&critic.out_w, &critic.out_b),
         &mut scratch.critic_h,
+        &mut scratch.q,
     );
-    let out_w = transposed::<1>(&critic.out_w);
-    for s in 0..n {
-        let [q] = output_layer(&scratch.critic_h, s, n, &out_w, &critic.out_b);
-        scratch.q[s] = q;
-    }
 }
 
 /// One minibatch of transitions: normalised observations and next observations
@@ -500,16 +484,10 @@ impl Learner {
 mod tests {
     use super::*;
     use crate::ddpg::TensorStep;
+    use crate::dense::relative_difference;
     use crate::nets::{PolicyNet, ValueNet, matrix, training_device};
     use burn::prelude::*;
     use twin::noise::NoiseSource;
-
-    /// The largest difference between `a` and `b`, relative to `a`'s largest magnitude.
-    fn relative_difference(a: &[f32], b: &[f32]) -> f32 {
-        assert_eq!(a.len(), b.len());
-        let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
-        a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
-    }
 
     fn max_relative_difference<W: Tensors + Clone>(a: &W, b: &W) -> f32 {
         let (mut a, mut b) = (a.clone(), b.clone());

@@ -142,6 +142,36 @@ pub(crate) fn transposed<const OUTS: usize>(w: &[f32]) -> [[f32; HIDDEN]; OUTS] 
     t
 }
 
+/// A whole net's forward pass for every row of `x` (`[n][IN]`): its hidden layer into `h`
+/// (tile-major, kept for the backward pass) and its outputs into `out` (`[n][OUTS]`).
+#[inline(always)]
+pub(crate) fn forward<const IN: usize, const OUTS: usize>(
+    x: &[f32],
+    hidden: (&[f32], &[f32]),
+    output: (&[f32], &[f32]),
+    h: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) {
+    let n = x.len() / IN;
+    assert_eq!(x.len(), n * IN, "input rows");
+    h.resize(n * HIDDEN, 0.0);
+    out.resize(n * OUTS, 0.0);
+    hidden_layer::<IN>(x, hidden.0, hidden.1, h);
+    let w = transposed::<OUTS>(output.0);
+    for s in 0..n {
+        out[s * OUTS..(s + 1) * OUTS].copy_from_slice(&output_layer(h, s, n, &w, output.1));
+    }
+}
+
+/// The largest difference between `a` and `b`, relative to `a`'s largest magnitude (for
+/// comparing a hand-written pass with burn's).
+#[cfg(test)]
+pub(crate) fn relative_difference(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
+    a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
+}
+
 /// Where [`backward_layers`] writes one net's four gradients.
 pub(crate) struct OutputGradients<'a> {
     pub w: &'a mut [f32],

@@ -15,9 +15,7 @@
 
 use burn::module::Param;
 
-use crate::dense::{
-    self, OutputGradients, TILE, backward_layers, hidden_layer, output_layer, transposed,
-};
+use crate::dense::{self, OutputGradients, TILE, backward_layers};
 use crate::env::{ACT_DIM, OBS_DIM};
 use crate::nets::{HIDDEN, to_vec, vector};
 use crate::ppo::{ActorCritic, LN_2PI};
@@ -182,32 +180,20 @@ fn policy_and_value_avx2(weights: &Weights, observations: &[f32], scratch: &mut 
 
 #[inline(always)]
 fn policy_and_value_in(weights: &Weights, observations: &[f32], scratch: &mut Scratch) {
-    let n = observations.len() / OBS_DIM;
-    assert_eq!(observations.len(), n * OBS_DIM, "observation rows");
-    scratch.policy_h.resize(n * HIDDEN, 0.0);
-    scratch.value_h.resize(n * HIDDEN, 0.0);
-    scratch.means.resize(n * ACT_DIM, 0.0);
-    scratch.values.resize(n, 0.0);
-    hidden_layer::<OBS_DIM>(
+    dense::forward::<OBS_DIM, ACT_DIM>(
         observations,
-        &weights.policy_hidden_w,
-        &weights.policy_hidden_b,
+        (&weights.policy_hidden_w, &weights.policy_hidden_b),
+        (&weights.mean_w, &weights.mean_b),
         &mut scratch.policy_h,
+        &mut scratch.means,
     );
-    hidden_layer::<OBS_DIM>(
+    dense::forward::<OBS_DIM, 1>(
         observations,
-        &weights.value_hidden_w,
-        &weights.value_hidden_b,
+        (&weights.value_hidden_w, &weights.value_hidden_b),
+        (&weights.value_w, &weights.value_b),
         &mut scratch.value_h,
+        &mut scratch.values,
     );
-    let mean_w = transposed::<ACT_DIM>(&weights.mean_w);
-    let value_w = transposed::<1>(&weights.value_w);
-    for s in 0..n {
-        let mean = output_layer(&scratch.policy_h, s, n, &mean_w, &weights.mean_b);
-        scratch.means[s * ACT_DIM..(s + 1) * ACT_DIM].copy_from_slice(&mean);
-        let [value] = output_layer(&scratch.value_h, s, n, &value_w, &weights.value_b);
-        scratch.values[s] = value;
-    }
 }
 
 /// The loss (1) of `batch` under `weights`, and its gradient into `grads` (overwritten).
@@ -377,6 +363,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dense::relative_difference;
     use crate::nets::{matrix, training_device};
     use crate::ppo::gaussian_log_prob;
     use burn::grad_clipping::GradientClippingConfig;
@@ -394,12 +381,6 @@ mod tests {
                 .map(|(a, b)| relative_difference(a, b))
                 .fold(0.0, f32::max)
         }
-    }
-
-    /// The largest difference between `a` and `b`, relative to `a`'s largest magnitude.
-    fn relative_difference(a: &[f32], b: &[f32]) -> f32 {
-        let scale = a.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
-        a.iter().zip(b).fold(0f32, |m, (a, b)| m.max((a - b).abs())) / scale
     }
 
     const LOSS: LossWeights = LossWeights {
