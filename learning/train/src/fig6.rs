@@ -355,9 +355,11 @@ pub struct UnitFile {
     pub wall_seconds: f64,
 }
 
+/// The protocol in words for the merge's messages, with the build's version and results
+/// revision, so that two units of one protocol from builds that disagree read apart.
 fn describe_protocol(config: &ProtocolConfig) -> String {
     format!(
-        "tasks {}; {} seeds; {} episodes; {} RRT runs",
+        "tasks {}; {} seeds; {} episodes; {} RRT runs; train {}, results revision {}",
         config
             .tasks
             .iter()
@@ -366,7 +368,9 @@ fn describe_protocol(config: &ProtocolConfig) -> String {
             .join(","),
         config.seeds,
         config.episodes,
-        config.rrt_runs
+        config.rrt_runs,
+        env!("CARGO_PKG_VERSION"),
+        learning::RESULTS_REVISION,
     )
 }
 
