@@ -10,6 +10,8 @@
 #     for the lab tests (`packaging/test-postgres.sh` runs one of their own; the package's
 #     own cluster is not used), and Slurm with munge for the cluster scripts' test
 #     (`packaging/test-slurm.sh` starts a single-node Slurm of its own; no service is used).
+#   - kubernetes-validate (PyPI), which checks packaging/cluster/'s Kubernetes manifests
+#     against the API's schema offline.
 #   - The ONNX Runtime shared library, unpacked from the PyPI `onnxruntime` wheel into
 #     /usr/local/lib, which the dynamic loader searches by default, so `ort` (load-dynamic)
 #     finds it without any environment variable.
@@ -61,6 +63,15 @@ else
   $SUDO mv "$ORT_DEST.partial" "$ORT_DEST"   # atomic: no half-written library
   $SUDO ldconfig || true
   echo "setup: ONNX Runtime $(basename "$wheel") installed at $ORT_DEST"
+fi
+
+# The Kubernetes manifests' schema check (packaging/test-k8s-manifests.sh), offline.
+K8S_VALIDATE_VERSION="${K8S_VALIDATE_VERSION:-1.37.0}"
+if python3 -m pip show -q kubernetes-validate >/dev/null 2>&1; then
+  echo "setup: kubernetes-validate present"
+else
+  echo "setup: installing kubernetes-validate ${K8S_VALIDATE_VERSION} from PyPI"
+  python3 -m pip install --quiet --disable-pip-version-check "kubernetes-validate==${K8S_VALIDATE_VERSION}"
 fi
 
 if ! command -v cargo >/dev/null 2>&1; then
