@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # A real single-node Slurm on this machine, to check packaging/cluster/ end to end: starts
 # munge, slurmctld and slurmd (in the background, no systemd) on a generated slurm.conf,
-# submits a small Fig. 6 protocol as a job array with submit-fig6.sh, waits for the merge
-# job, and compares the merged outputs with the one-machine run of the same protocol, byte
-# for byte (`cmp`). Prints the job ids and the wall time; exits non-zero on any difference.
+# submits a small Fig. 6 protocol as a job array with submit-fig6.sh and a small `train gail`
+# as its chain of stages with submit-gail.sh, waits for each merge job, and compares the
+# merged outputs with the one-machine runs of the same protocols, byte for byte (`cmp`; the
+# bundle's manifest aside, which holds the date, the command and the timings). Prints the job
+# ids and the wall time; exits non-zero on any difference.
 #
 #   bash packaging/test-slurm.sh [TRAIN]     # TRAIN: the train binary (default: cargo build)
 #
@@ -97,34 +99,56 @@ if ! sinfo -h -o %T 2>/dev/null | grep -Eq '^(idle|mixed)'; then
 fi
 echo "test-slurm: Slurm $(sinfo -V | awk '{print $2}') up on $node ($cpus CPUs)"
 
+# Waits for job $1 to leave the queue and prints how it ended.
+wait_for() {
+  for _ in $(seq 1800); do
+    squeue -h -j "$1" 2>/dev/null | grep -q . || break
+    sleep 1
+  done
+  scontrol show job "$1" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2 || true
+}
+status=0
+# Compares every file under $1 with the same under $2, but those named in $3 (a regex).
+same_files() {
+  local f rel
+  while IFS= read -r -d '' f; do
+    rel=${f#"$1"/}
+    [[ "$rel" =~ $3 ]] && continue
+    if cmp "$f" "$2/$rel"; then echo "  identical: $rel"; else status=1; fi
+  done < <(find "$1" -type f -print0 | sort -z)
+}
+
+# train fig6: a job array of 3 units and the merge.
 protocol=(--tasks T1,T9 --seeds 2 --episodes 16)
 units=3
 "$train" fig6 --out "$work/one-machine" --threads 2 "${protocol[@]}" > /dev/null 2>&1
 ids=$(TRAIN="$train" SBATCH_ARGS="--cpus-per-task=1" \
   "$repo/packaging/cluster/submit-fig6.sh" "$units" 2 "$work/cluster" "${protocol[@]}")
 echo "test-slurm: submitted: $ids"
-merge=${ids##* }
-# Wait for the merge job to leave the queue, then read how it ended.
-for _ in $(seq 1800); do
-  squeue -h -j "$merge" 2>/dev/null | grep -q . || break
-  sleep 1
-done
-state=$(scontrol show job "$merge" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | cut -d= -f2 || true)
+state=$(wait_for "${ids##* }")
 for log in "$work"/cluster/fig6-unit-*.log; do
   echo "  $(basename "$log"): $(tail -n 1 "$log")"
 done
-echo "test-slurm: merge job $merge ended $state: $(tail -n 1 "$work"/cluster/fig6-merge-*.log)"
-status=0
-for f in "$work/one-machine"/fig6_*; do
-  name=$(basename "$f")
-  [ "$name" = fig6_timing.json ] && continue
-  if cmp "$f" "$work/cluster/$name"; then
-    echo "  identical: $name"
-  else
-    status=1
-  fi
-done
+echo "test-slurm: merge job ${ids##* } ended $state: $(tail -n 1 "$work"/cluster/fig6-merge-*.log)"
+same_files "$work/one-machine" "$work/cluster" '^(fig6_timing\.json|fig6-.*)$'
 [ "$state" = COMPLETED ] || status=1
+
+# train gail: its PPO stage in 3 units, the train stage, the evaluation in 2 units, the merge.
+echo '{"ppo_seeds": 2, "bc_epochs": 3, "skill": {"steps": 300}}' > "$work/gail-config.json"
+protocol=(--tasks T0,T9 --seed 3 --rounds 2 --ppo-episodes 32 --config "$work/gail-config.json")
+"$train" gail --bundle "$work/gail-one/bundle" --figures "$work/gail-one/figures" \
+  --threads 2 "${protocol[@]}" > /dev/null 2>&1
+ids=$(TRAIN="$train" SBATCH_ARGS="--cpus-per-task=1" GAIL_FIGURES="$work/gail-cluster/figures" \
+  "$repo/packaging/cluster/submit-gail.sh" 3 2 2 "$work/gail-cluster" "${protocol[@]}")
+echo "test-slurm: submitted: $ids"
+state=$(wait_for "${ids##* }")
+for log in "$work"/gail-cluster/gail-*.log; do
+  echo "  $(basename "$log"): $(tail -n 1 "$log")"
+done
+echo "test-slurm: merge job ${ids##* } ended $state"
+same_files "$work/gail-one" "$work/gail-cluster" '^bundle/manifest\.json$'
+[ "$state" = COMPLETED ] || status=1
+
 if [ $status = 0 ]; then
   echo "test-slurm: passed, $(( $(date +%s) - started )) s in all"
   rm -rf "$work"

@@ -38,18 +38,7 @@ summary() {
   printf '%s' "$out"
 }
 
-if [ -n "$units_merge" ]; then
-  summary "$units_merge"
-  exit 0
-fi
-if [ ${#units_args[@]} -eq 0 ]; then
-  echo "usage: $0 [--unit I --units N --dir DIR] CONFIG_JSON... | --merge DIR" >&2
-  exit 2
-fi
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
-dir=${units_dir:-$work/results}
-mkdir -p "$dir"
+units_begin "[--unit I --units N --dir DIR] CONFIG_JSON... | --merge DIR"
 j=0
 for cfg in "${units_args[@]}"; do
   for p in $pairs; do
@@ -72,7 +61,4 @@ done
   echo "episodes $episodes"
   echo "version $("$train" --version)"
   for cfg in "${units_args[@]}"; do echo "config $cfg"; done
-} | units_stamp "$dir"
-if [ -z "$units_dir" ]; then
-  summary "$dir"
-fi
+} | units_end

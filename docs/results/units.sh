@@ -43,6 +43,34 @@ units_parse() {
   fi
 }
 
+# After the script defines `summary DIR`: with --merge DIR, prints the summary and exits; with
+# no other arguments, prints the usage ("$0 $1") and exits 2. Otherwise sets `work` (a
+# temporary directory, removed on exit) and `dir`, where the unit's results go (--dir, or a
+# directory inside `work` when the whole sweep runs here).
+units_begin() {
+  if [ -n "$units_merge" ]; then
+    summary "$units_merge"
+    exit 0
+  fi
+  if [ ${#units_args[@]} -eq 0 ]; then
+    echo "usage: $0 $1" >&2
+    exit 2
+  fi
+  work=$(mktemp -d)
+  trap 'rm -rf "$work"' EXIT
+  dir=${units_dir:-$work/results}
+  mkdir -p "$dir"
+}
+
+# Once the unit's jobs are done: writes its stamp (the protocol, on stdin) into `dir` and,
+# when the whole sweep ran here, prints the summary.
+units_end() {
+  units_stamp "$dir"
+  if [ -z "$units_dir" ]; then
+    summary "$dir"
+  fi
+}
+
 # Whether job $1 is this unit's.
 units_mine() {
   [ $(( $1 % units_count )) -eq "$units_index" ]

@@ -174,6 +174,16 @@ pub fn save(
     imitation: &Imitation,
     provenance: Provenance,
 ) -> Result<Manifest, TrainError> {
+    write_directory(dir, |staging| write_into(staging, imitation, provenance))
+}
+
+/// Writes a directory whole or not at all: `fill` writes into a sibling staging directory,
+/// which is then renamed to `dir`; a directory already at `dir` is replaced only after `fill`
+/// succeeded, and a failed `fill` leaves no staging directory behind.
+pub fn write_directory<T>(
+    dir: &Path,
+    fill: impl FnOnce(&Path) -> Result<T, TrainError>,
+) -> Result<T, TrainError> {
     let parent = dir
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -188,7 +198,8 @@ pub fn save(
     if staging.exists() {
         std::fs::remove_dir_all(&staging).map_err(|e| io(&staging, e))?;
     }
-    let result = write_into(&staging, imitation, provenance).and_then(|manifest| {
+    std::fs::create_dir_all(&staging).map_err(|e| io(&staging, e))?;
+    let result = fill(&staging).and_then(|value| {
         let old = parent.join(format!(".{name}.old-{}", std::process::id()));
         if dir.exists() {
             std::fs::rename(dir, &old).map_err(|e| io(dir, e))?;
@@ -197,7 +208,7 @@ pub fn save(
         if old.exists() {
             std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
         }
-        Ok(manifest)
+        Ok(value)
     });
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staging);
@@ -205,13 +216,13 @@ pub fn save(
     result
 }
 
+/// Saves a discriminator as a checkpoint directory ([`load_discriminator`] reads it).
+pub fn save_discriminator(dir: &Path, discriminator: &Discriminator) -> Result<(), TrainError> {
+    checkpoint::save(dir, &discriminator.net, discriminator_meta(discriminator))
+}
+
 fn write_into(dir: &Path, im: &Imitation, provenance: Provenance) -> Result<Manifest, TrainError> {
-    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-    checkpoint::save(
-        &dir.join(DISCRIMINATOR_DIR),
-        &im.discriminator.net,
-        discriminator_meta(&im.discriminator),
-    )?;
+    save_discriminator(&dir.join(DISCRIMINATOR_DIR), &im.discriminator)?;
     for (i, task) in im.tasks.iter().enumerate() {
         let t = task.to_string();
         let curve: Curve = im.outcomes[i]

@@ -251,15 +251,23 @@ pub fn load_ppo(dir: &Path) -> Result<(PpoAgent, CheckpointMeta), TrainError> {
         )
         .into());
     }
+    let agent = ppo_from_bytes(bytes, meta.normalizer.clone(), &weights_path(dir))?;
+    Ok((agent, meta))
+}
+
+/// A PPO agent from [`module_bytes`] of its nets and its observation statistics; `path` is
+/// where the bytes came from, for the error.
+pub fn ppo_from_bytes(
+    bytes: Vec<u8>,
+    normalizer: RunningNormalizer,
+    path: &Path,
+) -> Result<PpoAgent, TrainError> {
+    normalizer
+        .validate(OBS_DIM)
+        .map_err(|m| FileError::new(path, m).field("normalizer"))?;
     let mut nets = ActorCritic::new(0, crate::nets::INITIAL_LOG_STD, &training_device());
-    load_module_bytes(&mut nets, bytes, &weights_path(dir))?;
-    Ok((
-        PpoAgent {
-            nets,
-            normalizer: meta.normalizer.clone(),
-        },
-        meta,
-    ))
+    load_module_bytes(&mut nets, bytes, path)?;
+    Ok(PpoAgent { nets, normalizer })
 }
 
 /// Metadata with the fields every save shares filled in.

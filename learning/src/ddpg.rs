@@ -186,6 +186,8 @@ pub struct DdpgRun {
     pub train_curve: Curve,
     pub test_curve: Curve,
     pub episodes: usize,
+    /// Gradient steps taken (after the warm-up, `gradient_steps` per step of all envs).
+    pub gradient_steps: usize,
 }
 
 struct Transition {
@@ -330,6 +332,7 @@ pub fn train(
         train_curve,
         test_curve,
         episodes: done,
+        gradient_steps: grad_steps,
     })
 }
 

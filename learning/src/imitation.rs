@@ -311,73 +311,139 @@ fn parallel_map<T: Sync, R: Send>(
         .collect()
 }
 
-/// Runs the pipeline. `progress(stage, done, total)` reports each step.
-pub fn run(
-    config: &ImitationConfig,
-    model: &ActuatorModel,
-    tasks: &[TargetId],
-    seed: u64,
-    threads: usize,
-    interrupt: &Interrupt,
-    progress: impl Fn(&str, usize, usize) + Sync,
-) -> Result<Imitation, TrainError> {
+/// One PPO run of stage 1: the task (its index among the pipeline's tasks) and the run's seed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PpoJob {
+    pub task: usize,
+    pub seed: u64,
+}
+
+/// Stage 1's runs in the order the pipeline starts them: every task's `ppo_seeds` seeds,
+/// `seed · 100 + s`.
+pub fn ppo_jobs(config: &ImitationConfig, tasks: usize, seed: u64) -> Vec<PpoJob> {
+    (0..tasks)
+        .flat_map(|task| {
+            (0..config.ppo_seeds as u64).map(move |s| PpoJob {
+                task,
+                seed: seed * 100 + s,
+            })
+        })
+        .collect()
+}
+
+/// A finished stage-1 run: the agent and the test return that ranks it.
+pub struct PpoRun {
+    pub job: PpoJob,
+    pub agent: PpoAgent,
+    /// The last test return (−∞ when the run made no test).
+    pub score: f64,
+}
+
+/// The environments of the pipeline's tasks (nominal dynamics of `model`).
+pub fn environments(model: &ActuatorModel, tasks: &[TargetId]) -> Vec<EnvConfig> {
+    tasks
+        .iter()
+        .map(|&t| EnvConfig::nominal(model.clone(), t))
+        .collect()
+}
+
+fn check(config: &ImitationConfig, tasks: &[TargetId]) -> Result<(), TrainError> {
     if tasks.is_empty() || config.ppo_seeds == 0 || config.ppo_episodes == 0 {
         return Err(TrainError::Input(
             "imitation needs at least one task, one PPO seed and one PPO episode".into(),
         ));
     }
-    let started = std::time::Instant::now();
-    let mut stage_seconds = BTreeMap::new();
-    let mut stage_started = std::time::Instant::now();
-    let mut stage_done = |name: &str| {
-        stage_seconds.insert(name.to_string(), stage_started.elapsed().as_secs_f64());
-        stage_started = std::time::Instant::now();
-    };
-    let envs: Vec<EnvConfig> = tasks
-        .iter()
-        .map(|&t| EnvConfig::nominal(model.clone(), t))
-        .collect();
+    Ok(())
+}
 
-    // ---- 1. PPO per task, best of `ppo_seeds` ----
-    let jobs: Vec<(usize, u64)> = (0..tasks.len())
-        .flat_map(|i| (0..config.ppo_seeds as u64).map(move |s| (i, seed * 100 + s)))
-        .collect();
+/// Stage 1 for `jobs` (all of them, or one unit's share) on `threads` workers, in `jobs`'
+/// order. `progress(done, total)` after each run. An interrupt is an error: no run is kept.
+pub fn run_ppo_jobs(
+    config: &ImitationConfig,
+    envs: &[EnvConfig],
+    jobs: &[PpoJob],
+    threads: usize,
+    interrupt: &Interrupt,
+    progress: impl Fn(usize, usize) + Sync,
+) -> Result<Vec<PpoRun>, TrainError> {
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let runs = parallel_map(&jobs, threads, |&(i, s)| {
+    let runs = parallel_map(jobs, threads, |&job| {
         let r = ppo::train(
             &config.ppo,
-            &envs[i],
+            &envs[job.task],
             config.ppo_episodes,
-            s,
+            job.seed,
             interrupt,
             |_, _, _| {},
         );
         let n = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-        progress("ppo", n, jobs.len());
-        r.map(|run| (i, s, run))
+        progress(n, jobs.len());
+        r.map(|run| PpoRun {
+            job,
+            score: run.test_curve.last().map_or(f64::NEG_INFINITY, |p| p.1),
+            agent: run.agent,
+        })
     });
     if interrupt.is_set() {
         return Err(TrainError::Input(
             "interrupted while training PPO; no bundle written".into(),
         ));
     }
-    stage_done("ppo");
-    let mut best: Vec<Option<(u64, f64, PpoAgent)>> = vec![None; tasks.len()];
-    for r in runs {
-        let (i, s, run) = r?;
-        let score = run.test_curve.last().map_or(f64::NEG_INFINITY, |p| p.1);
-        if best[i].as_ref().is_none_or(|b| score > b.1) {
-            best[i] = Some((s, score, run.agent));
+    runs.into_iter().collect()
+}
+
+/// Each task's best run by test return, with its seed; on a tie the earlier run in `runs`
+/// (give them in [`ppo_jobs`]' order). Every task must have a run.
+pub fn best_per_task(tasks: usize, runs: Vec<PpoRun>) -> Result<Vec<(u64, PpoAgent)>, TrainError> {
+    let mut best: Vec<Option<(u64, f64, PpoAgent)>> = vec![None; tasks];
+    for run in runs {
+        let slot = best.get_mut(run.job.task).ok_or_else(|| {
+            TrainError::Input(format!("a PPO run for task {} of {tasks}", run.job.task))
+        })?;
+        if slot.as_ref().is_none_or(|b| run.score > b.1) {
+            *slot = Some((run.job.seed, run.score, run.agent));
         }
     }
-    let ppo_agents: Vec<(u64, PpoAgent)> = best
-        .into_iter()
-        .map(|b| {
-            let (s, _, a) = b.expect("every task trained");
-            (s, a)
+    best.into_iter()
+        .enumerate()
+        .map(|(i, b)| {
+            b.map(|(s, _, a)| (s, a))
+                .ok_or_else(|| TrainError::Input(format!("no PPO run for task {i}")))
         })
-        .collect();
+        .collect()
+}
 
+/// Stages 2 to 4b, from each task's PPO agent: what the evaluation needs and the bundle keeps.
+pub struct Trained {
+    /// Each task's PPO agent (stage 1's best) and its seed.
+    pub ppo: Vec<(u64, PpoAgent)>,
+    /// Training demonstrations per task (experts, then corrected PPO).
+    pub demonstrations: BTreeMap<String, Vec<StoredEpisode>>,
+    pub bc_policies: Vec<PpoAgent>,
+    pub generators: Vec<PpoAgent>,
+    /// GAIL's test points per task.
+    pub curves: Vec<Vec<GailPoint>>,
+    pub discriminator_loss: Vec<f64>,
+    /// GAIL rounds run (fewer than configured when interrupted).
+    pub rounds: usize,
+    /// The live score's discriminator.
+    pub scoring: Discriminator,
+}
+
+/// Stages 2 (demonstrations), 3 (behaviour cloning), 4 (GAIL) and 4b (the live score's
+/// discriminator). `stage_done(name)` after each.
+#[allow(clippy::too_many_arguments)]
+pub fn train_from_ppo(
+    config: &ImitationConfig,
+    envs: &[EnvConfig],
+    tasks: &[TargetId],
+    seed: u64,
+    ppo_agents: Vec<(u64, PpoAgent)>,
+    threads: usize,
+    interrupt: &Interrupt,
+    progress: impl Fn(&str, usize, usize) + Sync,
+    mut stage_done: impl FnMut(&str),
+) -> Result<Trained, TrainError> {
     // ---- 2. Demonstrations: experts + corrected PPO ----
     let demo_sets: Vec<(Vec<Episode>, Vec<Episode>)> =
         parallel_map(&(0..tasks.len()).collect::<Vec<_>>(), threads, |&i| {
@@ -461,97 +527,207 @@ pub fn run(
     );
     progress("skill", 1, 1);
     stage_done("skill");
+    Ok(Trained {
+        ppo: ppo_agents,
+        demonstrations: tasks
+            .iter()
+            .zip(&demo_sets)
+            .map(|(t, set)| {
+                (
+                    t.to_string(),
+                    set.iter().map(StoredEpisode::from_episode).collect(),
+                )
+            })
+            .collect(),
+        bc_policies,
+        generators: gail.generators,
+        curves: gail.curves,
+        discriminator_loss: gail.discriminator_loss,
+        rounds: gail.rounds,
+        scoring,
+    })
+}
 
-    // ---- 5. Evaluation ----
-    let evaluated = parallel_map(&(0..tasks.len()).collect::<Vec<_>>(), threads, |&i| {
-        let env = &envs[i];
-        let mut by_kind: BTreeMap<Kind, Vec<Episode>> = BTreeMap::new();
-        for k in 0..EVALUATION_RUNS {
-            let condition = evaluation_condition(k);
-            let expert = held_out_expert(env, k);
-            let ppo_episode = rollout(env, &ppo_agents[i].1, condition);
-            let fixed = corrected(&ppo_episode, &expert).expect("same control grid");
-            by_kind.entry(Kind::Expert).or_default().push(expert);
-            by_kind.entry(Kind::PpoCorrected).or_default().push(fixed);
-            by_kind
-                .entry(Kind::PpoUncorrected)
-                .or_default()
-                .push(ppo_episode);
-            by_kind.entry(Kind::Gail).or_default().push(rollout(
-                env,
-                &gail.generators[i],
-                condition,
-            ));
-            by_kind
-                .entry(Kind::Bc)
-                .or_default()
-                .push(rollout(env, &bc_policies[i], condition));
-        }
+/// Stage 5 for one task: [`EVALUATION_RUNS`] trajectories of each kind, by kind key.
+pub fn evaluate_task(
+    env: &EnvConfig,
+    ppo: &PpoAgent,
+    generator: &PpoAgent,
+    bc: &PpoAgent,
+) -> BTreeMap<String, Vec<StoredEpisode>> {
+    let mut by_kind: BTreeMap<String, Vec<StoredEpisode>> = BTreeMap::new();
+    let mut keep = |kind: Kind, e: &Episode| {
         by_kind
-    });
-    progress("evaluation", tasks.len(), tasks.len());
-    stage_done("evaluation");
+            .entry(kind.key().to_string())
+            .or_default()
+            .push(StoredEpisode::from_episode(e));
+    };
+    for k in 0..EVALUATION_RUNS {
+        let condition = evaluation_condition(k);
+        let expert = held_out_expert(env, k);
+        let ppo_episode = rollout(env, ppo, condition);
+        let fixed = corrected(&ppo_episode, &expert).expect("same control grid");
+        keep(Kind::Expert, &expert);
+        keep(Kind::PpoCorrected, &fixed);
+        keep(Kind::PpoUncorrected, &ppo_episode);
+        keep(Kind::Gail, &rollout(env, generator, condition));
+        keep(Kind::Bc, &rollout(env, bc, condition));
+    }
+    by_kind
+}
 
-    let mut evaluation = BTreeMap::new();
+/// Stage 5 for every task of `trained`, on `threads` workers, in task order.
+pub fn evaluate_tasks(
+    envs: &[EnvConfig],
+    trained: &Trained,
+    task_indices: &[usize],
+    threads: usize,
+) -> Vec<BTreeMap<String, Vec<StoredEpisode>>> {
+    parallel_map(task_indices, threads, |&i| {
+        evaluate_task(
+            &envs[i],
+            &trained.ppo[i].1,
+            &trained.generators[i],
+            &trained.bc_policies[i],
+        )
+    })
+}
+
+/// The pipeline's result from its stages' outputs: `evaluation[i]` is task `i`'s
+/// [`evaluate_task`]. `completed` when GAIL ran every configured round.
+pub fn assemble(
+    tasks: &[TargetId],
+    trained: Trained,
+    evaluation: Vec<BTreeMap<String, Vec<StoredEpisode>>>,
+    completed: bool,
+    wall_seconds: f64,
+    stage_seconds: BTreeMap<String, f64>,
+) -> Result<Imitation, TrainError> {
+    let mut stored_evaluation = BTreeMap::new();
     let mut outcomes = Vec::new();
-    for (i, by_kind) in evaluated.iter().enumerate() {
-        let task = tasks[i].to_string();
-        let experts = &by_kind[&Kind::Expert];
-        let mut returns = BTreeMap::new();
-        let mut roll = BTreeMap::new();
-        let mut stored = BTreeMap::new();
-        for (kind, episodes) in by_kind {
-            returns.insert(
-                kind.key().to_string(),
-                episodes.iter().map(Episode::episode_return).collect(),
-            );
-            if matches!(kind, Kind::PpoUncorrected | Kind::Gail | Kind::Bc) {
-                roll.insert(
-                    kind.key().to_string(),
-                    episodes
-                        .iter()
-                        .map(|e| roll_error_deg(e, experts))
-                        .collect(),
-                );
+    for ((i, task), by_kind) in tasks.iter().enumerate().zip(evaluation) {
+        let task = task.to_string();
+        for kind in Kind::ALL {
+            if by_kind.get(kind.key()).is_none_or(|v| v.is_empty()) {
+                return Err(TrainError::Input(format!(
+                    "{task}: no `{}` evaluation trajectories",
+                    kind.key()
+                )));
             }
-            stored.insert(
-                kind.key().to_string(),
-                episodes.iter().map(StoredEpisode::from_episode).collect(),
-            );
         }
-        evaluation.insert(task.clone(), stored);
+        let episodes_of = |kind: Kind| -> Vec<Episode> {
+            by_kind[kind.key()]
+                .iter()
+                .map(|e| e.to_episode(tasks[i]))
+                .collect()
+        };
+        let experts = episodes_of(Kind::Expert);
+        let returns = by_kind
+            .iter()
+            .map(|(k, v)| {
+                (
+                    k.clone(),
+                    v.iter().map(StoredEpisode::episode_return).collect(),
+                )
+            })
+            .collect();
+        let roll = [Kind::PpoUncorrected, Kind::Gail, Kind::Bc]
+            .into_iter()
+            .map(|kind| {
+                let errors = episodes_of(kind)
+                    .iter()
+                    .map(|e| roll_error_deg(e, &experts))
+                    .collect();
+                (kind.key().to_string(), errors)
+            })
+            .collect();
         outcomes.push(TaskOutcome {
-            task,
-            ppo_seed: ppo_agents[i].0,
-            gail_curve: gail.curves[i].clone(),
+            task: task.clone(),
+            ppo_seed: trained.ppo[i].0,
+            gail_curve: trained.curves[i].clone(),
             returns,
             roll_error_deg: roll,
         });
+        stored_evaluation.insert(task, by_kind);
     }
-    let demonstrations = tasks
-        .iter()
-        .zip(&demo_sets)
-        .map(|(t, set)| {
-            (
-                t.to_string(),
-                set.iter().map(StoredEpisode::from_episode).collect(),
-            )
-        })
-        .collect();
+    if outcomes.len() != tasks.len() {
+        return Err(TrainError::Input(format!(
+            "evaluation of {} tasks for {} tasks",
+            outcomes.len(),
+            tasks.len()
+        )));
+    }
     Ok(Imitation {
         tasks: tasks.to_vec(),
-        discriminator: scoring,
-        generators: gail.generators,
-        bc_policies,
-        demonstrations,
-        evaluation,
+        discriminator: trained.scoring,
+        generators: trained.generators,
+        bc_policies: trained.bc_policies,
+        demonstrations: trained.demonstrations,
+        evaluation: stored_evaluation,
         outcomes,
-        discriminator_loss: gail.discriminator_loss,
-        rounds: gail.rounds,
-        completed: gail.rounds == config.gail.rounds,
-        wall_seconds: started.elapsed().as_secs_f64(),
+        discriminator_loss: trained.discriminator_loss,
+        rounds: trained.rounds,
+        completed,
+        wall_seconds,
         stage_seconds,
     })
+}
+
+/// Runs the whole pipeline on one machine. `progress(stage, done, total)` reports each step.
+pub fn run(
+    config: &ImitationConfig,
+    model: &ActuatorModel,
+    tasks: &[TargetId],
+    seed: u64,
+    threads: usize,
+    interrupt: &Interrupt,
+    progress: impl Fn(&str, usize, usize) + Sync,
+) -> Result<Imitation, TrainError> {
+    check(config, tasks)?;
+    let started = std::time::Instant::now();
+    let mut stage_seconds = BTreeMap::new();
+    let mut stage_started = std::time::Instant::now();
+    let mut stage_done = |name: &str| {
+        stage_seconds.insert(name.to_string(), stage_started.elapsed().as_secs_f64());
+        stage_started = std::time::Instant::now();
+    };
+    let envs = environments(model, tasks);
+
+    // ---- 1. PPO per task, best of `ppo_seeds` ----
+    let jobs = ppo_jobs(config, tasks.len(), seed);
+    let runs = run_ppo_jobs(config, &envs, &jobs, threads, interrupt, |n, total| {
+        progress("ppo", n, total)
+    })?;
+    stage_done("ppo");
+    let ppo_agents = best_per_task(tasks.len(), runs)?;
+
+    // ---- 2–4b. Demonstrations, behaviour cloning, GAIL, the live score ----
+    let trained = train_from_ppo(
+        config,
+        &envs,
+        tasks,
+        seed,
+        ppo_agents,
+        threads,
+        interrupt,
+        &progress,
+        &mut stage_done,
+    )?;
+
+    // ---- 5. Evaluation ----
+    let all: Vec<usize> = (0..tasks.len()).collect();
+    let evaluation = evaluate_tasks(&envs, &trained, &all, threads);
+    progress("evaluation", tasks.len(), tasks.len());
+    stage_done("evaluation");
+    let completed = trained.rounds == config.gail.rounds;
+    assemble(
+        tasks,
+        trained,
+        evaluation,
+        completed,
+        started.elapsed().as_secs_f64(),
+        stage_seconds,
+    )
 }
 
 #[cfg(test)]

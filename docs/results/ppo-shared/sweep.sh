@@ -37,18 +37,7 @@ summary() {
   python3 "$here/sweep_summary.py" "$here/../fig6-1500/fig6_results.json" "${settings[@]}"
 }
 
-if [ -n "$units_merge" ]; then
-  summary "$units_merge"
-  exit 0
-fi
-if [ ${#units_args[@]} -eq 0 ]; then
-  echo "usage: $0 [--unit I --units N --dir DIR] CONFIG_JSON... | --merge DIR" >&2
-  exit 2
-fi
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
-dir=${units_dir:-$work/results}
-mkdir -p "$dir"
+units_begin "[--unit I --units N --dir DIR] CONFIG_JSON... | --merge DIR"
 i=0 j=0
 for config in "${units_args[@]}"; do
   setting="$dir/$(printf %03d "$i")"
@@ -70,7 +59,4 @@ done | SWEEP_EPISODES="$episodes" SWEEP_WORK="$work" xargs -r -P "$jobs" -n 2 sh
   echo "episodes $episodes"
   echo "version $("$train" --version)"
   for config in "${units_args[@]}"; do echo "config $config"; done
-} | units_stamp "$dir"
-if [ -z "$units_dir" ]; then
-  summary "$dir"
-fi
+} | units_end

@@ -30,6 +30,8 @@ use twin::error::FileError;
 use learning::env::EnvConfig;
 use learning::{Curve, Interrupt, TrainError, ddpg, experts, optimum, ppo, rrt};
 
+use crate::units::{self, Unit};
+
 /// The paper's final returns (Fig. 6 / §IV-B): experts and RRT, per task set.
 pub const PAPER_EXPERT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 5197.0), (TaskSet::Play, 3116.0)];
 pub const PAPER_RRT: [(TaskSet, f64); 2] = [(TaskSet::Learn, 8505.0), (TaskSet::Play, 4735.0)];
@@ -120,35 +122,12 @@ pub fn jobs(config: &ProtocolConfig) -> Vec<Job> {
     jobs
 }
 
-/// Which share of the protocol one machine runs: job `j` belongs to unit `j mod count`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Unit {
-    pub index: usize,
-    pub count: usize,
-}
-
-impl Unit {
-    pub fn new(index: usize, count: usize) -> Result<Unit, TrainError> {
-        if count == 0 || index >= count {
-            return Err(TrainError::Input(format!(
-                "--unit {index} --units {count}: the unit must be one of 0..{count}"
-            )));
-        }
-        Ok(Unit { index, count })
-    }
-
-    pub fn file_name(self) -> String {
-        format!("fig6-unit-{}-of-{}.json", self.index, self.count)
-    }
-
-    fn jobs(self, all: &[Job]) -> Vec<Job> {
-        all.iter()
-            .enumerate()
-            .filter(|(j, _)| j % self.count == self.index)
-            .map(|(_, job)| *job)
-            .collect()
-    }
-}
+/// The merge's name for fig6's units.
+pub const UNITS: units::Kind = units::Kind {
+    prefix: "fig6",
+    command: "train fig6",
+    output: "table",
+};
 
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct TaskResults {
@@ -386,7 +365,7 @@ pub fn run_unit(
     check(config)?;
     let started = std::time::Instant::now();
     let all = jobs(config);
-    let mine = unit.jobs(&all);
+    let mine = unit.share(&all);
     let (done, completed) = run_jobs(config, &mine, interrupt, progress)?;
     if !completed {
         return Err(TrainError::Input(format!(
@@ -404,118 +383,48 @@ pub fn run_unit(
         done,
         wall_seconds: started.elapsed().as_secs_f64(),
     };
-    std::fs::create_dir_all(dir).map_err(|e| FileError::new(dir, format!("cannot create: {e}")))?;
-    // `plots::put` writes beside and renames: a unit file is whole or absent.
-    let mut written = Vec::new();
-    plots::put(
+    units::write(
         dir,
-        &unit.file_name(),
+        &unit.file_name(UNITS.prefix),
         &serde_json::to_string(&file).expect("serialises"),
-        &mut written,
-    )?;
-    Ok(written.remove(0))
+    )
+}
+
+impl units::UnitFile for UnitFile {
+    type Job = Job;
+    fn stamp(&self) -> units::Stamp<Job> {
+        units::Stamp {
+            protocol: self.protocol.clone(),
+            described: self.described.clone(),
+            unit: self.unit,
+            units: self.units,
+            jobs: self.jobs.clone(),
+            done: self.done.iter().map(|(j, _)| *j).collect(),
+        }
+    }
 }
 
 /// The unit files of `dir`, checked to make one whole protocol, assembled into its results
 /// (and each unit's wall time, in unit order).
 pub fn merge(dir: &Path) -> Result<(ProtocolResults, Vec<f64>), TrainError> {
-    let entries =
-        std::fs::read_dir(dir).map_err(|e| FileError::new(dir, format!("cannot read: {e}")))?;
-    let mut paths: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("fig6-unit-") && n.ends_with(".json"))
-        })
-        .collect();
-    paths.sort();
-    let mut units: Vec<(PathBuf, UnitFile)> = Vec::new();
-    for p in paths {
-        let text = std::fs::read_to_string(&p)
-            .map_err(|e| FileError::new(&p, format!("cannot read: {e}")))?;
-        let unit: UnitFile = serde_json::from_str(&text).map_err(|e| {
-            FileError::new(
-                &p,
-                format!(
-                    "not a unit of train fig6 (line {}, column {}): {e}",
-                    e.line(),
-                    e.column()
-                ),
-            )
-        })?;
-        units.push((p, unit));
-    }
-    let Some((first_path, first)) = units.first() else {
-        return Err(TrainError::Input(format!(
-            "{}: no unit files (fig6-unit-I-of-N.json) to merge",
-            dir.display()
-        )));
-    };
-    for (p, u) in &units[1..] {
-        if u.protocol != first.protocol || u.units != first.units || u.jobs != first.jobs {
-            return Err(TrainError::Input(format!(
-                "{} is a unit of another protocol ({}, {} units, protocol {}) than {} ({}, {} units, protocol {}): refusing to merge them",
-                p.display(),
-                u.described,
-                u.units,
-                u.protocol,
-                first_path.display(),
-                first.described,
-                first.units,
-                first.protocol
-            )));
-        }
-    }
+    let present: Vec<UnitFile> = units::check_whole(dir, &UNITS, units::read(dir, &UNITS)?)?;
+    let first = &present[0];
     let count = first.units;
-    let mut by_index: Vec<Option<&UnitFile>> = vec![None; count];
-    for (p, u) in &units {
-        let unit = Unit::new(u.unit, count)?;
-        if by_index[u.unit].is_some() {
-            return Err(TrainError::Input(format!(
-                "{}: unit {} of {count} is there twice",
-                p.display(),
-                u.unit
-            )));
-        }
-        let expected = unit.jobs(&u.jobs);
-        let got: Vec<Job> = u.done.iter().map(|(j, _)| *j).collect();
-        if got != expected {
-            return Err(TrainError::Input(format!(
-                "{}: unit {} of {count} holds other jobs than its share of the protocol",
-                p.display(),
-                u.unit
-            )));
-        }
-        by_index[u.unit] = Some(u);
-    }
-    let missing: Vec<String> = (0..count)
-        .filter(|&i| by_index[i].is_none())
-        .map(|i| i.to_string())
-        .collect();
-    if !missing.is_empty() {
-        return Err(TrainError::Input(format!(
-            "{}: unit{} {} of {count} missing (failed, or not run yet: train fig6 --unit I --units {count}); no partial table is written",
-            dir.display(),
-            if missing.len() > 1 { "s" } else { "" },
-            missing.join(", "),
-        )));
-    }
     let tasks: Vec<TargetId> = first
         .tasks
         .iter()
         .map(|t| t.parse().map_err(TrainError::Input))
         .collect::<Result<_, _>>()?;
-    let present: Vec<&UnitFile> = by_index.into_iter().flatten().collect();
     let walls = present.iter().map(|u| u.wall_seconds).collect();
     let done = present.iter().flat_map(|u| u.done.clone()).collect();
     let tasks = assemble(&tasks, done).map_err(|job| {
-        let unit = job_unit(&first.jobs, job, count);
+        let unit = Unit::of_job(&first.jobs, &job, count);
         foreign_outcome(
             job,
             &format!(
                 "{}",
-                dir.join(Unit { index: unit, count }.file_name()).display()
+                dir.join(Unit { index: unit, count }.file_name(UNITS.prefix))
+                    .display()
             ),
         )
     })?;
@@ -527,11 +436,6 @@ pub fn merge(dir: &Path) -> Result<(ProtocolResults, Vec<f64>), TrainError> {
         },
         walls,
     ))
-}
-
-/// The unit `job` belongs to among `count` (0 for a job not in `all`).
-fn job_unit(all: &[Job], job: Job, count: usize) -> usize {
-    all.iter().position(|j| *j == job).map_or(0, |j| j % count)
 }
 
 fn describe(job: Job) -> String {

@@ -11,6 +11,8 @@ use twin::board::TargetId;
 use twin::measurement::Measurement;
 
 use crate::figures;
+use crate::gail_units;
+use crate::units::Unit;
 use crate::{Common, bar, env_config, interrupt_on_ctrl_c, load_model, report};
 
 #[derive(clap::Subcommand)]
@@ -40,6 +42,20 @@ pub enum ImitationCommand {
         config: Option<PathBuf>,
         #[arg(long)]
         threads: Option<usize>,
+        /// Run one stage alone, for a cluster (docs/training.md): `ppo` and `evaluation` as
+        /// unit --unit I of --units N, `train` once every PPO unit is in --dir; then
+        /// `train merge DIR` writes the bundle. Every stage takes the same protocol options.
+        #[arg(long, value_enum, requires = "dir", conflicts_with_all = ["bundle", "figures"])]
+        stage: Option<Stage>,
+        /// The directory the stages share (with --stage).
+        #[arg(long, requires = "stage")]
+        dir: Option<PathBuf>,
+        /// This unit of the stage (0-based; job j is in unit j mod --units).
+        #[arg(long, requires = "units")]
+        unit: Option<usize>,
+        /// How many units the stage is split into.
+        #[arg(long, requires = "unit")]
+        units: Option<usize>,
         #[command(flatten)]
         common: Common,
     },
@@ -109,6 +125,28 @@ pub enum ImitationCommand {
     },
 }
 
+/// A stage of `train gail` run alone ([`crate::gail_units`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Stage {
+    /// Stage 1's PPO runs, one unit of them.
+    Ppo,
+    /// Demonstrations, behaviour cloning, GAIL and the live score, from every PPO unit.
+    Train,
+    /// Stage 5's evaluation trajectories, one unit of the tasks.
+    Evaluation,
+}
+
+impl Stage {
+    /// As `--stage` takes it.
+    fn name(self) -> &'static str {
+        match self {
+            Stage::Ppo => "ppo",
+            Stage::Train => "train",
+            Stage::Evaluation => "evaluation",
+        }
+    }
+}
+
 fn threads_or_cores(threads: Option<usize>) -> usize {
     threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
@@ -128,6 +166,151 @@ fn read_config(path: Option<&Path>) -> Result<ImitationConfig> {
     })
 }
 
+fn command_line() -> String {
+    std::env::args().collect::<Vec<_>>().join(" ")
+}
+
+/// The progress bar's message, and one line per stage on stderr (also when no terminal shows
+/// the bar).
+fn show_stage(
+    pb: &indicatif::ProgressBar,
+    last_stage: &std::sync::Mutex<String>,
+    stage: &str,
+    done: usize,
+    total: usize,
+) {
+    let mut last = last_stage.lock().unwrap();
+    if *last != stage {
+        pb.suspend(|| eprintln!("imitation: {stage}"));
+        *last = stage.to_string();
+    }
+    pb.set_message(format!("{stage} {done}/{total}"));
+    if stage == "gail" {
+        pb.set_position(done as u64);
+    }
+}
+
+/// Saves the pipeline's result as a bundle at `dir`, writes Fig. 7 and Fig. 8 (into
+/// `figures_dir`, default `DIR-figures`) and prints their tables; `train gail` and the merge
+/// of its stages end here. Fails, after writing, when GAIL was interrupted.
+pub fn write_bundle(
+    dir: &Path,
+    figures_dir: Option<PathBuf>,
+    im: &imitation::Imitation,
+    provenance: bundle::Provenance,
+    json_out: bool,
+) -> Result<()> {
+    let manifest = bundle::save(dir, im, provenance)?;
+    let figures_dir = figures_dir.unwrap_or_else(|| {
+        let mut name = dir.file_name().unwrap_or_default().to_os_string();
+        name.push("-figures");
+        dir.with_file_name(name)
+    });
+    let loaded = bundle::load(dir).context("re-reading the bundle just written")?;
+    let fig8 = figures::fig8(&loaded)?;
+    let mut written = figures::write_fig7(&figures_dir, &im.outcomes)?;
+    written.extend(figures::write_fig8(&figures_dir, &fig8)?);
+    let rows = figures::fig7_rows(&im.outcomes);
+    if json_out {
+        println!(
+            "{}",
+            json!({
+                "bundle": dir,
+                "wall_seconds": im.wall_seconds,
+                "stage_seconds": im.stage_seconds,
+                "rounds": im.rounds,
+                "completed": im.completed,
+                "training_data_hash": manifest.training_data_hash,
+                "fig7": rows,
+                "fig8": fig8,
+                "files": written,
+            })
+        );
+    } else {
+        print!("{}", figures::fig7_markdown(&rows));
+        println!();
+        print!("{}", figures::fig8_markdown(&fig8));
+        let stages: Vec<String> = im
+            .stage_seconds
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.0} s"))
+            .collect();
+        eprintln!(
+            "bundle in {} ({} GAIL rounds, {:.0} s: {}); figures in {}",
+            dir.display(),
+            im.rounds,
+            im.wall_seconds,
+            stages.join(", "),
+            figures_dir.display()
+        );
+    }
+    if !im.completed {
+        bail!(
+            "interrupted after {} GAIL rounds; the bundle in {} says so (completed: false)",
+            im.rounds,
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// `train gail --stage …`: one stage alone into `dir`.
+fn run_stage(
+    stage: Stage,
+    protocol: &gail_units::Protocol,
+    dir: &Path,
+    unit: Option<usize>,
+    units: Option<usize>,
+    threads: usize,
+    json_out: bool,
+) -> Result<()> {
+    let started = std::time::Instant::now();
+    let unit = match (stage, unit, units) {
+        (Stage::Train, None, None) => None,
+        (Stage::Train, _, _) => bail!("--stage train runs whole on one machine: no --unit/--units"),
+        (_, Some(i), Some(n)) => Some(Unit::new(i, n)?),
+        (_, _, _) => bail!("--stage ppo and --stage evaluation need --unit I --units N"),
+    };
+    let interrupt = interrupt_on_ctrl_c();
+    let pb = bar(0, "imitation");
+    let written = match (stage, unit) {
+        (Stage::Ppo, Some(unit)) => {
+            gail_units::run_ppo_unit(protocol, unit, dir, threads, &interrupt, |done, total| {
+                pb.set_length(total as u64);
+                pb.set_position(done as u64);
+                pb.set_message("ppo");
+            })?
+        }
+        (Stage::Evaluation, Some(unit)) => {
+            gail_units::run_evaluation_unit(protocol, unit, dir, threads)?
+        }
+        _ => {
+            let last_stage = std::sync::Mutex::new(String::new());
+            gail_units::run_train(protocol, dir, threads, &interrupt, |stage, done, total| {
+                show_stage(&pb, &last_stage, stage, done, total)
+            })?
+        }
+    };
+    pb.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    if json_out {
+        println!(
+            "{}",
+            json!({"stage": stage.name(), "unit": unit.map(|u| u.index), "units": unit.map(|u| u.count), "protocol": protocol.fingerprint(), "wall_seconds": seconds, "written": written})
+        );
+    } else {
+        let which = unit.map_or(String::new(), |u| {
+            format!(" unit {} of {}", u.index, u.count)
+        });
+        eprintln!(
+            "stage {}{which} in {seconds:.0} s: wrote {}",
+            stage.name(),
+            written.display()
+        );
+    }
+    Ok(())
+}
+
 pub fn run(command: ImitationCommand) -> Result<()> {
     match command {
         ImitationCommand::Gail {
@@ -139,6 +322,10 @@ pub fn run(command: ImitationCommand) -> Result<()> {
             ppo_episodes,
             config,
             threads,
+            stage,
+            dir: stages_dir,
+            unit,
+            units,
             common,
         } => {
             let mut config = read_config(config.as_deref())?;
@@ -154,6 +341,25 @@ pub fn run(command: ImitationCommand) -> Result<()> {
             } else {
                 tasks
             };
+            let threads = threads_or_cores(threads);
+            if let (Some(stage), Some(stages_dir)) = (stage, stages_dir) {
+                let protocol = gail_units::Protocol {
+                    config,
+                    model,
+                    model_file: common.model.as_ref().map(|p| p.display().to_string()),
+                    tasks,
+                    seed,
+                };
+                return run_stage(
+                    stage,
+                    &protocol,
+                    &stages_dir,
+                    unit,
+                    units,
+                    threads,
+                    common.json,
+                );
+            }
             let interrupt = interrupt_on_ctrl_c();
             let pb = bar(config.gail.rounds as u64, "imitation");
             let last_stage = std::sync::Mutex::new(String::new());
@@ -162,83 +368,18 @@ pub fn run(command: ImitationCommand) -> Result<()> {
                 &model,
                 &tasks,
                 seed,
-                threads_or_cores(threads),
+                threads,
                 &interrupt,
-                |stage, done, total| {
-                    // One line per stage on stderr, also when no terminal shows the bar.
-                    let mut last = last_stage.lock().unwrap();
-                    if *last != stage {
-                        pb.suspend(|| eprintln!("imitation: {stage}"));
-                        *last = stage.to_string();
-                    }
-                    pb.set_message(format!("{stage} {done}/{total}"));
-                    if stage == "gail" {
-                        pb.set_position(done as u64);
-                    }
-                },
+                |stage, done, total| show_stage(&pb, &last_stage, stage, done, total),
             )?;
             pb.finish_and_clear();
-            let command_line: Vec<String> = std::env::args().collect();
-            let manifest = bundle::save(
-                &dir,
-                &im,
-                bundle::Provenance {
-                    model_file: common.model.as_ref().map(|p| p.display().to_string()),
-                    seed,
-                    config,
-                    command: command_line.join(" "),
-                },
-            )?;
-            let figures_dir = figures_dir.unwrap_or_else(|| {
-                let mut name = dir.file_name().unwrap_or_default().to_os_string();
-                name.push("-figures");
-                dir.with_file_name(name)
-            });
-            let loaded = bundle::load(&dir).context("re-reading the bundle just written")?;
-            let fig8 = figures::fig8(&loaded)?;
-            let mut written = figures::write_fig7(&figures_dir, &im.outcomes)?;
-            written.extend(figures::write_fig8(&figures_dir, &fig8)?);
-            let rows = figures::fig7_rows(&im.outcomes);
-            if common.json {
-                println!(
-                    "{}",
-                    json!({
-                        "bundle": dir,
-                        "wall_seconds": im.wall_seconds,
-                        "stage_seconds": im.stage_seconds,
-                        "rounds": im.rounds,
-                        "completed": im.completed,
-                        "training_data_hash": manifest.training_data_hash,
-                        "fig7": rows,
-                        "fig8": fig8,
-                        "files": written,
-                    })
-                );
-            } else {
-                print!("{}", figures::fig7_markdown(&rows));
-                println!();
-                print!("{}", figures::fig8_markdown(&fig8));
-                let stages: Vec<String> = im
-                    .stage_seconds
-                    .iter()
-                    .map(|(k, v)| format!("{k} {v:.0} s"))
-                    .collect();
-                eprintln!(
-                    "bundle in {} ({} GAIL rounds, {:.0} s: {}); figures in {}",
-                    dir.display(),
-                    im.rounds,
-                    im.wall_seconds,
-                    stages.join(", "),
-                    figures_dir.display()
-                );
-            }
-            if !im.completed {
-                bail!(
-                    "interrupted after {} GAIL rounds; the bundle in {} says so (completed: false)",
-                    im.rounds,
-                    dir.display()
-                );
-            }
+            let provenance = bundle::Provenance {
+                model_file: common.model.as_ref().map(|p| p.display().to_string()),
+                seed,
+                config,
+                command: command_line(),
+            };
+            write_bundle(&dir, figures_dir, &im, provenance, common.json)?;
         }
         ImitationCommand::Bc {
             bundle: dir,

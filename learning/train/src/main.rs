@@ -17,7 +17,9 @@ use twin::board::{EPISODE_STEPS, TargetId};
 
 mod fig6;
 mod figures;
+mod gail_units;
 mod imitation;
+mod units;
 mod vision;
 
 /// What `train --version` prints: the crate's version and the learners' results revision
@@ -72,8 +74,9 @@ enum Command {
     /// with --unit I --units N one share of it, for `train merge`.
     Fig6(Fig6Args),
     /// Assembles the units of a protocol run on several machines (`train fig6 --unit I
-    /// --units N --out DIR` each) into the outputs the one-machine run writes, byte for byte;
-    /// refuses a missing unit or a unit of another protocol.
+    /// --units N --out DIR` each, or `train gail`'s stages with --dir DIR) into the outputs
+    /// the one-machine run writes, byte for byte; refuses a missing unit or a unit of another
+    /// protocol.
     Merge(MergeArgs),
     /// Benchmarks: environment steps per second; with --bundle also scoring latency.
     Bench(BenchArgs),
@@ -209,9 +212,15 @@ struct Fig6Args {
 struct MergeArgs {
     /// The directory the units wrote into.
     dir: PathBuf,
-    /// Where to write the outputs (default: DIR).
-    #[arg(long)]
+    /// Where to write `train fig6`'s outputs (default: DIR).
+    #[arg(long, conflicts_with_all = ["bundle", "figures"])]
     out: Option<PathBuf>,
+    /// Where the bundle of `train gail`'s stages goes (default: DIR/bundle).
+    #[arg(long)]
+    bundle: Option<PathBuf>,
+    /// Where their Fig. 7/8 plots and tables go (default: BUNDLE-figures).
+    #[arg(long)]
+    figures: Option<PathBuf>,
     /// Print one JSON object on stdout.
     #[arg(long)]
     json: bool,
@@ -790,7 +799,7 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
         bail!("--episodes and --seeds must be at least 1");
     }
     let unit = match (unit, units) {
-        (Some(i), Some(n)) => Some(fig6::Unit::new(i, n)?),
+        (Some(i), Some(n)) => Some(units::Unit::new(i, n)?),
         _ => None,
     };
     let model = load_model(common.model.as_deref())?;
@@ -872,7 +881,42 @@ fn run_fig6(args: Fig6Args) -> Result<()> {
 }
 
 fn run_merge(args: MergeArgs) -> Result<()> {
-    let MergeArgs { dir, out, json } = args;
+    let MergeArgs {
+        dir,
+        out,
+        bundle,
+        figures,
+        json,
+    } = args;
+    if gail_units::holds_stages(&dir) {
+        if out.is_some() {
+            bail!(
+                "{}: holds train gail's stages, whose merge writes --bundle and --figures, not --out",
+                dir.display()
+            );
+        }
+        let merged = gail_units::merge(&dir)?;
+        let bundle = bundle.unwrap_or_else(|| dir.join("bundle"));
+        eprintln!(
+            "merged train gail's stages ({} units, {:.0} s of work in all) from {}",
+            merged.units,
+            merged.imitation.wall_seconds,
+            dir.display()
+        );
+        let provenance = learning::bundle::Provenance {
+            model_file: merged.model_file,
+            seed: merged.seed,
+            config: merged.provenance_config,
+            command: std::env::args().collect::<Vec<_>>().join(" "),
+        };
+        return imitation::write_bundle(&bundle, figures, &merged.imitation, provenance, json);
+    }
+    if bundle.is_some() || figures.is_some() {
+        bail!(
+            "{}: --bundle and --figures are for train gail's stages, and the directory holds none",
+            dir.display()
+        );
+    }
     let out = out.unwrap_or_else(|| dir.clone());
     let (results, walls) = fig6::merge(&dir)?;
     let mut written = fig6::write_outputs(&out, &results)?;
@@ -899,6 +943,31 @@ fn run_merge(args: MergeArgs) -> Result<()> {
     Ok(())
 }
 
+/// Times `runs` whole runs of `train` (at least one), fastest first; refuses runs of one seed
+/// that end on different final returns (bit for bit), as a benchmark of a learner that is not
+/// deterministic would compare unlike work.
+fn time_runs<R>(
+    runs: usize,
+    final_return: impl Fn(&R) -> f64,
+    mut train: impl FnMut() -> Result<R>,
+) -> Result<Vec<(f64, R)>> {
+    let mut timed = Vec::new();
+    for _ in 0..runs.max(1) {
+        let started = Instant::now();
+        let run = train()?;
+        timed.push((started.elapsed().as_secs_f64(), run));
+    }
+    let first = final_return(&timed[0].1).to_bits();
+    if timed
+        .iter()
+        .any(|(_, r)| final_return(r).to_bits() != first)
+    {
+        bail!("the runs of one seed ended differently: training is not deterministic");
+    }
+    timed.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(timed)
+}
+
 /// A whole PPO run timed by phase, `runs` times (the VM this runs on varies from run to run,
 /// so the fastest, the median and the slowest are shown). The arithmetic of one minibatch step
 /// is counted from the nets' shapes (a multiply-add is 2 FLOP): the forward passes of the
@@ -909,21 +978,17 @@ fn bench_ppo(episodes: usize, task: TargetId, runs: usize) -> Result<()> {
     use learning::nets::HIDDEN;
     let config = ppo::PpoConfig::default();
     let env = EnvConfig::nominal(twin::true_model::default_true_model(), task);
-    let mut timed = Vec::new();
-    for _ in 0..runs.max(1) {
-        let started = Instant::now();
-        let run = ppo::train(&config, &env, episodes, 0, &Interrupt::new(), |_, _, _| {})?;
-        timed.push((started.elapsed().as_secs_f64(), run));
-    }
     let final_return = |run: &ppo::PpoRun| run.test_curve.last().map_or(f64::NAN, |p| p.1);
-    let returns: Vec<u64> = timed
-        .iter()
-        .map(|(_, r)| final_return(r).to_bits())
-        .collect();
-    if returns.iter().any(|r| *r != returns[0]) {
-        bail!("the runs of one seed ended differently: training is not deterministic");
-    }
-    timed.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let timed = time_runs(runs, final_return, || {
+        Ok(ppo::train(
+            &config,
+            &env,
+            episodes,
+            0,
+            &Interrupt::new(),
+            |_, _, _| {},
+        )?)
+    })?;
     let (total, run) = &timed[0];
     let t = &run.timings;
     let steps = (run.episodes * EPISODE_STEPS) as f64;
@@ -1043,26 +1108,18 @@ fn bench_ddpg(episodes: usize, task: TargetId, runs: usize) -> Result<()> {
     use learning::env::{ACT_DIM, OBS_DIM};
     let config = ddpg::DdpgConfig::default();
     let env = EnvConfig::nominal(twin::true_model::default_true_model(), task);
-    let mut timed = Vec::new();
-    for _ in 0..runs.max(1) {
-        let started = Instant::now();
-        let run = ddpg::train(&config, &env, episodes, 0, &Interrupt::new(), |_, _| {})?;
-        timed.push((started.elapsed().as_secs_f64(), run));
-    }
     let final_return = |run: &ddpg::DdpgRun| run.test_curve.last().map_or(f64::NAN, |p| p.1);
-    let first = final_return(&timed[0].1).to_bits();
-    if timed
-        .iter()
-        .any(|(_, r)| final_return(r).to_bits() != first)
-    {
-        bail!("the runs of one seed ended differently: training is not deterministic");
-    }
-    timed.sort_by(|a, b| a.0.total_cmp(&b.0));
-    // After the warm-up, `gradient_steps` steps per step of all envs together.
-    let learning_rounds = episodes
-        .div_ceil(config.envs)
-        .saturating_sub(config.warmup_episodes.div_ceil(config.envs));
-    let gradient_steps = learning_rounds * EPISODE_STEPS * config.gradient_steps;
+    let timed = time_runs(runs, final_return, || {
+        Ok(ddpg::train(
+            &config,
+            &env,
+            episodes,
+            0,
+            &Interrupt::new(),
+            |_, _| {},
+        )?)
+    })?;
+    let gradient_steps = timed[0].1.gradient_steps;
     println!(
         "ddpg: {episodes} episodes on {task} (seed 0, final test return {:.0}, the same in all {} runs): fastest {:.2} s, median {:.2} s, slowest {:.2} s; {gradient_steps} gradient steps of {} samples",
         final_return(&timed[0].1),

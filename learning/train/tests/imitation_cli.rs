@@ -317,3 +317,208 @@ fn the_shipped_bundle_shows_the_papers_findings_on_every_task() {
     ]));
     assert!(sc["d_w"].as_f64().unwrap() < 0.2, "{sc}");
 }
+
+/// Every file under `dir`, relative path → bytes.
+fn files_under(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut std::collections::BTreeMap<String, Vec<u8>>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(root, &path, out);
+            } else {
+                let rel = path.strip_prefix(root).unwrap().display().to_string();
+                out.insert(rel, std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    let mut out = std::collections::BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+fn stderr_of(out: &std::process::Output) -> String {
+    assert!(!out.status.success(), "expected a refusal");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// `train gail` on one machine and as stages (PPO in 3 units, train, evaluation in 2 units,
+/// merge) write the same bundle and figures, byte for byte but the manifest's date, command
+/// and timings; the stages refuse a missing unit and one of another protocol, naming them.
+#[test]
+fn the_stages_in_units_write_the_one_machine_bundle_byte_for_byte() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("config.json");
+    // Two PPO seeds per task, so the train stage picks a best run from across units.
+    std::fs::write(
+        &config,
+        r#"{"ppo_seeds": 2, "bc_epochs": 3, "skill": {"steps": 300}}"#,
+    )
+    .unwrap();
+    let protocol = |episodes: &str| -> Vec<String> {
+        [
+            "--tasks",
+            "T0,T9",
+            "--seed",
+            "3",
+            "--rounds",
+            "2",
+            "--ppo-episodes",
+            episodes,
+            "--config",
+            s(&config),
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let run = |head: &[&str], episodes: &str| {
+        let mut args: Vec<String> = head.iter().map(|a| a.to_string()).collect();
+        args.extend(protocol(episodes));
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        train(&refs)
+    };
+    let one = tmp.path().join("one");
+    json(&run(
+        &[
+            "gail",
+            "--bundle",
+            s(&one.join("bundle")),
+            "--figures",
+            s(&one.join("figures")),
+            "--json",
+        ],
+        "32",
+    ));
+
+    let dir = tmp.path().join("stages");
+    let ppo_unit = |i: &str, dir: &Path, episodes: &str| {
+        run(
+            &[
+                "gail",
+                "--stage",
+                "ppo",
+                "--unit",
+                i,
+                "--units",
+                "3",
+                "--dir",
+                s(dir),
+                "--threads",
+                "1",
+                "--json",
+            ],
+            episodes,
+        )
+    };
+    json(&ppo_unit("0", &dir, "32"));
+    json(&ppo_unit("1", &dir, "32"));
+    let train_stage = || {
+        run(
+            &["gail", "--stage", "train", "--dir", s(&dir), "--json"],
+            "32",
+        )
+    };
+    let why = stderr_of(&train_stage());
+    assert!(
+        why.contains("unit 2 of 3 missing") && why.contains("train gail --stage ppo"),
+        "{why}"
+    );
+    // Unit 2 of another protocol (fewer PPO episodes): refused, both files named.
+    let other = tmp.path().join("other");
+    json(&ppo_unit("2", &other, "16"));
+    std::fs::copy(
+        other.join("gail-ppo-unit-2-of-3.json"),
+        dir.join("gail-ppo-unit-2-of-3.json"),
+    )
+    .unwrap();
+    let why = stderr_of(&train_stage());
+    assert!(
+        why.contains("gail-ppo-unit-2-of-3.json is a unit of another protocol")
+            && why.contains("16 episodes")
+            && why.contains("gail-ppo-unit-0-of-3.json"),
+        "{why}"
+    );
+    json(&ppo_unit("2", &dir, "32"));
+    // Whole PPO units, but the train stage asked for another protocol: refused.
+    let why = stderr_of(&run(&["gail", "--stage", "train", "--dir", s(&dir)], "64"));
+    assert!(why.contains("written for another protocol"), "{why}");
+    assert!(!dir.join("gail-trained").exists());
+    json(&train_stage());
+
+    let evaluation_unit = |i: &str| {
+        run(
+            &[
+                "gail",
+                "--stage",
+                "evaluation",
+                "--unit",
+                i,
+                "--units",
+                "2",
+                "--dir",
+                s(&dir),
+                "--json",
+            ],
+            "32",
+        )
+    };
+    json(&evaluation_unit("1"));
+    let merge = || {
+        train(&[
+            "merge",
+            s(&dir),
+            "--bundle",
+            s(&dir.join("bundle")),
+            "--figures",
+            s(&dir.join("figures")),
+            "--json",
+        ])
+    };
+    let why = stderr_of(&merge());
+    assert!(
+        why.contains("unit 0 of 2 missing") && why.contains("no partial bundle is written"),
+        "{why}"
+    );
+    assert!(!dir.join("bundle").exists() && !dir.join("figures").exists());
+    json(&evaluation_unit("0"));
+    let merged = json(&merge());
+    assert_eq!(merged["completed"], true);
+
+    let (a, b) = (
+        files_under(&one.join("bundle")),
+        files_under(&dir.join("bundle")),
+    );
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    assert!(
+        a.keys().any(|k| k.starts_with("generators/T9")),
+        "{:?}",
+        a.keys()
+    );
+    for (rel, bytes) in &a {
+        if rel != "manifest.json" {
+            assert!(bytes == &b[rel], "bundle/{rel} differs");
+        }
+    }
+    let (fa, fb) = (
+        files_under(&one.join("figures")),
+        files_under(&dir.join("figures")),
+    );
+    assert!(fa.contains_key("fig8.png") && fa.contains_key("fig7_table.md"));
+    assert_eq!(fa, fb, "the figures differ");
+    let manifest = |d: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join("bundle/manifest.json")).unwrap()).unwrap()
+    };
+    let (ma, mb) = (manifest(&one), manifest(&dir));
+    for field in [
+        "files",
+        "tasks",
+        "config",
+        "seed",
+        "training_data_hash",
+        "gail_rounds",
+        "completed",
+        "model_file",
+    ] {
+        assert_eq!(ma[field], mb[field], "manifest field {field}");
+    }
+    assert!(mb["stage_seconds"]["ppo"].as_f64().unwrap() > 0.0);
+}
