@@ -157,6 +157,11 @@ enum Bench {
         /// The most effects the loop may add per case.
         #[arg(long, default_value_t = identify::recovery::RECOVERY_MAX_ADDITIONS)]
         max_additions: usize,
+        /// Only print the cases drawn, one per line (number, class, and what is hidden and
+        /// how it is recorded, separated by tabs), without running the loop: to pick cases
+        /// for --case.
+        #[arg(long, conflicts_with_all = ["json", "verbose", "save"])]
+        list: bool,
     },
     /// Random and mutated frames through the decoder.
     Decoder {
@@ -291,6 +296,7 @@ fn run(cli: Cli) -> Result<()> {
             only,
             save,
             max_additions,
+            list,
         }) => bench_recovery(
             cases,
             seed,
@@ -300,6 +306,7 @@ fn run(cli: Cli) -> Result<()> {
             verbose,
             save.as_deref(),
             max_additions,
+            list,
         ),
     }
 }
@@ -622,6 +629,7 @@ fn bench_recovery(
     verbose: bool,
     save: Option<&Path>,
     max_additions: usize,
+    list: bool,
 ) -> Result<()> {
     use identify::recovery::{Report, draw_case, run_case};
     if let Some(dir) = save {
@@ -637,6 +645,13 @@ fn bench_recovery(
     } else {
         only.len() as u64
     };
+    if list {
+        for i in 0..cases {
+            let case = draw_case(case_number(i));
+            println!("{}\t{}\t{}", case.seed, case.class.name(), case.description);
+        }
+        return Ok(());
+    }
     let cancel = interrupt_flag();
     let bar = ProgressBar::new(cases).with_style(
         ProgressStyle::with_template(

@@ -564,6 +564,55 @@ fn a_saved_benchmark_case_is_taken_through_calibrate_by_hand() {
     );
 }
 
+/// `--list` names the cases a seed draws without running them, and a number it prints is the
+/// case `--case` runs: the same description.
+#[test]
+fn the_recovery_list_names_the_cases_case_runs() {
+    let out = rig(&[
+        "bench", "recovery", "--cases", "12", "--seed", "5", "--list",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let listed = String::from_utf8_lossy(&out.stdout).into_owned();
+    let lines: Vec<&str> = listed.lines().collect();
+    assert_eq!(lines.len(), 12, "{listed}");
+    let numbers: Vec<u64> = lines
+        .iter()
+        .map(|l| {
+            l.split('\t')
+                .next()
+                .unwrap()
+                .parse()
+                .expect("a case number")
+        })
+        .collect();
+    assert_eq!(numbers[0], 5 * 1_000_003, "{listed}");
+    assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "{listed}");
+    // The first case that hides nothing is quick to run; its line must be the listed one.
+    let (number, line) = numbers
+        .iter()
+        .zip(&lines)
+        .find(|(_, l)| l.split('\t').nth(1) == Some("no effect"))
+        .map(|(n, l)| (*n, *l))
+        .unwrap_or((numbers[0], lines[0]));
+    let out = rig(&[
+        "bench",
+        "recovery",
+        "--case",
+        &number.to_string(),
+        "--verbose",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let description = line.splitn(3, '\t').nth(2).unwrap();
+    assert!(
+        stderr.contains(&format!("{number}: {description} ->")),
+        "{line} against {stderr}"
+    );
+}
+
 #[test]
 fn the_loop_says_which_path_it_tried_again_and_which_it_kept() {
     // A cogging ripple and an acceleration limit on roll (case 1000035 of the recovery
