@@ -216,7 +216,13 @@ fn a_station_under_its_own_login_sends_its_trials_over_verified_tls_and_no_other
         if p.is_dir() {
             files.extend(std::fs::read_dir(&p).unwrap().flatten().map(|e| e.path()));
         } else if p.file_name().is_some_and(|n| n != "station.json") {
-            let bytes = std::fs::read(&p).unwrap();
+            let bytes = match std::fs::read(&p) {
+                Ok(bytes) => bytes,
+                // Gone between the listing and the read (a journal the records worker
+                // removed as it wound down): no file left holds anything.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+                Err(e) => panic!("{}: {e}", p.display()),
+            };
             for secret in ["room three's password", "room%20three%27s%20password"] {
                 assert!(
                     !bytes.windows(secret.len()).any(|w| w == secret.as_bytes()),
