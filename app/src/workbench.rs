@@ -49,12 +49,12 @@ pub enum WorkbenchAction {
     /// Add a custom term, `JOINT:NAME=EXPRESSION` (rig-model.md §3), with starting values
     /// `NAME=VALUE` separated by spaces or commas, and refit.
     AddTerm { spec: String, starts: String },
-    /// Take an effect out of the model (with `simpler`, put that one in its place), as a
-    /// diagnosis' re-examination offers, and refit.
+    /// Take an effect out of the model (with `replacement`, put that one in its place: its
+    /// simpler form or a rival), as a diagnosis' re-examination offers, and refit.
     Remove {
         effect: EffectKind,
         joint: Joint,
-        simpler: Option<EffectKind>,
+        replacement: Option<EffectKind>,
     },
     /// Write the current model.
     Save(PathBuf),
@@ -639,16 +639,16 @@ fn act(
             WorkbenchAction::Remove {
                 effect,
                 joint,
-                simpler,
+                replacement,
             } => match bench.fit_set() {
                 Some(set) => {
                     let model = bench.model.clone();
-                    let label = match simpler {
+                    let label = match replacement {
                         Some(k) => format!("{effect} -> {k} on {joint}"),
                         None => format!("- {effect} on {joint}"),
                     };
                     let change = identify::Additions {
-                        effects: simpler.map(|k| (k, joint)).into_iter().collect(),
+                        effects: replacement.map(|k| (k, joint)).into_iter().collect(),
                         terms: Vec::new(),
                         removals: vec![(effect, joint)],
                     };

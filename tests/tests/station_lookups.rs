@@ -228,7 +228,7 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
     app.world_mut().write_message(WorkbenchAction::Remove {
         effect: EffectKind::Stribeck,
         joint: Joint::Yaw,
-        simpler: None,
+        replacement: None,
     });
     settle_workbench(&mut app, Duration::from_secs(120));
     let bench = app.world().resource::<Workbench>();
@@ -248,7 +248,7 @@ fn the_workbench_replaces_an_effect_by_its_simpler_form() {
     app.world_mut().write_message(WorkbenchAction::Remove {
         effect: EffectKind::Stribeck,
         joint: Joint::Yaw,
-        simpler: Some(EffectKind::Coulomb),
+        replacement: Some(EffectKind::Coulomb),
     });
     settle_workbench(&mut app, Duration::from_secs(120));
     let bench = app.world().resource::<Workbench>();

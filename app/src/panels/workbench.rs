@@ -135,12 +135,18 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                 ui.small(f.summary());
             }
         }
-        // Effects the model has that no longer earn their place, one click to take out.
+        // Effects the model has that no longer earn their place (or that a look-alike does
+        // better), one click to take out or swap.
         for r in d.reexamined.iter().filter(|r| r.offered) {
             ui.horizontal(|ui| {
-                ui.label(format!("{} on {}: not needed", r.effect, r.joint))
+                let reading = match r.replacement {
+                    Some(k) if r.rival => format!("{k} fits better"),
+                    _ => "not needed".to_string(),
+                };
+                ui.label(format!("{} on {}: {reading}", r.effect, r.joint))
                     .on_hover_text(&r.text);
-                let label = match r.simpler {
+                let label = match r.replacement {
+                    Some(k) if r.rival => format!("swap for {k}"),
                     Some(k) => format!("replace by {k}"),
                     None => "take it out".to_string(),
                 };
@@ -148,7 +154,7 @@ pub(super) fn show(ui: &mut egui::Ui, state: &mut PanelState, shown: &Shown, sen
                     send.workbench.write(WorkbenchAction::Remove {
                         effect: r.effect,
                         joint: r.joint,
-                        simpler: r.simpler,
+                        replacement: r.replacement,
                     });
                 }
             });

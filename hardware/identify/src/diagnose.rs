@@ -316,6 +316,10 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         .collect();
     suggestions.sort_by(|a, b| b.improvement.total_cmp(&a.improvement));
     let reexamined = reexamine_against(&baseline_model, &baseline, data);
+    let mut verdicts = verdicts;
+    for v in &mut verdicts {
+        name_look_alikes(v, &reexamined);
+    }
     Diagnosis {
         baseline_model,
         baseline,
@@ -324,6 +328,26 @@ pub fn diagnose_data(model: &ActuatorModel, data: &Data<'_>) -> Diagnosis {
         suggestions,
         reexamined,
         forces,
+    }
+}
+
+/// Says on `v` which of its joint's effects a look-alike fits as well (a re-examination that
+/// put the rival in its place and did not raise the error by [`REMOVE_BELOW`]): a lesson the
+/// recording does not settle, and what would settle it.
+fn name_look_alikes(v: &mut Verdict, reexamined: &[Reexamination]) {
+    for r in reexamined {
+        let Some(rival) = r.replacement.filter(|_| r.rival && r.joint == v.joint) else {
+            continue;
+        };
+        if r.offered || !(r.cost() < REMOVE_BELOW) || v.look_alikes.contains(&(r.effect, rival)) {
+            continue;
+        }
+        v.look_alikes.push((r.effect, rival));
+        v.text.push_str(&format!(
+            "; {rival} in place of {} fits as well ({:+.1} %): this recording cannot tell the two apart (steps or a chirp through the joint's resonance, which ring an elastic joint and not a stiff one, can)",
+            r.effect,
+            100.0 * r.cost()
+        ));
     }
 }
 
@@ -813,20 +837,24 @@ fn greedy_path(
             (reexamine_data(&last.model, data), None)
         };
         let last = steps.last().expect("a first step");
-        // The change that costs least, judged against the loop's own model.
+        // The change that costs least, judged against the loop's own model. A look-alike is
+        // swapped in only once nothing more is to be added: mid-way, with an effect still
+        // missing, a three-parameter elastic joint can fit better than the delay it replaces
+        // and then leave no room for the position loop the joint also has.
         let reexamination = reexamined
             .into_iter()
             .filter(|r| {
                 let j = r.joint.index();
                 r.offered
+                    && (!r.rival || top.is_none())
                     && r.rmse_after < last.comparison.rmse[j] * (1.0 + REMOVE_BELOW)
-                    && !r.simpler.is_some_and(|k| retired.contains(&(k, r.joint)))
+                    && !r.replacement.is_some_and(|k| retired.contains(&(k, r.joint)))
             })
             .min_by(|a, b| a.rmse_after.total_cmp(&b.rmse_after));
         let step = if let Some(r) = reexamination {
             retired.push((r.effect, r.joint));
             LoopStep {
-                added: r.simpler.map(|k| (k, r.joint)),
+                added: r.replacement.map(|k| (k, r.joint)),
                 companions: Vec::new(),
                 removed: Some((r.effect, r.joint)),
                 replaced: Vec::new(),

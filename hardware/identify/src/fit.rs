@@ -1313,6 +1313,28 @@ pub(crate) fn add_and_fit(
     kind: EffectKind,
     joint: Joint,
 ) -> JointFit {
+    add_and_fit_from(data, base, kind, joint, false)
+}
+
+/// [`add_and_fit`] where `kind` takes the place of a look-alike (an elastic joint for a
+/// position loop): the lag and gain were fitted to the effect taken out, so the guesses are
+/// also tried from the joint's nominal lag and gain, as from a lag at its bound.
+pub(crate) fn swap_in_and_fit(
+    data: &JointData,
+    base: &JointModel,
+    kind: EffectKind,
+    joint: Joint,
+) -> JointFit {
+    add_and_fit_from(data, base, kind, joint, true)
+}
+
+fn add_and_fit_from(
+    data: &JointData,
+    base: &JointModel,
+    kind: EffectKind,
+    joint: Joint,
+    also_from_nominal_lag: bool,
+) -> JointFit {
     let mut starts: Vec<JointModel> = initial_guesses(kind, joint, data, base)
         .into_iter()
         .map(|e| base.clone().with_effect(e))
@@ -1321,7 +1343,7 @@ pub(crate) fn add_and_fit(
     // a large friction or ripple) is no start for the effect that was missing: from there a
     // ripple is guessed forty times too strong and the fit trades the two and stalls. The
     // same guesses are also tried from the joint's nominal lag and gain.
-    if base.tau < LAG_AT_ITS_BOUND {
+    if also_from_nominal_lag || base.tau < LAG_AT_ITS_BOUND {
         let nominal = JointModel::nominal(joint);
         let mut slow = base.clone();
         (slow.k, slow.tau) = (nominal.k, nominal.tau);

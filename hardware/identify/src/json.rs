@@ -126,8 +126,12 @@ pub fn diagnosis(d: &Diagnosis) -> Value {
             json!({
                 "joint": r.joint.name(),
                 "effect": r.effect.name(),
-                "action": if r.simpler.is_some() { "simplify" } else { "remove" },
-                "to": r.simpler.map(|k| k.name()),
+                "action": match (r.replacement, r.rival) {
+                    (Some(_), true) => "swap",
+                    (Some(_), false) => "simplify",
+                    (None, _) => "remove",
+                },
+                "to": r.replacement.map(|k| k.name()),
                 "rmse_with": r.rmse_with,
                 "rmse_after": r.rmse_after,
                 "offered": r.offered,
@@ -161,6 +165,7 @@ pub fn verdicts(verdicts: &[Verdict]) -> Value {
                         "until_the_end": g.until_the_end,
                     })),
                     "blocked": v.blocked.map(|k| k.name()),
+                    "look_alikes": v.look_alikes.iter().map(|(held, rival)| json!({"effect": held.name(), "look_alike": rival.name()})).collect::<Vec<_>>(),
                     "text": v.text,
                 }),
             )

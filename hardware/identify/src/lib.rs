@@ -61,7 +61,7 @@ pub use fit::{
 pub use force::{
     Alignment, ForceDiagnostics, LINES_UP_SHARE, Quantity, binned_means, force_diagnostics_data,
 };
-pub use reexamine::{Reexamination, reexamine_data, simpler_form};
+pub use reexamine::{Reexamination, reexamine_data, rival_forms, simpler_form};
 pub use repeat::{
     Agreement, DISAGREE_SIGMAS, ParameterAcross, REPEAT_TOLERANCE, Repeatability, repeatability,
 };

@@ -598,6 +598,10 @@ pub struct Outcome {
     pub invisible: bool,
     /// An effect added on a joint that hides nothing.
     pub extra: bool,
+    /// Wrong, but the final verdicts name a look-alike of what the loop took that would make
+    /// it right (an elastic joint read as a position loop on a recording too smooth to ring):
+    /// the tool said it could not tell them apart.
+    pub look_alike: bool,
     /// A verdict *explained* on a joint whose error is above twice its floor.
     pub false_explained: bool,
     /// A final verdict naming a candidate that would remove more than half of the error but
@@ -644,6 +648,7 @@ pub fn run_case(case: &Case, max_additions: usize) -> Outcome {
         lesson: "panic".to_string(),
         right: false,
         equivalent: false,
+        look_alike: false,
         invisible: false,
         extra: false,
         false_explained: false,
@@ -772,52 +777,104 @@ fn judge(case: &Case, max_additions: usize, outcome: &mut Outcome) {
                         .any(|v| v.joint == j && v.state == VerdictState::Unexplained))
         }
         _ => {
-            // On each truth joint: every effect added is a hidden one or a hidden one's
-            // simpler form, and every hidden effect that shows is found (as itself or as its
-            // simpler form).
-            let mut equivalent = false;
-            let mut left_out_unshown = false;
-            let matches = truth_joints.iter().all(|&j| {
-                let hidden: Vec<(EffectKind, bool)> = case
-                    .hidden
-                    .iter()
-                    .zip(&visible)
-                    .filter(|((_, hj), _)| *hj == j)
-                    .map(|((e, _), v)| (e.kind(), *v))
-                    .collect();
-                let got = added_on(j);
-                let each_added_hidden = got.iter().all(|g| {
-                    hidden
-                        .iter()
-                        .any(|(h, _)| h == g || simpler_form(*h) == Some(*g))
-                });
-                // The lesson's own model, refitted with only hidden effects, already within
-                // the floors: the data does not ask for the ones it left out.
-                let refit_explains =
-                    each_added_hidden && within(last.comparison.rmse[j.index()], j);
-                let each_shown_found = hidden.iter().all(|(h, shows)| {
-                    if got.contains(h) {
-                        true
-                    } else if simpler_form(*h).is_some_and(|s| got.contains(&s)) {
-                        equivalent = true;
-                        true
-                    } else if !shows || refit_explains {
-                        left_out_unshown = true;
-                        true
-                    } else {
-                        false
-                    }
-                });
-                each_added_hidden && each_shown_found
-            });
             let explained = truth_joints
                 .iter()
                 .all(|&j| within(last.comparison.rmse[j.index()], j));
-            outcome.equivalent = matches && equivalent;
-            outcome.invisible = left_out_unshown;
-            !outcome.extra && matches && explained
+            let judged = judge_lesson(case, &visible, &truth_joints, &added_on, &|j| {
+                within(last.comparison.rmse[j.index()], j)
+            });
+            outcome.equivalent = judged.matches && judged.equivalent;
+            outcome.invisible = judged.left_out_unshown;
+            let right = !outcome.extra && judged.matches && explained;
+            // Wrong as it stands, but the final verdicts name a look-alike for what the loop
+            // took, and the lesson with those look-alikes in place would be right: the tool
+            // said the recording cannot tell them apart.
+            if !right && !outcome.extra && explained {
+                let with_look_alikes = |j: Joint| -> Vec<EffectKind> {
+                    let alikes: Vec<(EffectKind, EffectKind)> = verdicts
+                        .iter()
+                        .filter(|v| v.joint == j)
+                        .flat_map(|v| v.look_alikes.iter().copied())
+                        .collect();
+                    added_on(j)
+                        .into_iter()
+                        .map(|k| {
+                            alikes
+                                .iter()
+                                .find(|(held, _)| *held == k)
+                                .map_or(k, |&(_, rival)| rival)
+                        })
+                        .collect()
+                };
+                outcome.look_alike = judge_lesson(
+                    case,
+                    &visible,
+                    &truth_joints,
+                    &with_look_alikes,
+                    &|j| within(last.comparison.rmse[j.index()], j),
+                )
+                .matches;
+            }
+            right
         }
     };
+}
+
+struct LessonMatch {
+    matches: bool,
+    equivalent: bool,
+    left_out_unshown: bool,
+}
+
+/// On each truth joint: every effect of the lesson (`got`) is a hidden one or a hidden one's
+/// simpler form, and every hidden effect that shows (`visible`) is found, as itself or as its
+/// simpler form. `explained(j)`: the lesson's refitted model is within the floors on `j`.
+fn judge_lesson(
+    case: &Case,
+    visible: &[bool],
+    truth_joints: &[Joint],
+    got: &dyn Fn(Joint) -> Vec<EffectKind>,
+    explained: &dyn Fn(Joint) -> bool,
+) -> LessonMatch {
+    let mut equivalent = false;
+    let mut left_out_unshown = false;
+    let matches = truth_joints.iter().all(|&j| {
+        let hidden: Vec<(EffectKind, bool)> = case
+            .hidden
+            .iter()
+            .zip(visible)
+            .filter(|((_, hj), _)| *hj == j)
+            .map(|((e, _), v)| (e.kind(), *v))
+            .collect();
+        let got = got(j);
+        let each_added_hidden = got.iter().all(|g| {
+            hidden
+                .iter()
+                .any(|(h, _)| h == g || simpler_form(*h) == Some(*g))
+        });
+        // The lesson's own model, refitted with only hidden effects, already within the
+        // floors: the data does not ask for the ones it left out.
+        let refit_explains = each_added_hidden && explained(j);
+        let each_shown_found = hidden.iter().all(|(h, shows)| {
+            if got.contains(h) {
+                true
+            } else if simpler_form(*h).is_some_and(|s| got.contains(&s)) {
+                equivalent = true;
+                true
+            } else if !shows || refit_explains {
+                left_out_unshown = true;
+                true
+            } else {
+                false
+            }
+        });
+        each_added_hidden && each_shown_found
+    });
+    LessonMatch {
+        matches,
+        equivalent,
+        left_out_unshown,
+    }
 }
 
 /// Every case's outcome, and the shares the benchmark reports.
@@ -927,6 +984,10 @@ impl std::fmt::Display for Report {
             (
                 "right only through a simpler form",
                 self.count(|o| o.right && o.equivalent),
+            ),
+            (
+                "wrong, but a look-alike the final verdict names (it says the recording cannot tell the two apart) would be right",
+                self.count(|o| o.look_alike),
             ),
             (
                 "a hidden effect the recording does not show, left out",

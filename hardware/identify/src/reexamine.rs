@@ -2,11 +2,13 @@
 //! Stribeck term fitted while gravity was still missing) can stop earning it once the true
 //! cause is in the model; each is tested again by taking it out, or by putting its simpler
 //! form in its place, and refitting. So the workbench's loop ends on the physics, not on the
-//! order in which it found them.
+//! order in which it found them. An effect that has a look-alike (a position loop or a delay
+//! for an elastic joint's lag) is also tried against it: the look-alike taken in its place
+//! where that fits clearly better, so the loop's first reading of a lag is not its last.
 
-use crate::REMOVE_BELOW;
+use crate::{MIN_IMPROVEMENT, REMOVE_BELOW};
 use crate::compare::{Comparison, Data, compare_data};
-use crate::fit::{JointData, add_and_fit, fit_joint_data};
+use crate::fit::{JointData, add_and_fit, fit_joint_data, swap_in_and_fit};
 use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 
@@ -15,16 +17,21 @@ use twin::joints::Joint;
 pub struct Reexamination {
     pub joint: Joint,
     pub effect: EffectKind,
-    /// `Some(simpler)`: the effect replaced by its simpler form; `None`: the effect removed.
-    pub simpler: Option<EffectKind>,
+    /// `Some(other)`: the effect replaced by `other` (its simpler form, or its rival where
+    /// [`Reexamination::rival`]); `None`: the effect removed.
+    pub replacement: Option<EffectKind>,
+    /// The replacement is a rival, not a simpler form: one with as many parameters or more is
+    /// offered only where it lowers the error by [`MIN_IMPROVEMENT`] or more.
+    pub rival: bool,
     /// The whole model with the change, the joint refitted.
     pub model: ActuatorModel,
     pub comparison: Comparison,
     /// The joint's validation RMSE with the effect, and after the change.
     pub rmse_with: f64,
     pub rmse_after: f64,
-    /// The change raises the error by less than [`REMOVE_BELOW`]: the effect no longer earns
-    /// its place, and the change is offered.
+    /// The change raises the error by less than [`REMOVE_BELOW`] (a rival with as many
+    /// parameters or more: lowers it by [`MIN_IMPROVEMENT`] or more): the effect no longer
+    /// earns its place, and the change is offered.
     pub offered: bool,
     pub text: String,
 }
@@ -51,9 +58,21 @@ pub fn simpler_form(kind: EffectKind) -> Option<EffectKind> {
     }
 }
 
+/// The effects that may stand in for `kind` on a recording that cannot tell them apart: an
+/// elastic joint's `rho·tau` lag looks like a position loop's stiffness or a delay where the
+/// excitation is too smooth to ring, and the loop may have taken the look-alike first.
+pub fn rival_forms(kind: EffectKind) -> &'static [EffectKind] {
+    match kind {
+        EffectKind::PositionLoop | EffectKind::Delay => &[EffectKind::Elastic],
+        EffectKind::Elastic => &[EffectKind::PositionLoop, EffectKind::Delay],
+        _ => &[],
+    }
+}
+
 /// Every effect of `model` on the joints the data holds, tested again: removed, and (where
-/// there is one) replaced by its simpler form. Offered changes are those that cost less than
-/// [`REMOVE_BELOW`] of the joint's validation error.
+/// there is one) replaced by its simpler form, and replaced by each of its rivals. Offered
+/// changes are those that cost less than [`REMOVE_BELOW`] of the joint's validation error,
+/// except rivals with as many parameters or more, which must lower it by [`MIN_IMPROVEMENT`].
 pub fn reexamine_data(model: &ActuatorModel, data: &Data<'_>) -> Vec<Reexamination> {
     reexamine_against(model, &compare_data(model, data), data)
 }
@@ -97,11 +116,17 @@ fn reexamine_joint(
         }
         let mut without = base.clone();
         without.remove_effect(effect);
-        let mut changes = vec![(None, fit_joint_data(&jd, &without))];
+        let mut changes = vec![(None, false, fit_joint_data(&jd, &without))];
         if let Some(simpler) = simpler_form(effect).filter(|k| without.effect(*k).is_none()) {
-            changes.push((Some(simpler), add_and_fit(&jd, &without, simpler, joint)));
+            changes.push((Some(simpler), false, add_and_fit(&jd, &without, simpler, joint)));
         }
-        for (simpler, fit) in changes {
+        for &rival in rival_forms(effect)
+            .iter()
+            .filter(|k| without.effect(**k).is_none())
+        {
+            changes.push((Some(rival), true, swap_in_and_fit(&jd, &without, rival, joint)));
+        }
+        for (replacement, rival, fit) in changes {
             if fit.model.validate().is_err() {
                 continue;
             }
@@ -112,7 +137,8 @@ fn reexamine_joint(
             let mut r = Reexamination {
                 joint,
                 effect,
-                simpler,
+                replacement,
+                rival,
                 model: whole,
                 comparison,
                 rmse_with,
@@ -121,9 +147,19 @@ fn reexamine_joint(
                 text: String::new(),
             };
             let cost = r.cost();
-            r.offered = rmse_after.is_finite() && cost < REMOVE_BELOW;
+            // A rival with as many parameters or more must fit clearly better, by the margin a
+            // candidate needs to enter; one with fewer is judged as a simpler form is.
+            let more_parameters = replacement.is_some_and(|k| {
+                k.parameter_names().len() >= effect.parameter_names().len()
+            });
+            let bar = if rival && more_parameters {
+                -MIN_IMPROVEMENT
+            } else {
+                REMOVE_BELOW
+            };
+            r.offered = rmse_after.is_finite() && cost < bar;
             let unit = joint.unit();
-            let change = match simpler {
+            let change = match replacement {
                 Some(k) => format!("with {k} in its place"),
                 None => "without it".to_string(),
             };
@@ -131,7 +167,16 @@ fn reexamine_joint(
                 "{change} the {joint} validation RMSE goes from {rmse_with:.3e} to {rmse_after:.3e} {unit} ({:+.1} %)",
                 100.0 * cost
             );
-            r.text = match (r.offered, simpler) {
+            r.text = match (r.offered, replacement) {
+                (true, Some(k)) if rival => format!(
+                    "{k} fits {joint} better than {effect}, its look-alike: {numbers}; swap them"
+                ),
+                (false, Some(k)) if rival && cost < REMOVE_BELOW => format!(
+                    "{effect} on {joint} and its look-alike {k} fit as well: {numbers}; this recording cannot tell them apart"
+                ),
+                (false, Some(k)) if rival => {
+                    format!("{effect} on {joint} fits better than its look-alike {k}: {numbers}")
+                }
                 (true, Some(k)) => format!(
                     "{effect} on {joint} does no more than the simpler {k}: {numbers}; replace it"
                 ),

@@ -295,6 +295,9 @@ pub struct Verdict {
     /// On an *unexplained* joint, the candidate that would remove more than
     /// [`BLOCKED_CANDIDATE_SHARE`] of its error but is not significant.
     pub blocked: Option<EffectKind>,
+    /// Effects of the joint's model (first) whose look-alike (second) fits the data as well
+    /// (see [`crate::rival_forms`]): the recording cannot tell the two apart.
+    pub look_alikes: Vec<(EffectKind, EffectKind)>,
 }
 
 /// The verdict on `joint` from its validation residual, the noise floor of its measurement
@@ -387,6 +390,7 @@ pub(crate) fn verdict(
         gave_way: gave_way.cloned(),
         text,
         blocked: blocked_by,
+        look_alikes: Vec::new(),
     }
 }
 

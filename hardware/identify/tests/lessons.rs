@@ -439,3 +439,87 @@ fn a_path_that_starts_on_the_wrong_effect_is_tried_again_without_it() {
         "{retries:?}"
     );
 }
+
+/// The fit of `effects` on `joint` added to the nominal model, on `m`'s recording.
+fn nominal_with(m: &Measurement, effects: &[EffectKind], joint: Joint) -> ActuatorModel {
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(m, &split);
+    let add = Additions {
+        effects: effects.iter().map(|&k| (k, joint)).collect(),
+        terms: Vec::new(),
+        removals: Vec::new(),
+    };
+    fit_data(&ActuatorModel::nominal(), &data, &add)
+        .expect("the fit")
+        .model
+}
+
+#[test]
+fn an_elastic_joint_too_smooth_to_ring_is_named_beside_the_position_loop_it_looks_like() {
+    // `rig bench recovery` case 1000025: an 8.7 Hz elastic roll joint (ζ 0.29, ρ 0.70) under
+    // two sines and no steps, 30 s at 20 ms. A position loop, a delay and the elastic joint
+    // each take the roll error to the floor: the recording cannot tell them apart, and the
+    // verdict must say so rather than let the position loop stand as the lesson.
+    let case = identify::recovery::draw_case(1000025);
+    assert!(
+        case.hidden
+            .iter()
+            .any(|(e, j)| e.kind() == EffectKind::Elastic && *j == Joint::Roll),
+        "the generator no longer draws this case: {}",
+        case.description
+    );
+    let m = &case.measurement;
+    let model = nominal_with(m, &[EffectKind::PositionLoop], Joint::Roll);
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(m, &split);
+    let d = diagnose_data(&model, &data);
+    let roll = d.verdicts.iter().find(|v| v.joint == Joint::Roll).unwrap();
+    assert_eq!(roll.state, VerdictState::Explained, "{}", roll.text);
+    assert!(
+        roll.look_alikes
+            .contains(&(EffectKind::PositionLoop, EffectKind::Elastic)),
+        "{}",
+        roll.text
+    );
+    assert!(roll.text.contains("cannot tell the two apart"), "{}", roll.text);
+    // Named, not swapped: the elastic joint does not fit clearly better.
+    let rival = d
+        .reexamined
+        .iter()
+        .find(|r| r.rival && r.replacement == Some(EffectKind::Elastic))
+        .expect("the position loop tried against the elastic joint");
+    assert!(!rival.offered, "{}", rival.text);
+    assert!(rival.cost().abs() < identify::REMOVE_BELOW, "{}", rival.text);
+}
+
+#[test]
+fn a_delay_standing_in_for_an_elastic_joint_is_swapped_for_it() {
+    // `rig bench recovery` case 1000270: a 12 Hz elastic pitch joint (ζ 0.30, ρ 0.26) under
+    // the rich excitation at 10 ms. A delay fitted for its lag, as the loop's first step
+    // takes: the elastic joint in the delay's place fits clearly better, and the
+    // re-examination offers the swap.
+    let case = identify::recovery::draw_case(1000270);
+    assert!(
+        case.hidden
+            .iter()
+            .any(|(e, j)| e.kind() == EffectKind::Elastic && *j == Joint::Pitch),
+        "the generator no longer draws this case: {}",
+        case.description
+    );
+    let m = &case.measurement;
+    let model = nominal_with(m, &[EffectKind::Delay], Joint::Pitch);
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(m, &split);
+    let swaps: Vec<_> = identify::reexamine_data(&model, &data)
+        .into_iter()
+        .filter(|r| r.rival && r.offered)
+        .collect();
+    assert!(
+        swaps
+            .iter()
+            .any(|r| r.replacement == Some(EffectKind::Elastic)
+                && r.cost() < -identify::MIN_IMPROVEMENT),
+        "{:?}",
+        swaps.iter().map(|r| &r.text).collect::<Vec<_>>()
+    );
+}

@@ -753,7 +753,7 @@ fn page(sources: &Sources<'_>, data: &Data<'_>, d: &Diagnosis, with_history: boo
                     esc(&data_arg),
                     r.effect,
                     r.joint,
-                    r.simpler
+                    r.replacement
                         .map(|k| format!(" --add {k}:{}", r.joint))
                         .unwrap_or_default()
                 )

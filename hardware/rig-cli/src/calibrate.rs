@@ -343,7 +343,7 @@ pub fn run(cmd: Calibrate) -> Result<()> {
                     }
                     for r in d.reexamined.iter().filter(|r| r.offered) {
                         let with = r
-                            .simpler
+                            .replacement
                             .map(|k| format!(" --add {k}:{}", r.joint))
                             .unwrap_or_default();
                         println!(

@@ -695,7 +695,11 @@ fn bench_recovery(
                         bar.suspend(|| {
                             eprintln!(
                                 "{} {}: {} -> {} ({:.1}× floor){}{}",
-                                if outcome.right { "right" } else { "WRONG" },
+                                match (outcome.right, outcome.look_alike) {
+                                    (true, _) => "right",
+                                    (false, true) => "ALIKE",
+                                    (false, false) => "WRONG",
+                                },
                                 case.seed,
                                 case.description,
                                 outcome.lesson,
@@ -755,6 +759,7 @@ fn bench_recovery(
                     "lesson": o.lesson,
                     "right": o.right,
                     "equivalent": o.equivalent,
+                    "look_alike": o.look_alike,
                     "invisible": o.invisible,
                     "extra": o.extra,
                     "false_explained": o.false_explained,
