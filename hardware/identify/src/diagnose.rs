@@ -848,7 +848,9 @@ fn greedy_path(
                 r.offered
                     && (!r.rival || top.is_none())
                     && r.rmse_after < last.comparison.rmse[j] * (1.0 + REMOVE_BELOW)
-                    && !r.replacement.is_some_and(|k| retired.contains(&(k, r.joint)))
+                    && !r
+                        .replacement
+                        .is_some_and(|k| retired.contains(&(k, r.joint)))
             })
             .min_by(|a, b| a.rmse_after.total_cmp(&b.rmse_after));
         let step = if let Some(r) = reexamination {

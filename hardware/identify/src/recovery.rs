@@ -806,14 +806,11 @@ fn judge(case: &Case, max_additions: usize, outcome: &mut Outcome) {
                         })
                         .collect()
                 };
-                outcome.look_alike = judge_lesson(
-                    case,
-                    &visible,
-                    &truth_joints,
-                    &with_look_alikes,
-                    &|j| within(last.comparison.rmse[j.index()], j),
-                )
-                .matches;
+                outcome.look_alike =
+                    judge_lesson(case, &visible, &truth_joints, &with_look_alikes, &|j| {
+                        within(last.comparison.rmse[j.index()], j)
+                    })
+                    .matches;
             }
             right
         }

@@ -6,9 +6,9 @@
 //! for an elastic joint's lag) is also tried against it: the look-alike taken in its place
 //! where that fits clearly better, so the loop's first reading of a lag is not its last.
 
-use crate::{MIN_IMPROVEMENT, REMOVE_BELOW};
 use crate::compare::{Comparison, Data, compare_data};
 use crate::fit::{JointData, add_and_fit, fit_joint_data, swap_in_and_fit};
+use crate::{MIN_IMPROVEMENT, REMOVE_BELOW};
 use twin::actuator::{ActuatorModel, EffectKind};
 use twin::joints::Joint;
 
@@ -118,13 +118,21 @@ fn reexamine_joint(
         without.remove_effect(effect);
         let mut changes = vec![(None, false, fit_joint_data(&jd, &without))];
         if let Some(simpler) = simpler_form(effect).filter(|k| without.effect(*k).is_none()) {
-            changes.push((Some(simpler), false, add_and_fit(&jd, &without, simpler, joint)));
+            changes.push((
+                Some(simpler),
+                false,
+                add_and_fit(&jd, &without, simpler, joint),
+            ));
         }
         for &rival in rival_forms(effect)
             .iter()
             .filter(|k| without.effect(**k).is_none())
         {
-            changes.push((Some(rival), true, swap_in_and_fit(&jd, &without, rival, joint)));
+            changes.push((
+                Some(rival),
+                true,
+                swap_in_and_fit(&jd, &without, rival, joint),
+            ));
         }
         for (replacement, rival, fit) in changes {
             if fit.model.validate().is_err() {
@@ -149,9 +157,8 @@ fn reexamine_joint(
             let cost = r.cost();
             // A rival with as many parameters or more must fit clearly better, by the margin a
             // candidate needs to enter; one with fewer is judged as a simpler form is.
-            let more_parameters = replacement.is_some_and(|k| {
-                k.parameter_names().len() >= effect.parameter_names().len()
-            });
+            let more_parameters = replacement
+                .is_some_and(|k| k.parameter_names().len() >= effect.parameter_names().len());
             let bar = if rival && more_parameters {
                 -MIN_IMPROVEMENT
             } else {

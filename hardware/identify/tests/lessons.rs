@@ -481,7 +481,11 @@ fn an_elastic_joint_too_smooth_to_ring_is_named_beside_the_position_loop_it_look
         "{}",
         roll.text
     );
-    assert!(roll.text.contains("cannot tell the two apart"), "{}", roll.text);
+    assert!(
+        roll.text.contains("cannot tell the two apart"),
+        "{}",
+        roll.text
+    );
     // Named, not swapped: the elastic joint does not fit clearly better.
     let rival = d
         .reexamined
@@ -489,7 +493,11 @@ fn an_elastic_joint_too_smooth_to_ring_is_named_beside_the_position_loop_it_look
         .find(|r| r.rival && r.replacement == Some(EffectKind::Elastic))
         .expect("the position loop tried against the elastic joint");
     assert!(!rival.offered, "{}", rival.text);
-    assert!(rival.cost().abs() < identify::REMOVE_BELOW, "{}", rival.text);
+    assert!(
+        rival.cost().abs() < identify::REMOVE_BELOW,
+        "{}",
+        rival.text
+    );
 }
 
 #[test]
