@@ -297,6 +297,7 @@ const START_SAMPLES: usize = 5;
 ///
 /// Simulated without the encoder's rounding, rounded after the shift: the shift must come
 /// before the rounding, or it would move the staircase off the encoder's grid.
+#[derive(Clone)]
 pub(crate) struct Series<'a> {
     /// The recording, for what custom terms read of the other joints.
     recording: &'a Measurement,
@@ -314,6 +315,14 @@ pub(crate) struct Series<'a> {
 }
 
 impl<'a> Series<'a> {
+    /// The same series, its start estimated over `align` instead.
+    pub(crate) fn aligned_over(&self, align: Range<usize>) -> Self {
+        Series {
+            align,
+            ..self.clone()
+        }
+    }
+
     pub(crate) fn new(m: &'a Measurement, joint: Joint, align: Range<usize>) -> Self {
         let j = joint.index();
         let measured: Vec<f64> = m.positions.iter().map(|q| q[j]).collect();
@@ -617,6 +626,19 @@ pub(crate) fn cell_miss(x: f64, measured: f64, r: f64) -> f64 {
     miss_from_centre(x - cell_centre(measured, r), r)
 }
 
+/// A model's miss of one sample on the grid for the fit's last stage: how far its unrounded
+/// position lies outside the sample's cell, and its distance from the centre only at
+/// [`EDGE_CENTRE_WEIGHT`]. Least squares on the centres treats the rounding as noise of
+/// r/√12 and leaves the parameters that imprecise; where the noise is well under the cells,
+/// the true run stays inside every cell, and the moments it crosses from one to the next pin
+/// the parameters far better. The small centre term keeps a slope inside the cells.
+pub(crate) fn edge_miss(x: f64, measured: f64, r: f64) -> f64 {
+    grid_miss(x - cell_centre(measured, r), r, EDGE_CENTRE_WEIGHT)
+}
+
+/// The weight of the distance from the cell's centre in [`edge_miss`].
+const EDGE_CENTRE_WEIGHT: f64 = 0.1;
+
 /// The centre of the grid cell (step `r`) a measured position lies in.
 fn cell_centre(measured: f64, r: f64) -> f64 {
     r * (measured / r).round()
@@ -624,7 +646,13 @@ fn cell_centre(measured: f64, r: f64) -> f64 {
 
 /// [`cell_miss`] of a position `d` from its cell's centre.
 fn miss_from_centre(d: f64, r: f64) -> f64 {
-    d + d.signum() * (d.abs() - 0.5 * r).max(0.0)
+    grid_miss(d, r, 1.0)
+}
+
+/// A position `d` from its cell's centre (step `r`): the distance at `centre_weight`, and
+/// how far it lies outside the cell.
+fn grid_miss(d: f64, r: f64, centre_weight: f64) -> f64 {
+    centre_weight * d + d.signum() * (d.abs() - 0.5 * r).max(0.0)
 }
 
 /// The shift `o` of `run` that the fit's own measure of a miss on the grid ([`cell_miss`],

@@ -2,8 +2,8 @@
 //! on the 1 ms grid, the encoder resolution read off the data.
 
 use crate::compare::{
-    Comparison, Data, Output, Series, Split, cell_miss, compare_data, motor_misses, on_clean_grid,
-    resolution,
+    Comparison, Data, Output, Series, Split, cell_miss, compare_data, edge_miss, motor_misses,
+    on_clean_grid, resolution,
 };
 use crate::{MAX_FIT_DELAY_MS, REMOVE_BELOW};
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
@@ -39,6 +39,21 @@ impl<'a> JointData<'a> {
                 .iter()
                 .map(|m| Series::new(m, joint, 0..m.len()))
                 .collect(),
+        }
+    }
+
+    /// The first `share` of the estimation part alone (of the first recording), validated as
+    /// before.
+    fn over_first(&self, share: f64) -> Self {
+        let r = &self.estimate_range;
+        let len = ((r.len() as f64 * share).round() as usize).clamp(1.min(r.len()), r.len());
+        let range = r.start..r.start + len;
+        JointData {
+            estimate: self.estimate.aligned_over(range.clone()),
+            estimate_range: range,
+            validate: self.validate.clone(),
+            validate_range: self.validate_range.clone(),
+            more: Vec::new(),
         }
     }
 
@@ -89,7 +104,7 @@ impl<'a> JointData<'a> {
     fn estimation_residuals_many(&self, models: &[&JointModel], miss: Miss) -> Vec<Vec<f64>> {
         let output = match miss {
             Miss::Measured => Output::Measured,
-            Miss::Cells(_) | Miss::Unrounded => Output::Unrounded,
+            Miss::Cells(_) | Miss::Edges(_) | Miss::Unrounded => Output::Unrounded,
         };
         let parts = std::iter::once((&self.estimate, self.estimate_range.clone()))
             .chain(self.more.iter().map(|s| (s, 0..s.measured.len())));
@@ -102,6 +117,7 @@ impl<'a> JointData<'a> {
                     let measured = series.measured[i];
                     match miss {
                         Miss::Cells(step) => cell_miss(sim[i], measured, step),
+                        Miss::Edges(step) => edge_miss(sim[i], measured, step),
                         Miss::Measured | Miss::Unrounded => sim[i] - measured,
                     }
                 }));
@@ -131,6 +147,9 @@ pub(crate) enum Miss {
     /// rounded run is flat between its flips, so LM's differences see nothing or a whole
     /// step; the cells give it a slope.
     Cells(f64),
+    /// The same grid, the miss measured from the cells' edges ([`edge_miss`]): the last stage
+    /// of such a fit, from where the cells left it.
+    Edges(f64),
     /// The model's measurement (rounded to its grid, if it has one) against the recording's.
     Measured,
     /// The unrounded position against the recording's: smooth, for the standard errors (the
@@ -433,6 +452,26 @@ fn least_squares_for(data: &JointData, template: &JointModel, patience: usize) -
         .with_patience(patience)
         .minimize(problem);
     let mut model = problem.model_at(&problem.theta);
+    // On a clean grid, from the cells' centres to their edges (see [`edge_miss`]), kept only
+    // where the rounded run then misses the recording less.
+    if let Miss::Cells(step) = problem.miss {
+        let rounded_rss = |m: &JointModel| sum_sq(&data.estimation_residuals(m, Miss::Measured));
+        let centred = problem.theta.clone();
+        problem.miss = Miss::Edges(step);
+        problem.at_theta.replace(None);
+        let (polished, _) = LevenbergMarquardt::new()
+            .with_patience(patience)
+            .minimize(problem);
+        problem = polished;
+        problem.miss = Miss::Cells(step);
+        problem.at_theta.replace(None);
+        let edged = problem.model_at(&problem.theta);
+        if rounded_rss(&edged) < rounded_rss(&model) {
+            model = edged;
+        } else {
+            problem.set_params(&centred);
+        }
+    }
     let mut residuals = data.estimation_residuals(&model, problem.miss);
     let mut rss = sum_sq(&residuals);
     // LM can end where it cannot evaluate (a log-space slot driven past f64's range, say
@@ -1353,8 +1392,33 @@ fn add_and_fit_from(
                 .map(|e| slow.clone().with_effect(e)),
         );
     }
+    if kind == EffectKind::Cogging {
+        let shortened = through_short_horizons(data, &starts);
+        starts.extend(shortened);
+    }
     best_of_starts(data, starts)
 }
+
+/// Each start fitted on the first fifth of the estimation part, then on its first half: the
+/// starts of a fit over the whole part. A strong ripple of many periods makes a free run
+/// chaotic (a force slightly off moves the run, which moves the ripple's phase, which moves
+/// the force): over the whole part, its count must start within about a tenth of a period per
+/// unit of the truth, closer than a periodogram places it; over a short run the run has
+/// less time to wander, and the basin is wider.
+fn through_short_horizons(data: &JointData, starts: &[JointModel]) -> Vec<JointModel> {
+    let horizons: Vec<JointData> = SHORT_HORIZONS.iter().map(|&s| data.over_first(s)).collect();
+    starts
+        .iter()
+        .map(|start| {
+            horizons.iter().fold(start.clone(), |m, short| {
+                fit_joint_data_for(short, &m, SCREENING_PATIENCE).model
+            })
+        })
+        .collect()
+}
+
+/// The shares of the estimation part [`through_short_horizons`] fits on, in turn.
+const SHORT_HORIZONS: [f64; 2] = [0.2, 0.5];
 
 /// A fitted lag below this (twice its 1 ms bound) has run to the bound.
 const LAG_AT_ITS_BOUND: f64 = 2.0 * STEP;

@@ -531,3 +531,78 @@ fn a_delay_standing_in_for_an_elastic_joint_is_swapped_for_it() {
         swaps.iter().map(|r| &r.text).collect::<Vec<_>>()
     );
 }
+
+/// The validation RMSE on `joint` of `model` against `m`'s recording, and of the truth's.
+fn error_and_floor(
+    m: &Measurement,
+    model: &ActuatorModel,
+    truth: &ActuatorModel,
+    joint: Joint,
+) -> (f64, f64) {
+    let split = Split::default_for(m.len());
+    let j = joint.index();
+    (
+        compare(model, m, &split).rmse[j],
+        compare(truth, m, &split).rmse[j],
+    )
+}
+
+#[test]
+fn a_quantized_elastic_joint_ends_close_to_the_truths_error() {
+    // `rig bench recovery` case 2000165 (seed 2): an elastic roll joint read through an
+    // encoder of 1.06 mrad, noise 20 times under the step. Fitted to the cells' centres alone,
+    // the parameters stayed about the rounding's r/√12 off and the run flipped cells the
+    // recording does not: the loop found elastic + quantization but ended at 2.03 times the
+    // truth's error, and called it *explained* (false: the bench's bar is 2).
+    let case = identify::recovery::draw_case(2000165);
+    let kinds: Vec<EffectKind> = case.hidden.iter().map(|(e, _)| e.kind()).collect();
+    assert!(
+        kinds.contains(&EffectKind::Elastic)
+            && kinds.contains(&EffectKind::Quantization)
+            && case.hidden.iter().all(|(_, j)| *j == Joint::Roll),
+        "the generator no longer draws this case: {}",
+        case.description
+    );
+    let m = &case.measurement;
+    let split = Split::default_for(m.len());
+    let data = Data::one_file(m, &split);
+    let steps = workbench_loop(&ActuatorModel::nominal(), &data, 4, |_| {});
+    let model = &steps.last().expect("a last step").model;
+    let mut found = model.joint(Joint::Roll).effect_kinds();
+    found.sort_by_key(|k| k.name());
+    assert_eq!(found, [EffectKind::Elastic, EffectKind::Quantization]);
+    let (error, floor) = error_and_floor(m, model, &case.truth, Joint::Roll);
+    assert!(
+        error <= 1.5 * floor,
+        "roll error {error:.3e} against the truth's {floor:.3e}: {:?}",
+        model.joint(Joint::Roll)
+    );
+}
+
+#[test]
+fn a_strong_ripple_of_many_periods_is_fitted_on_its_count() {
+    // `rig bench recovery` case 2000170 (seed 2): cogging of 101 periods per rad on pitch,
+    // strong enough that the nominal model misses by 8.5°. Its periodogram places the count
+    // about 0.2–1.2 off, and a free run from there over the whole recording wandered to 73
+    // periods, 54 % of the error removed, and the loop took an offset first. Fitted first on
+    // short horizons, the count comes out within a hundredth of a period.
+    let case = identify::recovery::draw_case(2000170);
+    let Some((Effect::Cogging { n: true_n, .. }, Joint::Pitch)) = case.hidden.first() else {
+        panic!(
+            "the generator no longer draws this case: {}",
+            case.description
+        );
+    };
+    let m = &case.measurement;
+    let model = nominal_with(m, &[EffectKind::Cogging], Joint::Pitch);
+    let Some(Effect::Cogging { n, .. }) = model.joint(Joint::Pitch).effect(EffectKind::Cogging)
+    else {
+        panic!("no cogging in {:?}", model.joint(Joint::Pitch));
+    };
+    assert!((n - true_n).abs() < 0.05, "n = {n}, truth {true_n}");
+    let (error, floor) = error_and_floor(m, &model, &case.truth, Joint::Pitch);
+    assert!(
+        error <= 1.5 * floor,
+        "pitch error {error:.3e} against the truth's {floor:.3e}"
+    );
+}
