@@ -583,9 +583,9 @@ fn a_quantized_elastic_joint_ends_close_to_the_truths_error() {
 fn a_strong_ripple_of_many_periods_is_fitted_on_its_count() {
     // `rig bench recovery` case 2000170 (seed 2): cogging of 101 periods per rad on pitch,
     // strong enough that the nominal model misses by 8.5°. Its periodogram places the count
-    // about 0.2–1.2 off, and a free run from there over the whole recording wandered to 73
-    // periods, 54 % of the error removed, and the loop took an offset first. Fitted first on
-    // short horizons, the count comes out within a hundredth of a period.
+    // at 99.8, and a free run from there over the whole recording wandered to 73 periods,
+    // 54 % of the error removed, and the loop took an offset first. Fitted first on short
+    // horizons, the count comes out at 101.006 (the test allows 0.05).
     let case = identify::recovery::draw_case(2000170);
     let Some((Effect::Cogging { n: true_n, .. }, Joint::Pitch)) = case.hidden.first() else {
         panic!(
