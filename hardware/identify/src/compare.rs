@@ -410,6 +410,8 @@ impl<'a> Series<'a> {
             resolution: Option<f64>,
             invariant: bool,
             over: Range<usize>,
+            /// The start is estimated through the run's sensitivity to it (see below).
+            by_sensitivity: Option<f64>,
         }
         let plans: Vec<Plan> = models
             .iter()
@@ -431,16 +433,35 @@ impl<'a> Series<'a> {
                 // estimated from the first samples only, the noise of one sample averaged; the
                 // same for every model of such a recording, so that no candidate wins by
                 // changing how its start is estimated.
-                let over = if invariant && self.r0_is_q0 {
+                //
+                // On an encoder grid the recording sits on cleanly, though, the first samples
+                // often lie in one cell: their mean leaves the start off by up to half a step,
+                // an error that a position-dependent run keeps, so the truth itself would miss
+                // by about r/√12 and any effect that bends the run's beginning would seem to
+                // explain it. There the start is estimated over the whole of `align`, through
+                // the run's own sensitivity to it: the run from a start moved by a quarter
+                // step says how each sample follows the start (one everywhere for a velocity
+                // servo, less where gravity pulls back, decaying under a position loop), and
+                // the cells pick the start along that line by the measure a velocity servo's
+                // shift has ([`shift_into_cells`]), so that neither kind of model gets the
+                // stronger estimate.
+                let resolution = resolution(model);
+                let by_sensitivity = resolution.filter(|&r| {
+                    !invariant
+                        && range.len() > START_SAMPLES
+                        && on_clean_grid(&self.measured[range.clone()], r)
+                });
+                let over = if (invariant && self.r0_is_q0) || by_sensitivity.is_some() {
                     range.clone()
                 } else {
                     range.start..(range.start + START_SAMPLES).min(range.end)
                 };
                 Plan {
-                    resolution: resolution(model),
+                    resolution,
                     raw,
                     invariant,
                     over,
+                    by_sensitivity,
                 }
             })
             .collect();
@@ -477,10 +498,72 @@ impl<'a> Series<'a> {
             self.period,
             with_motor,
         );
+        // Some of the models run again from starts moved by `shift` (each by its own), over
+        // the first `len` samples.
+        let run_moved = |which: &[usize], shift: &dyn Fn(usize) -> f64, len: usize, motor: bool| {
+            if which.is_empty() {
+                return (Vec::new(), Vec::new());
+            }
+            let starts: Vec<f64> = which.iter().map(|&i| self.q0 + shift(i)).collect();
+            let references: Vec<f64> = which
+                .iter()
+                .map(|&i| {
+                    if self.r0_is_q0 {
+                        self.r0 + shift(i)
+                    } else {
+                        self.r0
+                    }
+                })
+                .collect();
+            let models: Vec<&JointModel> = which.iter().map(|&i| &plans[i].raw).collect();
+            twin::actuator::simulate_joints_sides_from(
+                &models,
+                &starts,
+                &references,
+                &self.commands[..len],
+                others.as_deref(),
+                self.period,
+                motor,
+            )
+        };
+        // The runs from a start moved by a quarter step, for the starts estimated through
+        // their sensitivity.
+        let start_step = |p: &Plan| 0.25 * p.by_sensitivity.unwrap_or(0.0);
+        let moved: Vec<usize> = (0..n)
+            .filter(|&i| plans[i].by_sensitivity.is_some())
+            .collect();
+        let mut moved_runs = run_moved(&moved, &|i| start_step(&plans[i]), first_run, false)
+            .0
+            .into_iter();
         let offsets: Vec<f64> = plans
             .iter()
             .zip(&first)
             .map(|(p, sim)| {
+                if let Some(r) = p.by_sensitivity {
+                    let moved = moved_runs.next().expect("a moved run");
+                    let over = p.over.clone();
+                    let sensitivity: Vec<f64> = over
+                        .clone()
+                        .map(|i| (moved[i] - sim[i]) / start_step(p))
+                        .collect();
+                    let weight: f64 = sensitivity.iter().map(|s| s * s).sum();
+                    if weight > 0.0 && weight.is_finite() {
+                        // Least squares along the sensitivity, then the cells' preference.
+                        let least_squares = over
+                            .clone()
+                            .zip(&sensitivity)
+                            .map(|(i, s)| s * (self.measured[i] - sim[i]))
+                            .sum::<f64>()
+                            / weight;
+                        return shift_into_cells_along(
+                            &self.measured[over.clone()],
+                            &sim[over],
+                            &sensitivity,
+                            r,
+                            least_squares,
+                        );
+                    }
+                }
                 let mean = p
                     .over
                     .clone()
@@ -506,31 +589,7 @@ impl<'a> Series<'a> {
             .collect();
         // The runs again from their estimated starts, side by side.
         let again: Vec<usize> = (0..n).filter(|&i| !plans[i].invariant).collect();
-        let (second, second_motor) = if again.is_empty() {
-            (Vec::new(), Vec::new())
-        } else {
-            let starts: Vec<f64> = again.iter().map(|&i| self.q0 + offsets[i]).collect();
-            let references: Vec<f64> = again
-                .iter()
-                .map(|&i| {
-                    if self.r0_is_q0 {
-                        self.r0 + offsets[i]
-                    } else {
-                        self.r0
-                    }
-                })
-                .collect();
-            let models: Vec<&JointModel> = again.iter().map(|&i| &plans[i].raw).collect();
-            twin::actuator::simulate_joints_sides_from(
-                &models,
-                &starts,
-                &references,
-                &self.commands[..upto],
-                others.as_deref(),
-                self.period,
-                with_motor,
-            )
-        };
+        let (second, second_motor) = run_moved(&again, &|i| offsets[i], upto, with_motor);
         let (mut second, mut second_motor) = (second.into_iter(), second_motor.into_iter());
         let mut first_motor = first_motor.into_iter();
         plans
@@ -660,16 +719,30 @@ fn grid_miss(d: f64, r: f64, centre_weight: f64) -> f64 {
 /// bisection on the slope finds it from any bracket; around `start` (the mean residual) it is
 /// at most a few steps wide.
 fn shift_into_cells(measured: &[f64], run: &[f64], r: f64, start: f64) -> f64 {
+    shift_into_cells_along(measured, run, &vec![1.0; run.len()], r, start)
+}
+
+/// [`shift_into_cells`] for a run that follows its start by `sensitivity` (per sample): the
+/// start `o` the cells prefer for the run `run + o·sensitivity`. Each sample's term is still
+/// convex in `o`, so the sum is, and bisection on its slope finds the least.
+fn shift_into_cells_along(
+    measured: &[f64],
+    run: &[f64],
+    sensitivity: &[f64],
+    r: f64,
+    start: f64,
+) -> f64 {
     let centres: Vec<f64> = measured.iter().map(|&m| cell_centre(m, r)).collect();
     let slope = |o: f64| -> f64 {
         centres
             .iter()
             .zip(run)
-            .map(|(&centre, &x)| {
-                let d = x + o - centre;
+            .zip(sensitivity)
+            .map(|((&centre, &x), &s)| {
+                let d = x + o * s - centre;
                 // The miss's own slope: one inside the cell, two outside it.
                 let rate = if d.abs() > 0.5 * r { 2.0 } else { 1.0 };
-                miss_from_centre(d, r) * rate
+                miss_from_centre(d, r) * rate * s
             })
             .sum()
     };
@@ -899,6 +972,45 @@ mod tests {
         // Positions spread across the grid are not on it cleanly.
         let spread: Vec<f64> = (0..2000).map(|i| i as f64 * 1.37e-4).collect();
         assert!(!on_clean_grid(&spread, r));
+    }
+
+    /// A joint under gravity on an encoder grid, started off its cell's centre: its first
+    /// samples lie in one cell, so their mean leaves the start off by a fraction of a step, and
+    /// a position-dependent run keeps that error (the truth then misses by about a third of a
+    /// step). Estimated through the run's sensitivity over the estimation part, the truth
+    /// misses the recording by not much more than its run from the exact start does.
+    #[test]
+    fn a_position_dependent_run_on_a_grid_starts_where_the_cells_put_it() {
+        let r = 2e-3;
+        let mut truth = ActuatorModel::nominal();
+        let pitch = truth.joint_mut(Joint::Pitch);
+        pitch.set_effect(Effect::Gravity { g: 0.67, p: -0.05 });
+        pitch.set_effect(Effect::Quantization { r });
+        let period = 0.02;
+        let commands = crate::excitation::standard_excitation(30.0, period);
+        for (seed, off) in [(1, 0.37), (2, -0.21), (3, 0.45)] {
+            let mut start = twin::board::HOME;
+            start[0] = r * ((start[0] / r).round() + off);
+            let noise = twin::actuator::MeasurementNoise {
+                std: [0.05 * r, 1e-5, 1e-5, 1e-5],
+                seed,
+            };
+            let m = Measurement::simulated(&truth, start, commands.clone(), period, Some(&noise));
+            let exact = Measurement::simulated(&truth, start, commands.clone(), period, None);
+            let split = Split::default_for(m.len());
+            let from_exact_start = (split
+                .validate
+                .clone()
+                .map(|i| (exact.positions[i][0] - m.positions[i][0]).powi(2))
+                .sum::<f64>()
+                / split.validate.len() as f64)
+                .sqrt();
+            let estimated = compare_data(&truth, &Data::one_file(&m, &split)).rmse[0];
+            assert!(
+                estimated <= 2.0 * from_exact_start,
+                "start {off} steps off the centre: {estimated:e} against {from_exact_start:e} from the exact start"
+            );
+        }
     }
 
     #[test]
