@@ -280,6 +280,11 @@ pub fn free_run(model: &ActuatorModel, m: &Measurement) -> Vec<JointVector> {
 /// Samples that estimate the start of a position-dependent model (see [`Series::aligned`]).
 const START_SAMPLES: usize = 5;
 
+/// How far, in steps of the encoder grid, the second run that measures a run's sensitivity
+/// to its start is started from the first: well inside a cell, so that the run's response
+/// to it is still the linear one.
+const SENSITIVITY_STEP: f64 = 0.25;
+
 /// One joint's series in one recording, and its free run with the initial position estimated
 /// on `align`.
 ///
@@ -410,8 +415,10 @@ impl<'a> Series<'a> {
             resolution: Option<f64>,
             invariant: bool,
             over: Range<usize>,
-            /// The start is estimated through the run's sensitivity to it (see below).
-            by_sensitivity: Option<f64>,
+            /// The step of the encoder grid `over` sits on cleanly, where the start is taken
+            /// by the cells: a shift for an invariant model, along the run's sensitivity to
+            /// its start otherwise (see below).
+            cells: Option<f64>,
         }
         let plans: Vec<Plan> = models
             .iter()
@@ -446,22 +453,30 @@ impl<'a> Series<'a> {
                 // shift has ([`shift_into_cells`]), so that neither kind of model gets the
                 // stronger estimate.
                 let resolution = resolution(model);
-                let by_sensitivity = resolution.filter(|&r| {
-                    !invariant
-                        && range.len() > START_SAMPLES
-                        && on_clean_grid(&self.measured[range.clone()], r)
-                });
-                let over = if (invariant && self.r0_is_q0) || by_sensitivity.is_some() {
-                    range.clone()
+                let clean_over = |over: &Range<usize>| {
+                    resolution.filter(|&r| on_clean_grid(&self.measured[over.clone()], r))
+                };
+                let first_samples = range.start..(range.start + START_SAMPLES).min(range.end);
+                let (over, cells) = if invariant {
+                    let over = if self.r0_is_q0 {
+                        range.clone()
+                    } else {
+                        first_samples
+                    };
+                    let cells = clean_over(&over);
+                    (over, cells)
                 } else {
-                    range.start..(range.start + START_SAMPLES).min(range.end)
+                    match clean_over(&range).filter(|_| range.len() > START_SAMPLES) {
+                        Some(r) => (range.clone(), Some(r)),
+                        None => (first_samples, None),
+                    }
                 };
                 Plan {
                     resolution,
                     raw,
                     invariant,
                     over,
-                    by_sensitivity,
+                    cells,
                 }
             })
             .collect();
@@ -526,25 +541,26 @@ impl<'a> Series<'a> {
                 motor,
             )
         };
-        // The runs from a start moved by a quarter step, for the starts estimated through
-        // their sensitivity.
-        let start_step = |p: &Plan| 0.25 * p.by_sensitivity.unwrap_or(0.0);
+        // The runs from a start moved by a fraction of a step, for the starts estimated
+        // through their sensitivity.
+        let along_sensitivity = |p: &Plan| p.cells.filter(|_| !p.invariant);
         let moved: Vec<usize> = (0..n)
-            .filter(|&i| plans[i].by_sensitivity.is_some())
+            .filter(|&i| along_sensitivity(&plans[i]).is_some())
             .collect();
-        let mut moved_runs = run_moved(&moved, &|i| start_step(&plans[i]), first_run, false)
+        let start_step = |i: usize| SENSITIVITY_STEP * plans[i].cells.unwrap_or(0.0);
+        let mut moved_runs = run_moved(&moved, &start_step, first_run, false)
             .0
             .into_iter();
         let offsets: Vec<f64> = plans
             .iter()
             .zip(&first)
             .map(|(p, sim)| {
-                if let Some(r) = p.by_sensitivity {
+                if let Some(r) = along_sensitivity(p) {
                     let moved = moved_runs.next().expect("a moved run");
                     let over = p.over.clone();
                     let sensitivity: Vec<f64> = over
                         .clone()
-                        .map(|i| (moved[i] - sim[i]) / start_step(p))
+                        .map(|i| (moved[i] - sim[i]) / (SENSITIVITY_STEP * r))
                         .collect();
                     let weight: f64 = sensitivity.iter().map(|s| s * s).sum();
                     if weight > 0.0 && weight.is_finite() {
@@ -574,15 +590,13 @@ impl<'a> Series<'a> {
                 // measure of a miss prefers (the run in every sample's cell of the grid, near
                 // its centre): the mean of the rounding errors is good to r/√(12N), the cells
                 // to about r/N.
-                match p.resolution {
-                    Some(r) if p.invariant && on_clean_grid(&self.measured[p.over.clone()], r) => {
-                        shift_into_cells(
-                            &self.measured[p.over.clone()],
-                            &sim[p.over.clone()],
-                            r,
-                            mean,
-                        )
-                    }
+                match p.cells {
+                    Some(r) if p.invariant => shift_into_cells(
+                        &self.measured[p.over.clone()],
+                        &sim[p.over.clone()],
+                        r,
+                        mean,
+                    ),
                     _ => mean,
                 }
             })
